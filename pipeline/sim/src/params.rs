@@ -1,0 +1,163 @@
+//! Simulation parameters: plain [`SimParams`] in, [`ValidSimParams`] out of
+//! [`SimParams::validate`], which is the only way to get something [`crate::simulate`] accepts.
+
+use crate::error::SimError;
+use serde::Serialize;
+
+/// Which files to write per session.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OutputFormat {
+    /// One CORC CSV per exoskeleton (the default).
+    Csv,
+    /// One ROS 2 MCAP per session holding both exoskeletons.
+    Mcap,
+    /// Both of the above.
+    Both,
+}
+
+impl OutputFormat {
+    pub fn csv(self) -> bool {
+        matches!(self, OutputFormat::Csv | OutputFormat::Both)
+    }
+    pub fn mcap(self) -> bool {
+        matches!(self, OutputFormat::Mcap | OutputFormat::Both)
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SimParams {
+    /// Number of therapist–patient dyads.
+    pub dyads: i64,
+    /// Sessions per dyad.
+    pub sessions: i64,
+    /// Length of each session's logs, in minutes.
+    pub minutes: f64,
+    pub seed: u64,
+    pub format: OutputFormat,
+}
+
+impl Default for SimParams {
+    /// The paper's dataset size: 8 dyads × 3 sessions × 10 minutes.
+    fn default() -> Self {
+        SimParams {
+            dyads: 8,
+            sessions: 3,
+            minutes: 10.0,
+            seed: 7,
+            format: OutputFormat::Csv,
+        }
+    }
+}
+
+/// Parameters that passed [`SimParams::validate`].
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ValidSimParams {
+    pub dyads: u32,
+    pub sessions: u32,
+    pub minutes: f64,
+    pub seed: u64,
+    pub format: OutputFormat,
+}
+
+/// Dyad numbers: the eight the paper used (as in the authors' file names), then 14, 15, ...
+pub const PAPER_DYAD_IDS: [u32; 8] = [1, 2, 3, 6, 9, 11, 12, 13];
+
+pub const MAX_DYADS: i64 = 64;
+pub const MAX_SESSIONS: i64 = 20;
+pub const MIN_MINUTES: f64 = 1.0;
+pub const MAX_MINUTES: f64 = 120.0;
+
+impl SimParams {
+    pub fn validate(&self) -> Result<ValidSimParams, SimError> {
+        let bad = |field: &'static str, value: String, fix: String| {
+            Err(SimError::InvalidParam { field, value, fix })
+        };
+        if !(1..=MAX_DYADS).contains(&self.dyads) {
+            return bad(
+                "dyads",
+                self.dyads.to_string(),
+                format!("use 1..={MAX_DYADS} (the paper has 8)"),
+            );
+        }
+        if !(1..=MAX_SESSIONS).contains(&self.sessions) {
+            return bad(
+                "sessions",
+                self.sessions.to_string(),
+                format!("use 1..={MAX_SESSIONS} (the paper has 3)"),
+            );
+        }
+        if !self.minutes.is_finite() || !(MIN_MINUTES..=MAX_MINUTES).contains(&self.minutes) {
+            return bad(
+                "minutes",
+                self.minutes.to_string(),
+                format!("use {MIN_MINUTES}..={MAX_MINUTES} minutes per session (the paper has 10); a session needs at least one walking episode"),
+            );
+        }
+        Ok(ValidSimParams {
+            dyads: self.dyads as u32,
+            sessions: self.sessions as u32,
+            minutes: self.minutes,
+            seed: self.seed,
+            format: self.format,
+        })
+    }
+}
+
+impl ValidSimParams {
+    pub fn dyad_ids(&self) -> Vec<u32> {
+        (0..self.dyads as usize)
+            .map(|i| {
+                PAPER_DYAD_IDS
+                    .get(i)
+                    .copied()
+                    .unwrap_or_else(|| 14 + (i - PAPER_DYAD_IDS.len()) as u32)
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rejects_out_of_range_and_names_the_field() {
+        let cases = [
+            SimParams {
+                dyads: 0,
+                ..Default::default()
+            },
+            SimParams {
+                sessions: -1,
+                ..Default::default()
+            },
+            SimParams {
+                minutes: -2.0,
+                ..Default::default()
+            },
+            SimParams {
+                minutes: f64::NAN,
+                ..Default::default()
+            },
+        ];
+        for (p, field) in cases
+            .iter()
+            .zip(["dyads", "sessions", "minutes", "minutes"])
+        {
+            let err = p.validate().unwrap_err().to_string();
+            assert!(err.contains(field), "{err}");
+        }
+    }
+
+    #[test]
+    fn dyad_ids_follow_the_paper() {
+        let p = SimParams {
+            dyads: 10,
+            ..Default::default()
+        }
+        .validate()
+        .unwrap();
+        assert_eq!(p.dyad_ids(), vec![1, 2, 3, 6, 9, 11, 12, 13, 14, 15]);
+    }
+}
