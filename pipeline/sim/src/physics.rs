@@ -98,7 +98,7 @@ pub struct LegState {
     pub psi: Dual,
     /// ψ including this stride's timing jitter.
     pub psi_jittered: Dual,
-    /// sin²(πφ): 0 with zero slope at both heel strikes; shapes abnormal strides.
+    /// sin²(πφ²): 0 with zero slope at both heel strikes, peak in swing; shapes abnormal strides.
     pub window: Dual,
     pub abnormal: Option<AbnormalKind>,
     /// Whole gait-cycle phase Φ (for trunk oscillation).
@@ -127,8 +127,10 @@ pub fn leg_state(plan: &SessionPlan, profile: &DyadProfile, leg: usize, tau: f64
     let psi = phi - (b / TAU) * s2;
     // J(φ) = sin²(πφ)·sin(2πφ)/2π: zero value and slope at both ends of the stride.
     let sin_pi = (phi * std::f64::consts::PI).sin();
-    let window = sin_pi * sin_pi;
-    let jitter = window * s2 * (m.warp_jitter / TAU);
+    let jitter = sin_pi * sin_pi * s2 * (m.warp_jitter / TAU);
+    // sin²(πφ²) peaks at φ ≈ 0.71, in swing, where a stumble or an aborted step shows most.
+    let swing_peak = (phi * phi * std::f64::consts::PI).sin();
+    let window = swing_peak * swing_peak;
     LegState {
         envelope: bout.envelope(tau),
         psi,
@@ -162,10 +164,16 @@ pub fn simulate_grid(seed: u64, profile: &DyadProfile, plan: &SessionPlan) -> Gr
     let n = (end * GRID_HZ).ceil() as usize + 2;
 
     let mut amplitude: Vec<SmoothNoise> = (0..4)
-        .map(|i| SmoothNoise::new(&mut r, imp.legs[i / 2].amplitude_sd, 1.5))
+        .map(|i| {
+            SmoothNoise::new(
+                &mut r,
+                imp.legs[i / 2].amplitude_sd * [1.5, 1.1][i % 2],
+                1.5,
+            )
+        })
         .collect();
     let mut posture: Vec<SmoothNoise> = (0..4)
-        .map(|_| SmoothNoise::new(&mut r, 0.015, 0.5))
+        .map(|i| SmoothNoise::new(&mut r, [0.06, 0.045][i % 2], 0.4))
         .collect();
     let mut motor: Vec<SmoothNoise> = pol
         .joints
@@ -215,13 +223,15 @@ pub fn simulate_grid(seed: u64, profile: &DyadProfile, plan: &SessionPlan) -> Gr
             let mut walk = mean + (1.0 + amplitude[p].value()) * (t - mean);
             match (s.abnormal, joint) {
                 (Some(AbnormalKind::Stumble), KNEE) => {
-                    walk = walk + s.window * (t - knee_ext) * -0.65
+                    walk = walk + s.window * (t - knee_ext) * -0.75
                 }
                 (Some(AbnormalKind::Stumble), HIP) => walk = walk + s.window * -0.12,
                 (Some(AbnormalKind::AbortedStep), _) => walk = walk + s.window * (t - mean) * -0.55,
                 _ => {}
             }
-            let intent = standing + posture[p].value() + s.envelope * (walk - standing);
+            // Posture drifts less while standing still than while walking.
+            let drift = posture[p].value() * (0.3 + 0.7 * s.envelope);
+            let intent = standing + drift + s.envelope * (walk - standing);
 
             // The therapist joint coupled to this patient joint, and its policy.
             let q = mirrored(p);
@@ -230,13 +240,21 @@ pub fn simulate_grid(seed: u64, profile: &DyadProfile, plan: &SessionPlan) -> Gr
             let sd = leg_state(plan, profile, leg, delayed_tau);
             let target = pol.standing_rad[joint]
                 + sd.envelope * (jp.curve.at(wrap(sd.psi)) - pol.standing_rad[joint]);
-            let patient_then = if j >= delay_steps[q] {
-                points[j - delay_steps[q]].patient[p]
-            } else {
-                intent
+            // The patient's deviation from their usual stride at t − d, for the coupled joint
+            // and for the other joint of the same leg.
+            let deviation = |pj: usize| {
+                let then = if j >= delay_steps[q] {
+                    points[j - delay_steps[q]].patient[pj]
+                } else {
+                    usual(&imp.legs[leg].curves[pj % 2], imp.standing_rad[pj % 2], &sd)
+                };
+                then - usual(&imp.legs[leg].curves[pj % 2], imp.standing_rad[pj % 2], &sd)
             };
-            let deviation = patient_then - usual(curve, standing, &sd);
-            let policy = target + jp.follow_gain * deviation + jp.offset_rad;
+            let other = 2 * leg + (1 - joint);
+            let policy = target
+                + jp.follow_gain * deviation(p)
+                + jp.cross_gain * deviation(other)
+                + jp.offset_rad;
 
             // Springs: each side is pulled toward the other's mirrored joint.
             let a = Dual::new(alpha[p], (at[p] - alpha[p]) / COUPLING_SETTLE_S);

@@ -83,8 +83,10 @@ pub struct JointPolicy {
     pub name: String,
     /// Reaction delay d: the policy reads the patient at t − d.
     pub delay_s: f64,
-    /// Gain a on the patient's deviation from their usual stride at t − d.
+    /// Gain a on the coupled patient joint's deviation from its usual stride at t − d.
     pub follow_gain: f64,
+    /// Gain x on the deviation of the other joint of the same patient leg at t − d.
+    pub cross_gain: f64,
     /// Overcompensation γ: the therapist's target curve is normative + γ·(normative − patient).
     pub overcompensation: f64,
     pub offset_rad: f64,
@@ -118,11 +120,25 @@ pub struct DyadProfile {
     pub policy: Policy,
 }
 
-pub const POLICY_FORMULA: &str = "P_j(t) = S_t + e(t-d_j)*(N_j(psi(t-d_j)) - S_t) + a_j*(q_p(t-d_j) - [S_p + e(t-d_j)*(T_p(psi(t-d_j)) - S_p)]) + c_j; \
+pub const POLICY_FORMULA: &str = "P_j(t) = S_t + e(t-d_j)*(N_j(psi(t-d_j)) - S_t) + a_j*dev_m(t-d_j) + x_j*dev_o(t-d_j) + c_j, \
+     dev(t) = q_p(t) - [S_p + e(t)*(T_p(psi(t)) - S_p)] for the coupled patient joint m and the other joint o of that leg; \
      recorded therapist = (1-beta)*P_j + beta*q_p + noise_j, beta = K_t/(impedance_t + K_t); \
      patient q_p = (1-alpha)*I_p + alpha*therapist_noiseless, alpha = K_p/(impedance_p + K_p); \
      N_j = normative + gamma_j*(normative - T_p); T_p the patient's usual curve for the mirrored joint, \
      psi the patient's gait phase of that leg, e the walking envelope, S standing posture";
+
+/// One severity stratum per dyad: stratum i of n is (π(i) + 0.5)/n for a seeded permutation π.
+pub fn severity_strata(seed: u64, n: usize) -> Vec<f64> {
+    let mut r = Rng::new(seed, &[stream::DYAD, u64::MAX]);
+    let mut order: Vec<usize> = (0..n).collect();
+    for i in (1..n).rev() {
+        order.swap(i, r.int(0, i as u64) as usize);
+    }
+    order
+        .into_iter()
+        .map(|k| (k as f64 + 0.5) / n as f64)
+        .collect()
+}
 
 /// ψ-phase at which a stance with warp `b` ends: solves φ − b·sin(2πφ)/2π = TEMPLATE_TOE_OFF.
 pub fn stance_fraction(b: f64) -> f64 {
@@ -140,9 +156,11 @@ pub fn stance_fraction(b: f64) -> f64 {
 }
 
 impl DyadProfile {
-    pub fn draw(seed: u64, dyad: u32) -> DyadProfile {
+    /// Draws dyad `dyad`. `stratum` ∈ [0, 1) places the patient's severity within the cohort
+    /// (see [`severity_strata`]), so that a cohort always spans mild to severe patients.
+    pub fn draw(seed: u64, dyad: u32, stratum: f64) -> DyadProfile {
         let mut r = Rng::new(seed, &[stream::DYAD, dyad as u64]);
-        let severity = r.uniform(0.2, 1.0);
+        let severity = (0.1 + 0.9 * (stratum + r.uniform(-0.05, 0.05))).clamp(0.1, 1.0);
         let paretic = if r.chance(0.5) { LEFT } else { RIGHT };
         let hip_n = Curve::normative_hip();
         let knee_n = Curve::normative_knee();
@@ -160,7 +178,7 @@ impl DyadProfile {
                     )
                 } else {
                     (
-                        1.0 + r.uniform(-0.05, 0.05),
+                        1.0 + r.uniform(0.0, 0.05) * severity,
                         1.0 + r.uniform(0.0, 0.08) * severity,
                         r.uniform(-0.02, 0.02),
                         -r.uniform(0.2, 0.5) * severity,
@@ -170,7 +188,7 @@ impl DyadProfile {
                     hip_n.scaled_about(hip_n.mean(), hip_gain, hip_shift),
                     knee_n.scaled_about(knee_ext, knee_gain, 0.0),
                 ];
-                let paretic_scale = if is_paretic { 1.3 } else { 1.0 };
+                let paretic_scale = if is_paretic { 1.25 } else { 1.0 };
                 LegImpairment {
                     leg: leg_name(leg),
                     paretic: is_paretic,
@@ -179,12 +197,12 @@ impl DyadProfile {
                     hip_shift_rad: hip_shift,
                     stance_warp: warp,
                     stance_fraction: stance_fraction(warp),
-                    amplitude_sd: (0.05 + 0.06 * severity) * paretic_scale,
-                    timing_warp_sd: 0.08 + 0.1 * severity,
+                    amplitude_sd: (0.10 + 0.10 * severity) * paretic_scale,
+                    timing_warp_sd: 0.15 + 0.1 * severity,
                     impedance_nm_per_rad: if is_paretic {
-                        [55.0, 35.0]
+                        [70.0, 45.0]
                     } else {
-                        [90.0, 60.0]
+                        [110.0, 75.0]
                     },
                     curves: base,
                 }
@@ -212,12 +230,12 @@ impl DyadProfile {
             let gamma = if patient_leg.paretic {
                 r.uniform(0.3, 0.6) * severity
             } else {
-                r.uniform(0.0, 0.15)
+                r.uniform(0.05, 0.2)
             };
             let normative = [hip_n, knee_n][joint];
             let curve = normative.away_from(&patient_leg.curves[joint], gamma);
-            let noise_sd = r.uniform(0.024, 0.032);
-            let omega = r.uniform(4.5, 6.0);
+            let noise_sd = r.uniform(0.017, 0.022);
+            let omega = r.uniform(3.5, 4.5);
             joints.push(JointPolicy {
                 therapist_joint: t_index + 1,
                 patient_joint: p_index + 1,
@@ -226,11 +244,12 @@ impl DyadProfile {
                     leg_name(t_index / 2),
                     ["hip", "knee"][joint]
                 ),
-                delay_s: (r.uniform(0.04, 0.1) * 1000.0).round() / 1000.0,
-                follow_gain: r.uniform(0.5, 0.9),
+                delay_s: (r.uniform(0.05, 0.11) * 1000.0).round() / 1000.0,
+                follow_gain: r.uniform(0.7, 1.1),
+                cross_gain: r.uniform(-0.35, 0.35),
                 overcompensation: gamma,
-                offset_rad: r.gauss(0.0, 0.04),
-                impedance_nm_per_rad: [200.0, 150.0][joint],
+                offset_rad: r.gauss(0.0, 0.05),
+                impedance_nm_per_rad: [500.0, 400.0][joint],
                 noise_sd_rad: noise_sd,
                 noise_sd_rad_s: noise_sd * omega,
                 noise_omega_rad_s: omega,
@@ -259,7 +278,7 @@ mod tests {
     #[test]
     fn paretic_knee_flexes_less() {
         for dyad in 1..20 {
-            let p = DyadProfile::draw(7, dyad);
+            let p = DyadProfile::draw(7, dyad, (dyad % 5) as f64 / 5.0);
             let paretic = if p.impairment.paretic_side == "left" {
                 LEFT
             } else {

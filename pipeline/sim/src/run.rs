@@ -5,7 +5,7 @@ use crate::error::SimError;
 use crate::mcap_out::{write_mcap, McapSession};
 use crate::params::ValidSimParams;
 use crate::physics::simulate_grid;
-use crate::profile::{leg_name, DyadProfile, LEFT, RIGHT};
+use crate::profile::{leg_name, severity_strata, DyadProfile, LEFT, RIGHT};
 use crate::record::{make_ticks, record, FloorSums, PATIENT, THERAPIST};
 use crate::session::{civil_from_seconds, SessionPlan};
 use crate::truth::*;
@@ -327,7 +327,8 @@ pub fn simulate(
     let ids = params.dyad_ids();
     let profiles: Vec<DyadProfile> = ids
         .iter()
-        .map(|&d| DyadProfile::draw(params.seed, d))
+        .zip(severity_strata(params.seed, ids.len()))
+        .map(|(&d, stratum)| DyadProfile::draw(params.seed, d, stratum))
         .collect();
     let jobs: Vec<(usize, u32)> = (0..profiles.len())
         .flat_map(|i| (1..=params.sessions).map(move |s| (i, s)))

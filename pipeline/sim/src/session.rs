@@ -447,7 +447,7 @@ fn plan_bout(
         legs[i % 2].push(e);
         let sd = imp.legs[i % 2].timing_warp_sd;
         mods[i % 2].push(StrideMod {
-            warp_jitter: r.gauss(0.0, sd).clamp(-0.3, 0.3),
+            warp_jitter: r.gauss(0.0, sd).clamp(-0.35, 0.35),
             abnormal: abnormal[i],
         });
     }
@@ -508,7 +508,7 @@ mod tests {
 
     #[test]
     fn phase_hits_each_event_and_is_monotone() {
-        let profile = DyadProfile::draw(7, 1);
+        let profile = DyadProfile::draw(7, 1, 0.5);
         let plan = SessionPlan::draw(7, &profile, 0, 1, 2.0);
         let leg = &plan.bouts[0].legs[0];
         for (k, &e) in leg.events.iter().enumerate() {
