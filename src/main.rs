@@ -1,6 +1,7 @@
 //! `dyad`: the command-line entry point. It parses arguments, calls the library crates and
 //! owns the terminal and the exit code; libraries never print.
 
+mod model;
 mod simulate;
 
 use clap::{Parser, Subcommand};
@@ -21,12 +22,16 @@ struct Cli {
 enum Command {
     /// Write a simulated therapist–patient dataset (CORC CSV and/or ROS 2 MCAP + truth.json).
     Simulate(simulate::Args),
+    /// TorchScript Synthetic Therapist models: check them against golden vectors.
+    #[command(subcommand)]
+    Model(model::Command),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(args) => simulate::run(args),
+        Command::Model(command) => model::run(command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

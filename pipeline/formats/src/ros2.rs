@@ -133,6 +133,18 @@ impl CorcState {
     }
 }
 
+/// `Dyad{N}_Session{S}_{DD-MM-YYYY}_{HH-MM-SS}.mcap`: one session of both exoskeletons.
+pub fn mcap_file_name(
+    dyad: u32,
+    session: u32,
+    date: (u32, u32, u32),
+    time: (u32, u32, u32),
+) -> String {
+    let (y, mo, d) = date;
+    let (h, mi, s) = time;
+    format!("Dyad{dyad}_Session{session}_{d:02}-{mo:02}-{y:04}_{h:02}-{mi:02}-{s:02}.mcap")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -158,16 +170,4 @@ mod tests {
         assert_eq!(&bytes[16..17], &[0]);
         assert_eq!(&bytes[20..24], &4u32.to_le_bytes());
     }
-}
-
-/// `Dyad{N}_Session{S}_{DD-MM-YYYY}_{HH-MM-SS}.mcap`: one session of both exoskeletons.
-pub fn mcap_file_name(
-    dyad: u32,
-    session: u32,
-    date: (u32, u32, u32),
-    time: (u32, u32, u32),
-) -> String {
-    let (y, mo, d) = date;
-    let (h, mi, s) = time;
-    format!("Dyad{dyad}_Session{session}_{d:02}-{mo:02}-{y:04}_{h:02}-{mi:02}-{s:02}.mcap")
 }

@@ -150,18 +150,29 @@ fn foot_state(
     (state, weight)
 }
 
+/// What every log of one session is sampled from.
+pub struct Simulated<'a> {
+    pub seed: u64,
+    pub profile: &'a DyadProfile,
+    pub plan: &'a SessionPlan,
+    pub grid: &'a Grid,
+}
+
 /// Samples one exoskeleton's log. `partner` gives the times the partner's state messages were
 /// sent; `floor` collects the therapist's noise-floor sums.
 pub fn record(
-    seed: u64,
-    profile: &DyadProfile,
-    plan: &SessionPlan,
-    grid: &Grid,
+    sim: &Simulated,
     role: usize,
     own: &Ticks,
     partner: &Ticks,
     floor: &mut FloorSums,
 ) -> Recording {
+    let Simulated {
+        seed,
+        profile,
+        plan,
+        grid,
+    } = *sim;
     let mut r = Rng::new(
         seed,
         &[

@@ -6,7 +6,7 @@ use crate::mcap_out::{write_mcap, McapSession};
 use crate::params::ValidSimParams;
 use crate::physics::simulate_grid;
 use crate::profile::{leg_name, severity_strata, DyadProfile, LEFT, RIGHT};
-use crate::record::{make_ticks, record, FloorSums, PATIENT, THERAPIST};
+use crate::record::{make_ticks, record, FloorSums, Simulated, PATIENT, THERAPIST};
 use crate::session::{civil_from_seconds, SessionPlan};
 use crate::truth::*;
 use dyad_formats::{CorcFileName, Role};
@@ -137,19 +137,14 @@ fn run_session(
     ];
     let mut floor = FloorSums::default();
     let mut unused = FloorSums::default();
-    let rec_p = record(
+    let sim = Simulated {
         seed,
         profile,
-        &plan,
-        &grid,
-        PATIENT,
-        &ticks[0],
-        &ticks[1],
-        &mut unused,
-    );
-    let rec_t = record(
-        seed, profile, &plan, &grid, THERAPIST, &ticks[1], &ticks[0], &mut floor,
-    );
+        plan: &plan,
+        grid: &grid,
+    };
+    let rec_p = record(&sim, PATIENT, &ticks[0], &ticks[1], &mut unused);
+    let rec_t = record(&sim, THERAPIST, &ticks[1], &ticks[0], &mut floor);
     drop(grid);
 
     let c = &plan.clocks;

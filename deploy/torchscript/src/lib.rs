@@ -1,0 +1,12 @@
+//! TorchScript Synthetic Therapist models: loading a module, running it on windows of
+//! patient kinematics `(B, 50, 8) -> (B, 50, 8)`, and checking it against golden vectors.
+//!
+//! This is the piece the packaging stage and the robot node share: the node refuses a model
+//! whose golden outputs do not reproduce, and the tests check that the authors' published
+//! models (`shared/models/authors/`) reproduce PyTorch's outputs here.
+
+mod golden;
+mod model;
+
+pub use golden::{GoldenFile, Verification};
+pub use model::{Model, ModelError, Window, FEATURES, WINDOW};
