@@ -115,7 +115,7 @@ def main():
                 rate = 1 / np.mean(dt[dt < 1.8 * med])
                 check(318 <= rate <= 334, f"{name}: rate {rate:.1f} Hz outside 318-333")
                 lo, hi = np.percentile(dt, [1, 99])
-                check(lo > 0.0025 and hi < 0.0036, f"{name}: interval spread {lo*1e3:.2f}-{hi*1e3:.2f} ms")
+                check(lo >= 0.002995 and hi <= 0.003150, f"{name}: intervals {lo*1e3:.3f}-{hi*1e3:.3f} ms (1st-99th percentile) outside 1/333-1/318 s")
                 gaps = int(np.sum(dt > 1.8 * med))
                 check((gaps > 0) == (r[f"{role}_dropped"] > 0), f"{name}: {gaps} gaps but {r[role + '_dropped']} dropped rows in truth")
             P = P.drop_duplicates("time").reset_index(drop=True)

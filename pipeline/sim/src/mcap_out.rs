@@ -106,7 +106,7 @@ pub fn write_mcap(path: &Path, s: &McapSession) -> Result<u64, SimError> {
         };
         let micros = (q(row, C_TIME) * 1e6).round() as i64;
         let stamp = ros2::stamp_from_micros(micros);
-        let log_time = ((s.wall_origin_s as f64 + tau) * 1e9) as u64;
+        let log_time = s.wall_origin_s as u64 * 1_000_000_000 + (tau * 1e9).round() as u64;
         let publish_time = (micros.max(0) as u64) * 1000;
         let joint = JointState {
             stamp,

@@ -27,6 +27,9 @@ pub const C_ANKLE: usize = 36;
 
 pub type Row = [f64; NCOL];
 
+const MIN_INTERVAL_US: f64 = 1e6 / 333.0;
+const MAX_INTERVAL_US: f64 = 1e6 / 318.0;
+
 pub const PATIENT: usize = 0;
 pub const THERAPIST: usize = 1;
 
@@ -48,7 +51,8 @@ pub fn make_ticks(seed: u64, plan: &SessionPlan, role: usize) -> Ticks {
         stream::SAMPLING_B
     };
     let mut r = Rng::new(seed, &[label, plan.dyad as u64, plan.session as u64]);
-    let rate_hz = r.uniform(320.0, 333.0);
+    // Per-file mean rate; single intervals stay within 1/333 .. 1/318 s (CORC_CSV.md).
+    let rate_hz = r.uniform(321.0, 331.0);
     let mean_us = 1e6 / rate_hz;
     let len_us = (plan.clocks.log_len_s * 1e6) as i64;
     let (mut clock_us, mut tau, mut copies) = (Vec::new(), Vec::new(), Vec::new());
@@ -74,7 +78,7 @@ pub fn make_ticks(seed: u64, plan: &SessionPlan, role: usize) -> Ticks {
             1
         };
         copies.push(c);
-        t += (mean_us + r.uniform(-250.0, 250.0)).round().max(2000.0) as i64;
+        t += (mean_us + r.uniform(-70.0, 70.0)).clamp(MIN_INTERVAL_US, MAX_INTERVAL_US).round() as i64;
     }
     Ticks {
         clock_us,
