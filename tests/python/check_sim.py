@@ -242,8 +242,19 @@ def main():
                     visible = abs(dur / med - 1) > 0.15 and (np.min(knee[m]) > np.min(knee[ref]) + 0.05)
                     abnormal_checks.append(visible)
             if s["session"] == 1:
-                keep = walk
-                asym.append(abs(np.percentile(P["JointPositions_2"][keep], 5) - np.percentile(P["JointPositions_4"][keep], 5)))
+                # Left/right asymmetry: rms distance between the mean left and the mean right
+                # stride (hip and knee, 50 phase bins), the quantity the paper's latent
+                # left/right distances summarise.
+                mean_stride = {}
+                for leg, cols in (("left", (1, 2)), ("right", (3, 4))):
+                    strikes = np.array(hs[f"patient_{leg}_s"])
+                    k = np.searchsorted(strikes, tp) - 1
+                    ok = walk & (k >= 0) & (k < len(strikes) - 1)
+                    ph = (tp[ok] - strikes[k[ok]]) / (strikes[k[ok] + 1] - strikes[k[ok]])
+                    bins = np.clip((ph * 50).astype(int), 0, 49)
+                    cnt = np.maximum(np.bincount(bins, None, 50), 1)
+                    mean_stride[leg] = np.concatenate([np.bincount(bins, P[f"JointPositions_{c}"].to_numpy()[ok], 50) / cnt for c in cols])
+                asym.append(float(np.sqrt(np.mean((mean_stride["left"] - mean_stride["right"]) ** 2))))
 
     report["heel_strikes_found_fraction"] = hs_hit / max(hs_total, 1)
     report["false_onsets_fraction"] = false_onsets / max(hs_total, 1)
@@ -266,8 +277,8 @@ def main():
     check(corr > 0.4, f"stiffness does not visibly pull the patient toward the therapist (correlation {corr:.2f} over {len(pull)} blocks)")
     report["abnormal_visible_fraction"] = float(np.mean(abnormal_checks)) if abnormal_checks else None
     check(len(abnormal_checks) > 0 and np.mean(abnormal_checks) > 0.8, f"abnormal strides not visible in the data ({np.mean(abnormal_checks) if abnormal_checks else 'none'})")
-    report["knee_asymmetry_max_over_min"] = float(max(asym) / max(min(asym), 1e-6))
-    check(max(asym) > 3 * min(asym), f"patients' knee asymmetries do not differ enough: {asym}")
+    report["left_right_asymmetry_max_over_min"] = float(max(asym) / max(min(asym), 1e-6))
+    check(max(asym) > 3 * min(asym), f"patients left-right asymmetries do not differ enough: {asym}")
 
     print(json.dumps(report, indent=1))
     if len(sys.argv) > 3 and sys.argv[2] == "--report":

@@ -172,8 +172,14 @@ pub fn simulate_grid(seed: u64, profile: &DyadProfile, plan: &SessionPlan) -> Gr
             )
         })
         .collect();
-    let mut posture: Vec<SmoothNoise> = (0..4)
-        .map(|i| SmoothNoise::new(&mut r, [0.06, 0.045][i % 2], 0.4))
+    // Posture drift: mostly common to both legs (trunk lean moves both hips), a little per leg.
+    // Index 0..4 per joint, 4 common hip, 5 common knee.
+    let mut posture: Vec<SmoothNoise> = (0..6)
+        .map(|i| match i {
+            4 => SmoothNoise::new(&mut r, 0.055, 0.4),
+            5 => SmoothNoise::new(&mut r, 0.04, 0.4),
+            i => SmoothNoise::new(&mut r, [0.02, 0.02][i % 2], 0.4),
+        })
         .collect();
     let mut motor: Vec<SmoothNoise> = pol
         .joints
@@ -230,7 +236,8 @@ pub fn simulate_grid(seed: u64, profile: &DyadProfile, plan: &SessionPlan) -> Gr
                 _ => {}
             }
             // Posture drifts less while standing still than while walking.
-            let drift = posture[p].value() * (0.3 + 0.7 * s.envelope);
+            let drift =
+                (posture[p].value() + posture[4 + joint].value()) * (0.3 + 0.7 * s.envelope);
             let intent = standing + drift + s.envelope * (walk - standing);
 
             // The therapist joint coupled to this patient joint, and its policy.
@@ -276,8 +283,10 @@ pub fn simulate_grid(seed: u64, profile: &DyadProfile, plan: &SessionPlan) -> Gr
             alpha[i] += (at[i] - alpha[i]) * h / COUPLING_SETTLE_S;
             beta[i] += (bt[i] - beta[i]) * h / COUPLING_SETTLE_S;
             amplitude[i].step(&mut r, h);
-            posture[i].step(&mut r, h);
             motor[i].step(&mut r, h);
+        }
+        for n in &mut posture {
+            n.step(&mut r, h);
         }
         for t in &mut trunk_noise {
             t.step(&mut r, h);

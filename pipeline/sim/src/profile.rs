@@ -171,7 +171,7 @@ impl DyadProfile {
                 let is_paretic = leg == paretic;
                 let (knee_gain, hip_gain, hip_shift, warp) = if is_paretic {
                     (
-                        1.0 - r.uniform(0.35, 0.55) * severity,
+                        1.0 - r.uniform(0.4, 0.6) * severity,
                         1.0 - r.uniform(0.2, 0.35) * severity,
                         r.uniform(0.03, 0.08) * severity,
                         r.uniform(0.35, 0.6) * severity,

@@ -78,7 +78,9 @@ pub fn make_ticks(seed: u64, plan: &SessionPlan, role: usize) -> Ticks {
             1
         };
         copies.push(c);
-        t += (mean_us + r.uniform(-70.0, 70.0)).clamp(MIN_INTERVAL_US, MAX_INTERVAL_US).round() as i64;
+        t += (mean_us + r.uniform(-70.0, 70.0))
+            .clamp(MIN_INTERVAL_US, MAX_INTERVAL_US)
+            .round() as i64;
     }
     Ticks {
         clock_us,
