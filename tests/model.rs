@@ -40,9 +40,5 @@ fn a_model_missing_from_the_golden_file_is_an_error() {
         copy.to_str().unwrap(),
     ]);
     assert!(!o.status.success());
-    assert!(
-        stderr(&o).contains("no entry for `renamed.pt`"),
-        "{}",
-        stderr(&o)
-    );
+    assert!(stderr(&o).contains("no entry for `renamed.pt`"), "{}", stderr(&o));
 }

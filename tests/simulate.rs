@@ -5,34 +5,20 @@ mod common;
 use common::*;
 use std::path::Path;
 
-fn simulate(out: &Path, extra: &[&str]) -> std::process::Output {
+/// Runs `dyad simulate --out OUT --quiet` with extra arguments given as one string.
+fn simulate(out: &Path, extra: &str) -> std::process::Output {
     let mut args = vec!["simulate", "--out", out.to_str().unwrap(), "--quiet"];
-    args.extend_from_slice(extra);
+    args.extend(extra.split_whitespace());
     dyad(&args)
 }
 
 #[test]
 fn same_arguments_give_byte_identical_files() {
     let tmp = tempfile::tempdir().unwrap();
-    let args = [
-        "--dyads",
-        "2",
-        "--sessions",
-        "2",
-        "--minutes",
-        "1",
-        "--seed",
-        "11",
-        "--format",
-        "both",
-    ];
-    let (a, b, c) = (
-        tmp.path().join("a"),
-        tmp.path().join("b"),
-        tmp.path().join("c"),
-    );
+    let args = "--dyads 2 --sessions 2 --minutes 1 --format both";
+    let (a, b, c) = (tmp.path().join("a"), tmp.path().join("b"), tmp.path().join("c"));
     for dir in [&a, &b] {
-        let o = simulate(dir, &args);
+        let o = simulate(dir, &format!("{args} --seed 11"));
         assert!(o.status.success(), "{}", stderr(&o));
     }
     let (fa, fb) = (folder_contents(&a), folder_contents(&b));
@@ -43,14 +29,9 @@ fn same_arguments_give_byte_identical_files() {
     );
     for ((na, da), (nb, db)) in fa.iter().zip(&fb) {
         assert_eq!(na, nb);
-        assert!(
-            da == db,
-            "{na} differs between two runs with the same arguments"
-        );
+        assert!(da == db, "{na} differs between two runs with the same arguments");
     }
-    let mut other = args;
-    other[7] = "12";
-    assert!(simulate(&c, &other).status.success());
+    assert!(simulate(&c, &format!("{args} --seed 12")).status.success());
     let fc = folder_contents(&c);
     assert!(
         fa.iter().zip(&fc).any(|((_, x), (_, y))| x != y),
@@ -63,29 +44,26 @@ fn bad_arguments_fail_clearly_and_write_nothing() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("never");
     for (args, field) in [
-        (vec!["--dyads", "0"], "dyads"),
-        (vec!["--minutes", "-2"], "minutes"),
-        (vec!["--sessions", "0"], "sessions"),
-        (vec!["--minutes", "0"], "minutes"),
+        ("--dyads 0", "dyads"),
+        ("--minutes -2", "minutes"),
+        ("--sessions 0", "sessions"),
+        ("--minutes 0", "minutes"),
     ] {
-        let o = simulate(&out, &args);
-        assert!(!o.status.success(), "{args:?} must fail");
+        let o = simulate(&out, args);
+        assert!(!o.status.success(), "{args} must fail");
         let err = stderr(&o);
         assert!(
             err.contains(field) && err.contains("use "),
             "error must name `{field}` and the fix: {err}"
         );
-        assert!(!out.exists(), "{args:?} must not create the output folder");
+        assert!(!out.exists(), "{args} must not create the output folder");
     }
 
     let busy = tmp.path().join("busy");
     std::fs::create_dir(&busy).unwrap();
     std::fs::write(busy.join("notes.txt"), b"keep me").unwrap();
-    for extra in [&[][..], &["--overwrite"][..]] {
-        let o = simulate(
-            &busy,
-            &[&["--dyads", "1", "--minutes", "1"], extra].concat(),
-        );
+    for extra in ["", "--overwrite"] {
+        let o = simulate(&busy, &format!("--dyads 1 --minutes 1 {extra}"));
         assert!(!o.status.success());
         let err = stderr(&o);
         assert!(
@@ -103,35 +81,18 @@ fn bad_arguments_fail_clearly_and_write_nothing() {
 fn overwrite_replaces_only_a_previous_simulation() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("sim");
-    assert!(
-        simulate(&out, &["--dyads", "2", "--sessions", "1", "--minutes", "1"])
-            .status
-            .success()
-    );
-    let again = simulate(&out, &["--dyads", "1", "--sessions", "1", "--minutes", "1"]);
+    assert!(simulate(&out, "--dyads 2 --sessions 1 --minutes 1")
+        .status
+        .success());
+    let again = simulate(&out, "--dyads 1 --sessions 1 --minutes 1");
     assert!(
         !again.status.success() && stderr(&again).contains("--overwrite"),
         "{}",
         stderr(&again)
     );
-    let o = simulate(
-        &out,
-        &[
-            "--dyads",
-            "1",
-            "--sessions",
-            "1",
-            "--minutes",
-            "1",
-            "--overwrite",
-        ],
-    );
+    let o = simulate(&out, "--dyads 1 --sessions 1 --minutes 1 --overwrite");
     assert!(o.status.success(), "{}", stderr(&o));
-    assert_eq!(
-        folder_contents(&out).len(),
-        3,
-        "the old dyad's files are gone"
-    );
+    assert_eq!(folder_contents(&out).len(), 3, "the old dyad's files are gone");
 }
 
 #[test]
@@ -151,18 +112,10 @@ fn summary_reports_what_was_written() {
     ]);
     assert!(o.status.success());
     let text = stdout(&o);
-    for needle in [
-        "simulated 1 dyads",
-        "files       3",
-        "noise floor",
-        "truth.json",
-    ] {
+    for needle in ["simulated 1 dyads", "files       3", "noise floor", "truth.json"] {
         assert!(text.contains(needle), "summary lacks {needle:?}:\n{text}");
     }
-    assert!(
-        stderr(&o).contains("1/1 sessions"),
-        "progress goes to stderr"
-    );
+    assert!(stderr(&o).contains("1/1 sessions"), "progress goes to stderr");
 }
 
 /// The acceptance run: 8 dyads × 1 session × 2 min; every injected property is checked
@@ -171,19 +124,15 @@ fn summary_reports_what_was_written() {
 fn injected_properties_are_visible_in_the_files() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("x");
-    let o = simulate(&out, &["--dyads", "8", "--sessions", "1", "--minutes", "2"]);
+    let o = simulate(&out, "--dyads 8 --sessions 1 --minutes 2");
     assert!(o.status.success(), "{}", stderr(&o));
-    let csvs = std::fs::read_dir(&out)
-        .unwrap()
-        .filter(|e| {
-            e.as_ref()
-                .unwrap()
-                .path()
-                .extension()
-                .is_some_and(|x| x == "csv")
-        })
-        .count();
-    assert_eq!(csvs, 16);
+    let names: Vec<String> = folder_contents(&out).into_iter().map(|(n, _)| n).collect();
+    assert_eq!(
+        names.iter().filter(|n| n.ends_with(".csv")).count(),
+        16,
+        "{names:?}"
+    );
+    assert!(names.contains(&"truth.json".to_string()));
     let report = python_check("check_sim.py", &[&out]);
     assert!(report.contains("all simulator checks passed"), "{report}");
 }
@@ -194,19 +143,7 @@ fn injected_properties_are_visible_in_the_files() {
 fn mcap_decodes_to_the_csv_rows() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("both");
-    let o = simulate(
-        &out,
-        &[
-            "--dyads",
-            "1",
-            "--sessions",
-            "1",
-            "--minutes",
-            "1",
-            "--format",
-            "both",
-        ],
-    );
+    let o = simulate(&out, "--dyads 1 --sessions 1 --minutes 1 --format both");
     assert!(o.status.success(), "{}", stderr(&o));
     let report = python_check("check_mcap.py", &[&out]);
     assert!(report.contains("MCAP matches CSV"), "{report}");
@@ -216,25 +153,11 @@ fn mcap_decodes_to_the_csv_rows() {
 fn mcap_only_writes_no_csv() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("m");
-    assert!(simulate(
-        &out,
-        &[
-            "--dyads",
-            "1",
-            "--sessions",
-            "2",
-            "--minutes",
-            "1",
-            "--format",
-            "mcap"
-        ]
-    )
-    .status
-    .success());
+    assert!(simulate(&out, "--dyads 1 --sessions 2 --minutes 1 --format mcap")
+        .status
+        .success());
     let names: Vec<String> = folder_contents(&out).into_iter().map(|(n, _)| n).collect();
     assert_eq!(names.len(), 3, "{names:?}");
-    assert!(
-        names.iter().filter(|n| n.ends_with(".mcap")).count() == 2
-            && names.contains(&"truth.json".to_string())
-    );
+    assert_eq!(names.iter().filter(|n| n.ends_with(".mcap")).count(), 2);
+    assert!(names.contains(&"truth.json".to_string()));
 }

@@ -32,11 +32,7 @@ pub struct Verification {
 
 impl Verification {
     pub fn passed(&self) -> bool {
-        self.max_abs_diff <= self.tolerance
-            && self
-                .expected_sha256
-                .as_ref()
-                .is_none_or(|h| *h == self.sha256)
+        self.max_abs_diff <= self.tolerance && self.expected_sha256.as_ref().is_none_or(|h| *h == self.sha256)
     }
 }
 
@@ -101,10 +97,7 @@ impl GoldenFile {
                     output.batch, input.batch
                 )));
             }
-            let sha256 = entry
-                .get("sha256")
-                .and_then(Value::as_str)
-                .map(str::to_owned);
+            let sha256 = entry.get("sha256").and_then(Value::as_str).map(str::to_owned);
             models.insert(name.clone(), GoldenEntry { sha256, output });
         }
         Ok(GoldenFile {

@@ -46,8 +46,7 @@ fn batches_run_independently() {
     let golden = GoldenFile::read(&authors().join("golden.json")).unwrap();
     let model = Model::load(&authors().join("stacked_future_model.pt")).unwrap();
     let single = model.forward(&golden.input).unwrap();
-    let doubled =
-        Window::new([golden.input.values.clone(), golden.input.values.clone()].concat()).unwrap();
+    let doubled = Window::new([golden.input.values.clone(), golden.input.values.clone()].concat()).unwrap();
     let out = model.forward(&doubled).unwrap();
     assert_eq!(out.batch, 2);
     let n = single.values.len();

@@ -100,9 +100,9 @@ impl CorcFileName {
             .map_err(|_| bad("dyad number out of range"))?;
         let rest = &rest[digits..];
         let expected = format!("_X2_SRA_{}_", role.exo_letter());
-        let rest = rest.strip_prefix(expected.as_str()).ok_or_else(|| {
-            bad("expected '_X2_SRA_A_' for a patient or '_X2_SRA_B_' for a therapist")
-        })?;
+        let rest = rest
+            .strip_prefix(expected.as_str())
+            .ok_or_else(|| bad("expected '_X2_SRA_A_' for a patient or '_X2_SRA_B_' for a therapist"))?;
         let (date, time) = rest
             .split_once('_')
             .ok_or_else(|| bad("missing '_' between date and time"))?;
@@ -151,11 +151,7 @@ pub struct Column {
 }
 
 const fn col(name: &'static str, unit: &'static str, decimals: usize) -> Column {
-    Column {
-        name,
-        unit,
-        decimals,
-    }
+    Column { name, unit, decimals }
 }
 
 /// The columns the simulator writes, in file order. Joint index 1 left hip, 2 left knee,

@@ -21,8 +21,7 @@ pub const CORC_STATE_TYPE: &str = "dyad_msgs/msg/CorcState";
 
 pub const JOINT_NAMES: [&str; 4] = ["left_hip", "left_knee", "right_hip", "right_knee"];
 
-const HEADER_DEPS: &str =
-    "================================================================================
+const HEADER_DEPS: &str = "================================================================================
 MSG: std_msgs/Header
 builtin_interfaces/Time stamp
 string frame_id
@@ -134,12 +133,7 @@ impl CorcState {
 }
 
 /// `Dyad{N}_Session{S}_{DD-MM-YYYY}_{HH-MM-SS}.mcap`: one session of both exoskeletons.
-pub fn mcap_file_name(
-    dyad: u32,
-    session: u32,
-    date: (u32, u32, u32),
-    time: (u32, u32, u32),
-) -> String {
+pub fn mcap_file_name(dyad: u32, session: u32, date: (u32, u32, u32), time: (u32, u32, u32)) -> String {
     let (y, mo, d) = date;
     let (h, mi, s) = time;
     format!("Dyad{dyad}_Session{session}_{d:02}-{mo:02}-{y:04}_{h:02}-{mi:02}-{s:02}.mcap")

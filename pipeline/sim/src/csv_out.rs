@@ -16,8 +16,7 @@ pub fn write_csv(path: &Path, rows: &[(f64, Row)]) -> Result<u64, SimError> {
     let mut out = BufWriter::with_capacity(1 << 20, file);
     let header = header_line();
     let mut bytes = header.len() as u64;
-    out.write_all(header.as_bytes())
-        .map_err(SimError::io(path))?;
+    out.write_all(header.as_bytes()).map_err(SimError::io(path))?;
     let mut line = Vec::with_capacity(512);
     for (_, row) in rows {
         line.clear();

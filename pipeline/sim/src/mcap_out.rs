@@ -4,8 +4,8 @@
 
 use crate::error::SimError;
 use crate::record::{
-    Row, C_ANKLE, C_BACKPACK, C_BACKPACK_VEL, C_DAMP, C_DESIRED, C_FORCE, C_GREEN, C_POS, C_SIF,
-    C_STIFF, C_TIME, C_TIS, C_TORQUE, C_VEL,
+    Row, C_ANKLE, C_BACKPACK, C_BACKPACK_VEL, C_DAMP, C_DESIRED, C_FORCE, C_GREEN, C_POS, C_SIF, C_STIFF,
+    C_TIME, C_TIS, C_TORQUE, C_VEL,
 };
 use dyad_formats::fixed::quantize;
 use dyad_formats::ros2::{self, CorcState, JointState};
@@ -66,20 +66,10 @@ pub fn write_mcap(path: &Path, s: &McapSession) -> Result<u64, SimError> {
         let ns = role.robot_namespace();
         let meta = BTreeMap::from([("role".to_string(), role.as_str().to_string())]);
         channels[r][0] = w
-            .add_channel(
-                js,
-                &ros2::joint_states_topic(&ns),
-                ros2::MESSAGE_ENCODING,
-                &meta,
-            )
+            .add_channel(js, &ros2::joint_states_topic(&ns), ros2::MESSAGE_ENCODING, &meta)
             .map_err(err)?;
         channels[r][1] = w
-            .add_channel(
-                cs,
-                &ros2::corc_state_topic(&ns),
-                ros2::MESSAGE_ENCODING,
-                &meta,
-            )
+            .add_channel(cs, &ros2::corc_state_topic(&ns), ros2::MESSAGE_ENCODING, &meta)
             .map_err(err)?;
     }
     w.write_metadata(&mcap::records::Metadata {

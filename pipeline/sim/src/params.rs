@@ -141,10 +141,7 @@ mod tests {
                 ..Default::default()
             },
         ];
-        for (p, field) in cases
-            .iter()
-            .zip(["dyads", "sessions", "minutes", "minutes"])
-        {
+        for (p, field) in cases.iter().zip(["dyads", "sessions", "minutes", "minutes"]) {
             let err = p.validate().unwrap_err().to_string();
             assert!(err.contains(field), "{err}");
         }

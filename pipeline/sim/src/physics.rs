@@ -153,10 +153,7 @@ fn usual(curve: &Curve, standing: f64, s: &LegState) -> Dual {
 }
 
 pub fn simulate_grid(seed: u64, profile: &DyadProfile, plan: &SessionPlan) -> Grid {
-    let mut r = Rng::new(
-        seed,
-        &[stream::PHYSICS, plan.dyad as u64, plan.session as u64],
-    );
+    let mut r = Rng::new(seed, &[stream::PHYSICS, plan.dyad as u64, plan.session as u64]);
     let imp = &profile.impairment;
     let pol = &profile.policy;
     let h = Grid::h();
@@ -164,13 +161,7 @@ pub fn simulate_grid(seed: u64, profile: &DyadProfile, plan: &SessionPlan) -> Gr
     let n = (end * GRID_HZ).ceil() as usize + 2;
 
     let mut amplitude: Vec<SmoothNoise> = (0..4)
-        .map(|i| {
-            SmoothNoise::new(
-                &mut r,
-                imp.legs[i / 2].amplitude_sd * [1.5, 1.1][i % 2],
-                1.5,
-            )
-        })
+        .map(|i| SmoothNoise::new(&mut r, imp.legs[i / 2].amplitude_sd * [1.5, 1.1][i % 2], 1.5))
         .collect();
     // Posture drift: mostly common to both legs (trunk lean moves both hips), a little per leg.
     // Index 0..4 per joint, 4 common hip, 5 common knee.
@@ -228,16 +219,13 @@ pub fn simulate_grid(seed: u64, profile: &DyadProfile, plan: &SessionPlan) -> Gr
             let mean = curve.mean();
             let mut walk = mean + (1.0 + amplitude[p].value()) * (t - mean);
             match (s.abnormal, joint) {
-                (Some(AbnormalKind::Stumble), KNEE) => {
-                    walk = walk + s.window * (t - knee_ext) * -0.75
-                }
+                (Some(AbnormalKind::Stumble), KNEE) => walk = walk + s.window * (t - knee_ext) * -0.75,
                 (Some(AbnormalKind::Stumble), HIP) => walk = walk + s.window * -0.12,
                 (Some(AbnormalKind::AbortedStep), _) => walk = walk + s.window * (t - mean) * -0.55,
                 _ => {}
             }
             // Posture drifts less while standing still than while walking.
-            let drift =
-                (posture[p].value() + posture[4 + joint].value()) * (0.3 + 0.7 * s.envelope);
+            let drift = (posture[p].value() + posture[4 + joint].value()) * (0.3 + 0.7 * s.envelope);
             let intent = standing + drift + s.envelope * (walk - standing);
 
             // The therapist joint coupled to this patient joint, and its policy.
@@ -245,8 +233,8 @@ pub fn simulate_grid(seed: u64, profile: &DyadProfile, plan: &SessionPlan) -> Gr
             let jp = &pol.joints[q];
             let delayed_tau = tau - jp.delay_s;
             let sd = leg_state(plan, profile, leg, delayed_tau);
-            let target = pol.standing_rad[joint]
-                + sd.envelope * (jp.curve.at(wrap(sd.psi)) - pol.standing_rad[joint]);
+            let target =
+                pol.standing_rad[joint] + sd.envelope * (jp.curve.at(wrap(sd.psi)) - pol.standing_rad[joint]);
             // The patient's deviation from their usual stride at t − d, for the coupled joint
             // and for the other joint of the same leg.
             let deviation = |pj: usize| {
@@ -258,10 +246,8 @@ pub fn simulate_grid(seed: u64, profile: &DyadProfile, plan: &SessionPlan) -> Gr
                 then - usual(&imp.legs[leg].curves[pj % 2], imp.standing_rad[pj % 2], &sd)
             };
             let other = 2 * leg + (1 - joint);
-            let policy = target
-                + jp.follow_gain * deviation(p)
-                + jp.cross_gain * deviation(other)
-                + jp.offset_rad;
+            let policy =
+                target + jp.follow_gain * deviation(p) + jp.cross_gain * deviation(other) + jp.offset_rad;
 
             // Springs: each side is pulled toward the other's mirrored joint.
             let a = Dual::new(alpha[p], (at[p] - alpha[p]) / COUPLING_SETTLE_S);
@@ -273,8 +259,7 @@ pub fn simulate_grid(seed: u64, profile: &DyadProfile, plan: &SessionPlan) -> Gr
         }
         let cyc = legs[LEFT].cycle;
         let sway = |amp: f64, env: Dual, c: Dual| env * (c * (2.0 * TAU)).sin() * amp;
-        point.trunk[0] =
-            imp.trunk_lean_rad + sway(0.025, legs[LEFT].envelope, cyc) + trunk_noise[0].value();
+        point.trunk[0] = imp.trunk_lean_rad + sway(0.025, legs[LEFT].envelope, cyc) + trunk_noise[0].value();
         let lt = leg_state(plan, profile, RIGHT, tau - pol.foot_delay_s);
         point.trunk[1] = 0.05 + sway(0.015, lt.envelope, lt.cycle) + trunk_noise[1].value();
         points.push(point);

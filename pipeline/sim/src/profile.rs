@@ -134,10 +134,7 @@ pub fn severity_strata(seed: u64, n: usize) -> Vec<f64> {
     for i in (1..n).rev() {
         order.swap(i, r.int(0, i as u64) as usize);
     }
-    order
-        .into_iter()
-        .map(|k| (k as f64 + 0.5) / n as f64)
-        .collect()
+    order.into_iter().map(|k| (k as f64 + 0.5) / n as f64).collect()
 }
 
 /// ψ-phase at which a stance with warp `b` ends: solves φ − b·sin(2πφ)/2π = TEMPLATE_TOE_OFF.
@@ -199,11 +196,7 @@ impl DyadProfile {
                     stance_fraction: stance_fraction(warp),
                     amplitude_sd: (0.10 + 0.10 * severity) * paretic_scale,
                     timing_warp_sd: 0.15 + 0.1 * severity,
-                    impedance_nm_per_rad: if is_paretic {
-                        [70.0, 45.0]
-                    } else {
-                        [110.0, 75.0]
-                    },
+                    impedance_nm_per_rad: if is_paretic { [70.0, 45.0] } else { [110.0, 75.0] },
                     curves: base,
                 }
             })
@@ -239,11 +232,7 @@ impl DyadProfile {
             joints.push(JointPolicy {
                 therapist_joint: t_index + 1,
                 patient_joint: p_index + 1,
-                name: format!(
-                    "therapist {} {}",
-                    leg_name(t_index / 2),
-                    ["hip", "knee"][joint]
-                ),
+                name: format!("therapist {} {}", leg_name(t_index / 2), ["hip", "knee"][joint]),
                 delay_s: (r.uniform(0.05, 0.11) * 1000.0).round() / 1000.0,
                 follow_gain: r.uniform(0.7, 1.1),
                 cross_gain: r.uniform(-0.35, 0.35),

@@ -181,12 +181,7 @@ pub fn record(
     } = *sim;
     let mut r = Rng::new(
         seed,
-        &[
-            stream::FOOT,
-            plan.dyad as u64,
-            plan.session as u64,
-            role as u64,
-        ],
+        &[stream::FOOT, plan.dyad as u64, plan.session as u64, role as u64],
     );
     let vel_noise = profile.policy.velocity_sensor_noise_rad_s;
     // Arrival time of each partner message (monotone: the receiver processes them in order).

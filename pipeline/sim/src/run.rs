@@ -51,10 +51,7 @@ fn prepare_out_dir(out: &Path, overwrite: bool) -> Result<(), SimError> {
     if out.exists() && !out.is_dir() {
         return Err(SimError::Io {
             path: out.into(),
-            source: std::io::Error::new(
-                std::io::ErrorKind::AlreadyExists,
-                "exists and is not a folder",
-            ),
+            source: std::io::Error::new(std::io::ErrorKind::AlreadyExists, "exists and is not a folder"),
         });
     }
     if out.is_dir() {
@@ -302,11 +299,7 @@ fn run_session(
         },
         noise_floor: rms(&floor),
     };
-    Ok(SessionOutput {
-        truth,
-        floor,
-        files,
-    })
+    Ok(SessionOutput { truth, floor, files })
 }
 
 /// Simulates `params` into `out` (see the crate docs for the model). With `overwrite`, a

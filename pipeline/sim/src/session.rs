@@ -102,11 +102,7 @@ impl LegGait {
                 },
             )
             .collect();
-        LegGait {
-            events,
-            slopes,
-            mods,
-        }
+        LegGait { events, slopes, mods }
     }
 
     /// Φ(τ) with its time derivative, and the stride index ⌊Φ⌋ (−1 before the first event).
@@ -137,10 +133,7 @@ impl LegGait {
             + (k + 1) as f64 * (-6.0 * u2 + 6.0 * u)
             + m1 * (3.0 * u2 - 2.0 * u))
             / h;
-        (
-            Dual::new(v.clamp(k as f64, (k + 1) as f64 - 1e-12), dv),
-            k as i64,
-        )
+        (Dual::new(v.clamp(k as f64, (k + 1) as f64 - 1e-12), dv), k as i64)
     }
 
     pub fn stride_mod(&self, k: i64) -> StrideMod {
@@ -215,13 +208,7 @@ const KNEE_K_FACTOR: f64 = 0.7;
 const DAMPING_PER_STIFFNESS_S: f64 = 0.05;
 
 impl SessionPlan {
-    pub fn draw(
-        seed: u64,
-        profile: &DyadProfile,
-        dyad_rank: u32,
-        session: u32,
-        minutes: f64,
-    ) -> SessionPlan {
+    pub fn draw(seed: u64, profile: &DyadProfile, dyad_rank: u32, session: u32, minutes: f64) -> SessionPlan {
         let dyad = profile.dyad;
         let mut r = Rng::new(seed, &[stream::SESSION_PLAN, dyad as u64, session as u64]);
         let log_len_s = minutes * 60.0;
@@ -237,8 +224,7 @@ impl SessionPlan {
             log_len_s,
         };
         let day = days_from_civil(2024, 3, 4) + 7 * dyad_rank as i64 + 2 * (session as i64 - 1);
-        let wall_origin_s =
-            day * 86_400 + (9 * 3600 + (dyad_rank as i64 % 3) * 3600 + r.int(0, 1800) as i64);
+        let wall_origin_s = day * 86_400 + (9 * 3600 + (dyad_rank as i64 % 3) * 3600 + r.int(0, 1800) as i64);
 
         let overlap = (
             clocks.tau_a0.max(clocks.tau_b0),
@@ -321,11 +307,8 @@ fn plan_episodes(r: &mut Rng, overlap: (f64, f64), log_len_s: f64) -> Vec<Episod
     let post = r.uniform(6.0, 9.0);
     let lead: Vec<f64> = (0..n).map(|_| r.uniform(1.5, 3.0)).collect();
     let tail: Vec<f64> = (0..n).map(|_| r.uniform(1.0, 2.5)).collect();
-    let gaps: Vec<f64> = (0..n.saturating_sub(1))
-        .map(|_| r.uniform(10.0, 20.0))
-        .collect();
-    let fixed =
-        pre + post + lead.iter().sum::<f64>() + tail.iter().sum::<f64>() + gaps.iter().sum::<f64>();
+    let gaps: Vec<f64> = (0..n.saturating_sub(1)).map(|_| r.uniform(10.0, 20.0)).collect();
+    let fixed = pre + post + lead.iter().sum::<f64>() + tail.iter().sum::<f64>() + gaps.iter().sum::<f64>();
     let walking = (overlap.1 - overlap.0 - fixed).max(10.0 * n as f64);
     let weights: Vec<f64> = (0..n).map(|_| r.uniform(0.9, 1.1)).collect();
     let wsum: f64 = weights.iter().sum();
@@ -384,13 +367,7 @@ fn plan_blocks(r: &mut Rng, end: f64) -> Vec<Block> {
     blocks
 }
 
-fn plan_bout(
-    r: &mut Rng,
-    profile: &DyadProfile,
-    period: f64,
-    start: f64,
-    stop_target: f64,
-) -> Bout {
+fn plan_bout(r: &mut Rng, profile: &DyadProfile, period: f64, start: f64, stop_target: f64) -> Bout {
     let imp = &profile.impairment;
     // Steps alternate L→R, R→L; event i is a left heel strike for even i.
     let first = start + 0.4 * period;
@@ -410,18 +387,13 @@ fn plan_bout(
     let mut i = 4;
     while i + 5 < steps.len() {
         let leg = i % 2;
-        if r.chance(imp.abnormal_stride_probability * if imp.legs[leg].paretic { 1.5 } else { 0.5 })
-        {
+        if r.chance(imp.abnormal_stride_probability * if imp.legs[leg].paretic { 1.5 } else { 0.5 }) {
             let kind = if r.chance(0.5) {
                 AbnormalKind::Stumble
             } else {
                 AbnormalKind::AbortedStep
             };
-            let factor = if kind == AbnormalKind::Stumble {
-                1.3
-            } else {
-                0.7
-            };
+            let factor = if kind == AbnormalKind::Stumble { 1.3 } else { 0.7 };
             steps[i] *= factor;
             steps[i + 1] *= factor;
             abnormal[i] = Some(kind);
