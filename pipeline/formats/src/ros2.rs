@@ -10,7 +10,7 @@
 //!
 //! MCAP profile `ros2`, schema encoding `ros2msg`, message encoding `cdr`.
 
-use crate::cdr::CdrWriter;
+use crate::cdr::{CdrError, CdrReader, CdrWriter};
 
 pub const PROFILE: &str = "ros2";
 pub const SCHEMA_ENCODING: &str = "ros2msg";
@@ -79,6 +79,41 @@ fn header(w: &mut CdrWriter, stamp: (i32, u32), frame_id: &str) {
     w.string(frame_id);
 }
 
+fn read_header(r: &mut CdrReader) -> Result<(i32, u32), CdrError> {
+    let stamp = (r.i32()?, r.u32()?);
+    r.string()?;
+    Ok(stamp)
+}
+
+/// A decoded `sensor_msgs/msg/JointState` with any number of joints.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AnyJointState {
+    pub stamp: (i32, u32),
+    pub name: Vec<String>,
+    pub position: Vec<f64>,
+    pub velocity: Vec<f64>,
+    pub effort: Vec<f64>,
+}
+
+impl AnyJointState {
+    pub fn decode(payload: &[u8]) -> Result<AnyJointState, CdrError> {
+        let mut r = CdrReader::new(payload)?;
+        Ok(AnyJointState {
+            stamp: read_header(&mut r)?,
+            name: r.string_seq()?,
+            position: r.f64_seq()?,
+            velocity: r.f64_seq()?,
+            effort: r.f64_seq()?,
+        })
+    }
+
+    /// The stamp in seconds, as the nearest double to the exact decimal (so a stamp made from
+    /// a CSV time with microsecond resolution gives back that CSV time exactly).
+    pub fn stamp_s(&self) -> f64 {
+        (self.stamp.0 as i64 * 1_000_000_000 + self.stamp.1 as i64) as f64 / 1e9
+    }
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct JointState {
     pub stamp: (i32, u32),
@@ -115,6 +150,23 @@ pub struct CorcState {
 }
 
 impl CorcState {
+    pub fn decode(payload: &[u8]) -> Result<CorcState, CdrError> {
+        let mut r = CdrReader::new(payload)?;
+        Ok(CorcState {
+            stamp: read_header(&mut r)?,
+            stance_interpolation_factor: r.f64()?,
+            backpack_angle: r.f64()?,
+            backpack_angular_velocity: r.f64()?,
+            green_button: r.u8()?,
+            time_interaction_subscription: r.f64()?,
+            dyadic_joint_stiffness: r.f64_array()?,
+            dyadic_joint_damping: r.f64_array()?,
+            interaction_forces: r.f64_array()?,
+            desired_interaction_forces: r.f64_array()?,
+            ankle_position_actual: r.u8_array()?,
+        })
+    }
+
     pub fn encode(&self) -> Vec<u8> {
         let mut w = CdrWriter::new();
         header(&mut w, self.stamp, "");
@@ -142,6 +194,28 @@ pub fn mcap_file_name(dyad: u32, session: u32, date: (u32, u32, u32), time: (u32
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn messages_round_trip() {
+        let js = JointState { stamp: (5, 7), position: [0.1, 0.2, 0.3, 0.4], velocity: [1.0; 4], effort: [2.0; 4] };
+        let back = AnyJointState::decode(&js.encode()).unwrap();
+        assert_eq!(back.name, JOINT_NAMES);
+        assert_eq!((back.stamp, back.position.as_slice()), ((5, 7), &js.position[..]));
+        let cs = CorcState {
+            stamp: (1, 2),
+            stance_interpolation_factor: 0.5,
+            backpack_angle: 0.1,
+            backpack_angular_velocity: -0.2,
+            green_button: 1,
+            time_interaction_subscription: 3.25,
+            dyadic_joint_stiffness: [10.0, 7.0, 10.0, 7.0],
+            dyadic_joint_damping: [0.5; 4],
+            interaction_forces: [0.0, 1.0, 2.0, 3.0, 4.0],
+            desired_interaction_forces: [0.0; 5],
+            ankle_position_actual: [2, 0],
+        };
+        assert_eq!(CorcState::decode(&cs.encode()).unwrap(), cs);
+    }
 
     #[test]
     fn stamp_splits_micros() {

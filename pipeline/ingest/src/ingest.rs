@@ -1,0 +1,403 @@
+//! `ingest`: every raw log in a folder to one typed Parquet file per stream
+//! (`dyad{N}_session{S}_{patient|therapist}.parquet`) plus `manifest.json`.
+
+use crate::csv_in::read_csv;
+use crate::error::IngestError;
+use crate::mcap_in::{present_fields, read_mcap, write_robot};
+use crate::rows::RowStats;
+use crate::schema::FIELDS;
+use crate::sink::ParquetSink;
+use dyad_formats::{CorcFileName, Role};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+pub const MANIFEST: &str = "manifest.json";
+pub const GENERATOR: &str = "dyad-ingest";
+/// Patient and therapist logs whose names start within this many seconds are one session.
+pub const SESSION_GAP_S: i64 = 300;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SourceFormat {
+    Csv,
+    Mcap,
+}
+
+/// A raw file and where its streams go.
+#[derive(Clone, Debug)]
+struct Source {
+    path: PathBuf,
+    format: SourceFormat,
+    dyad: u32,
+    /// Session number, assigned after all names are known.
+    session: u32,
+    /// The single role of a CSV or a CORC-named MCAP; None for a session MCAP (both robots).
+    role: Option<Role>,
+    /// Seconds since 1970 from the file name, for session grouping.
+    start_s: Option<i64>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct StreamEntry {
+    pub source: PathBuf,
+    pub format: SourceFormat,
+    pub sha256: String,
+    pub dyad: u32,
+    pub session: u32,
+    pub role: &'static str,
+    pub output: String,
+    #[serde(flatten)]
+    pub stats: RowStats,
+    pub estimated_rate_hz: Option<f64>,
+    pub missing_columns: Vec<&'static str>,
+    pub ignored_columns: usize,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Failure {
+    pub source: PathBuf,
+    pub error: String,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Manifest {
+    pub generator: &'static str,
+    pub raw_dir: PathBuf,
+    pub streams: Vec<StreamEntry>,
+    pub failures: Vec<Failure>,
+    /// Parquet column name -> unit.
+    pub units: BTreeMap<&'static str, &'static str>,
+}
+
+#[derive(Clone, Debug)]
+pub struct IngestOptions {
+    pub keep_going: bool,
+}
+
+#[derive(Clone, Debug)]
+pub struct IngestProgress {
+    pub done: usize,
+    pub total: usize,
+    pub file: PathBuf,
+}
+
+fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let doy = (153 * (m + if m > 2 { -3 } else { 9 }) + 2) / 5 + d - 1;
+    era * 146_097 + yoe * 365 + yoe / 4 - yoe / 100 + doy - 719_468
+}
+
+fn start_seconds(n: &CorcFileName) -> i64 {
+    let (y, mo, d) = n.date;
+    let (h, mi, s) = n.time;
+    days_from_civil(y as i64, mo as i64, d as i64) * 86_400 + (h * 3600 + mi * 60 + s) as i64
+}
+
+/// `Dyad{N}_Session{S}_...mcap` -> (N, S).
+fn session_mcap_name(name: &str) -> Option<(u32, u32)> {
+    let rest = name.strip_prefix("Dyad")?;
+    let (dyad, rest) = rest.split_once("_Session")?;
+    let session: String = rest.chars().take_while(char::is_ascii_digit).collect();
+    Some((dyad.parse().ok()?, session.parse().ok()?))
+}
+
+fn classify(path: &Path) -> Result<Option<Source>, IngestError> {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let format = match path.extension().and_then(|e| e.to_str()) {
+        Some("csv") => SourceFormat::Csv,
+        Some("mcap") => SourceFormat::Mcap,
+        _ => return Ok(None),
+    };
+    if format == SourceFormat::Mcap {
+        if let Some((dyad, session)) = session_mcap_name(&name) {
+            return Ok(Some(Source { path: path.into(), format, dyad, session, role: None, start_s: None }));
+        }
+    }
+    match CorcFileName::parse(&name) {
+        Ok(n) => Ok(Some(Source {
+            path: path.into(),
+            format,
+            dyad: n.dyad,
+            session: 0,
+            role: Some(n.role),
+            start_s: Some(start_seconds(&n)),
+        })),
+        Err(e) => Err(IngestError::FileName {
+            file: path.into(),
+            message: if format == SourceFormat::Mcap {
+                format!("{e}; an MCAP of a whole session may also be named Dyad{{N}}_Session{{S}}_....mcap")
+            } else {
+                e.to_string()
+            },
+        }),
+    }
+}
+
+/// Numbers each dyad's sessions by start time: logs starting within SESSION_GAP_S belong
+/// together; explicitly numbered session MCAPs keep their number.
+fn assign_sessions(sources: &mut [Source]) {
+    let mut by_dyad: BTreeMap<u32, Vec<usize>> = BTreeMap::new();
+    for (i, s) in sources.iter().enumerate() {
+        if s.start_s.is_some() {
+            by_dyad.entry(s.dyad).or_default().push(i);
+        }
+    }
+    for idx in by_dyad.values_mut() {
+        idx.sort_by_key(|&i| (sources[i].start_s, sources[i].path.clone()));
+        let mut session = 0;
+        let mut anchor: Option<i64> = None;
+        for &i in idx.iter() {
+            let t = sources[i].start_s.expect("filtered above");
+            if anchor.is_none_or(|a| t - a > SESSION_GAP_S) {
+                session += 1;
+                anchor = Some(t);
+            }
+            sources[i].session = session;
+        }
+    }
+}
+
+pub fn stream_file_name(dyad: u32, session: u32, role: Role) -> String {
+    format!("dyad{dyad}_session{session}_{}.parquet", role.as_str())
+}
+
+fn metadata(source: &Source, role: Role) -> Vec<(String, String)> {
+    let units: BTreeMap<&str, &str> = FIELDS.iter().map(|f| (f.name, f.unit)).collect();
+    vec![
+        ("dyad".into(), source.dyad.to_string()),
+        ("session".into(), source.session.to_string()),
+        ("role".into(), role.as_str().into()),
+        ("source".into(), source.path.display().to_string()),
+        ("units".into(), serde_json::to_string(&units).expect("units serialise")),
+        ("generator".into(), GENERATOR.into()),
+    ]
+}
+
+fn convert(source: &Source, out: &Path) -> Result<Vec<StreamEntry>, IngestError> {
+    match source.format {
+        SourceFormat::Csv => {
+            let role = source.role.expect("CSV sources have a role");
+            let output = stream_file_name(source.dyad, source.session, role);
+            let meta = metadata(source, role);
+            let (res, sink) = read_csv(&source.path, |present| ParquetSink::new(&out.join(&output), present, meta))?;
+            sink.finish()?;
+            let rate = res.stats.rate_hz();
+            Ok(vec![StreamEntry {
+                source: source.path.clone(),
+                format: source.format,
+                sha256: res.sha256,
+                dyad: source.dyad,
+                session: source.session,
+                role: role.as_str(),
+                output,
+                stats: res.stats,
+                estimated_rate_hz: rate,
+                missing_columns: res.missing,
+                ignored_columns: res.extra_columns,
+            }])
+        }
+        SourceFormat::Mcap => {
+            let contents = read_mcap(&source.path)?;
+            let mut entries = Vec::new();
+            let mut sinks = Vec::new();
+            for (&role, messages) in &contents.robots {
+                if source.role.is_some_and(|r| r != role) {
+                    continue;
+                }
+                let output = stream_file_name(source.dyad, source.session, role);
+                let present = present_fields(messages);
+                let missing = FIELDS.iter().zip(&present).filter(|(_, p)| !**p).map(|(f, _)| f.corc).collect();
+                let mut sink = ParquetSink::new(&out.join(&output), present, metadata(source, role));
+                let stats = write_robot(&source.path, role, messages, &mut sink)?;
+                sinks.push(sink);
+                entries.push(StreamEntry {
+                    source: source.path.clone(),
+                    format: source.format,
+                    sha256: contents.sha256.clone(),
+                    dyad: source.dyad,
+                    session: source.session,
+                    role: role.as_str(),
+                    output,
+                    estimated_rate_hz: stats.rate_hz(),
+                    stats,
+                    missing_columns: missing,
+                    ignored_columns: contents.ignored_topics.len(),
+                });
+            }
+            // Rename only after every robot of the file converted.
+            for sink in sinks {
+                sink.finish()?;
+            }
+            Ok(entries)
+        }
+    }
+}
+
+fn prepare_out(out: &Path) -> Result<(), IngestError> {
+    let bad = |message: String| IngestError::Input { path: out.into(), message };
+    if out.is_dir() {
+        let names: Vec<String> = std::fs::read_dir(out)
+            .map_err(|source| IngestError::Read { path: out.into(), source })?
+            .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+            .collect();
+        if !names.is_empty() {
+            let manifest = std::fs::read_to_string(out.join(MANIFEST)).unwrap_or_default();
+            if !manifest.contains(&format!("\"generator\": \"{GENERATOR}\"")) {
+                return Err(bad(format!(
+                    "output folder is not empty and holds no earlier ingest (found {}); choose a new folder",
+                    names[0]
+                )));
+            }
+            for n in names {
+                let p = out.join(&n);
+                if n == MANIFEST || n.ends_with(".parquet") {
+                    std::fs::remove_file(&p).map_err(|e| bad(format!("cannot replace {n}: {e}")))?;
+                } else {
+                    return Err(bad(format!("{n} was not written by dyad ingest; move it away")));
+                }
+            }
+        }
+    }
+    std::fs::create_dir_all(out).map_err(|e| bad(format!("cannot create: {e}")))
+}
+
+/// Ingests every `.csv` and `.mcap` directly in `raw`. Without `keep_going` the first bad
+/// file stops the ingest and nothing stays in `out`; with it, good files are ingested and the
+/// failures listed in the manifest.
+pub fn ingest(
+    raw: &Path,
+    out: &Path,
+    opts: &IngestOptions,
+    progress: &(dyn Fn(IngestProgress) + Sync),
+) -> Result<Manifest, IngestError> {
+    let entries = std::fs::read_dir(raw).map_err(|source| IngestError::Read { path: raw.into(), source })?;
+    let mut paths: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_file()).collect();
+    paths.sort();
+    let mut failures = Vec::new();
+    let mut sources = Vec::new();
+    for p in &paths {
+        match classify(p) {
+            Ok(Some(s)) => sources.push(s),
+            Ok(None) => {}
+            Err(e) if opts.keep_going => failures.push(Failure { source: p.clone(), error: e.to_string() }),
+            Err(e) => return Err(e),
+        }
+    }
+    if sources.is_empty() && failures.is_empty() {
+        return Err(IngestError::Input {
+            path: raw.into(),
+            message: "no .csv or .mcap logs here; point to the folder that holds the raw logs".into(),
+        });
+    }
+    assign_sessions(&mut sources);
+    prepare_out(out)?;
+
+    let results: Mutex<Vec<Option<Result<Vec<StreamEntry>, IngestError>>>> =
+        Mutex::new((0..sources.len()).map(|_| None).collect());
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(sources.len().max(1));
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::SeqCst);
+                if i >= sources.len() || stop.load(Ordering::SeqCst) {
+                    break;
+                }
+                let r = convert(&sources[i], out);
+                if r.is_err() && !opts.keep_going {
+                    stop.store(true, Ordering::SeqCst);
+                }
+                results.lock().expect("no panic under the lock")[i] = Some(r);
+                let n = done.fetch_add(1, Ordering::SeqCst) + 1;
+                progress(IngestProgress { done: n, total: sources.len(), file: sources[i].path.clone() });
+            });
+        }
+    });
+    let mut streams: Vec<StreamEntry> = Vec::new();
+    let mut first_error = None;
+    for (r, s) in results.into_inner().expect("threads joined").into_iter().zip(&sources) {
+        match r {
+            Some(Ok(entries)) => streams.extend(entries),
+            Some(Err(e)) => {
+                failures.push(Failure { source: s.path.clone(), error: e.to_string() });
+                first_error.get_or_insert(e);
+            }
+            None => {}
+        }
+    }
+    // Two sources for the same stream: keep the first (by path), report the other.
+    streams.sort_by(|a, b| (a.dyad, a.session, a.role, &a.source).cmp(&(b.dyad, b.session, b.role, &b.source)));
+    let mut kept: Vec<StreamEntry> = Vec::new();
+    for s in streams {
+        if let Some(prev) = kept.last().filter(|p| (p.dyad, p.session, p.role) == (s.dyad, s.session, s.role)) {
+            let e = IngestError::DuplicateStream {
+                file: s.source.clone(),
+                other: prev.source.clone(),
+                dyad: s.dyad,
+                session: s.session,
+                role: s.role,
+            };
+            failures.push(Failure { source: s.source.clone(), error: e.to_string() });
+            first_error.get_or_insert(e);
+            continue;
+        }
+        kept.push(s);
+    }
+    if let (Some(e), false) = (first_error, opts.keep_going) {
+        // All or nothing: remove what this run wrote.
+        for s in &kept {
+            let _ = std::fs::remove_file(out.join(&s.output));
+        }
+        return Err(e);
+    }
+    failures.sort_by(|a, b| a.source.cmp(&b.source));
+    let manifest = Manifest {
+        generator: GENERATOR,
+        raw_dir: raw.into(),
+        streams: kept,
+        failures,
+        units: FIELDS.iter().map(|f| (f.name, f.unit)).collect(),
+    };
+    let text = serde_json::to_vec_pretty(&manifest).expect("manifest serialises");
+    let tmp = out.join(format!(".partial-{MANIFEST}"));
+    let write_err = |e: std::io::Error| IngestError::Write { path: out.join(MANIFEST), message: e.to_string() };
+    std::fs::write(&tmp, text).map_err(write_err)?;
+    std::fs::rename(&tmp, out.join(MANIFEST)).map_err(write_err)?;
+    Ok(manifest)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sessions_group_patient_and_therapist_by_start_time() {
+        let names = [
+            "Patient3_X2_SRA_A_04-03-2024_09-05-19.csv",
+            "Therapist3_X2_SRA_B_04-03-2024_09-05-17.csv",
+            "Patient3_X2_SRA_A_06-03-2024_09-30-00.csv",
+            "Therapist3_X2_SRA_B_06-03-2024_09-30-02.csv",
+            "Patient1_X2_SRA_A_06-03-2024_09-30-02.csv",
+        ];
+        let mut sources: Vec<Source> = names.iter().map(|n| classify(Path::new(n)).unwrap().unwrap()).collect();
+        assign_sessions(&mut sources);
+        let sessions: Vec<(u32, u32)> = sources.iter().map(|s| (s.dyad, s.session)).collect();
+        assert_eq!(sessions, vec![(3, 1), (3, 1), (3, 2), (3, 2), (1, 1)]);
+    }
+
+    #[test]
+    fn names_are_classified_or_rejected_with_the_fix() {
+        assert!(classify(Path::new("notes.txt")).unwrap().is_none());
+        let s = classify(Path::new("Dyad12_Session3_04-03-2024_09-05-19.mcap")).unwrap().unwrap();
+        assert_eq!((s.dyad, s.session, s.role), (12, 3, None));
+        let err = classify(Path::new("patient3.csv")).unwrap_err().to_string();
+        assert!(err.contains("patient3.csv") && err.contains("rename"), "{err}");
+    }
+}

@@ -1,0 +1,173 @@
+//! ROS 2 MCAP logs: `sensor_msgs/msg/JointState` on `/<robot>/joint_states` (joint names
+//! `left_hip left_knee right_hip right_knee`, or exactly four unnamed joints in CORC order),
+//! optionally `dyad_msgs/msg/CorcState` on `/<robot>/corc_state` with the other CORC columns
+//! (matched by header stamp). Robot `X2_SRA_A` is the patient, `X2_SRA_B` the therapist.
+
+use crate::error::IngestError;
+use crate::rows::RowStats;
+use crate::schema::{field_index, FIELDS};
+use crate::sink::ParquetSink;
+use dyad_formats::ros2::{AnyJointState, CorcState, JOINT_NAMES};
+use dyad_formats::Role;
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// The messages of one robot in one MCAP file.
+#[derive(Default)]
+pub struct RobotMessages {
+    pub joints: Vec<AnyJointState>,
+    pub corc: Vec<CorcState>,
+}
+
+pub struct McapContents {
+    pub sha256: String,
+    pub robots: BTreeMap<Role, RobotMessages>,
+    pub ignored_topics: Vec<String>,
+}
+
+pub fn role_of_robot(robot: &str) -> Option<Role> {
+    match robot {
+        "X2_SRA_A" => Some(Role::Patient),
+        "X2_SRA_B" => Some(Role::Therapist),
+        _ => None,
+    }
+}
+
+pub fn read_mcap(path: &Path) -> Result<McapContents, IngestError> {
+    let bytes = std::fs::read(path).map_err(|source| IngestError::Read { path: path.into(), source })?;
+    let sha256 = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();
+    let bad = |message: String| IngestError::Mcap { file: path.into(), message };
+    let stream = mcap::MessageStream::new(&bytes).map_err(|e| bad(e.to_string()))?;
+    let mut robots: BTreeMap<Role, RobotMessages> = BTreeMap::new();
+    let mut ignored = std::collections::BTreeSet::new();
+    for (index, message) in stream.enumerate() {
+        let message = message.map_err(|e| bad(format!("{e} (after {index} messages)")))?;
+        let topic = &message.channel.topic;
+        let schema = message.channel.schema.as_ref().map(|s| s.name.as_str()).unwrap_or("");
+        let mut parts = topic.trim_start_matches('/').splitn(2, '/');
+        let (robot, leaf) = (parts.next().unwrap_or(""), parts.next().unwrap_or(""));
+        let role = role_of_robot(robot);
+        let msg_err = |m: String| IngestError::Message { file: path.into(), topic: topic.clone(), index: index as u64, message: m };
+        match (role, leaf, schema) {
+            (Some(role), "joint_states", "sensor_msgs/msg/JointState" | "sensor_msgs/JointState") => {
+                let js = AnyJointState::decode(&message.data).map_err(|e| msg_err(e.to_string()))?;
+                robots.entry(role).or_default().joints.push(js);
+            }
+            (Some(role), "corc_state", "dyad_msgs/msg/CorcState") => {
+                let cs = CorcState::decode(&message.data).map_err(|e| msg_err(e.to_string()))?;
+                robots.entry(role).or_default().corc.push(cs);
+            }
+            _ => {
+                ignored.insert(topic.clone());
+            }
+        }
+    }
+    robots.retain(|_, m| !m.joints.is_empty());
+    if robots.is_empty() {
+        return Err(bad(
+            "no sensor_msgs/msg/JointState on /X2_SRA_A/joint_states or /X2_SRA_B/joint_states".into(),
+        ));
+    }
+    Ok(McapContents { sha256, robots, ignored_topics: ignored.into_iter().collect() })
+}
+
+/// Which fields a robot's messages provide.
+pub fn present_fields(m: &RobotMessages) -> Vec<bool> {
+    let has_torque = m.joints.iter().all(|j| j.effort.len() == 4);
+    FIELDS
+        .iter()
+        .map(|f| match f.corc {
+            c if c.starts_with("JointTorques") => has_torque,
+            "time" => true,
+            c if c.starts_with("JointPositions") || c.starts_with("JointVelocities") => true,
+            _ => !m.corc.is_empty(),
+        })
+        .collect()
+}
+
+/// Column of each joint in a JointState, from its names (or CORC order for 4 unnamed joints).
+fn joint_order(file: &Path, topic: &str, index: usize, js: &AnyJointState) -> Result<[usize; 4], IngestError> {
+    let err = |message: String| IngestError::Message { file: file.into(), topic: topic.into(), index: index as u64, message };
+    if js.position.len() < 4 || js.velocity.len() < 4 {
+        return Err(err(format!(
+            "{} positions and {} velocities; expected the 4 joints {}",
+            js.position.len(),
+            js.velocity.len(),
+            JOINT_NAMES.join(" ")
+        )));
+    }
+    if js.name.is_empty() && js.position.len() == 4 {
+        return Ok([0, 1, 2, 3]);
+    }
+    let mut order = [0; 4];
+    for (k, want) in JOINT_NAMES.iter().enumerate() {
+        order[k] = js
+            .name
+            .iter()
+            .position(|n| n == want)
+            .ok_or_else(|| err(format!("joint `{want}` missing from names {:?}", js.name)))?;
+    }
+    Ok(order)
+}
+
+pub fn write_robot(path: &Path, role: Role, m: &RobotMessages, sink: &mut ParquetSink) -> Result<RowStats, IngestError> {
+    let topic = format!("{}/joint_states", role.robot_namespace());
+    let idx = |name: &str| field_index(name).expect("schema field");
+    let (pos, vel, torque) = (idx("position_left_hip_rad"), idx("velocity_left_hip_rad_s"), idx("torque_left_hip_nm"));
+    let mut stats = RowStats::default();
+    let mut row = vec![f64::NAN; FIELDS.len()];
+    let mut p = 0usize;
+    for (i, js) in m.joints.iter().enumerate() {
+        let order = joint_order(path, &topic, i, js)?;
+        let t = js.stamp_s();
+        for k in 0..4 {
+            row[pos + k] = js.position[order[k]];
+            row[vel + k] = js.velocity[order[k]];
+            row[torque + k] = js.effort.get(order[k]).copied().unwrap_or(f64::NAN);
+            for (v, name) in [(row[pos + k], "position"), (row[vel + k], "velocity")] {
+                if !v.is_finite() {
+                    return Err(IngestError::Message {
+                        file: path.into(),
+                        topic: topic.clone(),
+                        index: i as u64,
+                        message: format!("{name} of {} is {v}; required values must be finite", JOINT_NAMES[k]),
+                    });
+                }
+            }
+        }
+        row[0] = t;
+        while p < m.corc.len() && m.corc[p].stamp < js.stamp {
+            p += 1;
+        }
+        match m.corc.get(p).filter(|c| c.stamp == js.stamp) {
+            Some(c) => fill_corc(&mut row, c),
+            None => row[torque + 4..].iter_mut().for_each(|v| *v = f64::NAN),
+        }
+        if stats.accept(path, i as u64 + 1, t)? {
+            sink.push(&row)?;
+        }
+    }
+    Ok(stats)
+}
+
+fn fill_corc(row: &mut [f64], c: &CorcState) {
+    let set = |row: &mut [f64], name: &str, v: f64| row[field_index(name).expect("schema field")] = v;
+    set(row, "stance_interpolation_factor", c.stance_interpolation_factor);
+    set(row, "backpack_angle_rad", c.backpack_angle);
+    set(row, "backpack_angular_velocity_rad_s", c.backpack_angular_velocity);
+    set(row, "green_button", c.green_button as f64);
+    set(row, "partner_time_s", c.time_interaction_subscription);
+    let groups: [(&str, &[f64]); 4] = [
+        ("stiffness_left_hip_nm_per_rad", &c.dyadic_joint_stiffness),
+        ("damping_left_hip_nms_per_rad", &c.dyadic_joint_damping),
+        ("interaction_backpack_nm", &c.interaction_forces),
+        ("desired_interaction_backpack_nm", &c.desired_interaction_forces),
+    ];
+    for (first, values) in groups {
+        let start = field_index(first).expect("schema field");
+        row[start..start + values.len()].copy_from_slice(values);
+    }
+    set(row, "foot_state_left", c.ankle_position_actual[0] as f64);
+    set(row, "foot_state_right", c.ankle_position_actual[1] as f64);
+}

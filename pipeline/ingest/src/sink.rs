@@ -1,0 +1,113 @@
+//! Streams rows into a Parquet file through a temporary name: memory stays bounded by one
+//! chunk, and the final name appears only when the whole file is written.
+
+use crate::error::IngestError;
+use crate::schema::{Kind, FIELDS};
+use polars::prelude::*;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+/// Rows buffered before they are written as a Parquet row group.
+pub const CHUNK_ROWS: usize = 65_536;
+
+pub struct ParquetSink {
+    columns: Vec<Vec<f64>>,
+    present: Vec<bool>,
+    writer: Option<polars::io::parquet::write::BatchedWriter<File>>,
+    metadata: Vec<(String, String)>,
+    tmp: PathBuf,
+    path: PathBuf,
+    rows: u64,
+    done: bool,
+}
+
+impl ParquetSink {
+    /// `present[i]` says whether the source has field i; absent fields are written as nulls.
+    pub fn new(path: &Path, present: Vec<bool>, metadata: Vec<(String, String)>) -> ParquetSink {
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        ParquetSink {
+            columns: (0..FIELDS.len()).map(|_| Vec::with_capacity(CHUNK_ROWS)).collect(),
+            present,
+            writer: None,
+            metadata,
+            tmp: path.with_file_name(format!(".partial-{name}")),
+            path: path.into(),
+            rows: 0,
+            done: false,
+        }
+    }
+
+    /// Appends one row in [`FIELDS`] order.
+    pub fn push(&mut self, row: &[f64]) -> Result<(), IngestError> {
+        for (col, &v) in self.columns.iter_mut().zip(row) {
+            col.push(v);
+        }
+        self.rows += 1;
+        if self.columns[0].len() >= CHUNK_ROWS {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    fn err(&self, e: impl std::fmt::Display) -> IngestError {
+        IngestError::Write { path: self.path.clone(), message: e.to_string() }
+    }
+
+    fn chunk_frame(&mut self) -> Result<DataFrame, IngestError> {
+        let n = self.columns[0].len();
+        let mut cols = Vec::with_capacity(FIELDS.len());
+        for (i, f) in FIELDS.iter().enumerate() {
+            let values = std::mem::replace(&mut self.columns[i], Vec::with_capacity(CHUNK_ROWS));
+            let col = match (self.present[i], f.kind) {
+                (false, Kind::F64) => Column::full_null(f.name.into(), n, &DataType::Float64),
+                (false, Kind::U8) => Column::full_null(f.name.into(), n, &DataType::UInt8),
+                (true, Kind::F64) => Column::new(f.name.into(), values),
+                (true, Kind::U8) => {
+                    Column::new(f.name.into(), values.iter().map(|&v| v as u8).collect::<Vec<u8>>())
+                }
+            };
+            cols.push(col);
+        }
+        DataFrame::new_infer_height(cols).map_err(|e| self.err(e))
+    }
+
+    fn flush(&mut self) -> Result<(), IngestError> {
+        let df = self.chunk_frame()?;
+        if self.writer.is_none() {
+            let file = File::create(&self.tmp).map_err(|e| self.err(e))?;
+            let w = ParquetWriter::new(file)
+                .with_compression(ParquetCompression::Zstd(None))
+                .with_key_value_metadata(Some(KeyValueMetadata::from_static(self.metadata.clone())))
+                .batched(df.schema())
+                .map_err(|e| self.err(e))?;
+            self.writer = Some(w);
+        }
+        let w = self.writer.as_mut().expect("writer created above");
+        w.write_batch(&df).map_err(|e| IngestError::Write { path: self.path.clone(), message: e.to_string() })
+    }
+
+    /// Writes the remaining rows and the footer, then renames the file into place.
+    pub fn finish(mut self) -> Result<PathBuf, IngestError> {
+        if self.rows == 0 {
+            return Err(self.err("no rows to write"));
+        }
+        if !self.columns[0].is_empty() {
+            self.flush()?;
+        }
+        let w = self.writer.take().expect("at least one chunk was written");
+        w.finish().map_err(|e| self.err(e))?;
+        drop(w);
+        std::fs::rename(&self.tmp, &self.path).map_err(|e| self.err(e))?;
+        self.done = true;
+        Ok(self.path.clone())
+    }
+}
+
+impl Drop for ParquetSink {
+    fn drop(&mut self) {
+        if !self.done {
+            self.writer = None;
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}

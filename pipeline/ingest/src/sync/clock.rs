@@ -1,0 +1,119 @@
+//! The clock map between the two exoskeletons, `t_B = offset + rate·t_A`, first from the
+//! partner time stamps (`TimeInteractionSubscription`) in both directions, NTP-like: the patient
+//! log stamps the therapist's clock late by the network delay, the therapist log stamps the
+//! patient's clock late by the same delay, so the mean of the two fits cancels it.
+
+/// A line fitted by least squares, refitted without points more than `trim` off (a partner
+/// that stopped sending leaves a stale stamp that grows with time).
+pub fn robust_line(x: &[f64], y: &[f64], trim: f64) -> Option<(f64, f64)> {
+    let fit = |keep: &dyn Fn(usize) -> bool| -> Option<(f64, f64)> {
+        let (mut n, mut sx, mut sy) = (0.0, 0.0, 0.0);
+        for i in (0..x.len()).filter(|&i| keep(i)) {
+            n += 1.0;
+            sx += x[i];
+            sy += y[i];
+        }
+        if n < 10.0 {
+            return None;
+        }
+        let (mx, my) = (sx / n, sy / n);
+        let (mut sxx, mut sxy) = (0.0, 0.0);
+        for i in (0..x.len()).filter(|&i| keep(i)) {
+            sxx += (x[i] - mx) * (x[i] - mx);
+            sxy += (x[i] - mx) * (y[i] - my);
+        }
+        if sxx <= 0.0 {
+            return None;
+        }
+        let slope = sxy / sxx;
+        Some((my - slope * mx, slope))
+    };
+    let (a, b) = fit(&|_| true)?;
+    // Residuals of the first fit; keep those within `trim` of the median residual.
+    let mut res: Vec<f64> = (0..x.len()).map(|i| y[i] - (a + b * x[i])).collect();
+    let mut sorted = res.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted[sorted.len() / 2];
+    res.iter_mut().for_each(|r| *r -= median);
+    let (a2, b2) = fit(&|i| res[i].abs() < trim)?;
+    let res2: Vec<f64> = (0..x.len()).map(|i| y[i] - (a2 + b2 * x[i])).collect();
+    fit(&|i| res2[i].abs() < trim.min(0.005))
+}
+
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+pub struct ClockMap {
+    /// Therapist clock reading when the patient clock reads 0, s.
+    pub offset_s: f64,
+    /// d t_B / d t_A.
+    pub rate: f64,
+}
+
+impl ClockMap {
+    pub fn to_b(&self, t_a: f64) -> f64 {
+        self.offset_s + self.rate * t_a
+    }
+    pub fn drift_ppm(&self) -> f64 {
+        (self.rate - 1.0) * 1e6
+    }
+}
+
+/// How the time-stamp estimate was made.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StampSource {
+    BothDirections,
+    PatientLogOnly,
+    TherapistLogOnly,
+    None,
+}
+
+/// `stamps_in_a`: (t_A, partner stamp t_B) from the patient log; `stamps_in_b`: (t_B, partner
+/// stamp t_A) from the therapist log. Zero stamps (nothing received yet) are ignored.
+pub fn from_stamps(a: (&[f64], &[f64]), b: (&[f64], &[f64])) -> (Option<ClockMap>, StampSource) {
+    let valid = |t: &[f64], s: &[f64]| -> (Vec<f64>, Vec<f64>) {
+        t.iter().zip(s).filter(|(_, s)| s.is_finite() && **s > 0.0).map(|(t, s)| (*t, *s)).unzip()
+    };
+    let (ta, sa) = valid(a.0, a.1);
+    let (tb, sb) = valid(b.0, b.1);
+    // Patient log: t_B(stamp) ≈ offset + rate·t_A − delay.
+    let fa = robust_line(&ta, &sa, 0.05);
+    // Therapist log: t_B ≈ offset + rate·t_A(stamp) + delay.
+    let fb = robust_line(&sb, &tb, 0.05);
+    match (fa, fb) {
+        (Some((oa, ra)), Some((ob, rb))) => {
+            (Some(ClockMap { offset_s: 0.5 * (oa + ob), rate: 0.5 * (ra + rb) }), StampSource::BothDirections)
+        }
+        (Some((o, r)), None) => (Some(ClockMap { offset_s: o, rate: r }), StampSource::PatientLogOnly),
+        (None, Some((o, r))) => (Some(ClockMap { offset_s: o, rate: r }), StampSource::TherapistLogOnly),
+        (None, None) => (None, StampSource::None),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn symmetric_delay_cancels() {
+        let (offset, rate, delay) = (-1.234, 1.0 + 80e-6, 0.0025);
+        let ta: Vec<f64> = (0..20_000).map(|i| i as f64 * 0.003).collect();
+        let sa: Vec<f64> = ta.iter().map(|t| offset + rate * t - delay).collect();
+        let tb: Vec<f64> = (0..20_000).map(|i| 5.0 + i as f64 * 0.003).collect();
+        let sb: Vec<f64> = tb.iter().map(|t| (t - delay - offset) / rate).collect();
+        let (map, src) = from_stamps((&ta, &sa), (&tb, &sb));
+        let map = map.unwrap();
+        assert_eq!(src, StampSource::BothDirections);
+        assert!((map.offset_s - offset).abs() < 1e-6 && (map.rate - rate).abs() < 1e-9);
+    }
+
+    #[test]
+    fn stale_stamps_are_trimmed() {
+        let x: Vec<f64> = (0..1000).map(|i| i as f64).collect();
+        let mut y: Vec<f64> = x.iter().map(|v| 2.0 + 0.5 * v).collect();
+        for v in &mut y[900..] {
+            *v = 450.0;
+        }
+        let (a, b) = robust_line(&x, &y, 0.05).unwrap();
+        assert!((a - 2.0).abs() < 1e-9 && (b - 0.5).abs() < 1e-12);
+    }
+}
