@@ -22,12 +22,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let quiet = args.quiet;
     let progress = move |p: IngestProgress| {
         if !quiet {
-            let name = p.file.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            let name = p
+                .file
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
             eprint!("\ringest: {}/{} files ({name})          ", p.done, p.total);
             let _ = std::io::stderr().flush();
         }
     };
-    let opts = IngestOptions { keep_going: args.keep_going };
+    let opts = IngestOptions {
+        keep_going: args.keep_going,
+    };
     let started = std::time::Instant::now();
     let manifest = dyad_ingest::ingest(&args.raw_dir, &args.out, &opts, &progress)
         .with_context(|| format!("ingesting {}", args.raw_dir.display()))?;
@@ -51,7 +57,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.out.display()
     );
     if !manifest.failures.is_empty() {
-        println!("  {} file(s) failed, listed in manifest.json", manifest.failures.len());
+        println!(
+            "  {} file(s) failed, listed in manifest.json",
+            manifest.failures.len()
+        );
     }
     Ok(())
 }

@@ -24,7 +24,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "--rate-hz {} is out of range: use 10..=2000 (the logs are ~333 Hz)",
         args.rate_hz
     );
-    let opts = SyncOptions { rate_hz: args.rate_hz, ..SyncOptions::default() };
+    let opts = SyncOptions {
+        rate_hz: args.rate_hz,
+        ..SyncOptions::default()
+    };
     let quiet = args.quiet;
     let progress = move |done: usize, total: usize| {
         if !quiet {
@@ -41,7 +44,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for s in &report.skipped {
         eprintln!("skipped {s}");
     }
-    println!("synced {} sessions onto a {} Hz grid into {}", report.sessions.len(), opts.rate_hz, args.out.display());
+    println!(
+        "synced {} sessions onto a {} Hz grid into {}",
+        report.sessions.len(),
+        opts.rate_hz,
+        args.out.display()
+    );
     println!("  dyad session  episodes      rows  offset (s)  drift (ppm)  xcorr lag (ms)  gaps");
     for s in &report.sessions {
         println!(
@@ -52,12 +60,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             s.rows_kept,
             s.offset_s,
             s.drift_ppm,
-            s.residual_lag_s.map_or("-".to_string(), |l| format!("{:.2}", l * 1e3)),
+            s.residual_lag_s
+                .map_or("-".to_string(), |l| format!("{:.2}", l * 1e3)),
             s.gaps.len()
         );
     }
     let rows: u64 = report.sessions.iter().map(|s| s.rows_kept).sum();
     let episodes: usize = report.sessions.iter().map(|s| s.episodes.len()).sum();
-    println!("  total: {rows} rows in {episodes} episodes; report in {}", args.out.join(dyad_ingest::sync::REPORT).display());
+    println!(
+        "  total: {rows} rows in {episodes} episodes; report in {}",
+        args.out.join(dyad_ingest::sync::REPORT).display()
+    );
     Ok(())
 }

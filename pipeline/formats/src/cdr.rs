@@ -98,7 +98,11 @@ mod tests {
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum CdrError {
     #[error("CDR payload ends at byte {at} while reading {what} (needs {need} more bytes)")]
-    Truncated { at: usize, need: usize, what: &'static str },
+    Truncated {
+        at: usize,
+        need: usize,
+        what: &'static str,
+    },
     #[error("CDR payload has encapsulation {found:02x?}, expected little-endian CDR 00 01 00 00")]
     Encapsulation { found: Vec<u8> },
     #[error("CDR string at byte {at} is not NUL-terminated UTF-8")]
@@ -115,9 +119,15 @@ pub struct CdrReader<'a> {
 
 impl<'a> CdrReader<'a> {
     pub fn new(buf: &'a [u8]) -> Result<Self, CdrError> {
-        let header = buf.get(..4).ok_or(CdrError::Truncated { at: 0, need: 4, what: "encapsulation header" })?;
+        let header = buf.get(..4).ok_or(CdrError::Truncated {
+            at: 0,
+            need: 4,
+            what: "encapsulation header",
+        })?;
         if header[..2] != ENCAPSULATION_CDR_LE[..2] {
-            return Err(CdrError::Encapsulation { found: header.to_vec() });
+            return Err(CdrError::Encapsulation {
+                found: header.to_vec(),
+            });
         }
         Ok(CdrReader { buf, pos: 4 })
     }
@@ -144,17 +154,23 @@ impl<'a> CdrReader<'a> {
 
     pub fn i32(&mut self) -> Result<i32, CdrError> {
         self.align(4);
-        Ok(i32::from_le_bytes(self.take(4, "int32")?.try_into().expect("4 bytes")))
+        Ok(i32::from_le_bytes(
+            self.take(4, "int32")?.try_into().expect("4 bytes"),
+        ))
     }
 
     pub fn u32(&mut self) -> Result<u32, CdrError> {
         self.align(4);
-        Ok(u32::from_le_bytes(self.take(4, "uint32")?.try_into().expect("4 bytes")))
+        Ok(u32::from_le_bytes(
+            self.take(4, "uint32")?.try_into().expect("4 bytes"),
+        ))
     }
 
     pub fn f64(&mut self) -> Result<f64, CdrError> {
         self.align(8);
-        Ok(f64::from_le_bytes(self.take(8, "float64")?.try_into().expect("8 bytes")))
+        Ok(f64::from_le_bytes(
+            self.take(8, "float64")?.try_into().expect("8 bytes"),
+        ))
     }
 
     pub fn string(&mut self) -> Result<String, CdrError> {
@@ -171,7 +187,8 @@ impl<'a> CdrReader<'a> {
     fn count(&mut self, min_element_bytes: usize) -> Result<usize, CdrError> {
         let at = self.pos;
         let count = self.u32()?;
-        if (count as usize).saturating_mul(min_element_bytes) > self.buf.len() - self.pos.min(self.buf.len()) {
+        if (count as usize).saturating_mul(min_element_bytes) > self.buf.len() - self.pos.min(self.buf.len())
+        {
             return Err(CdrError::BadLength { at, count });
         }
         Ok(count as usize)

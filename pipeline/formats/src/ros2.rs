@@ -197,7 +197,12 @@ mod tests {
 
     #[test]
     fn messages_round_trip() {
-        let js = JointState { stamp: (5, 7), position: [0.1, 0.2, 0.3, 0.4], velocity: [1.0; 4], effort: [2.0; 4] };
+        let js = JointState {
+            stamp: (5, 7),
+            position: [0.1, 0.2, 0.3, 0.4],
+            velocity: [1.0; 4],
+            effort: [2.0; 4],
+        };
         let back = AnyJointState::decode(&js.encode()).unwrap();
         assert_eq!(back.name, JOINT_NAMES);
         assert_eq!((back.stamp, back.position.as_slice()), ((5, 7), &js.position[..]));

@@ -18,8 +18,14 @@ pub struct CsvResult {
 }
 
 fn trim(bytes: &[u8]) -> &[u8] {
-    let start = bytes.iter().position(|b| !b.is_ascii_whitespace()).unwrap_or(bytes.len());
-    let end = bytes.iter().rposition(|b| !b.is_ascii_whitespace()).map_or(start, |e| e + 1);
+    let start = bytes
+        .iter()
+        .position(|b| !b.is_ascii_whitespace())
+        .unwrap_or(bytes.len());
+    let end = bytes
+        .iter()
+        .rposition(|b| !b.is_ascii_whitespace())
+        .map_or(start, |e| e + 1);
     &bytes[start..end.max(start)]
 }
 
@@ -32,24 +38,48 @@ pub struct HeaderMap {
 }
 
 pub fn map_header(file: &Path, header: &[u8]) -> Result<HeaderMap, IngestError> {
-    let names: Vec<String> =
-        header.split(|&b| b == b',').map(|n| String::from_utf8_lossy(trim(n)).into_owned()).collect();
+    let names: Vec<String> = header
+        .split(|&b| b == b',')
+        .map(|n| String::from_utf8_lossy(trim(n)).into_owned())
+        .collect();
     let mut present = vec![false; FIELDS.len()];
     let mut field_of_column = vec![None; names.len()];
     for (c, name) in names.iter().enumerate() {
         if let Some(k) = FIELDS.iter().position(|f| f.corc == name) {
             if present[k] {
-                return Err(IngestError::DuplicateColumn { file: file.into(), column: name.clone() });
+                return Err(IngestError::DuplicateColumn {
+                    file: file.into(),
+                    column: name.clone(),
+                });
             }
             present[k] = true;
             field_of_column[c] = Some(k);
         }
     }
-    if let Some(f) = FIELDS.iter().zip(&present).find(|(f, p)| f.required && !**p).map(|(f, _)| f) {
-        let required = FIELDS.iter().filter(|f| f.required).map(|f| f.corc).collect::<Vec<_>>().join(", ");
-        return Err(IngestError::MissingColumn { file: file.into(), column: f.corc, found: names.len(), required });
+    if let Some(f) = FIELDS
+        .iter()
+        .zip(&present)
+        .find(|(f, p)| f.required && !**p)
+        .map(|(f, _)| f)
+    {
+        let required = FIELDS
+            .iter()
+            .filter(|f| f.required)
+            .map(|f| f.corc)
+            .collect::<Vec<_>>()
+            .join(", ");
+        return Err(IngestError::MissingColumn {
+            file: file.into(),
+            column: f.corc,
+            found: names.len(),
+            required,
+        });
     }
-    Ok(HeaderMap { field_of_column, present, names })
+    Ok(HeaderMap {
+        field_of_column,
+        present,
+        names,
+    })
 }
 
 /// Reads the CSV at `path` into `sink` (created by `make_sink` once the header is known).
@@ -57,7 +87,10 @@ pub fn read_csv(
     path: &Path,
     make_sink: impl FnOnce(Vec<bool>) -> ParquetSink,
 ) -> Result<(CsvResult, ParquetSink), IngestError> {
-    let read_err = |source| IngestError::Read { path: path.into(), source };
+    let read_err = |source| IngestError::Read {
+        path: path.into(),
+        source,
+    };
     let file = File::open(path).map_err(read_err)?;
     let mut reader = BufReader::with_capacity(1 << 20, file);
     let mut hasher = Sha256::new();
@@ -68,7 +101,12 @@ pub fn read_csv(
     hasher.update(&line);
     let header = map_header(path, trim(&line))?;
     let ncols = header.names.len();
-    let missing = FIELDS.iter().zip(&header.present).filter(|(_, p)| !**p).map(|(f, _)| f.corc).collect();
+    let missing = FIELDS
+        .iter()
+        .zip(&header.present)
+        .filter(|(_, p)| !**p)
+        .map(|(f, _)| f.corc)
+        .collect();
     let extra_columns = header.field_of_column.iter().filter(|f| f.is_none()).count();
     let mut sink = make_sink(header.present.clone());
     let mut stats = RowStats::default();
@@ -89,7 +127,9 @@ pub fn read_csv(
         let mut fields = 0usize;
         for (c, cell) in body.split(|&b| b == b',').enumerate() {
             fields += 1;
-            let Some(&Some(k)) = header.field_of_column.get(c) else { continue };
+            let Some(&Some(k)) = header.field_of_column.get(c) else {
+                continue;
+            };
             let text = trim(cell);
             let parsed = std::str::from_utf8(text).ok().and_then(|t| t.parse::<f64>().ok());
             let value = match parsed {
@@ -130,10 +170,20 @@ pub fn read_csv(
             };
         }
         if !complete && (fields < ncols || body.ends_with(b",")) {
-            return Err(IngestError::TruncatedLastLine { file: path.into(), line: line_no, fields, expected: ncols });
+            return Err(IngestError::TruncatedLastLine {
+                file: path.into(),
+                line: line_no,
+                fields,
+                expected: ncols,
+            });
         }
         if fields != ncols {
-            return Err(IngestError::FieldCount { file: path.into(), line: line_no, fields, expected: ncols });
+            return Err(IngestError::FieldCount {
+                file: path.into(),
+                line: line_no,
+                fields,
+                expected: ncols,
+            });
         }
         if stats.accept(path, line_no, row[TIME])? {
             sink.push(&row)?;
@@ -143,5 +193,13 @@ pub fn read_csv(
         return Err(IngestError::NoRows { file: path.into() });
     }
     let sha256 = hasher.finalize().iter().map(|b| format!("{b:02x}")).collect();
-    Ok((CsvResult { stats, sha256, missing, extra_columns }, sink))
+    Ok((
+        CsvResult {
+            stats,
+            sha256,
+            missing,
+            extra_columns,
+        },
+        sink,
+    ))
 }

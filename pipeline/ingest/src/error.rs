@@ -8,25 +8,56 @@ pub enum IngestError {
     Empty { file: PathBuf },
 
     #[error("{file}:1: required column `{column}` is missing from the header (found {found} columns); the log must have {required}")]
-    MissingColumn { file: PathBuf, column: &'static str, found: usize, required: String },
+    MissingColumn {
+        file: PathBuf,
+        column: &'static str,
+        found: usize,
+        required: String,
+    },
 
     #[error("{file}:1: column `{column}` appears twice in the header")]
     DuplicateColumn { file: PathBuf, column: String },
 
     #[error("{file}:{line}: column `{column}` (field {field}) holds {text:?}, which is not a number")]
-    NotNumeric { file: PathBuf, line: u64, column: String, field: usize, text: String },
+    NotNumeric {
+        file: PathBuf,
+        line: u64,
+        column: String,
+        field: usize,
+        text: String,
+    },
 
     #[error("{file}:{line}: column `{column}` holds {value}; required columns must be finite")]
-    NotFinite { file: PathBuf, line: u64, column: String, value: f64 },
+    NotFinite {
+        file: PathBuf,
+        line: u64,
+        column: String,
+        value: f64,
+    },
 
     #[error("{file}:{line}: time goes backwards ({time} s after {previous} s on an earlier line); the log is corrupted or two logs were concatenated")]
-    TimeBackwards { file: PathBuf, line: u64, time: f64, previous: f64 },
+    TimeBackwards {
+        file: PathBuf,
+        line: u64,
+        time: f64,
+        previous: f64,
+    },
 
     #[error("{file}:{line}: the last line is truncated ({fields} of {expected} fields, no line end); the log was cut off: re-copy it, or pass --keep-going to skip this file")]
-    TruncatedLastLine { file: PathBuf, line: u64, fields: usize, expected: usize },
+    TruncatedLastLine {
+        file: PathBuf,
+        line: u64,
+        fields: usize,
+        expected: usize,
+    },
 
     #[error("{file}:{line}: {fields} fields where the header has {expected}")]
-    FieldCount { file: PathBuf, line: u64, fields: usize, expected: usize },
+    FieldCount {
+        file: PathBuf,
+        line: u64,
+        fields: usize,
+        expected: usize,
+    },
 
     #[error("{file}: no data rows after the header")]
     NoRows { file: PathBuf },
@@ -38,10 +69,21 @@ pub enum IngestError {
     Mcap { file: PathBuf, message: String },
 
     #[error("{file}: message {index} on {topic}: {message}")]
-    Message { file: PathBuf, topic: String, index: u64, message: String },
+    Message {
+        file: PathBuf,
+        topic: String,
+        index: u64,
+        message: String,
+    },
 
     #[error("{file} and {other} both hold dyad {dyad} session {session} {role}; keep one of them")]
-    DuplicateStream { file: PathBuf, other: PathBuf, dyad: u32, session: u32, role: &'static str },
+    DuplicateStream {
+        file: PathBuf,
+        other: PathBuf,
+        dyad: u32,
+        session: u32,
+        role: &'static str,
+    },
 
     #[error("cannot read {path}: {source}")]
     Read {

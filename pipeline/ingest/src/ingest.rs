@@ -8,11 +8,11 @@ use crate::rows::RowStats;
 use crate::schema::FIELDS;
 use crate::sink::ParquetSink;
 use dyad_formats::{CorcFileName, Role};
+use rayon::prelude::*;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 pub const MANIFEST: &str = "manifest.json";
 pub const GENERATOR: &str = "dyad-ingest";
@@ -107,7 +107,10 @@ fn session_mcap_name(name: &str) -> Option<(u32, u32)> {
 }
 
 fn classify(path: &Path) -> Result<Option<Source>, IngestError> {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let format = match path.extension().and_then(|e| e.to_str()) {
         Some("csv") => SourceFormat::Csv,
         Some("mcap") => SourceFormat::Mcap,
@@ -115,7 +118,14 @@ fn classify(path: &Path) -> Result<Option<Source>, IngestError> {
     };
     if format == SourceFormat::Mcap {
         if let Some((dyad, session)) = session_mcap_name(&name) {
-            return Ok(Some(Source { path: path.into(), format, dyad, session, role: None, start_s: None }));
+            return Ok(Some(Source {
+                path: path.into(),
+                format,
+                dyad,
+                session,
+                role: None,
+                start_s: None,
+            }));
         }
     }
     match CorcFileName::parse(&name) {
@@ -173,7 +183,10 @@ fn metadata(source: &Source, role: Role) -> Vec<(String, String)> {
         ("session".into(), source.session.to_string()),
         ("role".into(), role.as_str().into()),
         ("source".into(), source.path.display().to_string()),
-        ("units".into(), serde_json::to_string(&units).expect("units serialise")),
+        (
+            "units".into(),
+            serde_json::to_string(&units).expect("units serialise"),
+        ),
         ("generator".into(), GENERATOR.into()),
     ]
 }
@@ -184,7 +197,9 @@ fn convert(source: &Source, out: &Path) -> Result<Vec<StreamEntry>, IngestError>
             let role = source.role.expect("CSV sources have a role");
             let output = stream_file_name(source.dyad, source.session, role);
             let meta = metadata(source, role);
-            let (res, sink) = read_csv(&source.path, |present| ParquetSink::new(&out.join(&output), present, meta))?;
+            let (res, sink) = read_csv(&source.path, |present| {
+                ParquetSink::new(&out.join(&output), present, meta)
+            })?;
             sink.finish()?;
             let rate = res.stats.rate_hz();
             Ok(vec![StreamEntry {
@@ -211,7 +226,12 @@ fn convert(source: &Source, out: &Path) -> Result<Vec<StreamEntry>, IngestError>
                 }
                 let output = stream_file_name(source.dyad, source.session, role);
                 let present = present_fields(messages);
-                let missing = FIELDS.iter().zip(&present).filter(|(_, p)| !**p).map(|(f, _)| f.corc).collect();
+                let missing = FIELDS
+                    .iter()
+                    .zip(&present)
+                    .filter(|(_, p)| !**p)
+                    .map(|(f, _)| f.corc)
+                    .collect();
                 let mut sink = ParquetSink::new(&out.join(&output), present, metadata(source, role));
                 let stats = write_robot(&source.path, role, messages, &mut sink)?;
                 sinks.push(sink);
@@ -239,10 +259,16 @@ fn convert(source: &Source, out: &Path) -> Result<Vec<StreamEntry>, IngestError>
 }
 
 fn prepare_out(out: &Path) -> Result<(), IngestError> {
-    let bad = |message: String| IngestError::Input { path: out.into(), message };
+    let bad = |message: String| IngestError::Input {
+        path: out.into(),
+        message,
+    };
     if out.is_dir() {
         let names: Vec<String> = std::fs::read_dir(out)
-            .map_err(|source| IngestError::Read { path: out.into(), source })?
+            .map_err(|source| IngestError::Read {
+                path: out.into(),
+                source,
+            })?
             .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
             .collect();
         if !names.is_empty() {
@@ -275,8 +301,14 @@ pub fn ingest(
     opts: &IngestOptions,
     progress: &(dyn Fn(IngestProgress) + Sync),
 ) -> Result<Manifest, IngestError> {
-    let entries = std::fs::read_dir(raw).map_err(|source| IngestError::Read { path: raw.into(), source })?;
-    let mut paths: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_file()).collect();
+    let entries = std::fs::read_dir(raw).map_err(|source| IngestError::Read {
+        path: raw.into(),
+        source,
+    })?;
+    let mut paths: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file())
+        .collect();
     paths.sort();
     let mut failures = Vec::new();
     let mut sources = Vec::new();
@@ -284,7 +316,10 @@ pub fn ingest(
         match classify(p) {
             Ok(Some(s)) => sources.push(s),
             Ok(None) => {}
-            Err(e) if opts.keep_going => failures.push(Failure { source: p.clone(), error: e.to_string() }),
+            Err(e) if opts.keep_going => failures.push(Failure {
+                source: p.clone(),
+                error: e.to_string(),
+            }),
             Err(e) => return Err(e),
         }
     }
@@ -297,46 +332,51 @@ pub fn ingest(
     assign_sessions(&mut sources);
     prepare_out(out)?;
 
-    let results: Mutex<Vec<Option<Result<Vec<StreamEntry>, IngestError>>>> =
-        Mutex::new((0..sources.len()).map(|_| None).collect());
-    let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
-    let stop = std::sync::atomic::AtomicBool::new(false);
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(sources.len().max(1));
-    std::thread::scope(|scope| {
-        for _ in 0..threads {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::SeqCst);
-                if i >= sources.len() || stop.load(Ordering::SeqCst) {
-                    break;
-                }
-                let r = convert(&sources[i], out);
-                if r.is_err() && !opts.keep_going {
-                    stop.store(true, Ordering::SeqCst);
-                }
-                results.lock().expect("no panic under the lock")[i] = Some(r);
-                let n = done.fetch_add(1, Ordering::SeqCst) + 1;
-                progress(IngestProgress { done: n, total: sources.len(), file: sources[i].path.clone() });
+    let stop = AtomicBool::new(false);
+    let results: Vec<Option<Result<Vec<StreamEntry>, IngestError>>> = sources
+        .par_iter()
+        .map(|source| {
+            if stop.load(Ordering::SeqCst) {
+                return None;
+            }
+            let r = convert(source, out);
+            if r.is_err() && !opts.keep_going {
+                stop.store(true, Ordering::SeqCst);
+            }
+            let n = done.fetch_add(1, Ordering::SeqCst) + 1;
+            progress(IngestProgress {
+                done: n,
+                total: sources.len(),
+                file: source.path.clone(),
             });
-        }
-    });
+            Some(r)
+        })
+        .collect();
     let mut streams: Vec<StreamEntry> = Vec::new();
     let mut first_error = None;
-    for (r, s) in results.into_inner().expect("threads joined").into_iter().zip(&sources) {
+    for (r, s) in results.into_iter().zip(&sources) {
         match r {
             Some(Ok(entries)) => streams.extend(entries),
             Some(Err(e)) => {
-                failures.push(Failure { source: s.path.clone(), error: e.to_string() });
+                failures.push(Failure {
+                    source: s.path.clone(),
+                    error: e.to_string(),
+                });
                 first_error.get_or_insert(e);
             }
             None => {}
         }
     }
     // Two sources for the same stream: keep the first (by path), report the other.
-    streams.sort_by(|a, b| (a.dyad, a.session, a.role, &a.source).cmp(&(b.dyad, b.session, b.role, &b.source)));
+    streams
+        .sort_by(|a, b| (a.dyad, a.session, a.role, &a.source).cmp(&(b.dyad, b.session, b.role, &b.source)));
     let mut kept: Vec<StreamEntry> = Vec::new();
     for s in streams {
-        if let Some(prev) = kept.last().filter(|p| (p.dyad, p.session, p.role) == (s.dyad, s.session, s.role)) {
+        if let Some(prev) = kept
+            .last()
+            .filter(|p| (p.dyad, p.session, p.role) == (s.dyad, s.session, s.role))
+        {
             let e = IngestError::DuplicateStream {
                 file: s.source.clone(),
                 other: prev.source.clone(),
@@ -344,7 +384,10 @@ pub fn ingest(
                 session: s.session,
                 role: s.role,
             };
-            failures.push(Failure { source: s.source.clone(), error: e.to_string() });
+            failures.push(Failure {
+                source: s.source.clone(),
+                error: e.to_string(),
+            });
             first_error.get_or_insert(e);
             continue;
         }
@@ -367,7 +410,10 @@ pub fn ingest(
     };
     let text = serde_json::to_vec_pretty(&manifest).expect("manifest serialises");
     let tmp = out.join(format!(".partial-{MANIFEST}"));
-    let write_err = |e: std::io::Error| IngestError::Write { path: out.join(MANIFEST), message: e.to_string() };
+    let write_err = |e: std::io::Error| IngestError::Write {
+        path: out.join(MANIFEST),
+        message: e.to_string(),
+    };
     std::fs::write(&tmp, text).map_err(write_err)?;
     std::fs::rename(&tmp, out.join(MANIFEST)).map_err(write_err)?;
     Ok(manifest)
@@ -386,7 +432,10 @@ mod tests {
             "Therapist3_X2_SRA_B_06-03-2024_09-30-02.csv",
             "Patient1_X2_SRA_A_06-03-2024_09-30-02.csv",
         ];
-        let mut sources: Vec<Source> = names.iter().map(|n| classify(Path::new(n)).unwrap().unwrap()).collect();
+        let mut sources: Vec<Source> = names
+            .iter()
+            .map(|n| classify(Path::new(n)).unwrap().unwrap())
+            .collect();
         assign_sessions(&mut sources);
         let sessions: Vec<(u32, u32)> = sources.iter().map(|s| (s.dyad, s.session)).collect();
         assert_eq!(sessions, vec![(3, 1), (3, 1), (3, 2), (3, 2), (1, 1)]);
@@ -395,7 +444,9 @@ mod tests {
     #[test]
     fn names_are_classified_or_rejected_with_the_fix() {
         assert!(classify(Path::new("notes.txt")).unwrap().is_none());
-        let s = classify(Path::new("Dyad12_Session3_04-03-2024_09-05-19.mcap")).unwrap().unwrap();
+        let s = classify(Path::new("Dyad12_Session3_04-03-2024_09-05-19.mcap"))
+            .unwrap()
+            .unwrap();
         assert_eq!((s.dyad, s.session, s.role), (12, 3, None));
         let err = classify(Path::new("patient3.csv")).unwrap_err().to_string();
         assert!(err.contains("patient3.csv") && err.contains("rename"), "{err}");

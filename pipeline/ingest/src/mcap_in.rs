@@ -35,20 +35,39 @@ pub fn role_of_robot(robot: &str) -> Option<Role> {
 }
 
 pub fn read_mcap(path: &Path) -> Result<McapContents, IngestError> {
-    let bytes = std::fs::read(path).map_err(|source| IngestError::Read { path: path.into(), source })?;
-    let sha256 = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();
-    let bad = |message: String| IngestError::Mcap { file: path.into(), message };
+    let bytes = std::fs::read(path).map_err(|source| IngestError::Read {
+        path: path.into(),
+        source,
+    })?;
+    let sha256 = Sha256::digest(&bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    let bad = |message: String| IngestError::Mcap {
+        file: path.into(),
+        message,
+    };
     let stream = mcap::MessageStream::new(&bytes).map_err(|e| bad(e.to_string()))?;
     let mut robots: BTreeMap<Role, RobotMessages> = BTreeMap::new();
     let mut ignored = std::collections::BTreeSet::new();
     for (index, message) in stream.enumerate() {
         let message = message.map_err(|e| bad(format!("{e} (after {index} messages)")))?;
         let topic = &message.channel.topic;
-        let schema = message.channel.schema.as_ref().map(|s| s.name.as_str()).unwrap_or("");
+        let schema = message
+            .channel
+            .schema
+            .as_ref()
+            .map(|s| s.name.as_str())
+            .unwrap_or("");
         let mut parts = topic.trim_start_matches('/').splitn(2, '/');
         let (robot, leaf) = (parts.next().unwrap_or(""), parts.next().unwrap_or(""));
         let role = role_of_robot(robot);
-        let msg_err = |m: String| IngestError::Message { file: path.into(), topic: topic.clone(), index: index as u64, message: m };
+        let msg_err = |m: String| IngestError::Message {
+            file: path.into(),
+            topic: topic.clone(),
+            index: index as u64,
+            message: m,
+        };
         match (role, leaf, schema) {
             (Some(role), "joint_states", "sensor_msgs/msg/JointState" | "sensor_msgs/JointState") => {
                 let js = AnyJointState::decode(&message.data).map_err(|e| msg_err(e.to_string()))?;
@@ -69,7 +88,11 @@ pub fn read_mcap(path: &Path) -> Result<McapContents, IngestError> {
             "no sensor_msgs/msg/JointState on /X2_SRA_A/joint_states or /X2_SRA_B/joint_states".into(),
         ));
     }
-    Ok(McapContents { sha256, robots, ignored_topics: ignored.into_iter().collect() })
+    Ok(McapContents {
+        sha256,
+        robots,
+        ignored_topics: ignored.into_iter().collect(),
+    })
 }
 
 /// Which fields a robot's messages provide.
@@ -87,8 +110,18 @@ pub fn present_fields(m: &RobotMessages) -> Vec<bool> {
 }
 
 /// Column of each joint in a JointState, from its names (or CORC order for 4 unnamed joints).
-fn joint_order(file: &Path, topic: &str, index: usize, js: &AnyJointState) -> Result<[usize; 4], IngestError> {
-    let err = |message: String| IngestError::Message { file: file.into(), topic: topic.into(), index: index as u64, message };
+fn joint_order(
+    file: &Path,
+    topic: &str,
+    index: usize,
+    js: &AnyJointState,
+) -> Result<[usize; 4], IngestError> {
+    let err = |message: String| IngestError::Message {
+        file: file.into(),
+        topic: topic.into(),
+        index: index as u64,
+        message,
+    };
     if js.position.len() < 4 || js.velocity.len() < 4 {
         return Err(err(format!(
             "{} positions and {} velocities; expected the 4 joints {}",
@@ -111,10 +144,19 @@ fn joint_order(file: &Path, topic: &str, index: usize, js: &AnyJointState) -> Re
     Ok(order)
 }
 
-pub fn write_robot(path: &Path, role: Role, m: &RobotMessages, sink: &mut ParquetSink) -> Result<RowStats, IngestError> {
+pub fn write_robot(
+    path: &Path,
+    role: Role,
+    m: &RobotMessages,
+    sink: &mut ParquetSink,
+) -> Result<RowStats, IngestError> {
     let topic = format!("{}/joint_states", role.robot_namespace());
     let idx = |name: &str| field_index(name).expect("schema field");
-    let (pos, vel, torque) = (idx("position_left_hip_rad"), idx("velocity_left_hip_rad_s"), idx("torque_left_hip_nm"));
+    let (pos, vel, torque) = (
+        idx("position_left_hip_rad"),
+        idx("velocity_left_hip_rad_s"),
+        idx("torque_left_hip_nm"),
+    );
     let mut stats = RowStats::default();
     let mut row = vec![f64::NAN; FIELDS.len()];
     let mut p = 0usize;
@@ -131,7 +173,10 @@ pub fn write_robot(path: &Path, role: Role, m: &RobotMessages, sink: &mut Parque
                         file: path.into(),
                         topic: topic.clone(),
                         index: i as u64,
-                        message: format!("{name} of {} is {v}; required values must be finite", JOINT_NAMES[k]),
+                        message: format!(
+                            "{name} of {} is {v}; required values must be finite",
+                            JOINT_NAMES[k]
+                        ),
                     });
                 }
             }
@@ -155,7 +200,11 @@ fn fill_corc(row: &mut [f64], c: &CorcState) {
     let set = |row: &mut [f64], name: &str, v: f64| row[field_index(name).expect("schema field")] = v;
     set(row, "stance_interpolation_factor", c.stance_interpolation_factor);
     set(row, "backpack_angle_rad", c.backpack_angle);
-    set(row, "backpack_angular_velocity_rad_s", c.backpack_angular_velocity);
+    set(
+        row,
+        "backpack_angular_velocity_rad_s",
+        c.backpack_angular_velocity,
+    );
     set(row, "green_button", c.green_button as f64);
     set(row, "partner_time_s", c.time_interaction_subscription);
     let groups: [(&str, &[f64]); 4] = [

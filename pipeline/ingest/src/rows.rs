@@ -23,7 +23,12 @@ impl RowStats {
                 return Ok(false);
             }
             if t < prev {
-                return Err(IngestError::TimeBackwards { file: file.into(), line, time: t, previous: prev });
+                return Err(IngestError::TimeBackwards {
+                    file: file.into(),
+                    line,
+                    time: t,
+                    previous: prev,
+                });
             }
         }
         self.first_time_s.get_or_insert(t);

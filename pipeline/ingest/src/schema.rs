@@ -20,11 +20,23 @@ pub struct Field {
 }
 
 const fn f(name: &'static str, corc: &'static str, unit: &'static str, required: bool) -> Field {
-    Field { name, corc, unit, kind: Kind::F64, required }
+    Field {
+        name,
+        corc,
+        unit,
+        kind: Kind::F64,
+        required,
+    }
 }
 
 const fn code(name: &'static str, corc: &'static str) -> Field {
-    Field { name, corc, unit: "1", kind: Kind::U8, required: false }
+    Field {
+        name,
+        corc,
+        unit: "1",
+        kind: Kind::U8,
+        required: false,
+    }
 }
 
 /// Output columns in order. Joint order is CORC's: 1 left hip, 2 left knee, 3 right hip, 4 right knee.
@@ -42,29 +54,109 @@ pub const FIELDS: &[Field] = &[
     f("torque_left_knee_nm", "JointTorques_2", "Nm", false),
     f("torque_right_hip_nm", "JointTorques_3", "Nm", false),
     f("torque_right_knee_nm", "JointTorques_4", "Nm", false),
-    f("stance_interpolation_factor", "StanceInterpolationFactor", "1", false),
+    f(
+        "stance_interpolation_factor",
+        "StanceInterpolationFactor",
+        "1",
+        false,
+    ),
     f("backpack_angle_rad", "BackPackAngle", "rad", false),
-    f("backpack_angular_velocity_rad_s", "BackPackAngularVelocity", "rad/s", false),
+    f(
+        "backpack_angular_velocity_rad_s",
+        "BackPackAngularVelocity",
+        "rad/s",
+        false,
+    ),
     code("green_button", "greenButton"),
-    f("partner_time_s", "TimeInteractionSubscription", "s (partner clock)", false),
-    f("stiffness_left_hip_nm_per_rad", "DyadicJointStiffness_1", "Nm/rad", false),
-    f("stiffness_left_knee_nm_per_rad", "DyadicJointStiffness_2", "Nm/rad", false),
-    f("stiffness_right_hip_nm_per_rad", "DyadicJointStiffness_3", "Nm/rad", false),
-    f("stiffness_right_knee_nm_per_rad", "DyadicJointStiffness_4", "Nm/rad", false),
-    f("damping_left_hip_nms_per_rad", "DyadicJointDamping_1", "Nm*s/rad", false),
-    f("damping_left_knee_nms_per_rad", "DyadicJointDamping_2", "Nm*s/rad", false),
-    f("damping_right_hip_nms_per_rad", "DyadicJointDamping_3", "Nm*s/rad", false),
-    f("damping_right_knee_nms_per_rad", "DyadicJointDamping_4", "Nm*s/rad", false),
+    f(
+        "partner_time_s",
+        "TimeInteractionSubscription",
+        "s (partner clock)",
+        false,
+    ),
+    f(
+        "stiffness_left_hip_nm_per_rad",
+        "DyadicJointStiffness_1",
+        "Nm/rad",
+        false,
+    ),
+    f(
+        "stiffness_left_knee_nm_per_rad",
+        "DyadicJointStiffness_2",
+        "Nm/rad",
+        false,
+    ),
+    f(
+        "stiffness_right_hip_nm_per_rad",
+        "DyadicJointStiffness_3",
+        "Nm/rad",
+        false,
+    ),
+    f(
+        "stiffness_right_knee_nm_per_rad",
+        "DyadicJointStiffness_4",
+        "Nm/rad",
+        false,
+    ),
+    f(
+        "damping_left_hip_nms_per_rad",
+        "DyadicJointDamping_1",
+        "Nm*s/rad",
+        false,
+    ),
+    f(
+        "damping_left_knee_nms_per_rad",
+        "DyadicJointDamping_2",
+        "Nm*s/rad",
+        false,
+    ),
+    f(
+        "damping_right_hip_nms_per_rad",
+        "DyadicJointDamping_3",
+        "Nm*s/rad",
+        false,
+    ),
+    f(
+        "damping_right_knee_nms_per_rad",
+        "DyadicJointDamping_4",
+        "Nm*s/rad",
+        false,
+    ),
     f("interaction_backpack_nm", "InteractionForces_1", "Nm", false),
     f("interaction_left_hip_nm", "InteractionForces_2", "Nm", false),
     f("interaction_left_knee_nm", "InteractionForces_3", "Nm", false),
     f("interaction_right_hip_nm", "InteractionForces_4", "Nm", false),
     f("interaction_right_knee_nm", "InteractionForces_5", "Nm", false),
-    f("desired_interaction_backpack_nm", "DesiredInteractionForces_1", "Nm", false),
-    f("desired_interaction_left_hip_nm", "DesiredInteractionForces_2", "Nm", false),
-    f("desired_interaction_left_knee_nm", "DesiredInteractionForces_3", "Nm", false),
-    f("desired_interaction_right_hip_nm", "DesiredInteractionForces_4", "Nm", false),
-    f("desired_interaction_right_knee_nm", "DesiredInteractionForces_5", "Nm", false),
+    f(
+        "desired_interaction_backpack_nm",
+        "DesiredInteractionForces_1",
+        "Nm",
+        false,
+    ),
+    f(
+        "desired_interaction_left_hip_nm",
+        "DesiredInteractionForces_2",
+        "Nm",
+        false,
+    ),
+    f(
+        "desired_interaction_left_knee_nm",
+        "DesiredInteractionForces_3",
+        "Nm",
+        false,
+    ),
+    f(
+        "desired_interaction_right_hip_nm",
+        "DesiredInteractionForces_4",
+        "Nm",
+        false,
+    ),
+    f(
+        "desired_interaction_right_knee_nm",
+        "DesiredInteractionForces_5",
+        "Nm",
+        false,
+    ),
     code("foot_state_left", "AnklePositionActual_1"),
     code("foot_state_right", "AnklePositionActual_2"),
 ];

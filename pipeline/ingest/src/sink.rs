@@ -24,9 +24,14 @@ pub struct ParquetSink {
 impl ParquetSink {
     /// `present[i]` says whether the source has field i; absent fields are written as nulls.
     pub fn new(path: &Path, present: Vec<bool>, metadata: Vec<(String, String)>) -> ParquetSink {
-        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
         ParquetSink {
-            columns: (0..FIELDS.len()).map(|_| Vec::with_capacity(CHUNK_ROWS)).collect(),
+            columns: (0..FIELDS.len())
+                .map(|_| Vec::with_capacity(CHUNK_ROWS))
+                .collect(),
             present,
             writer: None,
             metadata,
@@ -50,7 +55,10 @@ impl ParquetSink {
     }
 
     fn err(&self, e: impl std::fmt::Display) -> IngestError {
-        IngestError::Write { path: self.path.clone(), message: e.to_string() }
+        IngestError::Write {
+            path: self.path.clone(),
+            message: e.to_string(),
+        }
     }
 
     fn chunk_frame(&mut self) -> Result<DataFrame, IngestError> {
@@ -62,9 +70,10 @@ impl ParquetSink {
                 (false, Kind::F64) => Column::full_null(f.name.into(), n, &DataType::Float64),
                 (false, Kind::U8) => Column::full_null(f.name.into(), n, &DataType::UInt8),
                 (true, Kind::F64) => Column::new(f.name.into(), values),
-                (true, Kind::U8) => {
-                    Column::new(f.name.into(), values.iter().map(|&v| v as u8).collect::<Vec<u8>>())
-                }
+                (true, Kind::U8) => Column::new(
+                    f.name.into(),
+                    values.iter().map(|&v| v as u8).collect::<Vec<u8>>(),
+                ),
             };
             cols.push(col);
         }
@@ -83,7 +92,10 @@ impl ParquetSink {
             self.writer = Some(w);
         }
         let w = self.writer.as_mut().expect("writer created above");
-        w.write_batch(&df).map_err(|e| IngestError::Write { path: self.path.clone(), message: e.to_string() })
+        w.write_batch(&df).map_err(|e| IngestError::Write {
+            path: self.path.clone(),
+            message: e.to_string(),
+        })
     }
 
     /// Writes the remaining rows and the footer, then renames the file into place.

@@ -10,10 +10,10 @@ use crate::record::{make_ticks, record, FloorSums, Simulated, PATIENT, THERAPIST
 use crate::session::{civil_from_seconds, SessionPlan};
 use crate::truth::*;
 use dyad_formats::{CorcFileName, Role};
+use rayon::prelude::*;
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
 
 /// Reported after each finished session.
 #[derive(Clone, Debug)]
@@ -321,45 +321,24 @@ pub fn simulate(
     let jobs: Vec<(usize, u32)> = (0..profiles.len())
         .flat_map(|i| (1..=params.sessions).map(move |s| (i, s)))
         .collect();
-    let results: Mutex<Vec<Option<Result<SessionOutput, SimError>>>> =
-        Mutex::new((0..jobs.len()).map(|_| None).collect());
-    let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .min(jobs.len());
-    std::thread::scope(|scope| {
-        for _ in 0..threads {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::SeqCst);
-                let Some(&(d, s)) = jobs.get(i) else { break };
-                let r = run_session(params, &profiles[d], d as u32, s, out);
-                let failed = r.is_err();
-                results.lock().expect("no panics while holding the lock")[i] = Some(r);
-                let n = done.fetch_add(1, Ordering::SeqCst) + 1;
-                progress(Progress {
-                    done: n,
-                    total: jobs.len(),
-                    dyad: profiles[d].dyad,
-                    session: s,
-                });
-                if failed {
-                    // Stop handing out work; the error is reported below.
-                    next.store(jobs.len(), Ordering::SeqCst);
-                }
+    let results: Vec<Result<SessionOutput, SimError>> = jobs
+        .par_iter()
+        .map(|&(d, s)| {
+            let r = run_session(params, &profiles[d], d as u32, s, out);
+            let n = done.fetch_add(1, Ordering::SeqCst) + 1;
+            progress(Progress {
+                done: n,
+                total: jobs.len(),
+                dyad: profiles[d].dyad,
+                session: s,
             });
-        }
-    });
+            r
+        })
+        .collect();
     let mut per_dyad: Vec<Vec<SessionOutput>> = (0..profiles.len()).map(|_| Vec::new()).collect();
-    for (r, &(d, _)) in results
-        .into_inner()
-        .expect("threads joined")
-        .into_iter()
-        .zip(&jobs)
-    {
-        if let Some(r) = r {
-            per_dyad[d].push(r?);
-        }
+    for (r, &(d, _)) in results.into_iter().zip(&jobs) {
+        per_dyad[d].push(r?);
     }
     let mut summary = Summary {
         out_dir: out.into(),

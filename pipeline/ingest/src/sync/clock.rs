@@ -3,12 +3,19 @@
 //! log stamps the therapist's clock late by the network delay, the therapist log stamps the
 //! patient's clock late by the same delay, so the mean of the two fits cancels it.
 
-/// A line fitted by least squares, refitted without points more than `trim` off (a partner
-/// that stopped sending leaves a stale stamp that grows with time).
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// A least-squares line, refitted a few times without outliers: points further from the line
+/// than `trim` or 4 robust standard deviations (whichever is larger) are left out. A partner
+/// that stopped sending leaves a stale stamp whose error grows with time; network delay jitter
+/// (~1 ms) stays well inside `trim`, so the fits on both sides keep the same delay distribution.
 pub fn robust_line(x: &[f64], y: &[f64], trim: f64) -> Option<(f64, f64)> {
-    let fit = |keep: &dyn Fn(usize) -> bool| -> Option<(f64, f64)> {
+    let fit = |keep: &[bool]| -> Option<(f64, f64)> {
         let (mut n, mut sx, mut sy) = (0.0, 0.0, 0.0);
-        for i in (0..x.len()).filter(|&i| keep(i)) {
+        for i in (0..x.len()).filter(|&i| keep[i]) {
             n += 1.0;
             sx += x[i];
             sy += y[i];
@@ -18,26 +25,31 @@ pub fn robust_line(x: &[f64], y: &[f64], trim: f64) -> Option<(f64, f64)> {
         }
         let (mx, my) = (sx / n, sy / n);
         let (mut sxx, mut sxy) = (0.0, 0.0);
-        for i in (0..x.len()).filter(|&i| keep(i)) {
+        for i in (0..x.len()).filter(|&i| keep[i]) {
             sxx += (x[i] - mx) * (x[i] - mx);
             sxy += (x[i] - mx) * (y[i] - my);
         }
-        if sxx <= 0.0 {
-            return None;
-        }
-        let slope = sxy / sxx;
-        Some((my - slope * mx, slope))
+        (sxx > 0.0).then(|| {
+            let slope = sxy / sxx;
+            (my - slope * mx, slope)
+        })
     };
-    let (a, b) = fit(&|_| true)?;
-    // Residuals of the first fit; keep those within `trim` of the median residual.
-    let mut res: Vec<f64> = (0..x.len()).map(|i| y[i] - (a + b * x[i])).collect();
-    let mut sorted = res.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median = sorted[sorted.len() / 2];
-    res.iter_mut().for_each(|r| *r -= median);
-    let (a2, b2) = fit(&|i| res[i].abs() < trim)?;
-    let res2: Vec<f64> = (0..x.len()).map(|i| y[i] - (a2 + b2 * x[i])).collect();
-    fit(&|i| res2[i].abs() < trim.min(0.005))
+    let mut keep = vec![true; x.len()];
+    let mut line = fit(&keep)?;
+    for _ in 0..8 {
+        let res: Vec<f64> = (0..x.len()).map(|i| y[i] - (line.0 + line.1 * x[i])).collect();
+        let kept: Vec<f64> = (0..x.len()).filter(|&i| keep[i]).map(|i| res[i]).collect();
+        let center = median(kept.clone());
+        let mad = median(kept.iter().map(|r| (r - center).abs()).collect());
+        let threshold = trim.max(4.0 * 1.4826 * mad);
+        let next: Vec<bool> = res.iter().map(|r| (r - center).abs() < threshold).collect();
+        if next == keep {
+            break;
+        }
+        keep = next;
+        line = fit(&keep)?;
+    }
+    Some(line)
 }
 
 #[derive(Clone, Copy, Debug, serde::Serialize)]
@@ -71,20 +83,34 @@ pub enum StampSource {
 /// stamp t_A) from the therapist log. Zero stamps (nothing received yet) are ignored.
 pub fn from_stamps(a: (&[f64], &[f64]), b: (&[f64], &[f64])) -> (Option<ClockMap>, StampSource) {
     let valid = |t: &[f64], s: &[f64]| -> (Vec<f64>, Vec<f64>) {
-        t.iter().zip(s).filter(|(_, s)| s.is_finite() && **s > 0.0).map(|(t, s)| (*t, *s)).unzip()
+        t.iter()
+            .zip(s)
+            .filter(|(_, s)| s.is_finite() && **s > 0.0)
+            .map(|(t, s)| (*t, *s))
+            .unzip()
     };
     let (ta, sa) = valid(a.0, a.1);
     let (tb, sb) = valid(b.0, b.1);
     // Patient log: t_B(stamp) ≈ offset + rate·t_A − delay.
-    let fa = robust_line(&ta, &sa, 0.05);
+    let fa = robust_line(&ta, &sa, 0.02);
     // Therapist log: t_B ≈ offset + rate·t_A(stamp) + delay.
-    let fb = robust_line(&sb, &tb, 0.05);
+    let fb = robust_line(&sb, &tb, 0.02);
     match (fa, fb) {
-        (Some((oa, ra)), Some((ob, rb))) => {
-            (Some(ClockMap { offset_s: 0.5 * (oa + ob), rate: 0.5 * (ra + rb) }), StampSource::BothDirections)
-        }
-        (Some((o, r)), None) => (Some(ClockMap { offset_s: o, rate: r }), StampSource::PatientLogOnly),
-        (None, Some((o, r))) => (Some(ClockMap { offset_s: o, rate: r }), StampSource::TherapistLogOnly),
+        (Some((oa, ra)), Some((ob, rb))) => (
+            Some(ClockMap {
+                offset_s: 0.5 * (oa + ob),
+                rate: 0.5 * (ra + rb),
+            }),
+            StampSource::BothDirections,
+        ),
+        (Some((o, r)), None) => (
+            Some(ClockMap { offset_s: o, rate: r }),
+            StampSource::PatientLogOnly,
+        ),
+        (None, Some((o, r))) => (
+            Some(ClockMap { offset_s: o, rate: r }),
+            StampSource::TherapistLogOnly,
+        ),
         (None, None) => (None, StampSource::None),
     }
 }
@@ -113,7 +139,7 @@ mod tests {
         for v in &mut y[900..] {
             *v = 450.0;
         }
-        let (a, b) = robust_line(&x, &y, 0.05).unwrap();
+        let (a, b) = robust_line(&x, &y, 0.02).unwrap();
         assert!((a - 2.0).abs() < 1e-9 && (b - 0.5).abs() < 1e-12);
     }
 }

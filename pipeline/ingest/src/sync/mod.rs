@@ -22,6 +22,7 @@ pub use xcorr::LagEstimate;
 use crate::error::IngestError;
 use crate::ingest::MANIFEST;
 use polars::prelude::*;
+use rayon::prelude::*;
 use resample::{brackets, hold, linear};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -42,7 +43,12 @@ pub struct SyncOptions {
 
 impl Default for SyncOptions {
     fn default() -> Self {
-        SyncOptions { rate_hz: 333.0, max_gap_s: 0.010, min_episode_s: 2.0, max_refine_lag_s: 0.015 }
+        SyncOptions {
+            rate_hz: 333.0,
+            max_gap_s: 0.010,
+            min_episode_s: 2.0,
+            max_refine_lag_s: 0.015,
+        }
     }
 }
 
@@ -98,7 +104,11 @@ pub struct SyncReport {
 fn gaps_of(t: &[f64], max_gap_s: f64, to_patient: impl Fn(f64) -> f64, stream: &'static str) -> Vec<Gap> {
     t.windows(2)
         .filter(|w| w[1] - w[0] > max_gap_s)
-        .map(|w| Gap { stream, start_s: to_patient(w[0]), duration_s: w[1] - w[0] })
+        .map(|w| Gap {
+            stream,
+            start_s: to_patient(w[0]),
+            duration_s: w[1] - w[0],
+        })
         .collect()
 }
 
@@ -138,11 +148,14 @@ struct Session<'a> {
 fn sync_session(s: &Session, out: &Path, opts: &SyncOptions) -> Result<SessionReport, IngestError> {
     let p = Stream::read(s.patient)?;
     let t = Stream::read(s.therapist)?;
-    let (stamp_map, stamps) =
-        clock::from_stamps((p.time(), p.col("partner_time_s")), (t.time(), t.col("partner_time_s")));
+    let (stamp_map, stamps) = clock::from_stamps(
+        (p.time(), p.col("partner_time_s")),
+        (t.time(), t.col("partner_time_s")),
+    );
     let mut map = stamp_map.ok_or_else(|| IngestError::Input {
         path: s.patient.into(),
-        message: "neither log has partner time stamps (TimeInteractionSubscription); cannot align the clocks".into(),
+        message: "neither log has partner time stamps (TimeInteractionSubscription); cannot align the clocks"
+            .into(),
     })?;
     let to_a = |m: &ClockMap, tb: f64| (tb - m.offset_s) / m.rate;
 
@@ -158,7 +171,9 @@ fn sync_session(s: &Session, out: &Path, opts: &SyncOptions) -> Result<SessionRe
     for (k, &(a, b)) in spans.iter().enumerate() {
         let first = ((a - start) / dt).ceil().max(0.0) as usize;
         let last = (((b - start) / dt).floor() as i64 + 1).clamp(0, n as i64) as usize;
-        episode_of[first.min(n)..last].iter_mut().for_each(|e| *e = k as u32 + 1);
+        episode_of[first.min(n)..last]
+            .iter_mut()
+            .for_each(|e| *e = k as u32 + 1);
     }
 
     // Refinement on the spring signals, inside greenButton, every other grid point.
@@ -167,7 +182,10 @@ fn sync_session(s: &Session, out: &Path, opts: &SyncOptions) -> Result<SessionRe
         let k = st.col(&format!("stiffness_{name}_nm_per_rad"));
         let d = st.col(&format!("desired_interaction_{name}_nm"));
         let sign = if side == "patient" { 1.0 } else { -1.0 };
-        k.iter().zip(d).map(|(&k, &d)| if k.abs() > 1e-9 { sign * d / k } else { f64::NAN }).collect()
+        k.iter()
+            .zip(d)
+            .map(|(&k, &d)| if k.abs() > 1e-9 { sign * d / k } else { f64::NAN })
+            .collect()
     };
     let sub: Vec<usize> = (0..n).step_by(2).filter(|&i| episode_of[i] > 0).collect();
     let sub_t: Vec<f64> = sub.iter().map(|&i| grid[i]).collect();
@@ -180,7 +198,11 @@ fn sync_session(s: &Session, out: &Path, opts: &SyncOptions) -> Result<SessionRe
     let t_springs: Vec<Vec<f64>> = (0..4).map(|j| spring(&t, MIRROR[j], "therapist")).collect();
     let base = map;
     let t_at = |lag: f64| -> Vec<Vec<f64>> {
-        let b = brackets(t.time(), sub_t.iter().map(|&x| base.to_b(x) + lag), opts.max_gap_s);
+        let b = brackets(
+            t.time(),
+            sub_t.iter().map(|&x| base.to_b(x) + lag),
+            opts.max_gap_s,
+        );
         t_springs.iter().map(|sig| linear(sig, &b)).collect()
     };
     let lag = if p_sig.iter().all(|v| v.iter().all(|x| x.is_nan())) {
@@ -202,7 +224,11 @@ fn sync_session(s: &Session, out: &Path, opts: &SyncOptions) -> Result<SessionRe
     }
 
     let tb = brackets(t.time(), grid.iter().map(|&x| map.to_b(x)), opts.max_gap_s);
-    let in_gap: Vec<bool> = pb.iter().zip(&tb).map(|(a, b)| a.is_none() || b.is_none()).collect();
+    let in_gap: Vec<bool> = pb
+        .iter()
+        .zip(&tb)
+        .map(|(a, b)| a.is_none() || b.is_none())
+        .collect();
     let keep: Vec<usize> = (0..n).filter(|&i| episode_of[i] > 0 && !in_gap[i]).collect();
     let outside = (0..n).filter(|&i| episode_of[i] == 0).count() as u64;
     let gaps_dropped = (0..n).filter(|&i| episode_of[i] > 0 && in_gap[i]).count() as u64;
@@ -210,8 +236,14 @@ fn sync_session(s: &Session, out: &Path, opts: &SyncOptions) -> Result<SessionRe
     let pick = |v: Vec<f64>| -> Vec<f64> { keep.iter().map(|&i| v[i]).collect() };
     let mut cols: Vec<Column> = vec![
         Column::new("time_s".into(), pick(grid.clone())),
-        Column::new("therapist_time_s".into(), keep.iter().map(|&i| map.to_b(grid[i])).collect::<Vec<f64>>()),
-        Column::new("episode".into(), keep.iter().map(|&i| episode_of[i]).collect::<Vec<u32>>()),
+        Column::new(
+            "therapist_time_s".into(),
+            keep.iter().map(|&i| map.to_b(grid[i])).collect::<Vec<f64>>(),
+        ),
+        Column::new(
+            "episode".into(),
+            keep.iter().map(|&i| episode_of[i]).collect::<Vec<u32>>(),
+        ),
     ];
     let mut units: BTreeMap<String, &str> = BTreeMap::new();
     let mut code_units: Vec<String> = Vec::new();
@@ -221,30 +253,73 @@ fn sync_session(s: &Session, out: &Path, opts: &SyncOptions) -> Result<SessionRe
     };
     for j in 0..4 {
         let (pj, tj) = (JOINTS[j], JOINTS[MIRROR[j]]);
-        add(&mut cols, format!("patient_{pj}_rad"), "rad", linear(p.col(&format!("position_{pj}_rad")), &pb));
-        add(&mut cols, format!("therapist_{tj}_rad"), "rad", linear(t.col(&format!("position_{tj}_rad")), &tb));
+        add(
+            &mut cols,
+            format!("patient_{pj}_rad"),
+            "rad",
+            linear(p.col(&format!("position_{pj}_rad")), &pb),
+        );
+        add(
+            &mut cols,
+            format!("therapist_{tj}_rad"),
+            "rad",
+            linear(t.col(&format!("position_{tj}_rad")), &tb),
+        );
     }
     for j in 0..4 {
         let (pj, tj) = (JOINTS[j], JOINTS[MIRROR[j]]);
-        add(&mut cols, format!("patient_{pj}_rad_s"), "rad/s", linear(p.col(&format!("velocity_{pj}_rad_s")), &pb));
-        add(&mut cols, format!("therapist_{tj}_rad_s"), "rad/s", linear(t.col(&format!("velocity_{tj}_rad_s")), &tb));
+        add(
+            &mut cols,
+            format!("patient_{pj}_rad_s"),
+            "rad/s",
+            linear(p.col(&format!("velocity_{pj}_rad_s")), &pb),
+        );
+        add(
+            &mut cols,
+            format!("therapist_{tj}_rad_s"),
+            "rad/s",
+            linear(t.col(&format!("velocity_{tj}_rad_s")), &tb),
+        );
     }
     for j in 0..4 {
         let (pj, tj) = (JOINTS[j], JOINTS[MIRROR[j]]);
         let ks = format!("stiffness_{pj}_nm_per_rad");
-        add(&mut cols, format!("patient_{ks}"), "Nm/rad", hold(p.col(&ks), &pb));
+        add(
+            &mut cols,
+            format!("patient_{ks}"),
+            "Nm/rad",
+            hold(p.col(&ks), &pb),
+        );
         let kt = format!("stiffness_{tj}_nm_per_rad");
-        add(&mut cols, format!("therapist_{kt}"), "Nm/rad", hold(t.col(&kt), &tb));
+        add(
+            &mut cols,
+            format!("therapist_{kt}"),
+            "Nm/rad",
+            hold(t.col(&kt), &tb),
+        );
     }
     for (who, st, b) in [("patient", &p, &pb), ("therapist", &t, &tb)] {
         for side in ["left", "right"] {
             let v = hold(st.col(&format!("foot_state_{side}")), b);
             let name = format!("{who}_foot_state_{side}");
             code_units.push(name.clone());
-            cols.push(Column::new(name.into(), keep.iter().map(|&i| v[i] as u8).collect::<Vec<u8>>()));
+            cols.push(Column::new(
+                name.into(),
+                keep.iter().map(|&i| v[i] as u8).collect::<Vec<u8>>(),
+            ));
         }
-        add(&mut cols, format!("{who}_stance_interpolation_factor"), "1", linear(st.col("stance_interpolation_factor"), b));
-        add(&mut cols, format!("{who}_backpack_angle_rad"), "rad", linear(st.col("backpack_angle_rad"), b));
+        add(
+            &mut cols,
+            format!("{who}_stance_interpolation_factor"),
+            "1",
+            linear(st.col("stance_interpolation_factor"), b),
+        );
+        add(
+            &mut cols,
+            format!("{who}_backpack_angle_rad"),
+            "rad",
+            linear(st.col("backpack_angle_rad"), b),
+        );
     }
     for name in code_units {
         units.insert(name, "0 swing, 1 heel, 2 flat, 3 toe");
@@ -254,17 +329,30 @@ fn sync_session(s: &Session, out: &Path, opts: &SyncOptions) -> Result<SessionRe
     units.insert("episode".into(), "greenButton episode, from 1");
 
     let output = format!("dyad{}_session{}.parquet", s.dyad, s.session);
-    let mut df = DataFrame::new_infer_height(cols).map_err(|e| IngestError::Write { path: out.join(&output), message: e.to_string() })?;
+    let mut df = DataFrame::new_infer_height(cols).map_err(|e| IngestError::Write {
+        path: out.join(&output),
+        message: e.to_string(),
+    })?;
     let meta = vec![
         ("dyad".to_string(), s.dyad.to_string()),
         ("session".to_string(), s.session.to_string()),
-        ("units".to_string(), serde_json::to_string(&units).expect("units serialise")),
+        (
+            "units".to_string(),
+            serde_json::to_string(&units).expect("units serialise"),
+        ),
         ("offset_s".to_string(), format!("{:.9}", map.offset_s)),
         ("drift_ppm".to_string(), format!("{:.3}", map.drift_ppm())),
-        ("mirroring".to_string(), "patient left hip with therapist right hip, etc. (therapist left leg <-> patient right leg)".to_string()),
+        (
+            "mirroring".to_string(),
+            "patient left hip with therapist right hip, etc. (therapist left leg <-> patient right leg)"
+                .to_string(),
+        ),
     ];
     let tmp = out.join(format!(".partial-{output}"));
-    let werr = |e: &dyn std::fmt::Display| IngestError::Write { path: out.join(&output), message: e.to_string() };
+    let werr = |e: &dyn std::fmt::Display| IngestError::Write {
+        path: out.join(&output),
+        message: e.to_string(),
+    };
     let file = std::fs::File::create(&tmp).map_err(|e| werr(&e))?;
     let written = ParquetWriter::new(file)
         .with_compression(ParquetCompression::Zstd(None))
@@ -310,48 +398,71 @@ fn sync_session(s: &Session, out: &Path, opts: &SyncOptions) -> Result<SessionRe
 }
 
 /// Syncs every session of an ingest output (`data`, with its manifest.json) into `out`.
-pub fn sync(data: &Path, out: &Path, opts: &SyncOptions, progress: &(dyn Fn(usize, usize) + Sync)) -> Result<SyncReport, IngestError> {
-    let text = std::fs::read_to_string(data.join(MANIFEST)).map_err(|source| IngestError::Read { path: data.join(MANIFEST), source })?;
-    let manifest: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| IngestError::Input { path: data.join(MANIFEST), message: format!("not a dyad ingest manifest: {e}") })?;
+pub fn sync(
+    data: &Path,
+    out: &Path,
+    opts: &SyncOptions,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<SyncReport, IngestError> {
+    let text = std::fs::read_to_string(data.join(MANIFEST)).map_err(|e| IngestError::Input {
+        path: data.join(MANIFEST),
+        message: format!("{e}; is this an output folder of `dyad ingest RAW_DIR --out DIR`?"),
+    })?;
+    let manifest: serde_json::Value = serde_json::from_str(&text).map_err(|e| IngestError::Input {
+        path: data.join(MANIFEST),
+        message: format!("not a dyad ingest manifest: {e}"),
+    })?;
     let mut pairs: BTreeMap<(u32, u32), [Option<PathBuf>; 2]> = BTreeMap::new();
     for s in manifest["streams"].as_array().into_iter().flatten() {
-        let key = (s["dyad"].as_u64().unwrap_or(0) as u32, s["session"].as_u64().unwrap_or(0) as u32);
+        let key = (
+            s["dyad"].as_u64().unwrap_or(0) as u32,
+            s["session"].as_u64().unwrap_or(0) as u32,
+        );
         let slot = if s["role"] == "patient" { 0 } else { 1 };
         pairs.entry(key).or_default()[slot] = s["output"].as_str().map(|o| data.join(o));
     }
-    std::fs::create_dir_all(out).map_err(|e| IngestError::Write { path: out.into(), message: e.to_string() })?;
+    std::fs::create_dir_all(out).map_err(|e| IngestError::Write {
+        path: out.into(),
+        message: e.to_string(),
+    })?;
     let mut skipped = Vec::new();
     let mut jobs = Vec::new();
     for ((dyad, session), [p, t]) in &pairs {
         match (p, t) {
-            (Some(p), Some(t)) => jobs.push(Session { dyad: *dyad, session: *session, patient: p, therapist: t }),
-            _ => skipped.push(format!("dyad {dyad} session {session}: only one of patient/therapist was ingested")),
+            (Some(p), Some(t)) => jobs.push(Session {
+                dyad: *dyad,
+                session: *session,
+                patient: p,
+                therapist: t,
+            }),
+            _ => skipped.push(format!(
+                "dyad {dyad} session {session}: only one of patient/therapist was ingested"
+            )),
         }
     }
-    let results: std::sync::Mutex<Vec<Option<Result<SessionReport, IngestError>>>> =
-        std::sync::Mutex::new((0..jobs.len()).map(|_| None).collect());
-    let next = std::sync::atomic::AtomicUsize::new(0);
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(jobs.len().max(1));
-    std::thread::scope(|scope| {
-        for _ in 0..threads {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-                let Some(job) = jobs.get(i) else { break };
-                let r = sync_session(job, out, opts);
-                results.lock().expect("no panic under the lock")[i] = Some(r);
-                progress(done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1, jobs.len());
-            });
-        }
-    });
-    let mut sessions = Vec::new();
-    for r in results.into_inner().expect("threads joined").into_iter().flatten() {
-        sessions.push(r?);
-    }
-    let report = SyncReport { generator: "dyad-sync", options: opts.clone(), sessions, skipped };
+    let sessions = jobs
+        .par_iter()
+        .map(|job| {
+            let r = sync_session(job, out, opts);
+            progress(
+                done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1,
+                jobs.len(),
+            );
+            r
+        })
+        .collect::<Result<Vec<SessionReport>, IngestError>>()?;
+    let report = SyncReport {
+        generator: "dyad-sync",
+        options: opts.clone(),
+        sessions,
+        skipped,
+    };
     let text = serde_json::to_vec_pretty(&report).expect("report serialises");
-    std::fs::write(out.join(REPORT), text).map_err(|e| IngestError::Write { path: out.join(REPORT), message: e.to_string() })?;
+    std::fs::write(out.join(REPORT), text).map_err(|e| IngestError::Write {
+        path: out.join(REPORT),
+        message: e.to_string(),
+    })?;
     Ok(report)
 }
 

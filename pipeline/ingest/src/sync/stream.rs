@@ -12,17 +12,35 @@ pub struct Stream {
 
 impl Stream {
     pub fn read(path: &Path) -> Result<Stream, IngestError> {
-        let bad = |m: String| IngestError::Input { path: path.into(), message: m };
-        let file = std::fs::File::open(path).map_err(|source| IngestError::Read { path: path.into(), source })?;
-        let df = ParquetReader::new(file).finish().map_err(|e| bad(format!("not a readable Parquet stream: {e}")))?;
+        let bad = |m: String| IngestError::Input {
+            path: path.into(),
+            message: m,
+        };
+        let file = std::fs::File::open(path).map_err(|source| IngestError::Read {
+            path: path.into(),
+            source,
+        })?;
+        let df = ParquetReader::new(file)
+            .finish()
+            .map_err(|e| bad(format!("not a readable Parquet stream: {e}")))?;
         let mut cols = Vec::with_capacity(FIELDS.len());
         for f in FIELDS {
-            let c = df.column(f.name).map_err(|_| bad(format!("column `{}` is missing; re-run dyad ingest", f.name)))?;
+            let c = df
+                .column(f.name)
+                .map_err(|_| bad(format!("column `{}` is missing; re-run dyad ingest", f.name)))?;
             let values: Vec<f64> = match f.kind {
-                Kind::F64 => c.f64().map_err(|e| bad(e.to_string()))?.iter().map(|v| v.unwrap_or(f64::NAN)).collect(),
-                Kind::U8 => {
-                    c.u8().map_err(|e| bad(e.to_string()))?.iter().map(|v| v.map_or(f64::NAN, f64::from)).collect()
-                }
+                Kind::F64 => c
+                    .f64()
+                    .map_err(|e| bad(e.to_string()))?
+                    .iter()
+                    .map(|v| v.unwrap_or(f64::NAN))
+                    .collect(),
+                Kind::U8 => c
+                    .u8()
+                    .map_err(|e| bad(e.to_string()))?
+                    .iter()
+                    .map(|v| v.map_or(f64::NAN, f64::from))
+                    .collect(),
             };
             cols.push(values);
         }

@@ -50,9 +50,13 @@ pub fn best_lag(
         let cs: Vec<f64> = patient.iter().zip(&t).filter_map(|(p, q)| corr(p, q)).collect();
         (!cs.is_empty()).then(|| cs.iter().sum::<f64>() / cs.len() as f64)
     };
-    let scores: Vec<(f64, f64)> =
-        (-steps..=steps).filter_map(|k| score(k as f64 * step_s).map(|s| (k as f64 * step_s, s))).collect();
-    let (i, &(lag, peak)) = scores.iter().enumerate().max_by(|a, b| a.1 .1.total_cmp(&b.1 .1))?;
+    let scores: Vec<(f64, f64)> = (-steps..=steps)
+        .filter_map(|k| score(k as f64 * step_s).map(|s| (k as f64 * step_s, s)))
+        .collect();
+    let (i, &(lag, peak)) = scores
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1 .1.total_cmp(&b.1 .1))?;
     let refined = if i > 0 && i + 1 < scores.len() {
         let (l, c, r) = (scores[i - 1].1, peak, scores[i + 1].1);
         let denom = l - 2.0 * c + r;
@@ -64,5 +68,8 @@ pub fn best_lag(
     } else {
         lag
     };
-    Some(LagEstimate { lag_s: refined, peak_correlation: peak })
+    Some(LagEstimate {
+        lag_s: refined,
+        peak_correlation: peak,
+    })
 }
