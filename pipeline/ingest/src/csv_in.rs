@@ -7,7 +7,7 @@ use crate::schema::{Kind, FIELDS, TIME};
 use crate::sink::ParquetSink;
 use sha2::{Digest, Sha256};
 use std::fs::File;
-use std::io::{BufRead, BufReader};
+use std::io::Read;
 use std::path::Path;
 
 pub struct CsvResult {
@@ -82,92 +82,62 @@ pub fn map_header(file: &Path, header: &[u8]) -> Result<HeaderMap, IngestError> 
     })
 }
 
-/// Reads the CSV at `path` into `sink` (created by `make_sink` once the header is known).
-pub fn read_csv(
-    path: &Path,
-    make_sink: impl FnOnce(Vec<bool>) -> ParquetSink,
-) -> Result<(CsvResult, ParquetSink), IngestError> {
-    let read_err = |source| IngestError::Read {
-        path: path.into(),
-        source,
-    };
-    let file = File::open(path).map_err(read_err)?;
-    let mut reader = BufReader::with_capacity(1 << 20, file);
-    let mut hasher = Sha256::new();
-    let mut line = Vec::with_capacity(1024);
-    if reader.read_until(b'\n', &mut line).map_err(read_err)? == 0 || trim(&line).is_empty() {
-        return Err(IngestError::Empty { file: path.into() });
-    }
-    hasher.update(&line);
-    let header = map_header(path, trim(&line))?;
-    let ncols = header.names.len();
-    let missing = FIELDS
-        .iter()
-        .zip(&header.present)
-        .filter(|(_, p)| !**p)
-        .map(|(f, _)| f.corc)
-        .collect();
-    let extra_columns = header.field_of_column.iter().filter(|f| f.is_none()).count();
-    let mut sink = make_sink(header.present.clone());
-    let mut stats = RowStats::default();
-    let mut row = vec![f64::NAN; FIELDS.len()];
-    let mut line_no: u64 = 1;
-    loop {
-        line.clear();
-        if reader.read_until(b'\n', &mut line).map_err(read_err)? == 0 {
-            break;
-        }
-        hasher.update(&line);
-        line_no += 1;
-        let complete = line.last() == Some(&b'\n');
-        let body = trim(&line);
+/// Parses data lines into rows of [`FIELDS`] and hands kept rows to the sink.
+struct Lines<'a> {
+    path: &'a Path,
+    header: HeaderMap,
+    sink: ParquetSink,
+    stats: RowStats,
+    row: Vec<f64>,
+    line_no: u64,
+}
+
+impl Lines<'_> {
+    fn line(&mut self, raw: &[u8], complete: bool) -> Result<(), IngestError> {
+        self.line_no += 1;
+        let body = trim(raw);
         if body.is_empty() {
-            continue;
+            return Ok(());
         }
+        let (path, line_no, ncols) = (self.path, self.line_no, self.header.names.len());
         let mut fields = 0usize;
         for (c, cell) in body.split(|&b| b == b',').enumerate() {
             fields += 1;
-            let Some(&Some(k)) = header.field_of_column.get(c) else {
+            let Some(&Some(k)) = self.header.field_of_column.get(c) else {
                 continue;
             };
             let text = trim(cell);
-            let parsed = std::str::from_utf8(text).ok().and_then(|t| t.parse::<f64>().ok());
-            let value = match parsed {
-                Some(v) => v,
-                None if !complete && text.is_empty() => f64::NAN,
-                None => {
-                    if !complete {
-                        break;
-                    }
+            let value = match fast_float2::parse::<f64, _>(text) {
+                Ok(v) => v,
+                Err(_) if !complete => break,
+                Err(_) => {
                     return Err(IngestError::NotNumeric {
                         file: path.into(),
                         line: line_no,
-                        column: header.names[c].clone(),
+                        column: self.header.names[c].clone(),
                         field: c + 1,
                         text: String::from_utf8_lossy(text).into_owned(),
-                    });
+                    })
                 }
             };
             if FIELDS[k].required && !value.is_finite() && complete {
                 return Err(IngestError::NotFinite {
                     file: path.into(),
                     line: line_no,
-                    column: header.names[c].clone(),
+                    column: self.header.names[c].clone(),
                     value,
                 });
             }
-            row[k] = match FIELDS[k].kind {
-                Kind::U8 if !(0.0..=255.0).contains(&value) || value.fract() != 0.0 => {
-                    return Err(IngestError::NotNumeric {
-                        file: path.into(),
-                        line: line_no,
-                        column: header.names[c].clone(),
-                        field: c + 1,
-                        text: format!("{value} (expected a small whole number)"),
-                    });
-                }
-                _ => value,
-            };
+            if FIELDS[k].kind == Kind::U8 && (!(0.0..=255.0).contains(&value) || value.fract() != 0.0) {
+                return Err(IngestError::NotNumeric {
+                    file: path.into(),
+                    line: line_no,
+                    column: self.header.names[c].clone(),
+                    field: c + 1,
+                    text: format!("{value} (expected a small whole number)"),
+                });
+            }
+            self.row[k] = value;
         }
         if !complete && (fields < ncols || body.ends_with(b",")) {
             return Err(IngestError::TruncatedLastLine {
@@ -185,21 +155,128 @@ pub fn read_csv(
                 expected: ncols,
             });
         }
-        if stats.accept(path, line_no, row[TIME])? {
-            sink.push(&row)?;
+        if self.stats.accept(path, line_no, self.row[TIME])? {
+            self.sink.push(&self.row)?;
         }
+        Ok(())
     }
-    if stats.rows_kept == 0 {
+}
+
+const BLOCK: usize = 1 << 20;
+
+/// Reads the CSV at `path` into `sink` (created by `make_sink` once the header is known).
+/// The file is read in 1 MB blocks; a second thread hashes them while this one parses.
+pub fn read_csv(
+    path: &Path,
+    make_sink: impl FnOnce(Vec<bool>) -> ParquetSink,
+) -> Result<(CsvResult, ParquetSink), IngestError> {
+    let read_err = |source| IngestError::Read {
+        path: path.into(),
+        source,
+    };
+    let mut file = File::open(path).map_err(read_err)?;
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<u8>>(8);
+    let hasher = std::thread::spawn(move || {
+        let mut h = Sha256::new();
+        for block in rx {
+            h.update(&block);
+        }
+        h.finalize()
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect::<String>()
+    });
+    let mut buf: Vec<u8> = Vec::with_capacity(2 * BLOCK);
+    let mut lines: Option<Lines> = None;
+    let mut header_sink = Some(make_sink);
+    let mut eof = false;
+    let mut result = Ok(());
+    while !eof && result.is_ok() {
+        let filled = buf.len();
+        buf.resize(filled + BLOCK, 0);
+        let n = match file.read(&mut buf[filled..]) {
+            Ok(n) => n,
+            Err(e) => {
+                result = Err(read_err(e));
+                break;
+            }
+        };
+        buf.truncate(filled + n);
+        eof = n == 0;
+        if n > 0 {
+            let _ = tx.send(buf[filled..].to_vec());
+        }
+        let mut start = 0;
+        while let Some(end) = buf[start..].iter().position(|&b| b == b'\n').map(|e| start + e) {
+            let (line, complete) = (&buf[start..end], true);
+            start = end + 1;
+            result = feed(path, &mut lines, &mut header_sink, line, complete);
+            if result.is_err() {
+                break;
+            }
+        }
+        if eof && start < buf.len() && result.is_ok() {
+            let line = buf[start..].to_vec();
+            start = buf.len();
+            result = feed(path, &mut lines, &mut header_sink, &line, false);
+        }
+        buf.drain(..start);
+    }
+    drop(tx);
+    let sha256 = hasher.join().expect("hash thread does not panic");
+    result?;
+    let Some(lines) = lines else {
+        return Err(IngestError::Empty { file: path.into() });
+    };
+    if lines.stats.rows_kept == 0 {
         return Err(IngestError::NoRows { file: path.into() });
     }
-    let sha256 = hasher.finalize().iter().map(|b| format!("{b:02x}")).collect();
+    let missing = FIELDS
+        .iter()
+        .zip(&lines.header.present)
+        .filter(|(_, p)| !**p)
+        .map(|(f, _)| f.corc)
+        .collect();
+    let extra_columns = lines
+        .header
+        .field_of_column
+        .iter()
+        .filter(|f| f.is_none())
+        .count();
     Ok((
         CsvResult {
-            stats,
+            stats: lines.stats,
             sha256,
             missing,
             extra_columns,
         },
-        sink,
+        lines.sink,
     ))
+}
+
+/// The first non-empty line is the header; the rest are data.
+fn feed<'a, F: FnOnce(Vec<bool>) -> ParquetSink>(
+    path: &'a Path,
+    lines: &mut Option<Lines<'a>>,
+    make_sink: &mut Option<F>,
+    line: &[u8],
+    complete: bool,
+) -> Result<(), IngestError> {
+    if let Some(l) = lines {
+        return l.line(line, complete);
+    }
+    if trim(line).is_empty() {
+        return Ok(());
+    }
+    let header = map_header(path, trim(line))?;
+    let sink = make_sink.take().expect("header seen once")(header.present.clone());
+    *lines = Some(Lines {
+        path,
+        header,
+        sink,
+        stats: RowStats::default(),
+        row: vec![f64::NAN; FIELDS.len()],
+        line_no: 1,
+    });
+    Ok(())
 }

@@ -334,25 +334,36 @@ pub fn ingest(
 
     let done = AtomicUsize::new(0);
     let stop = AtomicBool::new(false);
-    let results: Vec<Option<Result<Vec<StreamEntry>, IngestError>>> = sources
-        .par_iter()
-        .map(|source| {
-            if stop.load(Ordering::SeqCst) {
-                return None;
-            }
-            let r = convert(source, out);
-            if r.is_err() && !opts.keep_going {
-                stop.store(true, Ordering::SeqCst);
-            }
-            let n = done.fetch_add(1, Ordering::SeqCst) + 1;
-            progress(IngestProgress {
-                done: n,
-                total: sources.len(),
-                file: source.path.clone(),
-            });
-            Some(r)
-        })
-        .collect();
+    // Files run on a pool of their own: polars' writer runs parallel work on rayon's global
+    // pool, and a file-level task stolen there would open more files than there are cores.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .build()
+        .map_err(|e| IngestError::Input {
+            path: raw.into(),
+            message: format!("cannot start worker threads: {e}"),
+        })?;
+    let results: Vec<Option<Result<Vec<StreamEntry>, IngestError>>> = pool.install(|| {
+        sources
+            .par_iter()
+            .map(|source| {
+                if stop.load(Ordering::SeqCst) {
+                    return None;
+                }
+                let r = convert(source, out);
+                if r.is_err() && !opts.keep_going {
+                    stop.store(true, Ordering::SeqCst);
+                }
+                let n = done.fetch_add(1, Ordering::SeqCst) + 1;
+                progress(IngestProgress {
+                    done: n,
+                    total: sources.len(),
+                    file: source.path.clone(),
+                });
+                Some(r)
+            })
+            .collect()
+    });
     let mut streams: Vec<StreamEntry> = Vec::new();
     let mut first_error = None;
     for (r, s) in results.into_iter().zip(&sources) {

@@ -85,7 +85,8 @@ impl ParquetSink {
         if self.writer.is_none() {
             let file = File::create(&self.tmp).map_err(|e| self.err(e))?;
             let w = ParquetWriter::new(file)
-                .with_compression(ParquetCompression::Zstd(None))
+                .with_compression(ParquetCompression::Lz4Raw)
+                .set_parallel(false)
                 .with_key_value_metadata(Some(KeyValueMetadata::from_static(self.metadata.clone())))
                 .batched(df.schema())
                 .map_err(|e| self.err(e))?;
