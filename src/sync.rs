@@ -50,10 +50,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         opts.rate_hz,
         args.out.display()
     );
-    println!("  dyad session  episodes      rows  offset (s)  drift (ppm)  xcorr lag (ms)  gaps");
+    println!("  dyad session  episodes      rows  offset (s)  drift (ppm)  xcorr residual (ms)  gaps");
     for s in &report.sessions {
         println!(
-            "  {:>4} {:>7}  {:>8}  {:>8}  {:>10.4}  {:>11.1}  {:>14}  {:>4}",
+            "  {:>4} {:>7}  {:>8}  {:>8}  {:>10.4}  {:>11.1}  {:>19}  {:>4}",
             s.dyad,
             s.session,
             s.episodes.len(),
