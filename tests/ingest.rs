@@ -8,20 +8,10 @@ use std::path::{Path, PathBuf};
 /// A 1-dyad, 1-session, 1-minute simulation (CSV, or both formats) in `dir`.
 fn simulated(dir: &Path, format: &str) -> PathBuf {
     let raw = dir.join(format!("raw-{format}"));
-    let o = dyad(&[
-        "simulate",
-        "--out",
-        raw.to_str().unwrap(),
-        "--dyads",
-        "1",
-        "--sessions",
-        "1",
-        "--minutes",
-        "1",
-        "--quiet",
-        "--format",
-        format,
-    ]);
+    let o = simulate(
+        &raw,
+        &format!("--dyads 1 --sessions 1 --minutes 1 --format {format}"),
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     raw
 }

@@ -3,14 +3,6 @@
 mod common;
 
 use common::*;
-use std::path::Path;
-
-/// Runs `dyad simulate --out OUT --quiet` with extra arguments given as one string.
-fn simulate(out: &Path, extra: &str) -> std::process::Output {
-    let mut args = vec!["simulate", "--out", out.to_str().unwrap(), "--quiet"];
-    args.extend(extra.split_whitespace());
-    dyad(&args)
-}
 
 #[test]
 fn same_arguments_give_byte_identical_files() {

@@ -11,6 +11,13 @@ pub fn dyad(args: &[&str]) -> Output {
         .expect("dyad binary runs")
 }
 
+/// Runs `dyad simulate --out OUT --quiet` with extra arguments given as one string.
+pub fn simulate(out: &Path, extra: &str) -> Output {
+    let mut args = vec!["simulate", "--out", out.to_str().unwrap(), "--quiet"];
+    args.extend(extra.split_whitespace());
+    dyad(&args)
+}
+
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }

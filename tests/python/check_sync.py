@@ -2,7 +2,7 @@
 """Checks `dyad sync` output against the simulator's truth.json, reading only files:
 recovered clock offset within one sample (3 ms) of the truth for every session, drift,
 episodes matching the greenButton truth, a uniform grid, mirrored pairs side by side, and
-therapist values equal to the raw therapist log interpolated at the true clock mapping.
+therapist values equal to the raw therapist log interpolated at the reported clock map.
 
 Usage: check_sync.py SIM_DIR SYNCED_DIR
 """
@@ -66,13 +66,14 @@ def main():
             grid = steps[same_episode]
             if np.max(np.abs(grid - np.round(grid * 333) / 333)) > 1e-6:
                 failures.append(f"{path.name}: grid is not uniform at 333 Hz")
-            # Therapist value at the true mapping, interpolated from the raw CSV independently.
+            # Resampling: the therapist value equals the raw CSV interpolated independently at the
+            # reported clock map (the alignment itself is checked against the truth above).
             raw = pd.read_csv(sim / s["files"]["therapist_csv"], skipinitialspace=True).drop_duplicates("time")
-            tb = c["offset_s"] + (1 + c["drift_ppm"] * 1e-6) * t
+            tb = r["offset_s"] + (1 + r["drift_ppm"] * 1e-6) * t
             expect = np.interp(tb, raw["time"], raw["JointPositions_3"])
             diff = np.abs(df["therapist_right_hip_rad"].to_numpy() - expect)
-            if np.percentile(diff, 99) > 0.002:
-                failures.append(f"{path.name}: therapist right hip off the truth-aligned raw log by {np.percentile(diff, 99):.4f} rad (99th pct)")
+            if np.percentile(diff, 99) > 0.0005:
+                failures.append(f"{path.name}: therapist right hip off the raw log at the reported clock map by {np.percentile(diff, 99):.4f} rad (99th pct)")
             if r["rows_kept"] != len(df) or r["rows_kept"] == 0:
                 failures.append(f"{path.name}: report says {r['rows_kept']} rows, file has {len(df)}")
     print(json.dumps({"worst_offset_error_ms": worst * 1e3, "sessions_with_drift_over_50ppm": int(drifting), "sessions_with_dropped_rows": int(dropped)}))
