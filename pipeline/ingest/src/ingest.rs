@@ -84,20 +84,6 @@ pub struct IngestProgress {
     pub file: PathBuf,
 }
 
-fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
-    let y = if m <= 2 { y - 1 } else { y };
-    let era = y.div_euclid(400);
-    let yoe = y - era * 400;
-    let doy = (153 * (m + if m > 2 { -3 } else { 9 }) + 2) / 5 + d - 1;
-    era * 146_097 + yoe * 365 + yoe / 4 - yoe / 100 + doy - 719_468
-}
-
-fn start_seconds(n: &CorcFileName) -> i64 {
-    let (y, mo, d) = n.date;
-    let (h, mi, s) = n.time;
-    days_from_civil(y as i64, mo as i64, d as i64) * 86_400 + (h * 3600 + mi * 60 + s) as i64
-}
-
 /// `Dyad{N}_Session{S}_...mcap` -> (N, S).
 fn session_mcap_name(name: &str) -> Option<(u32, u32)> {
     let rest = name.strip_prefix("Dyad")?;
@@ -135,7 +121,7 @@ fn classify(path: &Path) -> Result<Option<Source>, IngestError> {
             dyad: n.dyad,
             session: 0,
             role: Some(n.role),
-            start_s: Some(start_seconds(&n)),
+            start_s: Some(n.start_seconds()),
         })),
         Err(e) => Err(IngestError::FileName {
             file: path.into(),

@@ -5,6 +5,7 @@
 use crate::dual::Dual;
 use crate::profile::{DyadProfile, LEFT, RIGHT};
 use crate::rng::{stream, Rng};
+use dyad_formats::corc::days_from_civil;
 use serde::Serialize;
 
 /// Exoskeleton A (patient) clock: `t_A = τ − τ_A0`. B (therapist): `t_B = (τ − τ_B0)(1 + drift)`.
@@ -433,50 +434,9 @@ fn plan_bout(r: &mut Rng, profile: &DyadProfile, period: f64, start: f64, stop_t
     }
 }
 
-/// Days since 1970-01-01 of a proleptic Gregorian date (Hinnant's algorithm).
-pub fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
-    let y = if m <= 2 { y - 1 } else { y };
-    let era = y.div_euclid(400);
-    let yoe = y - era * 400;
-    let doy = (153 * (m + if m > 2 { -3 } else { 9 }) + 2) / 5 + d - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    era * 146_097 + doe - 719_468
-}
-
-/// (year, month, day, hour, minute, second) of seconds since 1970 (UTC).
-pub fn civil_from_seconds(s: i64) -> (u32, u32, u32, u32, u32, u32) {
-    let days = s.div_euclid(86_400);
-    let secs = s.rem_euclid(86_400);
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let y = yoe + era * 400;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = if m <= 2 { y + 1 } else { y };
-    (
-        y as u32,
-        m as u32,
-        d as u32,
-        (secs / 3600) as u32,
-        (secs % 3600 / 60) as u32,
-        (secs % 60) as u32,
-    )
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn civil_dates_round_trip() {
-        assert_eq!(days_from_civil(1970, 1, 1), 0);
-        let s = days_from_civil(2024, 2, 29) * 86_400 + 3661;
-        assert_eq!(civil_from_seconds(s), (2024, 2, 29, 1, 1, 1));
-    }
 
     #[test]
     fn phase_hits_each_event_and_is_monotone() {
