@@ -1,0 +1,232 @@
+//! An experiment file: a name, a dataset (simulated or a raw folder), and one table per stage.
+//! Parsing rejects unknown keys and wrong types (with the line and column); validation then
+//! checks ranges and names the key. Both happen before anything runs.
+
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    #[error("cannot read experiment file {path}: {source}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// Syntax, unknown key or wrong type; `message` carries toml's line/column and key.
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("{path}: `{key}` = {value}: {fix}")]
+    Invalid {
+        path: PathBuf,
+        key: &'static str,
+        value: String,
+        fix: String,
+    },
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimulateDataset {
+    pub dyads: i64,
+    pub sessions: i64,
+    pub minutes: f64,
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+}
+
+fn default_seed() -> u64 {
+    7
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Dataset {
+    /// Simulator parameters, or
+    pub simulate: Option<SimulateDataset>,
+    /// a folder of raw CORC CSV / MCAP logs (relative to the experiment file).
+    pub raw: Option<PathBuf>,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IngestStage {
+    #[serde(default)]
+    pub keep_going: bool,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SyncStage {
+    #[serde(default = "default_rate")]
+    pub rate_hz: f64,
+    #[serde(default = "default_gap")]
+    pub max_gap_ms: f64,
+    #[serde(default = "default_episode")]
+    pub min_episode_s: f64,
+}
+
+fn default_rate() -> f64 {
+    333.0
+}
+fn default_gap() -> f64 {
+    10.0
+}
+fn default_episode() -> f64 {
+    2.0
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Experiment {
+    pub name: String,
+    pub dataset: Dataset,
+    pub ingest: Option<IngestStage>,
+    pub sync: Option<SyncStage>,
+}
+
+impl Experiment {
+    /// Reads, parses and validates an experiment file.
+    pub fn load(path: &Path) -> Result<Experiment, ExperimentError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ExperimentError::Read {
+            path: path.into(),
+            source,
+        })?;
+        Self::parse(path, &text)
+    }
+
+    pub fn parse(path: &Path, text: &str) -> Result<Experiment, ExperimentError> {
+        let mut e: Experiment = toml::from_str(text).map_err(|err| ExperimentError::Parse {
+            path: path.into(),
+            message: err.to_string(),
+        })?;
+        if let Some(raw) = &e.dataset.raw {
+            if raw.is_relative() {
+                e.dataset.raw = Some(path.parent().unwrap_or(Path::new(".")).join(raw));
+            }
+        }
+        e.validate(path)?;
+        Ok(e)
+    }
+
+    fn validate(&self, path: &Path) -> Result<(), ExperimentError> {
+        let bad = |key: &'static str, value: String, fix: &str| {
+            Err(ExperimentError::Invalid {
+                path: path.into(),
+                key,
+                value,
+                fix: fix.to_string(),
+            })
+        };
+        if self.name.trim().is_empty()
+            || !self
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_".contains(c))
+        {
+            return bad(
+                "name",
+                format!("{:?}", self.name),
+                "use letters, digits, '-' and '_'",
+            );
+        }
+        match (&self.dataset.simulate, &self.dataset.raw) {
+            (Some(_), Some(_)) | (None, None) => {
+                return bad(
+                    "dataset",
+                    "…".into(),
+                    "give exactly one of [dataset.simulate] or dataset.raw = \"FOLDER\"",
+                )
+            }
+            (Some(s), None) => {
+                if !(1..=64).contains(&s.dyads) {
+                    return bad("dataset.simulate.dyads", s.dyads.to_string(), "use 1..=64");
+                }
+                if !(1..=20).contains(&s.sessions) {
+                    return bad("dataset.simulate.sessions", s.sessions.to_string(), "use 1..=20");
+                }
+                if !s.minutes.is_finite() || !(1.0..=120.0).contains(&s.minutes) {
+                    return bad("dataset.simulate.minutes", s.minutes.to_string(), "use 1..=120");
+                }
+            }
+            (None, Some(raw)) => {
+                if !raw.is_dir() {
+                    return bad(
+                        "dataset.raw",
+                        raw.display().to_string(),
+                        "point to an existing folder of raw logs",
+                    );
+                }
+            }
+        }
+        if let Some(s) = &self.sync {
+            if !s.rate_hz.is_finite() || !(10.0..=2000.0).contains(&s.rate_hz) {
+                return bad(
+                    "sync.rate_hz",
+                    s.rate_hz.to_string(),
+                    "use 10..=2000 (the logs are ~333 Hz)",
+                );
+            }
+            if !s.max_gap_ms.is_finite() || !(1.0..=1000.0).contains(&s.max_gap_ms) {
+                return bad("sync.max_gap_ms", s.max_gap_ms.to_string(), "use 1..=1000");
+            }
+            if !s.min_episode_s.is_finite() || !(0.0..=600.0).contains(&s.min_episode_s) {
+                return bad("sync.min_episode_s", s.min_episode_s.to_string(), "use 0..=600");
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn root() -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+    }
+
+    #[test]
+    fn shipped_experiments_validate() {
+        for name in ["quick", "paper"] {
+            let e = Experiment::load(&root().join(format!("experiments/{name}.toml"))).unwrap();
+            assert_eq!(e.name, name);
+            assert!(e.sync.is_some() && e.ingest.is_some());
+        }
+        let paper = Experiment::load(&root().join("experiments/paper.toml")).unwrap();
+        let sim = paper.dataset.simulate.unwrap();
+        assert_eq!((sim.dyads, sim.sessions, sim.minutes), (8, 3, 10.0));
+    }
+
+    fn err(text: &str) -> String {
+        Experiment::parse(Path::new("exp.toml"), text)
+            .unwrap_err()
+            .to_string()
+    }
+
+    #[test]
+    fn errors_name_the_file_and_key() {
+        let base = "name = \"x\"\n[dataset.simulate]\ndyads = 2\nsessions = 1\nminutes = 2.0\n";
+        let unknown = err(&format!("{base}[sync]\nrate = 3\n"));
+        assert!(
+            unknown.contains("exp.toml") && unknown.contains("rate") && unknown.contains("line 7"),
+            "{unknown}"
+        );
+        let wrong_type = err(&format!("{base}[sync]\nrate_hz = \"fast\"\n"));
+        assert!(
+            wrong_type.contains("rate_hz") && wrong_type.contains("line 7"),
+            "{wrong_type}"
+        );
+        let range = err(&format!("{base}[sync]\nrate_hz = 5.0\n"));
+        assert!(
+            range.contains("`sync.rate_hz` = 5") && range.contains("use 10..=2000"),
+            "{range}"
+        );
+        let dyads = err("name = \"x\"\n[dataset.simulate]\ndyads = 0\nsessions = 1\nminutes = 2.0\n");
+        assert!(dyads.contains("dataset.simulate.dyads"), "{dyads}");
+        let both = err("name = \"x\"\n[dataset]\nraw = \".\"\n[dataset.simulate]\ndyads = 1\nsessions = 1\nminutes = 2.0\n");
+        assert!(both.contains("exactly one"), "{both}");
+        let missing = err("name = \"x\"\n");
+        assert!(missing.contains("dataset"), "{missing}");
+    }
+}
