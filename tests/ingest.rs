@@ -354,3 +354,31 @@ fn keep_going_ingests_the_good_files_and_lists_the_failures() {
     assert_eq!(parquet, 2);
     python_check("check_parquet.py", &[&out]);
 }
+
+#[test]
+fn reingest_replaces_an_earlier_ingest_but_not_foreign_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let raw = simulated(tmp.path(), "csv");
+    let out = tmp.path().join("data");
+    assert!(ingest(&raw, &out, &[]).status.success());
+    std::fs::write(
+        out.join(".partial-dyad1_session1_patient.parquet"),
+        b"left by a crash",
+    )
+    .unwrap();
+    let again = ingest(&raw, &out, &[]);
+    assert!(again.status.success(), "{}", stderr(&again));
+    assert!(!out.join(".partial-dyad1_session1_patient.parquet").exists());
+    std::fs::write(out.join("notes.txt"), b"mine").unwrap();
+    let refused = ingest(&raw, &out, &[]);
+    assert!(
+        !refused.status.success() && stderr(&refused).contains("notes.txt"),
+        "{}",
+        stderr(&refused)
+    );
+    assert!(out.join("notes.txt").exists());
+    assert!(
+        out.join("manifest.json").exists(),
+        "nothing is removed when the folder is refused"
+    );
+}

@@ -265,13 +265,15 @@ fn prepare_out(out: &Path) -> Result<(), IngestError> {
                     names[0]
                 )));
             }
+            let ours = |n: &str| n == MANIFEST || n.ends_with(".parquet") || n.starts_with(".partial-");
+            // Check everything before removing anything.
+            if let Some(foreign) = names.iter().find(|n| !ours(n)) {
+                return Err(bad(format!(
+                    "{foreign} was not written by dyad ingest; move it away"
+                )));
+            }
             for n in names {
-                let p = out.join(&n);
-                if n == MANIFEST || n.ends_with(".parquet") {
-                    std::fs::remove_file(&p).map_err(|e| bad(format!("cannot replace {n}: {e}")))?;
-                } else {
-                    return Err(bad(format!("{n} was not written by dyad ingest; move it away")));
-                }
+                std::fs::remove_file(out.join(&n)).map_err(|e| bad(format!("cannot replace {n}: {e}")))?;
             }
         }
     }
