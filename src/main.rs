@@ -2,7 +2,9 @@
 //! owns the terminal and the exit code; libraries never print.
 
 mod ingest;
+mod job;
 mod model;
+mod run;
 mod simulate;
 mod sync;
 
@@ -28,6 +30,11 @@ enum Command {
     Ingest(ingest::Args),
     /// Put each session's patient and therapist on one 333 Hz grid, episodes only, mirrored joints paired.
     Sync(sync::Args),
+    /// Run an experiment file's stages as jobs (cached by content hash).
+    Run(run::Args),
+    /// Run one job from a spec file (started by `dyad run`).
+    #[command(hide = true)]
+    Job { spec: std::path::PathBuf },
     /// TorchScript Synthetic Therapist models: check them against golden vectors.
     #[command(subcommand)]
     Model(model::Command),
@@ -40,6 +47,8 @@ fn main() -> ExitCode {
         Command::Model(command) => model::run(command),
         Command::Ingest(args) => ingest::run(args),
         Command::Sync(args) => sync::run(args),
+        Command::Run(args) => run::run(args),
+        Command::Job { spec } => job::run(&spec),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,150 @@
+//! The DAG of an experiment: one job per stage (and later per fold), each with a cache key.
+//!
+//! Cache key = sha256 of (stage name, stage version, canonical params, the keys of the jobs it
+//! reads, the content hash of external inputs). Equal keys mean equal outputs, so a job whose
+//! key is already in the artifact store is not run again; changing one stage's parameters
+//! changes its key and the keys of everything downstream, and nothing else.
+
+use crate::experiment::Experiment;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stage {
+    Simulate,
+    Ingest,
+    Sync,
+}
+
+impl Stage {
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Simulate => "simulate",
+            Stage::Ingest => "ingest",
+            Stage::Sync => "sync",
+        }
+    }
+
+    /// Bumped whenever a stage's output for the same inputs changes, so old cache entries die.
+    pub fn version(self) -> u32 {
+        1
+    }
+}
+
+/// A 64-hex-digit sha256.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub struct ContentHash(pub String);
+
+impl ContentHash {
+    pub fn of(bytes: &[u8]) -> ContentHash {
+        ContentHash(Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect())
+    }
+    pub fn short(&self) -> &str {
+        &self.0[..12]
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct PlannedJob {
+    pub name: String,
+    pub stage: Stage,
+    /// Canonical parameters (serde_json objects keep keys sorted).
+    pub params: serde_json::Value,
+    /// Indices of the jobs whose outputs this one reads, with the input name.
+    pub deps: Vec<(String, usize)>,
+    /// A raw folder read directly (dataset = raw), with its content hash.
+    pub raw_input: Option<(PathBuf, ContentHash)>,
+    pub key: ContentHash,
+}
+
+/// Content hash of a folder of raw logs: names, sizes and bytes of its files, sorted by name.
+pub fn hash_folder(dir: &Path) -> std::io::Result<ContentHash> {
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file())
+        .collect();
+    entries.sort();
+    let mut h = Sha256::new();
+    for p in entries {
+        h.update(p.file_name().unwrap_or_default().to_string_lossy().as_bytes());
+        h.update([0]);
+        let bytes = std::fs::read(&p)?;
+        h.update((bytes.len() as u64).to_le_bytes());
+        h.update(&bytes);
+    }
+    Ok(ContentHash(
+        h.finalize().iter().map(|b| format!("{b:02x}")).collect(),
+    ))
+}
+
+fn key_of(stage: Stage, params: &serde_json::Value, inputs: &[&ContentHash]) -> ContentHash {
+    let doc = serde_json::json!({
+        "stage": stage.name(),
+        "version": stage.version(),
+        "params": params,
+        "inputs": inputs.iter().map(|h| h.0.as_str()).collect::<Vec<_>>(),
+    });
+    ContentHash::of(doc.to_string().as_bytes())
+}
+
+/// The jobs of an experiment in dependency order.
+pub fn plan(e: &Experiment) -> std::io::Result<Vec<PlannedJob>> {
+    let mut jobs: Vec<PlannedJob> = Vec::new();
+    let source = if let Some(sim) = &e.dataset.simulate {
+        let params = serde_json::json!({"dyads": sim.dyads, "sessions": sim.sessions, "minutes": sim.minutes, "seed": sim.seed});
+        let key = key_of(Stage::Simulate, &params, &[]);
+        jobs.push(PlannedJob {
+            name: "simulate".into(),
+            stage: Stage::Simulate,
+            params,
+            deps: vec![],
+            raw_input: None,
+            key,
+        });
+        Some(0)
+    } else {
+        None
+    };
+    let ingest = e
+        .ingest
+        .clone()
+        .unwrap_or(crate::experiment::IngestStage { keep_going: false });
+    let params = serde_json::json!({"keep_going": ingest.keep_going});
+    let (deps, raw_input, key) = match (source, &e.dataset.raw) {
+        (Some(i), _) => (
+            vec![("raw".to_string(), i)],
+            None,
+            key_of(Stage::Ingest, &params, &[&jobs[i].key]),
+        ),
+        (None, Some(raw)) => {
+            let h = hash_folder(raw)?;
+            let key = key_of(Stage::Ingest, &params, &[&h]);
+            (vec![], Some((raw.clone(), h)), key)
+        }
+        (None, None) => unreachable!("validated: a dataset is simulated or raw"),
+    };
+    jobs.push(PlannedJob {
+        name: "ingest".into(),
+        stage: Stage::Ingest,
+        params,
+        deps,
+        raw_input,
+        key,
+    });
+    if let Some(sync) = &e.sync {
+        let params = serde_json::json!({"rate_hz": sync.rate_hz, "max_gap_ms": sync.max_gap_ms, "min_episode_s": sync.min_episode_s});
+        let i = jobs.len() - 1;
+        let key = key_of(Stage::Sync, &params, &[&jobs[i].key]);
+        jobs.push(PlannedJob {
+            name: "sync".into(),
+            stage: Stage::Sync,
+            params,
+            deps: vec![("data".into(), i)],
+            raw_input: None,
+            key,
+        });
+    }
+    Ok(jobs)
+}

@@ -1,0 +1,103 @@
+//! `dyad job SPEC.json`: one stage in its own process, as the runner starts it. Outputs go to
+//! the spec's output folder; metrics are printed as JSON lines on stdout.
+
+use anyhow::{bail, Context};
+use dyad_runner::{JobSpec, Metric, Stage};
+use std::path::{Path, PathBuf};
+
+fn input<'a>(spec: &'a JobSpec, name: &str) -> anyhow::Result<&'a PathBuf> {
+    spec.inputs
+        .get(name)
+        .with_context(|| format!("job {} has no input `{name}`", spec.name))
+}
+
+fn param<T: serde::de::DeserializeOwned>(spec: &JobSpec, key: &str) -> anyhow::Result<T> {
+    let v = spec
+        .params
+        .get(key)
+        .with_context(|| format!("job {}: missing parameter `{key}`", spec.name))?;
+    serde_json::from_value(v.clone()).with_context(|| format!("job {}: parameter `{key}` = {v}", spec.name))
+}
+
+fn emit(m: Metric) {
+    println!("{}", m.line());
+}
+
+pub fn run(spec_path: &Path) -> anyhow::Result<()> {
+    let text =
+        std::fs::read(spec_path).with_context(|| format!("reading job spec {}", spec_path.display()))?;
+    let spec: JobSpec =
+        serde_json::from_slice(&text).with_context(|| format!("parsing job spec {}", spec_path.display()))?;
+    match spec.stage {
+        Stage::Simulate => {
+            let params = dyad_sim::SimParams {
+                dyads: param(&spec, "dyads")?,
+                sessions: param(&spec, "sessions")?,
+                minutes: param(&spec, "minutes")?,
+                seed: param(&spec, "seed")?,
+                format: dyad_sim::OutputFormat::Csv,
+            }
+            .validate()?;
+            let summary = dyad_sim::simulate(&params, &spec.output, false, &|_| {})?;
+            emit(Metric::new("rows", summary.patient_rows as f64).label("role", "patient"));
+            emit(Metric::new("rows", summary.therapist_rows as f64).label("role", "therapist"));
+            for (j, (p, v)) in summary
+                .noise_floor
+                .position_rad
+                .iter()
+                .zip(&summary.noise_floor.velocity_rad_s)
+                .enumerate()
+            {
+                emit(
+                    Metric::new("noise_floor", *p)
+                        .label("joint", j + 1)
+                        .label("unit", "rad"),
+                );
+                emit(
+                    Metric::new("noise_floor", *v)
+                        .label("joint", j + 1)
+                        .label("unit", "rad/s"),
+                );
+            }
+        }
+        Stage::Ingest => {
+            let opts = dyad_ingest::IngestOptions {
+                keep_going: param(&spec, "keep_going")?,
+            };
+            let m = dyad_ingest::ingest(input(&spec, "raw")?, &spec.output, &opts, &|_| {})?;
+            for s in &m.streams {
+                emit(
+                    Metric::new("rows_kept", s.stats.rows_kept as f64)
+                        .label("dyad", s.dyad)
+                        .label("session", s.session)
+                        .label("role", s.role),
+                );
+            }
+            emit(Metric::new("failed_files", m.failures.len() as f64));
+        }
+        Stage::Sync => {
+            let opts = dyad_ingest::sync::SyncOptions {
+                rate_hz: param(&spec, "rate_hz")?,
+                max_gap_s: param::<f64>(&spec, "max_gap_ms")? / 1000.0,
+                min_episode_s: param(&spec, "min_episode_s")?,
+                ..Default::default()
+            };
+            let r = dyad_ingest::sync::sync(input(&spec, "data")?, &spec.output, &opts, &|_, _| {})?;
+            if r.sessions.is_empty() {
+                bail!("no session could be synced: {}", r.skipped.join("; "));
+            }
+            for s in &r.sessions {
+                let m = |k: &str, v: f64| {
+                    Metric::new(k, v)
+                        .label("dyad", s.dyad)
+                        .label("session", s.session)
+                };
+                emit(m("clock_offset_s", s.offset_s));
+                emit(m("clock_drift_ppm", s.drift_ppm));
+                emit(m("rows_kept", s.rows_kept as f64));
+                emit(m("episodes", s.episodes.len() as f64));
+            }
+        }
+    }
+    Ok(())
+}
