@@ -6,6 +6,7 @@ mod job;
 mod model;
 mod run;
 mod simulate;
+mod status;
 mod sync;
 
 use clap::{Parser, Subcommand};
@@ -32,6 +33,8 @@ enum Command {
     Sync(sync::Args),
     /// Run an experiment file's stages as jobs (cached by content hash).
     Run(run::Args),
+    /// Show runs, or the jobs of one run, from the database.
+    Status(status::Args),
     /// Run one job from a spec file (started by `dyad run`).
     #[command(hide = true)]
     Job { spec: std::path::PathBuf },
@@ -48,6 +51,7 @@ fn main() -> ExitCode {
         Command::Ingest(args) => ingest::run(args),
         Command::Sync(args) => sync::run(args),
         Command::Run(args) => run::run(args),
+        Command::Status(args) => status::run(args),
         Command::Job { spec } => job::run(&spec),
     };
     match result {

@@ -16,12 +16,110 @@ fn write_experiment(dir: &Path, rate_hz: f64) -> std::path::PathBuf {
 }
 
 fn run(exp: &Path, artifacts: &Path) -> std::process::Output {
+    let db = artifacts.with_extension("sqlite");
     dyad(&[
         "run",
         exp.to_str().unwrap(),
         "--artifacts",
         artifacts.to_str().unwrap(),
+        "--db",
+        db.to_str().unwrap(),
     ])
+}
+
+fn metric_rows(db: &Path, run: i64) -> usize {
+    let o = dyad(&["status", &run.to_string(), "--db", db.to_str().unwrap()]);
+    let text = stdout(&o);
+    text.lines()
+        .find_map(|l| l.strip_suffix(" metric rows"))
+        .unwrap_or_else(|| panic!("{text}{}", stderr(&o)))
+        .parse()
+        .unwrap()
+}
+
+/// kill -9 the runner while a job runs, then run the same command again: finished jobs are not
+/// re-executed, the run completes, and the metric rows equal those of an uninterrupted run.
+#[test]
+fn a_killed_runner_resumes_without_losing_or_duplicating_metrics() {
+    use std::io::BufRead;
+    let tmp = tempfile::tempdir().unwrap();
+    let exp = tmp.path().join("resume.toml");
+    std::fs::write(
+        &exp,
+        "name = \"resume\"\n[dataset.simulate]\ndyads = 4\nsessions = 1\nminutes = 3.0\n[ingest]\n[sync]\n",
+    )
+    .unwrap();
+    let (art, db) = (tmp.path().join("artifacts"), tmp.path().join("runs.sqlite"));
+    let args = [
+        "run",
+        exp.to_str().unwrap(),
+        "--artifacts",
+        art.to_str().unwrap(),
+        "--db",
+        db.to_str().unwrap(),
+    ];
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dyad"))
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut seen = Vec::new();
+    for line in std::io::BufReader::new(child.stdout.take().unwrap()).lines() {
+        let line = line.unwrap();
+        let done = line.trim_start().starts_with("simulate") && line.contains("done");
+        seen.push(line);
+        if done {
+            break;
+        }
+    }
+    child.kill().unwrap(); // SIGKILL, while ingest runs
+    child.wait().unwrap();
+    assert!(
+        seen.iter().any(|l| l.contains("simulate") && l.contains("done")),
+        "{seen:?}"
+    );
+
+    let o = dyad(&args);
+    let text = stdout(&o);
+    assert!(o.status.success(), "{text}{}", stderr(&o));
+    assert!(text.contains("resuming an interrupted run"), "{text}");
+    assert!(
+        text.lines()
+            .any(|l| l.trim_start().starts_with("simulate") && l.contains("cached")),
+        "simulate must not run again: {text}"
+    );
+    let status = stdout(&dyad(&["status", "--db", db.to_str().unwrap()]));
+    let runs: Vec<Vec<&str>> = status
+        .lines()
+        .skip(1)
+        .map(|l| l.split_whitespace().collect())
+        .collect();
+    assert_eq!(runs.len(), 1, "one run: {status}");
+    assert_eq!(
+        (runs[0][1], runs[0][2], runs[0][4]),
+        ("resume", "succeeded", "1"),
+        "resumed once: {status}"
+    );
+
+    // The same experiment uninterrupted (all cached now) in a fresh database: same metric rows.
+    let fresh_db = tmp.path().join("fresh.sqlite");
+    let o = dyad(&[
+        "run",
+        exp.to_str().unwrap(),
+        "--artifacts",
+        art.to_str().unwrap(),
+        "--db",
+        fresh_db.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let resumed = metric_rows(&db, 1);
+    assert!(resumed > 0);
+    assert_eq!(
+        resumed,
+        metric_rows(&fresh_db, 1),
+        "no metric row lost or duplicated"
+    );
 }
 
 #[test]

@@ -101,6 +101,18 @@ fn read_metrics(dir: &Path) -> Vec<Metric> {
         .collect()
 }
 
+/// Staging folders are named `<key>.<runner pid>`; those of runners that are gone (killed
+/// mid-job) are garbage.
+fn remove_dead_staging(staging: &Path) {
+    for entry in std::fs::read_dir(staging).into_iter().flatten().flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let pid = name.rsplit_once('.').and_then(|(_, p)| p.parse::<u32>().ok());
+        if pid.is_some_and(|p| p != std::process::id() && !Path::new(&format!("/proc/{p}")).exists()) {
+            let _ = std::fs::remove_dir_all(entry.path());
+        }
+    }
+}
+
 struct Finished {
     index: usize,
     result: Result<std::process::Output, std::io::Error>,
@@ -122,6 +134,7 @@ pub fn run_plan(
         let p = opts.artifacts.join(sub);
         std::fs::create_dir_all(&p).map_err(store_err(&p))?;
     }
+    remove_dead_staging(&opts.artifacts.join("staging"));
     let mut outcomes: Vec<Option<JobOutcome>> = vec![None; plan.len()];
     let mut started = vec![false; plan.len()];
     let mut running = 0usize;
