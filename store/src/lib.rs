@@ -19,7 +19,7 @@ pub struct Store {
     path: PathBuf,
 }
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct RunRow {
     pub id: i64,
     pub experiment: String,
@@ -30,7 +30,7 @@ pub struct RunRow {
     pub resumes: i64,
 }
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct JobRow {
     pub id: i64,
     pub name: String,
@@ -43,7 +43,7 @@ pub struct JobRow {
 }
 
 /// One metric value with canonical JSON labels.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct MetricRow {
     pub key: String,
     pub value: f64,
@@ -258,74 +258,38 @@ impl Store {
     }
 
     pub fn runs(&self) -> Result<Vec<RunRow>, StoreError> {
-        let rows = self
-            .rt
+        self.rt
             .block_on(
-                sqlx::query("SELECT r.id, e.name, r.state, r.created_at, r.finished_at, r.git_commit, r.resumes FROM runs r JOIN experiments e ON e.id = r.experiment_id ORDER BY r.id")
-                    .fetch_all(&self.pool),
+                sqlx::query_as::<_, RunRow>(
+                    "SELECT r.id, e.name AS experiment, r.state, r.created_at, r.finished_at, r.git_commit, r.resumes \
+                     FROM runs r JOIN experiments e ON e.id = r.experiment_id ORDER BY r.id",
+                )
+                .fetch_all(&self.pool),
             )
-            .map_err(|e| self.err(e))?;
-        rows.iter()
-            .map(|r| {
-                Ok(RunRow {
-                    id: r.try_get(0)?,
-                    experiment: r.try_get(1)?,
-                    state: r.try_get(2)?,
-                    created_at: r.try_get(3)?,
-                    finished_at: r.try_get(4)?,
-                    git_commit: r.try_get(5)?,
-                    resumes: r.try_get(6)?,
-                })
-            })
-            .collect::<Result<_, sqlx::Error>>()
             .map_err(|e| self.err(e))
     }
 
     pub fn jobs(&self, run: i64) -> Result<Vec<JobRow>, StoreError> {
-        let rows = self
-            .rt
+        self.rt
             .block_on(
-                sqlx::query("SELECT id, name, stage, cache_key, state, attempts, seconds, stderr_tail FROM jobs WHERE run_id = ? ORDER BY id")
-                    .bind(run)
-                    .fetch_all(&self.pool),
+                sqlx::query_as::<_, JobRow>(
+                    "SELECT id, name, stage, cache_key, state, attempts, seconds, stderr_tail FROM jobs WHERE run_id = ? ORDER BY id",
+                )
+                .bind(run)
+                .fetch_all(&self.pool),
             )
-            .map_err(|e| self.err(e))?;
-        rows.iter()
-            .map(|r| {
-                Ok(JobRow {
-                    id: r.try_get(0)?,
-                    name: r.try_get(1)?,
-                    stage: r.try_get(2)?,
-                    cache_key: r.try_get(3)?,
-                    state: r.try_get(4)?,
-                    attempts: r.try_get(5)?,
-                    seconds: r.try_get(6)?,
-                    stderr_tail: r.try_get(7)?,
-                })
-            })
-            .collect::<Result<_, sqlx::Error>>()
             .map_err(|e| self.err(e))
     }
 
     pub fn metrics(&self, run: i64) -> Result<Vec<MetricRow>, StoreError> {
-        let rows = self
-            .rt
+        self.rt
             .block_on(
-                sqlx::query("SELECT key, value, step, labels FROM metrics WHERE run_id = ? ORDER BY id")
-                    .bind(run)
-                    .fetch_all(&self.pool),
+                sqlx::query_as::<_, MetricRow>(
+                    "SELECT key, value, step, labels FROM metrics WHERE run_id = ? ORDER BY id",
+                )
+                .bind(run)
+                .fetch_all(&self.pool),
             )
-            .map_err(|e| self.err(e))?;
-        rows.iter()
-            .map(|r| {
-                Ok(MetricRow {
-                    key: r.try_get(0)?,
-                    value: r.try_get(1)?,
-                    step: r.try_get(2)?,
-                    labels: r.try_get(3)?,
-                })
-            })
-            .collect::<Result<_, sqlx::Error>>()
             .map_err(|e| self.err(e))
     }
 }
