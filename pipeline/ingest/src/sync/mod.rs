@@ -189,11 +189,9 @@ fn sync_session(s: &Session, out: &Path, opts: &SyncOptions) -> Result<SessionRe
     };
     let sub: Vec<usize> = (0..n).step_by(2).filter(|&i| episode_of[i] > 0).collect();
     let sub_t: Vec<f64> = sub.iter().map(|&i| grid[i]).collect();
+    let sub_pb = brackets(p.time(), sub_t.iter().copied(), opts.max_gap_s);
     let p_sig: Vec<Vec<f64>> = (0..4)
-        .map(|j| {
-            let b = brackets(p.time(), sub_t.iter().copied(), opts.max_gap_s);
-            linear(&spring(&p, j, "patient"), &b)
-        })
+        .map(|j| linear(&spring(&p, j, "patient"), &sub_pb))
         .collect();
     let t_springs: Vec<Vec<f64>> = (0..4).map(|j| spring(&t, MIRROR[j], "therapist")).collect();
     let base = map;
