@@ -2,7 +2,7 @@
 //! the spec's output folder; metrics are printed as JSON lines on stdout.
 
 use anyhow::{bail, Context};
-use dyad_runner::{JobSpec, Metric, Stage};
+use dyad_runner::{JobSpec, Metric, Progress, Stage};
 use std::path::{Path, PathBuf};
 
 fn input<'a>(spec: &'a JobSpec, name: &str) -> anyhow::Result<&'a PathBuf> {
@@ -23,6 +23,16 @@ fn emit(m: Metric) {
     println!("{}", m.line());
 }
 
+/// Progress goes to stdout as JSON lines too; the runner draws it.
+fn progress(done: usize, total: usize, unit: &str) {
+    let p = Progress {
+        done: done as u64,
+        total: total as u64,
+        unit: unit.into(),
+    };
+    println!("{}", p.line());
+}
+
 pub fn run(spec_path: &Path) -> anyhow::Result<()> {
     let text =
         std::fs::read(spec_path).with_context(|| format!("reading job spec {}", spec_path.display()))?;
@@ -38,7 +48,9 @@ pub fn run(spec_path: &Path) -> anyhow::Result<()> {
                 format: dyad_sim::OutputFormat::Csv,
             }
             .validate()?;
-            let summary = dyad_sim::simulate(&params, &spec.output, false, &|_| {})?;
+            let summary = dyad_sim::simulate(&params, &spec.output, false, &|p| {
+                progress(p.done, p.total, "sessions")
+            })?;
             emit(Metric::new("rows", summary.patient_rows as f64).label("role", "patient"));
             emit(Metric::new("rows", summary.therapist_rows as f64).label("role", "therapist"));
             for (j, (p, v)) in summary
@@ -64,7 +76,9 @@ pub fn run(spec_path: &Path) -> anyhow::Result<()> {
             let opts = dyad_ingest::IngestOptions {
                 keep_going: param(&spec, "keep_going")?,
             };
-            let m = dyad_ingest::ingest(input(&spec, "raw")?, &spec.output, &opts, &|_| {})?;
+            let m = dyad_ingest::ingest(input(&spec, "raw")?, &spec.output, &opts, &|p| {
+                progress(p.done, p.total, "files")
+            })?;
             for s in &m.streams {
                 emit(
                     Metric::new("rows_kept", s.stats.rows_kept as f64)
@@ -82,7 +96,9 @@ pub fn run(spec_path: &Path) -> anyhow::Result<()> {
                 min_episode_s: param(&spec, "min_episode_s")?,
                 ..Default::default()
             };
-            let r = dyad_ingest::sync::sync(input(&spec, "data")?, &spec.output, &opts, &|_, _| {})?;
+            let r = dyad_ingest::sync::sync(input(&spec, "data")?, &spec.output, &opts, &|done, total| {
+                progress(done, total, "sessions")
+            })?;
             if r.sessions.is_empty() {
                 bail!("no session could be synced: {}", r.skipped.join("; "));
             }

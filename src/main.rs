@@ -4,6 +4,8 @@
 mod ingest;
 mod job;
 mod model;
+mod progress;
+mod queue;
 mod run;
 mod simulate;
 mod status;
@@ -33,6 +35,10 @@ enum Command {
     Sync(sync::Args),
     /// Run an experiment file's stages as jobs (cached by content hash).
     Run(run::Args),
+    /// Add an experiment to the database's queue of runs.
+    Queue(queue::QueueArgs),
+    /// Take queued runs in order and run them (and runs whose runner died).
+    Worker(queue::WorkerArgs),
     /// Show runs, or the jobs of one run, from the database.
     Status(status::Args),
     /// Run one job from a spec file (started by `dyad run`).
@@ -52,6 +58,8 @@ fn main() -> ExitCode {
         Command::Sync(args) => sync::run(args),
         Command::Run(args) => run::run(args),
         Command::Status(args) => status::run(args),
+        Command::Queue(args) => queue::queue(args),
+        Command::Worker(args) => queue::worker(args),
         Command::Job { spec } => job::run(&spec),
     };
     match result {

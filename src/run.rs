@@ -1,24 +1,46 @@
+//! `dyad run`: plan an experiment, record it in the store, run its jobs, print the summary.
+//! The pieces are shared with `dyad worker`, which runs queued experiments the same way.
+
+use crate::progress::View;
 use anyhow::Context;
-use dyad_runner::{Experiment, JobState, Recorder, RunEvent, RunOptions};
+use dyad_runner::{Experiment, JobState, PlannedJob, Recorder, RunOptions, RunSummary};
 use dyad_store::{Provenance, Store};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+/// Where runs are recorded and artifacts kept, shared by `run`, `queue` and `worker`.
+#[derive(clap::Args, Clone)]
+pub struct StoreArgs {
+    /// Content-addressed artifact store (shared by runs: equal jobs are computed once).
+    #[arg(long, default_value = ".dyad/artifacts")]
+    pub artifacts: PathBuf,
+    /// SQLite database of runs, jobs and metrics.
+    #[arg(long, default_value = ".dyad/dyad.sqlite")]
+    pub db: PathBuf,
+}
+
+/// How jobs are executed, shared by `run` and `worker`.
+#[derive(clap::Args, Clone)]
+pub struct ExecArgs {
+    /// Jobs run at the same time.
+    #[arg(long, default_value_t = 2)]
+    pub jobs: usize,
+    /// Address-space limit per job process in MiB; a job that needs more fails as out of memory
+    /// instead of pushing the machine into swap (default: no limit).
+    #[arg(long)]
+    pub job_memory_mb: Option<u64>,
+}
 
 #[derive(clap::Args)]
 pub struct Args {
     /// Experiment file, e.g. experiments/quick.toml.
     experiment: PathBuf,
-    /// Jobs run at the same time.
-    #[arg(long, default_value_t = 2)]
-    jobs: usize,
-    /// Content-addressed artifact store (shared by runs: equal jobs are computed once).
-    #[arg(long, default_value = ".dyad/artifacts")]
-    artifacts: PathBuf,
-    /// SQLite database of runs, jobs and metrics.
-    #[arg(long, default_value = ".dyad/dyad.sqlite")]
-    db: PathBuf,
+    #[command(flatten)]
+    exec: ExecArgs,
+    #[command(flatten)]
+    store: StoreArgs,
 }
 
-fn provenance(args: &Args, experiment: &Experiment) -> Provenance {
+pub fn provenance(experiment_file: &Path, experiment: &Experiment) -> Provenance {
     let git_commit = std::process::Command::new("git")
         .args(["rev-parse", "HEAD"])
         .output()
@@ -29,10 +51,12 @@ fn provenance(args: &Args, experiment: &Experiment) -> Provenance {
     let host = std::fs::read_to_string("/etc/hostname")
         .map(|h| h.trim().to_string())
         .unwrap_or_else(|_| "unknown".into());
+    let file = std::fs::canonicalize(experiment_file).unwrap_or_else(|_| experiment_file.into());
     let details = serde_json::json!({
-        "experiment_file": args.experiment.display().to_string(),
+        "experiment_file": file.display().to_string(),
         "seed": experiment.dataset.simulate.as_ref().map(|s| s.seed),
         "raw_dataset": experiment.dataset.raw.as_ref().map(|r| r.display().to_string()),
+        "dyad_version": env!("CARGO_PKG_VERSION"),
     });
     Provenance {
         git_commit,
@@ -41,80 +65,96 @@ fn provenance(args: &Args, experiment: &Experiment) -> Provenance {
     }
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
+/// Runs the plan of a run this process owns, records every event, marks the run finished and
+/// prints the summary. Errors only when the runner itself cannot go on; failed jobs are in the
+/// summary.
+pub fn execute(
+    store: &Store,
+    recorder: &Recorder,
+    experiment: &str,
+    plan: &[PlannedJob],
+    exec: &ExecArgs,
+    store_args: &StoreArgs,
+) -> anyhow::Result<RunSummary> {
     anyhow::ensure!(
-        (1..=64).contains(&args.jobs),
+        (1..=64).contains(&exec.jobs),
         "--jobs {} is out of range: use 1..=64",
-        args.jobs
+        exec.jobs
     );
-    let experiment = Experiment::load(&args.experiment)?;
-    let content = std::fs::read_to_string(&args.experiment)?;
-    let plan = dyad_runner::plan(&experiment).context("planning the experiment")?;
-    let store = Store::open(&args.db)?;
-    let recorder = Recorder::start(
-        &store,
-        &experiment.name,
-        &content,
-        &plan,
-        &provenance(&args, &experiment),
-    )?;
-    let exe = std::env::current_exe().context("locating the dyad binary for job processes")?;
     let opts = RunOptions {
-        jobs: args.jobs,
-        artifacts: args.artifacts.clone(),
-        exe,
+        jobs: exec.jobs,
+        artifacts: store_args.artifacts.clone(),
+        exe: std::env::current_exe().context("locating the dyad binary for job processes")?,
+        memory_limit_mb: exec.job_memory_mb,
     };
     println!(
         "run {} of {}: {} jobs{}, artifacts in {}, database {}",
         recorder.run,
-        experiment.name,
+        experiment,
         plan.len(),
         if recorder.resumed {
             " (resuming an interrupted run)"
         } else {
             ""
         },
-        args.artifacts.display(),
-        args.db.display()
+        store_args.artifacts.display(),
+        store_args.db.display()
     );
+    let mut view = View::new(plan.len());
     let mut record_error = None;
-    let mut on_event = |e: RunEvent| {
+    let mut on_event = |e: dyad_runner::RunEvent| {
         if let Err(err) = recorder.event(&e) {
             record_error.get_or_insert(err);
         }
-        match e {
-            RunEvent::Started { name, index, total } => eprintln!("  [{index}/{total}] {name}: running"),
-            RunEvent::Finished(o) => {
-                let what = match &o.state {
-                    JobState::Cached => "cached".to_string(),
-                    JobState::Executed => format!("done in {:.1} s", o.seconds),
-                    JobState::Failed { exit, .. } => format!("FAILED ({exit})"),
-                    JobState::Skipped { because } => format!("skipped: {because}"),
-                };
-                println!("  {:<10} {}  {what}", o.name, o.key.short());
-            }
-        }
+        view.event(&e);
     };
-    let summary = dyad_runner::run_plan(&plan, &opts, &mut on_event)?;
+    let summary = dyad_runner::run_plan(plan, &opts, &mut on_event)?;
+    view.finish();
     if let Some(err) = record_error {
         return Err(err).context("recording the run");
     }
     recorder.finish(summary.succeeded())?;
+    print_summary(store, recorder.run, &summary)?;
+    Ok(summary)
+}
+
+fn print_summary(store: &Store, run: i64, summary: &RunSummary) -> anyhow::Result<()> {
+    let cached: Vec<&str> = summary
+        .outcomes
+        .iter()
+        .filter(|o| o.state == JobState::Cached)
+        .map(|o| o.name.as_str())
+        .collect();
     println!(
-        "{} jobs: {} executed, {} cached, {} failed or skipped",
+        "run {run}: {} jobs, {} executed, {} cached{}, {} failed or skipped",
         summary.outcomes.len(),
         summary.executed(),
         summary.cached(),
+        if cached.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", cached.join(", "))
+        },
         summary.outcomes.len() - summary.executed() - summary.cached()
     );
     for o in &summary.outcomes {
-        if let JobState::Failed { exit, stderr_tail } = &o.state {
-            eprintln!(
-                "job {} failed ({exit}); last lines of its stderr:\n{stderr_tail}",
-                o.name
-            );
+        match &o.state {
+            JobState::Failed { exit, stderr_tail } => {
+                eprintln!(
+                    "job {} failed: {exit}; last lines of its stderr:\n{stderr_tail}",
+                    o.name
+                )
+            }
+            JobState::Skipped { because } => eprintln!("job {} skipped: {because}", o.name),
+            _ => {}
         }
     }
+    let metrics = store.metrics(run)?.len();
+    let bytes: i64 = store.run_artifacts(run)?.iter().map(|a| a.bytes).sum();
+    println!(
+        "recorded {metrics} metric rows and {:.1} MB of artifacts (dyad status {run})",
+        bytes as f64 / 1e6
+    );
     if let Some(sync) = summary
         .outcomes
         .iter()
@@ -122,6 +162,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     {
         println!("synced data: {}", sync.output.display());
     }
-    anyhow::ensure!(summary.succeeded(), "run {} did not complete", experiment.name);
+    Ok(())
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let experiment = Experiment::load(&args.experiment)?;
+    let content = std::fs::read_to_string(&args.experiment)
+        .with_context(|| format!("reading {}", args.experiment.display()))?;
+    let plan = dyad_runner::plan(&experiment).context("planning the experiment")?;
+    let store = Store::open(&args.store.db)?;
+    let recorder = Recorder::start(
+        &store,
+        &experiment.name,
+        &content,
+        &plan,
+        &provenance(&args.experiment, &experiment),
+    )?;
+    let summary = execute(
+        &store,
+        &recorder,
+        &experiment.name,
+        &plan,
+        &args.exec,
+        &args.store,
+    )?;
+    anyhow::ensure!(
+        summary.succeeded(),
+        "run {} of {} did not complete",
+        recorder.run,
+        experiment.name
+    );
     Ok(())
 }

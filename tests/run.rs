@@ -97,7 +97,7 @@ fn a_killed_runner_resumes_without_losing_or_duplicating_metrics() {
         .collect();
     assert_eq!(runs.len(), 1, "one run: {status}");
     assert_eq!(
-        (runs[0][1], runs[0][2], runs[0][4]),
+        (runs[0][1], runs[0][2], runs[0][8]),
         ("resume", "succeeded", "1"),
         "resumed once: {status}"
     );
@@ -176,7 +176,7 @@ fn a_failing_job_is_reported_and_its_dependants_skipped() {
     assert!(!o.status.success());
     let (out, err) = (stdout(&o), stderr(&o));
     assert!(
-        out.contains("ingest") && out.contains("FAILED (exit code 1)"),
+        out.contains("ingest") && out.contains("FAILED: exit code 1"),
         "{out}"
     );
     assert!(out.contains("skipped: ingest did not succeed"), "{out}");
@@ -205,4 +205,129 @@ fn a_bad_experiment_file_fails_before_anything_runs() {
         stderr(&o)
     );
     assert!(!art.exists(), "nothing ran");
+}
+
+fn db_args<'a>(db: &'a Path, art: &'a Path) -> [&'a str; 4] {
+    ["--db", db.to_str().unwrap(), "--artifacts", art.to_str().unwrap()]
+}
+
+#[test]
+fn queued_runs_are_taken_in_order_by_a_worker() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (art, db) = (tmp.path().join("artifacts"), tmp.path().join("runs.sqlite"));
+    let first = write_experiment(tmp.path(), 333.0);
+    let second = tmp.path().join("second.toml");
+    std::fs::write(
+        &second,
+        "name = \"second\"\n[dataset.simulate]\ndyads = 2\nsessions = 1\nminutes = 1.0\n[ingest]\n",
+    )
+    .unwrap();
+    for exp in [&first, &second] {
+        let mut args = vec!["queue", exp.to_str().unwrap()];
+        args.extend(db_args(&db, &art));
+        let o = dyad(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(stdout(&o).contains("queued run"), "{}", stdout(&o));
+    }
+    let o = dyad(&["status", "--db", db.to_str().unwrap()]);
+    assert_eq!(stdout(&o).matches(" queued ").count(), 2, "{}", stdout(&o));
+    let mut args = vec!["worker", "--exit-when-empty"];
+    args.extend(db_args(&db, &art));
+    let o = dyad(&args);
+    let text = stdout(&o);
+    assert!(o.status.success(), "{text}{}", stderr(&o));
+    let (a, b) = (
+        text.find("run 1 of tiny").unwrap(),
+        text.find("run 2 of second").unwrap(),
+    );
+    assert!(a < b, "queue order: {text}");
+    assert!(text.contains("2 runs succeeded, 0 failed"), "{text}");
+    // The second run reuses the first one's simulate and ingest artifacts.
+    assert!(text.contains("0 executed, 2 cached"), "{text}");
+    let o = dyad(&["status", "--db", db.to_str().unwrap()]);
+    assert_eq!(stdout(&o).matches(" succeeded ").count(), 2, "{}", stdout(&o));
+    // Provenance and artifacts are recorded for a queued run too.
+    let o = dyad(&["status", "2", "--db", db.to_str().unwrap()]);
+    let text = stdout(&o);
+    assert!(text.contains("2 artifacts"), "{text}");
+    assert!(text.contains("dataset: 4 raw files, manifest sha256 "), "{text}");
+}
+
+#[test]
+fn a_queued_experiment_is_validated_before_it_is_queued() {
+    let tmp = tempfile::tempdir().unwrap();
+    let exp = tmp.path().join("typo.toml");
+    std::fs::write(
+        &exp,
+        "name = \"t\"\n[dataset.simulate]\ndyads = 0\nsessions = 1\nminutes = 1.0\n",
+    )
+    .unwrap();
+    let db = tmp.path().join("runs.sqlite");
+    let o = dyad(&["queue", exp.to_str().unwrap(), "--db", db.to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("dataset.simulate.dyads"), "{}", stderr(&o));
+    assert!(!db.exists(), "nothing is queued, no database made");
+}
+
+/// Two other processes read the database (runs, one run's jobs and metrics) again and again
+/// while the runner writes it: every read succeeds and the run completes.
+#[test]
+fn readers_in_other_processes_never_block_or_break_the_runner() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (art, db) = (tmp.path().join("artifacts"), tmp.path().join("runs.sqlite"));
+    let exp = tmp.path().join("busy.toml");
+    std::fs::write(
+        &exp,
+        "name = \"busy\"\n[dataset.simulate]\ndyads = 4\nsessions = 1\nminutes = 2.0\n[ingest]\n[sync]\n",
+    )
+    .unwrap();
+    let mut args = vec!["run", exp.to_str().unwrap()];
+    args.extend(db_args(&db, &art));
+    let runner = std::process::Command::new(env!("CARGO_BIN_EXE_dyad"))
+        .args(&args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    while !db.exists() {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let readers: Vec<_> = [vec!["status"], vec!["status", "1"]]
+        .into_iter()
+        .map(|extra| {
+            let (db, done) = (db.clone(), done.clone());
+            std::thread::spawn(move || {
+                let mut reads = 0;
+                while !done.load(std::sync::atomic::Ordering::SeqCst) {
+                    let mut args = extra.clone();
+                    args.extend(["--db", db.to_str().unwrap()]);
+                    let o = dyad(&args);
+                    let err = stderr(&o);
+                    // Before the runner's first commit the run may not exist yet.
+                    assert!(
+                        o.status.success() || err.contains("run 1 not found"),
+                        "read failed: {err}"
+                    );
+                    reads += 1;
+                }
+                reads
+            })
+        })
+        .collect();
+    let out = runner.wait_with_output().unwrap();
+    done.store(true, std::sync::atomic::Ordering::SeqCst);
+    let reads: Vec<usize> = readers.into_iter().map(|r| r.join().unwrap()).collect();
+    assert!(
+        out.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        reads.iter().all(|&n| n >= 3),
+        "reads while the runner wrote: {reads:?}"
+    );
+    let o = dyad(&["status", "1", "--db", db.to_str().unwrap()]);
+    assert!(stdout(&o).contains("succeeded"), "{}", stdout(&o));
 }

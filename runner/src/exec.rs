@@ -3,11 +3,11 @@
 //! crash never leaves a complete-looking artifact. A job whose key is already an object is a
 //! cache hit. A failed job keeps its stderr tail; the jobs that need it are skipped.
 
+use crate::child::{self, Line};
 use crate::plan::{ContentHash, PlannedJob, Stage};
-use crate::spec::{JobSpec, Metric};
+use crate::spec::{JobSpec, Metric, Progress};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::Instant;
 
@@ -35,6 +35,8 @@ pub struct RunOptions {
     pub artifacts: PathBuf,
     /// The `dyad` binary that runs `job SPEC`.
     pub exe: PathBuf,
+    /// Address-space limit of each job process; a job that needs more fails as out of memory.
+    pub memory_limit_mb: Option<u64>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -63,6 +65,16 @@ pub enum RunEvent {
         index: usize,
         total: usize,
     },
+    /// A running job's own progress line.
+    Progress {
+        name: String,
+        progress: Progress,
+    },
+    /// A metric a running job just printed (it comes again in the job's outcome).
+    Metric {
+        name: String,
+        metric: Metric,
+    },
     Finished(JobOutcome),
 }
 
@@ -87,7 +99,6 @@ impl RunSummary {
 }
 
 const METRICS_FILE: &str = "metrics.jsonl";
-const STDERR_TAIL_LINES: usize = 20;
 
 fn object(artifacts: &Path, key: &ContentHash) -> PathBuf {
     artifacts.join("objects").join(&key.0)
@@ -113,11 +124,14 @@ fn remove_dead_staging(staging: &Path) {
     }
 }
 
-struct Finished {
-    index: usize,
-    result: Result<std::process::Output, std::io::Error>,
-    staging: PathBuf,
-    started: Instant,
+enum Msg {
+    Line(usize, Line),
+    Done {
+        index: usize,
+        ended: child::Ended,
+        staging: PathBuf,
+        started: Instant,
+    },
 }
 
 /// Runs `plan` (jobs in dependency order) and reports every state change to `on_event`.
@@ -138,7 +152,7 @@ pub fn run_plan(
     let mut outcomes: Vec<Option<JobOutcome>> = vec![None; plan.len()];
     let mut started = vec![false; plan.len()];
     let mut running = 0usize;
-    let (tx, rx) = mpsc::channel::<Finished>();
+    let (tx, rx) = mpsc::channel::<Msg>();
     loop {
         // Settle what can be settled without running: cache hits and skips.
         let mut progressed = true;
@@ -225,18 +239,16 @@ pub fn run_plan(
                 serde_json::to_vec_pretty(&spec).expect("spec serialises"),
             )
             .map_err(store_err(&spec_path))?;
-            let child = Command::new(&opts.exe)
-                .arg("job")
-                .arg(&spec_path)
-                .stdin(Stdio::null())
-                .stdout(Stdio::piped())
-                .stderr(Stdio::piped())
-                .spawn()
-                .map_err(|source| RunError::Spawn {
-                    job: job.name.clone(),
-                    exe: opts.exe.clone(),
-                    source,
-                })?;
+            let started_at = Instant::now();
+            let progress_tx = tx.clone();
+            let wait = child::spawn(&opts.exe, &spec_path, opts.memory_limit_mb, move |line| {
+                let _ = progress_tx.send(Msg::Line(i, line));
+            })
+            .map_err(|source| RunError::Spawn {
+                job: job.name.clone(),
+                exe: opts.exe.clone(),
+                source,
+            })?;
             on_event(RunEvent::Started {
                 name: job.name.clone(),
                 index: i + 1,
@@ -245,34 +257,44 @@ pub fn run_plan(
             started[i] = true;
             running += 1;
             let tx = tx.clone();
-            let started = Instant::now();
             std::thread::spawn(move || {
-                let result = child.wait_with_output();
-                let _ = tx.send(Finished {
+                let ended = wait();
+                let _ = tx.send(Msg::Done {
                     index: i,
-                    result,
+                    ended,
                     staging,
-                    started,
+                    started: started_at,
                 });
             });
         }
         if running == 0 {
             break;
         }
-        let done = rx.recv().expect("a running job reports back");
+        let (index, ended, staging, started_at) = match rx.recv().expect("a running job reports back") {
+            Msg::Line(i, line) => {
+                let name = plan[i].name.clone();
+                on_event(match line {
+                    Line::Progress(progress) => RunEvent::Progress { name, progress },
+                    Line::Metric(metric) => RunEvent::Metric { name, metric },
+                });
+                continue;
+            }
+            Msg::Done {
+                index,
+                ended,
+                staging,
+                started,
+            } => (index, ended, staging, started),
+        };
         running -= 1;
-        let job = &plan[done.index];
+        let job = &plan[index];
         let obj = object(&opts.artifacts, &job.key);
-        let seconds = done.started.elapsed().as_secs_f64();
-        let state = match done.result {
-            Ok(out) if out.status.success() => {
-                let stdout = String::from_utf8_lossy(&out.stdout);
-                let metrics: String = stdout
-                    .lines()
-                    .filter(|l| Metric::parse(l).is_some())
-                    .map(|l| format!("{l}\n"))
-                    .collect();
-                let out_dir = done.staging.join("out");
+        let seconds = started_at.elapsed().as_secs_f64();
+        let state = match ended.status {
+            Ok(status) if status.success() => {
+                let metrics: String = ended.metrics.iter().map(|m| m.line() + "\n").collect();
+                let out_dir = staging.join("out");
+                std::fs::create_dir_all(&out_dir).map_err(store_err(&out_dir))?;
                 std::fs::write(out_dir.join(METRICS_FILE), metrics).map_err(store_err(&out_dir))?;
                 match std::fs::rename(&out_dir, &obj) {
                     Ok(()) => JobState::Executed,
@@ -281,29 +303,16 @@ pub fn run_plan(
                     Err(e) => return Err(RunError::Store { path: obj, source: e }),
                 }
             }
-            Ok(out) => {
-                let stderr = String::from_utf8_lossy(&out.stderr);
-                let lines: Vec<&str> = stderr.lines().collect();
-                let tail = lines[lines.len().saturating_sub(STDERR_TAIL_LINES)..].join("\n");
-                let exit = match (
-                    out.status.code(),
-                    std::os::unix::process::ExitStatusExt::signal(&out.status),
-                ) {
-                    (Some(c), _) => format!("exit code {c}"),
-                    (None, Some(s)) => format!("killed by signal {s}"),
-                    _ => "unknown exit".into(),
-                };
-                JobState::Failed {
-                    exit,
-                    stderr_tail: tail,
-                }
-            }
+            Ok(status) => JobState::Failed {
+                exit: child::describe_exit(&status, &ended.stderr_tail),
+                stderr_tail: ended.stderr_tail,
+            },
             Err(e) => JobState::Failed {
-                exit: "wait failed".into(),
+                exit: "waiting for the job process failed".into(),
                 stderr_tail: e.to_string(),
             },
         };
-        let _ = std::fs::remove_dir_all(&done.staging);
+        let _ = std::fs::remove_dir_all(&staging);
         let outcome = JobOutcome {
             name: job.name.clone(),
             stage: job.stage,
@@ -318,7 +327,7 @@ pub fn run_plan(
             output: obj,
         };
         on_event(RunEvent::Finished(outcome.clone()));
-        outcomes[done.index] = Some(outcome);
+        outcomes[index] = Some(outcome);
     }
     Ok(RunSummary {
         outcomes: outcomes.into_iter().flatten().collect(),

@@ -2,6 +2,7 @@
 //! cache keys, run as child processes against a content-addressed artifact store.
 //! Runs, jobs and metrics are recorded in the SQLite store by the runner alone ([`Recorder`]).
 
+mod child;
 mod exec;
 mod experiment;
 mod plan;
@@ -12,4 +13,4 @@ pub use exec::{run_plan, JobOutcome, JobState, RunError, RunEvent, RunOptions, R
 pub use experiment::{Dataset, Experiment, ExperimentError, IngestStage, SimulateDataset, SyncStage};
 pub use plan::{hash_folder, plan, ContentHash, PlannedJob, Stage};
 pub use record::Recorder;
-pub use spec::{JobSpec, Metric};
+pub use spec::{JobSpec, Metric, Progress};

@@ -53,3 +53,43 @@ impl Metric {
         serde_json::from_value(v.get("metric")?.clone()).ok()
     }
 }
+
+/// One progress line a job prints on stdout: `{"progress": {"done": 3, "total": 8, "unit": "sessions"}}`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Progress {
+    pub done: u64,
+    pub total: u64,
+    #[serde(default)]
+    pub unit: String,
+}
+
+impl Progress {
+    pub fn line(&self) -> String {
+        serde_json::json!({ "progress": self }).to_string()
+    }
+
+    pub fn parse(line: &str) -> Option<Progress> {
+        let v: serde_json::Value = serde_json::from_str(line).ok()?;
+        serde_json::from_value(v.get("progress")?.clone()).ok()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn metric_and_progress_lines_round_trip_and_other_lines_are_neither() {
+        let m = Metric::new("rmse", 1.5).label("fold", 3);
+        assert_eq!(Metric::parse(&m.line()), Some(m.clone()));
+        assert_eq!(Progress::parse(&m.line()), None);
+        let p = Progress {
+            done: 2,
+            total: 9,
+            unit: "epochs".into(),
+        };
+        assert_eq!(Progress::parse(&p.line()), Some(p.clone()));
+        assert_eq!(Metric::parse(&p.line()), None);
+        assert_eq!(Metric::parse("simulated 8 dyads"), None);
+    }
+}

@@ -28,6 +28,11 @@ pub struct RunRow {
     pub finished_at: Option<String>,
     pub git_commit: String,
     pub resumes: i64,
+    /// Wall seconds from creation to the end (queued time included), while unfinished `None`.
+    pub seconds: Option<f64>,
+    pub jobs_executed: i64,
+    pub jobs_cached: i64,
+    pub jobs_failed: i64,
 }
 
 #[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
@@ -51,11 +56,58 @@ pub struct MetricRow {
     pub labels: String,
 }
 
+/// A run taken from the queue, with what a worker needs to execute it.
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
+pub struct QueuedRun {
+    pub id: i64,
+    pub experiment: String,
+    pub content: String,
+    pub provenance: String,
+}
+
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
+pub struct ArtifactRow {
+    pub hash: String,
+    pub path: String,
+    pub bytes: i64,
+    pub kind: String,
+}
+
 pub struct Provenance {
     pub git_commit: String,
     pub host: String,
     /// JSON: seeds, dataset hashes, experiment file path.
     pub details: String,
+}
+
+async fn queued_run(pool: &SqlitePool, id: i64) -> Result<Option<QueuedRun>, sqlx::Error> {
+    sqlx::query_as::<_, QueuedRun>(
+        "SELECT r.id, e.name AS experiment, e.content, r.provenance FROM runs r \
+         JOIN experiments e ON e.id = r.experiment_id WHERE r.id = ?",
+    )
+    .bind(id)
+    .fetch_optional(pool)
+    .await
+}
+
+async fn insert_metrics(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    run: i64,
+    job: i64,
+    metrics: &[MetricRow],
+) -> Result<(), sqlx::Error> {
+    for m in metrics {
+        sqlx::query("INSERT OR IGNORE INTO metrics (run_id, job_id, key, value, step, labels) VALUES (?, ?, ?, ?, ?, ?)")
+            .bind(run)
+            .bind(job)
+            .bind(&m.key)
+            .bind(m.value)
+            .bind(m.step)
+            .bind(&m.labels)
+            .execute(&mut **tx)
+            .await?;
+    }
+    Ok(())
 }
 
 impl Store {
@@ -241,17 +293,131 @@ impl Store {
                     .bind(job)
                     .execute(&mut *tx)
                     .await?;
-                for m in metrics {
-                    sqlx::query("INSERT OR IGNORE INTO metrics (run_id, job_id, key, value, step, labels) VALUES (?, ?, ?, ?, ?, ?)")
-                        .bind(run)
-                        .bind(job)
-                        .bind(&m.key)
-                        .bind(m.value)
-                        .bind(m.step)
-                        .bind(&m.labels)
-                        .execute(&mut *tx)
+                insert_metrics(&mut tx, run, job, metrics).await?;
+                tx.commit().await
+            })
+            .map_err(|e| self.err(e))
+    }
+
+    /// Adds a run to the queue; a worker claims it later ([`Store::claim_queued_run`]).
+    pub fn queue_run(&self, experiment_id: i64, p: &Provenance) -> Result<i64, StoreError> {
+        self.rt
+            .block_on(async {
+                sqlx::query("INSERT INTO runs (experiment_id, state, git_commit, host, provenance) VALUES (?, 'queued', ?, ?, ?)")
+                    .bind(experiment_id)
+                    .bind(&p.git_commit)
+                    .bind(&p.host)
+                    .bind(&p.details)
+                    .execute(&self.pool)
+                    .await
+                    .map(|r| r.last_insert_rowid())
+            })
+            .map_err(|e| self.err(e))
+    }
+
+    /// Takes the oldest queued run for this process in one statement, so two workers never
+    /// claim the same run.
+    pub fn claim_queued_run(&self) -> Result<Option<QueuedRun>, StoreError> {
+        self.rt
+            .block_on(async {
+                let claimed: Option<i64> = sqlx::query_scalar(
+                    "UPDATE runs SET state = 'running', runner_pid = ? \
+                     WHERE id = (SELECT id FROM runs WHERE state = 'queued' ORDER BY id LIMIT 1) AND state = 'queued' \
+                     RETURNING id",
+                )
+                .bind(std::process::id() as i64)
+                .fetch_optional(&self.pool)
+                .await?;
+                let Some(id) = claimed else { return Ok(None) };
+                queued_run(&self.pool, id).await
+            })
+            .map_err(|e| self.err(e))
+    }
+
+    /// Takes over a running run whose runner process is gone (any experiment), compare-and-set
+    /// on the dead pid so two workers never both take it.
+    pub fn claim_orphaned_run(&self) -> Result<Option<QueuedRun>, StoreError> {
+        self.rt
+            .block_on(async {
+                let rows: Vec<(i64, Option<i64>)> =
+                    sqlx::query_as("SELECT id, runner_pid FROM runs WHERE state = 'running' ORDER BY id")
+                        .fetch_all(&self.pool)
                         .await?;
+                for (id, pid) in rows {
+                    if pid.is_some_and(|p| Path::new(&format!("/proc/{p}")).exists()) {
+                        continue;
+                    }
+                    let taken = sqlx::query(
+                        "UPDATE runs SET runner_pid = ?, resumes = resumes + 1 WHERE id = ? AND state = 'running' AND runner_pid IS ?",
+                    )
+                    .bind(std::process::id() as i64)
+                    .bind(id)
+                    .bind(pid)
+                    .execute(&self.pool)
+                    .await?
+                    .rows_affected();
+                    if taken == 1 {
+                        return queued_run(&self.pool, id).await;
+                    }
                 }
+                Ok(None)
+            })
+            .map_err(|e| self.err(e))
+    }
+
+    /// Sets `provenance.<key>` of a run to a JSON value (e.g. the dataset's file hashes once
+    /// ingest has read them).
+    pub fn add_provenance(&self, run: i64, key: &str, json: &str) -> Result<(), StoreError> {
+        self.exec(
+            sqlx::query("UPDATE runs SET provenance = json_set(provenance, '$.' || ?, json(?)) WHERE id = ?")
+                .bind(key)
+                .bind(json)
+                .bind(run),
+        )
+    }
+
+    pub fn provenance(&self, run: i64) -> Result<Option<String>, StoreError> {
+        self.rt
+            .block_on(
+                sqlx::query_scalar("SELECT provenance FROM runs WHERE id = ?")
+                    .bind(run)
+                    .fetch_optional(&self.pool),
+            )
+            .map_err(|e| self.err(e))
+    }
+
+    /// Records an artifact of the content-addressed store (once per hash).
+    pub fn artifact(&self, a: &ArtifactRow) -> Result<(), StoreError> {
+        self.exec(
+            sqlx::query("INSERT OR REPLACE INTO artifacts (hash, path, bytes, kind) VALUES (?, ?, ?, ?)")
+                .bind(&a.hash)
+                .bind(&a.path)
+                .bind(a.bytes)
+                .bind(&a.kind),
+        )
+    }
+
+    /// The artifacts made or reused by a run's jobs.
+    pub fn run_artifacts(&self, run: i64) -> Result<Vec<ArtifactRow>, StoreError> {
+        self.rt
+            .block_on(
+                sqlx::query_as::<_, ArtifactRow>(
+                    "SELECT a.hash, a.path, a.bytes, a.kind FROM artifacts a \
+                     JOIN jobs j ON j.cache_key = a.hash WHERE j.run_id = ? ORDER BY j.id",
+                )
+                .bind(run)
+                .fetch_all(&self.pool),
+            )
+            .map_err(|e| self.err(e))
+    }
+
+    /// Metrics of a job that is still running, recorded as they arrive (readers see training
+    /// curves live); the same rows at the job's end are not inserted twice.
+    pub fn metrics_seen(&self, run: i64, job: i64, metrics: &[MetricRow]) -> Result<(), StoreError> {
+        self.rt
+            .block_on(async {
+                let mut tx = self.pool.begin().await?;
+                insert_metrics(&mut tx, run, job, metrics).await?;
                 tx.commit().await
             })
             .map_err(|e| self.err(e))
@@ -261,7 +427,11 @@ impl Store {
         self.rt
             .block_on(
                 sqlx::query_as::<_, RunRow>(
-                    "SELECT r.id, e.name AS experiment, r.state, r.created_at, r.finished_at, r.git_commit, r.resumes \
+                    "SELECT r.id, e.name AS experiment, r.state, r.created_at, r.finished_at, r.git_commit, r.resumes, \
+                     (julianday(r.finished_at) - julianday(r.created_at)) * 86400.0 AS seconds, \
+                     (SELECT COUNT(*) FROM jobs j WHERE j.run_id = r.id AND j.state = 'succeeded') AS jobs_executed, \
+                     (SELECT COUNT(*) FROM jobs j WHERE j.run_id = r.id AND j.state = 'cached') AS jobs_cached, \
+                     (SELECT COUNT(*) FROM jobs j WHERE j.run_id = r.id AND j.state IN ('failed', 'skipped')) AS jobs_failed \
                      FROM runs r JOIN experiments e ON e.id = r.experiment_id ORDER BY r.id",
                 )
                 .fetch_all(&self.pool),
@@ -340,10 +510,43 @@ mod tests {
         s.finish_run(run, "succeeded").unwrap();
         assert_eq!(s.resumable_run(e).unwrap(), None);
         assert_eq!(s.runs().unwrap()[0].state, "succeeded");
+        s.add_provenance(run, "dataset", r#"{"files": {"a.csv": "ff"}}"#)
+            .unwrap();
+        let p: serde_json::Value = serde_json::from_str(&s.provenance(run).unwrap().unwrap()).unwrap();
+        assert_eq!(p["dataset"]["files"]["a.csv"], "ff");
+        let a = ArtifactRow {
+            hash: "k1".into(),
+            path: "/tmp/objects/k1".into(),
+            bytes: 10,
+            kind: "sync".into(),
+        };
+        s.artifact(&a).unwrap();
+        s.artifact(&a).unwrap();
+        assert_eq!(s.run_artifacts(run).unwrap(), vec![a]);
         drop(s);
         // Reopening applies no migration twice.
         let s = Store::open(&tmp).unwrap();
         assert_eq!(s.jobs(run).unwrap()[0].state, "succeeded");
+        let _ = std::fs::remove_file(&tmp);
+    }
+
+    #[test]
+    fn queued_runs_are_claimed_once_in_order() {
+        let tmp = std::env::temp_dir().join(format!("dyad-queue-{}.sqlite", std::process::id()));
+        let _ = std::fs::remove_file(&tmp);
+        let s = Store::open(&tmp).unwrap();
+        let e = s.experiment("quick", "name = \"quick\"", "abc").unwrap();
+        let first = s.queue_run(e, &provenance()).unwrap();
+        let second = s.queue_run(e, &provenance()).unwrap();
+        assert_eq!(s.runs().unwrap()[0].state, "queued");
+        let a = s.claim_queued_run().unwrap().unwrap();
+        assert_eq!(
+            (a.id, a.experiment.as_str(), a.content.as_str()),
+            (first, "quick", "name = \"quick\"")
+        );
+        assert_eq!(s.claim_queued_run().unwrap().unwrap().id, second);
+        assert_eq!(s.claim_queued_run().unwrap(), None);
+        assert!(s.runs().unwrap().iter().all(|r| r.state == "running"));
         let _ = std::fs::remove_file(&tmp);
     }
 }

@@ -1,0 +1,156 @@
+//! One job process: started with an optional address-space limit, its stdout read line by line
+//! (metrics and progress arrive while it runs), its stderr kept as a bounded tail, and its end
+//! described in words a user can act on (panic, signal, out of memory).
+
+use crate::spec::{Metric, Progress};
+use std::collections::VecDeque;
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Command, ExitStatus, Stdio};
+
+/// Lines of a failed job's stderr kept for the store and the summary.
+pub const STDERR_TAIL_LINES: usize = 20;
+
+pub enum Line {
+    Metric(Metric),
+    Progress(Progress),
+}
+
+pub struct Ended {
+    pub status: std::io::Result<ExitStatus>,
+    pub metrics: Vec<Metric>,
+    pub stderr_tail: String,
+}
+
+/// Starts `exe job SPEC` and returns a handle that blocks until it ends; `on_line` sees each
+/// metric and progress line as it is printed.
+pub fn spawn(
+    exe: &Path,
+    spec: &Path,
+    memory_limit_mb: Option<u64>,
+    on_line: impl Fn(Line) + Send + 'static,
+) -> std::io::Result<impl FnOnce() -> Ended + Send> {
+    let mut cmd = Command::new(exe);
+    cmd.arg("job")
+        .arg(spec)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    if let Some(mb) = memory_limit_mb {
+        limit_address_space(&mut cmd, mb * 1024 * 1024);
+    }
+    let mut child = cmd.spawn()?;
+    let stdout = child.stdout.take().expect("stdout is piped");
+    let stderr = child.stderr.take().expect("stderr is piped");
+    let err_thread = std::thread::spawn(move || {
+        let mut tail = VecDeque::with_capacity(STDERR_TAIL_LINES + 1);
+        for line in BufReader::new(stderr).lines() {
+            let Ok(line) = line else { break };
+            tail.push_back(line);
+            if tail.len() > STDERR_TAIL_LINES {
+                tail.pop_front();
+            }
+        }
+        Vec::from(tail).join("\n")
+    });
+    Ok(move || {
+        let mut metrics = Vec::new();
+        for line in BufReader::new(stdout).lines() {
+            let Ok(line) = line else { break };
+            if let Some(m) = Metric::parse(&line) {
+                on_line(Line::Metric(m.clone()));
+                metrics.push(m);
+            } else if let Some(p) = Progress::parse(&line) {
+                on_line(Line::Progress(p));
+            }
+        }
+        let status = child.wait();
+        let stderr_tail = err_thread.join().unwrap_or_default();
+        Ended {
+            status,
+            metrics,
+            stderr_tail,
+        }
+    })
+}
+
+/// RLIMIT_AS in the child only: an allocation beyond it fails inside the job (Rust aborts with
+/// "memory allocation ... failed"), which the runner reports as out of memory.
+fn limit_address_space(cmd: &mut Command, bytes: u64) {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: setrlimit is async-signal-safe and touches no memory of the parent.
+    unsafe {
+        cmd.pre_exec(move || {
+            let lim = libc::rlimit {
+                rlim_cur: bytes as libc::rlim_t,
+                rlim_max: bytes as libc::rlim_t,
+            };
+            if libc::setrlimit(libc::RLIMIT_AS, &lim) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+}
+
+/// How a job ended, for the store and the summary.
+pub fn describe_exit(status: &ExitStatus, stderr_tail: &str) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    let oom = [
+        "memory allocation of",
+        "out of memory",
+        "memory exhausted",
+        "MemoryError",
+        "bad_alloc",
+    ]
+    .iter()
+    .any(|s| stderr_tail.contains(s));
+    match (status.code(), status.signal()) {
+        (_, _) if oom => match status.code() {
+            Some(c) => format!("out of memory (exit code {c})"),
+            None => format!("out of memory (signal {})", status.signal().unwrap_or(0)),
+        },
+        (Some(101), _) => "panicked (exit code 101)".into(),
+        (Some(c), _) => format!("exit code {c}"),
+        (None, Some(9)) => "killed by SIGKILL (by a user, or by the kernel's OOM killer)".into(),
+        (None, Some(s)) => format!("killed by signal {s} ({})", signal_name(s)),
+        (None, None) => "ended without exit code or signal".into(),
+    }
+}
+
+fn signal_name(s: i32) -> &'static str {
+    match s {
+        libc::SIGABRT => "SIGABRT: aborted",
+        libc::SIGSEGV => "SIGSEGV: invalid memory access",
+        libc::SIGBUS => "SIGBUS",
+        libc::SIGTERM => "SIGTERM: terminated",
+        libc::SIGINT => "SIGINT: interrupted",
+        libc::SIGFPE => "SIGFPE",
+        libc::SIGILL => "SIGILL",
+        _ => "see `kill -l`",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::process::ExitStatusExt;
+
+    #[test]
+    fn exits_are_described_by_kind() {
+        assert_eq!(
+            describe_exit(&ExitStatus::from_raw(101 << 8), ""),
+            "panicked (exit code 101)"
+        );
+        assert!(describe_exit(&ExitStatus::from_raw(9), "").contains("SIGKILL"));
+        assert!(describe_exit(&ExitStatus::from_raw(6), "").contains("SIGABRT"));
+        assert!(
+            describe_exit(&ExitStatus::from_raw(6), "memory allocation of 8 bytes failed")
+                .starts_with("out of memory")
+        );
+        assert_eq!(
+            describe_exit(&ExitStatus::from_raw(2 << 8), "no such file"),
+            "exit code 2"
+        );
+    }
+}
