@@ -114,6 +114,77 @@ pub fn run(spec_path: &Path) -> anyhow::Result<()> {
                 emit(m("episodes", s.episodes.len() as f64));
             }
         }
+        Stage::Segment => {
+            let params: dyad_strides::SegmentParams =
+                serde_json::from_value(spec.params.clone()).context("segment parameters")?;
+            let r = dyad_strides::segment(input(&spec, "synced")?, &spec.output, &params.validate()?)?;
+            for l in &r.legs {
+                let m = |k: &str, v: usize| {
+                    Metric::new(k, v as f64)
+                        .label("dyad", l.dyad)
+                        .label("session", l.session)
+                        .label("leg", l.leg.name())
+                };
+                emit(m("heel_strikes", l.heel_strikes_s.len()));
+                emit(m("strides", l.strides));
+                emit(m("rejected_gap", l.rejected_gap));
+                emit(m("rejected_duration", l.rejected_duration));
+            }
+            emit(Metric::new("pairs", r.pairs as f64));
+            if r.pairs == 0 {
+                bail!("no stride found in any session: check the foot sensors or set segment.heel_strikes = \"kinematics\"");
+            }
+        }
+        Stage::Outliers => {
+            let params: dyad_strides::OutlierParams =
+                serde_json::from_value(spec.params.clone()).context("outliers parameters")?;
+            let strides_dir = input(&spec, "strides")?;
+            let r = dyad_strides::remove_outliers(strides_dir, &spec.output, &params.validate()?)?;
+            for g in &r.groups {
+                let m = |k: &str, v: usize| {
+                    Metric::new(k, v as f64)
+                        .label("dyad", g.dyad)
+                        .label("leg", g.leg.name())
+                };
+                emit(m("pairs_kept", g.kept));
+                emit(m("pairs_removed", g.removed));
+            }
+            if let Some(truth) = spec.inputs.get("truth") {
+                let known = known_abnormal(&truth.join(dyad_sim::TRUTH_FILE))?;
+                let segmented = dyad_strides::read_strides(&strides_dir.join(dyad_strides::STRIDES_FILE))?;
+                let (found, removed) = dyad_strides::abnormal_recall(&segmented, &r, &known, 0.02);
+                emit(Metric::new("abnormal_strides_found", found as f64));
+                emit(Metric::new("abnormal_strides_removed", removed as f64));
+                if found > 0 {
+                    emit(Metric::new("abnormal_recall", removed as f64 / found as f64));
+                }
+            }
+        }
     }
     Ok(())
+}
+
+/// The simulator's abnormal strides from truth.json.
+fn known_abnormal(path: &Path) -> anyhow::Result<Vec<dyad_strides::KnownAbnormal>> {
+    let text = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let truth: serde_json::Value =
+        serde_json::from_slice(&text).with_context(|| format!("parsing {}", path.display()))?;
+    let mut out = Vec::new();
+    for d in truth["dyads"].as_array().into_iter().flatten() {
+        for s in d["sessions"].as_array().into_iter().flatten() {
+            for a in s["abnormal_strides"].as_array().into_iter().flatten() {
+                out.push(dyad_strides::KnownAbnormal {
+                    dyad: d["dyad"].as_u64().unwrap_or(0) as u32,
+                    session: s["session"].as_u64().unwrap_or(0) as u32,
+                    leg: if a["leg"] == "left" {
+                        dyad_strides::Leg::Left
+                    } else {
+                        dyad_strides::Leg::Right
+                    },
+                    start_s: a["start_s"].as_f64().unwrap_or(f64::NAN),
+                });
+            }
+        }
+    }
+    Ok(out)
 }

@@ -50,6 +50,11 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // `dyad status | head` ends quietly when the pipe closes, as command-line tools do.
+    // SAFETY: restoring the default disposition of one signal before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(args) => simulate::run(args),

@@ -41,13 +41,7 @@ pub struct Args {
 }
 
 pub fn provenance(experiment_file: &Path, experiment: &Experiment) -> Provenance {
-    let git_commit = std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-        .unwrap_or_else(|| "unknown".into());
+    let git_commit = env!("DYAD_GIT_COMMIT").to_string();
     let host = std::fs::read_to_string("/etc/hostname")
         .map(|h| h.trim().to_string())
         .unwrap_or_else(|_| "unknown".into());

@@ -76,6 +76,54 @@ fn default_episode() -> f64 {
     2.0
 }
 
+/// Where heel strikes come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StrikeSource {
+    Auto,
+    FootSensor,
+    Kinematics,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SegmentStage {
+    #[serde(default = "default_source")]
+    pub heel_strikes: StrikeSource,
+    #[serde(default = "default_tenth")]
+    pub min_contact_s: f64,
+    #[serde(default = "default_tenth")]
+    pub min_swing_s: f64,
+    #[serde(default = "default_min_stride")]
+    pub min_stride_s: f64,
+    #[serde(default = "default_max_stride")]
+    pub max_stride_s: f64,
+}
+
+fn default_source() -> StrikeSource {
+    StrikeSource::Auto
+}
+fn default_tenth() -> f64 {
+    0.1
+}
+fn default_min_stride() -> f64 {
+    0.5
+}
+fn default_max_stride() -> f64 {
+    4.0
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutliersStage {
+    #[serde(default = "default_percentile")]
+    pub percentile: f64,
+}
+
+fn default_percentile() -> f64 {
+    90.0
+}
+
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Experiment {
@@ -83,6 +131,8 @@ pub struct Experiment {
     pub dataset: Dataset,
     pub ingest: Option<IngestStage>,
     pub sync: Option<SyncStage>,
+    pub segment: Option<SegmentStage>,
+    pub outliers: Option<OutliersStage>,
 }
 
 impl Experiment {
@@ -174,6 +224,48 @@ impl Experiment {
                 return bad("sync.min_episode_s", s.min_episode_s.to_string(), "use 0..=600");
             }
         }
+        if let Some(g) = &self.segment {
+            if self.sync.is_none() {
+                return bad(
+                    "segment",
+                    "[segment]".into(),
+                    "add a [sync] table: strides are cut from synced data",
+                );
+            }
+            for (key, v, lo, hi) in [
+                ("segment.min_contact_s", g.min_contact_s, 0.0, 1.0),
+                ("segment.min_swing_s", g.min_swing_s, 0.0, 1.0),
+                ("segment.min_stride_s", g.min_stride_s, 0.05, 10.0),
+                ("segment.max_stride_s", g.max_stride_s, 0.05, 20.0),
+            ] {
+                if !v.is_finite() || !(lo..=hi).contains(&v) {
+                    return bad(key, v.to_string(), &format!("use {lo}..={hi} seconds"));
+                }
+            }
+            if g.max_stride_s <= g.min_stride_s {
+                return bad(
+                    "segment.max_stride_s",
+                    g.max_stride_s.to_string(),
+                    "must be above segment.min_stride_s",
+                );
+            }
+        }
+        if let Some(o) = &self.outliers {
+            if self.segment.is_none() {
+                return bad(
+                    "outliers",
+                    "[outliers]".into(),
+                    "add a [segment] table: outliers are removed from strides",
+                );
+            }
+            if !o.percentile.is_finite() || !(50.0..=100.0).contains(&o.percentile) {
+                return bad(
+                    "outliers.percentile",
+                    o.percentile.to_string(),
+                    "use 50..=100 (the paper: 90)",
+                );
+            }
+        }
         Ok(())
     }
 }
@@ -226,6 +318,21 @@ mod tests {
         assert!(dyads.contains("dataset.simulate.dyads"), "{dyads}");
         let both = err("name = \"x\"\n[dataset]\nraw = \".\"\n[dataset.simulate]\ndyads = 1\nsessions = 1\nminutes = 2.0\n");
         assert!(both.contains("exactly one"), "{both}");
+        let seg = err(&format!(
+            "{base}[sync]\n[segment]\nmin_stride_s = 3.0\nmax_stride_s = 2.0\n"
+        ));
+        assert!(seg.contains("`segment.max_stride_s` = 2"), "{seg}");
+        let no_sync = err(&format!("{base}[segment]\n"));
+        assert!(no_sync.contains("add a [sync] table"), "{no_sync}");
+        let pct = err(&format!(
+            "{base}[sync]\n[segment]\n[outliers]\npercentile = 20.0\n"
+        ));
+        assert!(pct.contains("outliers.percentile"), "{pct}");
+        let source = err(&format!("{base}[sync]\n[segment]\nheel_strikes = \"magic\"\n"));
+        assert!(
+            source.contains("heel_strikes") || source.contains("magic"),
+            "{source}"
+        );
         let missing = err("name = \"x\"\n");
         assert!(missing.contains("dataset"), "{missing}");
     }

@@ -10,7 +10,10 @@ mod record;
 mod spec;
 
 pub use exec::{run_plan, JobOutcome, JobState, RunError, RunEvent, RunOptions, RunSummary};
-pub use experiment::{Dataset, Experiment, ExperimentError, IngestStage, SimulateDataset, SyncStage};
+pub use experiment::{
+    Dataset, Experiment, ExperimentError, IngestStage, OutliersStage, SegmentStage, SimulateDataset,
+    StrikeSource, SyncStage,
+};
 pub use plan::{hash_folder, plan, ContentHash, PlannedJob, Stage};
 pub use record::Recorder;
 pub use spec::{JobSpec, Metric, Progress};

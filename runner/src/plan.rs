@@ -16,6 +16,8 @@ pub enum Stage {
     Simulate,
     Ingest,
     Sync,
+    Segment,
+    Outliers,
 }
 
 impl Stage {
@@ -24,6 +26,8 @@ impl Stage {
             Stage::Simulate => "simulate",
             Stage::Ingest => "ingest",
             Stage::Sync => "sync",
+            Stage::Segment => "segment",
+            Stage::Outliers => "outliers",
         }
     }
 
@@ -145,6 +149,45 @@ pub fn plan(e: &Experiment) -> std::io::Result<Vec<PlannedJob>> {
             raw_input: None,
             key,
         });
+    }
+    let mut chain = |stage: Stage, input: &str, params: serde_json::Value| {
+        let i = jobs.len() - 1;
+        let key = key_of(stage, &params, &[&jobs[i].key]);
+        jobs.push(PlannedJob {
+            name: stage.name().into(),
+            stage,
+            params,
+            deps: vec![(input.into(), i)],
+            raw_input: None,
+            key,
+        });
+    };
+    if let Some(g) = &e.segment {
+        chain(
+            Stage::Segment,
+            "synced",
+            serde_json::json!({
+                "heel_strikes": g.heel_strikes, "min_contact_s": g.min_contact_s, "min_swing_s": g.min_swing_s,
+                "min_stride_s": g.min_stride_s, "max_stride_s": g.max_stride_s,
+            }),
+        );
+    }
+    if let Some(o) = &e.outliers {
+        chain(
+            Stage::Outliers,
+            "strides",
+            serde_json::json!({"percentile": o.percentile}),
+        );
+        // On simulated data the truth tells which strides were abnormal: the stage reports recall.
+        if let Some(sim) = source {
+            let last = jobs.len() - 1;
+            jobs[last].deps.push(("truth".into(), sim));
+            jobs[last].key = key_of(
+                Stage::Outliers,
+                &jobs[last].params,
+                &[&jobs[last - 1].key, &jobs[sim].key],
+            );
+        }
     }
     Ok(jobs)
 }
