@@ -124,6 +124,112 @@ fn default_percentile() -> f64 {
     90.0
 }
 
+/// The per-joint stride VAE (the paper: batch 256, up to 1000 epochs, patience 20, 70/30 split).
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct VaeStage {
+    #[serde(default = "default_harmonics")]
+    pub harmonics: usize,
+    #[serde(default = "default_hidden")]
+    pub hidden: usize,
+    #[serde(default = "default_kl")]
+    pub kl_weight: f64,
+    #[serde(default = "default_vae_lr")]
+    pub learning_rate: f64,
+    #[serde(default = "default_batch")]
+    pub batch_size: usize,
+    #[serde(default = "default_vae_epochs")]
+    pub max_epochs: usize,
+    #[serde(default = "default_patience")]
+    pub patience: usize,
+    #[serde(default = "default_validation_fraction")]
+    pub validation_fraction: f64,
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+}
+
+fn default_harmonics() -> usize {
+    8
+}
+fn default_hidden() -> usize {
+    64
+}
+fn default_kl() -> f64 {
+    1e-3
+}
+fn default_vae_lr() -> f64 {
+    1e-3
+}
+fn default_batch() -> usize {
+    256
+}
+fn default_vae_epochs() -> usize {
+    1000
+}
+fn default_patience() -> usize {
+    20
+}
+fn default_validation_fraction() -> f64 {
+    0.3
+}
+
+/// The force-field mixtures: full covariance on [z, F], per joint and owner.
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct GmmStage {
+    #[serde(default = "default_components")]
+    pub components: usize,
+    /// When given, the number of components is chosen among these by validation
+    /// log-likelihood (and `components` is ignored).
+    #[serde(default)]
+    pub candidates: Vec<usize>,
+    #[serde(default = "default_gmm_iter")]
+    pub max_iter: u64,
+    #[serde(default = "default_gmm_tol")]
+    pub tolerance: f64,
+    #[serde(default = "default_reg_covar")]
+    pub reg_covar: f64,
+    #[serde(default = "default_n_init")]
+    pub n_init: u64,
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+}
+
+fn default_components() -> usize {
+    10
+}
+fn default_gmm_iter() -> u64 {
+    200
+}
+fn default_gmm_tol() -> f64 {
+    1e-4
+}
+fn default_reg_covar() -> f64 {
+    1e-6
+}
+fn default_n_init() -> u64 {
+    1
+}
+
+/// The force-field grid and the plots.
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForcefieldStage {
+    /// Grid points per axis for E[F|z].
+    #[serde(default = "default_grid")]
+    pub grid_points: usize,
+    /// Decoded stride glyphs per axis.
+    #[serde(default = "default_glyphs")]
+    pub glyph_points: usize,
+}
+
+fn default_grid() -> usize {
+    20
+}
+fn default_glyphs() -> usize {
+    5
+}
+
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Experiment {
@@ -133,6 +239,9 @@ pub struct Experiment {
     pub sync: Option<SyncStage>,
     pub segment: Option<SegmentStage>,
     pub outliers: Option<OutliersStage>,
+    pub vae: Option<VaeStage>,
+    pub gmm: Option<GmmStage>,
+    pub forcefield: Option<ForcefieldStage>,
 }
 
 impl Experiment {
@@ -263,6 +372,118 @@ impl Experiment {
                     "outliers.percentile",
                     o.percentile.to_string(),
                     "use 50..=100 (the paper: 90)",
+                );
+            }
+        }
+        if let Some(v) = &self.vae {
+            if self.outliers.is_none() {
+                return bad(
+                    "vae",
+                    "[vae]".into(),
+                    "add [segment] and [outliers] tables: the VAE learns the kept strides",
+                );
+            }
+            if !(1..=49).contains(&v.harmonics) {
+                return bad(
+                    "vae.harmonics",
+                    v.harmonics.to_string(),
+                    "use 1..=49 (100 samples per stride)",
+                );
+            }
+            if !(4..=4096).contains(&v.hidden) {
+                return bad("vae.hidden", v.hidden.to_string(), "use 4..=4096");
+            }
+            if !(v.kl_weight.is_finite() && v.kl_weight >= 0.0) {
+                return bad(
+                    "vae.kl_weight",
+                    v.kl_weight.to_string(),
+                    "use 0 or a small positive weight (1e-3)",
+                );
+            }
+            if !(v.learning_rate.is_finite() && v.learning_rate > 0.0 && v.learning_rate < 1.0) {
+                return bad(
+                    "vae.learning_rate",
+                    v.learning_rate.to_string(),
+                    "use a value in (0, 1), e.g. 1e-3",
+                );
+            }
+            for (key, n) in [
+                ("vae.batch_size", v.batch_size),
+                ("vae.max_epochs", v.max_epochs),
+                ("vae.patience", v.patience),
+            ] {
+                if n == 0 {
+                    return bad(key, "0".into(), "use 1 or more");
+                }
+            }
+            if !(v.validation_fraction > 0.0 && v.validation_fraction < 1.0) {
+                return bad(
+                    "vae.validation_fraction",
+                    v.validation_fraction.to_string(),
+                    "use a fraction in (0, 1) (the paper: 0.3)",
+                );
+            }
+        }
+        if let Some(g) = &self.gmm {
+            if self.vae.is_none() {
+                return bad(
+                    "gmm",
+                    "[gmm]".into(),
+                    "add a [vae] table: the mixtures are fitted on its latents",
+                );
+            }
+            if !(1..=100).contains(&g.components) {
+                return bad(
+                    "gmm.components",
+                    g.components.to_string(),
+                    "use 1..=100 (the paper: 10)",
+                );
+            }
+            if let Some(k) = g.candidates.iter().find(|k| !(1..=100).contains(*k)) {
+                return bad(
+                    "gmm.candidates",
+                    k.to_string(),
+                    "list numbers of components in 1..=100, e.g. [4, 6, 8, 10, 12]",
+                );
+            }
+            if g.max_iter == 0 || g.n_init == 0 {
+                return bad(
+                    "gmm.max_iter",
+                    g.max_iter.to_string(),
+                    "max_iter and n_init must be 1 or more",
+                );
+            }
+            if !(g.tolerance.is_finite() && g.tolerance > 0.0) {
+                return bad(
+                    "gmm.tolerance",
+                    g.tolerance.to_string(),
+                    "use a value above 0 (1e-4)",
+                );
+            }
+            if !(g.reg_covar.is_finite() && g.reg_covar >= 0.0) {
+                return bad("gmm.reg_covar", g.reg_covar.to_string(), "use 0 or more (1e-6)");
+            }
+        }
+        if let Some(f) = &self.forcefield {
+            if self.gmm.is_none() {
+                return bad(
+                    "forcefield",
+                    "[forcefield]".into(),
+                    "add a [gmm] table: the field is the mixtures' regression",
+                );
+            }
+            if !(3..=200).contains(&f.grid_points) {
+                return bad(
+                    "forcefield.grid_points",
+                    f.grid_points.to_string(),
+                    "use 3..=200 (20 is readable)",
+                );
+            }
+            if !(2..=20).contains(&f.glyph_points) {
+                return bad(
+                    "forcefield.glyph_points",
+                    f.glyph_points.to_string(),
+                    "use 2..=20 (5 is readable)",
                 );
             }
         }

@@ -11,8 +11,8 @@ mod spec;
 
 pub use exec::{run_plan, JobOutcome, JobState, RunError, RunEvent, RunOptions, RunSummary};
 pub use experiment::{
-    Dataset, Experiment, ExperimentError, IngestStage, OutliersStage, SegmentStage, SimulateDataset,
-    StrikeSource, SyncStage,
+    Dataset, Experiment, ExperimentError, ForcefieldStage, GmmStage, IngestStage, OutliersStage,
+    SegmentStage, SimulateDataset, StrikeSource, SyncStage, VaeStage,
 };
 pub use plan::{hash_folder, plan, ContentHash, PlannedJob, Stage};
 pub use record::Recorder;

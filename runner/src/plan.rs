@@ -18,6 +18,9 @@ pub enum Stage {
     Sync,
     Segment,
     Outliers,
+    Vae,
+    Gmm,
+    Forcefield,
 }
 
 impl Stage {
@@ -28,6 +31,9 @@ impl Stage {
             Stage::Sync => "sync",
             Stage::Segment => "segment",
             Stage::Outliers => "outliers",
+            Stage::Vae => "vae",
+            Stage::Gmm => "gmm",
+            Stage::Forcefield => "forcefield",
         }
     }
 
@@ -188,6 +194,46 @@ pub fn plan(e: &Experiment) -> std::io::Result<Vec<PlannedJob>> {
                 &[&jobs[last - 1].key, &jobs[sim].key],
             );
         }
+    }
+    let after =
+        |jobs: &mut Vec<PlannedJob>, stage: Stage, params: serde_json::Value, inputs: &[(&str, Stage)]| {
+            let deps: Vec<(String, usize)> = inputs
+                .iter()
+                .map(|(name, s)| {
+                    let i = jobs
+                        .iter()
+                        .position(|j| j.stage == *s)
+                        .expect("validated: the input stage is planned");
+                    (name.to_string(), i)
+                })
+                .collect();
+            let keys: Vec<&ContentHash> = deps.iter().map(|(_, i)| &jobs[*i].key).collect();
+            let key = key_of(stage, &params, &keys);
+            jobs.push(PlannedJob {
+                name: stage.name().into(),
+                stage,
+                params,
+                deps,
+                raw_input: None,
+                key,
+            });
+        };
+    if let Some(v) = &e.vae {
+        let params = serde_json::to_value(v).expect("vae params serialise");
+        after(&mut jobs, Stage::Vae, params, &[("strides", Stage::Outliers)]);
+    }
+    if let Some(g) = &e.gmm {
+        let params = serde_json::to_value(g).expect("gmm params serialise");
+        after(&mut jobs, Stage::Gmm, params, &[("vae", Stage::Vae)]);
+    }
+    if let Some(f) = &e.forcefield {
+        let params = serde_json::to_value(f).expect("forcefield params serialise");
+        after(
+            &mut jobs,
+            Stage::Forcefield,
+            params,
+            &[("vae", Stage::Vae), ("gmm", Stage::Gmm)],
+        );
     }
     Ok(jobs)
 }

@@ -5,6 +5,7 @@
 mod contact;
 mod error;
 mod kinematic;
+mod latents;
 mod outliers;
 mod segment;
 mod table;
@@ -12,6 +13,7 @@ mod table;
 pub use contact::{contact_from_force, contact_from_states, heel_strikes};
 pub use error::StridesError;
 pub use kinematic::heel_strikes_from_kinematics;
+pub use latents::{read_latents, write_latents, LatentRow, LATENTS_FILE};
 pub use outliers::{
     abnormal_recall, remove_outliers, KnownAbnormal, OutlierParams, OutlierReport, ValidOutlierParams,
     KEPT_FILE, OUTLIER_REPORT_FILE,

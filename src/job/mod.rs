@@ -5,13 +5,15 @@ use anyhow::{bail, Context};
 use dyad_runner::{JobSpec, Metric, Progress, Stage};
 use std::path::{Path, PathBuf};
 
-fn input<'a>(spec: &'a JobSpec, name: &str) -> anyhow::Result<&'a PathBuf> {
+mod ptff;
+
+pub(crate) fn input<'a>(spec: &'a JobSpec, name: &str) -> anyhow::Result<&'a PathBuf> {
     spec.inputs
         .get(name)
         .with_context(|| format!("job {} has no input `{name}`", spec.name))
 }
 
-fn param<T: serde::de::DeserializeOwned>(spec: &JobSpec, key: &str) -> anyhow::Result<T> {
+pub(crate) fn param<T: serde::de::DeserializeOwned>(spec: &JobSpec, key: &str) -> anyhow::Result<T> {
     let v = spec
         .params
         .get(key)
@@ -19,12 +21,12 @@ fn param<T: serde::de::DeserializeOwned>(spec: &JobSpec, key: &str) -> anyhow::R
     serde_json::from_value(v.clone()).with_context(|| format!("job {}: parameter `{key}` = {v}", spec.name))
 }
 
-fn emit(m: Metric) {
+pub(crate) fn emit(m: Metric) {
     println!("{}", m.line());
 }
 
 /// Progress goes to stdout as JSON lines too; the runner draws it.
-fn progress(done: usize, total: usize, unit: &str) {
+pub(crate) fn progress(done: usize, total: usize, unit: &str) {
     let p = Progress {
         done: done as u64,
         total: total as u64,
@@ -160,6 +162,9 @@ pub fn run(spec_path: &Path) -> anyhow::Result<()> {
                 }
             }
         }
+        Stage::Vae => ptff::vae(&spec)?,
+        Stage::Gmm => ptff::gmm(&spec)?,
+        Stage::Forcefield => ptff::forcefield(&spec)?,
     }
     Ok(())
 }

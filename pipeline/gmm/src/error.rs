@@ -1,0 +1,40 @@
+use thiserror::Error;
+
+/// Every failure of this crate. Messages name the offending value and say how to fix it.
+#[derive(Debug, Clone, Error)]
+pub enum GmmError {
+    #[error("`{name}` = {value}: {fix}")]
+    InvalidParameter {
+        name: &'static str,
+        value: String,
+        fix: &'static str,
+    },
+
+    #[error(
+        "{points} points are too few for {components} components: use at most {points} components \
+         or more points"
+    )]
+    TooFewPoints { points: usize, components: usize },
+
+    #[error("{what}: row {row}, column {column} is {value}: drop or impute non-finite values first")]
+    NonFinite {
+        what: &'static str,
+        row: usize,
+        column: usize,
+        value: f64,
+    },
+
+    #[error("{what}: {problem}")]
+    Shape { what: &'static str, problem: String },
+
+    #[error("invalid mixture: {0}")]
+    InvalidMixture(String),
+
+    /// `message` is linfa's; `hint` names the parameter of ours to change.
+    #[error("linfa could not fit {components} components: {message}; {hint}")]
+    Fit {
+        components: usize,
+        message: String,
+        hint: &'static str,
+    },
+}

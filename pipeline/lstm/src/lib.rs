@@ -1,0 +1,11 @@
+//! The Synthetic Therapist's model: eight single-output LSTMs as one grouped recurrence,
+//! trained per fold with checkpoints, evaluated as rMSE over whole target windows, and traced
+//! to one TorchScript module in raw units.
+
+mod grouped;
+mod params;
+mod train;
+
+pub use grouped::{GroupedLstm, GROUPS, HIDDEN, INPUTS};
+pub use params::{LstmError, LstmParams, Schedule, ValidLstmParams};
+pub use train::{raw_batch, train, EpochReport, LstmMeta, Normalisation, TrainedLstm};

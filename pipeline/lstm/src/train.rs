@@ -1,0 +1,396 @@
+//! Training one fold: batches gathered from the window set, Adam, optional cosine schedule and
+//! early stopping, the best epoch's weights kept, and a checkpoint after every epoch so a killed
+//! job resumes from its last finished epoch (the batch order of epoch e depends only on the seed
+//! and e, so a resumed run sees the same batches; Adam's moments restart from zero).
+
+use crate::grouped::{GroupedLstm, GROUPS, INPUTS};
+use crate::params::{LstmError, LstmParams, Schedule, ValidLstmParams};
+use dyad_windows::WindowSet;
+use rand_chacha::ChaCha8Rng;
+use rand_core::{RngCore, SeedableRng};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use tch::{nn, nn::OptimizerConfig, Device, Kind, Tensor};
+
+/// Per-feature mean and std of inputs and targets on the training split (identity when
+/// `normalise` is off).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Normalisation {
+    pub input_mean: Vec<f64>,
+    pub input_std: Vec<f64>,
+    pub target_mean: Vec<f64>,
+    pub target_std: Vec<f64>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct EpochReport {
+    pub epoch: usize,
+    pub learning_rate: f64,
+    pub train_loss: f64,
+    pub validation_loss: f64,
+    pub seconds: f64,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct LstmMeta {
+    pub params: LstmParams,
+    pub normalisation: Normalisation,
+    pub epochs_run: usize,
+    pub best_epoch: usize,
+    pub best_validation_loss: f64,
+    pub history: Vec<EpochReport>,
+    pub train_windows: usize,
+    pub validation_windows: usize,
+    /// Epoch the run resumed after (0 when it started fresh).
+    pub resumed_after: usize,
+}
+
+pub struct TrainedLstm {
+    vs: nn::VarStore,
+    pub lstm: GroupedLstm,
+    pub meta: LstmMeta,
+}
+
+fn normalisation(set: &WindowSet, train: &[usize], on: bool) -> Normalisation {
+    let w = set.params.window;
+    let (mut s, mut s2, mut n) = ([0f64; 16], [0f64; 16], 0f64);
+    for &i in train {
+        let (a, t) = (set.window_end_row[i] + 1 - w, set.target_start(i));
+        for k in 0..w {
+            for c in 0..8 {
+                let x = set.at(a + k, c) as f64;
+                let y = set.at(t + k, 8 + c) as f64;
+                s[c] += x;
+                s2[c] += x * x;
+                s[8 + c] += y;
+                s2[8 + c] += y * y;
+            }
+        }
+        n += w as f64;
+    }
+    let mean: Vec<f64> = s.iter().map(|v| v / n.max(1.0)).collect();
+    let std: Vec<f64> = (0..16)
+        .map(|c| (s2[c] / n.max(1.0) - mean[c] * mean[c]).max(0.0).sqrt().max(1e-6))
+        .collect();
+    if on {
+        Normalisation {
+            input_mean: mean[..8].to_vec(),
+            input_std: std[..8].to_vec(),
+            target_mean: mean[8..].to_vec(),
+            target_std: std[8..].to_vec(),
+        }
+    } else {
+        Normalisation {
+            input_mean: vec![0.0; 8],
+            input_std: vec![1.0; 8],
+            target_mean: vec![0.0; 8],
+            target_std: vec![1.0; 8],
+        }
+    }
+}
+
+/// Raw (B, 50, 8) inputs and targets of windows `idx`.
+pub fn raw_batch(set: &WindowSet, idx: &[usize]) -> (Tensor, Tensor) {
+    let w = set.params.window;
+    let mut x = Vec::with_capacity(idx.len() * w * 8);
+    let mut y = Vec::with_capacity(idx.len() * w * 8);
+    for &i in idx {
+        let (a, t) = (set.window_end_row[i] + 1 - w, set.target_start(i));
+        for k in 0..w {
+            for c in 0..8 {
+                x.push(set.at(a + k, c));
+                y.push(set.at(t + k, 8 + c));
+            }
+        }
+    }
+    let shape = [idx.len() as i64, w as i64, 8];
+    (
+        Tensor::from_slice(&x).view(shape),
+        Tensor::from_slice(&y).view(shape),
+    )
+}
+
+fn vector(v: &[f64], device: Device) -> Tensor {
+    Tensor::from_slice(&v.iter().map(|x| *x as f32).collect::<Vec<_>>()).to_device(device)
+}
+
+struct Scales {
+    in_mean: Tensor,
+    in_std: Tensor,
+    out_mean: Tensor,
+    out_std: Tensor,
+}
+
+impl Scales {
+    fn new(n: &Normalisation, device: Device) -> Scales {
+        Scales {
+            in_mean: vector(&n.input_mean, device),
+            in_std: vector(&n.input_std, device),
+            out_mean: vector(&n.target_mean, device),
+            out_std: vector(&n.target_std, device),
+        }
+    }
+}
+
+fn order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ epoch as u64);
+    let mut idx: Vec<usize> = (0..n).collect();
+    for i in (1..n).rev() {
+        idx.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
+    }
+    idx
+}
+
+/// Mean squared error on normalised targets over `idx`, in batches without gradients.
+fn loss_on(lstm: &GroupedLstm, set: &WindowSet, idx: &[usize], s: &Scales, device: Device) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    tch::no_grad(|| {
+        for chunk in idx.chunks(1024) {
+            let (x, y) = raw_batch(set, chunk);
+            let (x, y) = (x.to_device(device), y.to_device(device));
+            let p = lstm.forward(&((x - &s.in_mean) / &s.in_std));
+            let e = (p - (y - &s.out_mean) / &s.out_std)
+                .pow_tensor_scalar(2)
+                .sum(Kind::Double)
+                .double_value(&[]);
+            sum += e;
+            n += chunk.len() * set.params.window * 8;
+        }
+    });
+    sum / n.max(1) as f64
+}
+
+#[derive(Serialize, Deserialize)]
+struct Checkpoint {
+    params: LstmParams,
+    epoch: usize,
+    best_epoch: usize,
+    best_validation_loss: f64,
+    history: Vec<EpochReport>,
+}
+
+/// Trains the eight models of one fold on windows `train`, validating on `validation`.
+/// `checkpoints`, when given, is a folder kept across attempts of the same job.
+pub fn train(
+    set: &WindowSet,
+    train: &[usize],
+    validation: &[usize],
+    params: &ValidLstmParams,
+    checkpoints: Option<&Path>,
+    on_epoch: &mut dyn FnMut(&EpochReport),
+) -> Result<TrainedLstm, LstmError> {
+    let p = params.get();
+    if train.is_empty() || validation.is_empty() {
+        return Err(LstmError::Data(format!(
+            "{} training and {} validation windows: a fold needs both (more dyads or longer sessions)",
+            train.len(),
+            validation.len()
+        )));
+    }
+    let device = if p.device == "cuda" {
+        Device::Cuda(0)
+    } else {
+        Device::Cpu
+    };
+    tch::manual_seed(p.seed as i64);
+    let norm = normalisation(set, train, p.normalise);
+    let scales = Scales::new(&norm, device);
+    let mut vs = nn::VarStore::new(device);
+    let lstm = GroupedLstm::new(&vs.root());
+    let io = |path: &Path, e: &dyn std::fmt::Display| LstmError::Io {
+        path: path.into(),
+        message: e.to_string(),
+    };
+    // Resume from the last finished epoch when a checkpoint of the same parameters exists.
+    let mut state = Checkpoint {
+        params: p.clone(),
+        epoch: 0,
+        best_epoch: 0,
+        best_validation_loss: f64::INFINITY,
+        history: vec![],
+    };
+    if let Some(dir) = checkpoints {
+        std::fs::create_dir_all(dir).map_err(|e| io(dir, &e))?;
+        let path = dir.join("checkpoint.json");
+        if let Ok(bytes) = std::fs::read(&path) {
+            if let Ok(c) = serde_json::from_slice::<Checkpoint>(&bytes) {
+                if c.params == *p && dir.join("last.safetensors").is_file() {
+                    vs.load(dir.join("last.safetensors"))?;
+                    state = c;
+                }
+            }
+        }
+    }
+    let resumed_after = state.epoch;
+    let mut opt = nn::Adam::default().build(&vs, p.learning_rate)?;
+    let mut best: Vec<(String, Tensor)> = match checkpoints.map(|d| d.join("best.safetensors")) {
+        Some(b) if resumed_after > 0 && b.is_file() => {
+            let mut tmp = nn::VarStore::new(device);
+            let _ = GroupedLstm::new(&tmp.root());
+            tmp.load(&b)?;
+            tmp.variables().into_iter().collect()
+        }
+        _ => vec![],
+    };
+    for epoch in state.epoch + 1..=p.epochs {
+        let started = std::time::Instant::now();
+        let lr = match p.schedule {
+            Schedule::Constant => p.learning_rate,
+            Schedule::Cosine => {
+                p.learning_rate
+                    * 0.5
+                    * (1.0 + (std::f64::consts::PI * (epoch - 1) as f64 / p.epochs as f64).cos())
+            }
+        };
+        opt.set_lr(lr);
+        let ord = order(train.len(), p.seed, epoch);
+        let (mut sum, mut batches) = (0.0, 0usize);
+        for chunk in ord.chunks(p.batch_size) {
+            let idx: Vec<usize> = chunk.iter().map(|&k| train[k]).collect();
+            let (x, y) = raw_batch(set, &idx);
+            let (x, y) = (x.to_device(device), y.to_device(device));
+            let pred = lstm.forward(&((x - &scales.in_mean) / &scales.in_std));
+            let loss = pred.mse_loss(&((y - &scales.out_mean) / &scales.out_std), tch::Reduction::Mean);
+            opt.backward_step(&loss);
+            sum += loss.double_value(&[]);
+            batches += 1;
+        }
+        let validation_loss = loss_on(&lstm, set, validation, &scales, device);
+        if !validation_loss.is_finite() {
+            return Err(LstmError::Data(format!(
+                "validation loss is {validation_loss} at epoch {epoch}: lower learning_rate"
+            )));
+        }
+        let report = EpochReport {
+            epoch,
+            learning_rate: lr,
+            train_loss: sum / batches.max(1) as f64,
+            validation_loss,
+            seconds: started.elapsed().as_secs_f64(),
+        };
+        on_epoch(&report);
+        state.history.push(report);
+        state.epoch = epoch;
+        if validation_loss < state.best_validation_loss {
+            state.best_validation_loss = validation_loss;
+            state.best_epoch = epoch;
+            best = vs
+                .variables()
+                .into_iter()
+                .map(|(k, v)| (k, v.detach().copy()))
+                .collect();
+            if let Some(dir) = checkpoints {
+                tch::Tensor::write_safetensors(&best, dir.join("best.safetensors"))?;
+            }
+        }
+        if let Some(dir) = checkpoints {
+            vs.save(dir.join("last.safetensors"))?;
+            let path = dir.join("checkpoint.json");
+            std::fs::write(&path, serde_json::to_vec(&state).expect("checkpoint serialises"))
+                .map_err(|e| io(&path, &e))?;
+        }
+        if p.patience > 0 && epoch - state.best_epoch >= p.patience {
+            break;
+        }
+    }
+    if !best.is_empty() {
+        let vars = vs.variables();
+        tch::no_grad(|| {
+            for (k, w) in &best {
+                if let Some(v) = vars.get(k) {
+                    v.shallow_clone().copy_(w);
+                }
+            }
+        });
+    }
+    vs.freeze();
+    Ok(TrainedLstm {
+        vs,
+        lstm,
+        meta: LstmMeta {
+            params: p.clone(),
+            normalisation: norm,
+            epochs_run: state.epoch,
+            best_epoch: state.best_epoch,
+            best_validation_loss: state.best_validation_loss,
+            history: state.history,
+            train_windows: train.len(),
+            validation_windows: validation.len(),
+            resumed_after,
+        },
+    })
+}
+
+impl TrainedLstm {
+    /// Predictions in raw units (rad, rad/s) for raw (B, 50, 8) inputs.
+    pub fn predict_raw(&self, x: &Tensor) -> Tensor {
+        let s = Scales::new(&self.meta.normalisation, self.vs.device());
+        tch::no_grad(|| {
+            let x = x.to_device(self.vs.device());
+            (self.lstm.forward(&((x - &s.in_mean) / &s.in_std)) * &s.out_std + &s.out_mean)
+                .to_device(Device::Cpu)
+        })
+    }
+
+    /// rMSE per feature over whole target windows, raw units.
+    pub fn rmse(&self, set: &WindowSet, idx: &[usize]) -> Vec<f64> {
+        let mut sq = vec![0f64; GROUPS as usize];
+        let mut n = 0usize;
+        for chunk in idx.chunks(1024) {
+            let (x, y) = raw_batch(set, chunk);
+            let e = (self.predict_raw(&x) - y).pow_tensor_scalar(2).sum_dim_intlist(
+                [0i64, 1].as_slice(),
+                false,
+                Kind::Double,
+            );
+            let v: Vec<f64> = Vec::try_from(e).expect("f64 vector");
+            for (s, x) in sq.iter_mut().zip(v) {
+                *s += x;
+            }
+            n += chunk.len() * set.params.window;
+        }
+        sq.iter().map(|s| (s / n.max(1) as f64).sqrt()).collect()
+    }
+
+    /// `dir/model.safetensors` and `dir/model.json`.
+    pub fn save(&self, dir: &Path) -> Result<(), LstmError> {
+        self.vs.save(dir.join("model.safetensors"))?;
+        let path = dir.join("model.json");
+        std::fs::write(
+            &path,
+            serde_json::to_vec_pretty(&self.meta).expect("meta serialises"),
+        )
+        .map_err(|e| LstmError::Io {
+            path,
+            message: e.to_string(),
+        })
+    }
+
+    pub fn load(dir: &Path) -> Result<TrainedLstm, LstmError> {
+        let path = dir.join("model.json");
+        let io = |e: &dyn std::fmt::Display| LstmError::Io {
+            path: path.clone(),
+            message: e.to_string(),
+        };
+        let meta: LstmMeta =
+            serde_json::from_slice(&std::fs::read(&path).map_err(|e| io(&e))?).map_err(|e| io(&e))?;
+        let mut vs = nn::VarStore::new(Device::Cpu);
+        let lstm = GroupedLstm::new(&vs.root());
+        vs.load(dir.join("model.safetensors"))?;
+        vs.freeze();
+        Ok(TrainedLstm { vs, lstm, meta })
+    }
+
+    /// One TorchScript module (B, 50, 8) → (B, 50, 8) in raw units, normalisation inside.
+    pub fn trace(&self, path: &Path) -> Result<(), LstmError> {
+        let s = Scales::new(&self.meta.normalisation, Device::Cpu);
+        let example = Tensor::zeros([1, 50, INPUTS], (Kind::Float, Device::Cpu));
+        let module = tch::no_grad(|| {
+            tch::CModule::create_by_tracing("SyntheticTherapist", "forward", &[example], &mut |xs| {
+                vec![self.lstm.forward(&((&xs[0] - &s.in_mean) / &s.in_std)) * &s.out_std + &s.out_mean]
+            })
+        })?;
+        module.save(path)?;
+        Ok(())
+    }
+}

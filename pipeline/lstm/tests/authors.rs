@@ -1,0 +1,41 @@
+//! The grouped recurrence equals the authors' eight LSTMs: their weights loaded into it
+//! reproduce golden.json (computed by PyTorch from their TorchScript files) to 1e-5.
+
+use dyad_lstm::GroupedLstm;
+use std::path::PathBuf;
+
+fn authors() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/models/authors")
+}
+
+#[test]
+fn authors_weights_in_the_grouped_recurrence_reproduce_their_golden_outputs() {
+    let golden: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(authors().join("golden.json")).unwrap()).unwrap();
+    let input: Vec<f32> = golden["input"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|row| row.as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32))
+        .collect();
+    let x = tch::Tensor::from_slice(&input).view([1, 50, 8]);
+    for name in ["stacked_model.pt", "stacked_future_model.pt"] {
+        let module = tch::CModule::load(authors().join(name)).unwrap();
+        let params = module.named_parameters().unwrap();
+        let lstm = GroupedLstm::from_authors(&params).unwrap();
+        let y: Vec<f32> = Vec::try_from(tch::no_grad(|| lstm.forward(&x)).flatten(0, -1)).unwrap();
+        let want: Vec<f64> = golden["models"][name]["output"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|row| row.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()))
+            .collect();
+        assert_eq!(y.len(), want.len());
+        let err = y
+            .iter()
+            .zip(&want)
+            .map(|(a, b)| (*a as f64 - b).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-5, "{name}: max |diff| {err}");
+    }
+}

@@ -1,0 +1,17 @@
+use std::path::PathBuf;
+
+#[derive(Debug, thiserror::Error)]
+pub enum VaeError {
+    #[error("`{key}` = {value}: {fix}")]
+    Param {
+        key: &'static str,
+        value: String,
+        fix: &'static str,
+    },
+    #[error("training data: {0}")]
+    Data(String),
+    #[error("{path}: {message}")]
+    Io { path: PathBuf, message: String },
+    #[error("libtorch: {0}")]
+    Torch(#[from] tch::TchError),
+}
