@@ -10,6 +10,7 @@ mod run;
 mod simulate;
 mod status;
 mod sync;
+mod table;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -41,6 +42,8 @@ enum Command {
     Worker(queue::WorkerArgs),
     /// Show runs, or the jobs of one run, from the database.
     Status(status::Args),
+    /// Print the Synthetic Therapist's rMSE table (Table I shape) of a run.
+    Table(table::Args),
     /// Run one job from a spec file (started by `dyad run`).
     #[command(hide = true)]
     Job { spec: std::path::PathBuf },
@@ -64,6 +67,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run::run(args),
         Command::Status(args) => status::run(args),
         Command::Queue(args) => queue::queue(args),
+        Command::Table(args) => table::run(args),
         Command::Worker(args) => queue::worker(args),
         Command::Job { spec } => job::run(&spec),
     };

@@ -149,12 +149,24 @@ fn print_summary(store: &Store, run: i64, summary: &RunSummary) -> anyhow::Resul
         "recorded {metrics} metric rows and {:.1} MB of artifacts (dyad status {run})",
         bytes as f64 / 1e6
     );
-    if let Some(sync) = summary
-        .outcomes
-        .iter()
-        .find(|o| o.name == "sync" && o.output.is_dir())
-    {
-        println!("synced data: {}", sync.output.display());
+    let artifact = |name: &str| {
+        summary
+            .outcomes
+            .iter()
+            .find(|o| o.name == name && o.output.is_dir())
+            .map(|o| o.output.clone())
+    };
+    if let Some(plots) = artifact("forcefield") {
+        println!("force-field plots: {}", plots.display());
+    }
+    if let Some(table) = crate::table::table_of(store, run)? {
+        println!("\nSynthetic Therapist rMSE (test windows; `dyad table {run}`)\n");
+        print!("{}", table.markdown());
+    }
+    if let Some(bundle) = artifact("package") {
+        println!("\nrobot bundle: {}", bundle.display());
+    } else if let Some(sync) = artifact("sync") {
+        println!("synced data: {}", sync.display());
     }
     Ok(())
 }

@@ -231,6 +231,7 @@ pub fn run_plan(
                 params: job.params.clone(),
                 inputs,
                 output: staging.join("out"),
+                scratch: Some(opts.artifacts.join("scratch").join(&job.key.0)),
             };
             std::fs::create_dir_all(&staging).map_err(store_err(&staging))?;
             let spec_path = staging.join("job.json");
@@ -313,6 +314,9 @@ pub fn run_plan(
             },
         };
         let _ = std::fs::remove_dir_all(&staging);
+        if state == JobState::Executed {
+            let _ = std::fs::remove_dir_all(opts.artifacts.join("scratch").join(&job.key.0));
+        }
         let outcome = JobOutcome {
             name: job.name.clone(),
             stage: job.stage,

@@ -230,6 +230,90 @@ fn default_glyphs() -> usize {
     5
 }
 
+/// Synthetic Therapist windows (the paper: 50 samples, shift 10, targets t-24..t+25).
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct WindowsStage {
+    #[serde(default = "default_window")]
+    pub window: usize,
+    #[serde(default = "default_shift")]
+    pub shift: usize,
+    #[serde(default = "default_target_offset")]
+    pub target_offset: i64,
+}
+
+fn default_window() -> usize {
+    50
+}
+fn default_shift() -> usize {
+    10
+}
+fn default_target_offset() -> i64 {
+    -24
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LrSchedule {
+    Constant,
+    Cosine,
+}
+
+/// The LSTM folds: the all-dyads model and one leave-one-dyad-out model per dyad.
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct LstmStage {
+    #[serde(default = "default_lstm_epochs")]
+    pub epochs: usize,
+    #[serde(default = "default_batch")]
+    pub batch_size: usize,
+    #[serde(default = "default_lstm_lr")]
+    pub learning_rate: f64,
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// 0: no early stopping (the paper).
+    #[serde(default)]
+    pub patience: usize,
+    #[serde(default = "default_schedule")]
+    pub schedule: LrSchedule,
+    #[serde(default)]
+    pub normalise: bool,
+    #[serde(default = "default_device")]
+    pub device: String,
+    /// Train the leave-one-dyad-out folds as well as the all-dyads model.
+    #[serde(default = "default_true")]
+    pub leave_one_out: bool,
+}
+
+fn default_lstm_epochs() -> usize {
+    150
+}
+fn default_lstm_lr() -> f64 {
+    1e-5
+}
+fn default_schedule() -> LrSchedule {
+    LrSchedule::Constant
+}
+fn default_device() -> String {
+    "cpu".into()
+}
+fn default_true() -> bool {
+    true
+}
+
+/// The model shipped to the robot.
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PackageStage {
+    /// "all" (the all-dyads model) or "PT1".."PT8".
+    #[serde(default = "default_fold")]
+    pub fold: String,
+}
+
+fn default_fold() -> String {
+    "all".into()
+}
+
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Experiment {
@@ -242,6 +326,9 @@ pub struct Experiment {
     pub vae: Option<VaeStage>,
     pub gmm: Option<GmmStage>,
     pub forcefield: Option<ForcefieldStage>,
+    pub windows: Option<WindowsStage>,
+    pub lstm: Option<LstmStage>,
+    pub package: Option<PackageStage>,
 }
 
 impl Experiment {
@@ -484,6 +571,92 @@ impl Experiment {
                     "forcefield.glyph_points",
                     f.glyph_points.to_string(),
                     "use 2..=20 (5 is readable)",
+                );
+            }
+        }
+        if let Some(w) = &self.windows {
+            if self.sync.is_none() {
+                return bad(
+                    "windows",
+                    "[windows]".into(),
+                    "add a [sync] table: windows are cut from synced data",
+                );
+            }
+            if !(2..=1000).contains(&w.window) {
+                return bad(
+                    "windows.window",
+                    w.window.to_string(),
+                    "use 2..=1000 samples (the paper: 50)",
+                );
+            }
+            if !(1..=1000).contains(&w.shift) {
+                return bad(
+                    "windows.shift",
+                    w.shift.to_string(),
+                    "use 1..=1000 samples (the paper: 10)",
+                );
+            }
+            if w.target_offset < 1 - w.window as i64 || w.target_offset > 100 {
+                return bad(
+                    "windows.target_offset",
+                    w.target_offset.to_string(),
+                    "use -(window - 1)..=100 (the paper: -24, targets t-24..t+25)",
+                );
+            }
+        }
+        if let Some(l) = &self.lstm {
+            if self.windows.is_none() {
+                return bad(
+                    "lstm",
+                    "[lstm]".into(),
+                    "add a [windows] table: the folds train on its windows",
+                );
+            }
+            if self.windows.as_ref().is_some_and(|w| w.window != 50) {
+                return bad(
+                    "windows.window",
+                    "not 50".into(),
+                    "the LSTM bundle format is (B, 50, 8): use window = 50",
+                );
+            }
+            for (key, n) in [("lstm.epochs", l.epochs), ("lstm.batch_size", l.batch_size)] {
+                if n == 0 {
+                    return bad(key, "0".into(), "use 1 or more");
+                }
+            }
+            if !(l.learning_rate.is_finite() && l.learning_rate > 0.0 && l.learning_rate < 1.0) {
+                return bad(
+                    "lstm.learning_rate",
+                    l.learning_rate.to_string(),
+                    "use a value in (0, 1) (the paper: 1e-5)",
+                );
+            }
+            if !["cpu", "cuda"].contains(&l.device.as_str()) {
+                return bad(
+                    "lstm.device",
+                    format!("{:?}", l.device),
+                    "use \"cpu\" or \"cuda\"",
+                );
+            }
+        }
+        if let Some(p) = &self.package {
+            if self.lstm.is_none() {
+                return bad(
+                    "package",
+                    "[package]".into(),
+                    "add an [lstm] table: the package ships one of its folds",
+                );
+            }
+            let ok = p.fold == "all"
+                || p.fold
+                    .strip_prefix("PT")
+                    .and_then(|n| n.parse::<usize>().ok())
+                    .is_some_and(|n| n >= 1);
+            if !ok {
+                return bad(
+                    "package.fold",
+                    format!("{:?}", p.fold),
+                    "use \"all\" or \"PT1\"..\"PT8\"",
                 );
             }
         }

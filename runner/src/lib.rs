@@ -8,6 +8,7 @@ mod experiment;
 mod plan;
 mod record;
 mod spec;
+mod table;
 
 pub use exec::{run_plan, JobOutcome, JobState, RunError, RunEvent, RunOptions, RunSummary};
 pub use experiment::{
@@ -17,3 +18,4 @@ pub use experiment::{
 pub use plan::{hash_folder, plan, ContentHash, PlannedJob, Stage};
 pub use record::Recorder;
 pub use spec::{JobSpec, Metric, Progress};
+pub use table::{st_table, StTable, TableRow};

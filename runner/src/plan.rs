@@ -21,6 +21,10 @@ pub enum Stage {
     Vae,
     Gmm,
     Forcefield,
+    Windows,
+    Lstm,
+    Evaluate,
+    Package,
 }
 
 impl Stage {
@@ -34,6 +38,10 @@ impl Stage {
             Stage::Vae => "vae",
             Stage::Gmm => "gmm",
             Stage::Forcefield => "forcefield",
+            Stage::Windows => "windows",
+            Stage::Lstm => "lstm",
+            Stage::Evaluate => "evaluate",
+            Stage::Package => "package",
         }
     }
 
@@ -234,6 +242,95 @@ pub fn plan(e: &Experiment) -> std::io::Result<Vec<PlannedJob>> {
             params,
             &[("vae", Stage::Vae), ("gmm", Stage::Gmm)],
         );
+    }
+    if let Some(w) = &e.windows {
+        let params = serde_json::to_value(w).expect("windows params serialise");
+        after(&mut jobs, Stage::Windows, params, &[("synced", Stage::Sync)]);
+    }
+    if let Some(l) = &e.lstm {
+        let windows = jobs
+            .iter()
+            .position(|j| j.stage == Stage::Windows)
+            .expect("validated: lstm needs windows");
+        let dyads = match (&e.dataset.simulate, &e.dataset.raw) {
+            (Some(sim), _) => dyad_formats::dyad_ids(sim.dyads as usize),
+            (None, Some(raw)) => dyad_formats::dyads_in_folder(raw)?,
+            (None, None) => vec![],
+        };
+        // The all-dyads model, then one leave-one-dyad-out fold per dyad (PT1..PTn in dyad order).
+        let mut folds = vec![("all".to_string(), serde_json::Value::from("all"))];
+        if l.leave_one_out {
+            folds.extend(
+                dyads
+                    .iter()
+                    .enumerate()
+                    .map(|(i, d)| (format!("PT{}", i + 1), serde_json::Value::from(*d))),
+            );
+        }
+        let mut fold_jobs = Vec::new();
+        for (name, fold) in folds {
+            let mut params = serde_json::to_value(l).expect("lstm params serialise");
+            let o = params.as_object_mut().expect("an object");
+            o.remove("leave_one_out");
+            o.insert("fold".into(), fold);
+            o.insert("fold_name".into(), serde_json::Value::from(name.clone()));
+            let key = key_of(Stage::Lstm, &params, &[&jobs[windows].key]);
+            fold_jobs.push((name.clone(), jobs.len()));
+            jobs.push(PlannedJob {
+                name: format!("lstm_{name}"),
+                stage: Stage::Lstm,
+                params,
+                deps: vec![("windows".into(), windows)],
+                raw_input: None,
+                key,
+            });
+        }
+        let mut deps: Vec<(String, usize)> =
+            fold_jobs.iter().map(|(n, i)| (format!("fold_{n}"), *i)).collect();
+        if let Some(sim) = source {
+            deps.push(("truth".into(), sim));
+        }
+        let params = serde_json::json!({"dyads": dyads});
+        let keys: Vec<&ContentHash> = deps.iter().map(|(_, i)| &jobs[*i].key).collect();
+        let key = key_of(Stage::Evaluate, &params, &keys);
+        jobs.push(PlannedJob {
+            name: "evaluate".into(),
+            stage: Stage::Evaluate,
+            params,
+            deps,
+            raw_input: None,
+            key,
+        });
+        if let Some(p) = &e.package {
+            let model = jobs
+                .iter()
+                .position(|j| j.name == format!("lstm_{}", p.fold))
+                .ok_or_else(|| {
+                    std::io::Error::other(format!(
+                        "package.fold = {:?}: no such fold in this experiment",
+                        p.fold
+                    ))
+                })?;
+            let evaluate = jobs.len() - 1;
+            let params = serde_json::to_value(p).expect("package params serialise");
+            let key = key_of(
+                Stage::Package,
+                &params,
+                &[&jobs[model].key, &jobs[windows].key, &jobs[evaluate].key],
+            );
+            jobs.push(PlannedJob {
+                name: "package".into(),
+                stage: Stage::Package,
+                params,
+                deps: vec![
+                    ("model".into(), model),
+                    ("windows".into(), windows),
+                    ("evaluate".into(), evaluate),
+                ],
+                raw_input: None,
+                key,
+            });
+        }
     }
     Ok(jobs)
 }

@@ -14,6 +14,9 @@ pub struct JobSpec {
     pub inputs: BTreeMap<String, PathBuf>,
     /// Empty folder the job writes its outputs into.
     pub output: PathBuf,
+    /// Folder kept across attempts of the same job (checkpoints), removed once it succeeds.
+    #[serde(default)]
+    pub scratch: Option<PathBuf>,
 }
 
 /// One metric line a job prints on stdout: `{"metric": {...}}`.

@@ -6,6 +6,7 @@ use dyad_runner::{JobSpec, Metric, Progress, Stage};
 use std::path::{Path, PathBuf};
 
 mod ptff;
+mod st;
 
 pub(crate) fn input<'a>(spec: &'a JobSpec, name: &str) -> anyhow::Result<&'a PathBuf> {
     spec.inputs
@@ -36,6 +37,13 @@ pub(crate) fn progress(done: usize, total: usize, unit: &str) {
 }
 
 pub fn run(spec_path: &Path) -> anyhow::Result<()> {
+    // libtorch allocates and frees megabyte tensors every step; glibc would hand each one back
+    // to the kernel (mmap/munmap, page faults): a third of an LSTM job's time went there.
+    // SAFETY: mallopt only tunes the allocator, before any other thread exists.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+    }
     let text =
         std::fs::read(spec_path).with_context(|| format!("reading job spec {}", spec_path.display()))?;
     let spec: JobSpec =
@@ -165,6 +173,10 @@ pub fn run(spec_path: &Path) -> anyhow::Result<()> {
         Stage::Vae => ptff::vae(&spec)?,
         Stage::Gmm => ptff::gmm(&spec)?,
         Stage::Forcefield => ptff::forcefield(&spec)?,
+        Stage::Windows => st::windows(&spec)?,
+        Stage::Lstm => st::lstm(&spec)?,
+        Stage::Evaluate => st::evaluate(&spec)?,
+        Stage::Package => st::package(&spec)?,
     }
     Ok(())
 }

@@ -8,5 +8,5 @@
 mod golden;
 mod model;
 
-pub use golden::{GoldenFile, Verification};
+pub use golden::{sha256_file, GoldenFile, Verification};
 pub use model::{Model, ModelError, Window, FEATURES, WINDOW};

@@ -8,7 +8,9 @@
 
 pub mod cdr;
 pub mod corc;
+mod dyads;
 pub mod fixed;
 pub mod ros2;
 
 pub use corc::{CorcFileName, FileNameError, Role, COLUMNS};
+pub use dyads::{dyad_ids, dyads_in_folder, PAPER_DYAD_IDS};

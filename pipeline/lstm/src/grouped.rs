@@ -1,8 +1,7 @@
 //! Eight single-output LSTMs (8 → 50, one layer, a linear head at every step) — the paper's and
-//! the authors' architecture — computed as one grouped recurrence: the G models' gates come
-//! from batched matrix products over a leading group axis, so a step costs a few large kernels
-//! instead of 8 × as many small ones. Mathematically the same as G independent `nn.LSTM`s
-//! (the weights are laid out exactly as PyTorch's, which the tests check on the authors' models).
+//! the authors' architecture — with their weights stacked on a leading group axis, laid out
+//! exactly as PyTorch's per-model `weight_ih_l0` etc. (the tests load the authors' models into
+//! it and reproduce their outputs).
 
 use tch::{nn, Kind, Tensor};
 
@@ -37,31 +36,32 @@ impl GroupedLstm {
         }
     }
 
-    /// (B, T, I) → (B, T, G), zero initial state per window.
+    /// (B, T, I) → (B, T, G), zero initial state per window: each model runs libtorch's own
+    /// LSTM kernel on its slice of the stacked weights (measured faster here, forward and
+    /// backward, than a hand-written grouped step loop, `examples/step_bench.rs`). Shapes come
+    /// from `x` through tensor ops, so a module traced at one batch size runs at any.
     pub fn forward(&self, x: &Tensor) -> Tensor {
-        let (b, t) = (x.size()[0], x.size()[1]);
-        // Input projections of every step at once: (G, B·T, 4H).
-        let flat = x
-            .reshape([1, b * t, INPUTS])
-            .expand([GROUPS, b * t, INPUTS], false);
-        let bias = (&self.b_ih + &self.b_hh).unsqueeze(1);
-        let xp = (flat.bmm(&self.w_ih.transpose(1, 2)) + bias).reshape([GROUPS, b, t, 4 * HIDDEN]);
-        let w_hh = self.w_hh.transpose(1, 2);
-        let mut h = Tensor::zeros([GROUPS, b, HIDDEN], (x.kind(), x.device()));
-        let mut c = Tensor::zeros([GROUPS, b, HIDDEN], (x.kind(), x.device()));
-        let mut hs = Vec::with_capacity(t as usize);
-        for step in 0..t {
-            let gates = xp.select(2, step) + h.bmm(&w_hh);
-            let g = gates.chunk(4, -1);
-            c = g[1].sigmoid() * &c + g[0].sigmoid() * g[2].tanh();
-            h = g[3].sigmoid() * c.tanh();
-            hs.push(h.shallow_clone());
-        }
-        // (G, B, T, H) · (G, 1, 1, H) summed over H → (G, B, T) → (B, T, G).
-        let all = Tensor::stack(&hs, 2);
-        let y = (all * self.head_w.view([GROUPS, 1, 1, HIDDEN])).sum_dim_intlist(-1, false, Kind::Float)
-            + self.head_b.view([GROUPS, 1, 1]);
-        y.permute([1, 2, 0])
+        let h0 = x.narrow(2, 0, 1).narrow(1, 0, 1).squeeze_dim(2).squeeze_dim(1);
+        let zeros = h0
+            .unsqueeze(0)
+            .unsqueeze(2)
+            .expand([1, -1, HIDDEN], false)
+            .zeros_like();
+        let outs: Vec<Tensor> = (0..GROUPS)
+            .map(|g| {
+                let params = [
+                    self.w_ih.get(g),
+                    self.w_hh.get(g),
+                    self.b_ih.get(g),
+                    self.b_hh.get(g),
+                ];
+                let hx = [zeros.shallow_clone(), zeros.shallow_clone()];
+                let (seq, _, _) = x.lstm(&hx, &params, true, 1, 0.0, false, false, true);
+                // (B, T, H) · (H) + b → (B, T, 1)
+                seq.matmul(&self.head_w.get(g).unsqueeze(1)) + self.head_b.get(g)
+            })
+            .collect();
+        Tensor::cat(&outs, -1)
     }
 
     /// The authors' layout: submodules `j1p..j4p, j1v..j4v`, each `lstm.{weight,bias}_{ih,hh}_l0`

@@ -60,8 +60,7 @@ pub struct ValidSimParams {
     pub format: OutputFormat,
 }
 
-/// Dyad numbers: the eight the paper used (as in the authors' file names), then 14, 15, ...
-pub const PAPER_DYAD_IDS: [u32; 8] = [1, 2, 3, 6, 9, 11, 12, 13];
+pub use dyad_formats::PAPER_DYAD_IDS;
 
 pub const MAX_DYADS: i64 = 64;
 pub const MAX_SESSIONS: i64 = 20;
@@ -106,14 +105,7 @@ impl SimParams {
 
 impl ValidSimParams {
     pub fn dyad_ids(&self) -> Vec<u32> {
-        (0..self.dyads as usize)
-            .map(|i| {
-                PAPER_DYAD_IDS
-                    .get(i)
-                    .copied()
-                    .unwrap_or_else(|| 14 + (i - PAPER_DYAD_IDS.len()) as u32)
-            })
-            .collect()
+        dyad_formats::dyad_ids(self.dyads as usize)
     }
 }
 

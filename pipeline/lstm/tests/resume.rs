@@ -1,0 +1,89 @@
+//! A fold killed mid-training resumes from its last finished epoch, and learning works on a
+//! known mapping (the target is a delayed copy of the input).
+
+use dyad_lstm::{train, LstmParams, Schedule};
+use dyad_windows::{Segment, WindowParams, WindowSet};
+
+/// One segment where the "therapist" repeats the "patient" 5 samples later, plus noise-free
+/// sinusoids of different periods per feature.
+fn windows() -> WindowSet {
+    let rows = 3000;
+    let mut series = Vec::with_capacity(rows * 16);
+    let f = |c: usize, r: i64| ((r as f64) * (0.02 + 0.004 * c as f64)).sin() as f32;
+    for r in 0..rows as i64 {
+        for c in 0..8 {
+            series.push(f(c, r));
+        }
+        for c in 0..8 {
+            series.push(f(c, r - 5));
+        }
+    }
+    let params = WindowParams::default();
+    let ends: Vec<usize> = (49..rows - 26).step_by(2).collect();
+    WindowSet {
+        params,
+        rate_hz: 333.0,
+        inputs: vec![],
+        targets: vec![],
+        segments: vec![Segment {
+            dyad: 1,
+            session: 1,
+            episode: 1,
+            first_row: 0,
+            rows,
+        }],
+        window_dyad: vec![1; ends.len()],
+        window_end_row: ends,
+        series_sha256: String::new(),
+        series,
+    }
+}
+
+fn params(epochs: usize) -> dyad_lstm::ValidLstmParams {
+    LstmParams {
+        epochs,
+        batch_size: 64,
+        learning_rate: 3e-3,
+        seed: 3,
+        patience: 0,
+        schedule: Schedule::Cosine,
+        normalise: true,
+        device: "cpu".into(),
+    }
+    .validate()
+    .unwrap()
+}
+
+#[test]
+fn a_killed_fold_resumes_from_its_last_epoch_and_learns() {
+    let set = windows();
+    let n = set.len();
+    let (tr, va): (Vec<usize>, Vec<usize>) = (0..n).partition(|i| i % 5 != 0);
+    let dir = tempfile::tempdir().unwrap();
+    // "Kill" the job after its second epoch: the callback panics, the checkpoint stays.
+    let killed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let _ = train(&set, &tr, &va, &params(4), Some(dir.path()), &mut |e| {
+            if e.epoch == 2 {
+                panic!("killed");
+            }
+        });
+    }));
+    assert!(killed.is_err());
+    // The checkpoint is written after the callback, so epoch 1 is the last finished one.
+    let mut seen = vec![];
+    let m = train(&set, &tr, &va, &params(4), Some(dir.path()), &mut |e| {
+        seen.push(e.epoch)
+    })
+    .unwrap();
+    assert_eq!(m.meta.resumed_after, 1);
+    assert_eq!(seen, vec![2, 3, 4]);
+    assert_eq!(m.meta.epochs_run, 4);
+    assert_eq!(m.meta.history.len(), 4);
+    // Learning: validation loss falls well below the variance of the normalised targets.
+    let first = m.meta.history[0].validation_loss;
+    let last = m.meta.history[3].validation_loss;
+    assert!(last < 0.5 * first, "{first} -> {last}");
+    // A fresh run with other parameters ignores the checkpoint.
+    let other = train(&set, &tr, &va, &params(1), Some(dir.path()), &mut |_| {}).unwrap();
+    assert_eq!(other.meta.resumed_after, 0);
+}

@@ -1,0 +1,247 @@
+//! The Synthetic Therapist's rMSE table, shaped like the paper's Table I, built from a run's
+//! metric rows (`st_rmse` per fold, joint and quantity; the simulator's `noise_floor`): rows
+//! all-dyads and PT1..PTn, position and velocity averages ± std over the four joints, the
+//! per-joint values, the across-fold mean ± std of the leave-one-out folds, and the ratio to the
+//! noise floor when the data are simulated.
+
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TableRow {
+    pub fold: String,
+    /// Degrees, joints 1..4 (therapist numbering).
+    pub position_deg: Vec<f64>,
+    /// Degrees per second.
+    pub velocity_deg_s: Vec<f64>,
+    pub position_mean: f64,
+    pub position_std: f64,
+    pub velocity_mean: f64,
+    pub velocity_std: f64,
+    /// Mean rMSE over the mean noise floor (simulated data only).
+    pub position_floor_ratio: Option<f64>,
+    pub velocity_floor_ratio: Option<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StTable {
+    pub rows: Vec<TableRow>,
+    /// Mean ± std over the leave-one-out folds of their joint averages.
+    pub loo_position: Option<(f64, f64)>,
+    pub loo_velocity: Option<(f64, f64)>,
+    pub noise_floor_position_deg: Option<f64>,
+    pub noise_floor_velocity_deg_s: Option<f64>,
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt())
+}
+
+fn fold_order(f: &str) -> (u8, u32) {
+    match f.strip_prefix("PT").and_then(|n| n.parse().ok()) {
+        Some(n) => (1, n),
+        None => (0, 0),
+    }
+}
+
+/// The table from `(key, value, labels JSON)` metric rows; `None` when the run has no
+/// `st_rmse` metrics.
+pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) -> Option<StTable> {
+    let mut rmse: BTreeMap<String, [[f64; 4]; 2]> = BTreeMap::new();
+    let mut floor = [[f64::NAN; 4]; 2];
+    for (key, value, labels) in metrics {
+        let l: BTreeMap<String, String> = serde_json::from_str(labels).unwrap_or_default();
+        let joint = l
+            .get("joint")
+            .and_then(|j| j.parse::<usize>().ok())
+            .filter(|j| (1..=4).contains(j));
+        match (key, joint) {
+            ("st_rmse", Some(j)) => {
+                let q = (l.get("quantity").map(String::as_str) == Some("velocity")) as usize;
+                let fold = l.get("fold").cloned().unwrap_or_default();
+                rmse.entry(fold).or_insert([[f64::NAN; 4]; 2])[q][j - 1] = value;
+            }
+            ("noise_floor", Some(j)) => {
+                let q = (l.get("unit").map(String::as_str) == Some("rad/s")) as usize;
+                floor[q][j - 1] = value.to_degrees();
+            }
+            _ => {}
+        }
+    }
+    if rmse.is_empty() {
+        return None;
+    }
+    let floor_mean = |q: usize| {
+        let f = floor[q];
+        f.iter()
+            .all(|v| v.is_finite())
+            .then(|| f.iter().sum::<f64>() / 4.0)
+    };
+    let (fp, fv) = (floor_mean(0), floor_mean(1));
+    let mut folds: Vec<(String, [[f64; 4]; 2])> = rmse.into_iter().collect();
+    folds.sort_by_key(|(f, _)| fold_order(f));
+    let rows: Vec<TableRow> = folds
+        .into_iter()
+        .map(|(fold, v)| {
+            let (pm, ps) = mean_std(&v[0]);
+            let (vm, vs) = mean_std(&v[1]);
+            TableRow {
+                fold,
+                position_deg: v[0].to_vec(),
+                velocity_deg_s: v[1].to_vec(),
+                position_mean: pm,
+                position_std: ps,
+                velocity_mean: vm,
+                velocity_std: vs,
+                position_floor_ratio: fp.map(|f| pm / f),
+                velocity_floor_ratio: fv.map(|f| vm / f),
+            }
+        })
+        .collect();
+    let loo: Vec<&TableRow> = rows.iter().filter(|r| r.fold.starts_with("PT")).collect();
+    let across = |f: fn(&TableRow) -> f64| {
+        (!loo.is_empty()).then(|| mean_std(&loo.iter().map(|r| f(r)).collect::<Vec<_>>()))
+    };
+    Some(StTable {
+        loo_position: across(|r| r.position_mean),
+        loo_velocity: across(|r| r.velocity_mean),
+        rows,
+        noise_floor_position_deg: fp,
+        noise_floor_velocity_deg_s: fv,
+    })
+}
+
+fn fold_label(f: &str) -> String {
+    if f == "all" {
+        "all dyads".into()
+    } else {
+        f.to_string()
+    }
+}
+
+impl StTable {
+    pub fn markdown(&self) -> String {
+        let ratio = |r: Option<f64>| r.map_or("–".to_string(), |r| format!("{r:.2}×"));
+        let mut s = String::from(
+            "| model | position (deg) | velocity (deg/s) | pos J1 | pos J2 | pos J3 | pos J4 | vel J1 | vel J2 | vel J3 | vel J4 | pos / floor | vel / floor |\n\
+             |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        );
+        for r in &self.rows {
+            s += &format!(
+                "| {} | {:.2} ± {:.2} | {:.2} ± {:.2} | {} | {} | {} | {} |\n",
+                fold_label(&r.fold),
+                r.position_mean,
+                r.position_std,
+                r.velocity_mean,
+                r.velocity_std,
+                r.position_deg
+                    .iter()
+                    .map(|v| format!("{v:.2}"))
+                    .collect::<Vec<_>>()
+                    .join(" | "),
+                r.velocity_deg_s
+                    .iter()
+                    .map(|v| format!("{v:.2}"))
+                    .collect::<Vec<_>>()
+                    .join(" | "),
+                ratio(r.position_floor_ratio),
+                ratio(r.velocity_floor_ratio),
+            );
+        }
+        if let (Some(p), Some(v)) = (self.loo_position, self.loo_velocity) {
+            s += &format!(
+                "| across leave-one-out folds | {:.2} ± {:.2} | {:.2} ± {:.2} | | | | | | | | | {} | {} |\n",
+                p.0,
+                p.1,
+                v.0,
+                v.1,
+                ratio(self.noise_floor_position_deg.map(|f| p.0 / f)),
+                ratio(self.noise_floor_velocity_deg_s.map(|f| v.0 / f)),
+            );
+        }
+        if let (Some(p), Some(v)) = (self.noise_floor_position_deg, self.noise_floor_velocity_deg_s) {
+            s += &format!("\nnoise floor of the simulated therapist: {p:.2} deg, {v:.2} deg/s (mean of the four joints)\n");
+        }
+        s
+    }
+
+    pub fn csv(&self) -> String {
+        let mut s = String::from(
+            "fold,position_mean_deg,position_std_deg,velocity_mean_deg_s,velocity_std_deg_s,\
+             position_j1_deg,position_j2_deg,position_j3_deg,position_j4_deg,\
+             velocity_j1_deg_s,velocity_j2_deg_s,velocity_j3_deg_s,velocity_j4_deg_s,\
+             position_floor_ratio,velocity_floor_ratio\n",
+        );
+        let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.6}"));
+        for r in &self.rows {
+            let vals: Vec<String> = [r.position_mean, r.position_std, r.velocity_mean, r.velocity_std]
+                .iter()
+                .chain(&r.position_deg)
+                .chain(&r.velocity_deg_s)
+                .map(|v| format!("{v:.6}"))
+                .collect();
+            s += &format!(
+                "{},{},{},{}\n",
+                r.fold,
+                vals.join(","),
+                opt(r.position_floor_ratio),
+                opt(r.velocity_floor_ratio)
+            );
+        }
+        s
+    }
+
+    pub fn json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("table serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_table_orders_folds_and_averages_joints() {
+        let mut rows = Vec::new();
+        for (fold, base) in [("PT2", 6.0), ("all", 4.0), ("PT1", 5.0), ("PT10", 7.0)] {
+            for j in 1..=4 {
+                rows.push((
+                    "st_rmse".to_string(),
+                    base + j as f64 * 0.1,
+                    format!(r#"{{"fold":"{fold}","joint":"{j}","quantity":"position","unit":"deg"}}"#),
+                ));
+                rows.push((
+                    "st_rmse".to_string(),
+                    10.0 * base,
+                    format!(r#"{{"fold":"{fold}","joint":"{j}","quantity":"velocity","unit":"deg/s"}}"#),
+                ));
+            }
+        }
+        for j in 1..=4 {
+            rows.push((
+                "noise_floor".into(),
+                2f64.to_radians(),
+                format!(r#"{{"joint":"{j}","unit":"rad"}}"#),
+            ));
+            rows.push((
+                "noise_floor".into(),
+                5f64.to_radians(),
+                format!(r#"{{"joint":"{j}","unit":"rad/s"}}"#),
+            ));
+        }
+        let t = st_table(rows.iter().map(|(k, v, l)| (k.as_str(), *v, l.as_str()))).unwrap();
+        let folds: Vec<&str> = t.rows.iter().map(|r| r.fold.as_str()).collect();
+        assert_eq!(folds, ["all", "PT1", "PT2", "PT10"]);
+        assert!((t.rows[0].position_mean - 4.25).abs() < 1e-12);
+        assert!((t.rows[0].position_floor_ratio.unwrap() - 4.25 / 2.0).abs() < 1e-9);
+        let (m, s) = t.loo_position.unwrap();
+        assert!((m - 6.25).abs() < 1e-12 && (s - (2.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert!(t
+            .markdown()
+            .contains("| all dyads | 4.25 ± 0.11 | 40.00 ± 0.00 |"));
+        assert_eq!(t.csv().lines().count(), 5);
+        assert!(st_table(std::iter::empty()).is_none());
+    }
+}

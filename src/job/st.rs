@@ -1,0 +1,276 @@
+//! The Synthetic Therapist stages: windows, one lstm job per fold, evaluate (the rMSE table),
+//! package (the TorchScript bundle for the robot).
+
+use super::{emit, input, progress};
+use anyhow::{bail, Context};
+use dyad_runner::{JobSpec, Metric};
+use dyad_windows::{Fold, WindowParams};
+
+const QUANTITIES: [(&str, &str); 2] = [("position", "deg"), ("velocity", "deg/s")];
+pub const EVALUATION_FILE: &str = "evaluation.json";
+
+pub fn windows(spec: &JobSpec) -> anyhow::Result<()> {
+    let params: WindowParams = serde_json::from_value(spec.params.clone()).context("windows parameters")?;
+    let set = dyad_windows::build_windows(input(spec, "synced")?, &spec.output, &params)?;
+    if set.is_empty() {
+        bail!(
+            "no window fits in any episode: episodes are shorter than {} samples",
+            params.window as i64 + params.lookahead()
+        );
+    }
+    let mut per_dyad = std::collections::BTreeMap::new();
+    for d in &set.window_dyad {
+        *per_dyad.entry(*d).or_insert(0usize) += 1;
+    }
+    for (d, n) in per_dyad {
+        emit(Metric::new("windows", n as f64).label("dyad", d));
+    }
+    emit(Metric::new("segments", set.segments.len() as f64));
+    Ok(())
+}
+
+/// Trains one fold, evaluates it on its test windows, saves the model and `evaluation.json`.
+pub fn lstm(spec: &JobSpec) -> anyhow::Result<()> {
+    let fold_name: String = super::param(spec, "fold_name")?;
+    let fold = match spec.params.get("fold") {
+        Some(serde_json::Value::String(s)) if s == "all" => Fold::AllDyads,
+        Some(v) => Fold::LeaveOut(serde_json::from_value(v.clone()).context("lstm fold")?),
+        None => bail!("job {}: missing parameter `fold`", spec.name),
+    };
+    let mut p = spec.params.clone();
+    if let Some(o) = p.as_object_mut() {
+        o.remove("fold");
+        o.remove("fold_name");
+    }
+    let params: dyad_lstm::LstmParams = serde_json::from_value(p).context("lstm parameters")?;
+    let params = params.validate()?;
+    let set = dyad_windows::read_windows(input(spec, "windows")?)?;
+    let split = dyad_windows::fold_split(&set, fold);
+    let epochs = params.get().epochs;
+    let label = |m: Metric| m.label("fold", &fold_name);
+    let started = std::time::Instant::now();
+    let model = dyad_lstm::train(
+        &set,
+        &split.train,
+        &split.validation,
+        &params,
+        spec.scratch.as_deref(),
+        &mut |e| {
+            for (key, v) in [
+                ("st_train_loss", e.train_loss),
+                ("st_validation_loss", e.validation_loss),
+                ("st_learning_rate", e.learning_rate),
+            ] {
+                let mut m = label(Metric::new(key, v));
+                m.step = Some(e.epoch as i64);
+                emit(m);
+            }
+            progress(e.epoch, epochs, "epochs");
+        },
+    )?;
+    let trained_epochs = model.meta.epochs_run - model.meta.resumed_after;
+    if trained_epochs > 0 {
+        let windows_per_s = (split.train.len() * trained_epochs) as f64
+            / model.meta.history[model.meta.resumed_after..]
+                .iter()
+                .map(|e| e.seconds)
+                .sum::<f64>()
+                .max(1e-9);
+        emit(label(Metric::new("st_train_windows_per_s", windows_per_s)));
+    }
+    emit(label(Metric::new("st_epochs", model.meta.epochs_run as f64)));
+    emit(label(Metric::new("st_best_epoch", model.meta.best_epoch as f64)));
+    emit(label(Metric::new(
+        "st_resumed_after_epoch",
+        model.meta.resumed_after as f64,
+    )));
+    emit(label(Metric::new("st_test_windows", split.test.len() as f64)));
+    std::fs::create_dir_all(&spec.output).with_context(|| format!("creating {}", spec.output.display()))?;
+    model.save(&spec.output)?;
+    if split.test.is_empty() {
+        bail!("fold {fold_name} has no test windows");
+    }
+    let rmse = model.rmse(&set, &split.test);
+    for (f, r) in rmse.iter().enumerate() {
+        let (quantity, unit) = QUANTITIES[f / 4];
+        emit(label(
+            Metric::new("st_rmse", r.to_degrees())
+                .label("joint", f % 4 + 1)
+                .label("quantity", quantity)
+                .label("unit", unit),
+        ));
+    }
+    let evaluation = serde_json::json!({
+        "fold": fold_name,
+        "rmse_raw": rmse,
+        "units": ["rad", "rad", "rad", "rad", "rad/s", "rad/s", "rad/s", "rad/s"],
+        "test_windows": split.test.len(),
+        "train_windows": split.train.len(),
+        "validation_windows": split.validation.len(),
+        "seconds": started.elapsed().as_secs_f64(),
+    });
+    let path = spec.output.join(EVALUATION_FILE);
+    std::fs::write(&path, serde_json::to_vec_pretty(&evaluation)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+/// The Table-I-shaped table from every fold's evaluation and the simulator's noise floor.
+pub fn evaluate(spec: &JobSpec) -> anyhow::Result<()> {
+    let mut rows: Vec<(String, f64, String)> = Vec::new();
+    for (name, dir) in spec.inputs.iter().filter(|(n, _)| n.starts_with("fold_")) {
+        let path = dir.join(EVALUATION_FILE);
+        let e: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?,
+        )
+        .with_context(|| format!("parsing {}", path.display()))?;
+        let fold = name.trim_start_matches("fold_");
+        for (f, r) in e["rmse_raw"].as_array().into_iter().flatten().enumerate() {
+            let (quantity, unit) = QUANTITIES[f / 4];
+            let labels = serde_json::json!({"fold": fold, "joint": (f % 4 + 1).to_string(), "quantity": quantity, "unit": unit});
+            rows.push((
+                "st_rmse".into(),
+                r.as_f64().unwrap_or(f64::NAN).to_degrees(),
+                labels.to_string(),
+            ));
+        }
+    }
+    if let Some(truth) = spec.inputs.get("truth") {
+        let path = truth.join("truth.json");
+        let t: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?,
+        )?;
+        for (key, unit) in [("position_rad", "rad"), ("velocity_rad_s", "rad/s")] {
+            for (j, v) in t["noise_floor"][key].as_array().into_iter().flatten().enumerate() {
+                let labels = serde_json::json!({"joint": (j + 1).to_string(), "unit": unit});
+                rows.push((
+                    "noise_floor".into(),
+                    v.as_f64().unwrap_or(f64::NAN),
+                    labels.to_string(),
+                ));
+            }
+        }
+    }
+    let table = dyad_runner::st_table(rows.iter().map(|(k, v, l)| (k.as_str(), *v, l.as_str())))
+        .context("no fold evaluation among the inputs")?;
+    std::fs::create_dir_all(&spec.output)?;
+    for (file, text) in [
+        ("table.md", table.markdown()),
+        ("table.csv", table.csv()),
+        ("table.json", table.json()),
+    ] {
+        std::fs::write(spec.output.join(file), text).with_context(|| format!("writing {file}"))?;
+    }
+    if let Some((m, s)) = table.loo_position {
+        emit(Metric::new("st_loo_position_rmse_mean", m).label("unit", "deg"));
+        emit(Metric::new("st_loo_position_rmse_std", s).label("unit", "deg"));
+    }
+    if let Some((m, s)) = table.loo_velocity {
+        emit(Metric::new("st_loo_velocity_rmse_mean", m).label("unit", "deg/s"));
+        emit(Metric::new("st_loo_velocity_rmse_std", s).label("unit", "deg/s"));
+    }
+    Ok(())
+}
+
+fn nested(values: &[f32], batch: usize) -> serde_json::Value {
+    serde_json::Value::Array(
+        values
+            .chunks(50 * 8)
+            .take(batch)
+            .map(|w| serde_json::Value::Array(w.chunks(8).map(|r| serde_json::json!(r)).collect()))
+            .collect(),
+    )
+}
+
+/// The robot bundle: one TorchScript module in raw units, its manifest and golden vectors,
+/// checked by running the saved module before the job succeeds.
+pub fn package(spec: &JobSpec) -> anyhow::Result<()> {
+    let fold: String = super::param(spec, "fold")?;
+    let model_dir = input(spec, "model")?;
+    let model = dyad_lstm::TrainedLstm::load(model_dir)?;
+    let set = dyad_windows::read_windows(input(spec, "windows")?)?;
+    std::fs::create_dir_all(&spec.output)?;
+    let module_path = spec.output.join("model.pt");
+    model.trace(&module_path)?;
+    // Golden vectors: four held-out windows (the all-dyads test split), run through our own
+    // prediction; any real windows serve, they pin the module's numbers.
+    let split = dyad_windows::fold_split(&set, Fold::AllDyads);
+    let picks: Vec<usize> = split
+        .test
+        .iter()
+        .step_by((split.test.len() / 4).max(1))
+        .take(4)
+        .copied()
+        .collect();
+    let (x, _) = dyad_lstm::raw_batch(&set, &picks);
+    let y = model.predict_raw(&x);
+    let xv: Vec<f32> = Vec::try_from(x.flatten(0, -1))?;
+    let yv: Vec<f32> = Vec::try_from(y.flatten(0, -1))?;
+    let sha = dyad_torchscript::sha256_file(&module_path)?;
+    let golden = serde_json::json!({
+        "note": "Outputs of model.pt on the input below (raw units, float32, CPU), written by dyad package.",
+        "input": nested(&xv, picks.len()),
+        "models": {"model.pt": {"sha256": sha, "output": nested(&yv, picks.len())}},
+    });
+    let golden_path = spec.output.join("golden.json");
+    std::fs::write(&golden_path, serde_json::to_vec_pretty(&golden)?)?;
+    let verified = dyad_torchscript::GoldenFile::read(&golden_path)?
+        .verify(&dyad_torchscript::Model::load(&module_path)?, 1e-5)?;
+    if !verified.passed() {
+        bail!(
+            "the traced module does not reproduce the model: max |diff| {}",
+            verified.max_abs_diff
+        );
+    }
+    emit(Metric::new(
+        "package_golden_max_abs_diff",
+        verified.max_abs_diff as f64,
+    ));
+    let evaluation: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(model_dir.join(EVALUATION_FILE))?)?;
+    let table: serde_json::Value = std::fs::read(input(spec, "evaluate")?.join("table.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice(&b).ok())
+        .unwrap_or_default();
+    let w = &set.params;
+    let manifest = serde_json::json!({
+        "format": "dyad synthetic-therapist bundle 1",
+        "module": "model.pt",
+        "module_sha256": sha,
+        "signature": "forward(x: Tensor[B, 50, 8] float32) -> Tensor[B, 50, 8] float32",
+        "inputs": set.inputs,
+        "outputs": set.targets,
+        "units": {"inputs": ["rad", "rad", "rad", "rad", "rad/s", "rad/s", "rad/s", "rad/s"], "outputs": ["rad", "rad", "rad", "rad", "rad/s", "rad/s", "rad/s", "rad/s"]},
+        "normalisation": "inside the module (training-split statistics)",
+        "rate_hz": set.rate_hz,
+        "window": w.window,
+        "target_offsets": [w.target_offset, w.target_offset + w.window as i64 - 1],
+        "horizon": {
+            "output_index_of_newest_input": -w.target_offset,
+            "choices_samples": (0..=w.lookahead()).collect::<Vec<_>>(),
+            "rule": "the prediction k samples (k * 1000 / rate_hz ms) ahead is output row (newest-input index + k)",
+        },
+        "mirroring": "outputs are the therapist's joints in their own numbering: therapist joint 1 pairs with patient joint 3, 2 with 4, 3 with 1, 4 with 2",
+        "joints": ["left_hip", "left_knee", "right_hip", "right_knee"],
+        "libtorch": "2.13.0 (tch 0.26)",
+        "fold": fold,
+        "training": {
+            "params": model.meta.params,
+            "epochs_run": model.meta.epochs_run,
+            "best_epoch": model.meta.best_epoch,
+            "windows_series_sha256": set.series_sha256,
+            "train_windows": model.meta.train_windows,
+        },
+        "metrics": {"test": evaluation, "table": table},
+        "golden": "golden.json",
+    });
+    std::fs::write(
+        spec.output.join("manifest.json"),
+        serde_json::to_vec_pretty(&manifest)?,
+    )?;
+    emit(Metric::new(
+        "package_bytes",
+        std::fs::metadata(&module_path)?.len() as f64,
+    ));
+    Ok(())
+}

@@ -1,0 +1,26 @@
+"""An independent peer for the robot bundle: PyTorch's own torch.jit.load runs model.pt on the
+golden input and must reproduce the golden output (1e-5), at batch 1 as well as the golden
+batch; the manifest must describe the module. Prints "ok" or raises."""
+import json
+import sys
+
+import torch
+
+bundle = sys.argv[1]
+golden = json.load(open(f"{bundle}/golden.json"))
+manifest = json.load(open(f"{bundle}/manifest.json"))
+module = torch.jit.load(f"{bundle}/{manifest['module']}")
+x = torch.tensor(golden["input"], dtype=torch.float32)
+want = torch.tensor(golden["models"]["model.pt"]["output"], dtype=torch.float32)
+assert x.shape[1:] == (50, 8), x.shape
+with torch.no_grad():
+    got = module(x)
+    one = module(x[:1])
+diff = (got - want).abs().max().item()
+assert diff <= 1e-5, f"batch: max |diff| {diff}"
+diff1 = (one - want[:1]).abs().max().item()
+assert diff1 <= 1e-5, f"batch 1: max |diff| {diff1}"
+assert manifest["window"] == 50 and manifest["target_offsets"] == [-24, 25], manifest
+assert len(manifest["inputs"]) == 8 and len(manifest["outputs"]) == 8
+assert manifest["units"]["outputs"][4] == "rad/s"
+print("ok", diff, diff1)

@@ -1,0 +1,91 @@
+//! The Synthetic Therapist's stages through `dyad run`: windows, the all-dyads and
+//! leave-one-out folds, the Table-I-shaped table (`dyad table`), and the robot bundle checked by
+//! PyTorch itself.
+
+mod common;
+
+use common::*;
+
+#[test]
+fn folds_table_and_a_bundle_pytorch_reproduces() {
+    let tmp = tempfile::tempdir().unwrap();
+    let exp = tmp.path().join("st.toml");
+    std::fs::write(
+        &exp,
+        "name = \"st\"\n[dataset.simulate]\ndyads = 3\nsessions = 1\nminutes = 1.5\n[ingest]\n[sync]\n\
+         [windows]\nshift = 25\n[lstm]\nepochs = 2\nlearning_rate = 0.003\nnormalise = true\nschedule = \"cosine\"\n[package]\n",
+    )
+    .unwrap();
+    let (art, db) = (tmp.path().join("artifacts"), tmp.path().join("db.sqlite"));
+    let o = dyad(&[
+        "run",
+        exp.to_str().unwrap(),
+        "--artifacts",
+        art.to_str().unwrap(),
+        "--db",
+        db.to_str().unwrap(),
+    ]);
+    let out = stdout(&o);
+    assert!(o.status.success(), "{out}{}", stderr(&o));
+    for fold in [
+        "lstm_all", "lstm_PT1", "lstm_PT2", "lstm_PT3", "evaluate", "package",
+    ] {
+        assert!(
+            out.lines()
+                .any(|l| l.trim_start().starts_with(fold) && l.contains("done")),
+            "{fold}: {out}"
+        );
+    }
+    // The run ends with the table and the bundle path.
+    assert!(out.contains("| all dyads |") && out.contains("| PT3 |"), "{out}");
+    assert!(out.contains("| across leave-one-out folds |"), "{out}");
+    let bundle = out
+        .lines()
+        .find_map(|l| l.strip_prefix("robot bundle: "))
+        .expect("bundle path printed");
+
+    // `dyad table` from the database, three formats, same numbers.
+    let db_s = db.to_str().unwrap();
+    let md = stdout(&dyad(&["table", "latest", "--db", db_s]));
+    assert!(md.contains("| all dyads |"), "{md}");
+    let csv = stdout(&dyad(&["table", "1", "--format", "csv", "--db", db_s]));
+    assert_eq!(csv.lines().count(), 1 + 4, "{csv}");
+    let json: serde_json::Value =
+        serde_json::from_str(&stdout(&dyad(&["table", "1", "--format", "json", "--db", db_s]))).unwrap();
+    let all = &json["rows"][0];
+    assert_eq!(all["fold"], "all");
+    let pos = all["position_mean"].as_f64().unwrap();
+    assert!(
+        csv.lines().nth(1).unwrap().starts_with(&format!("all,{pos:.6}")),
+        "{csv}"
+    );
+    // Trained at all: well below a model that predicts nothing (tens of degrees of gait).
+    assert!((0.5..15.0).contains(&pos), "{pos}");
+    assert!(all["position_floor_ratio"].as_f64().unwrap() > 1.0);
+    let bad = dyad(&["table", "nope", "--db", db_s]);
+    assert!(!bad.status.success() && stderr(&bad).contains("run id or `latest`"));
+
+    // The bundle: PyTorch reproduces the golden vectors; so does our own loader.
+    let bundle = std::path::Path::new(bundle);
+    let checked = python_check("check_bundle.py", &[bundle]);
+    assert!(checked.starts_with("ok"), "{checked}");
+    let v = dyad(&[
+        "model",
+        "verify",
+        bundle.join("model.pt").to_str().unwrap(),
+        "--golden",
+        bundle.join("golden.json").to_str().unwrap(),
+    ]);
+    assert!(v.status.success(), "{}{}", stdout(&v), stderr(&v));
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(bundle.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["fold"], "all");
+    assert_eq!(
+        manifest["training"]["windows_series_sha256"]
+            .as_str()
+            .unwrap()
+            .len(),
+        64
+    );
+    assert!(manifest["metrics"]["table"]["rows"].as_array().unwrap().len() == 4);
+}
