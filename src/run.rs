@@ -80,6 +80,10 @@ pub fn execute(
         artifacts: store_args.artifacts.clone(),
         exe: std::env::current_exe().context("locating the dyad binary for job processes")?,
         memory_limit_mb: exec.job_memory_mb,
+        threads_per_job: std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .div_ceil(exec.jobs)
+            .max(1),
     };
     println!(
         "run {} of {}: {} jobs{}, artifacts in {}, database {}",

@@ -4,7 +4,6 @@ mod common;
 
 use common::*;
 use std::collections::BTreeMap;
-use std::path::Path;
 
 fn metric(rows: &[dyad_store::MetricRow], key: &str, labels: &[(&str, &str)]) -> f64 {
     let want: BTreeMap<String, String> = labels
@@ -17,22 +16,6 @@ fn metric(rows: &[dyad_store::MetricRow], key: &str, labels: &[(&str, &str)]) ->
         })
         .unwrap_or_else(|| panic!("no metric {key} {labels:?}"))
         .value
-}
-
-fn object(art: &Path, run_stdout: &str, job: &str) -> std::path::PathBuf {
-    let short = run_stdout
-        .lines()
-        .find_map(|l| {
-            let mut w = l.split_whitespace();
-            (w.next() == Some(job)).then(|| w.next()).flatten()
-        })
-        .unwrap_or_else(|| panic!("no line for {job}: {run_stdout}"));
-    std::fs::read_dir(art.join("objects"))
-        .unwrap()
-        .flatten()
-        .map(|e| e.path())
-        .find(|p| p.file_name().unwrap().to_string_lossy().starts_with(short))
-        .unwrap()
 }
 
 #[test]
@@ -79,10 +62,10 @@ fn vae_beats_pca2_and_the_force_field_is_fitted_and_plotted() {
     assert!(epochs <= 150);
 
     // Latents for every kept stride, split by pair; the saved models reload.
-    let vae_dir = object(&art, &out, "vae");
+    let vae_dir = artifact_of(&art, &out, "vae");
     let latents = dyad_strides::read_latents(&vae_dir.join(dyad_strides::LATENTS_FILE)).unwrap();
-    let kept =
-        dyad_strides::read_strides(&object(&art, &out, "outliers").join(dyad_strides::KEPT_FILE)).unwrap();
+    let kept = dyad_strides::read_strides(&artifact_of(&art, &out, "outliers").join(dyad_strides::KEPT_FILE))
+        .unwrap();
     assert_eq!(latents.len(), kept.len());
     let validation = latents.iter().filter(|l| l.validation).count() as f64 / latents.len() as f64;
     assert!((validation - 0.3).abs() < 0.03, "{validation}");
@@ -116,7 +99,7 @@ fn vae_beats_pca2_and_the_force_field_is_fitted_and_plotted() {
             assert_eq!(metric(&m, "gmm_components", &l), 6.0);
         }
     }
-    let ff = object(&art, &out, "forcefield");
+    let ff = artifact_of(&art, &out, "forcefield");
     let grids: serde_json::Value =
         serde_json::from_slice(&std::fs::read(ff.join("forcefield.json")).unwrap()).unwrap();
     for name in ["hip_patient", "hip_therapist", "knee_patient", "knee_therapist"] {

@@ -3,24 +3,7 @@
 mod common;
 
 use common::*;
-use std::path::{Path, PathBuf};
-
-/// The artifact folder of `job` from the run's per-job lines (`  segment    fc7be531bd34  done`).
-fn artifact(art: &Path, run_stdout: &str, job: &str) -> PathBuf {
-    let short = run_stdout
-        .lines()
-        .find_map(|l| {
-            let mut w = l.split_whitespace();
-            (w.next() == Some(job)).then(|| w.next()).flatten()
-        })
-        .unwrap_or_else(|| panic!("no line for {job}: {run_stdout}"));
-    std::fs::read_dir(art.join("objects"))
-        .unwrap()
-        .flatten()
-        .map(|e| e.path())
-        .find(|p| p.file_name().unwrap().to_string_lossy().starts_with(short))
-        .unwrap()
-}
+use std::path::Path;
 
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
@@ -46,9 +29,9 @@ fn heel_strikes_strides_and_outliers_match_the_simulators_truth() {
     ]);
     let out = stdout(&o);
     assert!(o.status.success(), "{out}{}", stderr(&o));
-    let truth = json(&artifact(&art, &out, "simulate").join("truth.json"));
-    let sync = json(&artifact(&art, &out, "sync").join("sync_report.json"));
-    let seg_dir = artifact(&art, &out, "segment");
+    let truth = json(&artifact_of(&art, &out, "simulate").join("truth.json"));
+    let sync = json(&artifact_of(&art, &out, "sync").join("sync_report.json"));
+    let seg_dir = artifact_of(&art, &out, "segment");
     let seg = json(&seg_dir.join("segment_report.json"));
     let dt = 1.0 / 333.0;
 
@@ -139,7 +122,7 @@ fn heel_strikes_strides_and_outliers_match_the_simulators_truth() {
 
     // Outliers: 10 % of each dyad's and leg's pairs removed, together; most abnormal strides
     // among them.
-    let out_dir = artifact(&art, &out, "outliers");
+    let out_dir = artifact_of(&art, &out, "outliers");
     let report = json(&out_dir.join("outlier_report.json"));
     for g in report["groups"].as_array().unwrap() {
         let (k, r) = (g["kept"].as_f64().unwrap(), g["removed"].as_f64().unwrap());

@@ -28,9 +28,17 @@ pub fn spawn(
     exe: &Path,
     spec: &Path,
     memory_limit_mb: Option<u64>,
+    threads: usize,
     on_line: impl Fn(Line) + Send + 'static,
 ) -> std::io::Result<impl FnOnce() -> Ended + Send> {
     let mut cmd = Command::new(exe);
+    // Jobs run side by side: each gets its share of the cores, or OpenMP/MKL pools of every
+    // job spin on all of them (two LSTM folds ran 7x slower than one).
+    for var in ["OMP_NUM_THREADS", "MKL_NUM_THREADS", "RAYON_NUM_THREADS"] {
+        if std::env::var_os(var).is_none() {
+            cmd.env(var, threads.max(1).to_string());
+        }
+    }
     cmd.arg("job")
         .arg(spec)
         .stdin(Stdio::null())

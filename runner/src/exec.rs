@@ -37,6 +37,8 @@ pub struct RunOptions {
     pub exe: PathBuf,
     /// Address-space limit of each job process; a job that needs more fails as out of memory.
     pub memory_limit_mb: Option<u64>,
+    /// Threads each job may use (OMP/MKL/rayon pools), normally cores / jobs.
+    pub threads_per_job: usize,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -242,9 +244,15 @@ pub fn run_plan(
             .map_err(store_err(&spec_path))?;
             let started_at = Instant::now();
             let progress_tx = tx.clone();
-            let wait = child::spawn(&opts.exe, &spec_path, opts.memory_limit_mb, move |line| {
-                let _ = progress_tx.send(Msg::Line(i, line));
-            })
+            let wait = child::spawn(
+                &opts.exe,
+                &spec_path,
+                opts.memory_limit_mb,
+                opts.threads_per_job,
+                move |line| {
+                    let _ = progress_tx.send(Msg::Line(i, line));
+                },
+            )
             .map_err(|source| RunError::Spawn {
                 job: job.name.clone(),
                 exe: opts.exe.clone(),

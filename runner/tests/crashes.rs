@@ -82,6 +82,7 @@ fn crashing_jobs_fail_alone_and_their_dependants_are_skipped() {
         artifacts: tmp.path().join("artifacts"),
         exe: wrapper,
         memory_limit_mb: Some(512),
+        threads_per_job: 1,
     };
     let mut live_metrics = 0;
     let summary = run_plan(&plan, &opts, &mut |e| {

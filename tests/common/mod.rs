@@ -68,3 +68,21 @@ pub fn folder_contents(dir: &Path) -> Vec<(String, Vec<u8>)> {
     files.sort();
     files
 }
+
+/// The artifact folder of `job` from a run's per-job lines (`  segment    fc7be531bd34  done`).
+#[allow(dead_code)]
+pub fn artifact_of(art: &Path, run_stdout: &str, job: &str) -> PathBuf {
+    let short = run_stdout
+        .lines()
+        .find_map(|l| {
+            let mut w = l.split_whitespace();
+            (w.next() == Some(job)).then(|| w.next()).flatten()
+        })
+        .unwrap_or_else(|| panic!("no line for {job}: {run_stdout}"));
+    std::fs::read_dir(art.join("objects"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.file_name().unwrap().to_string_lossy().starts_with(short))
+        .unwrap()
+}

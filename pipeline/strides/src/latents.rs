@@ -1,6 +1,7 @@
 //! The latent table: one row per stride (its identity, split and stiffness from the stride
 //! table) with the hip and knee VAE latents. Parquet, written through a temporary name.
 
+use crate::columns::Columns;
 use crate::error::StridesError;
 use crate::table::{Leg, Owner, Stride};
 use polars::prelude::*;
@@ -96,51 +97,10 @@ pub fn write_latents(
 }
 
 pub fn read_latents(path: &Path) -> Result<Vec<LatentRow>, StridesError> {
-    let bad = |m: String| StridesError::Input {
-        path: path.into(),
-        message: m,
-    };
-    let file = std::fs::File::open(path).map_err(|source| StridesError::Read {
-        path: path.into(),
-        source,
-    })?;
-    let df = ParquetReader::new(file)
-        .finish()
-        .map_err(|e| bad(format!("not a readable latent table: {e}")))?;
-    let col = |n: &str| {
-        df.column(n)
-            .map_err(|_| bad(format!("column `{n}` is missing; re-run the vae stage")))
-    };
-    let f = |n: &str| -> Result<Vec<f64>, StridesError> {
-        Ok(col(n)?
-            .f64()
-            .map_err(|e| bad(format!("{n}: {e}")))?
-            .iter()
-            .map(|v| v.unwrap_or(f64::NAN))
-            .collect())
-    };
-    let u = |n: &str| -> Result<Vec<u32>, StridesError> {
-        Ok(col(n)?
-            .u32()
-            .map_err(|e| bad(format!("{n}: {e}")))?
-            .iter()
-            .map(|v| v.unwrap_or(0))
-            .collect())
-    };
-    let s = |n: &str| -> Result<Vec<String>, StridesError> {
-        Ok(col(n)?
-            .str()
-            .map_err(|e| bad(format!("{n}: {e}")))?
-            .iter()
-            .map(|v| v.unwrap_or("").to_string())
-            .collect())
-    };
-    let pair: Vec<u64> = col("pair")?
-        .u64()
-        .map_err(|e| bad(format!("pair: {e}")))?
-        .iter()
-        .map(|v| v.unwrap_or(0))
-        .collect();
+    let c = Columns::read(path, "latent table", "vae")?;
+    let bad = |m: String| c.bad(m);
+    let (f, u, s) = (|n: &str| c.f64s(n), |n: &str| c.u32s(n), |n: &str| c.strs(n));
+    let pair = c.u64s("pair")?;
     let (dyad, session, leg, owner, split) = (u("dyad")?, u("session")?, s("leg")?, s("owner")?, s("split")?);
     let k: Vec<Vec<f64>> = [
         "k_p_hip_nm_per_rad",
@@ -155,7 +115,7 @@ pub fn read_latents(path: &Path) -> Result<Vec<LatentRow>, StridesError> {
         .iter()
         .map(|n| f(n))
         .collect::<Result<_, _>>()?;
-    (0..df.height())
+    (0..c.df.height())
         .map(|i| {
             Ok(LatentRow {
                 dyad: dyad[i],

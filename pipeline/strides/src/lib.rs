@@ -2,6 +2,7 @@
 //! bounce rejection) or from kinematics, strides resampled to 100 points and paired with the
 //! therapist's mirrored leg, and outlier removal.
 
+mod columns;
 mod contact;
 mod error;
 mod kinematic;

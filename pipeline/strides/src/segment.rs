@@ -2,11 +2,11 @@
 //! come from the foot plate (or, for recordings without foot sensors, from kinematics); each
 //! patient stride is paired with the therapist's mirrored leg over the same interval.
 
+use crate::columns::Columns;
 use crate::contact::{contact_from_states, heel_strikes};
 use crate::error::StridesError;
 use crate::kinematic::heel_strikes_from_kinematics;
 use crate::table::{write_strides, Leg, Owner, Stride, SAMPLES};
-use polars::prelude::*;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -151,29 +151,8 @@ struct Session {
 }
 
 fn read_session(path: &Path) -> Result<Session, StridesError> {
-    let bad = |m: String| StridesError::Input {
-        path: path.into(),
-        message: m,
-    };
-    let file = std::fs::File::open(path).map_err(|source| StridesError::Read {
-        path: path.into(),
-        source,
-    })?;
-    let df = ParquetReader::new(file)
-        .finish()
-        .map_err(|e| bad(format!("not a readable synced table: {e}")))?;
-    let col = |n: &str| {
-        df.column(n)
-            .map_err(|_| bad(format!("column `{n}` is missing; re-run the sync stage")))
-    };
-    let f64s = |n: &str| -> Result<Vec<f64>, StridesError> {
-        Ok(col(n)?
-            .f64()
-            .map_err(|e| bad(format!("{n}: {e}")))?
-            .iter()
-            .map(|v| v.unwrap_or(f64::NAN))
-            .collect())
-    };
+    let c = Columns::read(path, "synced table", "sync")?;
+    let f64s = |n: &str| c.f64s(n);
     let mut cols = std::collections::BTreeMap::new();
     for leg in ["left", "right"] {
         let mirror = if leg == "left" { "right" } else { "left" };
@@ -189,22 +168,10 @@ fn read_session(path: &Path) -> Result<Session, StridesError> {
             }
         }
     }
-    let foot = |n: &str| -> Result<Vec<u8>, StridesError> {
-        Ok(col(n)?
-            .u8()
-            .map_err(|e| bad(format!("{n}: {e}")))?
-            .iter()
-            .map(|v| v.unwrap_or(0))
-            .collect())
-    };
+    let foot = |n: &str| c.u8s(n);
     Ok(Session {
         time: f64s("time_s")?,
-        episode: col("episode")?
-            .u32()
-            .map_err(|e| bad(format!("episode: {e}")))?
-            .iter()
-            .map(|v| v.unwrap_or(0))
-            .collect(),
+        episode: c.u32s("episode")?,
         cols,
         foot: [
             foot("patient_foot_state_left")?,

@@ -2,6 +2,7 @@
 //! with hip and knee resampled to [`SAMPLES`] points from heel strike to heel strike. Parquet
 //! with list columns, written through a temporary name.
 
+use crate::columns::Columns;
 use crate::error::StridesError;
 use polars::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -139,45 +140,10 @@ pub fn write_strides(path: &Path, strides: &[Stride]) -> Result<(), StridesError
 
 /// Reads a stride table written by [`write_strides`].
 pub fn read_strides(path: &Path) -> Result<Vec<Stride>, StridesError> {
-    let bad = |m: String| StridesError::Input {
-        path: path.into(),
-        message: m,
-    };
-    let file = std::fs::File::open(path).map_err(|source| StridesError::Read {
-        path: path.into(),
-        source,
-    })?;
-    let df = ParquetReader::new(file)
-        .finish()
-        .map_err(|e| bad(format!("not a readable Parquet stride table: {e}")))?;
-    let col = |n: &str| {
-        df.column(n)
-            .map_err(|_| bad(format!("column `{n}` is missing; re-run the segment stage")))
-    };
-    let u32s = |n: &str| -> Result<Vec<u32>, StridesError> {
-        Ok(col(n)?
-            .u32()
-            .map_err(|e| bad(format!("{n}: {e}")))?
-            .iter()
-            .map(|v| v.unwrap_or(0))
-            .collect())
-    };
-    let f64s = |n: &str| -> Result<Vec<f64>, StridesError> {
-        Ok(col(n)?
-            .f64()
-            .map_err(|e| bad(format!("{n}: {e}")))?
-            .iter()
-            .map(|v| v.unwrap_or(f64::NAN))
-            .collect())
-    };
-    let strs = |n: &str| -> Result<Vec<String>, StridesError> {
-        Ok(col(n)?
-            .str()
-            .map_err(|e| bad(format!("{n}: {e}")))?
-            .iter()
-            .map(|v| v.unwrap_or("").to_string())
-            .collect())
-    };
+    let c = Columns::read(path, "Parquet stride table", "segment")?;
+    let bad = |m: String| c.bad(m);
+    let col = |n: &str| c.column(n);
+    let (u32s, f64s, strs) = (|n: &str| c.u32s(n), |n: &str| c.f64s(n), |n: &str| c.strs(n));
     let lists = |n: &str| -> Result<Vec<Vec<f64>>, StridesError> {
         let l = col(n)?.list().map_err(|e| bad(format!("{n}: {e}")))?;
         l.amortized_iter()
@@ -201,12 +167,7 @@ pub fn read_strides(path: &Path) -> Result<Vec<Stride>, StridesError> {
             })
             .collect()
     };
-    let pair: Vec<u64> = col("pair")?
-        .u64()
-        .map_err(|e| bad(format!("pair: {e}")))?
-        .iter()
-        .map(|v| v.unwrap_or(0))
-        .collect();
+    let pair = c.u64s("pair")?;
     let (dyad, session, episode, stride) =
         (u32s("dyad")?, u32s("session")?, u32s("episode")?, u32s("stride")?);
     let (leg, owner) = (strs("leg")?, strs("owner")?);
@@ -218,7 +179,7 @@ pub fn read_strides(path: &Path) -> Result<Vec<Stride>, StridesError> {
         f64s("k_t_knee_nm_per_rad")?,
     ];
     let (hip, knee) = (lists("hip_rad")?, lists("knee_rad")?);
-    (0..df.height())
+    (0..c.df.height())
         .map(|i| {
             Ok(Stride {
                 dyad: dyad[i],
