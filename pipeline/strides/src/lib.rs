@@ -8,6 +8,7 @@ mod error;
 mod kinematic;
 mod latents;
 mod outliers;
+mod report;
 mod segment;
 mod table;
 

@@ -216,15 +216,7 @@ pub fn remove_outliers(
         message: e.to_string(),
     })?;
     write_strides(&out.join(KEPT_FILE), &kept)?;
-    let path = out.join(OUTLIER_REPORT_FILE);
-    std::fs::write(
-        &path,
-        serde_json::to_vec_pretty(&report).expect("report serialises"),
-    )
-    .map_err(|e| StridesError::Write {
-        path,
-        message: e.to_string(),
-    })?;
+    crate::report::write_report(&out.join(OUTLIER_REPORT_FILE), &report)?;
     Ok(report)
 }
 

@@ -370,15 +370,7 @@ pub fn segment(
         legs,
         pairs: patients,
     };
-    let path = out.join(SEGMENT_REPORT_FILE);
-    std::fs::write(
-        &path,
-        serde_json::to_vec_pretty(&report).expect("report serialises"),
-    )
-    .map_err(|e| StridesError::Write {
-        path,
-        message: e.to_string(),
-    })?;
+    crate::report::write_report(&out.join(SEGMENT_REPORT_FILE), &report)?;
     Ok(report)
 }
 

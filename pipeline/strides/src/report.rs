@@ -1,0 +1,15 @@
+//! The stages' JSON reports, written beside their tables.
+
+use crate::error::StridesError;
+use std::path::Path;
+
+pub fn write_report(path: &Path, report: &impl serde::Serialize) -> Result<(), StridesError> {
+    std::fs::write(
+        path,
+        serde_json::to_vec_pretty(report).expect("report serialises"),
+    )
+    .map_err(|e| StridesError::Write {
+        path: path.into(),
+        message: e.to_string(),
+    })
+}
