@@ -49,19 +49,37 @@ fn folds_table_and_a_bundle_pytorch_reproduces() {
     let md = stdout(&dyad(&["table", "latest", "--db", db_s]));
     assert!(md.contains("| all dyads |"), "{md}");
     let csv = stdout(&dyad(&["table", "1", "--format", "csv", "--db", db_s]));
-    assert_eq!(csv.lines().count(), 1 + 4, "{csv}");
+    // The model's four folds, then both baselines on the same four folds.
+    assert_eq!(csv.lines().count(), 1 + 4 + 2 * 4, "{csv}");
+    assert!(
+        md.contains("| baseline: mirrored patient copy, all dyads |"),
+        "{md}"
+    );
+    assert!(
+        md.contains("| baseline: per-phase mean, across leave-one-out folds |"),
+        "{md}"
+    );
     let json: serde_json::Value =
         serde_json::from_str(&stdout(&dyad(&["table", "1", "--format", "json", "--db", db_s]))).unwrap();
     let all = &json["rows"][0];
     assert_eq!(all["fold"], "all");
     let pos = all["position_mean"].as_f64().unwrap();
     assert!(
-        csv.lines().nth(1).unwrap().starts_with(&format!("all,{pos:.6}")),
+        csv.lines()
+            .nth(1)
+            .unwrap()
+            .starts_with(&format!("lstm,all,{pos:.6}")),
         "{csv}"
     );
     // Trained at all: well below a model that predicts nothing (tens of degrees of gait).
     assert!((0.5..15.0).contains(&pos), "{pos}");
     assert!(all["position_floor_ratio"].as_f64().unwrap() > 1.0);
+    // Baselines scored on real windows: finite, and neither is free (both well above the floor).
+    for b in json["baselines"].as_array().unwrap() {
+        let r = &b["rows"][0];
+        assert_eq!(r["fold"], "all");
+        assert!(r["position_floor_ratio"].as_f64().unwrap() > 1.5, "{b}");
+    }
     let bad = dyad(&["table", "nope", "--db", db_s]);
     assert!(!bad.status.success() && stderr(&bad).contains("run id or `latest`"));
 

@@ -18,4 +18,4 @@ pub use experiment::{
 pub use plan::{hash_folder, plan, ContentHash, PlannedJob, Stage};
 pub use record::Recorder;
 pub use spec::{JobSpec, Metric, Progress};
-pub use table::{st_table, StTable, TableRow};
+pub use table::{st_table, BaselineTable, StTable, TableRow};

@@ -47,7 +47,11 @@ impl Stage {
 
     /// Bumped whenever a stage's output for the same inputs changes, so old cache entries die.
     pub fn version(self) -> u32 {
-        1
+        match self {
+            // 2: the table gained the baseline rows.
+            Stage::Evaluate => 2,
+            _ => 1,
+        }
     }
 }
 
@@ -287,6 +291,8 @@ pub fn plan(e: &Experiment) -> std::io::Result<Vec<PlannedJob>> {
         }
         let mut deps: Vec<(String, usize)> =
             fold_jobs.iter().map(|(n, i)| (format!("fold_{n}"), *i)).collect();
+        // The windows too: the baselines are scored on each fold's own test windows.
+        deps.push(("windows".into(), windows));
         if let Some(sim) = source {
             deps.push(("truth".into(), sim));
         }

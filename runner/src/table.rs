@@ -23,6 +23,16 @@ pub struct TableRow {
     pub velocity_floor_ratio: Option<f64>,
 }
 
+/// A baseline scored on the same test windows as the model (see `dyad_windows::baselines`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct BaselineTable {
+    /// `mirrored_copy` or `phase_mean`.
+    pub baseline: String,
+    pub rows: Vec<TableRow>,
+    pub loo_position: Option<(f64, f64)>,
+    pub loo_velocity: Option<(f64, f64)>,
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct StTable {
     pub rows: Vec<TableRow>,
@@ -31,6 +41,7 @@ pub struct StTable {
     pub loo_velocity: Option<(f64, f64)>,
     pub noise_floor_position_deg: Option<f64>,
     pub noise_floor_velocity_deg_s: Option<f64>,
+    pub baselines: Vec<BaselineTable>,
 }
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -46,10 +57,46 @@ fn fold_order(f: &str) -> (u8, u32) {
     }
 }
 
-/// The table from `(key, value, labels JSON)` metric rows; `None` when the run has no
-/// `st_rmse` metrics.
+type PerFold = BTreeMap<String, [[f64; 4]; 2]>;
+
+/// Rows in fold order (all, PT1, PT2, ...) with joint averages and noise-floor ratios.
+fn fold_rows(rmse: PerFold, fp: Option<f64>, fv: Option<f64>) -> Vec<TableRow> {
+    let mut folds: Vec<(String, [[f64; 4]; 2])> = rmse.into_iter().collect();
+    folds.sort_by_key(|(f, _)| fold_order(f));
+    folds
+        .into_iter()
+        .map(|(fold, v)| {
+            let (pm, ps) = mean_std(&v[0]);
+            let (vm, vs) = mean_std(&v[1]);
+            TableRow {
+                fold,
+                position_deg: v[0].to_vec(),
+                velocity_deg_s: v[1].to_vec(),
+                position_mean: pm,
+                position_std: ps,
+                velocity_mean: vm,
+                velocity_std: vs,
+                position_floor_ratio: fp.map(|f| pm / f),
+                velocity_floor_ratio: fv.map(|f| vm / f),
+            }
+        })
+        .collect()
+}
+
+/// Mean ± std over the leave-one-out rows of their position and velocity averages.
+fn across_folds(rows: &[TableRow]) -> (Option<(f64, f64)>, Option<(f64, f64)>) {
+    let loo: Vec<&TableRow> = rows.iter().filter(|r| r.fold.starts_with("PT")).collect();
+    let across = |f: fn(&TableRow) -> f64| {
+        (!loo.is_empty()).then(|| mean_std(&loo.iter().map(|r| f(r)).collect::<Vec<_>>()))
+    };
+    (across(|r| r.position_mean), across(|r| r.velocity_mean))
+}
+
+/// The table from `(key, value, labels JSON)` metric rows (`st_rmse`, `st_baseline_rmse`,
+/// `noise_floor`); `None` when the run has no `st_rmse` metrics.
 pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) -> Option<StTable> {
-    let mut rmse: BTreeMap<String, [[f64; 4]; 2]> = BTreeMap::new();
+    let mut rmse: PerFold = BTreeMap::new();
+    let mut baselines: BTreeMap<String, PerFold> = BTreeMap::new();
     let mut floor = [[f64::NAN; 4]; 2];
     for (key, value, labels) in metrics {
         let l: BTreeMap<String, String> = serde_json::from_str(labels).unwrap_or_default();
@@ -57,11 +104,17 @@ pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) 
             .get("joint")
             .and_then(|j| j.parse::<usize>().ok())
             .filter(|j| (1..=4).contains(j));
+        let q = (l.get("quantity").map(String::as_str) == Some("velocity")) as usize;
+        let fold = || l.get("fold").cloned().unwrap_or_default();
         match (key, joint) {
-            ("st_rmse", Some(j)) => {
-                let q = (l.get("quantity").map(String::as_str) == Some("velocity")) as usize;
-                let fold = l.get("fold").cloned().unwrap_or_default();
-                rmse.entry(fold).or_insert([[f64::NAN; 4]; 2])[q][j - 1] = value;
+            ("st_rmse", Some(j)) => rmse.entry(fold()).or_insert([[f64::NAN; 4]; 2])[q][j - 1] = value,
+            ("st_baseline_rmse", Some(j)) => {
+                let name = l.get("baseline").cloned().unwrap_or_default();
+                baselines
+                    .entry(name)
+                    .or_default()
+                    .entry(fold())
+                    .or_insert([[f64::NAN; 4]; 2])[q][j - 1] = value
             }
             ("noise_floor", Some(j)) => {
                 let q = (l.get("unit").map(String::as_str) == Some("rad/s")) as usize;
@@ -80,37 +133,37 @@ pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) 
             .then(|| f.iter().sum::<f64>() / 4.0)
     };
     let (fp, fv) = (floor_mean(0), floor_mean(1));
-    let mut folds: Vec<(String, [[f64; 4]; 2])> = rmse.into_iter().collect();
-    folds.sort_by_key(|(f, _)| fold_order(f));
-    let rows: Vec<TableRow> = folds
+    let rows = fold_rows(rmse, fp, fv);
+    let (loo_position, loo_velocity) = across_folds(&rows);
+    let baselines = baselines
         .into_iter()
-        .map(|(fold, v)| {
-            let (pm, ps) = mean_std(&v[0]);
-            let (vm, vs) = mean_std(&v[1]);
-            TableRow {
-                fold,
-                position_deg: v[0].to_vec(),
-                velocity_deg_s: v[1].to_vec(),
-                position_mean: pm,
-                position_std: ps,
-                velocity_mean: vm,
-                velocity_std: vs,
-                position_floor_ratio: fp.map(|f| pm / f),
-                velocity_floor_ratio: fv.map(|f| vm / f),
+        .map(|(baseline, per_fold)| {
+            let rows = fold_rows(per_fold, fp, fv);
+            let (loo_position, loo_velocity) = across_folds(&rows);
+            BaselineTable {
+                baseline,
+                rows,
+                loo_position,
+                loo_velocity,
             }
         })
         .collect();
-    let loo: Vec<&TableRow> = rows.iter().filter(|r| r.fold.starts_with("PT")).collect();
-    let across = |f: fn(&TableRow) -> f64| {
-        (!loo.is_empty()).then(|| mean_std(&loo.iter().map(|r| f(r)).collect::<Vec<_>>()))
-    };
     Some(StTable {
-        loo_position: across(|r| r.position_mean),
-        loo_velocity: across(|r| r.velocity_mean),
         rows,
+        loo_position,
+        loo_velocity,
         noise_floor_position_deg: fp,
         noise_floor_velocity_deg_s: fv,
+        baselines,
     })
+}
+
+fn baseline_label(b: &str) -> &str {
+    match b {
+        "mirrored_copy" => "mirrored patient copy",
+        "phase_mean" => "per-phase mean",
+        other => other,
+    }
 }
 
 fn fold_label(f: &str) -> String {
@@ -124,42 +177,55 @@ fn fold_label(f: &str) -> String {
 impl StTable {
     pub fn markdown(&self) -> String {
         let ratio = |r: Option<f64>| r.map_or("–".to_string(), |r| format!("{r:.2}×"));
-        let mut s = String::from(
-            "| model | position (deg) | velocity (deg/s) | pos J1 | pos J2 | pos J3 | pos J4 | vel J1 | vel J2 | vel J3 | vel J4 | pos / floor | vel / floor |\n\
-             |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
-        );
-        for r in &self.rows {
-            s += &format!(
-                "| {} | {:.2} ± {:.2} | {:.2} ± {:.2} | {} | {} | {} | {} |\n",
-                fold_label(&r.fold),
+        let joints = |v: &[f64]| {
+            v.iter()
+                .map(|v| format!("{v:.2}"))
+                .collect::<Vec<_>>()
+                .join(" | ")
+        };
+        let row = |label: String, r: &TableRow| {
+            format!(
+                "| {label} | {:.2} ± {:.2} | {:.2} ± {:.2} | {} | {} | {} | {} |\n",
                 r.position_mean,
                 r.position_std,
                 r.velocity_mean,
                 r.velocity_std,
-                r.position_deg
-                    .iter()
-                    .map(|v| format!("{v:.2}"))
-                    .collect::<Vec<_>>()
-                    .join(" | "),
-                r.velocity_deg_s
-                    .iter()
-                    .map(|v| format!("{v:.2}"))
-                    .collect::<Vec<_>>()
-                    .join(" | "),
+                joints(&r.position_deg),
+                joints(&r.velocity_deg_s),
                 ratio(r.position_floor_ratio),
                 ratio(r.velocity_floor_ratio),
-            );
-        }
-        if let (Some(p), Some(v)) = (self.loo_position, self.loo_velocity) {
-            s += &format!(
-                "| across leave-one-out folds | {:.2} ± {:.2} | {:.2} ± {:.2} | | | | | | | | | {} | {} |\n",
+            )
+        };
+        let across = |label: &str, p: (f64, f64), v: (f64, f64)| {
+            format!(
+                "| {label} | {:.2} ± {:.2} | {:.2} ± {:.2} | | | | | | | | | {} | {} |\n",
                 p.0,
                 p.1,
                 v.0,
                 v.1,
                 ratio(self.noise_floor_position_deg.map(|f| p.0 / f)),
                 ratio(self.noise_floor_velocity_deg_s.map(|f| v.0 / f)),
-            );
+            )
+        };
+        let mut s = String::from(
+            "| model | position (deg) | velocity (deg/s) | pos J1 | pos J2 | pos J3 | pos J4 | vel J1 | vel J2 | vel J3 | vel J4 | pos / floor | vel / floor |\n\
+             |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        );
+        for r in &self.rows {
+            s += &row(fold_label(&r.fold), r);
+        }
+        if let (Some(p), Some(v)) = (self.loo_position, self.loo_velocity) {
+            s += &across("across leave-one-out folds", p, v);
+        }
+        // Baselines on the same test windows: the all-dyads row and the leave-one-out mean.
+        for b in &self.baselines {
+            let name = baseline_label(&b.baseline);
+            if let Some(r) = b.rows.iter().find(|r| r.fold == "all") {
+                s += &row(format!("baseline: {name}, all dyads"), r);
+            }
+            if let (Some(p), Some(v)) = (b.loo_position, b.loo_velocity) {
+                s += &across(&format!("baseline: {name}, across leave-one-out folds"), p, v);
+            }
         }
         if let (Some(p), Some(v)) = (self.noise_floor_position_deg, self.noise_floor_velocity_deg_s) {
             s += &format!("\nnoise floor of the simulated therapist: {p:.2} deg, {v:.2} deg/s (mean of the four joints)\n");
@@ -167,28 +233,33 @@ impl StTable {
         s
     }
 
+    /// One line per model and fold; `model` is `lstm` or the baseline's name.
     pub fn csv(&self) -> String {
         let mut s = String::from(
-            "fold,position_mean_deg,position_std_deg,velocity_mean_deg_s,velocity_std_deg_s,\
+            "model,fold,position_mean_deg,position_std_deg,velocity_mean_deg_s,velocity_std_deg_s,\
              position_j1_deg,position_j2_deg,position_j3_deg,position_j4_deg,\
              velocity_j1_deg_s,velocity_j2_deg_s,velocity_j3_deg_s,velocity_j4_deg_s,\
              position_floor_ratio,velocity_floor_ratio\n",
         );
         let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.6}"));
-        for r in &self.rows {
-            let vals: Vec<String> = [r.position_mean, r.position_std, r.velocity_mean, r.velocity_std]
-                .iter()
-                .chain(&r.position_deg)
-                .chain(&r.velocity_deg_s)
-                .map(|v| format!("{v:.6}"))
-                .collect();
-            s += &format!(
-                "{},{},{},{}\n",
-                r.fold,
-                vals.join(","),
-                opt(r.position_floor_ratio),
-                opt(r.velocity_floor_ratio)
-            );
+        let models = std::iter::once(("lstm", &self.rows))
+            .chain(self.baselines.iter().map(|b| (b.baseline.as_str(), &b.rows)));
+        for (model, rows) in models {
+            for r in rows {
+                let vals: Vec<String> = [r.position_mean, r.position_std, r.velocity_mean, r.velocity_std]
+                    .iter()
+                    .chain(&r.position_deg)
+                    .chain(&r.velocity_deg_s)
+                    .map(|v| format!("{v:.6}"))
+                    .collect();
+                s += &format!(
+                    "{model},{},{},{},{}\n",
+                    r.fold,
+                    vals.join(","),
+                    opt(r.position_floor_ratio),
+                    opt(r.velocity_floor_ratio)
+                );
+            }
         }
         s
     }
@@ -242,6 +313,53 @@ mod tests {
             .markdown()
             .contains("| all dyads | 4.25 ± 0.11 | 40.00 ± 0.00 |"));
         assert_eq!(t.csv().lines().count(), 5);
+        assert!(t.csv().lines().nth(1).unwrap().starts_with("lstm,all,4.25"));
+        assert!(t.baselines.is_empty());
         assert!(st_table(std::iter::empty()).is_none());
+    }
+
+    #[test]
+    fn baselines_get_their_own_rows_on_the_same_folds() {
+        let mut rows = Vec::new();
+        for (key, baseline, base) in [
+            ("st_rmse", "", 2.0),
+            ("st_baseline_rmse", "phase_mean", 8.0),
+            ("st_baseline_rmse", "mirrored_copy", 20.0),
+        ] {
+            for (fold, extra) in [("all", 0.0), ("PT1", 1.0), ("PT2", 3.0)] {
+                for j in 1..=4 {
+                    for q in ["position", "velocity"] {
+                        rows.push((
+                            key.to_string(),
+                            base + extra,
+                            format!(r#"{{"fold":"{fold}","joint":"{j}","quantity":"{q}","baseline":"{baseline}"}}"#),
+                        ));
+                    }
+                }
+            }
+        }
+        let t = st_table(rows.iter().map(|(k, v, l)| (k.as_str(), *v, l.as_str()))).unwrap();
+        let names: Vec<&str> = t.baselines.iter().map(|b| b.baseline.as_str()).collect();
+        assert_eq!(names, ["mirrored_copy", "phase_mean"]);
+        assert_eq!(t.rows.len(), 3);
+        let phase = &t.baselines[1];
+        assert_eq!(phase.rows[0].fold, "all");
+        assert!((phase.rows[0].position_mean - 8.0).abs() < 1e-12);
+        assert_eq!(phase.loo_position, Some((10.0, 1.0)));
+        let md = t.markdown();
+        assert!(
+            md.contains("| baseline: per-phase mean, all dyads | 8.00 ± 0.00 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| baseline: mirrored patient copy, across leave-one-out folds | 22.00 ± 1.00 |"),
+            "{md}"
+        );
+        let csv = t.csv();
+        assert_eq!(csv.lines().count(), 1 + 3 * 3, "{csv}");
+        assert!(
+            csv.lines().any(|l| l.starts_with("phase_mean,PT2,11.000000")),
+            "{csv}"
+        );
     }
 }

@@ -135,6 +135,30 @@ pub fn evaluate(spec: &JobSpec) -> anyhow::Result<()> {
             ));
         }
     }
+    if let Some(dir) = spec.inputs.get("windows") {
+        let folds: Vec<String> = spec
+            .inputs
+            .keys()
+            .filter_map(|n| n.strip_prefix("fold_").map(str::to_string))
+            .collect();
+        for (baseline, fold, rmse) in baselines(spec, dir, &folds)? {
+            for (f, r) in rmse.iter().enumerate() {
+                let (quantity, unit) = QUANTITIES[f / 4];
+                let m = Metric::new("st_baseline_rmse", r.to_degrees())
+                    .label("baseline", baseline)
+                    .label("fold", &fold)
+                    .label("joint", f % 4 + 1)
+                    .label("quantity", quantity)
+                    .label("unit", unit);
+                rows.push((
+                    "st_baseline_rmse".into(),
+                    m.value,
+                    serde_json::to_string(&m.labels)?,
+                ));
+                emit(m);
+            }
+        }
+    }
     if let Some(truth) = spec.inputs.get("truth") {
         let path = truth.join("truth.json");
         let t: serde_json::Value = serde_json::from_slice(
@@ -170,6 +194,38 @@ pub fn evaluate(spec: &JobSpec) -> anyhow::Result<()> {
         emit(Metric::new("st_loo_velocity_rmse_std", s).label("unit", "deg/s"));
     }
     Ok(())
+}
+
+/// Both baselines on every fold's test windows (the per-phase mean fitted on the fold's own
+/// training windows), raw units.
+fn baselines(
+    spec: &JobSpec,
+    windows: &std::path::Path,
+    folds: &[String],
+) -> anyhow::Result<Vec<(&'static str, String, [f64; 8])>> {
+    let set = dyad_windows::read_windows(windows)?;
+    let dyads: Vec<u32> = super::param(spec, "dyads")?;
+    let bins = dyad_windows::phase_bins(&set);
+    let mut out = Vec::new();
+    for name in folds {
+        let fold = match name.strip_prefix("PT").map(str::parse::<usize>) {
+            None => Fold::AllDyads,
+            Some(Ok(k)) if (1..=dyads.len()).contains(&k) => Fold::LeaveOut(dyads[k - 1]),
+            Some(_) => bail!(
+                "fold `{name}`: not `all` or PT1..PT{} of this experiment",
+                dyads.len()
+            ),
+        };
+        let split = dyad_windows::fold_split(&set, fold);
+        out.push((
+            "mirrored_copy",
+            name.clone(),
+            dyad_windows::mirrored_copy_rmse(&set, &split.test),
+        ));
+        let phase = dyad_windows::PhaseMean::fit(&set, &bins, &split.train);
+        out.push(("phase_mean", name.clone(), phase.rmse(&set, &bins, &split.test)));
+    }
+    Ok(out)
 }
 
 fn nested(values: &[f32], batch: usize) -> serde_json::Value {

@@ -9,9 +9,13 @@
 //! leave-one-out fold k, train and validation from the other dyads (their first 70 % and next
 //! 20 %) and test on all of dyad k's windows.
 
+mod baselines;
 mod build;
 mod folds;
 
+pub use baselines::{
+    mirrored_column, mirrored_copy_rmse, phase_bins, phase_mean_rmse, PhaseMean, PHASE_BINS,
+};
 pub use build::{
     build_windows, read_windows, Segment, WindowError, WindowParams, WindowSet, INPUTS, SERIES_FILE, TARGETS,
     WINDOWS_FILE,

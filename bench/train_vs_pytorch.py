@@ -1,0 +1,119 @@
+"""Training throughput of dyad's LSTM training (Rust, tch) against a PyTorch-in-Python loop of
+the same architecture and hyper-parameters, the way the authors trained: a Dataset of windows,
+a shuffled DataLoader with batch 256, eight nn.LSTM(8, 50) + nn.Linear(50, 1) models, Adam,
+MSE on normalised targets, then a validation pass each epoch. Same windows (a `windows` artifact),
+same split (the all-dyads 70/20 per dyad, chronological), same thread count, one process each,
+run back to back in this script.
+
+usage: train_vs_pytorch.py WINDOWS_DIR RUST_TRAIN_BENCH EPOCHS THREADS...
+"""
+
+import json
+import subprocess
+import sys
+import time
+
+import numpy as np
+import torch
+from torch import nn
+
+
+def load(windows_dir):
+    meta = json.load(open(f"{windows_dir}/windows.json"))
+    series = np.fromfile(f"{windows_dir}/series.f32", dtype="<f4").reshape(-1, 16)
+    return meta, torch.from_numpy(series.copy())
+
+
+def split(meta):
+    dyads = meta["window_dyad"]
+    count = {}
+    for d in dyads:
+        count[d] = count.get(d, 0) + 1
+    seen, train, val = {}, [], []
+    for i, d in enumerate(dyads):
+        frac = seen.get(d, 0) / count[d]
+        seen[d] = seen.get(d, 0) + 1
+        (train if frac < 0.7 else val if frac < 0.9 else []).append(i)
+    return train, val
+
+
+class Windows(torch.utils.data.Dataset):
+    def __init__(self, meta, series, idx, scales):
+        p = meta["params"]
+        self.w, self.off = p["window"], p["target_offset"]
+        self.ends = [meta["window_end_row"][i] for i in idx]
+        self.series = series
+        self.im, self.isd, self.om, self.osd = scales
+
+    def __len__(self):
+        return len(self.ends)
+
+    def __getitem__(self, k):
+        t = self.ends[k]
+        x = self.series[t + 1 - self.w : t + 1, :8]
+        y = self.series[t + self.off : t + self.off + self.w, 8:]
+        return (x - self.im) / self.isd, (y - self.om) / self.osd
+
+
+class Eight(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.lstms = nn.ModuleList(nn.LSTM(8, 50, batch_first=True) for _ in range(8))
+        self.heads = nn.ModuleList(nn.Linear(50, 1) for _ in range(8))
+
+    def forward(self, x):
+        return torch.cat([h(l(x)[0]) for l, h in zip(self.lstms, self.heads)], dim=-1)
+
+
+def python_side(meta, series, epochs, threads):
+    torch.set_num_threads(threads)
+    torch.manual_seed(7)
+    train, val = split(meta)
+    p = meta["params"]
+    w, off = p["window"], p["target_offset"]
+    rows_x = torch.cat([series[t + 1 - w : t + 1, :8] for t in (meta["window_end_row"][i] for i in train)])
+    rows_y = torch.cat([series[t + off : t + off + w, 8:] for t in (meta["window_end_row"][i] for i in train)])
+    scales = (rows_x.mean(0), rows_x.std(0, unbiased=False), rows_y.mean(0), rows_y.std(0, unbiased=False))
+    loader = torch.utils.data.DataLoader(Windows(meta, series, train, scales), batch_size=256, shuffle=True)
+    val_loader = torch.utils.data.DataLoader(Windows(meta, series, val, scales), batch_size=1024)
+    model = Eight()
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    seconds, last_val = 0.0, None
+    for _ in range(epochs):
+        started = time.perf_counter()
+        for x, y in loader:
+            opt.zero_grad()
+            loss = nn.functional.mse_loss(model(x), y)
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            sq = sum(((model(x) - y) ** 2).sum().item() for x, y in val_loader)
+        last_val = sq / (len(val) * w * 8)
+        seconds += time.perf_counter() - started
+    return {
+        "implementation": "PyTorch DataLoader loop",
+        "threads": threads,
+        "epochs": epochs,
+        "train_windows": len(train),
+        "seconds": seconds,
+        "windows_per_s": len(train) * epochs / seconds,
+        "final_validation_loss": last_val,
+    }
+
+
+def main():
+    windows_dir, rust, epochs = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    meta, series = load(windows_dir)
+    for threads in [int(t) for t in sys.argv[4:]]:
+        ours = json.loads(subprocess.run([rust, windows_dir, str(epochs), str(threads)], check=True,
+                                         capture_output=True, text=True).stdout)
+        theirs = python_side(meta, series, epochs, threads)
+        for r in (ours, theirs):
+            print(f"threads {threads}: {r['implementation']:>24}: {r['windows_per_s']:7.0f} windows/s "
+                  f"({r['train_windows']} windows x {epochs} epochs in {r['seconds']:.1f} s, "
+                  f"final validation MSE {r['final_validation_loss']:.4f})")
+        print(f"threads {threads}: dyad / PyTorch throughput = {ours['windows_per_s'] / theirs['windows_per_s']:.2f}x")
+
+
+if __name__ == "__main__":
+    main()
