@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
-"""Benchmark: dyad-gmm's `fit` (linfa EM) against scikit-learn's GaussianMixture on the same
-points, same K, max_iter, tol and reg_covar, in one script on the same machine. Prints the median
-wall time of each, the ratio ours/sklearn, the time each spends in its k-means initialisation and
-the mean log-likelihood each fit reaches.
+"""Benchmark: dyad-gmm's `fit` (linfa k-means start, our EM) against scikit-learn's GaussianMixture
+on the same points, same K, max_iter, tol and reg_covar, in one script on the same machine. Prints
+the median wall time of each, the ratio ours/sklearn, the time each spends in its k-means
+initialisation and the mean log-likelihood each fit reaches.
 
 Usage: bench/gmm_vs_sklearn.py DATA.csv FIT_BENCH_BINARY K REPEATS
 """

@@ -50,6 +50,8 @@ impl Stage {
         match self {
             // 2: the table gained the baseline rows.
             Stage::Evaluate => 2,
+            // 2: our own EM from one k-means run (was linfa's, from ten).
+            Stage::Gmm => 2,
             _ => 1,
         }
     }

@@ -2,7 +2,7 @@
 //!
 //! fit_bench write DATA.csv N     writes N seeded synthetic 4-D points
 //! fit_bench time DATA.csv K REPEATS  fits REPEATS times, prints one JSON line
-//! fit_bench init DATA.csv K REPEATS  times only the k-means that linfa runs to initialise EM
+//! fit_bench init DATA.csv K REPEATS  times only the k-means that starts EM (src/init.rs)
 
 #[path = "../tests/common/synthetic.rs"]
 #[allow(dead_code)]
@@ -46,10 +46,14 @@ fn main() {
             let records =
                 ndarray::Array2::from_shape_vec((data.len(), data[0].len()), data.concat()).unwrap();
             let dataset = DatasetBase::from(records);
-            let seed = GmmParams::default().seed;
-            // What GaussianMixtureModel's init does: KMeans with linfa's defaults (10 runs).
+            let p = GmmParams::default();
+            // What src/init.rs runs (private, so repeated here): linfa's KMeans, `kmeans_runs`
+            // k-means++ runs, linfa's 300 iterations and tolerance 1e-4.
             let seconds = timed(repeats, || {
-                KMeans::params_with_rng(k.parse().expect("K"), Xoshiro256Plus::seed_from_u64(seed))
+                KMeans::params_with_rng(k.parse().expect("K"), Xoshiro256Plus::seed_from_u64(p.seed))
+                    .n_runs(p.kmeans_runs as usize)
+                    .max_n_iterations(300)
+                    .tolerance(1e-4)
                     .fit(&dataset)
                     .expect("k-means");
             });

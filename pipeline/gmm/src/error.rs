@@ -30,8 +30,9 @@ pub enum GmmError {
     #[error("invalid mixture: {0}")]
     InvalidMixture(String),
 
-    /// `message` is linfa's; `hint` names the parameter of ours to change.
-    #[error("linfa could not fit {components} components: {message}; {hint}")]
+    /// `message` says which step failed (linfa's k-means or our EM); `hint` names the parameter
+    /// of ours to change.
+    #[error("could not fit {components} components: {message}; {hint}")]
     Fit {
         components: usize,
         message: String,

@@ -1,19 +1,18 @@
-use linfa::traits::Fit;
-use linfa::DatasetBase;
-use linfa_clustering::{GaussianMixtureModel, GmmCovarType, GmmInitMethod};
 use ndarray::Array2;
-use rand_xoshiro::rand_core::SeedableRng;
-use rand_xoshiro::Xoshiro256Plus;
 
+use crate::columns::Columns;
 use crate::data::check_rows;
+use crate::em::run_em;
+use crate::init::kmeans_labels;
+use crate::mstep::Responsibilities;
 use crate::{GmmError, GmmParams, Mixture, ValidGmmParams};
 
-/// Fits a full-covariance mixture to the rows of `data` by EM (linfa-clustering), initialised from
-/// k-means++ as linfa does. The same data and parameters always give the same mixture.
+/// Fits a full-covariance mixture to the rows of `data` by EM, started from the best of
+/// `kmeans_runs` k-means++ runs (linfa's k-means), as scikit-learn's `GaussianMixture` does. The
+/// same data and parameters always give the same mixture.
 ///
-/// Run `r` of `n_init` uses seed `seed + r`, and the run with the best training mean
-/// log-likelihood is kept. This is done here rather than with linfa's `n_runs`, which repeats EM
-/// from the previous run's end point instead of from a fresh initialisation.
+/// Initialisation `r` of `n_init` uses seed `seed + r`, and the one with the best training mean
+/// log-likelihood is kept.
 pub fn fit(data: &[Vec<f64>], params: &ValidGmmParams) -> Result<Mixture, GmmError> {
     let p = params.params();
     let dims = check_rows(data, "data")?;
@@ -24,10 +23,10 @@ pub fn fit(data: &[Vec<f64>], params: &ValidGmmParams) -> Result<Mixture, GmmErr
         });
     }
     let records = Array2::from_shape_vec((data.len(), dims), data.concat()).expect("rows were checked");
-    let dataset = DatasetBase::from(records);
+    let columns = Columns::from_rows(data);
     let mut best: Option<(f64, Mixture)> = None;
     for run in 0..p.n_init {
-        let mixture = fit_once(&dataset, p, p.seed.wrapping_add(run))?;
+        let mixture = fit_once(&records, &columns, p, p.seed.wrapping_add(run))?;
         if p.n_init == 1 {
             return Ok(mixture);
         }
@@ -39,48 +38,17 @@ pub fn fit(data: &[Vec<f64>], params: &ValidGmmParams) -> Result<Mixture, GmmErr
     Ok(best.expect("n_init >= 1").1)
 }
 
-fn fit_once<T>(dataset: &DatasetBase<Array2<f64>, T>, p: &GmmParams, seed: u64) -> Result<Mixture, GmmError> {
-    let failed = |message: String, hint| GmmError::Fit {
+/// The same points twice: rows for linfa's k-means, columns for our EM.
+fn fit_once(records: &Array2<f64>, columns: &Columns, p: &GmmParams, seed: u64) -> Result<Mixture, GmmError> {
+    let labels = kmeans_labels(records, p.components, p.kmeans_runs, seed)?;
+    let start = Responsibilities::from_labels(&labels, p.components);
+    let mixture = run_em(columns, start, p)?;
+    // EM's last M-step is not factored by an E-step; a covariance that lost definiteness there
+    // must not reach the caller.
+    mixture.check().map_err(|e| GmmError::Fit {
         components: p.components,
-        message,
-        hint,
-    };
-    let model = GaussianMixtureModel::params_with_rng(p.components, Xoshiro256Plus::seed_from_u64(seed))
-        .covariance_type(GmmCovarType::Full)
-        .init_method(GmmInitMethod::KMeans)
-        .max_n_iterations(p.max_iter)
-        .tolerance(p.tolerance)
-        .reg_covariance(p.reg_covar)
-        .n_runs(1)
-        .fit(dataset)
-        .map_err(|e| {
-            // linfa's messages name its own settings; say which of ours to change.
-            let hint = match e {
-                linfa_clustering::GmmError::NotConverged(_) => {
-                    "raise `max_iter` or `tolerance`: linfa returns no model where scikit-learn only warns"
-                }
-                linfa_clustering::GmmError::EmptyCluster(_) => "use fewer `components` or another `seed`",
-                linfa_clustering::GmmError::LinalgError(_) => "raise `reg_covar` or use fewer `components`",
-                _ => "check the data",
-            };
-            failed(e.to_string(), hint)
-        })?;
-    let mixture = Mixture {
-        weights: model.weights().to_vec(),
-        means: model.means().rows().into_iter().map(|r| r.to_vec()).collect(),
-        covariances: model
-            .covariances()
-            .outer_iter()
-            .map(|c| c.rows().into_iter().map(|r| r.to_vec()).collect())
-            .collect(),
-    };
-    // linfa's E-step sums exp() without subtracting the maximum: a point far from every
-    // component underflows to ln 0, and the NaN that follows reaches the parameters silently.
-    mixture.check().map_err(|e| {
-        failed(
-            format!("it returned an unusable mixture ({e})"),
-            "check the data for outliers",
-        )
+        message: format!("EM returned an unusable mixture ({e})"),
+        hint: "raise `reg_covar` or use fewer `components`",
     })?;
     Ok(mixture)
 }

@@ -1,14 +1,19 @@
 //! Full-covariance Gaussian mixtures and Gaussian Mixture Regression (GMR).
 //!
-//! The mixture is fitted by linfa-clustering's EM; densities and the regression E[y | x] are
-//! computed here in closed form, in log space, so they stay finite far from the data.
+//! The mixture is fitted by EM written here, started from linfa-clustering's k-means; densities
+//! and the regression E[y | x] are computed in closed form, in log space, so they stay finite far
+//! from the data.
 
+mod columns;
 mod data;
+mod em;
 mod error;
 mod fit;
+mod init;
 mod linalg;
 mod marginal;
 mod mixture;
+mod mstep;
 mod params;
 mod regress;
 mod select;

@@ -45,6 +45,23 @@ impl Cholesky {
         }
     }
 
+    /// L⁻¹, row-major (lower triangular): whitening many points is then one product per point,
+    /// with no divisions and no chain of dependent ones.
+    pub(crate) fn inverse_lower(&self) -> Vec<f64> {
+        let n = self.n;
+        let mut inv = vec![0.0; n * n];
+        let mut column = vec![0.0; n];
+        for j in 0..n {
+            column.fill(0.0);
+            column[j] = 1.0;
+            self.solve_lower(&mut column);
+            for (i, v) in column.iter().enumerate() {
+                inv[i * n + j] = *v;
+            }
+        }
+        inv
+    }
+
     /// b ← L⁻ᵀ b, so that `solve_lower` then `solve_upper_t` gives A⁻¹ b.
     pub(crate) fn solve_upper_t(&self, b: &mut [f64]) {
         let n = self.n;
@@ -86,6 +103,17 @@ mod tests {
             .collect();
         for (got, want) in b.iter().zip([1.0, -2.0, 0.5]) {
             assert!((got - want).abs() < 1e-12);
+        }
+        let inv = c.inverse_lower();
+        for i in 0..3 {
+            for j in 0..3 {
+                let id: f64 = (0..3).map(|k| inv[i * 3 + k] * c.l[k * 3 + j]).sum();
+                assert!(
+                    (id - f64::from(u8::from(i == j))).abs() < 1e-12,
+                    "({i}, {j}): {id}"
+                );
+            }
+            assert!(inv[i * 3 + i + 1..(i + 1) * 3].iter().all(|v| *v == 0.0));
         }
         // det by cofactor expansion.
         let det = 4.0 * (5.0 * 3.0 - 1.0) - 2.0 * (2.0 * 3.0 - 0.4) + 0.4 * (2.0 - 5.0 * 0.4);

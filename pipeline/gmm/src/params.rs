@@ -15,6 +15,10 @@ pub struct GmmParams {
     pub reg_covar: f64,
     /// Independent k-means initialisations; the fit with the best training likelihood is kept.
     pub n_init: u64,
+    /// k-means++ runs inside each initialisation; the one with the lowest inertia starts EM.
+    /// 1 as in scikit-learn's `GaussianMixture`; linfa's `GaussianMixtureModel` hard-wires 10,
+    /// which made the initialisation ~90 % of the fit's time (BENCHMARKS.md).
+    pub kmeans_runs: u64,
     pub seed: u64,
 }
 
@@ -26,6 +30,7 @@ impl Default for GmmParams {
             tolerance: 1e-4,
             reg_covar: 1e-6,
             n_init: 1,
+            kmeans_runs: 1,
             seed: 7,
         }
     }
@@ -66,6 +71,13 @@ impl GmmParams {
         }
         if self.n_init == 0 {
             return invalid("n_init", &self.n_init, "use 1 or more (the default is 1)");
+        }
+        if self.kmeans_runs == 0 {
+            return invalid(
+                "kmeans_runs",
+                &self.kmeans_runs,
+                "use 1 or more (the default is 1, as scikit-learn's GaussianMixture)",
+            );
         }
         Ok(ValidGmmParams(self))
     }
@@ -125,11 +137,20 @@ mod tests {
                 "`reg_covar` = -0.000001: use a finite value of 0 or more",
             ),
             (GmmParams { n_init: 0, ..d }, "`n_init` = 0: use 1 or more"),
+            (
+                GmmParams { kmeans_runs: 0, ..d },
+                "`kmeans_runs` = 0: use 1 or more (the default is 1, as scikit-learn's",
+            ),
         ];
         for (params, want) in cases {
             let got = params.validate().unwrap_err().to_string();
             assert!(got.starts_with(want), "{got:?} should start with {want:?}");
         }
+    }
+
+    #[test]
+    fn kmeans_runs_defaults_to_sklearns_single_run() {
+        assert_eq!(GmmParams::default().validate().unwrap().params().kmeans_runs, 1);
     }
 
     #[test]
