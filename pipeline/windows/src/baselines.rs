@@ -86,8 +86,7 @@ impl PhaseMean {
         let mut n = 0usize;
         for &i in train {
             let t0 = set.target_start(i);
-            for r in t0..t0 + set.params.window {
-                let b = bins[r];
+            for (r, &b) in bins.iter().enumerate().skip(t0).take(set.params.window) {
                 for f in 0..8 {
                     let y = set.at(r, 8 + f) as f64;
                     sums[b][f] += y;
