@@ -84,7 +84,10 @@ fn fold_rows(rmse: PerFold, fp: Option<f64>, fv: Option<f64>) -> Vec<TableRow> {
 }
 
 /// Mean ± std over the leave-one-out rows of their position and velocity averages.
-fn across_folds(rows: &[TableRow]) -> (Option<(f64, f64)>, Option<(f64, f64)>) {
+/// Mean ± std, when there is anything to average.
+type MeanStd = Option<(f64, f64)>;
+
+fn across_folds(rows: &[TableRow]) -> (MeanStd, MeanStd) {
     let loo: Vec<&TableRow> = rows.iter().filter(|r| r.fold.starts_with("PT")).collect();
     let across = |f: fn(&TableRow) -> f64| {
         (!loo.is_empty()).then(|| mean_std(&loo.iter().map(|r| f(r)).collect::<Vec<_>>()))
