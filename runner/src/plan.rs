@@ -52,6 +52,8 @@ impl Stage {
             Stage::Evaluate => 2,
             // 2: our own EM from one k-means run (was linfa's, from ten).
             Stage::Gmm => 2,
+            // 2: the module is the unrolled grouped recurrence (same numbers, faster at batch 1).
+            Stage::Package => 2,
             _ => 1,
         }
     }

@@ -2,7 +2,7 @@
 //! layout of `shared/models/authors/golden.json` (`{"input": [[..8..] x 50] or [1][50][8],
 //! "models": {"<file name>": {"sha256": "...", "output": ...}}}`).
 
-use crate::model::{Model, ModelError, Window};
+use crate::model::{Model, ModelError, Window, FEATURES, WINDOW};
 use serde_json::Value;
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
@@ -107,6 +107,16 @@ impl GoldenFile {
         })
     }
 
+    fn entry(&self, name: &str) -> Result<&GoldenEntry, ModelError> {
+        self.models.get(name).ok_or_else(|| ModelError::Golden {
+            path: self.path.clone(),
+            message: format!(
+                "no entry for `{name}`; entries: {}",
+                self.models.keys().cloned().collect::<Vec<_>>().join(", ")
+            ),
+        })
+    }
+
     /// Runs `model` on the golden input and compares with the entry named like the model's file.
     pub fn verify(&self, model: &Model, tolerance: f32) -> Result<Verification, ModelError> {
         let name = model
@@ -114,29 +124,115 @@ impl GoldenFile {
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        let entry = self.models.get(&name).ok_or_else(|| ModelError::Golden {
-            path: self.path.clone(),
-            message: format!(
-                "no entry for `{name}`; entries: {}",
-                self.models.keys().cloned().collect::<Vec<_>>().join(", ")
-            ),
-        })?;
-        let got = model.forward(&self.input)?;
-        let max_abs_diff = got
-            .values
-            .iter()
-            .zip(&entry.output.values)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
+        let entry = self.entry(&name)?;
+        let mut diff = 0.0f32;
+        for _ in 0..RUNS {
+            diff = diff.max(max_abs_diff(
+                &model.forward(&self.input)?.values,
+                &entry.output.values,
+            ));
+        }
         Ok(Verification {
-            max_abs_diff: if max_abs_diff.is_nan() {
-                f32::INFINITY
-            } else {
-                max_abs_diff
-            },
+            max_abs_diff: diff,
             tolerance,
             sha256: sha256_file(model.path())?,
             expected_sha256: entry.sha256.clone(),
         })
+    }
+
+    /// Runs row module `model` on the golden input and compares with row `row` of the window
+    /// module entry `window_entry` (a row module has no golden entry of its own: its numbers
+    /// are that module's, so no file hash is expected).
+    pub fn verify_row(
+        &self,
+        model: &Model,
+        window_entry: &str,
+        row: usize,
+        tolerance: f32,
+    ) -> Result<Verification, ModelError> {
+        if row >= WINDOW {
+            return Err(ModelError::Golden {
+                path: self.path.clone(),
+                message: format!("row {row} is outside a window of {WINDOW} rows"),
+            });
+        }
+        let entry = self.entry(window_entry)?;
+        let want: Vec<f32> = entry
+            .output
+            .values
+            .chunks(WINDOW * FEATURES)
+            .flat_map(|w| w[row * FEATURES..(row + 1) * FEATURES].to_vec())
+            .collect();
+        let mut diff = 0.0f32;
+        for _ in 0..RUNS {
+            diff = diff.max(max_abs_diff(&model.forward_row(&self.input)?.values, &want));
+        }
+        Ok(Verification {
+            max_abs_diff: diff,
+            tolerance,
+            sha256: sha256_file(model.path())?,
+            expected_sha256: None,
+        })
+    }
+}
+
+/// Forwards per check: TorchScript profiles a module's first runs and then runs an optimised
+/// graph, and a check must see the graph the node will run.
+const RUNS: usize = 3;
+
+/// NaN anywhere counts as an infinite difference, so it never passes.
+fn max_abs_diff(got: &[f32], want: &[f32]) -> f32 {
+    if got.len() != want.len() {
+        return f32::INFINITY;
+    }
+    let d = got
+        .iter()
+        .zip(want)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    if d.is_nan() || got.iter().any(|v| v.is_nan()) {
+        f32::INFINITY
+    } else {
+        d
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::tests::row_module;
+
+    /// A golden file whose window model is the identity: output = input.
+    fn identity_golden() -> GoldenFile {
+        let input = Window::new((0..WINDOW * FEATURES).map(|i| (i as f32 * 0.1).sin()).collect()).unwrap();
+        let entry = GoldenEntry {
+            sha256: None,
+            output: input.clone(),
+        };
+        GoldenFile {
+            path: "identity.json".into(),
+            input,
+            models: [("model.pt".to_string(), entry)].into(),
+        }
+    }
+
+    #[test]
+    fn a_row_module_is_checked_against_its_row_of_the_window_entry() {
+        let golden = identity_golden();
+        let model = Model::load(&row_module("row-golden", 30, 1.0)).unwrap();
+        let v = golden.verify_row(&model, "model.pt", 30, 1e-6).unwrap();
+        assert!(v.passed() && v.max_abs_diff == 0.0, "{v:?}");
+        let wrong = golden.verify_row(&model, "model.pt", 31, 1e-6).unwrap();
+        assert!(!wrong.passed(), "{wrong:?}");
+        assert!(golden.verify_row(&model, "model.pt", 50, 1e-6).is_err());
+        assert!(golden.verify_row(&model, "other.pt", 30, 1e-6).is_err());
+        std::fs::remove_file(model.path()).unwrap();
+    }
+
+    #[test]
+    fn nan_outputs_never_pass() {
+        assert_eq!(max_abs_diff(&[f32::NAN, 1.0], &[0.0, 1.0]), f32::INFINITY);
+        assert_eq!(max_abs_diff(&[1.0], &[1.0, 2.0]), f32::INFINITY);
+        assert_eq!(max_abs_diff(&[1.0, 2.5], &[1.0, 2.0]), 0.5);
     }
 }

@@ -9,4 +9,4 @@ mod golden;
 mod model;
 
 pub use golden::{sha256_file, GoldenFile, Verification};
-pub use model::{Model, ModelError, Window, FEATURES, WINDOW};
+pub use model::{Model, ModelError, Row, Window, FEATURES, WINDOW};

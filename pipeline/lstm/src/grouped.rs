@@ -38,8 +38,9 @@ impl GroupedLstm {
 
     /// (B, T, I) → (B, T, G), zero initial state per window: each model runs libtorch's own
     /// LSTM kernel on its slice of the stacked weights (measured faster here, forward and
-    /// backward, than a hand-written grouped step loop, `examples/step_bench.rs`). Shapes come
-    /// from `x` through tensor ops, so a module traced at one batch size runs at any.
+    /// backward, than a hand-written grouped step loop, `examples/step_bench.rs`). For training
+    /// and batched evaluation; at batch 1 its eight kernel calls cost ~70 µs each whatever the
+    /// length, so the robot module is traced from `UnrolledLstm` instead (`inference.rs`).
     pub fn forward(&self, x: &Tensor) -> Tensor {
         let h0 = x.narrow(2, 0, 1).narrow(1, 0, 1).squeeze_dim(2).squeeze_dim(1);
         let zeros = h0

@@ -3,9 +3,11 @@
 //! to one TorchScript module in raw units.
 
 mod grouped;
+mod inference;
 mod params;
 mod train;
 
 pub use grouped::{GroupedLstm, GROUPS, HIDDEN, INPUTS};
+pub use inference::{trace, Output, UnrolledLstm};
 pub use params::{LstmError, LstmParams, Schedule, ValidLstmParams};
 pub use train::{raw_batch, train, EpochReport, LstmMeta, Normalisation, TrainedLstm};

@@ -3,7 +3,7 @@
 //! job resumes from its last finished epoch (the batch order of epoch e depends only on the seed
 //! and e, so a resumed run sees the same batches; Adam's moments restart from zero).
 
-use crate::grouped::{GroupedLstm, GROUPS, INPUTS};
+use crate::grouped::{GroupedLstm, GROUPS};
 use crate::params::{LstmError, LstmParams, Schedule, ValidLstmParams};
 use dyad_windows::WindowSet;
 use rand_chacha::ChaCha8Rng;
@@ -381,16 +381,14 @@ impl TrainedLstm {
         Ok(TrainedLstm { vs, lstm, meta })
     }
 
-    /// One TorchScript module (B, 50, 8) → (B, 50, 8) in raw units, normalisation inside.
+    /// One TorchScript module (B, 50, 8) → (B, 50, 8) in raw units, normalisation inside, traced
+    /// from the batch-1 inference formulation (`inference.rs`).
     pub fn trace(&self, path: &Path) -> Result<(), LstmError> {
-        let s = Scales::new(&self.meta.normalisation, Device::Cpu);
-        let example = Tensor::zeros([1, 50, INPUTS], (Kind::Float, Device::Cpu));
-        let module = tch::no_grad(|| {
-            tch::CModule::create_by_tracing("SyntheticTherapist", "forward", &[example], &mut |xs| {
-                vec![self.lstm.forward(&((&xs[0] - &s.in_mean) / &s.in_std)) * &s.out_std + &s.out_mean]
-            })
-        })?;
-        module.save(path)?;
-        Ok(())
+        crate::inference::trace(
+            &self.lstm,
+            &self.meta.normalisation,
+            crate::inference::Output::Window,
+            path,
+        )
     }
 }
