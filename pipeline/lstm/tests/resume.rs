@@ -2,7 +2,7 @@
 //! known mapping (the target is a delayed copy of the input).
 
 use dyad_lstm::{train, LstmParams, Schedule};
-use dyad_windows::{Segment, WindowParams, WindowSet};
+use dyad_windows::{WindowParams, WindowSet};
 
 /// One segment where the "therapist" repeats the "patient" 5 samples later, plus noise-free
 /// sinusoids of different periods per feature.
@@ -18,25 +18,11 @@ fn windows() -> WindowSet {
             series.push(f(c, r - 5));
         }
     }
-    let params = WindowParams::default();
-    let ends: Vec<usize> = (49..rows - 26).step_by(2).collect();
-    WindowSet {
-        params,
-        rate_hz: 333.0,
-        inputs: vec![],
-        targets: vec![],
-        segments: vec![Segment {
-            dyad: 1,
-            session: 1,
-            episode: 1,
-            first_row: 0,
-            rows,
-        }],
-        window_dyad: vec![1; ends.len()],
-        window_end_row: ends,
-        series_sha256: String::new(),
-        series,
-    }
+    let params = WindowParams {
+        shift: 2,
+        ..WindowParams::default()
+    };
+    WindowSet::single_segment(params, 333.0, series)
 }
 
 fn params(epochs: usize) -> dyad_lstm::ValidLstmParams {

@@ -124,7 +124,7 @@ pub fn phase_mean_rmse(set: &WindowSet, train: &[usize], test: &[usize]) -> [f64
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::build::{Segment, WindowParams};
+    use crate::build::WindowParams;
 
     /// One segment of sinusoidal gait: patient hip sin(2π t/T), therapist = mirrored copy + 0.1
     /// on every position feature.
@@ -149,24 +149,7 @@ mod tests {
             shift: 10,
             target_offset: -24,
         };
-        let ends: Vec<usize> = (49..rows - 25).step_by(10).collect();
-        WindowSet {
-            params,
-            rate_hz: 333.0,
-            inputs: vec![],
-            targets: vec![],
-            segments: vec![Segment {
-                dyad: 1,
-                session: 1,
-                episode: 1,
-                first_row: 0,
-                rows,
-            }],
-            window_dyad: vec![1; ends.len()],
-            window_end_row: ends,
-            series_sha256: String::new(),
-            series,
-        }
+        WindowSet::single_segment(params, 333.0, series)
     }
 
     #[test]

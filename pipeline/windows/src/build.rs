@@ -128,6 +128,38 @@ pub struct WindowSet {
 pub const COLUMNS: usize = 16;
 
 impl WindowSet {
+    /// An in-memory set of one gap-free segment (dyad 1, session 1, episode 1) of `series`
+    /// (16 f32 per row: the 8 inputs then the 8 targets), windowed as [`build_windows`] would.
+    pub fn single_segment(params: WindowParams, rate_hz: f64, series: Vec<f32>) -> WindowSet {
+        let rows = series.len() / COLUMNS;
+        let (before, after) = (params.window as i64 - 1, params.lookahead().max(0));
+        let ends: Vec<usize> = (before..rows as i64 - after)
+            .step_by(params.shift)
+            .map(|t| t as usize)
+            .collect();
+        let bytes: Vec<u8> = series.iter().flat_map(|v| v.to_le_bytes()).collect();
+        WindowSet {
+            params,
+            rate_hz,
+            inputs: INPUTS.iter().map(|s| s.to_string()).collect(),
+            targets: TARGETS.iter().map(|s| s.to_string()).collect(),
+            segments: vec![Segment {
+                dyad: 1,
+                session: 1,
+                episode: 1,
+                first_row: 0,
+                rows,
+            }],
+            window_dyad: vec![1; ends.len()],
+            window_end_row: ends,
+            series_sha256: Sha256::digest(&bytes)
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect(),
+            series,
+        }
+    }
+
     /// Input window (window × 8) of window `i`, row-major.
     pub fn input(&self, i: usize) -> &[f32] {
         let w = self.params.window;
