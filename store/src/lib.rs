@@ -1,22 +1,41 @@
-//! The SQLite store: experiments, runs, jobs, params, metrics, artifacts. sqlx with WAL and a
-//! busy timeout, migrations (`migrations/`) applied when the store opens. The API is blocking
-//! (a private current-thread tokio runtime), because its one writer, the runner, is not async.
+//! The store: experiments, runs, jobs, params, metrics, artifacts, the model registry, in a
+//! SQLite file (WAL, busy timeout) or a PostgreSQL database, chosen by the location it opens
+//! ([`DbLocation`]); migrations (`migrations/sqlite/`, `migrations/postgres/`) are applied when
+//! it opens. The API is blocking (a private current-thread tokio runtime), because its one
+//! writer, the runner, is not async; the HTTP server calls it from blocking threads.
 
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions};
-use sqlx::{Row, SqlitePool};
-use std::path::{Path, PathBuf};
-use std::time::Duration;
+mod backend;
+mod cancel;
+mod dialect;
+mod location;
+#[cfg(test)]
+mod migrations_in_step;
+mod pages;
+mod registry;
+#[cfg(any(test, feature = "testing"))]
+pub mod testing;
+
+pub use cancel::CancelOutcome;
+pub use location::DbLocation;
+pub use pages::{ExperimentName, MetricFilter, MetricPage, MetricPageRow, Page, RunFilter};
+pub use registry::{DeploymentRow, GoldenCheck, ModelRow, ModelVersionRow, NewVersion};
+
+use backend::{on_pool, Pool};
+use std::borrow::Cow;
+use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
-    #[error("database {path}: {message}")]
-    Db { path: PathBuf, message: String },
+    #[error("database {location}: {message}")]
+    Db { location: DbLocation, message: String },
+    #[error("database location {given:?}: {reason}")]
+    Location { given: String, reason: String },
 }
 
 pub struct Store {
     rt: tokio::runtime::Runtime,
-    pool: SqlitePool,
-    path: PathBuf,
+    pool: Pool,
+    location: DbLocation,
 }
 
 #[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
@@ -45,6 +64,8 @@ pub struct JobRow {
     pub attempts: i64,
     pub seconds: Option<f64>,
     pub stderr_tail: Option<String>,
+    pub started_at: Option<String>,
+    pub finished_at: Option<String>,
 }
 
 /// One metric value with canonical JSON labels.
@@ -73,6 +94,19 @@ pub struct ArtifactRow {
     pub kind: String,
 }
 
+/// The columns of a [`RunRow`] and the tables they come from (`r`: runs, `e`: experiments).
+const RUN_COLUMNS: &str =
+    "r.id, e.name AS experiment, r.state, r.created_at, r.finished_at, r.git_commit, r.resumes, \
+     {run_seconds} AS seconds, \
+     (SELECT COUNT(*) FROM jobs j WHERE j.run_id = r.id AND j.state = 'succeeded') AS jobs_executed, \
+     (SELECT COUNT(*) FROM jobs j WHERE j.run_id = r.id AND j.state = 'cached') AS jobs_cached, \
+     (SELECT COUNT(*) FROM jobs j WHERE j.run_id = r.id AND j.state IN ('failed', 'skipped')) AS jobs_failed \
+     FROM runs r JOIN experiments e ON e.id = r.experiment_id";
+
+/// A metric already recorded (same run, job, key, step and labels) is left as it is.
+const INSERT_METRIC: &str = "INSERT INTO metrics (run_id, job_id, key, value, step, labels) \
+     VALUES ($1, $2, $3, $4, $5, $6) ON CONFLICT DO NOTHING";
+
 pub struct Provenance {
     pub git_commit: String,
     pub host: String,
@@ -80,157 +114,131 @@ pub struct Provenance {
     pub details: String,
 }
 
-async fn queued_run(pool: &SqlitePool, id: i64) -> Result<Option<QueuedRun>, sqlx::Error> {
-    sqlx::query_as::<_, QueuedRun>(
-        "SELECT r.id, e.name AS experiment, e.content, r.provenance FROM runs r \
-         JOIN experiments e ON e.id = r.experiment_id WHERE r.id = ?",
-    )
-    .bind(id)
-    .fetch_optional(pool)
-    .await
+/// How a job ended, for [`Store::record_metrics`].
+struct JobEnd<'a> {
+    state: &'a str,
+    seconds: f64,
+    stderr_tail: Option<&'a str>,
 }
 
-async fn insert_metrics(
-    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
-    run: i64,
-    job: i64,
-    metrics: &[MetricRow],
-) -> Result<(), sqlx::Error> {
-    for m in metrics {
-        sqlx::query("INSERT OR IGNORE INTO metrics (run_id, job_id, key, value, step, labels) VALUES (?, ?, ?, ?, ?, ?)")
-            .bind(run)
-            .bind(job)
-            .bind(&m.key)
-            .bind(m.value)
-            .bind(m.step)
-            .bind(&m.labels)
-            .execute(&mut **tx)
-            .await?;
-    }
-    Ok(())
+fn pid() -> i64 {
+    std::process::id() as i64
 }
 
 impl Store {
-    /// Opens (creating if needed) the database at `path` and applies pending migrations.
+    /// Opens (creating if needed) the SQLite database at `path` and applies pending migrations.
     pub fn open(path: &Path) -> Result<Store, StoreError> {
-        let err = |e: &dyn std::fmt::Display| StoreError::Db {
-            path: path.into(),
-            message: e.to_string(),
-        };
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| err(&e))?;
-        }
+        Store::open_at(&DbLocation::from(path))
+    }
+
+    /// Opens the store at `location` (a SQLite file, created if needed, or a PostgreSQL
+    /// database) and applies pending migrations.
+    pub fn open_at(location: &DbLocation) -> Result<Store, StoreError> {
         let rt = tokio::runtime::Builder::new_current_thread()
             .enable_all()
             .build()
-            .map_err(|e| err(&e))?;
-        let options = SqliteConnectOptions::new()
-            .filename(path)
-            .create_if_missing(true)
-            .journal_mode(SqliteJournalMode::Wal)
-            .busy_timeout(Duration::from_secs(10))
-            .foreign_keys(true);
-        let pool = rt
-            .block_on(SqlitePoolOptions::new().max_connections(4).connect_with(options))
-            .map_err(|e| err(&e))?;
-        rt.block_on(sqlx::migrate!("../migrations").run(&pool))
-            .map_err(|e| err(&e))?;
+            .map_err(|e| StoreError::Db {
+                location: location.clone(),
+                message: e.to_string(),
+            })?;
+        let pool = rt.block_on(Pool::open(location))?;
         Ok(Store {
             rt,
             pool,
-            path: path.into(),
+            location: location.clone(),
         })
     }
 
+    /// Where this store lives.
+    pub fn location(&self) -> &DbLocation {
+        &self.location
+    }
+
     fn err(&self, e: sqlx::Error) -> StoreError {
+        self.fail(e.to_string())
+    }
+
+    fn fail(&self, message: String) -> StoreError {
         StoreError::Db {
-            path: self.path.clone(),
-            message: e.to_string(),
+            location: self.location.clone(),
+            message,
         }
+    }
+
+    /// `template` in this store's SQL dialect (see [`dialect`]).
+    fn sql<'t>(&self, template: &'t str) -> Cow<'t, str> {
+        self.pool.dialect().sql(template)
     }
 
     /// The experiment with this content, inserted on first sight.
     pub fn experiment(&self, name: &str, content: &str, content_hash: &str) -> Result<i64, StoreError> {
-        self.rt
-            .block_on(async {
-                sqlx::query(
-                    "INSERT OR IGNORE INTO experiments (name, content_hash, content) VALUES (?, ?, ?)",
-                )
-                .bind(name)
+        on_pool!(self, |pool| async {
+            sqlx::query(
+                "INSERT INTO experiments (name, content_hash, content) VALUES ($1, $2, $3) \
+                 ON CONFLICT DO NOTHING",
+            )
+            .bind(name)
+            .bind(content_hash)
+            .bind(content)
+            .execute(pool)
+            .await?;
+            sqlx::query_scalar("SELECT id FROM experiments WHERE content_hash = $1")
                 .bind(content_hash)
-                .bind(content)
-                .execute(&self.pool)
-                .await?;
-                sqlx::query("SELECT id FROM experiments WHERE content_hash = ?")
-                    .bind(content_hash)
-                    .fetch_one(&self.pool)
-                    .await?
-                    .try_get(0)
-            })
-            .map_err(|e| self.err(e))
+                .fetch_one(pool)
+                .await
+        })
     }
 
     /// The newest unfinished run of this experiment whose runner process is gone, if any.
     pub fn resumable_run(&self, experiment_id: i64) -> Result<Option<i64>, StoreError> {
-        let rows = self
-            .rt
-            .block_on(
-                sqlx::query("SELECT id, runner_pid FROM runs WHERE experiment_id = ? AND state = 'running' ORDER BY id DESC")
-                    .bind(experiment_id)
-                    .fetch_all(&self.pool),
-            )
-            .map_err(|e| self.err(e))?;
-        Ok(rows.iter().find_map(|r| {
-            let pid: Option<i64> = r.try_get(1).ok();
+        let rows: Vec<(i64, Option<i64>)> = on_pool!(self, |pool| sqlx::query_as(
+            "SELECT id, runner_pid FROM runs WHERE experiment_id = $1 AND state = 'running' \
+             AND cancel_requested = FALSE ORDER BY id DESC"
+        )
+        .bind(experiment_id)
+        .fetch_all(pool))?;
+        Ok(rows.into_iter().find_map(|(id, pid)| {
             let alive = pid
                 .is_some_and(|p| p as u32 != std::process::id() && Path::new(&format!("/proc/{p}")).exists());
-            (!alive).then(|| r.try_get(0).ok()).flatten()
+            (!alive).then_some(id)
         }))
     }
 
     pub fn create_run(&self, experiment_id: i64, p: &Provenance) -> Result<i64, StoreError> {
-        self.rt
-            .block_on(async {
-                sqlx::query("INSERT INTO runs (experiment_id, state, git_commit, host, provenance, runner_pid) VALUES (?, 'running', ?, ?, ?, ?)")
-                    .bind(experiment_id)
-                    .bind(&p.git_commit)
-                    .bind(&p.host)
-                    .bind(&p.details)
-                    .bind(std::process::id() as i64)
-                    .execute(&self.pool)
-                    .await
-                    .map(|r| r.last_insert_rowid())
-            })
-            .map_err(|e| self.err(e))
+        on_pool!(self, |pool| sqlx::query_scalar(
+            "INSERT INTO runs (experiment_id, state, git_commit, host, provenance, runner_pid) \
+             VALUES ($1, 'running', $2, $3, $4, $5) RETURNING id"
+        )
+        .bind(experiment_id)
+        .bind(&p.git_commit)
+        .bind(&p.host)
+        .bind(&p.details)
+        .bind(pid())
+        .fetch_one(pool))
     }
 
     /// Takes over an unfinished run after its runner died.
     pub fn resume_run(&self, run: i64) -> Result<(), StoreError> {
-        self.exec(
-            sqlx::query("UPDATE runs SET runner_pid = ?, resumes = resumes + 1 WHERE id = ?")
-                .bind(std::process::id() as i64)
-                .bind(run),
-        )
+        on_pool!(self, |pool| async {
+            sqlx::query("UPDATE runs SET runner_pid = $1, resumes = resumes + 1 WHERE id = $2")
+                .bind(pid())
+                .bind(run)
+                .execute(pool)
+                .await
+                .map(|_| ())
+        })
     }
 
     pub fn finish_run(&self, run: i64, state: &str) -> Result<(), StoreError> {
-        self.exec(
-            sqlx::query(
-                "UPDATE runs SET state = ?, finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') WHERE id = ?",
-            )
-            .bind(state)
-            .bind(run),
-        )
-    }
-
-    fn exec<'q>(
-        &self,
-        q: sqlx::query::Query<'q, sqlx::Sqlite, sqlx::sqlite::SqliteArguments<'q>>,
-    ) -> Result<(), StoreError> {
-        self.rt
-            .block_on(q.execute(&self.pool))
-            .map(|_| ())
-            .map_err(|e| self.err(e))
+        let sql = self.sql("UPDATE runs SET state = $1, finished_at = {now} WHERE id = $2");
+        on_pool!(self, |pool| async {
+            sqlx::query(&sql)
+                .bind(state)
+                .bind(run)
+                .execute(pool)
+                .await
+                .map(|_| ())
+        })
     }
 
     /// The job row of `name` in `run`, created as pending on first sight.
@@ -242,34 +250,44 @@ impl Store {
         cache_key: &str,
         params: &[(String, String)],
     ) -> Result<i64, StoreError> {
-        self.rt
-            .block_on(async {
-                sqlx::query("INSERT OR IGNORE INTO jobs (run_id, name, stage, cache_key, state) VALUES (?, ?, ?, ?, 'pending')")
-                    .bind(run)
-                    .bind(name)
-                    .bind(stage)
-                    .bind(cache_key)
-                    .execute(&self.pool)
-                    .await?;
-                for (k, v) in params {
-                    sqlx::query("INSERT OR REPLACE INTO params (run_id, job_name, key, value) VALUES (?, ?, ?, ?)")
-                        .bind(run)
-                        .bind(name)
-                        .bind(k)
-                        .bind(v)
-                        .execute(&self.pool)
-                        .await?;
-                }
-                sqlx::query("SELECT id FROM jobs WHERE run_id = ? AND name = ?").bind(run).bind(name).fetch_one(&self.pool).await?.try_get(0)
-            })
-            .map_err(|e| self.err(e))
+        on_pool!(self, |pool| async {
+            sqlx::query(
+                "INSERT INTO jobs (run_id, name, stage, cache_key, state) VALUES ($1, $2, $3, $4, 'pending') \
+                 ON CONFLICT DO NOTHING",
+            )
+            .bind(run)
+            .bind(name)
+            .bind(stage)
+            .bind(cache_key)
+            .execute(pool)
+            .await?;
+            for (k, v) in params {
+                sqlx::query(
+                    "INSERT INTO params (run_id, job_name, key, value) VALUES ($1, $2, $3, $4) \
+                     ON CONFLICT (run_id, job_name, key) DO UPDATE SET value = excluded.value",
+                )
+                .bind(run)
+                .bind(name)
+                .bind(k)
+                .bind(v)
+                .execute(pool)
+                .await?;
+            }
+            sqlx::query_scalar("SELECT id FROM jobs WHERE run_id = $1 AND name = $2")
+                .bind(run)
+                .bind(name)
+                .fetch_one(pool)
+                .await
+        })
     }
 
     pub fn job_started(&self, job: i64) -> Result<(), StoreError> {
-        self.exec(
-            sqlx::query("UPDATE jobs SET state = 'running', attempts = attempts + 1, started_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') WHERE id = ?")
-                .bind(job),
-        )
+        let sql = self.sql(
+            "UPDATE jobs SET state = 'running', attempts = attempts + 1, started_at = {now} WHERE id = $1",
+        );
+        on_pool!(self, |pool| async {
+            sqlx::query(&sql).bind(job).execute(pool).await.map(|_| ())
+        })
     }
 
     /// Records a job's end and its metrics in one transaction; metrics already recorded (a
@@ -283,192 +301,268 @@ impl Store {
         stderr_tail: Option<&str>,
         metrics: &[MetricRow],
     ) -> Result<(), StoreError> {
-        self.rt
-            .block_on(async {
-                let mut tx = self.pool.begin().await?;
-                sqlx::query("UPDATE jobs SET state = ?, seconds = ?, stderr_tail = ?, finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') WHERE id = ?")
-                    .bind(state)
-                    .bind(seconds)
-                    .bind(stderr_tail)
+        let end = JobEnd {
+            state,
+            seconds,
+            stderr_tail,
+        };
+        self.record_metrics(run, job, Some(end), metrics)
+    }
+
+    /// Metrics of a job in one transaction, with the job's end when it has ended.
+    fn record_metrics(
+        &self,
+        run: i64,
+        job: i64,
+        end: Option<JobEnd>,
+        metrics: &[MetricRow],
+    ) -> Result<(), StoreError> {
+        let finish = self.sql(
+            "UPDATE jobs SET state = $1, seconds = $2, stderr_tail = $3, finished_at = {now} WHERE id = $4",
+        );
+        on_pool!(self, |pool| async {
+            let mut tx = pool.begin().await?;
+            if let Some(end) = &end {
+                sqlx::query(&finish)
+                    .bind(end.state)
+                    .bind(end.seconds)
+                    .bind(end.stderr_tail)
                     .bind(job)
                     .execute(&mut *tx)
                     .await?;
-                insert_metrics(&mut tx, run, job, metrics).await?;
-                tx.commit().await
-            })
-            .map_err(|e| self.err(e))
+            }
+            for m in metrics {
+                sqlx::query(INSERT_METRIC)
+                    .bind(run)
+                    .bind(job)
+                    .bind(&m.key)
+                    .bind(m.value)
+                    .bind(m.step)
+                    .bind(&m.labels)
+                    .execute(&mut *tx)
+                    .await?;
+            }
+            tx.commit().await
+        })
     }
 
     /// Adds a run to the queue; a worker claims it later ([`Store::claim_queued_run`]).
     pub fn queue_run(&self, experiment_id: i64, p: &Provenance) -> Result<i64, StoreError> {
-        self.rt
-            .block_on(async {
-                sqlx::query("INSERT INTO runs (experiment_id, state, git_commit, host, provenance) VALUES (?, 'queued', ?, ?, ?)")
-                    .bind(experiment_id)
-                    .bind(&p.git_commit)
-                    .bind(&p.host)
-                    .bind(&p.details)
-                    .execute(&self.pool)
-                    .await
-                    .map(|r| r.last_insert_rowid())
-            })
-            .map_err(|e| self.err(e))
+        on_pool!(self, |pool| sqlx::query_scalar(
+            "INSERT INTO runs (experiment_id, state, git_commit, host, provenance) \
+             VALUES ($1, 'queued', $2, $3, $4) RETURNING id"
+        )
+        .bind(experiment_id)
+        .bind(&p.git_commit)
+        .bind(&p.host)
+        .bind(&p.details)
+        .fetch_one(pool))
+    }
+
+    fn queued_run(&self, id: i64) -> Result<Option<QueuedRun>, StoreError> {
+        on_pool!(self, |pool| sqlx::query_as::<_, QueuedRun>(
+            "SELECT r.id, e.name AS experiment, e.content, r.provenance FROM runs r \
+             JOIN experiments e ON e.id = r.experiment_id WHERE r.id = $1",
+        )
+        .bind(id)
+        .fetch_optional(pool))
     }
 
     /// Takes the oldest queued run for this process in one statement, so two workers never
     /// claim the same run.
     pub fn claim_queued_run(&self) -> Result<Option<QueuedRun>, StoreError> {
-        self.rt
-            .block_on(async {
-                let claimed: Option<i64> = sqlx::query_scalar(
-                    "UPDATE runs SET state = 'running', runner_pid = ? \
-                     WHERE id = (SELECT id FROM runs WHERE state = 'queued' ORDER BY id LIMIT 1) AND state = 'queued' \
-                     RETURNING id",
-                )
-                .bind(std::process::id() as i64)
-                .fetch_optional(&self.pool)
-                .await?;
-                let Some(id) = claimed else { return Ok(None) };
-                queued_run(&self.pool, id).await
-            })
-            .map_err(|e| self.err(e))
+        let sql = self.sql(
+            "UPDATE runs SET state = 'running', runner_pid = $1 \
+             WHERE id = (SELECT id FROM runs WHERE state = 'queued' ORDER BY id LIMIT 1 {skip_locked}) \
+             AND state = 'queued' RETURNING id",
+        );
+        let claimed: Option<i64> = on_pool!(self, |pool| sqlx::query_scalar(&sql)
+            .bind(pid())
+            .fetch_optional(pool))?;
+        Ok(match claimed {
+            Some(id) => self.queued_run(id)?,
+            None => None,
+        })
     }
 
     /// Takes over a running run whose runner process is gone (any experiment), compare-and-set
-    /// on the dead pid so two workers never both take it.
+    /// on the dead pid so two workers never both take it. Such a run with a cancel request is
+    /// marked cancelled instead.
     pub fn claim_orphaned_run(&self) -> Result<Option<QueuedRun>, StoreError> {
-        self.rt
-            .block_on(async {
-                let rows: Vec<(i64, Option<i64>)> =
-                    sqlx::query_as("SELECT id, runner_pid FROM runs WHERE state = 'running' ORDER BY id")
-                        .fetch_all(&self.pool)
-                        .await?;
-                for (id, pid) in rows {
-                    if pid.is_some_and(|p| Path::new(&format!("/proc/{p}")).exists()) {
-                        continue;
-                    }
-                    let taken = sqlx::query(
-                        "UPDATE runs SET runner_pid = ?, resumes = resumes + 1 WHERE id = ? AND state = 'running' AND runner_pid IS ?",
-                    )
-                    .bind(std::process::id() as i64)
-                    .bind(id)
-                    .bind(pid)
-                    .execute(&self.pool)
-                    .await?
-                    .rows_affected();
-                    if taken == 1 {
-                        return queued_run(&self.pool, id).await;
-                    }
-                }
-                Ok(None)
-            })
-            .map_err(|e| self.err(e))
+        let rows: Vec<(i64, Option<i64>, bool)> = on_pool!(self, |pool| sqlx::query_as(
+            "SELECT id, runner_pid, cancel_requested FROM runs WHERE state = 'running' ORDER BY id",
+        )
+        .fetch_all(pool))?;
+        for (id, pid_then, cancel_requested) in rows {
+            if pid_then.is_some_and(|p| Path::new(&format!("/proc/{p}")).exists()) {
+                continue;
+            }
+            // Its runner died after a cancel request: the request wins over resuming.
+            if cancel_requested {
+                self.finish_cancelled(id, pid_then)?;
+                continue;
+            }
+            let taken = on_pool!(self, |pool| async {
+                sqlx::query(
+                    "UPDATE runs SET runner_pid = $1, resumes = resumes + 1 \
+                     WHERE id = $2 AND state = 'running' AND runner_pid IS NOT DISTINCT FROM $3",
+                )
+                .bind(pid())
+                .bind(id)
+                .bind(pid_then)
+                .execute(pool)
+                .await
+                .map(|r| r.rows_affected())
+            })?;
+            if taken == 1 {
+                return self.queued_run(id);
+            }
+        }
+        Ok(None)
     }
 
     /// Sets `provenance.<key>` of a run to a JSON value (e.g. the dataset's file hashes once
     /// ingest has read them).
     pub fn add_provenance(&self, run: i64, key: &str, json: &str) -> Result<(), StoreError> {
-        self.exec(
-            sqlx::query("UPDATE runs SET provenance = json_set(provenance, '$.' || ?, json(?)) WHERE id = ?")
+        let sql = self.sql("UPDATE runs SET provenance = {provenance_with} WHERE id = $3");
+        on_pool!(self, |pool| async {
+            sqlx::query(&sql)
                 .bind(key)
                 .bind(json)
-                .bind(run),
-        )
+                .bind(run)
+                .execute(pool)
+                .await
+                .map(|_| ())
+        })
     }
 
     pub fn provenance(&self, run: i64) -> Result<Option<String>, StoreError> {
-        self.rt
-            .block_on(
-                sqlx::query_scalar("SELECT provenance FROM runs WHERE id = ?")
-                    .bind(run)
-                    .fetch_optional(&self.pool),
-            )
-            .map_err(|e| self.err(e))
+        on_pool!(self, |pool| sqlx::query_scalar(
+            "SELECT provenance FROM runs WHERE id = $1"
+        )
+        .bind(run)
+        .fetch_optional(pool))
     }
 
     /// Records an artifact of the content-addressed store (once per hash).
     pub fn artifact(&self, a: &ArtifactRow) -> Result<(), StoreError> {
-        self.exec(
-            sqlx::query("INSERT OR REPLACE INTO artifacts (hash, path, bytes, kind) VALUES (?, ?, ?, ?)")
-                .bind(&a.hash)
-                .bind(&a.path)
-                .bind(a.bytes)
-                .bind(&a.kind),
-        )
+        on_pool!(self, |pool| async {
+            sqlx::query(
+                "INSERT INTO artifacts (hash, path, bytes, kind) VALUES ($1, $2, $3, $4) ON CONFLICT (hash) \
+                 DO UPDATE SET path = excluded.path, bytes = excluded.bytes, kind = excluded.kind",
+            )
+            .bind(&a.hash)
+            .bind(&a.path)
+            .bind(a.bytes)
+            .bind(&a.kind)
+            .execute(pool)
+            .await
+            .map(|_| ())
+        })
     }
 
     /// The artifacts made or reused by a run's jobs.
     pub fn run_artifacts(&self, run: i64) -> Result<Vec<ArtifactRow>, StoreError> {
-        self.rt
-            .block_on(
-                sqlx::query_as::<_, ArtifactRow>(
-                    "SELECT a.hash, a.path, a.bytes, a.kind FROM artifacts a \
-                     JOIN jobs j ON j.cache_key = a.hash WHERE j.run_id = ? ORDER BY j.id",
-                )
-                .bind(run)
-                .fetch_all(&self.pool),
-            )
-            .map_err(|e| self.err(e))
+        on_pool!(self, |pool| sqlx::query_as::<_, ArtifactRow>(
+            "SELECT a.hash, a.path, a.bytes, a.kind FROM artifacts a \
+             JOIN jobs j ON j.cache_key = a.hash WHERE j.run_id = $1 ORDER BY j.id",
+        )
+        .bind(run)
+        .fetch_all(pool))
     }
 
     /// Metrics of a job that is still running, recorded as they arrive (readers see training
     /// curves live); the same rows at the job's end are not inserted twice.
     pub fn metrics_seen(&self, run: i64, job: i64, metrics: &[MetricRow]) -> Result<(), StoreError> {
-        self.rt
-            .block_on(async {
-                let mut tx = self.pool.begin().await?;
-                insert_metrics(&mut tx, run, job, metrics).await?;
-                tx.commit().await
-            })
-            .map_err(|e| self.err(e))
+        self.record_metrics(run, job, None, metrics)
     }
 
     pub fn runs(&self) -> Result<Vec<RunRow>, StoreError> {
-        self.rt
-            .block_on(
-                sqlx::query_as::<_, RunRow>(
-                    "SELECT r.id, e.name AS experiment, r.state, r.created_at, r.finished_at, r.git_commit, r.resumes, \
-                     (julianday(r.finished_at) - julianday(r.created_at)) * 86400.0 AS seconds, \
-                     (SELECT COUNT(*) FROM jobs j WHERE j.run_id = r.id AND j.state = 'succeeded') AS jobs_executed, \
-                     (SELECT COUNT(*) FROM jobs j WHERE j.run_id = r.id AND j.state = 'cached') AS jobs_cached, \
-                     (SELECT COUNT(*) FROM jobs j WHERE j.run_id = r.id AND j.state IN ('failed', 'skipped')) AS jobs_failed \
-                     FROM runs r JOIN experiments e ON e.id = r.experiment_id ORDER BY r.id",
-                )
-                .fetch_all(&self.pool),
-            )
-            .map_err(|e| self.err(e))
+        let sql = self
+            .sql(&format!("SELECT {RUN_COLUMNS} ORDER BY r.id"))
+            .into_owned();
+        on_pool!(self, |pool| sqlx::query_as::<_, RunRow>(&sql).fetch_all(pool))
     }
 
     pub fn jobs(&self, run: i64) -> Result<Vec<JobRow>, StoreError> {
-        self.rt
-            .block_on(
-                sqlx::query_as::<_, JobRow>(
-                    "SELECT id, name, stage, cache_key, state, attempts, seconds, stderr_tail FROM jobs WHERE run_id = ? ORDER BY id",
-                )
-                .bind(run)
-                .fetch_all(&self.pool),
-            )
-            .map_err(|e| self.err(e))
+        on_pool!(self, |pool| {
+            sqlx::query_as::<_, JobRow>(
+            "SELECT id, name, stage, cache_key, state, attempts, seconds, stderr_tail, started_at, finished_at \
+             FROM jobs WHERE run_id = $1 ORDER BY id",
+        )
+        .bind(run)
+        .fetch_all(pool)
+        })
+    }
+
+    /// A run's state and its metric rows with one of `keys` in recording order, or `None` when
+    /// there is no such run. One query whose rows the database aggregates into one JSON text:
+    /// sqlx hands each row over from SQLite's thread separately, and for a table's 80 rows
+    /// those hand-overs cost more than the query. Values travel as text that round-trips
+    /// every f64 exactly.
+    pub fn run_metrics_with_keys(
+        &self,
+        run: i64,
+        keys: &[&str],
+    ) -> Result<Option<(String, Vec<MetricRow>)>, StoreError> {
+        let placeholders: Vec<String> = (0..keys.len()).map(|i| format!("${}", i + 2)).collect();
+        // No keys matches no row; PostgreSQL has no empty `IN ()`.
+        let list = if keys.is_empty() {
+            "NULL".to_string()
+        } else {
+            placeholders.join(", ")
+        };
+        let sql = self
+            .sql(&format!(
+                "SELECT r.state, (SELECT {{metric_rows_json}} FROM metrics m \
+                 WHERE m.run_id = r.id AND m.key IN ({list})) FROM runs r WHERE r.id = $1"
+            ))
+            .into_owned();
+        let found: Option<(String, String)> = on_pool!(self, |pool| {
+            let mut q = sqlx::query_as(&sql).bind(run);
+            for k in keys {
+                q = q.bind(*k);
+            }
+            q.fetch_optional(pool)
+        })?;
+        let Some((state, rows)) = found else {
+            return Ok(None);
+        };
+        let rows: Vec<(String, String, Option<i64>, String)> =
+            serde_json::from_str(&rows).map_err(|e| self.fail(format!("metric rows of run {run}: {e}")))?;
+        let rows = rows
+            .into_iter()
+            .map(|(key, value, step, labels)| {
+                let value = value
+                    .parse::<f64>()
+                    .map_err(|e| self.fail(format!("metric {key} of run {run}: value {value:?}: {e}")))?;
+                Ok(MetricRow {
+                    key,
+                    value,
+                    step,
+                    labels,
+                })
+            })
+            .collect::<Result<Vec<_>, StoreError>>()?;
+        Ok(Some((state, rows)))
     }
 
     pub fn metrics(&self, run: i64) -> Result<Vec<MetricRow>, StoreError> {
-        self.rt
-            .block_on(
-                sqlx::query_as::<_, MetricRow>(
-                    "SELECT key, value, step, labels FROM metrics WHERE run_id = ? ORDER BY id",
-                )
-                .bind(run)
-                .fetch_all(&self.pool),
-            )
-            .map_err(|e| self.err(e))
+        on_pool!(self, |pool| sqlx::query_as::<_, MetricRow>(
+            "SELECT key, value, step, labels FROM metrics WHERE run_id = $1 ORDER BY id",
+        )
+        .bind(run)
+        .fetch_all(pool))
     }
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
+    use crate::testing::{each_backend, TestStore};
+    use std::time::Duration;
 
-    fn provenance() -> Provenance {
+    pub(crate) fn provenance() -> Provenance {
         Provenance {
             git_commit: "unknown".into(),
             host: "test".into(),
@@ -478,75 +572,218 @@ mod tests {
 
     #[test]
     fn metrics_are_recorded_once_across_resumes() {
-        let tmp = std::env::temp_dir().join(format!("dyad-store-{}.sqlite", std::process::id()));
-        let _ = std::fs::remove_file(&tmp);
-        let s = Store::open(&tmp).unwrap();
-        let e = s.experiment("quick", "name = \"quick\"", "abc").unwrap();
-        assert_eq!(s.experiment("quick", "name = \"quick\"", "abc").unwrap(), e);
-        let run = s.create_run(e, &provenance()).unwrap();
-        let job = s
-            .job(run, "sync", "sync", "k1", &[("rate_hz".into(), "333".into())])
-            .unwrap();
-        let m = vec![
-            MetricRow {
-                key: "rows".into(),
-                value: 1.0,
-                step: None,
-                labels: "{}".into(),
-            },
-            MetricRow {
-                key: "loss".into(),
-                value: 0.5,
-                step: Some(1),
-                labels: "{\"fold\":\"1\"}".into(),
-            },
-        ];
-        s.job_finished(run, job, "succeeded", 1.0, None, &m).unwrap();
-        s.job_finished(run, job, "succeeded", 1.0, None, &m).unwrap();
-        assert_eq!(s.metrics(run).unwrap().len(), 2);
-        assert_eq!(s.job(run, "sync", "sync", "k1", &[]).unwrap(), job);
-        // Our own pid is "alive", so the run is not resumable by us... but it is by a new process.
-        assert_eq!(s.resumable_run(e).unwrap(), Some(run));
-        s.finish_run(run, "succeeded").unwrap();
-        assert_eq!(s.resumable_run(e).unwrap(), None);
-        assert_eq!(s.runs().unwrap()[0].state, "succeeded");
-        s.add_provenance(run, "dataset", r#"{"files": {"a.csv": "ff"}}"#)
-            .unwrap();
-        let p: serde_json::Value = serde_json::from_str(&s.provenance(run).unwrap().unwrap()).unwrap();
-        assert_eq!(p["dataset"]["files"]["a.csv"], "ff");
-        let a = ArtifactRow {
-            hash: "k1".into(),
-            path: "/tmp/objects/k1".into(),
-            bytes: 10,
-            kind: "sync".into(),
-        };
-        s.artifact(&a).unwrap();
-        s.artifact(&a).unwrap();
-        assert_eq!(s.run_artifacts(run).unwrap(), vec![a]);
-        drop(s);
-        // Reopening applies no migration twice.
-        let s = Store::open(&tmp).unwrap();
-        assert_eq!(s.jobs(run).unwrap()[0].state, "succeeded");
-        let _ = std::fs::remove_file(&tmp);
+        each_backend(|s: &mut TestStore| {
+            let e = s.experiment("quick", "name = \"quick\"", "abc").unwrap();
+            assert_eq!(s.experiment("quick", "name = \"quick\"", "abc").unwrap(), e);
+            let run = s.create_run(e, &provenance()).unwrap();
+            let job = s
+                .job(run, "sync", "sync", "k1", &[("rate_hz".into(), "333".into())])
+                .unwrap();
+            let m = vec![
+                MetricRow {
+                    key: "rows".into(),
+                    value: 1.0,
+                    step: None,
+                    labels: "{}".into(),
+                },
+                MetricRow {
+                    key: "loss".into(),
+                    value: 0.5,
+                    step: Some(1),
+                    labels: "{\"fold\":\"1\"}".into(),
+                },
+            ];
+            s.job_finished(run, job, "succeeded", 1.0, None, &m).unwrap();
+            s.job_finished(run, job, "succeeded", 1.0, None, &m).unwrap();
+            assert_eq!(s.metrics(run).unwrap().len(), 2);
+            let (state, keyed) = s.run_metrics_with_keys(run, &["loss", "other"]).unwrap().unwrap();
+            assert_eq!((state.as_str(), keyed), ("running", vec![m[1].clone()]));
+            assert_eq!(s.run_metrics_with_keys(run + 1, &["loss"]).unwrap(), None);
+            assert_eq!(s.job(run, "sync", "sync", "k1", &[]).unwrap(), job);
+            // Our own pid is "alive", so the run is not resumable by us... but it is by a new process.
+            assert_eq!(s.resumable_run(e).unwrap(), Some(run));
+            s.finish_run(run, "succeeded").unwrap();
+            assert_eq!(s.resumable_run(e).unwrap(), None);
+            assert_eq!(s.runs().unwrap()[0].state, "succeeded");
+            s.add_provenance(run, "dataset", r#"{"files": {"a.csv": "ff"}}"#)
+                .unwrap();
+            let p: serde_json::Value = serde_json::from_str(&s.provenance(run).unwrap().unwrap()).unwrap();
+            assert_eq!(p["dataset"]["files"]["a.csv"], "ff");
+            let a = ArtifactRow {
+                hash: "k1".into(),
+                path: "/tmp/objects/k1".into(),
+                bytes: 10,
+                kind: "sync".into(),
+            };
+            s.artifact(&a).unwrap();
+            s.artifact(&a).unwrap();
+            assert_eq!(s.run_artifacts(run).unwrap(), vec![a]);
+            // Reopening applies no migration twice.
+            s.reopen();
+            assert_eq!(s.jobs(run).unwrap()[0].state, "succeeded");
+        });
+    }
+
+    #[test]
+    fn keyed_metrics_keep_every_value_exactly() {
+        each_backend(|s| {
+            let e = s.experiment("x", "x", "x").unwrap();
+            let run = s.create_run(e, &provenance()).unwrap();
+            let job = s.job(run, "evaluate", "evaluate", "k", &[]).unwrap();
+            let values = [
+                0.1 + 0.2,
+                1.0 / 3.0,
+                1e-300,
+                -2.5e300,
+                f64::MIN_POSITIVE,
+                5e-324,
+                123_456_789.123_456_78,
+                0.0,
+            ];
+            let rows: Vec<MetricRow> = values
+                .iter()
+                .enumerate()
+                .map(|(i, v)| MetricRow {
+                    key: "st_rmse".into(),
+                    value: *v,
+                    step: (i % 2 == 0).then_some(i as i64),
+                    labels: format!(r#"{{"fold":"PT{i}","note":"quote \" and é"}}"#),
+                })
+                .collect();
+            s.job_finished(run, job, "succeeded", 1.0, None, &rows).unwrap();
+            let (_, got) = s.run_metrics_with_keys(run, &["st_rmse"]).unwrap().unwrap();
+            assert_eq!(got, rows);
+            assert_eq!(got, s.metrics(run).unwrap());
+            // A run without such metrics, and no keys at all, give no rows (not an error).
+            assert_eq!(
+                s.run_metrics_with_keys(run, &["nope"]).unwrap(),
+                Some(("running".into(), vec![]))
+            );
+            assert_eq!(
+                s.run_metrics_with_keys(run, &[]).unwrap(),
+                Some(("running".into(), vec![]))
+            );
+        });
     }
 
     #[test]
     fn queued_runs_are_claimed_once_in_order() {
-        let tmp = std::env::temp_dir().join(format!("dyad-queue-{}.sqlite", std::process::id()));
-        let _ = std::fs::remove_file(&tmp);
-        let s = Store::open(&tmp).unwrap();
-        let e = s.experiment("quick", "name = \"quick\"", "abc").unwrap();
-        let first = s.queue_run(e, &provenance()).unwrap();
-        let second = s.queue_run(e, &provenance()).unwrap();
-        assert_eq!(s.runs().unwrap()[0].state, "queued");
-        let a = s.claim_queued_run().unwrap().unwrap();
-        assert_eq!(
-            (a.id, a.experiment.as_str(), a.content.as_str()),
-            (first, "quick", "name = \"quick\"")
+        each_backend(|s| {
+            let e = s.experiment("quick", "name = \"quick\"", "abc").unwrap();
+            let first = s.queue_run(e, &provenance()).unwrap();
+            let second = s.queue_run(e, &provenance()).unwrap();
+            assert_eq!(s.runs().unwrap()[0].state, "queued");
+            let a = s.claim_queued_run().unwrap().unwrap();
+            assert_eq!(
+                (a.id, a.experiment.as_str(), a.content.as_str()),
+                (first, "quick", "name = \"quick\"")
+            );
+            assert_eq!(s.claim_queued_run().unwrap().unwrap().id, second);
+            assert_eq!(s.claim_queued_run().unwrap(), None);
+            assert!(s.runs().unwrap().iter().all(|r| r.state == "running"));
+        });
+    }
+
+    /// Two workers (two stores on one database, as two processes are) claiming at once never
+    /// take the same run, and between them take every one.
+    #[test]
+    fn concurrent_workers_claim_each_queued_run_once() {
+        each_backend(|s| {
+            let e = s.experiment("quick", "a", "h").unwrap();
+            let queued: Vec<i64> = (0..30).map(|_| s.queue_run(e, &provenance()).unwrap()).collect();
+            let other = Store::open_at(s.location()).unwrap();
+            let stores: [&Store; 2] = [s, &other];
+            let mut claimed: Vec<i64> = std::thread::scope(|scope| {
+                let workers: Vec<_> = stores
+                    .into_iter()
+                    .map(|store| {
+                        scope.spawn(move || {
+                            std::iter::from_fn(|| store.claim_queued_run().unwrap().map(|q| q.id))
+                                .collect::<Vec<_>>()
+                        })
+                    })
+                    .collect();
+                workers.into_iter().flat_map(|w| w.join().unwrap()).collect()
+            });
+            claimed.sort();
+            assert_eq!(claimed, queued);
+        });
+    }
+
+    /// Both backends hand callers the same timestamp strings and a run's seconds from them.
+    #[test]
+    fn timestamps_are_utc_iso_with_milliseconds_on_every_backend() {
+        let iso = |t: &str| {
+            let b = t.as_bytes();
+            t.len() == 24
+                && t.ends_with('Z')
+                && [4, 7].iter().all(|&i| b[i] == b'-')
+                && b[10] == b'T'
+                && [13, 16].iter().all(|&i| b[i] == b':')
+                && b[19] == b'.'
+                && t.chars().filter(|c| c.is_ascii_digit()).count() == 17
+        };
+        each_backend(|s| {
+            let e = s.experiment("quick", "a", "h").unwrap();
+            let run = s.create_run(e, &provenance()).unwrap();
+            let job = s.job(run, "sync", "sync", "k", &[]).unwrap();
+            s.job_started(job).unwrap();
+            assert_eq!(s.runs().unwrap()[0].seconds, None);
+            std::thread::sleep(Duration::from_millis(20));
+            s.job_finished(run, job, "succeeded", 0.5, Some("tail"), &[])
+                .unwrap();
+            s.finish_run(run, "succeeded").unwrap();
+            let r = s.run(run).unwrap().unwrap();
+            let j = &s.jobs(run).unwrap()[0];
+            for t in [
+                &r.created_at,
+                r.finished_at.as_ref().unwrap(),
+                j.started_at.as_ref().unwrap(),
+                j.finished_at.as_ref().unwrap(),
+            ] {
+                assert!(iso(t), "{t:?} is not YYYY-MM-DDTHH:MM:SS.mmmZ");
+            }
+            let seconds = r.seconds.unwrap();
+            assert!((0.015..60.0).contains(&seconds), "{seconds}");
+            assert_eq!(
+                (j.attempts, j.seconds, j.stderr_tail.as_deref()),
+                (1, Some(0.5), Some("tail"))
+            );
+            assert_eq!((r.jobs_executed, r.jobs_cached, r.jobs_failed), (1, 0, 0));
+        });
+    }
+
+    /// Every query is written with `$N` placeholders; SQLite must bind them by number (out of
+    /// order, repeated), not by position, as PostgreSQL does.
+    #[test]
+    fn numbered_placeholders_bind_by_number() {
+        each_backend(|s| {
+            let got: String = on_pool!(s, |pool| sqlx::query_scalar(
+                "SELECT CAST($2 AS TEXT) || CAST($1 AS TEXT) || CAST($2 AS TEXT)"
+            )
+            .bind("a")
+            .bind("b")
+            .fetch_one(pool))
+            .unwrap();
+            assert_eq!(got, "bab");
+        });
+    }
+
+    #[test]
+    fn locations_open_files_and_servers_and_say_what_to_fix() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("sub/dir/x.sqlite");
+        let loc: DbLocation = format!("sqlite://{}", file.display()).parse().unwrap();
+        let s = Store::open_at(&loc).unwrap();
+        assert!(file.exists() && s.location() == &loc);
+        drop(s);
+        // Nothing listens on port 1: the error names the server (never its password) and the fix.
+        let loc: DbLocation = "postgres://alice:s3cret@localhost:1/dyad".parse().unwrap();
+        let e = Store::open_at(&loc).err().unwrap().to_string();
+        assert!(e.contains("postgres://alice:***@localhost:1/dyad"), "{e}");
+        assert!(
+            e.contains("scripts/postgres start") && !e.contains("s3cret"),
+            "{e}"
         );
-        assert_eq!(s.claim_queued_run().unwrap().unwrap().id, second);
-        assert_eq!(s.claim_queued_run().unwrap(), None);
-        assert!(s.runs().unwrap().iter().all(|r| r.state == "running"));
-        let _ = std::fs::remove_file(&tmp);
     }
 }
