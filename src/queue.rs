@@ -6,6 +6,7 @@ use anyhow::Context;
 use dyad_runner::{ContentHash, Experiment, Recorder};
 use dyad_store::{QueuedRun, Store};
 use std::path::PathBuf;
+use std::sync::{Condvar, Mutex};
 use std::time::Duration;
 
 #[derive(clap::Args)]
@@ -34,7 +35,7 @@ pub fn queue(args: QueueArgs) -> anyhow::Result<()> {
     let experiment = Experiment::load(&args.experiment)?;
     let content = std::fs::read_to_string(&args.experiment)
         .with_context(|| format!("reading {}", args.experiment.display()))?;
-    let store = Store::open(&args.store.db)?;
+    let store = Store::open_at(&args.store.db)?;
     let id = store.experiment(&experiment.name, &content, &ContentHash::of(content.as_bytes()).0)?;
     let run = store.queue_run(id, &provenance(&args.experiment, &experiment))?;
     println!(
@@ -54,7 +55,14 @@ fn experiment_of(q: &QueuedRun) -> anyhow::Result<Experiment> {
     Ok(Experiment::parse(&file, &q.content)?)
 }
 
-fn work_on(store: &Store, q: &QueuedRun, resumed: bool, args: &WorkerArgs) -> anyhow::Result<bool> {
+/// How a claimed run ended.
+enum End {
+    Succeeded,
+    Failed,
+    Cancelled,
+}
+
+fn work_on(store: &Store, q: &QueuedRun, resumed: bool, opts: &WorkerOptions) -> anyhow::Result<End> {
     let experiment = match experiment_of(q) {
         Ok(e) => e,
         Err(e) => {
@@ -63,45 +71,117 @@ fn work_on(store: &Store, q: &QueuedRun, resumed: bool, args: &WorkerArgs) -> an
                 "run {}: its experiment no longer validates, marked failed: {e:#}",
                 q.id
             );
-            return Ok(false);
+            return Ok(End::Failed);
         }
     };
     let plan = dyad_runner::plan(&experiment).context("planning the experiment")?;
     let recorder = Recorder::attach(store, q.id, resumed, &plan)?;
-    let summary = execute(store, &recorder, &experiment.name, &plan, &args.exec, &args.store)?;
-    Ok(summary.succeeded())
+    let summary = execute(store, &recorder, &experiment, &plan, &opts.exec, &opts.store)?;
+    Ok(if summary.cancelled {
+        End::Cancelled
+    } else if summary.succeeded() {
+        End::Succeeded
+    } else {
+        End::Failed
+    })
 }
 
-pub fn worker(args: WorkerArgs) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        args.poll_s.is_finite() && args.poll_s > 0.0,
-        "--poll-s {} must be a positive number of seconds",
-        args.poll_s
-    );
-    let store = Store::open(&args.store.db)?;
-    let (mut done, mut failed) = (0usize, 0usize);
-    eprintln!("worker {} on {}", std::process::id(), args.store.db.display());
+/// What a worker loop needs; `dyad worker` runs one loop, `dyad serve` several threads of it.
+#[derive(Clone)]
+pub struct WorkerOptions {
+    pub exec: ExecArgs,
+    pub store: StoreArgs,
+    /// Between looks at an empty queue (the doorbell cuts the wait short).
+    pub poll: Duration,
+    pub exit_when_empty: bool,
+}
+
+/// Rung when a run is queued in this process (by the HTTP API), so idle workers take it at
+/// once instead of at their next poll. The generation count means a ring between a worker's
+/// look at the queue and its wait is not lost.
+#[derive(Default)]
+pub struct Doorbell {
+    generation: Mutex<u64>,
+    rung: Condvar,
+}
+
+impl Doorbell {
+    pub fn ring(&self) {
+        *self.generation.lock().unwrap_or_else(|e| e.into_inner()) += 1;
+        self.rung.notify_all();
+    }
+
+    fn generation(&self) -> u64 {
+        *self.generation.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn wait(&self, since: u64, timeout: Duration) {
+        let g = self.generation.lock().unwrap_or_else(|e| e.into_inner());
+        let _ = self.rung.wait_timeout_while(g, timeout, |g| *g == since);
+    }
+}
+
+#[derive(Default)]
+pub struct Tally {
+    pub succeeded: usize,
+    pub failed: usize,
+    pub cancelled: usize,
+}
+
+/// Takes runs (orphaned ones first, then the queue in order) and runs them; returns when the
+/// queue is empty if `exit_when_empty`, else never, unless the store fails.
+pub fn work(store: &Store, opts: &WorkerOptions, bell: &Doorbell) -> anyhow::Result<Tally> {
+    let mut tally = Tally::default();
     loop {
+        let since = bell.generation();
         let next = match store.claim_orphaned_run()? {
             Some(q) => Some((q, true)),
             None => store.claim_queued_run()?.map(|q| (q, false)),
         };
         match next {
-            Some((q, resumed)) => {
-                if work_on(&store, &q, resumed, &args)? {
-                    done += 1;
-                } else {
-                    failed += 1;
-                }
-            }
-            None if args.exit_when_empty => break,
-            None => std::thread::sleep(Duration::from_secs_f64(args.poll_s)),
+            Some((q, resumed)) => match work_on(store, &q, resumed, opts)? {
+                End::Succeeded => tally.succeeded += 1,
+                End::Failed => tally.failed += 1,
+                End::Cancelled => tally.cancelled += 1,
+            },
+            None if opts.exit_when_empty => return Ok(tally),
+            None => bell.wait(since, opts.poll),
         }
     }
-    println!("queue empty: {done} runs succeeded, {failed} failed");
+}
+
+pub fn poll_duration(poll_s: f64) -> anyhow::Result<Duration> {
     anyhow::ensure!(
-        failed == 0,
-        "{failed} queued runs failed (dyad status shows their jobs)"
+        poll_s.is_finite() && poll_s > 0.0 && poll_s <= 3600.0,
+        "--poll-s {poll_s} must be a number of seconds in (0, 3600]"
+    );
+    Ok(Duration::from_secs_f64(poll_s))
+}
+
+pub fn worker(args: WorkerArgs) -> anyhow::Result<()> {
+    let opts = WorkerOptions {
+        poll: poll_duration(args.poll_s)?,
+        exec: args.exec,
+        store: args.store,
+        exit_when_empty: args.exit_when_empty,
+    };
+    let store = Store::open_at(&opts.store.db)?;
+    eprintln!("worker {} on {}", std::process::id(), opts.store.db.display());
+    let t = work(&store, &opts, &Doorbell::default())?;
+    println!(
+        "queue empty: {} runs succeeded, {} failed{}",
+        t.succeeded,
+        t.failed,
+        if t.cancelled > 0 {
+            format!(", {} cancelled", t.cancelled)
+        } else {
+            String::new()
+        }
+    );
+    anyhow::ensure!(
+        t.failed == 0,
+        "{} queued runs failed (dyad status shows their jobs)",
+        t.failed
     );
     Ok(())
 }

@@ -1,16 +1,15 @@
 //! `dyad status [RUN]`: the runs (state, duration, executed/cached/failed jobs), or one run's
 //! jobs, from the database.
 
-use dyad_store::Store;
-use std::path::PathBuf;
+use dyad_store::{DbLocation, Store};
 
 #[derive(clap::Args)]
 pub struct Args {
     /// A run id (default: list all runs).
     run: Option<i64>,
-    /// SQLite database of runs.
+    /// Database of runs: a SQLite file (PATH or sqlite://PATH) or postgres://USER@HOST:PORT/DB.
     #[arg(long, default_value = ".dyad/dyad.sqlite")]
-    db: PathBuf,
+    db: DbLocation,
 }
 
 fn secs(s: Option<f64>) -> String {
@@ -19,11 +18,11 @@ fn secs(s: Option<f64>) -> String {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(
-        args.db.exists(),
+        !args.db.is_missing_file(),
         "no database at {}: run an experiment first (dyad run FILE.toml)",
         args.db.display()
     );
-    let store = Store::open(&args.db)?;
+    let store = Store::open_at(&args.db)?;
     let runs = store.runs()?;
     match args.run {
         None => {

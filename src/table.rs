@@ -1,7 +1,6 @@
 //! `dyad table RUN`: the Synthetic Therapist's rMSE table of a run, from the database.
 
-use dyad_store::Store;
-use std::path::PathBuf;
+use dyad_store::{DbLocation, Store};
 
 #[derive(Clone, Copy, clap::ValueEnum)]
 pub enum Format {
@@ -16,25 +15,22 @@ pub struct Args {
     run: String,
     #[arg(long, value_enum, default_value = "md")]
     format: Format,
-    /// SQLite database of runs.
+    /// Database of runs: a SQLite file (PATH or sqlite://PATH) or postgres://USER@HOST:PORT/DB.
     #[arg(long, default_value = ".dyad/dyad.sqlite")]
-    db: PathBuf,
+    db: DbLocation,
 }
 
 pub fn table_of(store: &Store, run: i64) -> anyhow::Result<Option<dyad_runner::StTable>> {
-    let rows = store.metrics(run)?;
-    Ok(dyad_runner::st_table(
-        rows.iter().map(|m| (m.key.as_str(), m.value, m.labels.as_str())),
-    ))
+    Ok(dyad_runner::run_table(store, run)?.and_then(|t| t.table))
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(
-        args.db.exists(),
+        !args.db.is_missing_file(),
         "no database at {}: run an experiment first (dyad run experiments/quick.toml)",
         args.db.display()
     );
-    let store = Store::open(&args.db)?;
+    let store = Store::open_at(&args.db)?;
     let runs = store.runs()?;
     let (id, table) = if args.run == "latest" {
         let mut found = None;

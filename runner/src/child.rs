@@ -22,15 +22,16 @@ pub struct Ended {
     pub stderr_tail: String,
 }
 
-/// Starts `exe job SPEC` and returns a handle that blocks until it ends; `on_line` sees each
-/// metric and progress line as it is printed.
+/// Starts `exe job SPEC` and returns its pid (to stop it when the run is cancelled) and a
+/// handle that blocks until it ends; `on_line` sees each metric and progress line as it is
+/// printed.
 pub fn spawn(
     exe: &Path,
     spec: &Path,
     memory_limit_mb: Option<u64>,
     threads: usize,
     on_line: impl Fn(Line) + Send + 'static,
-) -> std::io::Result<impl FnOnce() -> Ended + Send> {
+) -> std::io::Result<(u32, impl FnOnce() -> Ended + Send)> {
     let mut cmd = Command::new(exe);
     // Jobs run side by side: each gets its share of the cores, or OpenMP/MKL pools of every
     // job spin on all of them (two LSTM folds ran 7x slower than one).
@@ -48,6 +49,7 @@ pub fn spawn(
         limit_address_space(&mut cmd, mb * 1024 * 1024);
     }
     let mut child = cmd.spawn()?;
+    let pid = child.id();
     let stdout = child.stdout.take().expect("stdout is piped");
     let stderr = child.stderr.take().expect("stderr is piped");
     let err_thread = std::thread::spawn(move || {
@@ -61,7 +63,7 @@ pub fn spawn(
         }
         Vec::from(tail).join("\n")
     });
-    Ok(move || {
+    Ok((pid, move || {
         let mut metrics = Vec::new();
         for line in BufReader::new(stdout).lines() {
             let Ok(line) = line else { break };
@@ -79,7 +81,16 @@ pub fn spawn(
             metrics,
             stderr_tail,
         }
-    })
+    }))
+}
+
+/// SIGKILL to a job process of this runner (the run was cancelled). Its staging folder is
+/// removed as for any failed job, so nothing half-written remains.
+pub fn kill(pid: u32) {
+    // SAFETY: kill(2) on a child we spawned and have not reaped yet, so the pid is still ours.
+    unsafe {
+        libc::kill(pid as libc::pid_t, libc::SIGKILL);
+    }
 }
 
 /// RLIMIT_AS in the child only: an allocation beyond it fails inside the job (Rust aborts with

@@ -95,6 +95,10 @@ fn across_folds(rows: &[TableRow]) -> (MeanStd, MeanStd) {
     (across(|r| r.position_mean), across(|r| r.velocity_mean))
 }
 
+/// The metric keys the table reads; other rows are skipped, so a reader may fetch only these
+/// (the HTTP API does, for speed) and still get the same table.
+pub const TABLE_KEYS: [&str; 3] = ["st_rmse", "st_baseline_rmse", "noise_floor"];
+
 /// The table from `(key, value, labels JSON)` metric rows (`st_rmse`, `st_baseline_rmse`,
 /// `noise_floor`); `None` when the run has no `st_rmse` metrics.
 pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) -> Option<StTable> {
@@ -102,6 +106,9 @@ pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) 
     let mut baselines: BTreeMap<String, PerFold> = BTreeMap::new();
     let mut floor = [[f64::NAN; 4]; 2];
     for (key, value, labels) in metrics {
+        if !TABLE_KEYS.contains(&key) {
+            continue;
+        }
         let l: BTreeMap<String, String> = serde_json::from_str(labels).unwrap_or_default();
         let joint = l
             .get("joint")

@@ -1,6 +1,8 @@
 //! Helpers for integration tests that run the real `dyad` binary.
 #![allow(dead_code)]
 
+pub mod http;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 

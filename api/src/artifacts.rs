@@ -1,0 +1,160 @@
+//! Artifacts: the listing of a run's artifact folders with their files, one file with its
+//! content type (plots open in a browser), and a whole folder as a tar.
+
+use crate::error::ApiError;
+use crate::extract::run_id;
+use crate::runs::existing;
+use crate::state::{ApiConfig, AppState};
+use crate::tarball;
+use axum::extract::{Path, Request, State};
+use axum::http::{header, HeaderValue};
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use serde_json::{json, Value};
+use std::path::{Component, PathBuf};
+use tower::ServiceExt;
+
+/// Artifacts are our own outputs, but an SVG served inline could still carry script: forbid it
+/// all, keeping inline styles and embedded images, and stop browsers from sniffing types.
+const ARTIFACT_CSP: &str = "default-src 'none'; style-src 'unsafe-inline'; img-src data:; sandbox";
+
+fn check_hash(hash: &str) -> Result<(), ApiError> {
+    if hash.len() == 64
+        && hash
+            .bytes()
+            .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
+    {
+        Ok(())
+    } else {
+        Err(ApiError::bad(
+            "invalid_hash",
+            format!("artifact {hash:?}: use the 64 lowercase hex digits of an artifact hash (GET /api/v1/runs/RUN/artifacts lists them)"),
+        ))
+    }
+}
+
+/// The folder of an artifact: the server's own artifact store first (content-addressed, so the
+/// same hash is the same content wherever the runner wrote it), else the path the runner recorded.
+pub fn folder(c: &ApiConfig, hash: &str) -> Result<PathBuf, ApiError> {
+    check_hash(hash)?;
+    let row = c.store.artifact_row(hash)?.ok_or_else(|| {
+        ApiError::not_found(
+            "artifact_not_found",
+            format!("artifact {hash} is not in the store"),
+        )
+    })?;
+    let local = c.artifacts.join("objects").join(hash);
+    let recorded = PathBuf::from(&row.path);
+    [local, recorded].into_iter().find(|p| p.is_dir()).ok_or_else(|| {
+        ApiError::not_found(
+            "artifact_missing",
+            format!(
+                "artifact {hash} is recorded but its folder is gone from {}",
+                c.artifacts.display()
+            ),
+        )
+    })
+}
+
+fn content_type(path: &std::path::Path) -> String {
+    mime_guess::from_path(path)
+        .first_or_octet_stream()
+        .essence_str()
+        .to_string()
+}
+
+pub async fn list(State(s): State<AppState>, Path(id): Path<String>) -> Result<Json<Value>, ApiError> {
+    let id = run_id(&id)?;
+    s.db(move |c| {
+        existing(c, id)?;
+        let mut out = Vec::new();
+        for a in c.store.run_artifacts(id)? {
+            let files = match folder(c, &a.hash) {
+                Ok(dir) => tarball::files(&dir)
+                    .map_err(|e| ApiError::Internal(format!("listing artifact {}: {e}", a.hash)))?
+                    .into_iter()
+                    .map(|(rel, bytes)| {
+                        let rel = rel.to_string_lossy().into_owned();
+                        json!({
+                            "path": rel,
+                            "bytes": bytes,
+                            "content_type": content_type(std::path::Path::new(&rel)),
+                            "url": format!("/api/v1/artifacts/{}/{rel}", a.hash),
+                        })
+                    })
+                    .collect(),
+                Err(_) => vec![],
+            };
+            out.push(json!({
+                "hash": a.hash,
+                "kind": a.kind,
+                "bytes": a.bytes,
+                "tar_url": format!("/api/v1/artifacts/{}", a.hash),
+                "files": files,
+            }));
+        }
+        Ok(Json(json!({"run": id, "artifacts": out})))
+    })
+    .await
+}
+
+/// The whole folder as a tar (`<hash>/...`).
+pub async fn tar(State(s): State<AppState>, Path(hash): Path<String>) -> Result<Response, ApiError> {
+    let dir = {
+        let hash = hash.clone();
+        s.db(move |c| folder(c, &hash)).await?
+    };
+    Ok(tarball::response(dir, hash.clone(), &format!("{hash}.tar")))
+}
+
+/// One file of an artifact, with its content type, conditional and range requests.
+pub async fn file(
+    State(s): State<AppState>,
+    Path((hash, rel)): Path<(String, String)>,
+    req: Request,
+) -> Result<Response, ApiError> {
+    let rel_path = PathBuf::from(&rel);
+    if rel.is_empty() || !rel_path.components().all(|c| matches!(c, Component::Normal(_))) {
+        return Err(ApiError::bad(
+            "invalid_path",
+            format!("file {rel:?}: use a path inside the artifact as listed, without `..`"),
+        ));
+    }
+    let path = s
+        .db(move |c| {
+            let dir = folder(c, &hash)?;
+            let path = dir.join(&rel_path);
+            // A symlink inside the artifact must not lead out of it.
+            let inside = match (dir.canonicalize(), path.canonicalize()) {
+                (Ok(d), Ok(p)) => p.starts_with(d) && p.is_file(),
+                _ => false,
+            };
+            if !inside {
+                return Err(ApiError::not_found(
+                    "file_not_found",
+                    format!("artifact {hash} has no file {rel:?} (GET /api/v1/runs/RUN/artifacts lists its files)"),
+                ));
+            }
+            Ok(path)
+        })
+        .await?;
+    let mime = content_type(&path);
+    let mut response = tower_http::services::ServeFile::new_with_mime(
+        &path,
+        &mime.parse().unwrap_or(mime_guess::mime::APPLICATION_OCTET_STREAM),
+    )
+    .oneshot(req)
+    .await
+    .map_err(|e| ApiError::Internal(format!("reading {}: {e}", path.display())))?
+    .into_response();
+    let h = response.headers_mut();
+    h.insert(
+        header::CONTENT_SECURITY_POLICY,
+        HeaderValue::from_static(ARTIFACT_CSP),
+    );
+    h.insert(
+        header::X_CONTENT_TYPE_OPTIONS,
+        HeaderValue::from_static("nosniff"),
+    );
+    Ok(response)
+}

@@ -1,0 +1,85 @@
+//! `GET /api/v1/compare?a=RUN&b=RUN`: the per-fold rMSE of two runs side by side, b - a, and a
+//! Wilcoxon signed-rank test over the folds — what a lab asks after changing one parameter.
+//! The test pairs the leave-one-out folds both runs have: each is one held-out dyad, so they
+//! are the replicates; the all-dyads model is shown but not a pair of the test.
+
+use crate::error::ApiError;
+use crate::extract::{run_id, Query};
+use crate::state::AppState;
+use crate::table::table_of;
+use crate::wilcoxon::signed_rank;
+use axum::extract::State;
+use axum::Json;
+use dyad_runner::TableRow;
+use serde::Deserialize;
+use serde_json::{json, Value};
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CompareQuery {
+    a: Option<String>,
+    b: Option<String>,
+}
+
+fn quantity(a: &[&TableRow], b: &[&TableRow], f: fn(&TableRow) -> f64) -> Value {
+    let pairs: Vec<(f64, f64)> = a
+        .iter()
+        .zip(b)
+        .filter(|(x, _)| x.fold.starts_with("PT"))
+        .map(|(x, y)| (f(x), f(y)))
+        .collect();
+    let diffs: Vec<f64> = pairs.iter().map(|(x, y)| y - x).collect();
+    let mean = |v: &mut dyn Iterator<Item = f64>, n: usize| (n > 0).then(|| v.sum::<f64>() / n as f64);
+    json!({
+        "folds": pairs.len(),
+        "mean_a": mean(&mut pairs.iter().map(|p| p.0), pairs.len()),
+        "mean_b": mean(&mut pairs.iter().map(|p| p.1), pairs.len()),
+        "mean_difference": mean(&mut diffs.iter().copied(), diffs.len()),
+        "wilcoxon": signed_rank(&diffs),
+    })
+}
+
+pub async fn get(State(s): State<AppState>, Query(q): Query<CompareQuery>) -> Result<Json<Value>, ApiError> {
+    let missing = |p: &str| {
+        ApiError::bad(
+            "invalid_query",
+            format!("`{p}` is missing: call /api/v1/compare?a=RUN&b=RUN"),
+        )
+    };
+    let a = run_id(&q.a.ok_or_else(|| missing("a"))?)?;
+    let b = run_id(&q.b.ok_or_else(|| missing("b"))?)?;
+    let (ta, tb) = (table_of(&s, a).await?, table_of(&s, b).await?);
+    let (mut ra, mut rb) = (Vec::new(), Vec::new());
+    let mut folds = Vec::new();
+    for x in &ta.rows {
+        let Some(y) = tb.rows.iter().find(|y| y.fold == x.fold) else {
+            continue;
+        };
+        folds.push(json!({
+            "fold": x.fold,
+            "position_deg": {"a": x.position_mean, "b": y.position_mean, "difference": y.position_mean - x.position_mean},
+            "velocity_deg_s": {"a": x.velocity_mean, "b": y.velocity_mean, "difference": y.velocity_mean - x.velocity_mean},
+        }));
+        ra.push(x);
+        rb.push(y);
+    }
+    let only = |t: &dyad_runner::StTable, other: &dyad_runner::StTable| -> Vec<String> {
+        t.rows
+            .iter()
+            .filter(|r| !other.rows.iter().any(|o| o.fold == r.fold))
+            .map(|r| r.fold.clone())
+            .collect()
+    };
+    Ok(Json(json!({
+        "a": a,
+        "b": b,
+        "folds": folds,
+        "only_in_a": only(&ta, &tb),
+        "only_in_b": only(&tb, &ta),
+        "test": {
+            "method": "Wilcoxon signed-rank, two-sided, on b - a of the joint-averaged rMSE over the leave-one-out folds both runs have (zero differences dropped; exact p-value for small samples, as scipy.stats.wilcoxon)",
+            "position_deg": quantity(&ra, &rb, |r| r.position_mean),
+            "velocity_deg_s": quantity(&ra, &rb, |r| r.velocity_mean),
+        },
+    })))
+}

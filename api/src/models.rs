@@ -1,0 +1,277 @@
+//! The model registry over HTTP: register a run's robot bundle under a name (the next
+//! version), point an alias (`robot`) at a version, download the alias's bundle as a tar, and
+//! list every alias change. Promotion checks the bundle's golden vectors again, on the files as
+//! they are now, and refuses a bundle that does not reproduce them.
+
+use crate::artifacts::folder;
+use crate::error::ApiError;
+use crate::extract::Json;
+use crate::runs::existing;
+use crate::state::{ApiConfig, AppState, Caller};
+use crate::tarball;
+use axum::extract::{Path, State};
+use axum::http::{header, HeaderValue, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::Extension;
+use dyad_store::{DeploymentRow, GoldenCheck, ModelVersionRow, NewVersion};
+use serde::Deserialize;
+use serde_json::{json, Value};
+
+fn check_name(what: &str, name: &str) -> Result<(), ApiError> {
+    let ok = (1..=64).contains(&name.len())
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_".contains(c));
+    if ok {
+        Ok(())
+    } else {
+        Err(ApiError::bad(
+            "invalid_name",
+            format!("{what} {name:?}: use 1 to 64 letters, digits, '-' and '_'"),
+        ))
+    }
+}
+
+fn version_json(v: &ModelVersionRow) -> Value {
+    json!({
+        "name": v.model,
+        "version": v.version,
+        "run": v.run_id,
+        "artifact_hash": v.artifact_hash,
+        "registered_by": v.registered_by,
+        "created_at": v.created_at,
+        "golden": {
+            "passed": v.golden_passed,
+            "max_abs_diff": v.golden_max_abs_diff,
+            "message": v.golden_message,
+            "checked_at": v.golden_checked_at,
+        },
+    })
+}
+
+fn deployment_json(d: &DeploymentRow) -> Value {
+    json!({
+        "id": d.id,
+        "model": d.model,
+        "alias": d.alias,
+        "from_version": d.from_version,
+        "to_version": d.to_version,
+        "actor": d.actor,
+        "at": d.at,
+    })
+}
+
+fn unknown_model(name: &str) -> ApiError {
+    ApiError::not_found(
+        "model_not_found",
+        format!("no model named {name:?} (POST /api/v1/models registers one)"),
+    )
+}
+
+/// The golden check of a bundle folder; a check that cannot run at all is the server's fault.
+fn golden(c: &ApiConfig, hash: &str) -> Result<GoldenCheck, ApiError> {
+    let dir = folder(c, hash)?;
+    c.verifier
+        .verify(&dir)
+        .map_err(|e| ApiError::Internal(format!("could not run the golden-vector check: {e}")))
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Register {
+    name: String,
+    run: i64,
+}
+
+pub async fn register(
+    State(s): State<AppState>,
+    Extension(caller): Extension<Caller>,
+    Json(body): Json<Register>,
+) -> Result<Response, ApiError> {
+    check_name("name", &body.name)?;
+    let v = s
+        .db(move |c| {
+            existing(c, body.run)?;
+            let bundle = c.store.run_bundle(body.run)?.ok_or_else(|| {
+                ApiError::conflict(
+                    "no_bundle",
+                    format!(
+                        "run {} has no robot bundle: its experiment needs a [package] table and its package job must succeed",
+                        body.run
+                    ),
+                )
+            })?;
+            let check = golden(c, &bundle.hash)?;
+            Ok(c.store.register_version(&NewVersion {
+                model: &body.name,
+                run: body.run,
+                artifact_hash: &bundle.hash,
+                registered_by: &caller.0,
+                golden: &check,
+            })?)
+        })
+        .await?;
+    let location = format!("/api/v1/models/{}/versions/{}", v.model, v.version);
+    Ok((
+        StatusCode::CREATED,
+        [(header::LOCATION, location)],
+        axum::Json(version_json(&v)),
+    )
+        .into_response())
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SetAlias {
+    version: i64,
+}
+
+pub async fn set_alias(
+    State(s): State<AppState>,
+    Extension(caller): Extension<Caller>,
+    Path((name, alias)): Path<(String, String)>,
+    Json(body): Json<SetAlias>,
+) -> Result<axum::Json<Value>, ApiError> {
+    check_name("model", &name)?;
+    check_name("alias", &alias)?;
+    s.db(move |c| {
+        c.store.model(&name)?.ok_or_else(|| unknown_model(&name))?;
+        let v = c.store.model_version(&name, body.version)?.ok_or_else(|| {
+            ApiError::not_found(
+                "version_not_found",
+                format!("model {name:?} has no version {} (GET /api/v1/models/{name} lists them)", body.version),
+            )
+        })?;
+        let check = golden(c, &v.artifact_hash)?;
+        c.store.record_golden(v.id, &check)?;
+        if !check.passed {
+            return Err(ApiError::conflict(
+                "golden_mismatch",
+                format!(
+                    "model {name:?} version {} cannot become `{alias}`: its golden vectors do not reproduce ({})",
+                    v.version, check.message
+                ),
+            ));
+        }
+        let d = c.store.set_alias(&v, &alias, &caller.0)?;
+        let v = c.store.model_version(&name, v.version)?.unwrap_or(v);
+        Ok(axum::Json(json!({"deployment": deployment_json(&d), "version": version_json(&v)})))
+    })
+    .await
+}
+
+pub async fn list(State(s): State<AppState>) -> Result<axum::Json<Value>, ApiError> {
+    s.db(|c| {
+        let models: Vec<Value> = c
+            .store
+            .models()?
+            .iter()
+            .map(|m| json!({"name": m.name, "created_at": m.created_at, "versions": m.versions, "latest_version": m.latest_version}))
+            .collect();
+        Ok(axum::Json(json!({"models": models})))
+    })
+    .await
+}
+
+pub async fn get(State(s): State<AppState>, Path(name): Path<String>) -> Result<axum::Json<Value>, ApiError> {
+    check_name("model", &name)?;
+    s.db(move |c| {
+        let m = c.store.model(&name)?.ok_or_else(|| unknown_model(&name))?;
+        let versions: Vec<Value> = c.store.model_versions(&name)?.iter().map(version_json).collect();
+        let aliases: serde_json::Map<String, Value> = c
+            .store
+            .aliases(&name)?
+            .into_iter()
+            .map(|(a, v)| (a, json!(v)))
+            .collect();
+        Ok(axum::Json(json!({
+            "name": m.name,
+            "created_at": m.created_at,
+            "versions": versions,
+            "aliases": aliases,
+        })))
+    })
+    .await
+}
+
+pub async fn deployments(
+    State(s): State<AppState>,
+    Path(name): Path<String>,
+) -> Result<axum::Json<Value>, ApiError> {
+    check_name("model", &name)?;
+    s.db(move |c| {
+        c.store.model(&name)?.ok_or_else(|| unknown_model(&name))?;
+        let log: Vec<Value> = c.store.deployments(&name)?.iter().map(deployment_json).collect();
+        Ok(axum::Json(json!({"model": name, "deployments": log})))
+    })
+    .await
+}
+
+fn aliased(c: &ApiConfig, name: &str, alias: &str) -> Result<ModelVersionRow, ApiError> {
+    check_name("model", name)?;
+    check_name("alias", alias)?;
+    c.store.model(name)?.ok_or_else(|| unknown_model(name))?;
+    c.store.alias_version(name, alias)?.ok_or_else(|| {
+        ApiError::not_found(
+            "alias_not_found",
+            format!(
+                "model {name:?} has no alias `{alias}` (PUT /api/v1/models/{name}/aliases/{alias} sets it)"
+            ),
+        )
+    })
+}
+
+pub async fn get_alias(
+    State(s): State<AppState>,
+    Path((name, alias)): Path<(String, String)>,
+) -> Result<axum::Json<Value>, ApiError> {
+    s.db(move |c| Ok(axum::Json(version_json(&aliased(c, &name, &alias)?))))
+        .await
+}
+
+/// The robot package of a bundle, built on first download into `ARTIFACTS/packages/<hash>`
+/// (the packager builds under a temporary name and renames, so two downloads at once leave
+/// one whole package) and reused after.
+fn robot_package(
+    c: &ApiConfig,
+    hash: &str,
+    bundle: &std::path::Path,
+) -> Result<std::path::PathBuf, ApiError> {
+    let dir = c.artifacts.join("packages").join(hash);
+    if dir.is_dir() {
+        return Ok(dir);
+    }
+    let parent = c.artifacts.join("packages");
+    std::fs::create_dir_all(&parent)
+        .map_err(|e| ApiError::Internal(format!("creating {}: {e}", parent.display())))?;
+    match c.verifier.package(bundle, &dir) {
+        Ok(()) => Ok(dir),
+        Err(_) if dir.is_dir() => Ok(dir),
+        Err(e) => Err(ApiError::conflict(
+            "package_failed",
+            format!("the robot package for bundle {hash} could not be built: {e}"),
+        )),
+    }
+}
+
+/// The aliased version's robot package as `<name>-v<version>.tar`, entries under
+/// `<name>-v<version>/`: `bundle/` (model.pt, manifest.json, golden.json), `bin/dyad-node`,
+/// `dyad-node.toml`, `run-dyad-node.sh` and `README.md`.
+pub async fn bundle(
+    State(s): State<AppState>,
+    Path((name, alias)): Path<(String, String)>,
+) -> Result<Response, ApiError> {
+    let (v, dir) = s
+        .db(move |c| {
+            let v = aliased(c, &name, &alias)?;
+            let bundle = folder(c, &v.artifact_hash)?;
+            let dir = robot_package(c, &v.artifact_hash, &bundle)?;
+            Ok((v, dir))
+        })
+        .await?;
+    let stem = format!("{}-v{}", v.model, v.version);
+    let mut r = tarball::response(dir, stem.clone(), &format!("{stem}.tar"));
+    r.headers_mut()
+        .insert("x-dyad-model-version", HeaderValue::from(v.version));
+    Ok(r)
+}

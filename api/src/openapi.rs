@@ -1,0 +1,151 @@
+//! The OpenAPI 3.1 document served at `/api/v1/openapi.json`, built from one table of routes;
+//! a test sends a request to every route in it, so the document cannot list a route the
+//! router lacks.
+
+use axum::Json;
+use serde_json::{json, Map, Value};
+
+pub struct Route {
+    pub method: &'static str,
+    pub path: &'static str,
+    pub summary: &'static str,
+    /// Query parameters: (name, schema type, description).
+    pub query: &'static [(&'static str, &'static str, &'static str)],
+    /// A JSON (or TOML) request body is expected.
+    pub body: Option<&'static str>,
+}
+
+const PAGE: [(&str, &str, &str); 2] = [
+    ("limit", "integer", "rows per page"),
+    ("offset", "integer", "first row (the previous page's next_offset)"),
+];
+
+pub const ROUTES: &[Route] = &[
+    Route { method: "get", path: "/healthz", summary: "Liveness: the server and its database answer", query: &[], body: None },
+    Route { method: "get", path: "/api/v1/openapi.json", summary: "This document", query: &[], body: None },
+    Route {
+        method: "post",
+        path: "/api/v1/runs",
+        summary: "Queue an experiment: an experiment file's TOML (application/toml), or {\"experiment\": NAME} / {\"toml\": TEXT} with optional {\"overrides\": {\"dotted.key\": value}} (application/json); validated before it is queued",
+        query: &[],
+        body: Some("experiment"),
+    },
+    Route {
+        method: "get",
+        path: "/api/v1/runs",
+        summary: "Runs, newest first",
+        query: &[("experiment", "string", "experiment name"), ("state", "string", "queued, running, succeeded, failed or cancelled"), PAGE[0], PAGE[1]],
+        body: None,
+    },
+    Route { method: "get", path: "/api/v1/runs/{id}", summary: "One run: state, provenance, jobs with state, timings and cache hits", query: &[], body: None },
+    Route { method: "post", path: "/api/v1/runs/{id}/cancel", summary: "Cancel a queued run, or stop a running one", query: &[], body: None },
+    Route {
+        method: "get",
+        path: "/api/v1/runs/{id}/metrics",
+        summary: "A run's metric rows in recording order",
+        query: &[("key", "string", "metric key"), ("fold", "string", "fold label (all, PT1, ...)"), ("step", "integer", "step (epoch)"), ("job", "string", "job name"), PAGE[0], PAGE[1]],
+        body: None,
+    },
+    Route {
+        method: "get",
+        path: "/api/v1/runs/{id}/table",
+        summary: "The Table-I-shaped rMSE table of a run (the numbers of `dyad table`)",
+        query: &[("format", "string", "json (default), csv or md")],
+        body: None,
+    },
+    Route { method: "get", path: "/api/v1/runs/{id}/artifacts", summary: "A run's artifacts and their files, with content types and URLs", query: &[], body: None },
+    Route {
+        method: "get",
+        path: "/api/v1/compare",
+        summary: "Per-fold rMSE of two runs, b - a, and a Wilcoxon signed-rank test over the leave-one-out folds",
+        query: &[("a", "integer", "run id"), ("b", "integer", "run id")],
+        body: None,
+    },
+    Route { method: "get", path: "/api/v1/artifacts/{hash}", summary: "An artifact folder as a tar", query: &[], body: None },
+    Route { method: "get", path: "/api/v1/artifacts/{hash}/{path}", summary: "One file of an artifact, with its content type", query: &[], body: None },
+    Route { method: "get", path: "/api/v1/models", summary: "Registered models", query: &[], body: None },
+    Route { method: "post", path: "/api/v1/models", summary: "Register a run's robot bundle under a name: the next version ({\"name\": ..., \"run\": ...})", query: &[], body: Some("register") },
+    Route { method: "get", path: "/api/v1/models/{name}", summary: "A model's versions (with golden-vector checks) and aliases", query: &[], body: None },
+    Route { method: "get", path: "/api/v1/models/{name}/deployments", summary: "Every alias change of a model: who, when, from which version to which", query: &[], body: None },
+    Route { method: "get", path: "/api/v1/models/{name}/aliases/{alias}", summary: "The version an alias points at", query: &[], body: None },
+    Route {
+        method: "put",
+        path: "/api/v1/models/{name}/aliases/{alias}",
+        summary: "Point an alias at a version ({\"version\": N}); refused when the bundle's golden vectors do not reproduce",
+        query: &[],
+        body: Some("alias"),
+    },
+    Route { method: "get", path: "/api/v1/models/{name}/aliases/{alias}/bundle", summary: "The aliased version's robot package as a tar: bundle/, bin/dyad-node, dyad-node.toml, run-dyad-node.sh, README.md", query: &[], body: None },
+    Route { method: "post", path: "/api/2.0/mlflow/experiments/search", summary: "MLflow: experiments (one per dyad experiment name); GET works too", query: &[], body: None },
+    Route { method: "get", path: "/api/2.0/mlflow/experiments/get", summary: "MLflow: one experiment", query: &[("experiment_id", "string", "")], body: None },
+    Route { method: "get", path: "/api/2.0/mlflow/experiments/get-by-name", summary: "MLflow: one experiment by name", query: &[("experiment_name", "string", "")], body: None },
+    Route { method: "post", path: "/api/2.0/mlflow/runs/search", summary: "MLflow: runs of experiments matching a filter (metrics., params., tags., attributes. clauses joined by AND); GET works too", query: &[], body: None },
+    Route { method: "get", path: "/api/2.0/mlflow/runs/get", summary: "MLflow: one run with its latest metrics, params and tags", query: &[("run_id", "string", "")], body: None },
+    Route { method: "get", path: "/api/2.0/mlflow/metrics/get-history", summary: "MLflow: every value of one metric of a run", query: &[("run_id", "string", ""), ("metric_key", "string", "")], body: None },
+];
+
+fn body_schema(kind: &str) -> Value {
+    match kind {
+        "experiment" => json!({
+            "required": true,
+            "content": {
+                "application/toml": {"schema": {"type": "string"}},
+                "application/json": {"schema": {"type": "object", "properties": {
+                    "experiment": {"type": "string"}, "toml": {"type": "string"}, "overrides": {"type": "object"}}}},
+            },
+        }),
+        "register" => json!({"required": true, "content": {"application/json": {"schema": {"type": "object",
+            "required": ["name", "run"], "properties": {"name": {"type": "string"}, "run": {"type": "integer"}}}}}}),
+        _ => json!({"required": true, "content": {"application/json": {"schema": {"type": "object",
+            "required": ["version"], "properties": {"version": {"type": "integer"}}}}}}),
+    }
+}
+
+pub fn document() -> Value {
+    let mut paths = Map::new();
+    for r in ROUTES {
+        let mut params: Vec<Value> = r
+            .path
+            .split('/')
+            .filter_map(|seg| seg.strip_prefix('{')?.strip_suffix('}'))
+            .map(|name| json!({"name": name, "in": "path", "required": true, "schema": {"type": "string"}}))
+            .collect();
+        params.extend(r.query.iter().map(|(name, ty, description)| {
+            json!({"name": name, "in": "query", "required": false, "description": description, "schema": {"type": ty}})
+        }));
+        let mut op = json!({
+            "summary": r.summary,
+            "parameters": params,
+            "responses": {
+                "200": {"description": "OK"},
+                "4XX": {"description": "Bad input, unknown id, or refused", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}},
+            },
+        });
+        if r.method != "get" && !r.path.starts_with("/api/2.0/mlflow/") {
+            op["security"] = json!([{"bearer": []}]);
+        }
+        if let Some(kind) = r.body {
+            op["requestBody"] = body_schema(kind);
+        }
+        let entry = paths.entry(r.path).or_insert_with(|| json!({}));
+        entry[r.method] = op;
+    }
+    json!({
+        "openapi": "3.1.0",
+        "info": {
+            "title": "dyad",
+            "version": env!("CARGO_PKG_VERSION"),
+            "description": "Experiments, rMSE tables, artifacts and the robot model registry of the dyad pipeline. Writes need `Authorization: Bearer <token>`.",
+        },
+        "paths": paths,
+        "components": {
+            "securitySchemes": {"bearer": {"type": "http", "scheme": "bearer"}},
+            "schemas": {"Error": {"type": "object", "required": ["error_code", "message"], "properties": {
+                "error_code": {"type": "string"}, "message": {"type": "string"}}}},
+        },
+    })
+}
+
+pub async fn get() -> Json<Value> {
+    Json(document())
+}

@@ -1,0 +1,116 @@
+//! What every handler shares: the store, the folders, the tokens, the bundle verifier and the
+//! queue's doorbell; and the one way handlers reach the (blocking) store.
+
+use crate::error::ApiError;
+use crate::table_cache::TableCache;
+use dyad_runner::BuildInfo;
+use dyad_store::{GoldenCheck, Store};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// What the registry does with a robot bundle that needs libtorch, which the API must not
+/// link: the binary provides it.
+pub trait BundleTools: Send + Sync {
+    /// Runs the bundle's module on its golden input. `Err` only when the check itself could not
+    /// run; a bundle that does not reproduce is `Ok` with `passed: false`.
+    fn verify(&self, bundle: &Path) -> Result<GoldenCheck, String>;
+    /// Builds the robot package for the bundle (the bundle, the node binary, its parameter
+    /// file, a launch script, a README) as the folder `out`, which must not exist yet; `Err`
+    /// says why not (e.g. the bundle no longer reproduces its golden vectors).
+    fn package(&self, bundle: &Path, out: &Path) -> Result<(), String>;
+}
+
+/// Bearer tokens and the names they stand for (the deployments log records the name).
+#[derive(Clone, Default)]
+pub struct Tokens(Vec<(String, String)>);
+
+/// Names only: a token never reaches a log through `{:?}`.
+impl std::fmt::Debug for Tokens {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_list()
+            .entries(self.0.iter().map(|(name, _)| name))
+            .finish()
+    }
+}
+
+impl Tokens {
+    /// `(name, token)` pairs.
+    pub fn new(entries: Vec<(String, String)>) -> Tokens {
+        Tokens(entries)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    /// The name of the token presented, comparing in constant time so response timing does not
+    /// reveal how much of a guess was right.
+    pub fn name_of(&self, presented: &str) -> Option<&str> {
+        let eq = |a: &[u8], b: &[u8]| {
+            a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+        };
+        self.0
+            .iter()
+            .find(|(_, token)| eq(token.as_bytes(), presented.as_bytes()))
+            .map(|(name, _)| name.as_str())
+    }
+}
+
+pub struct ApiConfig {
+    pub store: Store,
+    pub artifacts: PathBuf,
+    /// Where named experiments (`{"experiment": "quick"}`) are looked up.
+    pub experiments: PathBuf,
+    pub build: BuildInfo,
+    pub tokens: Tokens,
+    /// Reads need a token too (the server listens beyond loopback).
+    pub reads_need_token: bool,
+    pub max_body_bytes: usize,
+    pub verifier: Arc<dyn BundleTools>,
+    /// Called after a run is queued, so idle workers start at once instead of at their next poll.
+    pub on_queued: Arc<dyn Fn() + Send + Sync>,
+    pub table_cache: TableCache,
+}
+
+#[derive(Clone)]
+pub struct AppState(pub Arc<ApiConfig>);
+
+impl std::ops::Deref for AppState {
+    type Target = ApiConfig;
+    fn deref(&self) -> &ApiConfig {
+        &self.0
+    }
+}
+
+impl AppState {
+    /// Runs `f` with the store on a blocking thread: the store blocks, and an async worker
+    /// thread must never wait on SQLite.
+    pub async fn db<T, F>(&self, f: F) -> Result<T, ApiError>
+    where
+        T: Send + 'static,
+        F: FnOnce(&ApiConfig) -> Result<T, ApiError> + Send + 'static,
+    {
+        let state = self.0.clone();
+        tokio::task::spawn_blocking(move || f(&state))
+            .await
+            .map_err(|e| ApiError::Internal(format!("a database task failed: {e}")))?
+    }
+}
+
+/// The authenticated caller of a write, put in the request by the auth layer.
+#[derive(Clone, Debug)]
+pub struct Caller(pub String);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tokens_match_exactly_and_never_print() {
+        let t = Tokens::new(vec![("alice".into(), "0123456789abcdef".into())]);
+        assert_eq!(t.name_of("0123456789abcdef"), Some("alice"));
+        assert_eq!(t.name_of("0123456789abcde"), None);
+        assert_eq!(t.name_of("0123456789abcdefg"), None);
+        assert_eq!(format!("{t:?}"), r#"["alice"]"#);
+    }
+}

@@ -1,0 +1,74 @@
+//! `GET /api/v1/runs/{id}/table?format=json|csv|md`: the Synthetic Therapist's Table-I-shaped
+//! rMSE table, built by the runner's own table code from the run's metrics
+//! (`dyad_runner::run_table`, which `dyad table` uses too), so its numbers are those of
+//! `dyad table`.
+
+use crate::error::ApiError;
+use crate::extract::{run_id, Query};
+use crate::state::AppState;
+use crate::table_cache::is_final;
+use axum::extract::{Path, State};
+use axum::http::header;
+use axum::response::{IntoResponse, Response};
+use dyad_runner::StTable;
+use serde::Deserialize;
+use std::sync::Arc;
+
+/// The table of a run (404 when the run does not exist or has no fold results); tables of
+/// finished runs come from the cache after their first read.
+pub async fn table_of(s: &AppState, id: i64) -> Result<Arc<StTable>, ApiError> {
+    if let Some(t) = s.table_cache.get(id) {
+        return Ok(t);
+    }
+    let t = s
+        .db(move |c| dyad_runner::run_table(&c.store, id).map_err(ApiError::from))
+        .await?;
+    let Some(t) = t else {
+        return Err(crate::runs::not_found(id));
+    };
+    // One query read the state and the metrics together: a run seen finished has all its rows.
+    let state = t.state;
+    let table = Arc::new(t.table.ok_or_else(|| {
+        ApiError::not_found(
+            "no_table",
+            format!("run {id} has no rMSE table yet: no lstm fold has finished (the experiment needs [windows] and [lstm])"),
+        )
+    })?);
+    if is_final(&state) {
+        s.table_cache.put(id, table.clone());
+    }
+    Ok(table)
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TableQuery {
+    format: Option<String>,
+}
+
+pub async fn get(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    Query(q): Query<TableQuery>,
+) -> Result<Response, ApiError> {
+    let id = run_id(&id)?;
+    let format = q.format.unwrap_or_else(|| "json".into());
+    let content_type = match format.as_str() {
+        "json" => "application/json",
+        "csv" => "text/csv; charset=utf-8",
+        "md" => "text/markdown; charset=utf-8",
+        other => {
+            return Err(ApiError::bad(
+                "invalid_query",
+                format!("format = {other:?}: use json, csv or md"),
+            ))
+        }
+    };
+    let table = table_of(&s, id).await?;
+    let body = match format.as_str() {
+        "json" => table.json(),
+        "csv" => table.csv(),
+        _ => table.markdown(),
+    };
+    Ok(([(header::CONTENT_TYPE, content_type)], body).into_response())
+}

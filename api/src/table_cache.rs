@@ -1,0 +1,78 @@
+//! The rMSE tables of finished runs, kept in memory: a run that has ended (succeeded, failed or
+//! cancelled) never gets another metric row, so its table never changes and a repeated read
+//! needs no database at all. Bounded; the oldest entry goes first.
+
+use dyad_runner::StTable;
+use std::collections::{HashMap, VecDeque};
+use std::sync::{Arc, Mutex};
+
+pub struct TableCache {
+    capacity: usize,
+    entries: Mutex<Entries>,
+}
+
+#[derive(Default)]
+struct Entries {
+    tables: HashMap<i64, Arc<StTable>>,
+    /// Runs in the order their tables came in.
+    order: VecDeque<i64>,
+}
+
+impl TableCache {
+    /// Holds up to `capacity` tables (0 turns the cache off).
+    pub fn new(capacity: usize) -> TableCache {
+        TableCache {
+            capacity,
+            entries: Mutex::new(Entries::default()),
+        }
+    }
+
+    pub fn get(&self, run: i64) -> Option<Arc<StTable>> {
+        let e = self.entries.lock().unwrap_or_else(|p| p.into_inner());
+        e.tables.get(&run).cloned()
+    }
+
+    /// Keeps the table of a run whose state is final.
+    pub fn put(&self, run: i64, table: Arc<StTable>) {
+        if self.capacity == 0 {
+            return;
+        }
+        let mut e = self.entries.lock().unwrap_or_else(|p| p.into_inner());
+        if e.tables.insert(run, table).is_none() {
+            e.order.push_back(run);
+        }
+        while e.order.len() > self.capacity {
+            if let Some(old) = e.order.pop_front() {
+                e.tables.remove(&old);
+            }
+        }
+    }
+}
+
+/// States after which a run's metrics are final.
+pub fn is_final(state: &str) -> bool {
+    matches!(state, "succeeded" | "failed" | "cancelled")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table() -> Arc<StTable> {
+        Arc::new(dyad_runner::st_table([("st_rmse", 1.0, r#"{"fold":"all","joint":"1"}"#)]).unwrap())
+    }
+
+    #[test]
+    fn bounded_oldest_first_and_off_at_zero() {
+        let c = TableCache::new(2);
+        c.put(1, table());
+        c.put(2, table());
+        c.put(1, table());
+        c.put(3, table());
+        assert!(c.get(1).is_none() && c.get(2).is_some() && c.get(3).is_some());
+        let off = TableCache::new(0);
+        off.put(1, table());
+        assert!(off.get(1).is_none());
+        assert!(is_final("cancelled") && !is_final("running") && !is_final("queued"));
+    }
+}

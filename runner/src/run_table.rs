@@ -1,0 +1,22 @@
+//! A run's rMSE table from the store, reading only the metric keys the table uses; `dyad table`
+//! and the HTTP API both build it here, so they show the same numbers.
+
+use crate::table::{st_table, StTable, TABLE_KEYS};
+use dyad_store::{Store, StoreError};
+
+pub struct RunTable {
+    /// The run's state when its metrics were read.
+    pub state: String,
+    /// `None` while the run has no `st_rmse` metrics.
+    pub table: Option<StTable>,
+}
+
+/// `None` when there is no such run.
+pub fn run_table(store: &Store, run: i64) -> Result<Option<RunTable>, StoreError> {
+    Ok(store
+        .run_metrics_with_keys(run, &TABLE_KEYS)?
+        .map(|(state, rows)| RunTable {
+            state,
+            table: st_table(rows.iter().map(|m| (m.key.as_str(), m.value, m.labels.as_str()))),
+        }))
+}

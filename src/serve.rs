@@ -1,0 +1,248 @@
+//! `dyad serve`: the HTTP API (dyad-api) on one address and the queue workers beside it, so a
+//! run queued over HTTP runs without another process.
+
+use crate::queue::{poll_duration, work, Doorbell, WorkerOptions};
+use crate::run::{build_info, ExecArgs, StoreArgs};
+use anyhow::Context;
+use dyad_api::{ApiConfig, BundleTools, TableCache, Tokens};
+use dyad_store::{GoldenCheck, Store};
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Duration;
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    store: StoreArgs,
+    #[command(flatten)]
+    exec: ExecArgs,
+    /// Address to listen on; port 0 picks a free port (the address is printed). Beyond
+    /// loopback, reads need the token too.
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    addr: SocketAddr,
+    /// Queue workers in this process (0: the API only, workers run elsewhere).
+    #[arg(long, default_value_t = 1)]
+    workers: usize,
+    /// Folder of named experiments (`{"experiment": "quick"}` in POST /api/v1/runs).
+    #[arg(long, default_value = "experiments")]
+    experiments: PathBuf,
+    /// TOML file with a `[tokens]` table (name = "token"); DYAD_API_TOKEN adds one more.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Seconds between the workers' looks at the queue (runs queued over HTTP start at once).
+    #[arg(long, default_value_t = 2.0)]
+    poll_s: f64,
+    /// Largest request body accepted, in KiB.
+    #[arg(long, default_value_t = 1024)]
+    max_body_kib: usize,
+    /// rMSE tables of finished runs kept in memory (0: read every table from the database).
+    #[arg(long, default_value_t = 4096)]
+    table_cache: usize,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ConfigFile {
+    #[serde(default)]
+    tokens: BTreeMap<String, String>,
+}
+
+/// A shorter token is guessable; the check names the fix.
+const MIN_TOKEN_CHARS: usize = 16;
+
+/// The tokens of the config file and the `DYAD_API_TOKEN` value, if any.
+fn tokens(config: Option<&Path>, env_token: Option<String>) -> anyhow::Result<Tokens> {
+    let mut entries = Vec::new();
+    if let Some(path) = config {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let file: ConfigFile =
+            toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+        entries.extend(
+            file.tokens
+                .into_iter()
+                .map(|(name, token)| (format!("{} [tokens] {name}", path.display()), name, token)),
+        );
+    }
+    if let Some(token) = env_token {
+        entries.push(("DYAD_API_TOKEN".into(), "DYAD_API_TOKEN".into(), token));
+    }
+    entries
+        .into_iter()
+        .map(|(source, name, token)| {
+            let token = token.trim().to_string();
+            anyhow::ensure!(
+                token.chars().count() >= MIN_TOKEN_CHARS,
+                "{source}: the token has {} characters; use {MIN_TOKEN_CHARS} or more (e.g. `openssl rand -hex 32`)",
+                token.chars().count()
+            );
+            Ok((name, token))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()
+        .map(Tokens::new)
+}
+
+/// The golden-vector check as `dyad model verify` in a child process: the server itself never
+/// loads libtorch, so a module that crashes it cannot take the API down.
+struct VerifyByProcess {
+    exe: PathBuf,
+}
+
+impl BundleTools for VerifyByProcess {
+    fn verify(&self, bundle: &Path) -> Result<GoldenCheck, String> {
+        let out = std::process::Command::new(&self.exe)
+            .arg("model")
+            .arg("verify")
+            .arg(bundle.join("model.pt"))
+            .arg("--golden")
+            .arg(bundle.join("golden.json"))
+            .stdin(std::process::Stdio::null())
+            .output()
+            .map_err(|e| format!("starting {} model verify: {e}", self.exe.display()))?;
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        // "ok  model.pt  max |diff| 1.19e-7 (tolerance 1e-5), sha256 matches"
+        let max_abs_diff = text
+            .split("max |diff| ")
+            .nth(1)
+            .and_then(|rest| rest.split_whitespace().next())
+            .and_then(|v| v.parse::<f64>().ok());
+        let message = text
+            .lines()
+            .filter(|l| !l.trim().is_empty())
+            .collect::<Vec<_>>()
+            .join("; ");
+        Ok(GoldenCheck {
+            passed: out.status.success(),
+            max_abs_diff,
+            message,
+        })
+    }
+
+    /// `dyad deploy package` in a child process, with the `dyad-node` beside this binary.
+    fn package(&self, bundle: &Path, out: &Path) -> Result<(), String> {
+        let o = std::process::Command::new(&self.exe)
+            .args(["deploy", "package"])
+            .arg(bundle)
+            .arg("--out")
+            .arg(out)
+            .stdin(std::process::Stdio::null())
+            .output()
+            .map_err(|e| format!("starting {} deploy package: {e}", self.exe.display()))?;
+        if o.status.success() {
+            Ok(())
+        } else {
+            Err(String::from_utf8_lossy(&o.stderr).trim().to_string())
+        }
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.workers <= 16,
+        "--workers {} is out of range: use 0..=16",
+        args.workers
+    );
+    anyhow::ensure!(
+        (1..=64 * 1024).contains(&args.max_body_kib),
+        "--max-body-kib {} is out of range: use 1..=65536",
+        args.max_body_kib
+    );
+    let tokens = tokens(args.config.as_deref(), std::env::var("DYAD_API_TOKEN").ok())?;
+    let opts = WorkerOptions {
+        poll: poll_duration(args.poll_s)?,
+        exec: args.exec,
+        store: args.store,
+        exit_when_empty: false,
+    };
+    let store = Store::open_at(&opts.store.db)?;
+    let bell = Arc::new(Doorbell::default());
+    for i in 0..args.workers {
+        let (opts, bell) = (opts.clone(), bell.clone());
+        std::thread::Builder::new()
+            .name(format!("worker-{i}"))
+            .spawn(move || loop {
+                // A worker whose store failed (disk full, database locked too long) starts over
+                // rather than leaving the server without workers.
+                let result = Store::open_at(&opts.store.db)
+                    .map_err(anyhow::Error::from)
+                    .and_then(|store| work(&store, &opts, &bell));
+                if let Err(e) = result {
+                    eprintln!("worker {i}: {e:#}; starting again in 5 s");
+                }
+                std::thread::sleep(Duration::from_secs(5));
+            })
+            .context("starting a worker thread")?;
+    }
+    let loopback = args.addr.ip().is_loopback();
+    let no_token = tokens.is_empty();
+    let config = ApiConfig {
+        store,
+        artifacts: opts.store.artifacts.clone(),
+        experiments: args.experiments,
+        build: build_info(),
+        tokens,
+        reads_need_token: !loopback,
+        max_body_bytes: args.max_body_kib * 1024,
+        verifier: Arc::new(VerifyByProcess {
+            exe: std::env::current_exe().context("locating the dyad binary for golden checks")?,
+        }),
+        on_queued: Arc::new(move || bell.ring()),
+        table_cache: TableCache::new(args.table_cache),
+    };
+    let db = opts.store.db.display().to_string();
+    dyad_api::serve(config, args.addr, |bound| {
+        // Tests and scripts read this line to find the port.
+        println!("dyad serve: listening on http://{bound}");
+        let _ = std::io::stdout().flush();
+        eprintln!(
+            "database {db}, {} queue worker(s); {}{}",
+            args.workers,
+            if no_token {
+                "no API token configured, so writes are refused (set DYAD_API_TOKEN)"
+            } else {
+                "writes need the bearer token"
+            },
+            if loopback {
+                ""
+            } else {
+                "; not loopback, so reads need the token too"
+            }
+        );
+    })?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tokens_come_from_the_config_file_and_the_environment() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = dir.path().join("api.toml");
+        std::fs::write(&config, "[tokens]\nalice = \"0123456789abcdef-alice\"\n").unwrap();
+        let t = tokens(Some(&config), Some("0123456789abcdef-env".into())).unwrap();
+        assert_eq!(t.name_of("0123456789abcdef-alice"), Some("alice"));
+        assert_eq!(t.name_of("0123456789abcdef-env"), Some("DYAD_API_TOKEN"));
+        assert_eq!(t.name_of("0123456789abcdef"), None);
+        assert!(tokens(None, None).unwrap().is_empty());
+        let short = tokens(None, Some("secret".into())).unwrap_err().to_string();
+        assert!(
+            short.contains("DYAD_API_TOKEN") && short.contains("16 or more"),
+            "{short}"
+        );
+        std::fs::write(&config, "[tokens]\nbob = \"short\"\n").unwrap();
+        let named = tokens(Some(&config), None).unwrap_err().to_string();
+        assert!(named.contains("api.toml [tokens] bob"), "{named}");
+        std::fs::write(&config, "tokenz = {}\n").unwrap();
+        let typo = format!("{:#}", tokens(Some(&config), None).unwrap_err());
+        assert!(typo.contains("tokenz"), "{typo}");
+    }
+}

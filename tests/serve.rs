@@ -1,0 +1,441 @@
+//! `dyad serve`: the real server on port 0 against a fresh SQLite file, driven over HTTP —
+//! queue an experiment, its run completes in the server's own worker, the rMSE table, register
+//! the bundle, promote it, download it; the real MLflow client reading it; bad requests;
+//! cancelling.
+
+mod common;
+
+use common::http::{request, Reply};
+use common::*;
+use serde_json::{json, Value};
+use std::io::BufRead;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const TOKEN: &str = "integration-test-token-0123456789";
+
+/// A running `dyad serve`; killed when dropped.
+struct Server {
+    child: Child,
+    addr: String,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn serve(dir: &Path, token: Option<&str>, extra: &[&str]) -> Server {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_dyad"));
+    cmd.arg("serve")
+        .args(["--addr", "127.0.0.1:0", "--poll-s", "0.5"])
+        .arg("--db")
+        .arg(dir.join("db.sqlite"))
+        .arg("--artifacts")
+        .arg(dir.join("artifacts"))
+        .arg("--experiments")
+        .arg(dir.join("experiments"))
+        .args(extra)
+        .env_remove("DYAD_API_TOKEN")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
+    if let Some(t) = token {
+        cmd.env("DYAD_API_TOKEN", t);
+    }
+    let mut child = cmd.spawn().unwrap();
+    let mut lines = std::io::BufReader::new(child.stdout.take().unwrap()).lines();
+    let addr = loop {
+        let line = lines
+            .next()
+            .expect("dyad serve printed its address before exiting")
+            .unwrap();
+        if let Some(a) = line.split("listening on http://").nth(1) {
+            break a.trim().to_string();
+        }
+    };
+    // Keep reading the workers' output so they never block on a full pipe.
+    std::thread::spawn(move || lines.for_each(drop));
+    Server { child, addr }
+}
+
+impl Server {
+    fn get(&self, path: &str) -> Reply {
+        request(&self.addr, "GET", path, &[], b"")
+    }
+
+    fn write(&self, method: &str, path: &str, body: &Value) -> Reply {
+        let auth = format!("Bearer {TOKEN}");
+        request(
+            &self.addr,
+            method,
+            path,
+            &[("Authorization", &auth), ("Content-Type", "application/json")],
+            body.to_string().as_bytes(),
+        )
+    }
+
+    /// Polls the run until it is no longer queued or running.
+    fn wait_for(&self, run: i64, limit: Duration) -> Value {
+        let started = Instant::now();
+        loop {
+            let r = self.get(&format!("/api/v1/runs/{run}")).json();
+            if !["queued", "running"].contains(&r["state"].as_str().unwrap()) {
+                return r;
+            }
+            assert!(
+                started.elapsed() < limit,
+                "run {run} still {} after {limit:?}: {r}",
+                r["state"]
+            );
+            std::thread::sleep(Duration::from_millis(300));
+        }
+    }
+}
+
+fn experiments(dir: &Path) {
+    std::fs::create_dir_all(dir.join("experiments")).unwrap();
+    std::fs::write(
+        dir.join("experiments/st.toml"),
+        "name = \"st\"\n[dataset.simulate]\ndyads = 3\nsessions = 1\nminutes = 1.5\n[ingest]\n[sync]\n\
+         [windows]\nshift = 25\n[lstm]\nepochs = 2\nlearning_rate = 0.003\nnormalise = true\nschedule = \"cosine\"\n[package]\n",
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("experiments/slow.toml"),
+        "name = \"slow\"\n[dataset.simulate]\ndyads = 8\nsessions = 3\nminutes = 10.0\n[ingest]\n[sync]\n",
+    )
+    .unwrap();
+}
+
+#[test]
+fn queue_run_table_register_promote_and_download_over_http() {
+    let tmp = tempfile::tempdir().unwrap();
+    experiments(tmp.path());
+    let server = serve(tmp.path(), Some(TOKEN), &["--workers", "1"]);
+    let health = server.get("/healthz");
+    assert_eq!((health.status, health.json()["runs"].as_i64()), (200, Some(0)));
+
+    let queued = server.write("POST", "/api/v1/runs", &json!({"experiment": "st"}));
+    assert_eq!(queued.status, 201, "{}", queued.text());
+    let run = queued.json()["id"].as_i64().unwrap();
+    let done = server.wait_for(run, Duration::from_secs(600));
+    assert_eq!(done["state"], "succeeded", "{done}");
+    let jobs = done["job_list"].as_array().unwrap();
+    assert!(
+        jobs.iter()
+            .any(|j| j["name"] == "lstm_PT3" && j["state"] == "succeeded"),
+        "{done}"
+    );
+    assert_eq!(done["provenance"]["submitted_by"], "DYAD_API_TOKEN");
+
+    // The table: byte for byte what `dyad table` prints, in JSON and CSV.
+    let db = tmp.path().join("db.sqlite");
+    let cli = |format: &str| {
+        stdout(&dyad(&[
+            "table",
+            &run.to_string(),
+            "--format",
+            format,
+            "--db",
+            db.to_str().unwrap(),
+        ]))
+    };
+    let table = server.get(&format!("/api/v1/runs/{run}/table"));
+    assert_eq!(table.status, 200, "{}", table.text());
+    assert_eq!(table.text().trim_end(), cli("json").trim_end());
+    assert_eq!(
+        server.get(&format!("/api/v1/runs/{run}/table?format=csv")).text(),
+        cli("csv")
+    );
+    let md = server.get(&format!("/api/v1/runs/{run}/table?format=md")).text();
+    assert!(
+        md.contains("| all dyads |") && md.contains("| across leave-one-out folds |"),
+        "{md}"
+    );
+    let rmse = server
+        .get(&format!("/api/v1/runs/{run}/metrics?key=st_rmse&fold=all"))
+        .json();
+    assert_eq!(rmse["total"], 8, "4 joints x position, velocity: {rmse}");
+
+    // The real MLflow client (mlflow-skinny) lists the experiment, finds the run by metric and
+    // parameter, and reads its loss history.
+    let url = format!("http://{}", server.addr);
+    let id = run.to_string();
+    let mlflow = python_check(
+        "mlflow_client.py",
+        &[Path::new(&url), Path::new(&id), Path::new("st")],
+    );
+    assert!(mlflow.starts_with("ok"), "{mlflow}");
+
+    // Artifacts: the bundle's files are listed and served.
+    let listing = server.get(&format!("/api/v1/runs/{run}/artifacts")).json();
+    let package = listing["artifacts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|a| a["kind"] == "package")
+        .unwrap_or_else(|| panic!("{listing}"))
+        .clone();
+    let golden_url = package["files"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["path"] == "golden.json")
+        .unwrap()["url"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let golden = server.get(&golden_url);
+    assert_eq!(
+        (golden.status, golden.header("content-type")),
+        (200, Some("application/json"))
+    );
+    let bundle_dir = tmp
+        .path()
+        .join("artifacts/objects")
+        .join(package["hash"].as_str().unwrap());
+    assert_eq!(
+        golden.body,
+        std::fs::read(bundle_dir.join("golden.json")).unwrap()
+    );
+
+    // Register, promote, download: the robot gets the very model.pt the run made.
+    let v = server.write("POST", "/api/v1/models", &json!({"name": "st", "run": run}));
+    assert_eq!(v.status, 201, "{}", v.text());
+    let v = v.json();
+    assert_eq!(
+        (v["version"].as_i64(), v["golden"]["passed"].as_bool()),
+        (Some(1), Some(true)),
+        "{v}"
+    );
+    assert!(v["golden"]["max_abs_diff"].as_f64().unwrap() < 1e-5, "{v}");
+    let promoted = server.write("PUT", "/api/v1/models/st/aliases/robot", &json!({"version": 1}));
+    assert_eq!(promoted.status, 200, "{}", promoted.text());
+    let bundle = server.get("/api/v1/models/st/aliases/robot/bundle");
+    assert_eq!(
+        (bundle.status, bundle.header("content-type")),
+        (200, Some("application/x-tar"))
+    );
+    let mut names = Vec::new();
+    let mut model = Vec::new();
+    for entry in tar::Archive::new(bundle.body.as_slice()).entries().unwrap() {
+        let mut entry = entry.unwrap();
+        let name = entry.path().unwrap().display().to_string();
+        if name == "st-v1/bundle/model.pt" {
+            std::io::Read::read_to_end(&mut entry, &mut model).unwrap();
+        }
+        names.push(name);
+    }
+    // The robot package: the bundle, the lean node binary, its parameters, launcher, README.
+    for f in [
+        "st-v1/bundle/model.pt",
+        "st-v1/bundle/golden.json",
+        "st-v1/bundle/manifest.json",
+        "st-v1/bin/dyad-node",
+        "st-v1/dyad-node.toml",
+        "st-v1/run-dyad-node.sh",
+        "st-v1/README.md",
+    ] {
+        assert!(names.iter().any(|n| n == f), "{f} in {names:?}");
+    }
+    assert_eq!(model, std::fs::read(bundle_dir.join("model.pt")).unwrap());
+    let log = server.get("/api/v1/models/st/deployments").json();
+    assert_eq!(log["deployments"].as_array().unwrap().len(), 1, "{log}");
+    assert_eq!(log["deployments"][0]["actor"], "DYAD_API_TOKEN");
+
+    // A second version whose golden outputs no longer reproduce cannot be promoted.
+    let v2 = server
+        .write("POST", "/api/v1/models", &json!({"name": "st", "run": run}))
+        .json();
+    assert_eq!(v2["version"], 2);
+    let path = bundle_dir.join("golden.json");
+    let mut g: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let first = &mut g["models"]["model.pt"]["output"][0][0][0];
+    *first = json!(first.as_f64().unwrap() + 1.0);
+    std::fs::write(&path, g.to_string()).unwrap();
+    let refused = server.write("PUT", "/api/v1/models/st/aliases/robot", &json!({"version": 2}));
+    assert_eq!(
+        refused.error(),
+        (409, "golden_mismatch".to_string()),
+        "{}",
+        refused.text()
+    );
+    assert_eq!(server.get("/api/v1/models/st/aliases/robot").json()["version"], 1);
+}
+
+#[test]
+fn bad_requests_are_clear_4xx_and_the_server_keeps_serving() {
+    let tmp = tempfile::tempdir().unwrap();
+    experiments(tmp.path());
+    let closed = serve(tmp.path(), None, &["--workers", "0"]);
+    let refused = closed.write("POST", "/api/v1/runs", &json!({"experiment": "st"}));
+    assert_eq!(refused.error(), (403, "writes_disabled".to_string()));
+    drop(closed);
+
+    let server = serve(
+        tmp.path(),
+        Some(TOKEN),
+        &["--workers", "0", "--max-body-kib", "64"],
+    );
+    let a = &server.addr;
+    let auth = format!("Bearer {TOKEN}");
+    let json_headers = [
+        ("Authorization", auth.as_str()),
+        ("Content-Type", "application/json"),
+    ];
+    let no_auth = request(
+        a,
+        "POST",
+        "/api/v1/runs",
+        &[("Content-Type", "application/json")],
+        b"{}",
+    );
+    assert_eq!(no_auth.error(), (401, "unauthorized".to_string()));
+    let malformed = request(a, "POST", "/api/v1/runs", &json_headers, b"{\"experiment\": ");
+    assert_eq!(malformed.error(), (400, "invalid_json".to_string()));
+    let toml = request(
+        a,
+        "POST",
+        "/api/v1/runs",
+        &[
+            ("Authorization", auth.as_str()),
+            ("Content-Type", "application/toml"),
+        ],
+        b"name = \"x\"\n[dataset.simulate]\ndyads = 2\nsessions = 1\nminutes = 1.0\n[sync]\nrate_hz = 1.0\n",
+    );
+    assert_eq!(toml.error(), (400, "invalid_experiment".to_string()));
+    assert!(
+        toml.json()["message"].as_str().unwrap().contains("sync.rate_hz"),
+        "{}",
+        toml.text()
+    );
+    // A body declared over the limit is refused before it is sent.
+    let huge = request(
+        a,
+        "POST",
+        "/api/v1/runs",
+        &[
+            ("Authorization", auth.as_str()),
+            ("Content-Type", "application/toml"),
+            ("Content-Length", "10000000"),
+            ("Expect", "100-continue"),
+        ],
+        b"",
+    );
+    assert_eq!(huge.error(), (413, "body_too_large".to_string()));
+    for (path, expected) in [
+        ("/api/v1/runs/12345", (404, "run_not_found")),
+        ("/api/v1/runs/twelve", (400, "invalid_run_id")),
+        ("/api/v1/runs?limit=0", (400, "invalid_pagination")),
+        ("/api/v1/runs?offset=-5", (400, "invalid_pagination")),
+        ("/api/v1/runs/1/metrics?limit=x", (400, "invalid_query")),
+        ("/api/v1/runs/1/table?format=pdf", (400, "invalid_query")),
+        ("/api/v1/compare?a=1&b=2", (404, "run_not_found")),
+        ("/api/v1/artifacts/..%2F..%2Fetc", (400, "invalid_hash")),
+        ("/api/v1/models/st/aliases/robot/bundle", (404, "model_not_found")),
+        ("/api/v1/nothing", (404, "route_not_found")),
+    ] {
+        let r = server.get(path);
+        assert_eq!(
+            r.error(),
+            (expected.0, expected.1.to_string()),
+            "{path}: {}",
+            r.text()
+        );
+    }
+    let openapi = server.get("/api/v1/openapi.json").json();
+    assert!(openapi["paths"]["/api/v1/runs/{id}/table"]["get"].is_object());
+
+    // With no worker, a queued run stays queued until cancelled.
+    let run = request(
+        a,
+        "POST",
+        "/api/v1/runs",
+        &json_headers,
+        br#"{"experiment": "st"}"#,
+    )
+    .json()["id"]
+        .as_i64()
+        .unwrap();
+    let cancel = request(
+        a,
+        "POST",
+        &format!("/api/v1/runs/{run}/cancel"),
+        &json_headers,
+        b"",
+    );
+    assert_eq!(
+        (cancel.status, cancel.json()["state"].as_str()),
+        (200, Some("cancelled"))
+    );
+    let again = request(
+        a,
+        "POST",
+        &format!("/api/v1/runs/{run}/cancel"),
+        &json_headers,
+        b"",
+    );
+    assert_eq!(again.error(), (409, "run_finished".to_string()));
+    assert_eq!(server.get("/healthz").status, 200, "still serving");
+}
+
+#[test]
+fn a_running_run_is_stopped_by_cancel() {
+    let tmp = tempfile::tempdir().unwrap();
+    experiments(tmp.path());
+    let server = serve(tmp.path(), Some(TOKEN), &["--workers", "1"]);
+    let run = server
+        .write("POST", "/api/v1/runs", &json!({"experiment": "slow"}))
+        .json()["id"]
+        .as_i64()
+        .unwrap();
+    let started = Instant::now();
+    loop {
+        let r = server.get(&format!("/api/v1/runs/{run}")).json();
+        if r["job_list"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|j| j["state"] == "running")
+        {
+            break;
+        }
+        assert!(started.elapsed() < Duration::from_secs(60), "no job started: {r}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let cancel = server.write("POST", &format!("/api/v1/runs/{run}/cancel"), &json!({}));
+    assert_eq!(cancel.status, 202, "{}", cancel.text());
+    let asked = Instant::now();
+    let done = server.wait_for(run, Duration::from_secs(30));
+    assert_eq!(done["state"], "cancelled", "{done}");
+    assert!(
+        asked.elapsed() < Duration::from_secs(10),
+        "stopped promptly: {:?}",
+        asked.elapsed()
+    );
+    let jobs = done["job_list"].as_array().unwrap();
+    assert!(
+        jobs.iter()
+            .any(|j| j["stderr_tail"].as_str().is_some_and(|t| t.contains("cancelled"))),
+        "{done}"
+    );
+    assert!(
+        jobs.iter()
+            .all(|j| j["state"] != "running" && j["state"] != "pending"),
+        "{done}"
+    );
+    // The worker goes on with the next run.
+    let next = server.write(
+        "POST",
+        "/api/v1/runs",
+        &json!({"toml": "name = \"tiny\"\n[dataset.simulate]\ndyads = 2\nsessions = 1\nminutes = 1.0\n"}),
+    );
+    let next = next.json()["id"].as_i64().unwrap();
+    assert_eq!(
+        server.wait_for(next, Duration::from_secs(120))["state"],
+        "succeeded"
+    );
+}
