@@ -106,4 +106,34 @@ fn folds_table_and_a_bundle_pytorch_reproduces() {
         64
     );
     assert!(manifest["metrics"]["table"]["rows"].as_array().unwrap().len() == 4);
+
+    // One row module per horizon 0..=25 (output rows 24..=49); the node checks each against
+    // its row of the golden outputs and refuses a bundle where one does not reproduce.
+    let rows = manifest["row_modules"]["files"].as_object().unwrap();
+    assert_eq!(rows.len(), 26, "{rows:?}");
+    assert_eq!(rows["24"], "rows/row_24.pt");
+    assert!(bundle.join("rows/row_49.pt").is_file());
+    let node = std::path::Path::new(env!("CARGO_BIN_EXE_dyad")).with_file_name("dyad-node");
+    let check = |dir: &std::path::Path| {
+        std::process::Command::new(&node)
+            .args(["--bundle", dir.to_str().unwrap(), "--check"])
+            .output()
+            .expect("dyad-node runs (built with the workspace)")
+    };
+    let ok = check(bundle);
+    assert!(ok.status.success(), "{}{}", stdout(&ok), stderr(&ok));
+    assert!(stderr(&ok).contains("26 row modules"), "{}", stderr(&ok));
+    let tampered = tmp.path().join("tampered");
+    std::fs::create_dir_all(tampered.join("rows")).unwrap();
+    for f in ["model.pt", "golden.json", "manifest.json"] {
+        std::fs::copy(bundle.join(f), tampered.join(f)).unwrap();
+    }
+    for (_, f) in rows {
+        let f = f.as_str().unwrap();
+        std::fs::copy(bundle.join(f), tampered.join(f)).unwrap();
+    }
+    std::fs::copy(bundle.join("rows/row_31.pt"), tampered.join("rows/row_30.pt")).unwrap();
+    let refused = check(&tampered);
+    assert!(!refused.status.success());
+    assert!(stderr(&refused).contains("row_30.pt"), "{}", stderr(&refused));
 }

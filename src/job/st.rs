@@ -240,6 +240,39 @@ fn nested(values: &[f32], batch: usize) -> serde_json::Value {
 
 /// The robot bundle: one TorchScript module in raw units, its manifest and golden vectors,
 /// checked by running the saved module before the job succeeds.
+/// One row module per horizon the bundle offers (`rows/row_RR.pt`), each checked against its
+/// row of model.pt's golden outputs; returns output row -> file.
+fn row_modules(
+    model: &dyad_lstm::TrainedLstm,
+    w: &dyad_windows::WindowParams,
+    out: &std::path::Path,
+    golden_path: &std::path::Path,
+) -> anyhow::Result<serde_json::Map<String, serde_json::Value>> {
+    let golden = dyad_torchscript::GoldenFile::read(golden_path)?;
+    std::fs::create_dir_all(out.join("rows"))?;
+    let newest = -w.target_offset;
+    let mut files = serde_json::Map::new();
+    for row in (newest..=newest + w.lookahead()).filter(|r| (0..w.window as i64).contains(r)) {
+        let rel = format!("rows/row_{row:02}.pt");
+        let path = out.join(&rel);
+        model.trace_row(&path, row as usize)?;
+        let v = golden.verify_row(
+            &dyad_torchscript::Model::load(&path)?,
+            "model.pt",
+            row as usize,
+            1e-5,
+        )?;
+        if !v.passed() {
+            bail!(
+                "row module {rel} does not reproduce row {row} of model.pt: max |diff| {}",
+                v.max_abs_diff
+            );
+        }
+        files.insert(row.to_string(), serde_json::json!(rel));
+    }
+    Ok(files)
+}
+
 pub fn package(spec: &JobSpec) -> anyhow::Result<()> {
     let fold: String = super::param(spec, "fold")?;
     let model_dir = input(spec, "model")?;
@@ -282,6 +315,7 @@ pub fn package(spec: &JobSpec) -> anyhow::Result<()> {
         "package_golden_max_abs_diff",
         verified.max_abs_diff as f64,
     ));
+    let row_files = row_modules(&model, &set.params, &spec.output, &golden_path)?;
     let evaluation: serde_json::Value =
         serde_json::from_slice(&std::fs::read(model_dir.join(EVALUATION_FILE))?)?;
     let table: serde_json::Value = std::fs::read(input(spec, "evaluate")?.join("table.json"))
@@ -319,6 +353,11 @@ pub fn package(spec: &JobSpec) -> anyhow::Result<()> {
         },
         "metrics": {"test": evaluation, "table": table},
         "golden": "golden.json",
+        "row_modules": {
+            "files": row_files,
+            "signature": "forward(x: Tensor[B, 50, 8] float32) -> Tensor[B, 8] float32: output row r of model.pt, computing steps 0..=r only",
+            "use": "a node that publishes one horizon k runs the module of row (newest-input index + k): the LSTM is causal, so it skips the later steps",
+        },
     });
     std::fs::write(
         spec.output.join("manifest.json"),

@@ -1,0 +1,137 @@
+//! `dyad-node`: the Synthetic Therapist on the robot. Checks the bundle's golden vectors,
+//! then runs the ROS 2 node until SIGINT/SIGTERM.
+
+use anyhow::Context;
+use clap::Parser;
+use dyad_node::cli::{ModelArgs, ParamArgs};
+use dyad_node::Bundle;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+#[derive(Parser)]
+#[command(
+    name = "dyad-node",
+    version,
+    about = "Runs a Synthetic Therapist bundle as a ROS 2 node at the patient's sample rate",
+    args_conflicts_with_subcommands = true
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(clap::Subcommand)]
+enum Command {
+    /// Stream a recorded session through the node's logic at real time (latency on this
+    /// computer, rMSE against the recorded therapist, an MCAP of everything published).
+    Replay(dyad_node::replay_cli::ReplayArgs),
+}
+
+#[derive(clap::Args)]
+struct RunArgs {
+    #[command(flatten)]
+    model: ModelArgs,
+    #[command(flatten)]
+    params: ParamArgs,
+    /// Check the bundle and parameters, print what would run, and exit.
+    #[arg(long)]
+    check: bool,
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::Relaxed);
+}
+
+fn run(cli: RunArgs) -> anyhow::Result<()> {
+    let source = cli.model.source()?;
+    let bundle = Bundle::open(&source)?;
+    let params = cli.params.params()?;
+    let valid = params.validate(&bundle.layout)?;
+    let l = &bundle.layout;
+    eprintln!(
+        "dyad-node: {} (sha256 {}) reproduces {} to {:.1e}; joints {:?}; horizon {} of 0..={} samples at {} Hz",
+        bundle.model_path.display(),
+        &bundle.sha256[..12],
+        bundle.golden_path.display(),
+        bundle.golden_max_abs_diff,
+        l.joints,
+        valid.params.future_distance,
+        l.max_future_distance,
+        l.rate_hz
+    );
+    if !bundle.rows.is_empty() {
+        eprintln!(
+            "dyad-node: {} row modules (output rows {}..={}) reproduce their rows; horizon {} runs row {}",
+            bundle.rows.len(),
+            bundle.rows.keys().next().unwrap_or(&0),
+            bundle.rows.keys().last().unwrap_or(&0),
+            valid.params.future_distance,
+            l.row(valid.params.future_distance)
+        );
+    }
+    let p = &valid.params;
+    eprintln!(
+        "dyad-node: {} -> {} (status {}{}), stale after {} ms, domain {}",
+        p.input_topic,
+        p.output_topic,
+        p.status_topic,
+        if valid.torque.is_some() {
+            format!(", torque {}", p.torque_topic)
+        } else {
+            String::new()
+        },
+        p.stale_timeout_ms,
+        p.domain_id
+    );
+    if cli.check {
+        println!("ok");
+        return Ok(());
+    }
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+    }
+    let report = dyad_node::node::run(bundle, &valid, &STOP).context("running the node")?;
+    let c = report.counters;
+    eprintln!(
+        "dyad-node: stopped after {} samples: {} predictions, {} held, {} malformed, {} non-finite in / {} out, \
+         {} model errors, {} stale events, {} publish errors; latency p50 {:.0} us, p99 {:.0} us, max {:.0} us, \
+         {} missed deadlines",
+        c.samples,
+        c.predictions,
+        c.held,
+        c.malformed,
+        c.nonfinite_input,
+        c.nonfinite_output,
+        c.model_errors,
+        c.stale_events,
+        report.publish_errors,
+        report.latency.p50_us,
+        report.latency.p99_us,
+        report.latency.max_us,
+        report.missed_deadlines
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Some(Command::Replay(args)) => dyad_node::replay_cli::replay(&args, &|line| eprintln!("{line}"))
+            .map(|report| print!("{report}"))
+            .map_err(anyhow::Error::from),
+        None => run(cli.run),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("dyad-node: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,327 @@
+//! Opening a model for the robot: a bundle folder written by `dyad` (`manifest.json`,
+//! `model.pt`, `golden.json`) or a bare TorchScript file with the authors' layout. Either way
+//! the module must reproduce its golden vectors before the node starts.
+
+use crate::error::NodeError;
+use dyad_formats::ros2::JOINT_NAMES;
+use dyad_torchscript::{GoldenFile, Model, WINDOW};
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Golden outputs must reproduce to this (float32, the same libtorch).
+pub const GOLDEN_TOLERANCE: f32 = 1e-5;
+
+/// The largest horizon the node offers (75 ms at 333 Hz).
+pub const MAX_FUTURE_DISTANCE: usize = 25;
+
+pub const BUNDLE_FORMAT: &str = "dyad synthetic-therapist bundle 1";
+
+/// What the node needs to know about a module's inputs and outputs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Layout {
+    /// Joint names in feature order, for the patient's input and the therapist's output (each
+    /// in its own exoskeleton's numbering).
+    pub joints: [String; 4],
+    pub rate_hz: f64,
+    /// Output row predicting the newest input sample's time (horizon 0).
+    pub newest_output_row: usize,
+    /// Largest horizon (samples ahead) the output covers, at most [`MAX_FUTURE_DISTANCE`].
+    pub max_future_distance: usize,
+}
+
+impl Layout {
+    /// The authors' layout: CORC joint order, 333 Hz, output rows `t + target_offset ..`.
+    pub fn authors(target_offset: i64) -> Result<Layout, NodeError> {
+        let newest = -target_offset;
+        let lookahead = target_offset + WINDOW as i64 - 1;
+        if !(0..WINDOW as i64).contains(&newest) {
+            return Err(NodeError::param(
+                "target_offset",
+                target_offset,
+                "use -49..=0: -24 for stacked_future_model.pt (rows t-24..t+25), -48 for stacked_model.pt (rows t-48..t+1)",
+            ));
+        }
+        Ok(Layout {
+            joints: JOINT_NAMES.map(String::from),
+            rate_hz: 333.0,
+            newest_output_row: newest as usize,
+            max_future_distance: (lookahead as usize).min(MAX_FUTURE_DISTANCE),
+        })
+    }
+
+    /// Output row of the prediction `future_distance` samples after the newest input.
+    pub fn row(&self, future_distance: usize) -> usize {
+        self.newest_output_row + future_distance.min(self.max_future_distance)
+    }
+}
+
+/// Where the model comes from.
+#[derive(Clone, Debug)]
+pub enum Source {
+    /// A bundle folder with `manifest.json`.
+    Bundle(PathBuf),
+    /// A bare TorchScript file; golden vectors from `golden` or `golden.json` beside it.
+    Model {
+        path: PathBuf,
+        golden: Option<PathBuf>,
+        target_offset: i64,
+    },
+}
+
+pub struct Bundle {
+    pub model: Model,
+    /// Row modules by output row (`rows/row_RR.pt`, one per horizon), each checked against
+    /// its row of the window module's golden outputs; empty for the authors' bare models.
+    pub rows: BTreeMap<usize, Model>,
+    pub layout: Layout,
+    pub model_path: PathBuf,
+    pub golden_path: PathBuf,
+    pub manifest_path: Option<PathBuf>,
+    pub sha256: String,
+    pub golden_max_abs_diff: f32,
+}
+
+impl Bundle {
+    pub fn open(source: &Source) -> Result<Bundle, NodeError> {
+        let (model_path, golden_path, manifest_path, layout, row_files) = match source {
+            Source::Bundle(dir) => {
+                let manifest_path = dir.join("manifest.json");
+                let m = read_manifest(&manifest_path)?;
+                let rows = m.rows.iter().map(|(r, f)| (*r, dir.join(f))).collect();
+                (
+                    dir.join(&m.module),
+                    dir.join(&m.golden),
+                    Some(manifest_path),
+                    m.layout,
+                    rows,
+                )
+            }
+            Source::Model {
+                path,
+                golden,
+                target_offset,
+            } => {
+                let golden = match golden {
+                    Some(g) => g.clone(),
+                    None => path.with_file_name("golden.json"),
+                };
+                if !golden.exists() {
+                    return Err(NodeError::Bundle {
+                        path: path.clone(),
+                        message: format!(
+                            "no golden vectors at {}; pass --golden FILE (the node never runs an unchecked model)",
+                            golden.display()
+                        ),
+                    });
+                }
+                (
+                    path.clone(),
+                    golden,
+                    None,
+                    Layout::authors(*target_offset)?,
+                    BTreeMap::new(),
+                )
+            }
+        };
+        let model = Model::load(&model_path)?;
+        let golden = GoldenFile::read(&golden_path)?;
+        let v = golden.verify(&model, GOLDEN_TOLERANCE)?;
+        if !v.passed() {
+            return Err(NodeError::Golden {
+                model: model_path,
+                golden: golden_path,
+                max_abs_diff: v.max_abs_diff,
+                tolerance: v.tolerance,
+                sha256: v.sha256,
+                expected_sha256: v.expected_sha256,
+            });
+        }
+        let window_entry = model_path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let mut rows = BTreeMap::new();
+        for (row, path) in row_files {
+            let m = Model::load(&path)?;
+            let r = golden.verify_row(&m, &window_entry, row, GOLDEN_TOLERANCE)?;
+            if !r.passed() {
+                return Err(NodeError::Golden {
+                    model: path,
+                    golden: golden_path,
+                    max_abs_diff: r.max_abs_diff,
+                    tolerance: r.tolerance,
+                    sha256: r.sha256,
+                    expected_sha256: None,
+                });
+            }
+            rows.insert(row, m);
+        }
+        Ok(Bundle {
+            model,
+            rows,
+            layout,
+            model_path,
+            golden_path,
+            manifest_path,
+            sha256: v.sha256,
+            golden_max_abs_diff: v.max_abs_diff,
+        })
+    }
+}
+
+impl Bundle {
+    /// Runs `runs` forwards on a zero window: TorchScript's profiling executor optimises the
+    /// graph during the first calls (tens of ms each), which must not happen on the first live
+    /// sample. Returns the duration of each run.
+    pub fn warm_up(&self, runs: usize) -> Result<Vec<std::time::Duration>, NodeError> {
+        let zeros = dyad_torchscript::Window::new(vec![0.0; WINDOW * dyad_torchscript::FEATURES])?;
+        for row in self.rows.values() {
+            for _ in 0..runs {
+                row.forward_row(&zeros)?;
+            }
+        }
+        (0..runs)
+            .map(|_| {
+                let t = std::time::Instant::now();
+                self.model.forward(&zeros)?;
+                Ok(t.elapsed())
+            })
+            .collect()
+    }
+}
+
+struct Manifest {
+    module: String,
+    golden: String,
+    layout: Layout,
+    /// Output row -> row module file, relative to the bundle.
+    rows: BTreeMap<usize, String>,
+}
+
+fn read_manifest(path: &Path) -> Result<Manifest, NodeError> {
+    let bad = |message: String| NodeError::Bundle {
+        path: path.into(),
+        message,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        bad(format!(
+            "cannot read it ({e}); --bundle takes a folder written by `dyad` (manifest.json, model.pt, golden.json)"
+        ))
+    })?;
+    let m: Value = serde_json::from_str(&text).map_err(|e| bad(format!("not JSON: {e}")))?;
+    let field = |name: &str| m.get(name).ok_or_else(|| bad(format!("missing field `{name}`")));
+    let string = |name: &str| -> Result<String, NodeError> {
+        field(name)?
+            .as_str()
+            .map(str::to_owned)
+            .ok_or_else(|| bad(format!("field `{name}` must be a string")))
+    };
+    let strings = |name: &str, n: usize| -> Result<Vec<String>, NodeError> {
+        let items = field(name)?
+            .as_array()
+            .filter(|a| a.len() == n && a.iter().all(Value::is_string))
+            .ok_or_else(|| bad(format!("field `{name}` must be a list of {n} strings")))?;
+        Ok(items
+            .iter()
+            .map(|v| v.as_str().unwrap_or_default().to_owned())
+            .collect())
+    };
+    let format = string("format")?;
+    if format != BUNDLE_FORMAT {
+        return Err(bad(format!(
+            "field `format` is {format:?}; this node reads {BUNDLE_FORMAT:?}"
+        )));
+    }
+    let window = field("window")?.as_u64();
+    if window != Some(WINDOW as u64) {
+        return Err(bad(format!(
+            "field `window` is {window:?}; the node keeps a {WINDOW}-sample window"
+        )));
+    }
+    let joints: [String; 4] = strings("joints", 4)?
+        .try_into()
+        .map_err(|_| bad("field `joints` must list 4 joints".into()))?;
+    for (side, list) in [("patient", "inputs"), ("therapist", "outputs")] {
+        let expected: Vec<String> = ["rad", "rad_s"]
+            .iter()
+            .flat_map(|unit| joints.iter().map(move |j| format!("{side}_{j}_{unit}")))
+            .collect();
+        let got = strings(list, 8)?;
+        if got != expected {
+            return Err(bad(format!(
+                "field `{list}` is {got:?}; the node feeds features in the order {expected:?}"
+            )));
+        }
+    }
+    let rate_hz = field("rate_hz")?
+        .as_f64()
+        .filter(|r| r.is_finite() && *r > 0.0)
+        .ok_or_else(|| bad("field `rate_hz` must be a positive number".into()))?;
+    let horizon = field("horizon")?;
+    let newest = horizon
+        .get("output_index_of_newest_input")
+        .and_then(Value::as_i64)
+        .filter(|i| (0..WINDOW as i64).contains(i))
+        .ok_or_else(|| {
+            bad(format!(
+                "field `horizon.output_index_of_newest_input` must be an integer in 0..{WINDOW}"
+            ))
+        })?;
+    let choices = horizon
+        .get("choices_samples")
+        .and_then(Value::as_array)
+        .and_then(|a| a.iter().map(Value::as_i64).collect::<Option<Vec<i64>>>())
+        .filter(|c| !c.is_empty() && c.iter().all(|&k| k >= 0 && newest + k < WINDOW as i64))
+        .ok_or_else(|| {
+            bad(format!(
+                "field `horizon.choices_samples` must list horizons k >= 0 with {newest} + k < {WINDOW}"
+            ))
+        })?;
+    let max = *choices.iter().max().unwrap_or(&0) as usize;
+    // Optional (bundles before row modules have none): {"24": "rows/row_24.pt", ...}.
+    let mut rows = BTreeMap::new();
+    if let Some(files) = m.get("row_modules").and_then(|r| r.get("files")) {
+        let files = files
+            .as_object()
+            .ok_or_else(|| bad("field `row_modules.files` must map output rows to files".into()))?;
+        for (row, file) in files {
+            let r = row.parse::<usize>().ok().filter(|r| *r < WINDOW).ok_or_else(|| {
+                bad(format!(
+                    "row_modules.files: {row:?} is not an output row 0..{WINDOW}"
+                ))
+            })?;
+            let f = file
+                .as_str()
+                .ok_or_else(|| bad(format!("row_modules.files.{row} must be a file name")))?;
+            rows.insert(r, f.to_string());
+        }
+    }
+    Ok(Manifest {
+        rows,
+        module: string("module")?,
+        golden: string("golden")?,
+        layout: Layout {
+            joints,
+            rate_hz,
+            newest_output_row: newest as usize,
+            max_future_distance: max.min(MAX_FUTURE_DISTANCE),
+        },
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn authors_layouts_follow_their_target_windows() {
+        let future = Layout::authors(-24).unwrap();
+        assert_eq!((future.newest_output_row, future.max_future_distance), (24, 25));
+        assert_eq!(future.row(1), 25, "the authors' node used index -26 + k = 24 + k");
+        let next = Layout::authors(-48).unwrap();
+        assert_eq!((next.newest_output_row, next.max_future_distance), (48, 1));
+        assert_eq!(next.row(1), 49, "the last step, one sample ahead");
+        assert!(Layout::authors(1).is_err() && Layout::authors(-50).is_err());
+    }
+}

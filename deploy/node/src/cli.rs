@@ -1,0 +1,217 @@
+//! Command-line flags shared by `dyad-node` and `dyad replay`: where the model comes from,
+//! and overrides of the parameter file.
+
+use crate::bundle::Source;
+use crate::error::NodeError;
+use crate::params::Params;
+use std::path::PathBuf;
+
+#[derive(Clone, Debug, clap::Args)]
+pub struct ModelArgs {
+    /// Bundle folder written by `dyad` (manifest.json, model.pt, golden.json).
+    #[arg(long, conflicts_with = "model", required_unless_present = "model")]
+    pub bundle: Option<PathBuf>,
+    /// A bare TorchScript file with the authors' layout instead of a bundle.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Golden vectors for --model (default: golden.json beside it).
+    #[arg(long, conflicts_with = "bundle")]
+    pub golden: Option<PathBuf>,
+    /// For --model (required, the file does not say): time of the first output row relative to
+    /// the newest input, in samples: -24 for stacked_future_model.pt, -48 for stacked_model.pt.
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        conflicts_with = "bundle",
+        required_unless_present = "bundle"
+    )]
+    pub target_offset: Option<i64>,
+}
+
+impl ModelArgs {
+    pub fn source(&self) -> Result<Source, NodeError> {
+        match (&self.bundle, &self.model, self.target_offset) {
+            (Some(dir), _, _) => Ok(Source::Bundle(dir.clone())),
+            (None, Some(path), Some(target_offset)) => Ok(Source::Model {
+                path: path.clone(),
+                golden: self.golden.clone(),
+                target_offset,
+            }),
+            _ => Err(NodeError::param(
+                "--bundle / --model",
+                "incomplete",
+                "pass --bundle DIR, or --model FILE.pt with --target-offset (-24 or -48 for the authors' files)",
+            )),
+        }
+    }
+}
+
+#[derive(Clone, Debug, Default, clap::Args)]
+pub struct ParamArgs {
+    /// TOML parameter file (every key optional; see the package's dyad-node.toml).
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    #[arg(long)]
+    pub input_topic: Option<String>,
+    #[arg(long)]
+    pub output_topic: Option<String>,
+    #[arg(long)]
+    pub status_topic: Option<String>,
+    #[arg(long)]
+    pub torque_topic: Option<String>,
+    /// Horizon in samples after the newest input (0..=25).
+    #[arg(long)]
+    pub future_distance: Option<usize>,
+    #[arg(long)]
+    pub stale_timeout_ms: Option<f64>,
+    /// Publish the spring–damper interaction torque (needs --stiffness and --damping).
+    #[arg(long)]
+    pub publish_torque: bool,
+    /// K per patient joint, Nm/rad: four comma-separated values.
+    #[arg(long, value_delimiter = ',')]
+    pub stiffness: Option<Vec<f64>>,
+    /// B per patient joint, Nm·s/rad: four comma-separated values.
+    #[arg(long, value_delimiter = ',')]
+    pub damping: Option<Vec<f64>>,
+    /// Lower position limits per therapist joint, rad (four values).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub position_min: Option<Vec<f64>>,
+    /// Upper position limits per therapist joint, rad (four values).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub position_max: Option<Vec<f64>>,
+    #[arg(long)]
+    pub max_step_rad: Option<f64>,
+    #[arg(long)]
+    pub max_step_rad_s: Option<f64>,
+    #[arg(long)]
+    pub domain_id: Option<u16>,
+    /// Local IP address DDS may use (repeatable; default all). 127.0.0.1 = this computer only.
+    #[arg(long = "interface")]
+    pub interfaces: Vec<String>,
+}
+
+fn four(flag: &str, v: &[f64]) -> Result<[f64; 4], NodeError> {
+    v.try_into().map_err(|_| {
+        NodeError::param(
+            flag,
+            format!("{v:?}"),
+            "give 4 comma-separated values, one per joint (e.g. 10,7,10,7)",
+        )
+    })
+}
+
+impl ParamArgs {
+    /// The parameter file (or defaults) with the flags applied.
+    pub fn params(&self) -> Result<Params, NodeError> {
+        let mut p = match &self.params {
+            Some(path) => Params::read(path)?,
+            None => Params::default(),
+        };
+        let set = |field: &mut String, v: &Option<String>| {
+            if let Some(v) = v {
+                *field = v.clone();
+            }
+        };
+        set(&mut p.input_topic, &self.input_topic);
+        set(&mut p.output_topic, &self.output_topic);
+        set(&mut p.status_topic, &self.status_topic);
+        set(&mut p.torque_topic, &self.torque_topic);
+        if let Some(k) = self.future_distance {
+            p.future_distance = k;
+        }
+        if let Some(ms) = self.stale_timeout_ms {
+            p.stale_timeout_ms = ms;
+        }
+        p.interaction.publish_torque |= self.publish_torque;
+        if let Some(k) = &self.stiffness {
+            p.interaction.stiffness_nm_per_rad = Some(four("--stiffness", k)?);
+        }
+        if let Some(b) = &self.damping {
+            p.interaction.damping_nm_s_per_rad = Some(four("--damping", b)?);
+        }
+        if let Some(v) = &self.position_min {
+            p.limits.position_min_rad = four("--position-min", v)?;
+        }
+        if let Some(v) = &self.position_max {
+            p.limits.position_max_rad = four("--position-max", v)?;
+        }
+        if let Some(v) = self.max_step_rad {
+            p.limits.max_step_rad = v;
+        }
+        if let Some(v) = self.max_step_rad_s {
+            p.limits.max_step_rad_s = v;
+        }
+        if let Some(d) = self.domain_id {
+            p.domain_id = d;
+        }
+        if !self.interfaces.is_empty() {
+            p.interfaces = self.interfaces.clone();
+        }
+        Ok(p)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        params: ParamArgs,
+    }
+
+    fn parse(args: &[&str]) -> Params {
+        Cli::parse_from([&["dyad-node"], args].concat())
+            .params
+            .params()
+            .unwrap()
+    }
+
+    #[test]
+    fn flags_override_the_parameter_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("p.toml");
+        std::fs::write(
+            &file,
+            "future_distance = 4\nstale_timeout_ms = 30.0\n[limits]\nmax_step_rad = 0.2\n",
+        )
+        .unwrap();
+        let f = file.to_str().unwrap();
+        let p = parse(&["--params", f]);
+        assert_eq!(
+            (p.future_distance, p.stale_timeout_ms, p.limits.max_step_rad),
+            (4, 30.0, 0.2)
+        );
+        let p = parse(&[
+            "--params",
+            f,
+            "--future-distance",
+            "9",
+            "--stiffness",
+            "10,7,10,7",
+            "--damping",
+            "0.5,0.5,0.5,0.5",
+            "--publish-torque",
+            "--position-min",
+            "-1,-2,-1,-2",
+            "--interface",
+            "127.0.0.1",
+            "--input-topic",
+            "/X2_SRA_A/joint_states_filtered",
+        ]);
+        assert_eq!(p.future_distance, 9);
+        assert_eq!(p.stale_timeout_ms, 30.0, "not overridden, from the file");
+        assert_eq!(p.interaction.stiffness_nm_per_rad, Some([10.0, 7.0, 10.0, 7.0]));
+        assert!(p.interaction.publish_torque);
+        assert_eq!(p.limits.position_min_rad, [-1.0, -2.0, -1.0, -2.0]);
+        assert_eq!(p.interfaces, ["127.0.0.1"]);
+        assert_eq!(p.input_topic, "/X2_SRA_A/joint_states_filtered");
+        let err = Cli::parse_from(["dyad-node", "--params", "/nonexistent.toml"])
+            .params
+            .params()
+            .unwrap_err();
+        assert!(err.to_string().contains("/nonexistent.toml"), "{err}");
+    }
+}

@@ -1,0 +1,315 @@
+//! The ROS 2 side: one DDS participant, the patient's joint states in, the prediction,
+//! optional torque and status out. Data-driven: a reader thread takes each sample off DDS the
+//! moment it arrives and stamps it; the main loop sleeps until a sample (or the stale watchdog,
+//! or the status period) is due and answers each sample at once.
+
+use crate::bundle::Bundle;
+use crate::engine::Engine;
+use crate::error::NodeError;
+use crate::guard::Counters;
+use crate::latency::{Latencies, Summary};
+use crate::msg::{self, DiagnosticStatus, JointState};
+use crate::params::{split_topic, Valid};
+use crate::status::status;
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+use ros2_client::dds::rustdds::DomainParticipantBuilder;
+use ros2_client::qos::{History, QosProfile, Reliability, WhenFull};
+use ros2_client::{
+    Context, MessageTypeName, Name, Node, NodeName, NodeOptions, ParameterValue, Publisher, Subscription,
+};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Totals when the node stops.
+#[derive(Clone, Debug)]
+pub struct Report {
+    pub counters: Counters,
+    pub latency: Summary,
+    pub missed_deadlines: u64,
+    pub publish_errors: u64,
+}
+
+fn dds<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> NodeError + '_ {
+    move |e| NodeError::Dds(format!("{what}: {e:?}"))
+}
+
+fn topic_name(topic: &str) -> Result<Name, NodeError> {
+    let (ns, base) = split_topic(topic).ok_or_else(|| NodeError::Dds(format!("bad topic name {topic}")))?;
+    Name::new(&ns, &base).map_err(dds("topic name"))
+}
+
+/// The DDS participant, restricted to `interfaces` when given (e.g. loopback only).
+pub fn context(domain_id: u16, interfaces: &[String]) -> Result<Context, NodeError> {
+    let mut builder = DomainParticipantBuilder::new(domain_id);
+    if !interfaces.is_empty() {
+        let ips = interfaces
+            .iter()
+            .map(|s| s.parse::<std::net::IpAddr>())
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(dds("interfaces"))?;
+        builder = builder.with_only_networks(ips);
+    }
+    let participant = builder.build().map_err(dds("creating the DDS participant"))?;
+    Context::from_domain_participant(participant).map_err(dds("creating the ROS 2 context"))
+}
+
+/// Reliable, keep-last 10, volatile: what `ros2 topic pub` and rclcpp's defaults offer. A
+/// full send window drops the sample rather than stalling the control loop.
+pub fn reliable_qos() -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability(Reliability::Reliable {
+            when_full: WhenFull::Fail,
+        })
+        .history(History::KeepLast { depth: 10 })
+}
+
+struct Wiring {
+    node: Node,
+    input: Subscription<JointState>,
+    output: Publisher<JointState>,
+    torque: Option<Publisher<JointState>>,
+    status: Publisher<DiagnosticStatus>,
+}
+
+fn wire(
+    context: &Context,
+    valid: &Valid,
+    future_distance: Arc<AtomicUsize>,
+    max: usize,
+) -> Result<Wiring, NodeError> {
+    let p = &valid.params;
+    let initial = p.future_distance as i64;
+    let options = NodeOptions::new()
+        .enable_rosout(false)
+        .declare_parameter("future_distance", ParameterValue::Integer(initial))
+        .parameter_validator(Box::new(move |name, value| match (name, value) {
+            ("future_distance", ParameterValue::Integer(k)) if (0..=max as i64).contains(k) => Ok(()),
+            ("future_distance", _) => Err(format!("future_distance must be an integer 0..={max}")),
+            _ => Ok(()),
+        }))
+        .parameter_set_action(Box::new(move |name, value| {
+            if let ("future_distance", ParameterValue::Integer(k)) = (name, value) {
+                future_distance.store(*k as usize, Ordering::Relaxed);
+            }
+            Ok(())
+        }));
+    let mut node = context
+        .new_node(
+            NodeName::new("/", &p.node_name).map_err(dds("node_name"))?,
+            options,
+        )
+        .map_err(dds("creating the node"))?;
+    let joint_state = || MessageTypeName::new(msg::JOINT_STATE_TYPE.0, msg::JOINT_STATE_TYPE.1);
+    let qos = reliable_qos();
+    let input_qos = if p.best_effort_input {
+        qos.clone().reliability(Reliability::BestEffort)
+    } else {
+        qos.clone()
+    };
+    let t = node
+        .create_topic(&topic_name(&p.input_topic)?, joint_state(), &input_qos)
+        .map_err(dds("input topic"))?;
+    let input = node
+        .create_subscription(&t, None)
+        .map_err(dds("subscribing the input"))?;
+    let t = node
+        .create_topic(&topic_name(&p.output_topic)?, joint_state(), &qos)
+        .map_err(dds("output topic"))?;
+    let output = node.create_publisher(&t, None).map_err(dds("output publisher"))?;
+    let torque = match &valid.torque {
+        Some(_) => {
+            let t = node
+                .create_topic(&topic_name(&p.torque_topic)?, joint_state(), &qos)
+                .map_err(dds("torque topic"))?;
+            Some(node.create_publisher(&t, None).map_err(dds("torque publisher"))?)
+        }
+        None => None,
+    };
+    let t = node
+        .create_topic(
+            &topic_name(&p.status_topic)?,
+            MessageTypeName::new(msg::DIAGNOSTIC_STATUS_TYPE.0, msg::DIAGNOSTIC_STATUS_TYPE.1),
+            &qos,
+        )
+        .map_err(dds("status topic"))?;
+    let status = node.create_publisher(&t, None).map_err(dds("status publisher"))?;
+    Ok(Wiring {
+        node,
+        input,
+        output,
+        torque,
+        status,
+    })
+}
+
+/// A sample as the reader thread took it from DDS, stamped on arrival.
+enum Arrival {
+    Message(Instant, JointState),
+    /// Bytes that did not decode as a JointState (the reader has moved past them).
+    Undecodable,
+}
+
+/// Number of forwards before going live (the first few are slow, see [`Bundle::warm_up`]).
+const WARM_UP_RUNS: usize = 20;
+
+/// Takes samples off the DDS reader as soon as they arrive, so arrival times (which the stale
+/// rule and the latency figures use) do not depend on how long the model takes.
+fn read_input(
+    mut input: Subscription<JointState>,
+    tx: std::sync::mpsc::Sender<Arrival>,
+    stop: Arc<AtomicBool>,
+) -> Result<(), NodeError> {
+    let mut poll = Poll::new().map_err(NodeError::io("mio poll"))?;
+    poll.registry()
+        .register(&mut input, Token(0), Interest::READABLE)
+        .map_err(NodeError::io("registering the input subscription"))?;
+    let mut events = Events::with_capacity(16);
+    while !stop.load(Ordering::Relaxed) {
+        if let Err(e) = poll.poll(&mut events, Some(Duration::from_millis(5))) {
+            if e.kind() != std::io::ErrorKind::Interrupted {
+                return Err(NodeError::Dds(format!("poll: {e}")));
+            }
+        }
+        // Errors advance the reader past the bad sample; the cap only guards against an error
+        // that repeats without consuming anything.
+        let mut errors = 0;
+        while errors < 64 {
+            let arrival = match input.take() {
+                Ok(Some((m, _info))) => Arrival::Message(Instant::now(), m),
+                Ok(None) => break,
+                Err(_) => {
+                    errors += 1;
+                    Arrival::Undecodable
+                }
+            };
+            if tx.send(arrival).is_err() {
+                return Ok(());
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Runs the node until `stop` is set. Errors only at start-up; at run time every problem is
+/// counted and reported on the status topic.
+pub fn run(bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Report, NodeError> {
+    tch::set_num_threads(valid.params.torch_threads as i32);
+    bundle.warm_up(WARM_UP_RUNS)?;
+    let layout = bundle.layout.clone();
+    let hardware_id = bundle.model_path.display().to_string();
+    let future_distance = Arc::new(AtomicUsize::new(valid.params.future_distance));
+    let context = context(valid.params.domain_id, &valid.params.interfaces)?;
+    let w = wire(
+        &context,
+        valid,
+        future_distance.clone(),
+        layout.max_future_distance,
+    )?;
+    let Wiring {
+        mut node,
+        input,
+        output,
+        torque,
+        status: status_pub,
+    } = w;
+    let spinner = node.spinner().map_err(dds("starting the spinner"))?;
+    let spin = std::thread::Builder::new()
+        .name("ros2-spinner".into())
+        .spawn(move || futures::executor::block_on(spinner.spin()))
+        .map_err(NodeError::io("spinner thread"))?;
+    // The node's clock starts before the first sample can arrive.
+    let start = Instant::now();
+    let reader_stop = Arc::new(AtomicBool::new(false));
+    let (tx, rx) = std::sync::mpsc::channel();
+    let reader = {
+        let reader_stop = reader_stop.clone();
+        std::thread::Builder::new()
+            .name("dyad-node-input".into())
+            .spawn(move || read_input(input, tx, reader_stop))
+            .map_err(NodeError::io("input thread"))?
+    };
+
+    let joints = layout.joints.clone();
+    let period = Duration::from_secs_f64(1.0 / layout.rate_hz);
+    let mut engine = Engine::new(
+        crate::engine::Modules {
+            window: bundle.model,
+            rows: bundle.rows,
+        },
+        layout,
+        valid,
+    );
+    let mut latencies = Latencies::new(1000, period);
+    let mut publish_errors = 0u64;
+    // The watchdog must notice silence well within the stale timeout.
+    let wake = (valid.stale_timeout / 4).max(Duration::from_millis(1));
+    let mut next_status = start;
+    let mut reader_failed = false;
+    while !stop.load(Ordering::Relaxed) {
+        let until_status = next_status.saturating_duration_since(Instant::now());
+        let mut changed = false;
+        let mut pending = match rx.recv_timeout(wake.min(until_status)) {
+            Ok(a) => Some(a),
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => None,
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                reader_failed = true;
+                break;
+            }
+        };
+        // Everything that has arrived is handled before the watchdog looks at the clock.
+        while let Some(arrival) = pending.take().or_else(|| rx.try_recv().ok()) {
+            let (arrived, msg) = match arrival {
+                Arrival::Message(at, m) => (at, m),
+                Arrival::Undecodable => {
+                    engine.note_malformed();
+                    continue;
+                }
+            };
+            let wanted = future_distance.load(Ordering::Relaxed);
+            if wanted != engine.future_distance() {
+                // Already range-checked by the parameter validator.
+                let _ = engine.set_future_distance(wanted);
+                changed = true;
+            }
+            let step = engine.on_message(arrived - start, &msg);
+            changed |= step.mode_changed;
+            if let Some(out) = step.output {
+                let stamp = msg.header.stamp;
+                publish_errors += output
+                    .publish(msg::prediction_msg(stamp, &joints, &out.state))
+                    .is_err() as u64;
+                if let (Some(p), Some(tau)) = (&torque, step.torque_nm) {
+                    publish_errors += p.publish(msg::torque_msg(stamp, &joints, &tau)).is_err() as u64;
+                }
+                latencies.record(arrived.elapsed());
+            }
+        }
+        changed |= engine.tick(start.elapsed());
+        if changed || Instant::now() >= next_status {
+            let mut s = status(&engine, &latencies, &hardware_id);
+            s.values.push(msg::KeyValue {
+                key: "publish_errors".into(),
+                value: publish_errors.to_string(),
+            });
+            publish_errors += status_pub.publish(s).is_err() as u64;
+            next_status = Instant::now() + valid.status_period;
+        }
+    }
+    reader_stop.store(true, Ordering::Relaxed);
+    node.stop_spinner();
+    let _ = spin.join();
+    let read = reader.join();
+    if reader_failed {
+        return Err(match read {
+            Ok(Err(e)) => e,
+            _ => NodeError::Dds("the input thread stopped".into()),
+        });
+    }
+    Ok(Report {
+        counters: *engine.counters(),
+        latency: latencies.recent(),
+        missed_deadlines: latencies.missed_deadlines,
+        publish_errors,
+    })
+}

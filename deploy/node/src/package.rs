@@ -1,0 +1,194 @@
+//! The robot package: everything the robot PC needs next to the exoskeleton controller — the
+//! bundle, the lean `dyad-node` binary, its parameter file, a launch script and a README.
+//! The bundle must reproduce its golden vectors and the packaged binary must pass its own
+//! `--check` before the package is complete; the folder is built under a temporary name and
+//! renamed, so a failed packaging never leaves something that looks finished.
+
+use crate::bundle::{Bundle, Source};
+use crate::error::NodeError;
+use crate::params::TEMPLATE;
+use dyad_torchscript::sha256_file;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+#[derive(Clone, Debug)]
+pub struct PackageReport {
+    pub dir: PathBuf,
+    /// (path inside the package, sha256), sorted.
+    pub files: Vec<(String, String)>,
+    pub model_sha256: String,
+}
+
+const LAUNCH: &str = r#"#!/bin/sh
+# Starts the Synthetic Therapist node with this package's bundle and parameters.
+# Extra arguments are passed on (e.g. --future-distance 5, --interface 192.168.1.10).
+# libtorch 2.13.0 must be findable: set DYAD_LIBTORCH to a folder with lib/libtorch_cpu.so
+# (e.g. the torch package of `pip install torch==2.13.0`) unless the binary's rpath finds it.
+set -eu
+here="$(cd "$(dirname "$0")" && pwd)"
+if [ -n "${DYAD_LIBTORCH:-}" ]; then
+  LD_LIBRARY_PATH="$DYAD_LIBTORCH/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+  export LD_LIBRARY_PATH
+fi
+exec "$here/bin/dyad-node" --bundle "$here/bundle" --params "$here/dyad-node.toml" "$@"
+"#;
+
+fn readme(model_sha256: &str) -> String {
+    format!(
+        r#"# Synthetic Therapist — robot package
+
+Runs the therapist model as a ROS 2 node beside the exoskeleton-interaction controller.
+
+## Contents
+- `bin/dyad-node`: the node (tch + ros2-client; no ROS installation needed, it speaks DDS itself).
+- `bundle/`: the TorchScript model (`model.pt`, sha256 `{model_sha256}`), `manifest.json`
+  (feature order and units, rate, horizon rule, joints, mirroring) and `golden.json`.
+  The node refuses to start if the model does not reproduce the golden vectors.
+- `dyad-node.toml`: parameters with their defaults — set the joint limits of your robot here.
+- `run-dyad-node.sh`: starts the node with the two above.
+
+## Install
+1. Copy this folder to the robot PC (Linux x86_64).
+2. Make libtorch 2.13.0 available: `python3 -m pip install torch==2.13.0`, then
+   `export DYAD_LIBTORCH=$(python3 -c 'import os, torch; print(os.path.dirname(torch.__file__))')`.
+3. Check: `./run-dyad-node.sh --check` prints `ok` after verifying the bundle and parameters.
+4. Run: `./run-dyad-node.sh` (same ROS_DOMAIN_ID as the controller: `--domain-id N`).
+
+## Topics
+- in: `/X2_SRA_A/joint_states` (`sensor_msgs/msg/JointState`, joints by name: left_hip,
+  left_knee, right_hip, right_knee; positions rad, velocities rad/s).
+- out: `/synthetic_therapist/joint_states` — the predicted therapist state (exoskeleton B's own
+  joint numbering, positions and velocities, stamped with the input sample's stamp), one per
+  input sample once 50 samples (150 ms) are in. Remap it onto what the controller reads in place
+  of exoskeleton B.
+- out: `/synthetic_therapist/status` (`diagnostic_msgs/msg/DiagnosticStatus`): key `active` is
+  `true` only while predictions are fresh; drop the coupling otherwise. Also counters and latency.
+- out (optional): `/synthetic_therapist/interaction_torque` — spring–damper torque per patient
+  joint in `effort` (Nm), when `interaction.publish_torque` and the gains are set.
+
+The input subscription is reliable (what rclcpp's default publishers offer); if the controller
+publishes best-effort ("sensor data" QoS), set `best_effort_input = true`.
+
+## Latency on this PC
+`bin/dyad-node replay SESSION.mcap --bundle bundle --params dyad-node.toml --speed 1` streams a
+recorded session (ROS 2 MCAP) through the node's logic in real time and prints the latency
+histogram, missed 3 ms deadlines and the rMSE against the recorded therapist.
+
+## Run-time horizon
+`ros2 param set /synthetic_therapist future_distance 5` (samples ahead, 3 ms each).
+
+## Safety
+Outputs are clamped to the joint limits and to a maximum change per sample; NaN/inf input or
+output holds the last safe output for at most the stale timeout (20 ms) and flags it; no input
+for the stale timeout publishes an inactive status; malformed messages are counted and skipped.
+"#
+    )
+}
+
+fn pkg_err(path: &Path, message: impl Into<String>) -> NodeError {
+    NodeError::Package {
+        path: path.into(),
+        message: message.into(),
+    }
+}
+
+fn copy(from: &Path, to: &Path) -> Result<(), NodeError> {
+    std::fs::copy(from, to).map_err(NodeError::io(from))?;
+    Ok(())
+}
+
+/// Builds the package for `bundle_dir` with the `dyad-node` binary at `node_binary` in `out`
+/// (which must not exist yet).
+pub fn package(bundle_dir: &Path, node_binary: &Path, out: &Path) -> Result<PackageReport, NodeError> {
+    if out.exists() {
+        return Err(pkg_err(out, "already exists; choose a new folder or remove it"));
+    }
+    if !node_binary.is_file() {
+        return Err(pkg_err(
+            node_binary,
+            "no dyad-node binary here; build it with `cargo build --release -p dyad-node` or pass --node-binary",
+        ));
+    }
+    let bundle = Bundle::open(&Source::Bundle(bundle_dir.into()))?;
+    let model_sha256 = bundle.sha256.clone();
+    drop(bundle);
+    let name = out
+        .file_name()
+        .ok_or_else(|| pkg_err(out, "needs a folder name"))?
+        .to_string_lossy();
+    let tmp = out.with_file_name(format!(".{name}.partial"));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(NodeError::io(&tmp))?;
+    }
+    for sub in ["bin", "bundle"] {
+        std::fs::create_dir_all(tmp.join(sub)).map_err(NodeError::io(tmp.join(sub)))?;
+    }
+    copy_tree(bundle_dir, &tmp.join("bundle"))?;
+    let bin = tmp.join("bin/dyad-node");
+    copy(node_binary, &bin)?;
+    std::fs::write(tmp.join("dyad-node.toml"), TEMPLATE)
+        .map_err(NodeError::io(tmp.join("dyad-node.toml")))?;
+    let launch = tmp.join("run-dyad-node.sh");
+    std::fs::write(&launch, LAUNCH).map_err(NodeError::io(&launch))?;
+    std::fs::write(tmp.join("README.md"), readme(&model_sha256))
+        .map_err(NodeError::io(tmp.join("README.md")))?;
+    {
+        use std::os::unix::fs::PermissionsExt;
+        for exe in [&bin, &launch] {
+            std::fs::set_permissions(exe, std::fs::Permissions::from_mode(0o755))
+                .map_err(NodeError::io(exe))?;
+        }
+    }
+    // The packaged binary checks the packaged bundle and parameters, as it will on the robot.
+    let check = Command::new(&launch)
+        .arg("--check")
+        .output()
+        .map_err(NodeError::io(&launch))?;
+    if !check.status.success() || String::from_utf8_lossy(&check.stdout).trim() != "ok" {
+        return Err(pkg_err(
+            &launch,
+            format!(
+                "the packaged node failed its --check: {}",
+                String::from_utf8_lossy(&check.stderr).trim()
+            ),
+        ));
+    }
+    let mut files = Vec::new();
+    collect(&tmp, &tmp, &mut files)?;
+    files.sort();
+    std::fs::rename(&tmp, out).map_err(NodeError::io(out))?;
+    Ok(PackageReport {
+        dir: out.into(),
+        files,
+        model_sha256,
+    })
+}
+
+/// The bundle's files and folders (`rows/` holds the per-horizon row modules); symlinks and
+/// other special files are left out.
+fn copy_tree(from: &Path, to: &Path) -> Result<(), NodeError> {
+    std::fs::create_dir_all(to).map_err(NodeError::io(to))?;
+    for entry in std::fs::read_dir(from).map_err(NodeError::io(from))? {
+        let entry = entry.map_err(NodeError::io(from))?;
+        let kind = entry.file_type().map_err(NodeError::io(entry.path()))?;
+        if kind.is_file() {
+            copy(&entry.path(), &to.join(entry.file_name()))?;
+        } else if kind.is_dir() {
+            copy_tree(&entry.path(), &to.join(entry.file_name()))?;
+        }
+    }
+    Ok(())
+}
+
+fn collect(root: &Path, dir: &Path, out: &mut Vec<(String, String)>) -> Result<(), NodeError> {
+    for entry in std::fs::read_dir(dir).map_err(NodeError::io(dir))? {
+        let path = entry.map_err(NodeError::io(dir))?.path();
+        if path.is_dir() {
+            collect(root, &path, out)?;
+        } else {
+            let rel = path.strip_prefix(root).unwrap_or(&path).display().to_string();
+            out.push((rel, sha256_file(&path)?));
+        }
+    }
+    Ok(())
+}

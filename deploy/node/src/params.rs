@@ -1,0 +1,364 @@
+//! The node's parameters: a TOML file (every key optional, defaults below), overridden by
+//! command-line flags, validated against the bundle before anything starts. `future_distance`
+//! can also be changed while running, as the ROS 2 parameter of the same name.
+
+use crate::bundle::Layout;
+use crate::error::NodeError;
+use crate::guard::Limits;
+use crate::torque::{SpringDamper, PAPER_MIRROR};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::time::Duration;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Params {
+    pub node_name: String,
+    pub input_topic: String,
+    pub output_topic: String,
+    pub status_topic: String,
+    pub torque_topic: String,
+    /// Samples ahead of the newest input the published prediction is for (0..=25, at most the
+    /// bundle's horizon).
+    pub future_distance: usize,
+    pub stale_timeout_ms: f64,
+    pub status_period_ms: f64,
+    pub domain_id: u16,
+    /// Local IP addresses DDS may announce and use; empty = all interfaces.
+    pub interfaces: Vec<String>,
+    /// Subscribe the input best-effort (matches any publisher) instead of reliable.
+    pub best_effort_input: bool,
+    pub torch_threads: usize,
+    pub limits: LimitParams,
+    pub interaction: InteractionParams,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LimitParams {
+    pub position_min_rad: [f64; 4],
+    pub position_max_rad: [f64; 4],
+    pub velocity_max_rad_s: [f64; 4],
+    pub max_step_rad: f64,
+    pub max_step_rad_s: f64,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InteractionParams {
+    pub publish_torque: bool,
+    pub stiffness_nm_per_rad: Option<[f64; 4]>,
+    pub damping_nm_s_per_rad: Option<[f64; 4]>,
+    /// Therapist joint (1-based) coupled to each patient joint; the paper's mirrored legs.
+    pub mirror: Option<[usize; 4]>,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params {
+            node_name: "synthetic_therapist".into(),
+            input_topic: "/X2_SRA_A/joint_states".into(),
+            output_topic: "/synthetic_therapist/joint_states".into(),
+            status_topic: "/synthetic_therapist/status".into(),
+            torque_topic: "/synthetic_therapist/interaction_torque".into(),
+            future_distance: 1,
+            stale_timeout_ms: 20.0,
+            status_period_ms: 100.0,
+            domain_id: 0,
+            interfaces: Vec::new(),
+            best_effort_input: false,
+            torch_threads: 1,
+            limits: LimitParams::default(),
+            interaction: InteractionParams::default(),
+        }
+    }
+}
+
+impl Default for LimitParams {
+    /// The X2's sagittal ranges (hips about -0.5..1.5 rad, knees -2.0..0) with a margin; the
+    /// robot's own limits belong in the parameter file.
+    fn default() -> Self {
+        LimitParams {
+            position_min_rad: [-0.6, -2.1, -0.6, -2.1],
+            position_max_rad: [1.6, 0.05, 1.6, 0.05],
+            velocity_max_rad_s: [5.0, 8.0, 5.0, 8.0],
+            max_step_rad: 0.05,
+            max_step_rad_s: 2.0,
+        }
+    }
+}
+
+/// The parameter file the robot package ships: every key with its default and why.
+pub const TEMPLATE: &str = r#"# dyad-node parameters. Every key is optional; command-line flags override this file.
+node_name = "synthetic_therapist"
+# Patient exoskeleton (exo A) joint states in, predicted therapist joint states out.
+input_topic = "/X2_SRA_A/joint_states"
+output_topic = "/synthetic_therapist/joint_states"
+status_topic = "/synthetic_therapist/status"
+torque_topic = "/synthetic_therapist/interaction_torque"
+# Samples after the newest input the prediction is for (3 ms each at 333 Hz), 0..=25 and at most
+# what the bundle offers. Changeable at run time: ros2 param set /synthetic_therapist future_distance 5
+future_distance = 1
+# No usable input for this long -> status inactive (the controller drops the coupling).
+stale_timeout_ms = 20.0
+status_period_ms = 100.0
+domain_id = 0
+# Local IP addresses DDS may use; [] = all. ["127.0.0.1"] keeps traffic on this computer.
+interfaces = []
+# true: subscribe best-effort (matches every publisher); false: reliable.
+best_effort_input = false
+torch_threads = 1
+
+[limits]
+# Therapist joints in their own numbering: left hip, left knee, right hip, right knee.
+position_min_rad = [-0.6, -2.1, -0.6, -2.1]
+position_max_rad = [1.6, 0.05, 1.6, 0.05]
+velocity_max_rad_s = [5.0, 8.0, 5.0, 8.0]
+# Largest change between two consecutive outputs.
+max_step_rad = 0.05
+max_step_rad_s = 2.0
+
+[interaction]
+# Also publish the spring-damper torque on the patient's joints (effort, Nm):
+# tau[j] = K[j] (q_t[mirror[j]] - q_p[j]) + B[j] (qdot_t[mirror[j]] - qdot_p[j]).
+publish_torque = false
+# stiffness_nm_per_rad = [10.0, 7.0, 10.0, 7.0]
+# damping_nm_s_per_rad = [0.5, 0.5, 0.5, 0.5]
+# Therapist joint (1-based) coupled to each patient joint; default = the paper's mirrored legs.
+# mirror = [3, 4, 1, 2]
+"#;
+
+impl Params {
+    pub fn read(path: &Path) -> Result<Params, NodeError> {
+        let text = std::fs::read_to_string(path).map_err(NodeError::io(path))?;
+        toml::from_str(&text).map_err(|e| NodeError::ParamFile {
+            path: path.into(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Checks every value against the bundle; returns what the node runs with.
+    pub fn validate(&self, layout: &Layout) -> Result<Valid, NodeError> {
+        for (key, topic) in [
+            ("input_topic", &self.input_topic),
+            ("output_topic", &self.output_topic),
+            ("status_topic", &self.status_topic),
+            ("torque_topic", &self.torque_topic),
+        ] {
+            split_topic(topic).ok_or_else(|| {
+                NodeError::param(
+                    key,
+                    topic,
+                    "use an absolute ROS 2 name such as /X2_SRA_A/joint_states",
+                )
+            })?;
+        }
+        if self.future_distance > layout.max_future_distance {
+            return Err(NodeError::param(
+                "future_distance",
+                self.future_distance,
+                format!(
+                    "this bundle predicts 0..={} samples ahead",
+                    layout.max_future_distance
+                ),
+            ));
+        }
+        let stale = duration("stale_timeout_ms", self.stale_timeout_ms, 1.0..=1000.0)?;
+        let status_period = duration("status_period_ms", self.status_period_ms, 1.0..=10_000.0)?;
+        if !(1..=64).contains(&self.torch_threads) {
+            return Err(NodeError::param(
+                "torch_threads",
+                self.torch_threads,
+                "use 1..=64 (1 is fastest for one window)",
+            ));
+        }
+        for ip in &self.interfaces {
+            ip.parse::<std::net::IpAddr>()
+                .map_err(|_| NodeError::param("interfaces", ip, "list IP addresses such as \"127.0.0.1\""))?;
+        }
+        let l = &self.limits;
+        for j in 0..4 {
+            let (lo, hi) = (l.position_min_rad[j], l.position_max_rad[j]);
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(NodeError::param(
+                    "limits.position_min_rad/position_max_rad",
+                    format!("[{lo}, {hi}] for joint {}", j + 1),
+                    "each minimum must be finite and below its maximum",
+                ));
+            }
+            let v = l.velocity_max_rad_s[j];
+            if !(v.is_finite() && v > 0.0) {
+                return Err(NodeError::param(
+                    "limits.velocity_max_rad_s",
+                    v,
+                    "use positive rad/s values",
+                ));
+            }
+        }
+        for (key, v) in [
+            ("limits.max_step_rad", l.max_step_rad),
+            ("limits.max_step_rad_s", l.max_step_rad_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(NodeError::param(key, v, "use a positive change per sample"));
+            }
+        }
+        let i = &self.interaction;
+        let mirror = match i.mirror {
+            None => PAPER_MIRROR,
+            Some(m) => {
+                let mut sorted = m;
+                sorted.sort_unstable();
+                if sorted != [1, 2, 3, 4] {
+                    return Err(NodeError::param(
+                        "interaction.mirror",
+                        format!("{m:?}"),
+                        "list each therapist joint 1..4 once, e.g. [3, 4, 1, 2]",
+                    ));
+                }
+                m.map(|t| t - 1)
+            }
+        };
+        let torque = if i.publish_torque {
+            let gains = |key: &str, v: Option<[f64; 4]>| match v {
+                Some(g) if g.iter().all(|x| x.is_finite() && *x >= 0.0) => Ok(g),
+                Some(g) => Err(NodeError::param(
+                    key,
+                    format!("{g:?}"),
+                    "use 4 finite values >= 0",
+                )),
+                None => Err(NodeError::param(
+                    key,
+                    "missing",
+                    "interaction.publish_torque needs both gains (per patient joint)",
+                )),
+            };
+            Some(SpringDamper {
+                stiffness_nm_per_rad: gains("interaction.stiffness_nm_per_rad", i.stiffness_nm_per_rad)?,
+                damping_nm_s_per_rad: gains("interaction.damping_nm_s_per_rad", i.damping_nm_s_per_rad)?,
+                mirror,
+            })
+        } else {
+            None
+        };
+        Ok(Valid {
+            params: self.clone(),
+            limits: Limits {
+                position_min_rad: l.position_min_rad,
+                position_max_rad: l.position_max_rad,
+                velocity_max_rad_s: l.velocity_max_rad_s,
+                max_step_rad: l.max_step_rad,
+                max_step_rad_s: l.max_step_rad_s,
+            },
+            stale_timeout: stale,
+            status_period,
+            torque,
+        })
+    }
+}
+
+/// Parameters that passed [`Params::validate`].
+#[derive(Clone, Debug)]
+pub struct Valid {
+    pub params: Params,
+    pub limits: Limits,
+    pub stale_timeout: Duration,
+    pub status_period: Duration,
+    pub torque: Option<SpringDamper>,
+}
+
+fn duration(key: &str, ms: f64, range: std::ops::RangeInclusive<f64>) -> Result<Duration, NodeError> {
+    if !(ms.is_finite() && range.contains(&ms)) {
+        return Err(NodeError::param(
+            key,
+            ms,
+            format!("use {}..={} ms", range.start(), range.end()),
+        ));
+    }
+    Ok(Duration::from_secs_f64(ms / 1000.0))
+}
+
+/// `/a/b/c` → (`/a/b`, `c`); `None` unless absolute with a non-empty last part.
+pub fn split_topic(topic: &str) -> Option<(String, String)> {
+    let parts: Vec<&str> = topic.strip_prefix('/')?.split('/').collect();
+    let ok = |s: &&str| !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+    if !parts.iter().all(ok) {
+        return None;
+    }
+    let (base, ns) = parts.split_last()?;
+    Some((format!("/{}", ns.join("/")), base.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn layout() -> Layout {
+        Layout::authors(-24).unwrap()
+    }
+
+    #[test]
+    fn the_shipped_template_is_the_defaults() {
+        let parsed: Params = toml::from_str(TEMPLATE).unwrap();
+        assert_eq!(parsed, Params::default());
+        parsed.validate(&layout()).unwrap();
+    }
+
+    #[test]
+    fn a_partial_file_keeps_other_defaults_and_unknown_keys_fail() {
+        let p: Params = toml::from_str("future_distance = 5\n[limits]\nmax_step_rad = 0.1\n").unwrap();
+        assert_eq!((p.future_distance, p.limits.max_step_rad), (5, 0.1));
+        assert_eq!(p.limits.max_step_rad_s, LimitParams::default().max_step_rad_s);
+        let err = toml::from_str::<Params>("future_distanse = 5\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("future_distanse"), "{err}");
+    }
+
+    #[test]
+    fn values_are_checked_against_the_bundle() {
+        let check = |p: Params| p.validate(&layout()).err().map(|e| e.to_string());
+        let mut p = Params {
+            future_distance: 26,
+            ..Params::default()
+        };
+        assert!(check(p.clone()).unwrap().contains("0..=25"));
+        p.future_distance = 2;
+        let one_step = Layout::authors(-48).unwrap();
+        assert!(p.validate(&one_step).unwrap_err().to_string().contains("0..=1"));
+        p.future_distance = 25;
+        assert!(check(p.clone()).is_none());
+        p.stale_timeout_ms = 0.0;
+        assert!(check(p.clone()).unwrap().contains("stale_timeout_ms"));
+        p.stale_timeout_ms = 20.0;
+        p.limits.position_min_rad[1] = 1.0;
+        assert!(check(p.clone()).unwrap().contains("joint 2"));
+        p.limits = LimitParams::default();
+        p.input_topic = "X2_SRA_A/joint_states".into();
+        assert!(check(p.clone()).unwrap().contains("input_topic"));
+        p.input_topic = "/X2_SRA_A/joint_states".into();
+        p.interaction.publish_torque = true;
+        assert!(check(p.clone()).unwrap().contains("stiffness_nm_per_rad"));
+        p.interaction.stiffness_nm_per_rad = Some([10.0, 7.0, 10.0, 7.0]);
+        p.interaction.damping_nm_s_per_rad = Some([0.5; 4]);
+        p.interaction.mirror = Some([3, 3, 1, 2]);
+        assert!(check(p.clone()).unwrap().contains("mirror"));
+        p.interaction.mirror = Some([3, 4, 1, 2]);
+        let v = p.validate(&layout()).unwrap();
+        assert_eq!(v.torque.unwrap().mirror, PAPER_MIRROR);
+        assert_eq!(v.stale_timeout, Duration::from_millis(20));
+    }
+
+    #[test]
+    fn topics_split_into_namespace_and_name() {
+        assert_eq!(
+            split_topic("/X2_SRA_A/joint_states"),
+            Some(("/X2_SRA_A".into(), "joint_states".into()))
+        );
+        assert_eq!(split_topic("/status"), Some(("/".into(), "status".into())));
+        assert_eq!(split_topic("/a/b/c"), Some(("/a/b".into(), "c".into())));
+        for bad in ["", "/", "a/b", "/a//b", "/a/", "/a b"] {
+            assert_eq!(split_topic(bad), None, "{bad:?}");
+        }
+    }
+}

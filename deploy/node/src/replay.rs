@@ -1,0 +1,281 @@
+//! Streams a recorded session through the node's [`Engine`] at the recording's pace (or
+//! faster), as the robot would see it: each message is decoded from CDR, predicted, guarded and
+//! encoded for publishing. The engine runs on the recording's clock, so what it publishes does
+//! not depend on the machine; latency is measured on the wall clock.
+//!
+//! Scores: the prediction for horizon k made at patient sample i is compared with the recorded
+//! therapist at the time of patient sample i + k (interpolated on the recording clock), both
+//! for the published output (`live`) and the model's raw row (`model`). [`offline_rmse`]
+//! recomputes the model score from whole windows in batches, as an offline evaluation does.
+
+use crate::bundle::{Bundle, Layout};
+use crate::engine::{Engine, Predictor};
+use crate::error::NodeError;
+use crate::guard::{Counters, State8};
+use crate::latency::{summarize, Summary};
+use crate::msg::{self, JointState};
+use crate::params::Valid;
+use crate::recorder::Recorder;
+pub use crate::recording::{read, Recording, Series};
+use crate::status::status;
+use dyad_torchscript::{FEATURES, WINDOW};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// 1.0 = real time; 0 = as fast as possible.
+    pub speed: f64,
+    pub out: Option<PathBuf>,
+    pub truth_topic: String,
+}
+
+/// Root-mean-square error per output feature (rad, rad/s) and how many predictions were scored.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rmse {
+    pub per_feature: [f64; 8],
+    pub scored: usize,
+}
+
+#[derive(Clone, Debug)]
+pub struct Report {
+    pub messages: usize,
+    pub counters: Counters,
+    /// Message handed to the node → prediction encoded, µs, one per published output.
+    pub latencies_us: Vec<f64>,
+    pub latency: Summary,
+    /// Outputs later than one sample period after their input was due.
+    pub missed_deadlines: usize,
+    pub period: Duration,
+    pub recording_s: f64,
+    pub wall_s: f64,
+    pub live: Option<Rmse>,
+    pub model: Option<Rmse>,
+    pub out: Option<PathBuf>,
+}
+
+#[derive(Default)]
+struct Score {
+    sum_sq: [f64; 8],
+    n: usize,
+}
+
+impl Score {
+    fn add(&mut self, pred: &State8, truth: &[f64; 8]) {
+        for f in 0..8 {
+            self.sum_sq[f] += (pred[f] - truth[f]).powi(2);
+        }
+        self.n += 1;
+    }
+
+    fn rmse(&self) -> Option<Rmse> {
+        (self.n > 0).then(|| Rmse {
+            per_feature: self.sum_sq.map(|s| (s / self.n as f64).sqrt()),
+            scored: self.n,
+        })
+    }
+}
+
+/// The truth for the prediction made at input `i` with horizon `k`.
+fn target(rec: &Recording, period_s: f64, i: usize, k: usize) -> Option<[f64; 8]> {
+    let t = rec.input.get(i + k)?.0;
+    rec.truth.as_ref()?.at(t, 1.5 * period_s)
+}
+
+pub fn run(bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -> Result<Report, NodeError> {
+    tch::set_num_threads(valid.params.torch_threads as i32);
+    // Steady state from the first sample, as on the robot (see Bundle::warm_up).
+    bundle.warm_up(20)?;
+    let layout = bundle.layout.clone();
+    let joints = layout.joints.clone();
+    let period = Duration::from_secs_f64(1.0 / layout.rate_hz);
+    let period_s = period.as_secs_f64();
+    let hardware_id = bundle.model_path.display().to_string();
+    let mut engine = Engine::new(
+        crate::engine::Modules {
+            window: bundle.model,
+            rows: bundle.rows,
+        },
+        layout,
+        valid,
+    );
+    let p = &valid.params;
+    let mut recorder = opts.out.as_deref().map(Recorder::create).transpose()?;
+    let t0 = rec.input[0].0;
+    let ns = |t: f64| ((t.max(0.0)) * 1e9).round() as u64;
+    let mut latencies_us = Vec::with_capacity(rec.input.len());
+    let mut missed = 0;
+    let (mut live, mut model) = (Score::default(), Score::default());
+    let mut status_latencies = crate::latency::Latencies::new(1000, period);
+    let mut next_status = 0.0;
+    let k = engine.future_distance();
+    let wall = Instant::now();
+    for (i, (t, original)) in rec.input.iter().enumerate() {
+        let clock = Duration::from_secs_f64(t - t0);
+        let due = if opts.speed > 0.0 {
+            let due = wall + clock.div_f64(opts.speed);
+            sleep_until(due);
+            due
+        } else {
+            Instant::now()
+        };
+        // What the node does per message: decode CDR, run, guard, encode.
+        let received = Instant::now();
+        let cdr = match &rec.input_cdr {
+            Some(c) => std::borrow::Cow::Borrowed(&c[i]),
+            None => std::borrow::Cow::Owned(original.encode_cdr()),
+        };
+        let mut changed = engine.tick(clock);
+        let step = match JointState::decode_cdr(&cdr) {
+            Ok(m) => engine.on_message(clock, &m),
+            Err(_) => {
+                engine.note_malformed();
+                Default::default()
+            }
+        };
+        changed |= step.mode_changed;
+        let published = step.output.map(|out| {
+            let m = msg::prediction_msg(original.header.stamp, &joints, &out.state);
+            (m.encode_cdr(), out)
+        });
+        if published.is_some() {
+            let done = Instant::now();
+            let us = (done - received).as_secs_f64() * 1e6;
+            latencies_us.push(us);
+            status_latencies.record(done - received);
+            missed += (done.saturating_duration_since(due) > period) as usize;
+        }
+        if let Some(out) = &published {
+            if !out.1.held {
+                if let Some(truth) = target(rec, period_s, i, k) {
+                    live.add(&out.1.state, &truth);
+                }
+            }
+        }
+        if let (Some(raw), Some(truth)) = (step.raw, target(rec, period_s, i, k)) {
+            if raw.iter().all(|v| v.is_finite()) {
+                model.add(&raw, &truth);
+            }
+        }
+        if let Some(r) = recorder.as_mut() {
+            let log = ns(*t);
+            r.raw(&p.input_topic, log, &cdr)?;
+            if let Some((bytes, _)) = &published {
+                r.raw(&p.output_topic, log, bytes)?;
+            }
+            if let (Some(tau), Some(_)) = (step.torque_nm, &published) {
+                r.joint_state(
+                    &p.torque_topic,
+                    log,
+                    &msg::torque_msg(original.header.stamp, &joints, &tau),
+                )?;
+            }
+            if changed || t - t0 >= next_status {
+                let s = status(&engine, &status_latencies, &hardware_id);
+                r.status(&p.status_topic, log, &s)?;
+                next_status = t - t0 + valid.status_period.as_secs_f64();
+            }
+        }
+    }
+    let wall_s = wall.elapsed().as_secs_f64();
+    let recording_s = rec.input.last().map_or(0.0, |l| l.0) - t0;
+    let out = match recorder {
+        Some(mut r) => {
+            if let Some(truth) = &rec.truth {
+                for (t, s) in truth.time_s.iter().zip(&truth.states) {
+                    let m = msg::prediction_msg(msg::Time::from_nanos(ns(*t) as i64), &joints, s);
+                    r.joint_state(&opts.truth_topic, ns(*t), &m)?;
+                }
+            }
+            Some(r.finish()?)
+        }
+        None => None,
+    };
+    Ok(Report {
+        messages: rec.input.len(),
+        counters: *engine.counters(),
+        latency: summarize(&latencies_us),
+        latencies_us,
+        missed_deadlines: missed,
+        period,
+        recording_s,
+        wall_s,
+        live: live.rmse(),
+        model: model.rmse(),
+        out,
+    })
+}
+
+/// Sleeps most of the way, then spins: `thread::sleep` alone overshoots by 50–100 µs.
+fn sleep_until(due: Instant) {
+    let spin = Duration::from_micros(200);
+    let now = Instant::now();
+    if due > now + spin {
+        std::thread::sleep(due - now - spin);
+    }
+    while Instant::now() < due {
+        std::hint::spin_loop();
+    }
+}
+
+/// The model's rMSE over the windows the live node predicts from — every 50 consecutive usable
+/// samples with no gap longer than `stale_timeout` — computed in batches like an offline
+/// evaluation.
+pub fn offline_rmse(
+    model: &mut dyn Predictor,
+    layout: &Layout,
+    rec: &Recording,
+    future_distance: usize,
+    stale_timeout: Duration,
+    batch: usize,
+) -> Result<Option<Rmse>, NodeError> {
+    let map = crate::decode::JointMap::new(layout.joints.clone());
+    let period_s = 1.0 / layout.rate_hz;
+    let features: Vec<Option<[f32; FEATURES]>> = rec
+        .input
+        .iter()
+        .map(|(_, m)| {
+            map.features(m)
+                .ok()
+                .filter(|f| f.iter().all(|v| v.is_finite()))
+                .map(|f| f.map(|v| v as f32))
+        })
+        .collect();
+    // Length of the run of usable, gap-free samples ending at each index.
+    let mut run = vec![0usize; features.len()];
+    for i in 0..features.len() {
+        let joined = i > 0 && rec.input[i].0 - rec.input[i - 1].0 <= stale_timeout.as_secs_f64();
+        run[i] = match features[i] {
+            None => 0,
+            Some(_) if joined => run[i - 1] + 1,
+            Some(_) => 1,
+        };
+    }
+    let ends: Vec<usize> = (0..features.len()).filter(|&i| run[i] >= WINDOW).collect();
+    let row = layout.row(future_distance);
+    let mut score = Score::default();
+    for chunk in ends.chunks(batch.max(1)) {
+        let values: Vec<f32> = chunk
+            .iter()
+            .flat_map(|&end| {
+                features[end + 1 - WINDOW..=end]
+                    .iter()
+                    .flatten()
+                    .flatten()
+                    .copied()
+            })
+            .collect();
+        let out = model.predict(&values).map_err(|e| NodeError::Replay {
+            path: rec.path.clone(),
+            message: format!("offline evaluation: {e}"),
+        })?;
+        for (b, &end) in chunk.iter().enumerate() {
+            let at = (b * WINDOW + row) * FEATURES;
+            let pred: State8 = std::array::from_fn(|f| out[at + f] as f64);
+            if let Some(truth) = target(rec, period_s, end, future_distance) {
+                score.add(&pred, &truth);
+            }
+        }
+    }
+    Ok(score.rmse())
+}

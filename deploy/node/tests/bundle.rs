@@ -1,0 +1,207 @@
+//! Opening models for the robot: the authors' published TorchScript files reproduce
+//! golden.json through the node's own data path, and anything that does not check out
+//! refuses to start with a message naming the problem.
+
+mod common;
+
+use common::{authors, bundle_from_authors, golden_rows, manifest};
+use dyad_node::{Bundle, Engine, NodeError, Params, Source};
+use dyad_torchscript::GoldenFile;
+use std::time::Duration;
+
+fn open_authors(file: &str, target_offset: i64) -> Bundle {
+    Bundle::open(&Source::Model {
+        path: authors().join(file),
+        golden: None,
+        target_offset,
+    })
+    .unwrap()
+}
+
+/// Parameters under which the guard never alters an output (to compare raw numbers).
+fn wide_open(bundle: &Bundle, future_distance: usize) -> dyad_node::Valid {
+    let mut p = Params {
+        future_distance,
+        ..Params::default()
+    };
+    p.limits.position_min_rad = [-10.0; 4];
+    p.limits.position_max_rad = [10.0; 4];
+    p.limits.velocity_max_rad_s = [100.0; 4];
+    p.limits.max_step_rad = 100.0;
+    p.limits.max_step_rad_s = 1000.0;
+    p.validate(&bundle.layout).unwrap()
+}
+
+#[test]
+fn the_authors_models_reproduce_golden_json_to_1e_5_through_the_node() {
+    let golden = GoldenFile::read(&authors().join("golden.json")).unwrap();
+    for (file, offset, horizons) in [
+        ("stacked_model.pt", -48, 0..=1),
+        ("stacked_future_model.pt", -24, 0..=25),
+    ] {
+        let expected = &golden.models[file].output.values;
+        let mut bundle = open_authors(file, offset);
+        assert!(
+            bundle.golden_max_abs_diff <= 1e-5,
+            "{file}: {}",
+            bundle.golden_max_abs_diff
+        );
+        for k in horizons {
+            let row = bundle.layout.row(k);
+            let valid = wide_open(&bundle, k);
+            let layout = bundle.layout.clone();
+            let mut engine = Engine::new(&mut bundle.model, layout, &valid);
+            let mut last = None;
+            for (i, sample) in golden_rows().iter().enumerate() {
+                last = engine
+                    .on_sample(Duration::from_micros(3003 * i as u64), sample)
+                    .output;
+            }
+            let out = last.expect("a prediction once 50 samples are in");
+            for f in 0..8 {
+                let want = expected[row * 8 + f] as f64;
+                assert!(
+                    (out.state[f] - want).abs() <= 1e-5,
+                    "{file} horizon {k} feature {f}: {} vs golden {want}",
+                    out.state[f]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn a_bundle_folder_opens_and_reads_its_manifest() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = bundle_from_authors(&tmp.path().join("b"), &manifest());
+    let bundle = Bundle::open(&Source::Bundle(dir.clone())).unwrap();
+    assert_eq!(bundle.layout.newest_output_row, 24);
+    assert_eq!(bundle.layout.max_future_distance, 25);
+    assert_eq!(bundle.layout.joints[3], "right_knee");
+    assert_eq!(bundle.manifest_path, Some(dir.join("manifest.json")));
+}
+
+fn refusal(source: &Source) -> String {
+    match Bundle::open(source) {
+        Ok(_) => panic!("{source:?} must be refused"),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn golden_vectors_that_do_not_reproduce_refuse_to_start() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = bundle_from_authors(&tmp.path().join("b"), &manifest());
+    let path = dir.join("golden.json");
+    let mut golden: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let first = &mut golden["models"]["model.pt"]["output"][10][3];
+    *first = serde_json::json!(first.as_f64().unwrap() + 1e-3);
+    std::fs::write(&path, serde_json::to_vec(&golden).unwrap()).unwrap();
+    let err = refusal(&Source::Bundle(dir.clone()));
+    assert!(
+        err.starts_with("refusing to start")
+            && err.contains("does not reproduce")
+            && err.contains("golden.json"),
+        "{err}"
+    );
+    assert!(
+        err.contains("max |diff| 1.0000") || err.contains("max |diff| 9.99"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_model_with_the_wrong_output_shape_refuses_to_start() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = bundle_from_authors(&tmp.path().join("b"), &manifest());
+    // A traced module (B, 50, 8) -> (B, 50, 4): loads fine, wrong contract.
+    let x = tch::Tensor::zeros([1, 50, 8], (tch::Kind::Float, tch::Device::Cpu));
+    let mut narrow = |xs: &[tch::Tensor]| vec![xs[0].narrow(2, 0, 4) * 2.0];
+    let module = tch::CModule::create_by_tracing("Narrow", "forward", &[x], &mut narrow).unwrap();
+    module.save(dir.join("model.pt")).unwrap();
+    let err = refusal(&Source::Bundle(dir));
+    assert!(
+        err.contains("refusing to start") && err.contains("shape [1, 50, 4]"),
+        "{err}"
+    );
+}
+
+#[test]
+fn files_that_are_not_models_refuse_to_start() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = bundle_from_authors(&tmp.path().join("b"), &manifest());
+    std::fs::write(dir.join("model.pt"), b"not a TorchScript file").unwrap();
+    let err = refusal(&Source::Bundle(dir.clone()));
+    assert!(
+        err.contains("cannot load TorchScript module") && err.contains("model.pt"),
+        "{err}"
+    );
+    let err = refusal(&Source::Bundle(tmp.path().join("nowhere")));
+    assert!(
+        err.contains("manifest.json") && err.contains("--bundle takes a folder"),
+        "{err}"
+    );
+}
+
+#[test]
+fn manifest_problems_name_the_field() {
+    let cases: [(&str, serde_json::Value, &str); 5] = [
+        (
+            "inputs",
+            serde_json::json!(vec!["patient_left_knee_rad"; 8]),
+            "field `inputs`",
+        ),
+        ("window", serde_json::json!(100), "field `window`"),
+        ("format", serde_json::json!("something else 2"), "field `format`"),
+        (
+            "horizon",
+            serde_json::json!({"output_index_of_newest_input": 24, "choices_samples": [0, 26]}),
+            "horizon.choices_samples",
+        ),
+        ("rate_hz", serde_json::json!(-3), "field `rate_hz`"),
+    ];
+    let tmp = tempfile::tempdir().unwrap();
+    for (i, (key, value, want)) in cases.into_iter().enumerate() {
+        let mut m = manifest();
+        m[key] = value;
+        let dir = bundle_from_authors(&tmp.path().join(i.to_string()), &m);
+        let err = refusal(&Source::Bundle(dir));
+        assert!(err.contains(want), "{key}: {err}");
+    }
+}
+
+#[test]
+fn a_bare_model_needs_golden_vectors_and_a_valid_target_offset() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lone = tmp.path().join("stacked_model.pt");
+    std::fs::copy(authors().join("stacked_model.pt"), &lone).unwrap();
+    let err = refusal(&Source::Model {
+        path: lone.clone(),
+        golden: None,
+        target_offset: -48,
+    });
+    assert!(
+        err.contains("no golden vectors") && err.contains("--golden"),
+        "{err}"
+    );
+    let ok = Bundle::open(&Source::Model {
+        path: lone.clone(),
+        golden: Some(authors().join("golden.json")),
+        target_offset: -48,
+    });
+    assert!(ok.is_ok());
+    let err = refusal(&Source::Model {
+        path: lone,
+        golden: Some(authors().join("golden.json")),
+        target_offset: 3,
+    });
+    assert!(err.contains("target_offset"), "{err}");
+    assert!(matches!(
+        Bundle::open(&Source::Model {
+            path: authors().join("stacked_model.pt"),
+            golden: Some(tmp.path().join("missing.json")),
+            target_offset: -48,
+        }),
+        Err(NodeError::Bundle { .. })
+    ));
+}

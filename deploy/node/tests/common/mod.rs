@@ -1,0 +1,68 @@
+//! Shared by the node's integration tests: the authors' published models (made by nobody
+//! here) and bundle folders built from them.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+
+pub fn authors() -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/models/authors");
+    assert!(
+        dir.join("golden.json").exists(),
+        "{} is missing (shared/ must sit beside the repository)",
+        dir.display()
+    );
+    dir
+}
+
+/// The manifest `dyad` writes for a bundle, with the future model's horizon (rows t-24..t+25).
+pub fn manifest() -> serde_json::Value {
+    let joints = ["left_hip", "left_knee", "right_hip", "right_knee"];
+    let names = |side: &str| -> Vec<String> {
+        ["rad", "rad_s"]
+            .iter()
+            .flat_map(|u| joints.iter().map(move |j| format!("{side}_{j}_{u}")))
+            .collect()
+    };
+    serde_json::json!({
+        "format": "dyad synthetic-therapist bundle 1",
+        "module": "model.pt",
+        "signature": "forward(x: Tensor[B, 50, 8] float32) -> Tensor[B, 50, 8] float32",
+        "inputs": names("patient"),
+        "outputs": names("therapist"),
+        "rate_hz": 333.0,
+        "window": 50,
+        "target_offsets": [-24, 25],
+        "horizon": {"output_index_of_newest_input": 24, "choices_samples": (0..=25).collect::<Vec<_>>()},
+        "joints": joints,
+        "golden": "golden.json",
+    })
+}
+
+/// A bundle folder in `dir` holding the authors' future model as `model.pt`, its golden
+/// vectors re-keyed for that name, and `manifest`.
+pub fn bundle_from_authors(dir: &Path, manifest: &serde_json::Value) -> PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    std::fs::copy(authors().join("stacked_future_model.pt"), dir.join("model.pt")).unwrap();
+    let mut golden: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(authors().join("golden.json")).unwrap()).unwrap();
+    let entry = golden["models"]["stacked_future_model.pt"].clone();
+    golden["models"] = serde_json::json!({ "model.pt": entry });
+    std::fs::write(dir.join("golden.json"), serde_json::to_vec(&golden).unwrap()).unwrap();
+    std::fs::write(
+        dir.join("manifest.json"),
+        serde_json::to_vec_pretty(manifest).unwrap(),
+    )
+    .unwrap();
+    dir.to_path_buf()
+}
+
+/// The golden input window as 50 rows of 8 features (f64).
+pub fn golden_rows() -> Vec<[f64; 8]> {
+    let golden = dyad_torchscript::GoldenFile::read(&authors().join("golden.json")).unwrap();
+    golden
+        .input
+        .values
+        .chunks(8)
+        .map(|r| std::array::from_fn(|i| r[i] as f64))
+        .collect()
+}

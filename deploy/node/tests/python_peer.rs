@@ -1,0 +1,148 @@
+//! Interoperability with an independent DDS implementation: the Python `cyclonedds` peer
+//! (Eclipse Cyclone DDS, from PyPI) publishes the patient's JointState on
+//! rt/X2_SRA_A/joint_states and subscribes the node's output, all on loopback. The
+//! predictions it receives must equal the model's output for the window each answers — as
+//! computed here by tch and there by torch.jit.
+
+mod common;
+#[path = "common/dds.rs"]
+mod dds;
+
+use common::authors;
+use dyad_node::{Bundle, Params, Source};
+use dyad_torchscript::{Model, Window};
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+const COUNT: usize = 100;
+const HORIZON: usize = 3;
+
+const CYCLONE_LOOPBACK: &str = "<CycloneDDS><Domain id=\"any\"><General><Interfaces>\
+<NetworkInterface address=\"127.0.0.1\"/></Interfaces><AllowMulticast>false</AllowMulticast></General>\
+<Discovery><ParticipantIndex>auto</ParticipantIndex><Peers><Peer address=\"127.0.0.1\"/></Peers>\
+</Discovery></Domain></CycloneDDS>";
+
+fn venv_python() -> std::path::PathBuf {
+    let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
+    assert!(
+        python.exists(),
+        "{} is missing: run scripts/setup first",
+        python.display()
+    );
+    python
+}
+
+#[test]
+fn python_cyclonedds_peer_receives_the_models_predictions() {
+    let domain = dds::domain(70);
+    let mut params = Params {
+        future_distance: HORIZON,
+        domain_id: domain,
+        interfaces: vec!["127.0.0.1".into()],
+        ..Params::default()
+    };
+    params.limits.position_min_rad = [-10.0; 4];
+    params.limits.position_max_rad = [10.0; 4];
+    params.limits.velocity_max_rad_s = [100.0; 4];
+    params.limits.max_step_rad = 100.0;
+    params.limits.max_step_rad_s = 1000.0;
+    let model_path = authors().join("stacked_future_model.pt");
+    let stop = Arc::new(AtomicBool::new(false));
+    let node = {
+        let (stop, model_path) = (stop.clone(), model_path.clone());
+        std::thread::spawn(move || {
+            let bundle = Bundle::open(&Source::Model {
+                path: model_path,
+                golden: None,
+                target_offset: -24,
+            })
+            .unwrap();
+            let valid = params.validate(&bundle.layout).unwrap();
+            dyad_node::node::run(bundle, &valid, &stop).unwrap()
+        })
+    };
+
+    let tmp = tempfile::tempdir().unwrap();
+    let out_path = tmp.path().join("peer.json");
+    let err_path = tmp.path().join("peer.err");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/dds_peer.py");
+    let row = 24 + HORIZON;
+    let mut child = Command::new(venv_python())
+        .arg(&script)
+        .args([
+            domain.to_string(),
+            model_path.display().to_string(),
+            row.to_string(),
+            COUNT.to_string(),
+        ])
+        .env("CYCLONEDDS_URI", CYCLONE_LOOPBACK)
+        .stdout(Stdio::from(std::fs::File::create(&out_path).unwrap()))
+        .stderr(Stdio::from(std::fs::File::create(&err_path).unwrap()))
+        .spawn()
+        .expect("the venv's python starts");
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if Instant::now() > deadline {
+            child.kill().unwrap();
+            child.wait().unwrap();
+            panic!(
+                "dds_peer.py did not finish in 120 s: {}",
+                std::fs::read_to_string(&err_path).unwrap()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    stop.store(true, Ordering::Relaxed);
+    let report = node.join().unwrap();
+    let stderr = std::fs::read_to_string(&err_path).unwrap();
+    assert!(status.success(), "dds_peer.py failed: {stderr}");
+
+    let peer: serde_json::Value = serde_json::from_slice(&std::fs::read(&out_path).unwrap()).unwrap();
+    let sent: Vec<Vec<f32>> = peer["sent"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| {
+            s.as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap() as f32)
+                .collect()
+        })
+        .collect();
+    let received = peer["received"].as_array().unwrap();
+    assert_eq!(sent.len(), COUNT);
+    assert_eq!(
+        received.len(),
+        COUNT - 49,
+        "one prediction per sample once 50 are in; node: {report:?}"
+    );
+    let model = Model::load(&model_path).unwrap();
+    for (n, r) in received.iter().enumerate() {
+        let i = r["index"].as_u64().unwrap() as usize;
+        assert_eq!(i, 49 + n, "in order, one per sample");
+        assert_eq!(r["name"], serde_json::json!(dds::JOINTS));
+        let window: Vec<f32> = sent[i - 49..=i].concat();
+        let out = model.forward(&Window::new(window).unwrap()).unwrap();
+        for f in 0..8 {
+            let got = r["values"][f].as_f64().unwrap();
+            let want = out.values[row * 8 + f] as f64;
+            assert!(
+                (got - want).abs() < 1e-6,
+                "sample {i} feature {f}: {got} vs tch {want}"
+            );
+        }
+    }
+    let torch = peer["torch_max_abs_diff"].as_f64().unwrap();
+    assert!(
+        torch <= 1e-5,
+        "received predictions differ from torch.jit by {torch}"
+    );
+    assert_eq!(report.counters.predictions, (COUNT - 49) as u64);
+}

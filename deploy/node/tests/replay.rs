@@ -1,0 +1,262 @@
+//! Replay streams a recorded session through the node's engine: one prediction per sample
+//! once the window is full, scores that equal an offline batch evaluation of the same
+//! windows, an MCAP of everything published, and gaps handled as the live node would.
+
+mod common;
+
+use common::authors;
+use dyad_formats::ros2::{JointState as CorcJointState, JOINT_NAMES};
+use dyad_node::msg::JointState;
+use dyad_node::replay::{self, Options};
+use dyad_node::{Bundle, Params, Source, Valid};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+const RATE: f64 = 333.0;
+
+fn patient(i: usize) -> [f64; 8] {
+    let t = i as f64 / RATE;
+    let w = 2.0 * std::f64::consts::PI / 1.25;
+    let ph = [0.0, 1.1, std::f64::consts::PI, std::f64::consts::PI + 1.1];
+    let (amp, mid) = ([0.4, 0.5, 0.4, 0.5], [0.3, -0.6, 0.3, -0.6]);
+    std::array::from_fn(|f| {
+        let j = f % 4;
+        if f < 4 {
+            mid[j] + amp[j] * (w * t + ph[j]).sin()
+        } else {
+            amp[j] * w * (w * t + ph[j]).cos()
+        }
+    })
+}
+
+/// The therapist mirrors the patient's legs a little later and larger.
+fn therapist(i: usize) -> [f64; 8] {
+    let p = patient(i.saturating_sub(4));
+    let m = [2, 3, 0, 1];
+    std::array::from_fn(|f| {
+        if f < 4 {
+            1.1 * p[m[f]]
+        } else {
+            1.1 * p[4 + m[f - 4]]
+        }
+    })
+}
+
+/// A ROS 2 MCAP with both exoskeletons at 333 Hz (log time = the recorder's clock); samples in
+/// `skip` are left out of the patient's stream.
+fn write_session(path: &Path, n: usize, skip: std::ops::Range<usize>) {
+    let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut w = mcap::WriteOptions::new().profile("ros2").create(file).unwrap();
+    let schema = w
+        .add_schema(
+            "sensor_msgs/msg/JointState",
+            "ros2msg",
+            dyad_formats::ros2::joint_state_schema().as_bytes(),
+        )
+        .unwrap();
+    let meta = BTreeMap::new();
+    let a = w
+        .add_channel(schema, "/X2_SRA_A/joint_states", "cdr", &meta)
+        .unwrap();
+    let b = w
+        .add_channel(schema, "/X2_SRA_B/joint_states", "cdr", &meta)
+        .unwrap();
+    for i in 0..n {
+        let log_time = 1_700_000_000_000_000_000 + (i as f64 * 1e9 / RATE).round() as u64;
+        for (channel, s) in [(a, patient(i)), (b, therapist(i))] {
+            if channel == a && skip.contains(&i) {
+                continue;
+            }
+            let msg = CorcJointState {
+                stamp: dyad_formats::ros2::stamp_from_micros(i as i64 * 3003),
+                position: s[..4].try_into().unwrap(),
+                velocity: s[4..].try_into().unwrap(),
+                effort: [0.0; 4],
+            };
+            let header = mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: i as u32,
+                log_time,
+                publish_time: log_time,
+            };
+            w.write_to_known_channel(&header, &msg.encode()).unwrap();
+        }
+    }
+    w.finish().unwrap();
+}
+
+fn open() -> Bundle {
+    Bundle::open(&Source::Model {
+        path: authors().join("stacked_future_model.pt"),
+        golden: None,
+        target_offset: -24,
+    })
+    .unwrap()
+}
+
+fn valid(bundle: &Bundle, future_distance: usize) -> Valid {
+    let mut p = Params {
+        future_distance,
+        ..Params::default()
+    };
+    p.limits.position_min_rad = [-10.0; 4];
+    p.limits.position_max_rad = [10.0; 4];
+    p.limits.velocity_max_rad_s = [100.0; 4];
+    p.limits.max_step_rad = 100.0;
+    p.limits.max_step_rad_s = 1000.0;
+    p.validate(&bundle.layout).unwrap()
+}
+
+fn opts(speed: f64, out: Option<&Path>) -> Options {
+    Options {
+        speed,
+        out: out.map(Path::to_path_buf),
+        truth_topic: "/X2_SRA_B/joint_states".into(),
+    }
+}
+
+#[test]
+fn replayed_scores_equal_an_offline_evaluation_of_the_same_windows() {
+    let tmp = tempfile::tempdir().unwrap();
+    let session = tmp.path().join("session.mcap");
+    let n = 400;
+    write_session(&session, n, 0..0);
+    let bundle = open();
+    let v = valid(&bundle, 5);
+    let layout = bundle.layout.clone();
+    let rec = replay::read(
+        &session,
+        "/X2_SRA_A/joint_states",
+        "/X2_SRA_B/joint_states",
+        &layout.joints,
+    )
+    .unwrap();
+    assert_eq!(
+        (rec.input.len(), rec.truth.as_ref().unwrap().time_s.len()),
+        (n, n)
+    );
+    let mut model = dyad_torchscript::Model::load(&bundle.model_path).unwrap();
+    let offline = replay::offline_rmse(&mut model, &layout, &rec, 5, v.stale_timeout, 64)
+        .unwrap()
+        .unwrap();
+    let out = tmp.path().join("replay.mcap");
+    let r = replay::run(bundle, &v, &rec, &opts(0.0, Some(&out))).unwrap();
+    assert_eq!(r.counters.predictions, (n - 49) as u64);
+    assert_eq!(r.latencies_us.len(), n - 49);
+    let (live, model) = (r.live.unwrap(), r.model.unwrap());
+    // Horizon 5: the last 5 predictions have no recorded future yet.
+    assert_eq!(
+        (live.scored, model.scored, offline.scored),
+        (n - 49 - 5, n - 49 - 5, n - 49 - 5)
+    );
+    for f in 0..8 {
+        assert!(
+            (model.per_feature[f] - offline.per_feature[f]).abs() < 1e-6,
+            "feature {f}: replay {} vs offline {}",
+            model.per_feature[f],
+            offline.per_feature[f]
+        );
+        assert_eq!(
+            live.per_feature[f], model.per_feature[f],
+            "nothing clamped: live = model"
+        );
+        assert!(model.per_feature[f] > 0.0);
+    }
+
+    // The MCAP holds the input, every prediction, status and the therapist.
+    let bytes = std::fs::read(&out).unwrap();
+    let mut per_topic: BTreeMap<String, usize> = BTreeMap::new();
+    let mut first_prediction = None;
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        *per_topic.entry(m.channel.topic.clone()).or_default() += 1;
+        if m.channel.topic == "/synthetic_therapist/joint_states" && first_prediction.is_none() {
+            first_prediction = Some(JointState::decode_cdr(&m.data).unwrap());
+        }
+    }
+    assert_eq!(per_topic["/X2_SRA_A/joint_states"], n);
+    assert_eq!(per_topic["/synthetic_therapist/joint_states"], n - 49);
+    assert_eq!(per_topic["/X2_SRA_B/joint_states"], n);
+    assert!(per_topic["/synthetic_therapist/status"] >= 2, "{per_topic:?}");
+    let first = first_prediction.unwrap();
+    assert_eq!(first.name, JOINT_NAMES);
+    assert_eq!(
+        first.header.stamp.as_nanos(),
+        49 * 3003 * 1000,
+        "stamped like sample 49"
+    );
+    assert!(!tmp.path().join("replay.mcap.partial").exists());
+}
+
+#[test]
+fn a_gap_in_the_recording_goes_stale_and_refills_the_window() {
+    let tmp = tempfile::tempdir().unwrap();
+    let session = tmp.path().join("gap.mcap");
+    write_session(&session, 300, 120..130);
+    let bundle = open();
+    let v = valid(&bundle, 1);
+    let joints = bundle.layout.joints.clone();
+    let rec = replay::read(
+        &session,
+        "/X2_SRA_A/joint_states",
+        "/X2_SRA_B/joint_states",
+        &joints,
+    )
+    .unwrap();
+    let r = replay::run(bundle, &v, &rec, &opts(0.0, None)).unwrap();
+    assert_eq!(r.counters.stale_events, 1);
+    // Samples 49..=119 predict; after the 33 ms gap the window refills from 130 (179..=299).
+    assert_eq!(r.counters.predictions, (120 - 49) + (300 - 179));
+}
+
+#[test]
+fn real_time_replay_keeps_the_recordings_pace() {
+    let tmp = tempfile::tempdir().unwrap();
+    let session = tmp.path().join("short.mcap");
+    write_session(&session, 150, 0..0);
+    let bundle = open();
+    let v = valid(&bundle, 1);
+    let joints = bundle.layout.joints.clone();
+    let rec = replay::read(
+        &session,
+        "/X2_SRA_A/joint_states",
+        "/X2_SRA_B/joint_states",
+        &joints,
+    )
+    .unwrap();
+    let r = replay::run(bundle, &v, &rec, &opts(1.0, None)).unwrap();
+    assert!(
+        r.wall_s >= r.recording_s,
+        "{} s wall for {} s recorded",
+        r.wall_s,
+        r.recording_s
+    );
+    assert!(r.recording_s > 0.44 && r.recording_s < 0.46);
+    assert_eq!(r.latencies_us.len(), 101);
+}
+
+#[test]
+fn a_corc_csv_replays_without_scores() {
+    let tmp = tempfile::tempdir().unwrap();
+    let csv = tmp.path().join("Patient1_X2_SRA_A_01-02-2024_10-00-00.csv");
+    let mut text = String::from(
+        "time, JointPositions_1, JointPositions_2, JointPositions_3, JointPositions_4, \
+         JointVelocities_1, JointVelocities_2, JointVelocities_3, JointVelocities_4, greenButton\n",
+    );
+    for i in 0..80 {
+        let s = patient(i);
+        let cells: Vec<String> = s.iter().map(|v| format!("{v:.6}")).collect();
+        text += &format!("{:.6}, {}, 1\n", i as f64 / RATE, cells.join(", "));
+    }
+    std::fs::write(&csv, text).unwrap();
+    let bundle = open();
+    let v = valid(&bundle, 1);
+    let joints = bundle.layout.joints.clone();
+    let rec = replay::read(&csv, "/X2_SRA_A/joint_states", "/X2_SRA_B/joint_states", &joints).unwrap();
+    assert!(rec.no_truth_reason.as_deref().unwrap().contains("own clock"));
+    let r = replay::run(bundle, &v, &rec, &opts(0.0, None)).unwrap();
+    assert_eq!(r.counters.predictions, 31);
+    assert!(r.live.is_none() && r.model.is_none());
+    let err = replay::read(&tmp.path().join("x.parquet"), "/a/b", "/c/d", &joints).unwrap_err();
+    assert!(err.to_string().contains(".mcap"), "{err}");
+}
