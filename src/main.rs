@@ -1,12 +1,15 @@
 //! `dyad`: the command-line entry point. It parses arguments, calls the library crates and
 //! owns the terminal and the exit code; libraries never print.
 
+mod deploy;
 mod ingest;
 mod job;
 mod model;
 mod progress;
 mod queue;
+mod replay;
 mod run;
+mod serve;
 mod simulate;
 mod status;
 mod sync;
@@ -40,6 +43,8 @@ enum Command {
     Queue(queue::QueueArgs),
     /// Take queued runs in order and run them (and runs whose runner died).
     Worker(queue::WorkerArgs),
+    /// Serve the HTTP API (runs, metrics, tables, artifacts, model registry) with queue workers.
+    Serve(serve::Args),
     /// Show runs, or the jobs of one run, from the database.
     Status(status::Args),
     /// Print the Synthetic Therapist's rMSE table (Table I shape) of a run.
@@ -50,6 +55,11 @@ enum Command {
     /// TorchScript Synthetic Therapist models: check them against golden vectors.
     #[command(subcommand)]
     Model(model::Command),
+    /// Stream a recorded session through the robot node's logic at real time (latency, rMSE, MCAP).
+    Replay(Box<replay::Args>),
+    /// The robot side: build the package for the robot PC.
+    #[command(subcommand)]
+    Deploy(deploy::Command),
 }
 
 fn main() -> ExitCode {
@@ -62,6 +72,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Simulate(args) => simulate::run(args),
         Command::Model(command) => model::run(command),
+        Command::Replay(args) => replay::run(*args),
+        Command::Deploy(command) => deploy::run(command),
         Command::Ingest(args) => ingest::run(args),
         Command::Sync(args) => sync::run(args),
         Command::Run(args) => run::run(args),
@@ -69,6 +81,7 @@ fn main() -> ExitCode {
         Command::Queue(args) => queue::queue(args),
         Command::Table(args) => table::run(args),
         Command::Worker(args) => queue::worker(args),
+        Command::Serve(args) => serve::run(args),
         Command::Job { spec } => job::run(&spec),
     };
     match result {

@@ -58,6 +58,13 @@ impl View {
                 }
             }
             RunEvent::Metric { .. } => {}
+            RunEvent::Retrying { name, attempt, exit } => {
+                if let Some(bar) = self.jobs.remove(name) {
+                    bar.finish_and_clear();
+                    self.multi.remove(&bar);
+                }
+                self.println(format!("  {name:<10} failed ({exit}); attempt {attempt} starts"));
+            }
             RunEvent::Finished(o) => {
                 if let Some(bar) = self.jobs.remove(&o.name) {
                     bar.finish_and_clear();

@@ -3,9 +3,14 @@
 
 use crate::progress::View;
 use anyhow::Context;
-use dyad_runner::{Experiment, JobState, PlannedJob, Recorder, RunOptions, RunSummary};
-use dyad_store::{Provenance, Store};
+use dyad_runner::{
+    BuildInfo, Executor, ExecutorKind, Experiment, JobState, PlannedJob, Recorder, RunOptions, RunSummary,
+};
+use dyad_store::{DbLocation, Provenance, Store};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
 
 /// Where runs are recorded and artifacts kept, shared by `run`, `queue` and `worker`.
 #[derive(clap::Args, Clone)]
@@ -13,9 +18,10 @@ pub struct StoreArgs {
     /// Content-addressed artifact store (shared by runs: equal jobs are computed once).
     #[arg(long, default_value = ".dyad/artifacts")]
     pub artifacts: PathBuf,
-    /// SQLite database of runs, jobs and metrics.
+    /// Database of runs, jobs and metrics: a SQLite file (PATH or sqlite://PATH) or a
+    /// PostgreSQL server (postgres://USER@HOST:PORT/DB).
     #[arg(long, default_value = ".dyad/dyad.sqlite")]
-    pub db: PathBuf,
+    pub db: DbLocation,
 }
 
 /// How jobs are executed, shared by `run` and `worker`.
@@ -28,6 +34,36 @@ pub struct ExecArgs {
     /// instead of pushing the machine into swap (default: no limit).
     #[arg(long)]
     pub job_memory_mb: Option<u64>,
+    /// Where jobs run: `local` child processes, or `slurm` batch jobs (overrides the experiment
+    /// file's `[executor] kind`; resources per stage are in `[executor.slurm]`).
+    #[arg(long)]
+    pub executor: Option<ExecutorKind>,
+    /// Slurm partition for every job (overrides `[executor.slurm] partition`).
+    #[arg(long)]
+    pub partition: Option<String>,
+    /// Tasks of one Slurm array running at once (overrides `[executor.slurm] array_throttle`).
+    #[arg(long)]
+    pub array_throttle: Option<u32>,
+}
+
+impl ExecArgs {
+    /// The experiment's executor with this command line's overrides.
+    pub fn executor(&self, experiment: &Experiment) -> anyhow::Result<Executor> {
+        let mut config = experiment.executor.clone();
+        if let Some(kind) = self.executor {
+            config.kind = kind;
+        }
+        if let Some(p) = &self.partition {
+            config.slurm.partition = Some(p.clone());
+        }
+        if let Some(t) = self.array_throttle {
+            config.slurm.array_throttle = Some(t);
+        }
+        if let Some((key, value, fix)) = config.slurm.invalid() {
+            anyhow::bail!("{key} = {value}: {fix}");
+        }
+        Ok(config.executor())
+    }
 }
 
 #[derive(clap::Args)]
@@ -40,23 +76,15 @@ pub struct Args {
     store: StoreArgs,
 }
 
-pub fn provenance(experiment_file: &Path, experiment: &Experiment) -> Provenance {
-    let git_commit = env!("DYAD_GIT_COMMIT").to_string();
-    let host = std::fs::read_to_string("/etc/hostname")
-        .map(|h| h.trim().to_string())
-        .unwrap_or_else(|_| "unknown".into());
-    let file = std::fs::canonicalize(experiment_file).unwrap_or_else(|_| experiment_file.into());
-    let details = serde_json::json!({
-        "experiment_file": file.display().to_string(),
-        "seed": experiment.dataset.simulate.as_ref().map(|s| s.seed),
-        "raw_dataset": experiment.dataset.raw.as_ref().map(|r| r.display().to_string()),
-        "dyad_version": env!("CARGO_PKG_VERSION"),
-    });
-    Provenance {
-        git_commit,
-        host,
-        details: details.to_string(),
+pub fn build_info() -> BuildInfo {
+    BuildInfo {
+        git_commit: env!("DYAD_GIT_COMMIT").to_string(),
+        dyad_version: env!("CARGO_PKG_VERSION").to_string(),
     }
+}
+
+pub fn provenance(experiment_file: &Path, experiment: &Experiment) -> Provenance {
+    dyad_runner::provenance(experiment_file, experiment, &build_info(), &[])
 }
 
 /// Runs the plan of a run this process owns, records every event, marks the run finished and
@@ -65,7 +93,7 @@ pub fn provenance(experiment_file: &Path, experiment: &Experiment) -> Provenance
 pub fn execute(
     store: &Store,
     recorder: &Recorder,
-    experiment: &str,
+    experiment: &Experiment,
     plan: &[PlannedJob],
     exec: &ExecArgs,
     store_args: &StoreArgs,
@@ -75,7 +103,16 @@ pub fn execute(
         "--jobs {} is out of range: use 1..=64",
         exec.jobs
     );
+    let executor = exec.executor(experiment)?;
+    let where_ = match &executor {
+        Executor::Local => String::new(),
+        Executor::Slurm(_) => ", on Slurm".to_string(),
+    };
+    let experiment = experiment.name.as_str();
+    let cancel = Arc::new(AtomicBool::new(false));
     let opts = RunOptions {
+        executor,
+        cancel: Some(cancel.clone()),
         jobs: exec.jobs,
         artifacts: store_args.artifacts.clone(),
         exe: std::env::current_exe().context("locating the dyad binary for job processes")?,
@@ -86,7 +123,7 @@ pub fn execute(
             .max(1),
     };
     println!(
-        "run {} of {}: {} jobs{}, artifacts in {}, database {}",
+        "run {} of {}: {} jobs{where_}{}, artifacts in {}, database {}",
         recorder.run,
         experiment,
         plan.len(),
@@ -106,14 +143,44 @@ pub fn execute(
         }
         view.event(&e);
     };
-    let summary = dyad_runner::run_plan(plan, &opts, &mut on_event)?;
+    let done = AtomicBool::new(false);
+    let planned = std::thread::scope(|scope| {
+        scope.spawn(|| watch_cancel(store, recorder.run, &cancel, &done));
+        let summary = dyad_runner::run_plan(plan, &opts, &mut on_event);
+        done.store(true, Ordering::SeqCst);
+        summary
+    });
+    let summary = planned?;
     view.finish();
     if let Some(err) = record_error {
         return Err(err).context("recording the run");
     }
+    if summary.cancelled {
+        store.finish_run(recorder.run, "cancelled")?;
+        println!(
+            "run {} of {experiment} was cancelled: its running jobs were stopped",
+            recorder.run
+        );
+        return Ok(summary);
+    }
     recorder.finish(summary.succeeded())?;
     print_summary(store, recorder.run, &summary)?;
     Ok(summary)
+}
+
+/// Polls the store for a cancel request (the HTTP API's) until the run ends, and passes it on
+/// to the runner, which stops the jobs.
+fn watch_cancel(store: &Store, run: i64, cancel: &AtomicBool, done: &AtomicBool) {
+    let mut ticks = 0u32;
+    while !done.load(Ordering::SeqCst) {
+        // A short sleep keeps the run's end prompt; the query runs every 0.5 s.
+        std::thread::sleep(Duration::from_millis(100));
+        ticks += 1;
+        if ticks % 5 == 0 && store.cancel_requested(run).unwrap_or(false) {
+            cancel.store(true, Ordering::SeqCst);
+            return;
+        }
+    }
 }
 
 fn print_summary(store: &Store, run: i64, summary: &RunSummary) -> anyhow::Result<()> {
@@ -180,7 +247,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let content = std::fs::read_to_string(&args.experiment)
         .with_context(|| format!("reading {}", args.experiment.display()))?;
     let plan = dyad_runner::plan(&experiment).context("planning the experiment")?;
-    let store = Store::open(&args.store.db)?;
+    let store = Store::open_at(&args.store.db)?;
     let recorder = Recorder::start(
         &store,
         &experiment.name,
@@ -188,14 +255,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &plan,
         &provenance(&args.experiment, &experiment),
     )?;
-    let summary = execute(
-        &store,
-        &recorder,
-        &experiment.name,
-        &plan,
-        &args.exec,
-        &args.store,
-    )?;
+    let summary = execute(&store, &recorder, &experiment, &plan, &args.exec, &args.store)?;
+    anyhow::ensure!(
+        !summary.cancelled,
+        "run {} of {} was cancelled",
+        recorder.run,
+        experiment.name
+    );
     anyhow::ensure!(
         summary.succeeded(),
         "run {} of {} did not complete",

@@ -4,12 +4,15 @@
 //! cache hit. A failed job keeps its stderr tail; the jobs that need it are skipped.
 
 use crate::child::{self, Line};
+use crate::executor::Executor;
 use crate::plan::{ContentHash, PlannedJob, Stage};
+use crate::slurm_exec::{self, Prepared, SlurmJobs};
 use crate::spec::{JobSpec, Metric, Progress};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::mpsc;
-use std::time::Instant;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
+use std::time::{Duration, Instant};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
@@ -26,6 +29,8 @@ pub enum RunError {
         #[source]
         source: std::io::Error,
     },
+    #[error("Slurm executor: {0}")]
+    Slurm(String),
 }
 
 #[derive(Clone, Debug)]
@@ -39,6 +44,10 @@ pub struct RunOptions {
     pub memory_limit_mb: Option<u64>,
     /// Threads each job may use (OMP/MKL/rayon pools), normally cores / jobs.
     pub threads_per_job: usize,
+    /// Set by whoever cancels the run: running jobs are killed, no more start.
+    pub cancel: Option<Arc<AtomicBool>>,
+    /// Child processes of this runner, or Slurm batch jobs.
+    pub executor: Executor,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -77,12 +86,21 @@ pub enum RunEvent {
         name: String,
         metric: Metric,
     },
+    /// An attempt failed and the job goes again (the stage's `retries`).
+    Retrying {
+        name: String,
+        /// The attempt that starts next, from 2.
+        attempt: u32,
+        exit: String,
+    },
     Finished(JobOutcome),
 }
 
 #[derive(Clone, Debug, Default)]
 pub struct RunSummary {
     pub outcomes: Vec<JobOutcome>,
+    /// The run was cancelled: killed jobs failed, the rest were skipped.
+    pub cancelled: bool,
 }
 
 impl RunSummary {
@@ -96,7 +114,8 @@ impl RunSummary {
         self.count(|s| *s == JobState::Cached)
     }
     pub fn succeeded(&self) -> bool {
-        self.count(|s| matches!(s, JobState::Failed { .. } | JobState::Skipped { .. })) == 0
+        !self.cancelled
+            && self.count(|s| matches!(s, JobState::Failed { .. } | JobState::Skipped { .. })) == 0
     }
 }
 
@@ -126,14 +145,89 @@ fn remove_dead_staging(staging: &Path) {
     }
 }
 
-enum Msg {
+/// How one attempt of a job ended, whichever executor ran it.
+pub(crate) struct Ended {
+    /// `Err` says how it failed, in words for the store and the summary.
+    pub result: Result<(), String>,
+    pub metrics: Vec<Metric>,
+    pub stderr_tail: String,
+}
+
+impl From<child::Ended> for Ended {
+    fn from(e: child::Ended) -> Ended {
+        let result = match &e.status {
+            Ok(s) if s.success() => Ok(()),
+            Ok(s) => Err(child::describe_exit(s, &e.stderr_tail)),
+            Err(err) => Err(format!("waiting for the job process failed: {err}")),
+        };
+        Ended {
+            result,
+            metrics: e.metrics,
+            stderr_tail: e.stderr_tail,
+        }
+    }
+}
+
+pub(crate) enum Msg {
     Line(usize, Line),
     Done {
         index: usize,
-        ended: child::Ended,
+        ended: Ended,
         staging: PathBuf,
         started: Instant,
     },
+}
+
+/// The job's spec in its staging folder: inputs are the objects of its dependencies.
+fn write_spec(plan: &[PlannedJob], i: usize, artifacts: &Path, staging: &Path) -> Result<PathBuf, RunError> {
+    let job = &plan[i];
+    let mut inputs = BTreeMap::new();
+    for (name, d) in &job.deps {
+        inputs.insert(name.clone(), object(artifacts, &plan[*d].key));
+    }
+    if let Some((raw, _)) = &job.raw_input {
+        inputs.insert("raw".to_string(), raw.clone());
+    }
+    let spec = JobSpec {
+        name: job.name.clone(),
+        stage: job.stage,
+        params: job.params.clone(),
+        inputs,
+        output: staging.join("out"),
+        scratch: Some(artifacts.join("scratch").join(&job.key.0)),
+    };
+    let store_err = |source| RunError::Store {
+        path: staging.to_path_buf(),
+        source,
+    };
+    let _ = std::fs::remove_dir_all(staging);
+    std::fs::create_dir_all(staging).map_err(store_err)?;
+    let spec_path = staging.join("job.json");
+    std::fs::write(
+        &spec_path,
+        serde_json::to_vec_pretty(&spec).expect("spec serialises"),
+    )
+    .map_err(store_err)?;
+    Ok(spec_path)
+}
+
+/// A job (or its next attempt) is under way.
+fn begin(
+    plan: &[PlannedJob],
+    i: usize,
+    on_event: &mut dyn FnMut(RunEvent),
+    started: &mut [bool],
+    attempts: &mut [u32],
+    running: &mut usize,
+) {
+    on_event(RunEvent::Started {
+        name: plan[i].name.clone(),
+        index: i + 1,
+        total: plan.len(),
+    });
+    started[i] = true;
+    attempts[i] += 1;
+    *running += 1;
 }
 
 /// Runs `plan` (jobs in dependency order) and reports every state change to `on_event`.
@@ -150,11 +244,35 @@ pub fn run_plan(
         let p = opts.artifacts.join(sub);
         std::fs::create_dir_all(&p).map_err(store_err(&p))?;
     }
-    remove_dead_staging(&opts.artifacts.join("staging"));
+    // Slurm tasks run elsewhere and outlive this process: they get absolute paths.
+    let artifacts = match opts.executor {
+        Executor::Local => opts.artifacts.clone(),
+        Executor::Slurm(_) => opts
+            .artifacts
+            .canonicalize()
+            .map_err(store_err(&opts.artifacts))?,
+    };
+    let artifacts = artifacts.as_path();
+    remove_dead_staging(&artifacts.join("staging"));
     let mut outcomes: Vec<Option<JobOutcome>> = vec![None; plan.len()];
     let mut started = vec![false; plan.len()];
+    let mut attempts = vec![0u32; plan.len()];
     let mut running = 0usize;
+    // Pids of the running jobs, to kill them when the run is cancelled.
+    let mut pids: BTreeMap<usize, u32> = BTreeMap::new();
+    let cancelled = || opts.cancel.as_ref().is_some_and(|c| c.load(Ordering::SeqCst));
+    let mut killed = false;
     let (tx, rx) = mpsc::channel::<Msg>();
+    let mut slurm = match &opts.executor {
+        Executor::Local => None,
+        Executor::Slurm(config) => Some(SlurmJobs::start(
+            config.clone(),
+            artifacts,
+            &opts.exe,
+            tx.clone(),
+        )?),
+    };
+    let mut adopted = vec![false; plan.len()];
     loop {
         // Settle what can be settled without running: cache hits and skips.
         let mut progressed = true;
@@ -165,7 +283,7 @@ pub fn run_plan(
                 {
                     continue;
                 }
-                let obj = object(&opts.artifacts, &job.key);
+                let obj = object(artifacts, &job.key);
                 let failed_dep = job.deps.iter().find(|(_, d)| {
                     matches!(
                         outcomes[*d].as_ref().map(|o| &o.state),
@@ -199,87 +317,103 @@ pub fn run_plan(
                 progressed = true;
             }
         }
-        // Start ready jobs.
-        for (i, job) in plan.iter().enumerate() {
-            if running >= opts.jobs.max(1) {
-                break;
+        let ready: Vec<usize> = (0..plan.len())
+            .filter(|&i| {
+                !started[i]
+                    && outcomes[i].is_none()
+                    && plan[i].deps.iter().all(|(_, d)| {
+                        matches!(
+                            outcomes[*d].as_ref().map(|o| &o.state),
+                            Some(JobState::Cached | JobState::Executed)
+                        )
+                    })
+            })
+            .collect();
+        if let Some(slurm) = slurm.as_mut() {
+            // Ready jobs of one stage go out as one array; a task an earlier runner submitted
+            // is watched again rather than submitted twice.
+            let mut by_stage: BTreeMap<&str, (Stage, Vec<Prepared>)> = BTreeMap::new();
+            for &i in ready.iter().take_while(|_| !cancelled()) {
+                let staging = slurm_exec::staging_dir(artifacts, &plan[i].key.0);
+                if attempts[i] == 0 && !adopted[i] && slurm.adopt(i, &staging) {
+                    adopted[i] = true;
+                    begin(plan, i, on_event, &mut started, &mut attempts, &mut running);
+                    continue;
+                }
+                write_spec(plan, i, artifacts, &staging)?;
+                by_stage
+                    .entry(plan[i].stage.name())
+                    .or_insert_with(|| (plan[i].stage, vec![]))
+                    .1
+                    .push(Prepared {
+                        index: i,
+                        key: plan[i].key.0.clone(),
+                        staging,
+                    });
             }
-            let ready = !started[i]
-                && outcomes[i].is_none()
-                && job.deps.iter().all(|(_, d)| {
-                    matches!(
-                        outcomes[*d].as_ref().map(|o| &o.state),
-                        Some(JobState::Cached | JobState::Executed)
-                    )
-                });
-            if !ready {
-                continue;
+            for (stage, jobs) in by_stage.into_values() {
+                slurm.submit(stage, &jobs)?;
+                for Prepared { index: i, .. } in jobs {
+                    begin(plan, i, on_event, &mut started, &mut attempts, &mut running);
+                }
             }
-            let staging =
-                opts.artifacts
+        } else {
+            for i in ready {
+                if running >= opts.jobs.max(1) || cancelled() {
+                    break;
+                }
+                let job = &plan[i];
+                let staging = artifacts
                     .join("staging")
                     .join(format!("{}.{}", job.key.0, std::process::id()));
-            let _ = std::fs::remove_dir_all(&staging);
-            let mut inputs = BTreeMap::new();
-            for (name, d) in &job.deps {
-                inputs.insert(name.clone(), object(&opts.artifacts, &plan[*d].key));
-            }
-            if let Some((raw, _)) = &job.raw_input {
-                inputs.insert("raw".to_string(), raw.clone());
-            }
-            let spec = JobSpec {
-                name: job.name.clone(),
-                stage: job.stage,
-                params: job.params.clone(),
-                inputs,
-                output: staging.join("out"),
-                scratch: Some(opts.artifacts.join("scratch").join(&job.key.0)),
-            };
-            std::fs::create_dir_all(&staging).map_err(store_err(&staging))?;
-            let spec_path = staging.join("job.json");
-            std::fs::write(
-                &spec_path,
-                serde_json::to_vec_pretty(&spec).expect("spec serialises"),
-            )
-            .map_err(store_err(&spec_path))?;
-            let started_at = Instant::now();
-            let progress_tx = tx.clone();
-            let wait = child::spawn(
-                &opts.exe,
-                &spec_path,
-                opts.memory_limit_mb,
-                opts.threads_per_job,
-                move |line| {
-                    let _ = progress_tx.send(Msg::Line(i, line));
-                },
-            )
-            .map_err(|source| RunError::Spawn {
-                job: job.name.clone(),
-                exe: opts.exe.clone(),
-                source,
-            })?;
-            on_event(RunEvent::Started {
-                name: job.name.clone(),
-                index: i + 1,
-                total: plan.len(),
-            });
-            started[i] = true;
-            running += 1;
-            let tx = tx.clone();
-            std::thread::spawn(move || {
-                let ended = wait();
-                let _ = tx.send(Msg::Done {
-                    index: i,
-                    ended,
-                    staging,
-                    started: started_at,
+                let spec_path = write_spec(plan, i, artifacts, &staging)?;
+                let started_at = Instant::now();
+                let progress_tx = tx.clone();
+                let (pid, wait) = child::spawn(
+                    &opts.exe,
+                    &spec_path,
+                    opts.memory_limit_mb,
+                    opts.threads_per_job,
+                    move |line| {
+                        let _ = progress_tx.send(Msg::Line(i, line));
+                    },
+                )
+                .map_err(|source| RunError::Spawn {
+                    job: job.name.clone(),
+                    exe: opts.exe.clone(),
+                    source,
+                })?;
+                begin(plan, i, on_event, &mut started, &mut attempts, &mut running);
+                pids.insert(i, pid);
+                let tx = tx.clone();
+                std::thread::spawn(move || {
+                    let ended = wait().into();
+                    let _ = tx.send(Msg::Done {
+                        index: i,
+                        ended,
+                        staging,
+                        started: started_at,
+                    });
                 });
-            });
+            }
         }
         if running == 0 {
             break;
         }
-        let (index, ended, staging, started_at) = match rx.recv().expect("a running job reports back") {
+        if cancelled() && !killed {
+            pids.values().for_each(|&pid| child::kill(pid));
+            if let Some(slurm) = &slurm {
+                slurm.cancel()?;
+            }
+            killed = true;
+        }
+        // Wake up now and then to notice a cancel request while jobs run quietly.
+        let msg = match rx.recv_timeout(Duration::from_millis(200)) {
+            Ok(msg) => msg,
+            Err(mpsc::RecvTimeoutError::Timeout) => continue,
+            Err(mpsc::RecvTimeoutError::Disconnected) => unreachable!("this function holds a sender"),
+        };
+        let (index, ended, staging, started_at) = match msg {
             Msg::Line(i, line) => {
                 let name = plan[i].name.clone();
                 on_event(match line {
@@ -296,11 +430,12 @@ pub fn run_plan(
             } => (index, ended, staging, started),
         };
         running -= 1;
+        pids.remove(&index);
         let job = &plan[index];
-        let obj = object(&opts.artifacts, &job.key);
+        let obj = object(artifacts, &job.key);
         let seconds = started_at.elapsed().as_secs_f64();
-        let state = match ended.status {
-            Ok(status) if status.success() => {
+        let state = match ended.result {
+            Ok(()) => {
                 let metrics: String = ended.metrics.iter().map(|m| m.line() + "\n").collect();
                 let out_dir = staging.join("out");
                 std::fs::create_dir_all(&out_dir).map_err(store_err(&out_dir))?;
@@ -312,18 +447,31 @@ pub fn run_plan(
                     Err(e) => return Err(RunError::Store { path: obj, source: e }),
                 }
             }
-            Ok(status) => JobState::Failed {
-                exit: child::describe_exit(&status, &ended.stderr_tail),
+            Err(_) if killed => JobState::Failed {
+                exit: "stopped: the run was cancelled".into(),
                 stderr_tail: ended.stderr_tail,
             },
-            Err(e) => JobState::Failed {
-                exit: "waiting for the job process failed".into(),
-                stderr_tail: e.to_string(),
+            Err(exit) => JobState::Failed {
+                exit,
+                stderr_tail: ended.stderr_tail,
             },
         };
         let _ = std::fs::remove_dir_all(&staging);
         if state == JobState::Executed {
-            let _ = std::fs::remove_dir_all(opts.artifacts.join("scratch").join(&job.key.0));
+            let _ = std::fs::remove_dir_all(artifacts.join("scratch").join(&job.key.0));
+        }
+        let retries = slurm.as_ref().map_or(0, |s| s.retries(job.stage));
+        if let JobState::Failed { exit, .. } = &state {
+            if !killed && attempts[index] <= retries {
+                // The scratch folder stays: a retried training resumes from its checkpoint.
+                on_event(RunEvent::Retrying {
+                    name: job.name.clone(),
+                    attempt: attempts[index] + 1,
+                    exit: exit.clone(),
+                });
+                started[index] = false;
+                continue;
+            }
         }
         let outcome = JobOutcome {
             name: job.name.clone(),
@@ -341,7 +489,29 @@ pub fn run_plan(
         on_event(RunEvent::Finished(outcome.clone()));
         outcomes[index] = Some(outcome);
     }
+    let cancelled = cancelled();
+    if cancelled {
+        for (i, job) in plan.iter().enumerate() {
+            if outcomes[i].is_some() {
+                continue;
+            }
+            let outcome = JobOutcome {
+                name: job.name.clone(),
+                stage: job.stage,
+                key: job.key.clone(),
+                state: JobState::Skipped {
+                    because: "the run was cancelled".into(),
+                },
+                seconds: 0.0,
+                metrics: vec![],
+                output: object(artifacts, &job.key),
+            };
+            on_event(RunEvent::Finished(outcome.clone()));
+            outcomes[i] = Some(outcome);
+        }
+    }
     Ok(RunSummary {
         outcomes: outcomes.into_iter().flatten().collect(),
+        cancelled,
     })
 }

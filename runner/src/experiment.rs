@@ -19,7 +19,7 @@ pub enum ExperimentError {
     #[error("{path}: `{key}` = {value}: {fix}")]
     Invalid {
         path: PathBuf,
-        key: &'static str,
+        key: String,
         value: String,
         fix: String,
     },
@@ -329,6 +329,9 @@ pub struct Experiment {
     pub windows: Option<WindowsStage>,
     pub lstm: Option<LstmStage>,
     pub package: Option<PackageStage>,
+    /// Where the jobs run (default: child processes of the runner).
+    #[serde(default)]
+    pub executor: crate::executor::ExecutorConfig,
 }
 
 impl Experiment {
@@ -359,7 +362,7 @@ impl Experiment {
         let bad = |key: &'static str, value: String, fix: &str| {
             Err(ExperimentError::Invalid {
                 path: path.into(),
-                key,
+                key: key.to_string(),
                 value,
                 fix: fix.to_string(),
             })
@@ -659,6 +662,14 @@ impl Experiment {
                     "use \"all\" or \"PT1\"..\"PT8\"",
                 );
             }
+        }
+        if let Some((key, value, fix)) = self.executor.slurm.invalid() {
+            return Err(ExperimentError::Invalid {
+                path: path.into(),
+                key,
+                value,
+                fix,
+            });
         }
         Ok(())
     }

@@ -4,18 +4,27 @@
 
 mod child;
 mod exec;
+mod executor;
 mod experiment;
 mod plan;
+mod provenance;
 mod record;
+mod run_table;
+mod slurm;
+mod slurm_exec;
 mod spec;
 mod table;
 
 pub use exec::{run_plan, JobOutcome, JobState, RunError, RunEvent, RunOptions, RunSummary};
+pub use executor::{Executor, ExecutorConfig, ExecutorKind, Resources, SlurmConfig, SlurmResources};
 pub use experiment::{
     Dataset, Experiment, ExperimentError, ForcefieldStage, GmmStage, IngestStage, OutliersStage,
     SegmentStage, SimulateDataset, StrikeSource, SyncStage, VaeStage,
 };
 pub use plan::{hash_folder, plan, ContentHash, PlannedJob, Stage};
+pub use provenance::{provenance, BuildInfo};
 pub use record::Recorder;
+pub use run_table::{run_table, RunTable};
+pub use slurm::cluster_is_up as slurm_cluster_is_up;
 pub use spec::{JobSpec, Metric, Progress};
 pub use table::{st_table, BaselineTable, StTable, TableRow};

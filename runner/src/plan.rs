@@ -28,6 +28,21 @@ pub enum Stage {
 }
 
 impl Stage {
+    pub const ALL: [Stage; 12] = [
+        Stage::Simulate,
+        Stage::Ingest,
+        Stage::Sync,
+        Stage::Segment,
+        Stage::Outliers,
+        Stage::Vae,
+        Stage::Gmm,
+        Stage::Forcefield,
+        Stage::Windows,
+        Stage::Lstm,
+        Stage::Evaluate,
+        Stage::Package,
+    ];
+
     pub fn name(self) -> &'static str {
         match self {
             Stage::Simulate => "simulate",
@@ -53,7 +68,8 @@ impl Stage {
             // 2: our own EM from one k-means run (was linfa's, from ten).
             Stage::Gmm => 2,
             // 2: the module is the unrolled grouped recurrence (same numbers, faster at batch 1).
-            Stage::Package => 2,
+            // 3: plus one row module per horizon (rows/row_RR.pt) for the node.
+            Stage::Package => 3,
             _ => 1,
         }
     }

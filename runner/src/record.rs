@@ -93,7 +93,9 @@ impl<'a> Recorder<'a> {
     pub fn event(&self, e: &RunEvent) -> Result<(), StoreError> {
         match e {
             RunEvent::Started { name, .. } => self.store.job_started(self.job_ids[name]),
-            RunEvent::Progress { .. } => Ok(()),
+            // The next attempt's Started counts it; the failure is in the job's stderr tail if
+            // the last attempt fails too.
+            RunEvent::Progress { .. } | RunEvent::Retrying { .. } => Ok(()),
             RunEvent::Metric { name, metric } => {
                 self.store
                     .metrics_seen(self.run, self.job_ids[name], &[metric_row(metric)])

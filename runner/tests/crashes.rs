@@ -5,70 +5,67 @@
 //! The job processes are this test binary itself, started through a wrapper script that runs
 //! only `job_process` with the spec in the environment, so each crash is a real one.
 
-use dyad_runner::{run_plan, ContentHash, JobState, PlannedJob, RunEvent, RunOptions, Stage};
-use std::os::unix::fs::PermissionsExt;
+use dyad_runner::{run_plan, Executor, JobState, RunEvent, RunOptions};
 
-/// Entry point of the fake job processes; in a normal test run (no spec given) it has nothing
-/// to do.
+mod common;
+
+use common::{fake_dyad, job};
+
+/// Entry point of the fake job processes.
 #[test]
 fn job_process() {
-    let Ok(spec) = std::env::var("DYAD_TEST_JOB_SPEC") else {
-        return;
-    };
-    let spec: serde_json::Value = serde_json::from_slice(&std::fs::read(spec).unwrap()).unwrap();
-    let output = std::path::PathBuf::from(spec["output"].as_str().unwrap());
-    eprintln!("job {} starting", spec["name"]);
-    match spec["params"]["crash"].as_str().unwrap() {
-        "panic" => panic!("stride table has no rows for dyad 3"),
-        "sigkill" => unsafe {
-            libc::kill(libc::getpid(), libc::SIGKILL);
-        },
-        "oom" => {
-            let mut hoard: Vec<Vec<u8>> = Vec::new();
-            loop {
-                hoard.push(vec![1u8; 16 << 20]);
-            }
-        }
-        "exit" => {
-            eprintln!("error: input folder is empty");
-            std::process::exit(3)
-        }
-        "none" => {
-            std::fs::create_dir_all(&output).unwrap();
-            std::fs::write(output.join("result.txt"), "ok").unwrap();
-            // libtest has printed "test job_process ... " without a newline: start a fresh line.
-            println!("\n{}", dyad_runner::Metric::new("answer", 42.0).line());
-        }
-        other => panic!("unknown crash kind {other}"),
-    }
+    common::job_process();
 }
 
-fn job(name: &str, crash: &str, deps: Vec<(String, usize)>) -> PlannedJob {
-    let params = serde_json::json!({ "crash": crash });
-    PlannedJob {
-        name: name.into(),
-        stage: Stage::Sync,
-        key: ContentHash::of(format!("{name}{params}").as_bytes()),
-        params,
-        deps,
-        raw_input: None,
+/// Cancelling while a job runs kills it at once, starts nothing else, and reports the run as
+/// cancelled with the unstarted jobs skipped.
+#[test]
+fn a_cancelled_run_kills_its_jobs_and_skips_the_rest() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plan = vec![
+        job("slow", "sleep", vec![]),
+        job("after_slow", "none", vec![("in".into(), 0)]),
+    ];
+    let cancel = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let opts = RunOptions {
+        jobs: 1,
+        artifacts: tmp.path().join("artifacts"),
+        exe: fake_dyad(tmp.path()),
+        memory_limit_mb: None,
+        threads_per_job: 1,
+        cancel: Some(cancel.clone()),
+        executor: Executor::Local,
+    };
+    let started = std::time::Instant::now();
+    let summary = run_plan(&plan, &opts, &mut |e| {
+        if matches!(e, RunEvent::Started { .. }) {
+            cancel.store(true, std::sync::atomic::Ordering::SeqCst);
+        }
+    })
+    .unwrap();
+    assert!(started.elapsed().as_secs() < 20, "the sleeping job was killed");
+    assert!(summary.cancelled && !summary.succeeded());
+    match &summary.outcomes.iter().find(|o| o.name == "slow").unwrap().state {
+        JobState::Failed { exit, .. } => assert!(exit.contains("cancelled"), "{exit}"),
+        other => panic!("slow: {other:?}"),
     }
+    let after = &summary
+        .outcomes
+        .iter()
+        .find(|o| o.name == "after_slow")
+        .unwrap()
+        .state;
+    assert!(matches!(after, JobState::Skipped { .. }), "{after:?}");
+    assert_eq!(
+        std::fs::read_dir(opts.artifacts.join("staging")).unwrap().count(),
+        0
+    );
 }
 
 #[test]
 fn crashing_jobs_fail_alone_and_their_dependants_are_skipped() {
     let tmp = tempfile::tempdir().unwrap();
-    let wrapper = tmp.path().join("fake-dyad");
-    let test_exe = std::env::current_exe().unwrap();
-    std::fs::write(
-        &wrapper,
-        format!(
-            "#!/bin/sh\n# called as: fake-dyad job SPEC\nDYAD_TEST_JOB_SPEC=\"$2\" exec '{}' --exact job_process --nocapture --test-threads 1\n",
-            test_exe.display()
-        ),
-    )
-    .unwrap();
-    std::fs::set_permissions(&wrapper, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let wrapper = fake_dyad(tmp.path());
     let plan = vec![
         job("panics", "panic", vec![]),
         job("after_panic", "none", vec![("in".into(), 0)]),
@@ -83,6 +80,8 @@ fn crashing_jobs_fail_alone_and_their_dependants_are_skipped() {
         exe: wrapper,
         memory_limit_mb: Some(512),
         threads_per_job: 1,
+        cancel: None,
+        executor: Executor::Local,
     };
     let mut live_metrics = 0;
     let summary = run_plan(&plan, &opts, &mut |e| {
