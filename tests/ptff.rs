@@ -21,25 +21,15 @@ fn metric(rows: &[dyad_store::MetricRow], key: &str, labels: &[(&str, &str)]) ->
 #[test]
 fn vae_beats_pca2_and_the_force_field_is_fitted_and_plotted() {
     let tmp = tempfile::tempdir().unwrap();
-    let exp = tmp.path().join("ptff.toml");
-    std::fs::write(
-        &exp,
+    let exp = Experiment::write(
+        tmp.path(),
+        "ptff",
         "name = \"ptff\"\n[dataset.simulate]\ndyads = 4\nsessions = 1\nminutes = 2.0\n[ingest]\n[sync]\n[segment]\n[outliers]\n\
          [vae]\nmax_epochs = 150\npatience = 20\nbatch_size = 64\nlearning_rate = 0.003\n\
          [gmm]\ncomponents = 6\n[forcefield]\n",
-    )
-    .unwrap();
-    let (art, db) = (tmp.path().join("artifacts"), tmp.path().join("db.sqlite"));
-    let o = dyad(&[
-        "run",
-        exp.to_str().unwrap(),
-        "--artifacts",
-        art.to_str().unwrap(),
-        "--db",
-        db.to_str().unwrap(),
-    ]);
-    let out = stdout(&o);
-    assert!(o.status.success(), "{out}{}", stderr(&o));
+    );
+    let (art, db) = (exp.artifacts.clone(), exp.db.clone());
+    let out = exp.run_ok();
     let store = dyad_store::Store::open(&db).unwrap();
     let m = store.metrics(1).unwrap();
     for labels in [

@@ -43,23 +43,14 @@ fn metric_rows(db: &Path, run: i64) -> usize {
 fn a_killed_runner_resumes_without_losing_or_duplicating_metrics() {
     use std::io::BufRead;
     let tmp = tempfile::tempdir().unwrap();
-    let exp = tmp.path().join("resume.toml");
-    std::fs::write(
-        &exp,
+    let exp = Experiment::write(
+        tmp.path(),
+        "resume",
         "name = \"resume\"\n[dataset.simulate]\ndyads = 4\nsessions = 1\nminutes = 3.0\n[ingest]\n[sync]\n",
-    )
-    .unwrap();
-    let (art, db) = (tmp.path().join("artifacts"), tmp.path().join("runs.sqlite"));
-    let args = [
-        "run",
-        exp.to_str().unwrap(),
-        "--artifacts",
-        art.to_str().unwrap(),
-        "--db",
-        db.to_str().unwrap(),
-    ];
+    );
+    let db = exp.db.clone();
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dyad"))
-        .args(args)
+        .args(exp.run_args(&db))
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::null())
         .spawn()
@@ -80,7 +71,7 @@ fn a_killed_runner_resumes_without_losing_or_duplicating_metrics() {
         "{seen:?}"
     );
 
-    let o = dyad(&args);
+    let o = exp.run();
     let text = stdout(&o);
     assert!(o.status.success(), "{text}{}", stderr(&o));
     assert!(text.contains("resuming an interrupted run"), "{text}");
@@ -104,15 +95,7 @@ fn a_killed_runner_resumes_without_losing_or_duplicating_metrics() {
 
     // The same experiment uninterrupted (all cached now) in a fresh database: same metric rows.
     let fresh_db = tmp.path().join("fresh.sqlite");
-    let o = dyad(&[
-        "run",
-        exp.to_str().unwrap(),
-        "--artifacts",
-        art.to_str().unwrap(),
-        "--db",
-        fresh_db.to_str().unwrap(),
-    ]);
-    assert!(o.status.success());
+    assert!(exp.run_into(&fresh_db).status.success());
     let resumed = metric_rows(&db, 1);
     assert!(resumed > 0);
     assert_eq!(

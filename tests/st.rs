@@ -9,24 +9,14 @@ use common::*;
 #[test]
 fn folds_table_and_a_bundle_pytorch_reproduces() {
     let tmp = tempfile::tempdir().unwrap();
-    let exp = tmp.path().join("st.toml");
-    std::fs::write(
-        &exp,
+    let exp = Experiment::write(
+        tmp.path(),
+        "st",
         "name = \"st\"\n[dataset.simulate]\ndyads = 3\nsessions = 1\nminutes = 1.5\n[ingest]\n[sync]\n\
          [windows]\nshift = 25\n[lstm]\nepochs = 2\nlearning_rate = 0.003\nnormalise = true\nschedule = \"cosine\"\n[package]\n",
-    )
-    .unwrap();
-    let (art, db) = (tmp.path().join("artifacts"), tmp.path().join("db.sqlite"));
-    let o = dyad(&[
-        "run",
-        exp.to_str().unwrap(),
-        "--artifacts",
-        art.to_str().unwrap(),
-        "--db",
-        db.to_str().unwrap(),
-    ]);
-    let out = stdout(&o);
-    assert!(o.status.success(), "{out}{}", stderr(&o));
+    );
+    let db = exp.db.clone();
+    let out = exp.run_ok();
     for fold in [
         "lstm_all", "lstm_PT1", "lstm_PT2", "lstm_PT3", "evaluate", "package",
     ] {

@@ -12,23 +12,13 @@ fn json(path: &Path) -> serde_json::Value {
 #[test]
 fn heel_strikes_strides_and_outliers_match_the_simulators_truth() {
     let tmp = tempfile::tempdir().unwrap();
-    let exp = tmp.path().join("strides.toml");
-    std::fs::write(
-        &exp,
+    let exp = Experiment::write(
+        tmp.path(),
+        "strides",
         "name = \"strides\"\n[dataset.simulate]\ndyads = 4\nsessions = 1\nminutes = 3.0\nseed = 11\n[ingest]\n[sync]\n[segment]\n[outliers]\n",
-    )
-    .unwrap();
-    let art = tmp.path().join("artifacts");
-    let o = dyad(&[
-        "run",
-        exp.to_str().unwrap(),
-        "--artifacts",
-        art.to_str().unwrap(),
-        "--db",
-        tmp.path().join("db.sqlite").to_str().unwrap(),
-    ]);
-    let out = stdout(&o);
-    assert!(o.status.success(), "{out}{}", stderr(&o));
+    );
+    let art = exp.artifacts.clone();
+    let out = exp.run_ok();
     let truth = json(&artifact_of(&art, &out, "simulate").join("truth.json"));
     let sync = json(&artifact_of(&art, &out, "sync").join("sync_report.json"));
     let seg_dir = artifact_of(&art, &out, "segment");

@@ -7,6 +7,27 @@ use dyad_runner::{JobSpec, Metric};
 use dyad_windows::{Fold, WindowParams};
 
 const QUANTITIES: [(&str, &str); 2] = [("position", "deg"), ("velocity", "deg/s")];
+
+/// Per-feature rMSE (rad, rad/s in feature order) as metrics in deg and deg/s, labelled with
+/// joint, quantity and unit; callers add the fold (and the baseline).
+fn feature_metrics(key: &str, rmse_raw: impl IntoIterator<Item = f64>) -> Vec<Metric> {
+    rmse_raw
+        .into_iter()
+        .enumerate()
+        .map(|(f, r)| {
+            let (quantity, unit) = QUANTITIES[f / 4];
+            Metric::new(key, r.to_degrees())
+                .label("joint", f % 4 + 1)
+                .label("quantity", quantity)
+                .label("unit", unit)
+        })
+        .collect()
+}
+
+/// A metric as a row of the table builder: (key, value, labels JSON).
+fn table_row(m: &Metric) -> anyhow::Result<(String, f64, String)> {
+    Ok((m.key.clone(), m.value, serde_json::to_string(&m.labels)?))
+}
 pub const EVALUATION_FILE: &str = "evaluation.json";
 
 pub fn windows(spec: &JobSpec) -> anyhow::Result<()> {
@@ -91,14 +112,8 @@ pub fn lstm(spec: &JobSpec) -> anyhow::Result<()> {
         bail!("fold {fold_name} has no test windows");
     }
     let rmse = model.rmse(&set, &split.test);
-    for (f, r) in rmse.iter().enumerate() {
-        let (quantity, unit) = QUANTITIES[f / 4];
-        emit(label(
-            Metric::new("st_rmse", r.to_degrees())
-                .label("joint", f % 4 + 1)
-                .label("quantity", quantity)
-                .label("unit", unit),
-        ));
+    for m in feature_metrics("st_rmse", rmse.iter().copied()) {
+        emit(label(m));
     }
     let evaluation = serde_json::json!({
         "fold": fold_name,
@@ -125,14 +140,9 @@ pub fn evaluate(spec: &JobSpec) -> anyhow::Result<()> {
         )
         .with_context(|| format!("parsing {}", path.display()))?;
         let fold = name.trim_start_matches("fold_");
-        for (f, r) in e["rmse_raw"].as_array().into_iter().flatten().enumerate() {
-            let (quantity, unit) = QUANTITIES[f / 4];
-            let labels = serde_json::json!({"fold": fold, "joint": (f % 4 + 1).to_string(), "quantity": quantity, "unit": unit});
-            rows.push((
-                "st_rmse".into(),
-                r.as_f64().unwrap_or(f64::NAN).to_degrees(),
-                labels.to_string(),
-            ));
+        let rmse_raw = e["rmse_raw"].as_array().into_iter().flatten();
+        for m in feature_metrics("st_rmse", rmse_raw.map(|r| r.as_f64().unwrap_or(f64::NAN))) {
+            rows.push(table_row(&m.label("fold", fold))?);
         }
     }
     if let Some(dir) = spec.inputs.get("windows") {
@@ -142,19 +152,9 @@ pub fn evaluate(spec: &JobSpec) -> anyhow::Result<()> {
             .filter_map(|n| n.strip_prefix("fold_").map(str::to_string))
             .collect();
         for (baseline, fold, rmse) in baselines(spec, dir, &folds)? {
-            for (f, r) in rmse.iter().enumerate() {
-                let (quantity, unit) = QUANTITIES[f / 4];
-                let m = Metric::new("st_baseline_rmse", r.to_degrees())
-                    .label("baseline", baseline)
-                    .label("fold", &fold)
-                    .label("joint", f % 4 + 1)
-                    .label("quantity", quantity)
-                    .label("unit", unit);
-                rows.push((
-                    "st_baseline_rmse".into(),
-                    m.value,
-                    serde_json::to_string(&m.labels)?,
-                ));
+            for m in feature_metrics("st_baseline_rmse", rmse) {
+                let m = m.label("baseline", baseline).label("fold", &fold);
+                rows.push(table_row(&m)?);
                 emit(m);
             }
         }
@@ -238,8 +238,6 @@ fn nested(values: &[f32], batch: usize) -> serde_json::Value {
     )
 }
 
-/// The robot bundle: one TorchScript module in raw units, its manifest and golden vectors,
-/// checked by running the saved module before the job succeeds.
 /// One row module per horizon the bundle offers (`rows/row_RR.pt`), each checked against its
 /// row of model.pt's golden outputs; returns output row -> file.
 fn row_modules(
@@ -273,6 +271,8 @@ fn row_modules(
     Ok(files)
 }
 
+/// The robot bundle: one TorchScript module in raw units, its row modules, its manifest and
+/// golden vectors, checked by running the saved modules before the job succeeds.
 pub fn package(spec: &JobSpec) -> anyhow::Result<()> {
     let fold: String = super::param(spec, "fold")?;
     let model_dir = input(spec, "model")?;

@@ -55,6 +55,60 @@ pub fn python_check(script: &str, args: &[&Path]) -> String {
     text
 }
 
+/// An experiment file written into a test's folder, with the artifact store and database it
+/// runs against there.
+pub struct Experiment {
+    pub file: PathBuf,
+    pub artifacts: PathBuf,
+    pub db: PathBuf,
+}
+
+impl Experiment {
+    /// Writes `toml` as `dir/NAME.toml`; artifacts in `dir/artifacts`, database `dir/db.sqlite`.
+    pub fn write(dir: &Path, name: &str, toml: &str) -> Experiment {
+        let file = dir.join(format!("{name}.toml"));
+        std::fs::write(&file, toml).unwrap();
+        Experiment {
+            file,
+            artifacts: dir.join("artifacts"),
+            db: dir.join("db.sqlite"),
+        }
+    }
+
+    /// The arguments of `dyad run FILE --artifacts A --db DB`.
+    pub fn run_args(&self, db: &Path) -> Vec<String> {
+        [
+            "run",
+            self.file.to_str().unwrap(),
+            "--artifacts",
+            self.artifacts.to_str().unwrap(),
+            "--db",
+            db.to_str().unwrap(),
+        ]
+        .map(String::from)
+        .to_vec()
+    }
+
+    /// `dyad run` into this experiment's database.
+    pub fn run(&self) -> Output {
+        self.run_into(&self.db)
+    }
+
+    /// `dyad run` with the same artifacts into another database.
+    pub fn run_into(&self, db: &Path) -> Output {
+        let args = self.run_args(db);
+        dyad(&args.iter().map(String::as_str).collect::<Vec<_>>())
+    }
+
+    /// `dyad run` that must succeed; its stdout.
+    pub fn run_ok(&self) -> String {
+        let o = self.run();
+        let out = stdout(&o);
+        assert!(o.status.success(), "{out}{}", stderr(&o));
+        out
+    }
+}
+
 /// Sorted (name, bytes) of every file in a folder.
 pub fn folder_contents(dir: &Path) -> Vec<(String, Vec<u8>)> {
     let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)

@@ -8,10 +8,10 @@ mod common;
 #[path = "common/dds.rs"]
 mod dds;
 
-use common::authors;
+use common::{authors, spawn_authors_node};
 use dds::{gait, joint_state, stamp, Peer};
 use dyad_node::msg::{DiagnosticStatus, JointState};
-use dyad_node::{Bundle, Params, Source};
+use dyad_node::Params;
 use dyad_torchscript::{Model, Window};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -66,19 +66,7 @@ fn rust_publisher_and_node_over_loopback_dds() {
     let domain = dds::domain(20);
     let valid_params = params(domain);
     let stop = Arc::new(AtomicBool::new(false));
-    let node = {
-        let stop = stop.clone();
-        std::thread::spawn(move || {
-            let bundle = Bundle::open(&Source::Model {
-                path: authors().join("stacked_future_model.pt"),
-                golden: None,
-                target_offset: -24,
-            })
-            .unwrap();
-            let valid = valid_params.validate(&bundle.layout).unwrap();
-            dyad_node::node::run(bundle, &valid, &stop).unwrap()
-        })
-    };
+    let node = spawn_authors_node(valid_params, stop.clone());
     let mut peer = Peer::new(domain);
     // A second writer of the same type name whose payload is only a header: bad CDR for a
     // JointState reader, the way a broken publisher would send it.

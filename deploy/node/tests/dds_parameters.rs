@@ -6,10 +6,10 @@ mod common;
 #[path = "common/dds.rs"]
 mod dds;
 
-use common::authors;
+use common::{authors, spawn_authors_node};
 use dds::{gait, joint_state, Peer};
 use dyad_node::msg::{DiagnosticStatus, JointState};
-use dyad_node::{Bundle, Params, Source};
+use dyad_node::Params;
 use dyad_torchscript::{Model, Window};
 use ros2_client::rcl_interfaces::{SetParametersRequest, SetParametersResponse};
 use ros2_client::{Name, Parameter, ParameterValue, ServiceMapping, ServiceTypeName};
@@ -74,19 +74,7 @@ fn future_distance_changes_at_run_time_through_ros2_parameters() {
     params.limits.max_step_rad = 100.0;
     params.limits.max_step_rad_s = 1000.0;
     let stop = Arc::new(AtomicBool::new(false));
-    let node = {
-        let stop = stop.clone();
-        std::thread::spawn(move || {
-            let bundle = Bundle::open(&Source::Model {
-                path: authors().join("stacked_future_model.pt"),
-                golden: None,
-                target_offset: -24,
-            })
-            .unwrap();
-            let valid = params.validate(&bundle.layout).unwrap();
-            dyad_node::node::run(bundle, &valid, &stop).unwrap()
-        })
-    };
+    let node = spawn_authors_node(params, stop.clone());
     let mut peer = Peer::new(domain);
     peer.wait_matched(Duration::from_secs(30));
     assert!(set_future_distance(&mut peer, 7), "7 is within 0..=25");

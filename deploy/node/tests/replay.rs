@@ -107,6 +107,17 @@ fn valid(bundle: &Bundle, future_distance: usize) -> Valid {
     p.validate(&bundle.layout).unwrap()
 }
 
+/// The patient's and the therapist's streams of a recorded session, on the default topics.
+fn read_session(session: &Path, joints: &[String; 4]) -> replay::Recording {
+    replay::read(
+        session,
+        "/X2_SRA_A/joint_states",
+        "/X2_SRA_B/joint_states",
+        joints,
+    )
+    .unwrap()
+}
+
 fn opts(speed: f64, out: Option<&Path>) -> Options {
     Options {
         speed,
@@ -124,13 +135,7 @@ fn replayed_scores_equal_an_offline_evaluation_of_the_same_windows() {
     let bundle = open();
     let v = valid(&bundle, 5);
     let layout = bundle.layout.clone();
-    let rec = replay::read(
-        &session,
-        "/X2_SRA_A/joint_states",
-        "/X2_SRA_B/joint_states",
-        &layout.joints,
-    )
-    .unwrap();
+    let rec = read_session(&session, &layout.joints);
     assert_eq!(
         (rec.input.len(), rec.truth.as_ref().unwrap().time_s.len()),
         (n, n)
@@ -196,13 +201,7 @@ fn a_gap_in_the_recording_goes_stale_and_refills_the_window() {
     let bundle = open();
     let v = valid(&bundle, 1);
     let joints = bundle.layout.joints.clone();
-    let rec = replay::read(
-        &session,
-        "/X2_SRA_A/joint_states",
-        "/X2_SRA_B/joint_states",
-        &joints,
-    )
-    .unwrap();
+    let rec = read_session(&session, &joints);
     let r = replay::run(bundle, &v, &rec, &opts(0.0, None)).unwrap();
     assert_eq!(r.counters.stale_events, 1);
     // Samples 49..=119 predict; after the 33 ms gap the window refills from 130 (179..=299).
@@ -217,13 +216,7 @@ fn real_time_replay_keeps_the_recordings_pace() {
     let bundle = open();
     let v = valid(&bundle, 1);
     let joints = bundle.layout.joints.clone();
-    let rec = replay::read(
-        &session,
-        "/X2_SRA_A/joint_states",
-        "/X2_SRA_B/joint_states",
-        &joints,
-    )
-    .unwrap();
+    let rec = read_session(&session, &joints);
     let r = replay::run(bundle, &v, &rec, &opts(1.0, None)).unwrap();
     assert!(
         r.wall_s >= r.recording_s,

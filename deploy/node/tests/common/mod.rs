@@ -66,3 +66,20 @@ pub fn golden_rows() -> Vec<[f64; 8]> {
         .map(|r| std::array::from_fn(|i| r[i] as f64))
         .collect()
 }
+
+/// The node on the authors' future model (rows t-24..t+25) in a thread, until `stop` is set.
+pub fn spawn_authors_node(
+    params: dyad_node::Params,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> std::thread::JoinHandle<dyad_node::node::Report> {
+    std::thread::spawn(move || {
+        let bundle = dyad_node::Bundle::open(&dyad_node::Source::Model {
+            path: authors().join("stacked_future_model.pt"),
+            golden: None,
+            target_offset: -24,
+        })
+        .unwrap();
+        let valid = params.validate(&bundle.layout).unwrap();
+        dyad_node::node::run(bundle, &valid, &stop).unwrap()
+    })
+}
