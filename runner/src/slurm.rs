@@ -210,21 +210,7 @@ pub fn submit(s: &Submission) -> Result<u64, SlurmError> {
     }
     args.push(s.script.display().to_string());
     args.push(s.tasks_file.display().to_string());
-    let command = format!("sbatch {}", args.join(" "));
-    let out = Command::new("sbatch")
-        .args(&args)
-        .output()
-        .map_err(|source| SlurmError::Spawn {
-            command: command.clone(),
-            source,
-        })?;
-    if !out.status.success() {
-        return Err(SlurmError::Failed {
-            command,
-            stderr: String::from_utf8_lossy(&out.stderr).trim().to_string(),
-        });
-    }
-    let text = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    let (command, text) = run("sbatch", &args)?;
     // `--parsable` prints `id` or `id;cluster`.
     text.split(';')
         .next()
@@ -241,9 +227,14 @@ pub fn cancel(arrays: &[u64]) -> Result<(), SlurmError> {
         return Ok(());
     }
     let ids: Vec<String> = arrays.iter().map(|a| a.to_string()).collect();
-    let command = format!("scancel {}", ids.join(" "));
-    let out = Command::new("scancel")
-        .args(&ids)
+    run("scancel", &ids).map(|_| ())
+}
+
+/// Runs a Slurm command; its command line (for messages) and trimmed stdout, or why it failed.
+fn run(program: &str, args: &[String]) -> Result<(String, String), SlurmError> {
+    let command = format!("{program} {}", args.join(" "));
+    let out = Command::new(program)
+        .args(args)
         .output()
         .map_err(|source| SlurmError::Spawn {
             command: command.clone(),
@@ -255,7 +246,7 @@ pub fn cancel(arrays: &[u64]) -> Result<(), SlurmError> {
             stderr: String::from_utf8_lossy(&out.stderr).trim().to_string(),
         });
     }
-    Ok(())
+    Ok((command, String::from_utf8_lossy(&out.stdout).trim().to_string()))
 }
 
 /// The batch script every task runs: its line of the tasks file names its staging folder; the
