@@ -22,22 +22,22 @@ pub enum SlurmError {
     BadJobId { command: String, output: String },
 }
 
-/// Whether `sinfo` answers with at least one node that takes jobs (idle, partly or fully
-/// allocated, completing); false without Slurm, or with every node down or drained.
+/// Whether `sinfo` answers with at least one node that takes jobs (idle, mixed, allocated,
+/// completing, planned — `%T` prints the long names); false without Slurm, or with every node
+/// down, drained or not responding (`*`).
 pub fn cluster_is_up() -> bool {
     Command::new("sinfo")
         .args(["-h", "-o", "%T"])
         .output()
-        .is_ok_and(|o| {
-            o.status.success()
-                && String::from_utf8_lossy(&o.stdout).lines().any(|l| {
-                    ["idle", "mix", "alloc", "completing", "planned"].iter().any(|s| {
-                        l.trim()
-                            .trim_end_matches(['*', '~', '#', '!', '%', '$', '@', '^', '-'])
-                            == *s
-                    })
-                })
-        })
+        .is_ok_and(|o| o.status.success() && String::from_utf8_lossy(&o.stdout).lines().any(node_takes_jobs))
+}
+
+fn node_takes_jobs(state: &str) -> bool {
+    let state = state.trim();
+    !state.ends_with('*')
+        && ["idle", "mix", "alloc", "completing", "planned"]
+            .iter()
+            .any(|s| state.starts_with(s))
 }
 
 /// One task of a submitted array, as written in its staging folder (`ARRAYID_TASK`).
@@ -298,6 +298,16 @@ mod tests {
             parse_show_job("JobId=9 ArrayJobId=9 ArrayTaskId=2-4,7%2 JobState=PENDING ExitCode=0:0");
         assert_eq!(pending.keys().copied().collect::<Vec<_>>(), vec![2, 3, 4, 7]);
         assert!(parse_show_job("slurm_load_jobs error: Invalid job id specified").is_empty());
+    }
+
+    #[test]
+    fn busy_nodes_take_jobs_and_down_ones_do_not() {
+        for up in ["idle", "mixed", "allocated", "alloc", "completing", "idle~"] {
+            assert!(node_takes_jobs(up), "{up}");
+        }
+        for down in ["down", "drained", "draining", "idle*", "allocated*", "fail", ""] {
+            assert!(!node_takes_jobs(down), "{down}");
+        }
     }
 
     #[test]
