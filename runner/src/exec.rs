@@ -272,7 +272,6 @@ pub fn run_plan(
             tx.clone(),
         )?),
     };
-    let mut adopted = vec![false; plan.len()];
     loop {
         // Settle what can be settled without running: cache hits and skips.
         let mut progressed = true;
@@ -335,8 +334,8 @@ pub fn run_plan(
             let mut by_stage: BTreeMap<&str, (Stage, Vec<Prepared>)> = BTreeMap::new();
             for &i in ready.iter().take_while(|_| !cancelled()) {
                 let staging = slurm_exec::staging_dir(artifacts, &plan[i].key.0);
-                if attempts[i] == 0 && !adopted[i] && slurm.adopt(i, &staging) {
-                    adopted[i] = true;
+                // Only before a first attempt: a retry must be submitted afresh.
+                if attempts[i] == 0 && slurm.adopt(i, &staging) {
                     begin(plan, i, on_event, &mut started, &mut attempts, &mut running);
                     continue;
                 }

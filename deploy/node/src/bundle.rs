@@ -171,6 +171,16 @@ impl Bundle {
 }
 
 impl Bundle {
+    /// The engine that runs this bundle's modules (the row module of the horizon when there is
+    /// one) under `valid`.
+    pub fn into_engine(self, valid: &crate::params::Valid) -> crate::engine::Engine<crate::engine::Modules> {
+        let modules = crate::engine::Modules {
+            window: self.model,
+            rows: self.rows,
+        };
+        crate::engine::Engine::new(modules, self.layout, valid)
+    }
+
     /// Runs `runs` forwards on a zero window: TorchScript's profiling executor optimises the
     /// graph during the first calls (tens of ms each), which must not happen on the first live
     /// sample. Returns the duration of each run.

@@ -4,7 +4,7 @@
 //! or the status period) is due and answers each sample at once.
 
 use crate::bundle::Bundle;
-use crate::engine::Engine;
+
 use crate::error::NodeError;
 use crate::guard::Counters;
 use crate::latency::{Latencies, Summary};
@@ -232,14 +232,7 @@ pub fn run(bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Report, N
 
     let joints = layout.joints.clone();
     let period = Duration::from_secs_f64(1.0 / layout.rate_hz);
-    let mut engine = Engine::new(
-        crate::engine::Modules {
-            window: bundle.model,
-            rows: bundle.rows,
-        },
-        layout,
-        valid,
-    );
+    let mut engine = bundle.into_engine(valid);
     let mut latencies = Latencies::new(1000, period);
     let mut publish_errors = 0u64;
     // The watchdog must notice silence well within the stale timeout.

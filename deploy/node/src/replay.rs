@@ -9,7 +9,7 @@
 //! recomputes the model score from whole windows in batches, as an offline evaluation does.
 
 use crate::bundle::{Bundle, Layout};
-use crate::engine::{Engine, Predictor};
+use crate::engine::Predictor;
 use crate::error::NodeError;
 use crate::guard::{Counters, State8};
 use crate::latency::{summarize, Summary};
@@ -91,14 +91,7 @@ pub fn run(bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -> Re
     let period = Duration::from_secs_f64(1.0 / layout.rate_hz);
     let period_s = period.as_secs_f64();
     let hardware_id = bundle.model_path.display().to_string();
-    let mut engine = Engine::new(
-        crate::engine::Modules {
-            window: bundle.model,
-            rows: bundle.rows,
-        },
-        layout,
-        valid,
-    );
+    let mut engine = bundle.into_engine(valid);
     let p = &valid.params;
     let mut recorder = opts.out.as_deref().map(Recorder::create).transpose()?;
     let t0 = rec.input[0].0;

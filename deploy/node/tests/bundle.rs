@@ -5,7 +5,7 @@
 mod common;
 
 use common::{authors, bundle_from_authors, golden_rows, manifest};
-use dyad_node::{Bundle, Engine, NodeError, Params, Source};
+use dyad_node::{Bundle, Engine, NodeError, Source};
 use dyad_torchscript::GoldenFile;
 use std::time::Duration;
 
@@ -20,16 +20,7 @@ fn open_authors(file: &str, target_offset: i64) -> Bundle {
 
 /// Parameters under which the guard never alters an output (to compare raw numbers).
 fn wide_open(bundle: &Bundle, future_distance: usize) -> dyad_node::Valid {
-    let mut p = Params {
-        future_distance,
-        ..Params::default()
-    };
-    p.limits.position_min_rad = [-10.0; 4];
-    p.limits.position_max_rad = [10.0; 4];
-    p.limits.velocity_max_rad_s = [100.0; 4];
-    p.limits.max_step_rad = 100.0;
-    p.limits.max_step_rad_s = 1000.0;
-    p.validate(&bundle.layout).unwrap()
+    common::wide_open(bundle, future_distance)
 }
 
 #[test]

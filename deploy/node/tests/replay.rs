@@ -8,7 +8,7 @@ use common::authors;
 use dyad_formats::ros2::{JointState as CorcJointState, JOINT_NAMES};
 use dyad_node::msg::JointState;
 use dyad_node::replay::{self, Options};
-use dyad_node::{Bundle, Params, Source, Valid};
+use dyad_node::{Bundle, Source, Valid};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -95,16 +95,7 @@ fn open() -> Bundle {
 }
 
 fn valid(bundle: &Bundle, future_distance: usize) -> Valid {
-    let mut p = Params {
-        future_distance,
-        ..Params::default()
-    };
-    p.limits.position_min_rad = [-10.0; 4];
-    p.limits.position_max_rad = [10.0; 4];
-    p.limits.velocity_max_rad_s = [100.0; 4];
-    p.limits.max_step_rad = 100.0;
-    p.limits.max_step_rad_s = 1000.0;
-    p.validate(&bundle.layout).unwrap()
+    common::wide_open(bundle, future_distance)
 }
 
 /// The patient's and the therapist's streams of a recorded session, on the default topics.

@@ -83,3 +83,17 @@ pub fn spawn_authors_node(
         dyad_node::node::run(bundle, &valid, &stop).unwrap()
     })
 }
+
+/// Parameters under which the guard never alters an output (to compare raw numbers).
+pub fn wide_open(bundle: &dyad_node::Bundle, future_distance: usize) -> dyad_node::Valid {
+    let mut p = dyad_node::Params {
+        future_distance,
+        ..dyad_node::Params::default()
+    };
+    p.limits.position_min_rad = [-10.0; 4];
+    p.limits.position_max_rad = [10.0; 4];
+    p.limits.velocity_max_rad_s = [100.0; 4];
+    p.limits.max_step_rad = 100.0;
+    p.limits.max_step_rad_s = 1000.0;
+    p.validate(&bundle.layout).unwrap()
+}
