@@ -176,7 +176,7 @@ fn watch_cancel(store: &Store, run: i64, cancel: &AtomicBool, done: &AtomicBool)
         // A short sleep keeps the run's end prompt; the query runs every 0.5 s.
         std::thread::sleep(Duration::from_millis(100));
         ticks += 1;
-        if ticks % 5 == 0 && store.cancel_requested(run).unwrap_or(false) {
+        if ticks.is_multiple_of(5) && store.cancel_requested(run).unwrap_or(false) {
             cancel.store(true, Ordering::SeqCst);
             return;
         }

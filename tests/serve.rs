@@ -234,6 +234,8 @@ fn queue_run_table_register_promote_and_download_over_http() {
         "st-v1/bundle/model.pt",
         "st-v1/bundle/golden.json",
         "st-v1/bundle/manifest.json",
+        "st-v1/bundle/lstm.safetensors",
+        "st-v1/bundle/rows/row_25.pt",
         "st-v1/bin/dyad-node",
         "st-v1/dyad-node.toml",
         "st-v1/run-dyad-node.sh",

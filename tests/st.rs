@@ -113,9 +113,16 @@ fn folds_table_and_a_bundle_pytorch_reproduces() {
     let ok = check(bundle);
     assert!(ok.status.success(), "{}{}", stdout(&ok), stderr(&ok));
     assert!(stderr(&ok).contains("26 row modules"), "{}", stderr(&ok));
+    // The native kernel's weights (checked by the Python peer above too) run by default.
+    assert_eq!(manifest["native"]["weights"], "lstm.safetensors");
+    assert!(
+        stderr(&ok).contains("the native kernel (") && stderr(&ok).contains("runs the predictions"),
+        "{}",
+        stderr(&ok)
+    );
     let tampered = tmp.path().join("tampered");
     std::fs::create_dir_all(tampered.join("rows")).unwrap();
-    for f in ["model.pt", "golden.json", "manifest.json"] {
+    for f in ["model.pt", "golden.json", "manifest.json", "lstm.safetensors"] {
         std::fs::copy(bundle.join(f), tampered.join(f)).unwrap();
     }
     for (_, f) in rows {

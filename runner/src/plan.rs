@@ -69,7 +69,8 @@ impl Stage {
             Stage::Gmm => 2,
             // 2: the module is the unrolled grouped recurrence (same numbers, faster at batch 1).
             // 3: plus one row module per horizon (rows/row_RR.pt) for the node.
-            Stage::Package => 3,
+            // 4: plus the weights for the node's native kernel (lstm.safetensors).
+            Stage::Package => 4,
             _ => 1,
         }
     }

@@ -271,6 +271,42 @@ fn row_modules(
     Ok(files)
 }
 
+/// The weights for the node's native kernel (`lstm.safetensors`), checked like a row module:
+/// the kernel on these weights must reproduce model.pt's golden outputs, every row.
+fn native_weights(
+    model: &dyad_lstm::TrainedLstm,
+    out: &std::path::Path,
+    golden_path: &std::path::Path,
+) -> anyhow::Result<serde_json::Value> {
+    let weights = model.native_weights()?;
+    let path = out.join(NATIVE_WEIGHTS);
+    dyad_torchscript::write_weights(&weights, &path)?;
+    // What the node will read back, not what is in memory.
+    let mut kernel = dyad_kernel::NativeLstm::new(&dyad_torchscript::read_weights(&path)?)?;
+    let v = dyad_torchscript::GoldenFile::read(golden_path)?.verify_native(
+        &mut kernel,
+        "model.pt",
+        &path,
+        1e-5,
+    )?;
+    if !v.passed() {
+        bail!(
+            "the native kernel ({}) on {NATIVE_WEIGHTS} does not reproduce model.pt: max |diff| {}",
+            kernel.isa().name(),
+            v.max_abs_diff
+        );
+    }
+    emit(Metric::new("package_native_max_abs_diff", v.max_abs_diff as f64));
+    Ok(serde_json::json!({
+        "weights": NATIVE_WEIGHTS,
+        "weights_sha256": v.sha256,
+        "layout": "safetensors, float32: w_ih (8, 200, 8), w_hh (8, 200, 50), b_ih and b_hh (8, 200), head_w (8, 50), head_b (8): PyTorch's nn.LSTM / nn.Linear parameters of the eight models stacked, gates in the order input, forget, cell, output; input_mean, input_std (8) and output_mean, output_std (8): y = head(LSTM((x - input_mean) / input_std)) * output_std + output_mean",
+        "use": "the same numbers as model.pt (its golden outputs reproduce to 1e-5); the node runs them with its own kernel instead of the TorchScript interpreter",
+    }))
+}
+
+const NATIVE_WEIGHTS: &str = "lstm.safetensors";
+
 /// The robot bundle: one TorchScript module in raw units, its row modules, its manifest and
 /// golden vectors, checked by running the saved modules before the job succeeds.
 pub fn package(spec: &JobSpec) -> anyhow::Result<()> {
@@ -316,6 +352,7 @@ pub fn package(spec: &JobSpec) -> anyhow::Result<()> {
         verified.max_abs_diff as f64,
     ));
     let row_files = row_modules(&model, &set.params, &spec.output, &golden_path)?;
+    let native = native_weights(&model, &spec.output, &golden_path)?;
     let evaluation: serde_json::Value =
         serde_json::from_slice(&std::fs::read(model_dir.join(EVALUATION_FILE))?)?;
     let table: serde_json::Value = std::fs::read(input(spec, "evaluate")?.join("table.json"))
@@ -358,6 +395,7 @@ pub fn package(spec: &JobSpec) -> anyhow::Result<()> {
             "signature": "forward(x: Tensor[B, 50, 8] float32) -> Tensor[B, 8] float32: output row r of model.pt, computing steps 0..=r only",
             "use": "a node that publishes one horizon k runs the module of row (newest-input index + k): the LSTM is causal, so it skips the later steps",
         },
+        "native": native,
     });
     std::fs::write(
         spec.output.join("manifest.json"),

@@ -1,7 +1,11 @@
 """An independent peer for the robot bundle: PyTorch's own torch.jit.load runs model.pt on the
 golden input and must reproduce the golden output (1e-5), at batch 1 as well as the golden
-batch; the manifest must describe the module. Prints "ok" or raises."""
+batch; the manifest must describe the module. The native kernel's weights file, read as plain
+safetensors (header length, JSON header, raw little-endian float32) and loaded into eight
+torch.nn.LSTM + nn.Linear modules as the manifest's layout note says, must reproduce the same
+outputs. Prints "ok" or raises."""
 import json
+import struct
 import sys
 
 import torch
@@ -23,4 +27,38 @@ assert diff1 <= 1e-5, f"batch 1: max |diff| {diff1}"
 assert manifest["window"] == 50 and manifest["target_offsets"] == [-24, 25], manifest
 assert len(manifest["inputs"]) == 8 and len(manifest["outputs"]) == 8
 assert manifest["units"]["outputs"][4] == "rad/s"
-print("ok", diff, diff1)
+
+
+def read_safetensors(path):
+    raw = open(path, "rb").read()
+    (n,) = struct.unpack("<Q", raw[:8])
+    header = json.loads(raw[8 : 8 + n])
+    data = raw[8 + n :]
+    out = {}
+    for name, t in header.items():
+        if name == "__metadata__":
+            continue
+        assert t["dtype"] == "F32", (name, t["dtype"])
+        lo, hi = t["data_offsets"]
+        out[name] = torch.frombuffer(bytearray(data[lo:hi]), dtype=torch.float32).view(t["shape"])
+    return out
+
+
+w = read_safetensors(f"{bundle}/{manifest['native']['weights']}")
+outs = []
+with torch.no_grad():
+    xn = (x - w["input_mean"]) / w["input_std"]
+    for g in range(8):
+        lstm = torch.nn.LSTM(8, 50, batch_first=True)
+        head = torch.nn.Linear(50, 1)
+        lstm.weight_ih_l0.copy_(w["w_ih"][g])
+        lstm.weight_hh_l0.copy_(w["w_hh"][g])
+        lstm.bias_ih_l0.copy_(w["b_ih"][g])
+        lstm.bias_hh_l0.copy_(w["b_hh"][g])
+        head.weight.copy_(w["head_w"][g].view(1, 50))
+        head.bias.copy_(w["head_b"][g].view(1))
+        outs.append(head(lstm(xn)[0]))
+    native = torch.cat(outs, -1) * w["output_std"] + w["output_mean"]
+diffn = (native - want).abs().max().item()
+assert diffn <= 1e-5, f"native weights in nn.LSTM: max |diff| {diffn}"
+print("ok", diff, diff1, diffn)

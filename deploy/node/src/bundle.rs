@@ -3,7 +3,9 @@
 //! the module must reproduce its golden vectors before the node starts.
 
 use crate::error::NodeError;
+use crate::params::Kernel;
 use dyad_formats::ros2::JOINT_NAMES;
+use dyad_kernel::NativeLstm;
 use dyad_torchscript::{GoldenFile, Model, WINDOW};
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -69,8 +71,20 @@ pub enum Source {
     },
 }
 
+/// The native kernel on the model's weights, after it reproduced the window module's golden
+/// outputs (every row) to [`GOLDEN_TOLERANCE`].
+pub struct Native {
+    pub kernel: NativeLstm,
+    /// The weights file, or the authors' TorchScript file the weights were read from.
+    pub source: PathBuf,
+    pub max_abs_diff: f32,
+}
+
 pub struct Bundle {
     pub model: Model,
+    /// `None` when the bundle carries no weights for it (bundles from before package stage 4)
+    /// and the model is not in the authors' layout.
+    pub native: Option<Native>,
     /// Row modules by output row (`rows/row_RR.pt`, one per horizon), each checked against
     /// its row of the window module's golden outputs; empty for the authors' bare models.
     pub rows: BTreeMap<usize, Model>,
@@ -84,7 +98,7 @@ pub struct Bundle {
 
 impl Bundle {
     pub fn open(source: &Source) -> Result<Bundle, NodeError> {
-        let (model_path, golden_path, manifest_path, layout, row_files) = match source {
+        let (model_path, golden_path, manifest_path, layout, row_files, weights) = match source {
             Source::Bundle(dir) => {
                 let manifest_path = dir.join("manifest.json");
                 let m = read_manifest(&manifest_path)?;
@@ -95,6 +109,7 @@ impl Bundle {
                     Some(manifest_path),
                     m.layout,
                     rows,
+                    m.native_weights.map(|f| dir.join(f)),
                 )
             }
             Source::Model {
@@ -121,10 +136,19 @@ impl Bundle {
                     None,
                     Layout::authors(*target_offset)?,
                     BTreeMap::new(),
+                    None,
                 )
             }
         };
         let model = Model::load(&model_path)?;
+        let weights = match (&weights, source) {
+            (Some(file), _) => Some((dyad_torchscript::read_weights(file)?, file.clone())),
+            // A bare file: its own parameters when it has the authors' layout, else TorchScript.
+            (None, Source::Model { .. }) => dyad_torchscript::authors_weights(&model)
+                .ok()
+                .map(|w| (w, model_path.clone())),
+            (None, Source::Bundle(_)) => None,
+        };
         let golden = GoldenFile::read(&golden_path)?;
         let v = golden.verify(&model, GOLDEN_TOLERANCE)?;
         if !v.passed() {
@@ -157,8 +181,34 @@ impl Bundle {
             }
             rows.insert(row, m);
         }
+        let native = match weights {
+            None => None,
+            Some((w, source)) => {
+                let mut kernel = NativeLstm::new(&w).map_err(|e| NodeError::Bundle {
+                    path: source.clone(),
+                    message: e.to_string(),
+                })?;
+                let v = golden.verify_native(&mut kernel, &window_entry, &source, GOLDEN_TOLERANCE)?;
+                if !v.passed() {
+                    return Err(NodeError::Golden {
+                        model: source,
+                        golden: golden_path,
+                        max_abs_diff: v.max_abs_diff,
+                        tolerance: v.tolerance,
+                        sha256: v.sha256,
+                        expected_sha256: None,
+                    });
+                }
+                Some(Native {
+                    kernel,
+                    source,
+                    max_abs_diff: v.max_abs_diff,
+                })
+            }
+        };
         Ok(Bundle {
             model,
+            native,
             rows,
             layout,
             model_path,
@@ -171,21 +221,55 @@ impl Bundle {
 }
 
 impl Bundle {
-    /// The engine that runs this bundle's modules (the row module of the horizon when there is
-    /// one) under `valid`.
-    pub fn into_engine(self, valid: &crate::params::Valid) -> crate::engine::Engine<crate::engine::Modules> {
+    /// What `want` runs on this bundle: the native kernel or TorchScript.
+    pub fn resolve_kernel(&self, want: Kernel) -> Result<Kernel, NodeError> {
+        match (want, &self.native) {
+            (Kernel::Torchscript, _) | (Kernel::Auto, None) => Ok(Kernel::Torchscript),
+            (Kernel::Native | Kernel::Auto, Some(_)) => Ok(Kernel::Native),
+            (Kernel::Native, None) => Err(NodeError::param(
+                "kernel",
+                "native",
+                format!(
+                    "{} has no weights for the native kernel (a bundle lists them as `native.weights` in \
+                     its manifest since package stage 4; re-package it), and is not in the authors' layout; \
+                     use kernel = \"auto\" or \"torchscript\"",
+                    self.model_path.display()
+                ),
+            )),
+        }
+    }
+
+    /// The engine that runs this bundle under `valid`: the native kernel, or the TorchScript
+    /// modules (the row module of the horizon when there is one), as `kernel` resolves.
+    pub fn into_engine(
+        self,
+        valid: &crate::params::Valid,
+    ) -> Result<crate::engine::Engine<crate::engine::Modules>, NodeError> {
+        let native = match self.resolve_kernel(valid.params.kernel)? {
+            Kernel::Native => self.native.map(|n| n.kernel),
+            _ => None,
+        };
         let modules = crate::engine::Modules {
             window: self.model,
             rows: self.rows,
+            native,
         };
-        crate::engine::Engine::new(modules, self.layout, valid)
+        Ok(crate::engine::Engine::new(modules, self.layout, valid))
     }
 
     /// Runs `runs` forwards on a zero window: TorchScript's profiling executor optimises the
     /// graph during the first calls (tens of ms each), which must not happen on the first live
     /// sample. Returns the duration of each run.
-    pub fn warm_up(&self, runs: usize) -> Result<Vec<std::time::Duration>, NodeError> {
+    pub fn warm_up(&mut self, runs: usize) -> Result<Vec<std::time::Duration>, NodeError> {
         let zeros = dyad_torchscript::Window::new(vec![0.0; WINDOW * dyad_torchscript::FEATURES])?;
+        if let Some(n) = &mut self.native {
+            for _ in 0..runs {
+                n.kernel.forward(&zeros.values).map_err(|e| NodeError::Bundle {
+                    path: n.source.clone(),
+                    message: e.to_string(),
+                })?;
+            }
+        }
         for row in self.rows.values() {
             for _ in 0..runs {
                 row.forward_row(&zeros)?;
@@ -207,6 +291,8 @@ struct Manifest {
     layout: Layout,
     /// Output row -> row module file, relative to the bundle.
     rows: BTreeMap<usize, String>,
+    /// The native kernel's weights file, relative to the bundle.
+    native_weights: Option<String>,
 }
 
 fn read_manifest(path: &Path) -> Result<Manifest, NodeError> {
@@ -307,8 +393,19 @@ fn read_manifest(path: &Path) -> Result<Manifest, NodeError> {
             rows.insert(r, f.to_string());
         }
     }
+    // Optional (bundles before package stage 4 have none).
+    let native_weights = match m.get("native") {
+        None => None,
+        Some(n) => Some(
+            n.get("weights")
+                .and_then(Value::as_str)
+                .map(str::to_owned)
+                .ok_or_else(|| bad("field `native.weights` must be the weights file's name".into()))?,
+        ),
+    };
     Ok(Manifest {
         rows,
+        native_weights,
         module: string("module")?,
         golden: string("golden")?,
         layout: Layout {

@@ -85,6 +85,9 @@ pub struct ParamArgs {
     pub max_step_rad_s: Option<f64>,
     #[arg(long)]
     pub domain_id: Option<u16>,
+    /// What computes a prediction (overrides `kernel` in the parameter file).
+    #[arg(long, value_enum)]
+    pub kernel: Option<crate::params::Kernel>,
     /// Local IP address DDS may use (repeatable; default all). 127.0.0.1 = this computer only.
     #[arg(long = "interface")]
     pub interfaces: Vec<String>,
@@ -116,6 +119,9 @@ impl ParamArgs {
         set(&mut p.output_topic, &self.output_topic);
         set(&mut p.status_topic, &self.status_topic);
         set(&mut p.torque_topic, &self.torque_topic);
+        if let Some(k) = self.kernel {
+            p.kernel = k;
+        }
         if let Some(k) = self.future_distance {
             p.future_distance = k;
         }

@@ -24,21 +24,39 @@ pub trait Predictor {
     fn predict_row(&mut self, _window: &[f32], _row: usize) -> Option<Result<Vec<f32>, String>> {
         None
     }
+
+    /// What computes the predictions, for the status topic.
+    fn kernel(&self) -> String {
+        "model".into()
+    }
 }
 
-/// A bundle's modules: the window module, and the row modules it ships per horizon (about half
-/// the steps for the near horizons, so half the latency).
+/// A bundle's modules: the window module, the row modules it ships per horizon (about half
+/// the steps for the near horizons, so half the latency), and the native kernel when it runs
+/// instead of them (any row, a fifth of a row module's time).
 pub struct Modules {
     pub window: Model,
     pub rows: BTreeMap<usize, Model>,
+    pub native: Option<dyad_kernel::NativeLstm>,
 }
 
 impl Predictor for Modules {
     fn predict(&mut self, window: &[f32]) -> Result<Vec<f32>, String> {
-        self.window.predict(window)
+        match &mut self.native {
+            Some(k) => k.forward(window).map_err(|e| e.to_string()),
+            None => self.window.predict(window),
+        }
     }
 
     fn predict_row(&mut self, window: &[f32], row: usize) -> Option<Result<Vec<f32>, String>> {
+        if let Some(k) = &mut self.native {
+            let mut out = [0.0f32; FEATURES];
+            return Some(
+                k.row_into(window, row, &mut out)
+                    .map(|()| out.to_vec())
+                    .map_err(|e| e.to_string()),
+            );
+        }
         let model = self.rows.get(&row)?;
         Some(
             Window::new(window.to_vec())
@@ -46,6 +64,14 @@ impl Predictor for Modules {
                 .map(|r| r.values)
                 .map_err(|e| e.to_string()),
         )
+    }
+
+    fn kernel(&self) -> String {
+        match &self.native {
+            Some(k) => format!("native ({})", k.isa().name()),
+            None if self.rows.is_empty() => "torchscript".into(),
+            None => "torchscript (row modules)".into(),
+        }
     }
 }
 
@@ -63,6 +89,10 @@ impl<P: Predictor + ?Sized> Predictor for &mut P {
 
     fn predict_row(&mut self, window: &[f32], row: usize) -> Option<Result<Vec<f32>, String>> {
         (**self).predict_row(window, row)
+    }
+
+    fn kernel(&self) -> String {
+        (**self).kernel()
     }
 }
 
@@ -107,6 +137,11 @@ impl<P: Predictor> Engine<P> {
 
     pub fn layout(&self) -> &Layout {
         &self.layout
+    }
+
+    /// What computes the predictions ("native (avx2+fma)", "torchscript", ...).
+    pub fn kernel(&self) -> String {
+        self.predictor.kernel()
     }
 
     pub fn mode(&self) -> Mode {

@@ -1,8 +1,8 @@
 //! The robot side of the Synthetic Therapist: a ROS 2 node that feeds each new patient
-//! sample, with the 49 before it, through a TorchScript bundle and publishes the therapist's
-//! predicted joint state, behind a safety guard (joint limits, step limit, NaN hold, stale
-//! watchdog). The same [`Engine`] runs in the DDS node and in [`replay`], so recorded
-//! sessions test exactly what runs on the robot.
+//! sample, with the 49 before it, through a bundle (its native LSTM kernel, or its TorchScript
+//! modules) and publishes the therapist's predicted joint state, behind a safety guard (joint
+//! limits, step limit, NaN hold, stale watchdog). The same [`Engine`] runs in the DDS node
+//! and in [`replay`], so recorded sessions test exactly what runs on the robot.
 //!
 //! Lean by design: tch, ros2-client and mcap, never polars, sqlx or axum (the robot PC gets
 //! only this binary). The DDS part is the `dds` feature; the main `dyad` binary uses the rest.
@@ -27,12 +27,12 @@ mod ring;
 mod status;
 mod torque;
 
-pub use bundle::{Bundle, Layout, Source, GOLDEN_TOLERANCE, MAX_FUTURE_DISTANCE};
+pub use bundle::{Bundle, Layout, Native, Source, GOLDEN_TOLERANCE, MAX_FUTURE_DISTANCE};
 pub use engine::{Engine, Modules, Predictor, Step};
 pub use error::NodeError;
 pub use guard::{Counters, Fault, Limits, Mode, Output};
 pub use latency::{histogram, summarize, Latencies, Summary};
 pub use package::{package, PackageReport};
-pub use params::{Params, Valid, TEMPLATE as PARAMS_TEMPLATE};
+pub use params::{Kernel, Params, Valid, TEMPLATE as PARAMS_TEMPLATE};
 pub use status::status;
 pub use torque::SpringDamper;

@@ -193,7 +193,7 @@ fn read_input(
 
 /// Runs the node until `stop` is set. Errors only at start-up; at run time every problem is
 /// counted and reported on the status topic.
-pub fn run(bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Report, NodeError> {
+pub fn run(mut bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Report, NodeError> {
     tch::set_num_threads(valid.params.torch_threads as i32);
     bundle.warm_up(WARM_UP_RUNS)?;
     let layout = bundle.layout.clone();
@@ -232,7 +232,7 @@ pub fn run(bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Report, N
 
     let joints = layout.joints.clone();
     let period = Duration::from_secs_f64(1.0 / layout.rate_hz);
-    let mut engine = bundle.into_engine(valid);
+    let mut engine = bundle.into_engine(valid)?;
     let mut latencies = Latencies::new(1000, period);
     let mut publish_errors = 0u64;
     // The watchdog must notice silence well within the stale timeout.

@@ -41,9 +41,12 @@ Runs the therapist model as a ROS 2 node beside the exoskeleton-interaction cont
 
 ## Contents
 - `bin/dyad-node`: the node (tch + ros2-client; no ROS installation needed, it speaks DDS itself).
-- `bundle/`: the TorchScript model (`model.pt`, sha256 `{model_sha256}`), `manifest.json`
-  (feature order and units, rate, horizon rule, joints, mirroring) and `golden.json`.
-  The node refuses to start if the model does not reproduce the golden vectors.
+- `bundle/`: the TorchScript model (`model.pt`, sha256 `{model_sha256}`), one row module per
+  horizon (`rows/`), the same weights for the node's native kernel (`lstm.safetensors`),
+  `manifest.json` (feature order and units, rate, horizon rule, joints, mirroring) and
+  `golden.json`. The node refuses to start if the model, a row module or the native kernel
+  does not reproduce the golden vectors. It runs the native kernel (about 0.1 ms per sample
+  with AVX2) unless `kernel = "torchscript"` is set; the status topic's `kernel` key says which.
 - `dyad-node.toml`: parameters with their defaults — set the joint limits of your robot here.
 - `run-dyad-node.sh`: starts the node with the two above.
 

@@ -29,8 +29,35 @@ pub struct Params {
     /// Subscribe the input best-effort (matches any publisher) instead of reliable.
     pub best_effort_input: bool,
     pub torch_threads: usize,
+    /// What runs the LSTMs: the native kernel or the TorchScript modules.
+    pub kernel: Kernel,
     pub limits: LimitParams,
     pub interaction: InteractionParams,
+}
+
+/// Which code computes a prediction. Both give the bundle's numbers: the native kernel runs
+/// only after it has reproduced the window module's golden outputs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Kernel {
+    /// The native kernel when the bundle has its weights (or the model has the authors'
+    /// layout), else TorchScript.
+    #[default]
+    Auto,
+    /// The native kernel (`dyad-kernel`, ~5x faster per sample); refuse to start without it.
+    Native,
+    /// The TorchScript modules (the row module of the horizon when the bundle has one).
+    Torchscript,
+}
+
+impl Kernel {
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Auto => "auto",
+            Kernel::Native => "native",
+            Kernel::Torchscript => "torchscript",
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -68,6 +95,7 @@ impl Default for Params {
             interfaces: Vec::new(),
             best_effort_input: false,
             torch_threads: 1,
+            kernel: Kernel::Auto,
             limits: LimitParams::default(),
             interaction: InteractionParams::default(),
         }
@@ -108,6 +136,10 @@ interfaces = []
 # true: subscribe best-effort (matches every publisher); false: reliable.
 best_effort_input = false
 torch_threads = 1
+# What computes a prediction: "native" (dyad's own LSTM kernel, checked against the bundle's
+# golden outputs at start), "torchscript" (the bundle's TorchScript modules), or "auto" (native
+# when the bundle carries its weights, else TorchScript).
+kernel = "auto"
 
 [limits]
 # Therapist joints in their own numbering: left hip, left knee, right hip, right knee.

@@ -52,6 +52,8 @@ pub struct Report {
     pub live: Option<Rmse>,
     pub model: Option<Rmse>,
     pub out: Option<PathBuf>,
+    /// What computed the predictions ([`Engine::kernel`]).
+    pub kernel: String,
 }
 
 #[derive(Default)]
@@ -82,7 +84,7 @@ fn target(rec: &Recording, period_s: f64, i: usize, k: usize) -> Option<[f64; 8]
     rec.truth.as_ref()?.at(t, 1.5 * period_s)
 }
 
-pub fn run(bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -> Result<Report, NodeError> {
+pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -> Result<Report, NodeError> {
     tch::set_num_threads(valid.params.torch_threads as i32);
     // Steady state from the first sample, as on the robot (see Bundle::warm_up).
     bundle.warm_up(20)?;
@@ -91,7 +93,7 @@ pub fn run(bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -> Re
     let period = Duration::from_secs_f64(1.0 / layout.rate_hz);
     let period_s = period.as_secs_f64();
     let hardware_id = bundle.model_path.display().to_string();
-    let mut engine = bundle.into_engine(valid);
+    let mut engine = bundle.into_engine(valid)?;
     let p = &valid.params;
     let mut recorder = opts.out.as_deref().map(Recorder::create).transpose()?;
     let t0 = rec.input[0].0;
@@ -196,6 +198,7 @@ pub fn run(bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -> Re
         live: live.rmse(),
         model: model.rmse(),
         out,
+        kernel: engine.kernel(),
     })
 }
 

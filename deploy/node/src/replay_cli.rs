@@ -84,6 +84,7 @@ pub fn replay(args: &ReplayArgs, progress: &dyn Fn(&str)) -> Result<String, Node
             "input": args.input,
             "speed": args.speed,
             "future_distance": valid.params.future_distance,
+            "kernel": r.kernel,
             "latencies_us": r.latencies_us,
             "missed_deadlines": r.missed_deadlines,
             "live_rmse": r.live.map(|x| x.per_feature.to_vec()),
@@ -141,8 +142,9 @@ pub fn render(r: &Report, offline: Option<&Rmse>, future_distance: usize, no_tru
     let l = &r.latency;
     let _ = writeln!(
         s,
-        "latency message in -> prediction out: p50 {:.0} us, p99 {:.0} us, max {:.0} us, mean {:.0} us; \
+        "latency message in -> prediction out ({}): p50 {:.0} us, p99 {:.0} us, max {:.0} us, mean {:.0} us; \
          {} of {} outputs missed the {:.1} ms deadline",
+        r.kernel,
         l.p50_us,
         l.p99_us,
         l.max_us,

@@ -31,6 +31,7 @@ pub fn status<P: Predictor>(
         ("active", mode.is_active().to_string()),
         ("fault", fault.to_string()),
         ("future_distance", engine.future_distance().to_string()),
+        ("kernel", engine.kernel()),
         ("samples", c.samples.to_string()),
         ("malformed", c.malformed.to_string()),
         ("nonfinite_input", c.nonfinite_input.to_string()),

@@ -5,7 +5,7 @@
 mod common;
 
 use common::{authors, bundle_from_authors, golden_rows, manifest};
-use dyad_node::{Bundle, Engine, NodeError, Source};
+use dyad_node::{Bundle, Engine, Kernel, NodeError, Source};
 use dyad_torchscript::GoldenFile;
 use std::time::Duration;
 
@@ -195,4 +195,123 @@ fn a_bare_model_needs_golden_vectors_and_a_valid_target_offset() {
         }),
         Err(NodeError::Bundle { .. })
     ));
+}
+
+/// Feeds the golden window sample by sample through `engine` and returns the output.
+fn run_golden_window<P: dyad_node::Predictor>(engine: &mut Engine<P>) -> dyad_node::Output {
+    let mut last = None;
+    for (i, sample) in golden_rows().iter().enumerate() {
+        last = engine
+            .on_sample(Duration::from_micros(3003 * i as u64), sample)
+            .output;
+    }
+    last.expect("a prediction once 50 samples are in")
+}
+
+#[test]
+fn the_native_kernel_reproduces_the_authors_models_at_every_horizon() {
+    let golden = GoldenFile::read(&authors().join("golden.json")).unwrap();
+    for (file, offset, horizons) in [
+        ("stacked_model.pt", -48, 0..=1),
+        ("stacked_future_model.pt", -24, 0..=25),
+    ] {
+        let expected = &golden.models[file].output.values;
+        let probe = open_authors(file, offset);
+        let native = probe
+            .native
+            .as_ref()
+            .expect("the authors' layout gives the native kernel its weights");
+        assert!(native.max_abs_diff <= 1e-5, "{file}: {}", native.max_abs_diff);
+        assert_eq!(probe.resolve_kernel(Kernel::Auto).unwrap(), Kernel::Native);
+        for k in horizons {
+            let row = probe.layout.row(k);
+            let mut valid = wide_open(&probe, k);
+            valid.params.kernel = Kernel::Native;
+            let mut engine = open_authors(file, offset).into_engine(&valid).unwrap();
+            assert!(engine.kernel().starts_with("native ("), "{}", engine.kernel());
+            let out = run_golden_window(&mut engine);
+            for f in 0..8 {
+                let want = expected[row * 8 + f] as f64;
+                assert!(
+                    (out.state[f] - want).abs() <= 1e-5,
+                    "{file} horizon {k} feature {f}: native {} vs golden {want}",
+                    out.state[f]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn the_kernel_parameter_picks_what_runs_and_refuses_native_without_weights() {
+    let tmp = tempfile::tempdir().unwrap();
+    // A bundle folder as bundles were before package stage 4: TorchScript only.
+    let dir = bundle_from_authors(&tmp.path().join("old"), &manifest());
+    let old = Bundle::open(&Source::Bundle(dir.clone())).unwrap();
+    assert!(old.native.is_none());
+    assert_eq!(old.resolve_kernel(Kernel::Auto).unwrap(), Kernel::Torchscript);
+    let err = old.resolve_kernel(Kernel::Native).unwrap_err().to_string();
+    assert!(
+        err.contains("kernel") && err.contains("native.weights") && err.contains("torchscript"),
+        "{err}"
+    );
+    let mut valid = wide_open(&old, 1);
+    valid.params.kernel = Kernel::Torchscript;
+    let engine = Bundle::open(&Source::Bundle(dir))
+        .unwrap()
+        .into_engine(&valid)
+        .unwrap();
+    assert_eq!(engine.kernel(), "torchscript");
+
+    // The same model with its weights beside it, as the package stage writes them.
+    let dir = native_bundle(&tmp.path().join("new"));
+    let new = Bundle::open(&Source::Bundle(dir.clone())).unwrap();
+    let native = new.native.as_ref().expect("native.weights in the manifest");
+    assert_eq!(native.source, dir.join("lstm.safetensors"));
+    assert!(native.max_abs_diff <= 1e-5);
+    let golden = GoldenFile::read(&dir.join("golden.json")).unwrap();
+    let mut valid = wide_open(&new, 3);
+    valid.params.kernel = Kernel::Auto;
+    let mut engine = new.into_engine(&valid).unwrap();
+    let out = run_golden_window(&mut engine);
+    for f in 0..8 {
+        let want = golden.models["model.pt"].output.values[(24 + 3) * 8 + f] as f64;
+        assert!(
+            (out.state[f] - want).abs() <= 1e-5,
+            "feature {f}: {} vs {want}",
+            out.state[f]
+        );
+    }
+}
+
+/// `bundle_from_authors` plus `lstm.safetensors` (the authors' weights, identity
+/// normalisation) listed under `native.weights`.
+fn native_bundle(dir: &std::path::Path) -> std::path::PathBuf {
+    let mut m = manifest();
+    m["native"] = serde_json::json!({"weights": "lstm.safetensors"});
+    let dir = bundle_from_authors(dir, &m);
+    let model = dyad_torchscript::Model::load(&dir.join("model.pt")).unwrap();
+    let weights = dyad_torchscript::authors_weights(&model).unwrap();
+    dyad_torchscript::write_weights(&weights, &dir.join("lstm.safetensors")).unwrap();
+    dir
+}
+
+#[test]
+fn native_weights_that_do_not_reproduce_the_module_refuse_to_start() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = native_bundle(&tmp.path().join("b"));
+    let path = dir.join("lstm.safetensors");
+    let mut w = dyad_torchscript::read_weights(&path).unwrap();
+    w.w_hh[123] += 0.05;
+    dyad_torchscript::write_weights(&w, &path).unwrap();
+    let err = refusal(&Source::Bundle(dir.clone()));
+    assert!(
+        err.starts_with("refusing to start")
+            && err.contains("lstm.safetensors")
+            && err.contains("does not reproduce"),
+        "{err}"
+    );
+    std::fs::write(&path, b"not safetensors").unwrap();
+    let err = refusal(&Source::Bundle(dir));
+    assert!(err.contains("lstm.safetensors"), "{err}");
 }

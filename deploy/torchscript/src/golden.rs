@@ -107,7 +107,7 @@ impl GoldenFile {
         })
     }
 
-    fn entry(&self, name: &str) -> Result<&GoldenEntry, ModelError> {
+    pub(crate) fn entry(&self, name: &str) -> Result<&GoldenEntry, ModelError> {
         self.models.get(name).ok_or_else(|| ModelError::Golden {
             path: self.path.clone(),
             message: format!(
@@ -178,10 +178,10 @@ impl GoldenFile {
 
 /// Forwards per check: TorchScript profiles a module's first runs and then runs an optimised
 /// graph, and a check must see the graph the node will run.
-const RUNS: usize = 3;
+pub(crate) const RUNS: usize = 3;
 
 /// NaN anywhere counts as an infinite difference, so it never passes.
-fn max_abs_diff(got: &[f32], want: &[f32]) -> f32 {
+pub(crate) fn max_abs_diff(got: &[f32], want: &[f32]) -> f32 {
     if got.len() != want.len() {
         return f32::INFINITY;
     }

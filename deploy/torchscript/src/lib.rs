@@ -7,6 +7,8 @@
 
 mod golden;
 mod model;
+mod native;
 
 pub use golden::{sha256_file, GoldenFile, Verification};
 pub use model::{Model, ModelError, Row, Window, FEATURES, WINDOW};
+pub use native::{authors_weights, read_weights, write_weights};

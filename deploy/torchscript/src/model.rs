@@ -28,6 +28,9 @@ pub enum ModelError {
     #[error("window data has {got} values, expected a multiple of {WINDOW} x {FEATURES} = {}", WINDOW * FEATURES)]
     InputShape { got: usize },
 
+    #[error("LSTM weights {path}: {message}")]
+    Weights { path: PathBuf, message: String },
+
     #[error("golden file {path}: {message}")]
     Golden { path: PathBuf, message: String },
 
@@ -49,7 +52,7 @@ pub struct Window {
 impl Window {
     pub fn new(values: Vec<f32>) -> Result<Window, ModelError> {
         let per = WINDOW * FEATURES;
-        if values.is_empty() || values.len() % per != 0 {
+        if values.is_empty() || !values.len().is_multiple_of(per) {
             return Err(ModelError::InputShape { got: values.len() });
         }
         Ok(Window {
@@ -88,6 +91,15 @@ impl Model {
 
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// The module's parameters by dotted name (a traced dyad module holds its weights as
+    /// constants and has none; the authors' scripted modules have theirs).
+    pub fn named_parameters(&self) -> Result<Vec<(String, tch::Tensor)>, ModelError> {
+        self.module.named_parameters().map_err(|e| ModelError::Load {
+            path: self.path.clone(),
+            message: e.to_string(),
+        })
     }
 
     /// A window module: `(B, WINDOW, FEATURES) -> (B, WINDOW, FEATURES)`.

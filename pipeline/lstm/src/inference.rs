@@ -148,6 +148,24 @@ fn vector(v: &[f64]) -> Tensor {
     Tensor::from_slice(&v.iter().map(|x| *x as f32).collect::<Vec<_>>())
 }
 
+/// `lstm` and `n` for the native kernel: f32, PyTorch's layout stacked per model.
+pub fn native_weights(l: &GroupedLstm, n: &Normalisation) -> Result<dyad_kernel::LstmWeights, LstmError> {
+    let v = |t: &Tensor| Vec::<f32>::try_from(t.detach().to_kind(Kind::Float).contiguous().flatten(0, -1));
+    let f = |x: &[f64]| x.iter().map(|v| *v as f32).collect::<Vec<f32>>();
+    Ok(dyad_kernel::LstmWeights {
+        w_ih: v(&l.w_ih)?,
+        w_hh: v(&l.w_hh)?,
+        b_ih: v(&l.b_ih)?,
+        b_hh: v(&l.b_hh)?,
+        head_w: v(&l.head_w)?,
+        head_b: v(&l.head_b)?,
+        input_mean: f(&n.input_mean),
+        input_std: f(&n.input_std),
+        output_mean: f(&n.target_mean),
+        output_std: f(&n.target_std),
+    })
+}
+
 /// Traces `lstm` with normalisation `n` inside to one TorchScript module taking raw (B, 50, 8)
 /// inputs, returning raw `output`, and saves it at `path`.
 pub fn trace(lstm: &GroupedLstm, n: &Normalisation, output: Output, path: &Path) -> Result<(), LstmError> {
@@ -180,6 +198,12 @@ pub fn trace(lstm: &GroupedLstm, n: &Normalisation, output: Output, path: &Path)
 }
 
 impl TrainedLstm {
+    /// The weights and normalisation for the native kernel (`dyad-kernel`), in PyTorch's
+    /// layout stacked per model: the same numbers `trace` puts in the module.
+    pub fn native_weights(&self) -> Result<dyad_kernel::LstmWeights, LstmError> {
+        native_weights(&self.lstm, &self.meta.normalisation)
+    }
+
     /// A TorchScript module (B, 50, 8) → (B, 8) in raw units: row `row` of `trace`'s module,
     /// computing only steps 0..=row — for a node that uses one horizon.
     pub fn trace_row(&self, path: &Path, row: usize) -> Result<(), LstmError> {
@@ -261,5 +285,16 @@ mod tests {
         }
         let err = trace(&lstm, &n, Output::Row(50), &dir.path().join("bad.pt")).unwrap_err();
         assert!(err.to_string().contains("0..=49"), "{err}");
+
+        // The native kernel on the same weights gives the traced module's numbers.
+        let mut native = dyad_kernel::NativeLstm::new(&native_weights(&lstm, &n).unwrap()).unwrap();
+        let xs: Vec<f32> = Vec::try_from(x.flatten(0, -1)).unwrap();
+        let got = Tensor::from_slice(&native.forward(&xs).unwrap()).view([4, 50, GROUPS]);
+        let d = max_diff(&got, &want);
+        assert!(
+            d < 1e-5,
+            "native kernel ({}): max |diff| {d}",
+            native.isa().name()
+        );
     }
 }

@@ -73,6 +73,19 @@ fn run(cli: RunArgs) -> anyhow::Result<()> {
             l.row(valid.params.future_distance)
         );
     }
+    match (&bundle.native, bundle.resolve_kernel(valid.params.kernel)?) {
+        (Some(n), dyad_node::Kernel::Native) => eprintln!(
+            "dyad-node: the native kernel ({}) on {} reproduces {} to {:.1e} and runs the predictions",
+            n.kernel.isa().name(),
+            n.source.display(),
+            bundle.golden_path.display(),
+            n.max_abs_diff
+        ),
+        _ => eprintln!(
+            "dyad-node: TorchScript runs the predictions (kernel = {})",
+            valid.params.kernel.name()
+        ),
+    }
     let p = &valid.params;
     eprintln!(
         "dyad-node: {} -> {} (status {}{}), stale after {} ms, domain {}",

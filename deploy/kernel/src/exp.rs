@@ -1,0 +1,79 @@
+//! exp(x) for f32 by range reduction and a degree-5 polynomial (Cephes' expf coefficients,
+//! ~2 ulp), written so the scalar and the AVX2 path compute the very same operations: the two
+//! paths then differ only by fused versus separate multiply-adds.
+
+/// Inputs are clamped to where 2^n stays a normal f32, so the result is finite and never 0;
+/// the activations need no more (σ(±88) is 1 or 0 to well below a float's resolution).
+pub const MAX: f32 = 88.0;
+pub const MIN: f32 = -87.0;
+pub const LOG2E: f32 = std::f32::consts::LOG2_E;
+/// ln 2 split in two so that `x − n·ln2` loses no bits.
+pub const LN2_HI: f32 = 0.693_359_4;
+pub const LN2_LO: f32 = -2.121_944_4e-4;
+pub const P: [f32; 6] = [
+    1.987_569_1e-4,
+    1.398_2e-3,
+    8.333_452e-3,
+    4.166_579_6e-2,
+    0.166_666_65,
+    0.5,
+];
+
+pub fn exp(x: f32) -> f32 {
+    let x = x.clamp(MIN, MAX);
+    let n = (x * LOG2E).round_ties_even();
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let mut y = P[0];
+    for p in &P[1..] {
+        y = y * r + p;
+    }
+    let y = y * r * r + r + 1.0;
+    // 2^n by building the exponent bits; −126 ≤ n ≤ 127 after the clamp.
+    let bits = ((n as i32 + 127) as u32) << 23;
+    y * f32::from_bits(bits)
+}
+
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + exp(-x))
+}
+
+/// tanh(x) = 2σ(2x) − 1: one exp, and an absolute error ~1e-7, which is what the outputs need.
+pub fn tanh(x: f32) -> f32 {
+    2.0 / (1.0 + exp(-2.0 * x)) - 1.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exp_is_within_a_few_ulp_of_the_library() {
+        let mut worst = 0.0f64;
+        let mut x = -87.0f32;
+        while x < 87.9 {
+            let (got, want) = (exp(x) as f64, (x as f64).exp());
+            worst = worst.max(((got - want) / want).abs());
+            x += 0.013;
+        }
+        assert!(worst < 5e-7, "worst relative error {worst}");
+    }
+
+    #[test]
+    fn activations_match_the_library_and_saturate_cleanly() {
+        for i in -2000..=2000 {
+            let x = i as f32 / 100.0;
+            assert!(
+                (sigmoid(x) - 1.0 / (1.0 + (-x).exp())).abs() < 2e-7,
+                "sigmoid {x}"
+            );
+            assert!((tanh(x) - x.tanh()).abs() < 3e-7, "tanh {x}");
+        }
+        assert_eq!(sigmoid(1e6), 1.0);
+        assert!((0.0..1e-37).contains(&sigmoid(-1e6)));
+        assert_eq!(tanh(1e6), 1.0);
+        assert_eq!(tanh(-1e6), -1.0);
+        // A NaN must come out as NaN, so the node's guard sees it, never as a plausible value.
+        assert!(sigmoid(f32::NAN).is_nan());
+        assert!(tanh(f32::NAN).is_nan());
+    }
+}

@@ -1,0 +1,183 @@
+//! The eight LSTMs over a window: normalise, run the steps (every block of every model), and
+//! read the heads at the rows asked for. The recurrence is causal, so a row needs only the
+//! steps up to it.
+
+use crate::error::KernelError;
+use crate::pack::{Lanes, Packed, BLOCKS, LANES, Z_LANES};
+use crate::scalar;
+use crate::weights::{LstmWeights, GROUPS, HIDDEN, INPUTS, STEPS};
+
+/// Which block step runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    /// 8-lane AVX2 with fused multiply-add (x86-64 CPUs since 2013).
+    Avx2Fma,
+    /// Plain Rust, any CPU.
+    Portable,
+}
+
+impl Isa {
+    /// The fastest step this CPU runs.
+    pub fn detect() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        if crate::x86::available() {
+            return Isa::Avx2Fma;
+        }
+        Isa::Portable
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Avx2Fma => "avx2+fma",
+            Isa::Portable => "portable",
+        }
+    }
+
+    fn available(self) -> bool {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2Fma => crate::x86::available(),
+            #[cfg(not(target_arch = "x86_64"))]
+            Isa::Avx2Fma => false,
+            Isa::Portable => true,
+        }
+    }
+}
+
+/// The kernel with its weights packed and its state buffers made once: a forward allocates
+/// nothing.
+pub struct NativeLstm {
+    packed: Packed,
+    isa: Isa,
+    /// The normalised window, (STEPS, INPUTS).
+    x: Vec<f32>,
+    /// Per model, two step-input vectors `[x_t; h]`: step t reads one and writes the other.
+    z: Vec<[Lanes; Z_LANES]>,
+    /// Per model and block, the cell state.
+    c: Vec<Lanes>,
+}
+
+impl NativeLstm {
+    pub fn new(weights: &LstmWeights) -> Result<NativeLstm, KernelError> {
+        NativeLstm::with_isa(weights, Isa::detect())
+    }
+
+    pub fn with_isa(weights: &LstmWeights, isa: Isa) -> Result<NativeLstm, KernelError> {
+        weights.check()?;
+        if !isa.available() {
+            return Err(KernelError::Unsupported { isa: isa.name() });
+        }
+        Ok(NativeLstm {
+            packed: Packed::new(weights),
+            isa,
+            x: vec![0.0; STEPS * INPUTS],
+            z: vec![[Lanes::default(); Z_LANES]; 2 * GROUPS],
+            c: vec![Lanes::default(); GROUPS * BLOCKS],
+        })
+    }
+
+    pub fn isa(&self) -> Isa {
+        self.isa
+    }
+
+    /// Windows (B, 50, 8), row-major and oldest sample first, in raw units → predictions
+    /// (B, 50, 8) in raw units: what the TorchScript window module returns.
+    pub fn forward(&mut self, windows: &[f32]) -> Result<Vec<f32>, KernelError> {
+        let per = check_windows(windows)?;
+        let mut out = vec![0.0; windows.len()];
+        for (w, o) in windows.chunks_exact(per).zip(out.chunks_exact_mut(per)) {
+            self.run(w, STEPS, |t, y| {
+                o[t * GROUPS..(t + 1) * GROUPS].copy_from_slice(y)
+            });
+        }
+        Ok(out)
+    }
+
+    /// Output row `row` only, (B, 8), from steps 0..=row: what a row module returns.
+    pub fn row(&mut self, windows: &[f32], row: usize) -> Result<Vec<f32>, KernelError> {
+        let per = check_windows(windows)?;
+        if row >= STEPS {
+            return Err(KernelError::Row { row });
+        }
+        let mut out = vec![0.0; windows.len() / per * GROUPS];
+        for (w, o) in windows.chunks_exact(per).zip(out.chunks_exact_mut(GROUPS)) {
+            self.run(w, row + 1, |t, y| {
+                if t == row {
+                    o.copy_from_slice(y)
+                }
+            });
+        }
+        Ok(out)
+    }
+
+    /// One window (exactly 50 × 8 values) → its row `row` into `out`, allocating nothing: the
+    /// node's per-sample call.
+    pub fn row_into(
+        &mut self,
+        window: &[f32],
+        row: usize,
+        out: &mut [f32; GROUPS],
+    ) -> Result<(), KernelError> {
+        if window.len() != STEPS * INPUTS {
+            return Err(KernelError::Window { got: window.len() });
+        }
+        if row >= STEPS {
+            return Err(KernelError::Row { row });
+        }
+        self.run(window, row + 1, |t, y| {
+            if t == row {
+                out.copy_from_slice(y)
+            }
+        });
+        Ok(())
+    }
+
+    /// Steps 0..steps on one window, calling `emit(t, outputs)` after every step, in raw units.
+    fn run(&mut self, window: &[f32], steps: usize, mut emit: impl FnMut(usize, &[f32; GROUPS])) {
+        let p = &self.packed;
+        for (t, (x, w)) in self.x.iter_mut().zip(window).enumerate() {
+            let i = t % INPUTS;
+            *x = (w - p.input_mean[i]) / p.input_std[i];
+        }
+        self.c.fill(Lanes::default());
+        for z in &mut self.z {
+            *z = [Lanes::default(); Z_LANES];
+        }
+        let (mut cur, mut next) = self.z.split_at_mut(GROUPS);
+        let mut y = [0.0f32; GROUPS];
+        for t in 0..steps {
+            for g in 0..GROUPS {
+                cur[g][0].0.copy_from_slice(&self.x[t * INPUTS..(t + 1) * INPUTS]);
+                let (z, h) = (&cur[g], &mut next[g]);
+                for b in 0..BLOCKS {
+                    let (w, bias) = p.block(g, b);
+                    let c = &mut self.c[g * BLOCKS + b];
+                    match self.isa {
+                        #[cfg(target_arch = "x86_64")]
+                        // SAFETY: Avx2Fma is only ever chosen after `available()` said yes.
+                        Isa::Avx2Fma => unsafe { crate::x86::block_step(w, bias, z, c, &mut h[1 + b]) },
+                        _ => scalar::block_step(w, bias, z, c, &mut h[1 + b]),
+                    }
+                }
+                let hs = h[1..].iter().flat_map(|l| l.0).take(HIDDEN);
+                let dot: f32 = hs
+                    .zip(&p.head_w[g * HIDDEN..(g + 1) * HIDDEN])
+                    .map(|(h, w)| h * w)
+                    .sum();
+                y[g] = (dot + p.head_b[g]) * p.output_std[g] + p.output_mean[g];
+            }
+            emit(t, &y);
+            std::mem::swap(&mut cur, &mut next);
+        }
+    }
+}
+
+fn check_windows(windows: &[f32]) -> Result<usize, KernelError> {
+    let per = STEPS * INPUTS;
+    if windows.is_empty() || !windows.len().is_multiple_of(per) {
+        return Err(KernelError::Window { got: windows.len() });
+    }
+    Ok(per)
+}
+
+const _: () = assert!(LANES * 4 == 32 && INPUTS == LANES);

@@ -1,0 +1,25 @@
+//! The Synthetic Therapist's eight single-output LSTMs (8 inputs → 50 hidden, one layer, a
+//! linear head at every step) run by a hand-written kernel instead of the TorchScript
+//! interpreter.
+//!
+//! At batch 1 the TorchScript module's cost is per op, not arithmetic: ~13 µs per recurrent
+//! step for four small ops. The arithmetic of a step is ~93 k multiply-adds for all eight
+//! models, a few µs on one core. This crate does that arithmetic directly, on weights laid out
+//! once so that each block of eight hidden units keeps its four gates in registers from the
+//! matrix product through the cell update.
+//!
+//! The kernel is not a new model: it takes the weights of the module it replaces, and its users
+//! (the robot node) accept it only after it reproduces that module's golden outputs.
+
+mod error;
+mod exp;
+mod kernel;
+mod pack;
+mod scalar;
+mod weights;
+#[cfg(target_arch = "x86_64")]
+mod x86;
+
+pub use error::KernelError;
+pub use kernel::{Isa, NativeLstm};
+pub use weights::{LstmWeights, GROUPS, HIDDEN, INPUTS, STEPS};

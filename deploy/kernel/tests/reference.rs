@@ -1,0 +1,217 @@
+//! The kernel against a direct f64 transcription of PyTorch's LSTM equations, on seeded random
+//! weights of the size the Synthetic Therapist uses (libtorch's own numbers are checked by the
+//! node, through the bundles' golden vectors).
+
+use dyad_kernel::{Isa, KernelError, LstmWeights, NativeLstm, GROUPS, HIDDEN, INPUTS, STEPS};
+
+/// splitmix64: seeded, dependency-free.
+struct Rng(u64);
+
+impl Rng {
+    fn uniform(&mut self, lo: f32, hi: f32) -> f32 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^= z >> 31;
+        lo + (hi - lo) * ((z >> 40) as f32 / (1u64 << 24) as f32)
+    }
+
+    fn vec(&mut self, n: usize, lo: f32, hi: f32) -> Vec<f32> {
+        (0..n).map(|_| self.uniform(lo, hi)).collect()
+    }
+}
+
+fn weights(seed: u64) -> LstmWeights {
+    let mut r = Rng(seed);
+    // PyTorch's initialisation range, widened so that gates saturate at times too.
+    let k = 2.0 / (HIDDEN as f32).sqrt();
+    let g4h = GROUPS * 4 * HIDDEN;
+    LstmWeights {
+        w_ih: r.vec(g4h * INPUTS, -k, k),
+        w_hh: r.vec(g4h * HIDDEN, -k, k),
+        b_ih: r.vec(g4h, -k, k),
+        b_hh: r.vec(g4h, -k, k),
+        head_w: r.vec(GROUPS * HIDDEN, -k, k),
+        head_b: r.vec(GROUPS, -k, k),
+        input_mean: r.vec(INPUTS, -0.5, 0.5),
+        input_std: r.vec(INPUTS, 0.2, 3.0),
+        output_mean: r.vec(GROUPS, -0.5, 0.5),
+        output_std: r.vec(GROUPS, 0.2, 3.0),
+    }
+}
+
+fn windows(seed: u64, batch: usize) -> Vec<f32> {
+    Rng(seed).vec(batch * STEPS * INPUTS, -4.0, 4.0)
+}
+
+/// (B, 50, 8) → (B, 50, 8), in f64, exactly as torch.nn.LSTM documents it.
+fn reference(w: &LstmWeights, windows: &[f32]) -> Vec<f64> {
+    let sig = |x: f64| 1.0 / (1.0 + (-x).exp());
+    let mut out = Vec::new();
+    for window in windows.chunks_exact(STEPS * INPUTS) {
+        let mut y = vec![0.0f64; STEPS * GROUPS];
+        for g in 0..GROUPS {
+            let (mut h, mut c) = (vec![0.0f64; HIDDEN], vec![0.0f64; HIDDEN]);
+            for t in 0..STEPS {
+                let x: Vec<f64> = (0..INPUTS)
+                    .map(|i| ((window[t * INPUTS + i] - w.input_mean[i]) / w.input_std[i]) as f64)
+                    .collect();
+                let pre = |row: usize| -> f64 {
+                    let r = g * 4 * HIDDEN + row;
+                    let mut a = (w.b_ih[r] + w.b_hh[r]) as f64;
+                    a += (0..INPUTS)
+                        .map(|i| w.w_ih[r * INPUTS + i] as f64 * x[i])
+                        .sum::<f64>();
+                    a += (0..HIDDEN)
+                        .map(|j| w.w_hh[r * HIDDEN + j] as f64 * h[j])
+                        .sum::<f64>();
+                    a
+                };
+                let gates: Vec<[f64; 4]> = (0..HIDDEN)
+                    .map(|u| [pre(u), pre(HIDDEN + u), pre(2 * HIDDEN + u), pre(3 * HIDDEN + u)])
+                    .collect();
+                for (u, [i, f, gg, o]) in gates.into_iter().enumerate() {
+                    c[u] = sig(f) * c[u] + sig(i) * gg.tanh();
+                    h[u] = sig(o) * c[u].tanh();
+                }
+                let head: f64 = (0..HIDDEN).map(|j| w.head_w[g * HIDDEN + j] as f64 * h[j]).sum();
+                y[t * GROUPS + g] =
+                    (head + w.head_b[g] as f64) * w.output_std[g] as f64 + w.output_mean[g] as f64;
+            }
+        }
+        out.extend(y);
+    }
+    out
+}
+
+fn max_diff(a: &[f32], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (*x as f64 - y).abs())
+        .fold(0.0, f64::max)
+}
+
+fn isas() -> Vec<Isa> {
+    let mut v = vec![Isa::Portable];
+    if Isa::detect() != Isa::Portable {
+        v.push(Isa::detect());
+    }
+    v
+}
+
+#[test]
+fn every_row_matches_the_lstm_equations_on_every_instruction_set() {
+    let w = weights(1);
+    let x = windows(2, 3);
+    let want = reference(&w, &x);
+    for isa in isas() {
+        let mut k = NativeLstm::with_isa(&w, isa).unwrap();
+        let got = k.forward(&x).unwrap();
+        let d = max_diff(&got, &want);
+        assert!(d < 1e-5, "{}: max |diff| {d}", isa.name());
+        // A second call starts from a zero state again.
+        assert_eq!(k.forward(&x).unwrap(), got, "{}", isa.name());
+    }
+}
+
+#[test]
+fn a_row_is_the_same_row_of_the_whole_window() {
+    let w = weights(3);
+    let x = windows(4, 2);
+    for isa in isas() {
+        let mut k = NativeLstm::with_isa(&w, isa).unwrap();
+        let full = k.forward(&x).unwrap();
+        for row in [0usize, 1, 24, 30, 49] {
+            let r = k.row(&x, row).unwrap();
+            for b in 0..2 {
+                let want = &full[(b * STEPS + row) * GROUPS..(b * STEPS + row + 1) * GROUPS];
+                assert_eq!(&r[b * GROUPS..(b + 1) * GROUPS], want, "{} row {row}", isa.name());
+            }
+            let mut one = [0.0; GROUPS];
+            k.row_into(&x[..STEPS * INPUTS], row, &mut one).unwrap();
+            assert_eq!(&one[..], &r[..GROUPS]);
+        }
+    }
+}
+
+#[test]
+fn the_instruction_sets_agree_closely() {
+    let w = weights(5);
+    let x = windows(6, 4);
+    let portable = NativeLstm::with_isa(&w, Isa::Portable)
+        .unwrap()
+        .forward(&x)
+        .unwrap();
+    let fast = NativeLstm::new(&w).unwrap().forward(&x).unwrap();
+    let d = portable
+        .iter()
+        .zip(&fast)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(d < 2e-6, "max |diff| {d}");
+}
+
+#[test]
+fn a_non_finite_input_gives_a_non_finite_output() {
+    let w = weights(7);
+    let mut x = windows(8, 1);
+    x[10 * INPUTS + 3] = f32::NAN;
+    for isa in isas() {
+        let y = NativeLstm::with_isa(&w, isa).unwrap().row(&x, 49).unwrap();
+        assert!(y.iter().all(|v| v.is_nan()), "{}: {y:?}", isa.name());
+    }
+}
+
+#[test]
+fn bad_weights_and_inputs_are_refused_with_the_field_named() {
+    let mut w = weights(9);
+    w.w_hh.pop();
+    let e = NativeLstm::new(&w).err().unwrap();
+    assert!(matches!(e, KernelError::Shape { field: "w_hh", .. }), "{e}");
+    assert!(e.to_string().contains("(8, 200, 50)"), "{e}");
+
+    let mut w = weights(9);
+    w.input_std[2] = 0.0;
+    let e = NativeLstm::new(&w).err().unwrap();
+    assert!(
+        e.to_string().contains("input_std") && e.to_string().contains("index 2"),
+        "{e}"
+    );
+
+    let mut w = weights(9);
+    w.b_ih[7] = f32::INFINITY;
+    let e = NativeLstm::new(&w).err().unwrap();
+    assert!(
+        matches!(
+            e,
+            KernelError::NonFinite {
+                field: "b_ih",
+                index: 7
+            }
+        ),
+        "{e}"
+    );
+
+    let mut k = NativeLstm::new(&weights(9)).unwrap();
+    assert!(matches!(
+        k.forward(&[0.0; 399]),
+        Err(KernelError::Window { got: 399 })
+    ));
+    assert!(matches!(
+        k.row(&[0.0; 400], 50),
+        Err(KernelError::Row { row: 50 })
+    ));
+    let mut out = [0.0; GROUPS];
+    assert!(k.row_into(&[0.0; 800], 3, &mut out).is_err());
+}
+
+#[test]
+fn identity_normalisation_passes_inputs_through() {
+    let mut w = weights(11);
+    w.identity_normalisation();
+    let x = windows(12, 1);
+    let got = NativeLstm::new(&w).unwrap().forward(&x).unwrap();
+    assert!(max_diff(&got, &reference(&w, &x)) < 1e-5);
+}
