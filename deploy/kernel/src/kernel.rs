@@ -3,7 +3,7 @@
 //! steps up to it.
 
 use crate::error::KernelError;
-use crate::pack::{Lanes, Packed, BLOCKS, LANES, Z_LANES};
+use crate::pack::{flat, Lanes, Packed, GATE_LANES, ROW_BLOCKS, UNIT_BLOCKS};
 use crate::scalar;
 use crate::weights::{LstmWeights, GROUPS, HIDDEN, INPUTS, STEPS};
 
@@ -51,9 +51,14 @@ pub struct NativeLstm {
     isa: Isa,
     /// The normalised window, (STEPS, INPUTS).
     x: Vec<f32>,
-    /// Per model, two step-input vectors `[x_t; h]`: step t reads one and writes the other.
-    z: Vec<[Lanes; Z_LANES]>,
-    /// Per model and block, the cell state.
+    /// Every step's input projections plus biases, (STEPS, G, ROW_BLOCKS) × LANES.
+    xp: Vec<Lanes>,
+    /// One model's gate pre-activations, (ROW_BLOCKS + 1) × LANES (the tail stays 0).
+    gates: Vec<Lanes>,
+    /// Per model two hidden-state buffers, (2, G, UNIT_BLOCKS) × LANES: step t reads one and
+    /// writes the other.
+    h: Vec<Lanes>,
+    /// Per model the cell state, (G, UNIT_BLOCKS) × LANES.
     c: Vec<Lanes>,
 }
 
@@ -71,8 +76,10 @@ impl NativeLstm {
             packed: Packed::new(weights),
             isa,
             x: vec![0.0; STEPS * INPUTS],
-            z: vec![[Lanes::default(); Z_LANES]; 2 * GROUPS],
-            c: vec![Lanes::default(); GROUPS * BLOCKS],
+            xp: vec![Lanes::default(); STEPS * GROUPS * ROW_BLOCKS],
+            gates: vec![Lanes::default(); GATE_LANES],
+            h: vec![Lanes::default(); 2 * GROUPS * UNIT_BLOCKS],
+            c: vec![Lanes::default(); GROUPS * UNIT_BLOCKS],
         })
     }
 
@@ -139,32 +146,47 @@ impl NativeLstm {
             let i = t % INPUTS;
             *x = (w - p.input_mean[i]) / p.input_std[i];
         }
-        self.c.fill(Lanes::default());
-        for z in &mut self.z {
-            *z = [Lanes::default(); Z_LANES];
+        let stride = GROUPS * ROW_BLOCKS;
+        for g in 0..GROUPS {
+            for b in 0..ROW_BLOCKS {
+                let (w_x, bias) = p.w_x(g, b);
+                let out = &mut self.xp[g * ROW_BLOCKS + b..];
+                match self.isa {
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: Avx2Fma is only ever chosen after `available()` said yes.
+                    Isa::Avx2Fma => unsafe { crate::x86::project(w_x, bias, &self.x, steps, out, stride) },
+                    _ => scalar::project(w_x, bias, &self.x, steps, out, stride),
+                }
+            }
         }
-        let (mut cur, mut next) = self.z.split_at_mut(GROUPS);
+        self.c.fill(Lanes::default());
+        self.h.fill(Lanes::default());
+        let (mut cur, mut next) = self.h.split_at_mut(GROUPS * UNIT_BLOCKS);
         let mut y = [0.0f32; GROUPS];
         for t in 0..steps {
-            for g in 0..GROUPS {
-                cur[g][0].0.copy_from_slice(&self.x[t * INPUTS..(t + 1) * INPUTS]);
-                let (z, h) = (&cur[g], &mut next[g]);
-                for b in 0..BLOCKS {
-                    let (w, bias) = p.block(g, b);
-                    let c = &mut self.c[g * BLOCKS + b];
-                    match self.isa {
-                        #[cfg(target_arch = "x86_64")]
-                        // SAFETY: Avx2Fma is only ever chosen after `available()` said yes.
-                        Isa::Avx2Fma => unsafe { crate::x86::block_step(w, bias, z, c, &mut h[1 + b]) },
-                        _ => scalar::block_step(w, bias, z, c, &mut h[1 + b]),
+            for (g, y) in y.iter_mut().enumerate() {
+                let units = g * UNIT_BLOCKS..(g + 1) * UNIT_BLOCKS;
+                let xp = &self.xp[(t * GROUPS + g) * ROW_BLOCKS..(t * GROUPS + g + 1) * ROW_BLOCKS];
+                let (h, h_next, c) = (&cur[units.clone()], &mut next[units.clone()], &mut self.c[units]);
+                let gates = &mut self.gates;
+                match self.isa {
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: as above.
+                    Isa::Avx2Fma => unsafe {
+                        crate::x86::preact(p.w_h(g), h, xp, gates);
+                        crate::x86::cell(gates, c, h_next);
+                    },
+                    _ => {
+                        scalar::preact(p.w_h(g), h, xp, gates);
+                        scalar::cell(gates, c, h_next);
                     }
                 }
-                let hs = h[1..].iter().flat_map(|l| l.0).take(HIDDEN);
-                let dot: f32 = hs
+                let dot: f32 = flat(h_next)
+                    .iter()
                     .zip(&p.head_w[g * HIDDEN..(g + 1) * HIDDEN])
                     .map(|(h, w)| h * w)
                     .sum();
-                y[g] = (dot + p.head_b[g]) * p.output_std[g] + p.output_mean[g];
+                *y = (dot + p.head_b[g]) * p.output_std[g] + p.output_mean[g];
             }
             emit(t, &y);
             std::mem::swap(&mut cur, &mut next);
@@ -179,5 +201,3 @@ fn check_windows(windows: &[f32]) -> Result<usize, KernelError> {
     }
     Ok(per)
 }
-
-const _: () = assert!(LANES * 4 == 32 && INPUTS == LANES);

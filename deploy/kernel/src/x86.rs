@@ -1,49 +1,101 @@
-//! The block step with AVX2 and FMA: a block's four gates are four registers from the first
-//! multiply-add to the cell update. Two accumulator sets (even and odd step inputs) keep eight
-//! independent FMA chains in flight.
+//! The step with AVX2 and FMA: input projections, gate pre-activations (the recurrent
+//! weights streamed once, ten FMA chains in flight) and the cell update, eight lanes at a time.
 
 use crate::exp;
-use crate::pack::{Lanes, STEP_INPUTS};
+use crate::pack::{Lanes, GATE_LANES, GROUP, PASSES, ROW_BLOCKS, UNIT_BLOCKS};
+use crate::weights::{HIDDEN, INPUTS};
 use std::arch::x86_64::*;
 
 pub fn available() -> bool {
     is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")
 }
 
-/// Same contract as `scalar::block_step`.
+/// Same contract as `scalar::project`.
 ///
 /// # Safety
 /// The CPU must support AVX2 and FMA ([`available`]).
 #[target_feature(enable = "avx2,fma")]
-pub unsafe fn block_step(w: &[Lanes], bias: &[Lanes], z: &[Lanes], c: &mut Lanes, h: &mut Lanes) {
-    assert!(w.len() >= STEP_INPUTS * 4 && bias.len() >= 4 && z.len() * 8 >= STEP_INPUTS);
-    // Lanes is 8 aligned f32s with no padding: a slice of them is a run of aligned f32s.
-    let (wp, zp) = (w.as_ptr() as *const f32, z.as_ptr() as *const f32);
-    let bp = bias.as_ptr() as *const f32;
-    let mut a = [
-        _mm256_load_ps(bp),
-        _mm256_load_ps(bp.add(8)),
-        _mm256_load_ps(bp.add(16)),
-        _mm256_load_ps(bp.add(24)),
-    ];
-    let mut e = [_mm256_setzero_ps(); 4];
-    // STEP_INPUTS is even (58): pairs of step inputs, one per accumulator set.
-    for k in (0..STEP_INPUTS).step_by(2) {
-        let z0 = _mm256_broadcast_ss(&*zp.add(k));
-        let z1 = _mm256_broadcast_ss(&*zp.add(k + 1));
-        let (w0, w1) = (wp.add(k * 32), wp.add(k * 32 + 32));
-        for gate in 0..4 {
-            a[gate] = _mm256_fmadd_ps(z0, _mm256_load_ps(w0.add(gate * 8)), a[gate]);
-            e[gate] = _mm256_fmadd_ps(z1, _mm256_load_ps(w1.add(gate * 8)), e[gate]);
+pub unsafe fn project(
+    w_x: &[Lanes],
+    bias: &Lanes,
+    x: &[f32],
+    steps: usize,
+    out: &mut [Lanes],
+    stride: usize,
+) {
+    assert!(
+        w_x.len() >= INPUTS && x.len() >= steps * INPUTS && (steps == 0 || out.len() > (steps - 1) * stride)
+    );
+    let wp = w_x.as_ptr() as *const f32;
+    let w: [__m256; INPUTS] = std::array::from_fn(|k| _mm256_load_ps(wp.add(k * 8)));
+    let b = _mm256_load_ps(bias.0.as_ptr());
+    for t in 0..steps {
+        let xt = x.as_ptr().add(t * INPUTS);
+        // Two chains of four: the steps are independent, so the core overlaps them as well.
+        let mut a = _mm256_fmadd_ps(_mm256_broadcast_ss(&*xt), w[0], b);
+        let mut e = _mm256_mul_ps(_mm256_broadcast_ss(&*xt.add(1)), w[1]);
+        for k in (2..INPUTS).step_by(2) {
+            a = _mm256_fmadd_ps(_mm256_broadcast_ss(&*xt.add(k)), w[k], a);
+            e = _mm256_fmadd_ps(_mm256_broadcast_ss(&*xt.add(k + 1)), w[k + 1], e);
+        }
+        _mm256_store_ps(
+            out.get_unchecked_mut(t * stride).0.as_mut_ptr(),
+            _mm256_add_ps(a, e),
+        );
+    }
+}
+
+/// Same contract as `scalar::preact`: five row blocks at a time, two accumulator sets.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA ([`available`]).
+#[target_feature(enable = "avx2,fma")]
+pub unsafe fn preact(w_h: &[Lanes], h: &[Lanes], xp: &[Lanes], gates: &mut [Lanes]) {
+    assert!(
+        w_h.len() >= PASSES * HIDDEN * GROUP
+            && h.len() * 8 >= HIDDEN
+            && xp.len() >= ROW_BLOCKS
+            && gates.len() >= ROW_BLOCKS
+    );
+    let (wp, hp) = (w_h.as_ptr() as *const f32, h.as_ptr() as *const f32);
+    for p in 0..PASSES {
+        let mut a: [__m256; GROUP] = std::array::from_fn(|j| _mm256_load_ps(xp[p * GROUP + j].0.as_ptr()));
+        let mut e = [_mm256_setzero_ps(); GROUP];
+        let base = wp.add(p * HIDDEN * GROUP * 8);
+        for k in (0..HIDDEN).step_by(2) {
+            let z0 = _mm256_broadcast_ss(&*hp.add(k));
+            let z1 = _mm256_broadcast_ss(&*hp.add(k + 1));
+            let (w0, w1) = (base.add(k * GROUP * 8), base.add((k + 1) * GROUP * 8));
+            for j in 0..GROUP {
+                a[j] = _mm256_fmadd_ps(z0, _mm256_load_ps(w0.add(j * 8)), a[j]);
+                e[j] = _mm256_fmadd_ps(z1, _mm256_load_ps(w1.add(j * 8)), e[j]);
+            }
+        }
+        for j in 0..GROUP {
+            _mm256_store_ps(gates[p * GROUP + j].0.as_mut_ptr(), _mm256_add_ps(a[j], e[j]));
         }
     }
-    let i = sigmoid(_mm256_add_ps(a[0], e[0]));
-    let f = sigmoid(_mm256_add_ps(a[1], e[1]));
-    let g = tanh(_mm256_add_ps(a[2], e[2]));
-    let o = sigmoid(_mm256_add_ps(a[3], e[3]));
-    let cn = _mm256_fmadd_ps(f, _mm256_load_ps(c.0.as_ptr()), _mm256_mul_ps(i, g));
-    _mm256_store_ps(c.0.as_mut_ptr(), cn);
-    _mm256_store_ps(h.0.as_mut_ptr(), _mm256_mul_ps(o, tanh(cn)));
+}
+
+/// Same contract as `scalar::cell`.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA ([`available`]).
+#[target_feature(enable = "avx2,fma")]
+pub unsafe fn cell(gates: &[Lanes], c: &mut [Lanes], h: &mut [Lanes]) {
+    assert!(gates.len() >= GATE_LANES && c.len() >= UNIT_BLOCKS && h.len() >= UNIT_BLOCKS);
+    // A gate's rows start at multiples of 50: unaligned loads.
+    let g = gates.as_ptr() as *const f32;
+    for u in 0..UNIT_BLOCKS {
+        let at = |gate: usize| g.add(gate * HIDDEN + u * 8);
+        let i = sigmoid(_mm256_loadu_ps(at(0)));
+        let f = sigmoid(_mm256_loadu_ps(at(1)));
+        let gg = tanh(_mm256_loadu_ps(at(2)));
+        let o = sigmoid(_mm256_loadu_ps(at(3)));
+        let cn = _mm256_fmadd_ps(f, _mm256_load_ps(c[u].0.as_ptr()), _mm256_mul_ps(i, gg));
+        _mm256_store_ps(c[u].0.as_mut_ptr(), cn);
+        _mm256_store_ps(h[u].0.as_mut_ptr(), _mm256_mul_ps(o, tanh(cn)));
+    }
 }
 
 #[target_feature(enable = "avx2,fma")]
@@ -66,18 +118,36 @@ fn exp256(x: __m256) -> __m256 {
     _mm256_mul_ps(y, _mm256_castsi256_ps(bits))
 }
 
+/// 1/d for d ≥ 1 (here d = 1 + exp(·)): the 12-bit estimate and two Newton steps, ~1 ulp, at a
+/// fraction of a division's throughput cost (a step divides 280 registers). An infinite or NaN
+/// d goes through the division instead, so saturation and NaN propagation stay exact.
+#[target_feature(enable = "avx2,fma")]
+fn recip(d: __m256) -> __m256 {
+    let one = _mm256_set1_ps(1.0);
+    let mut r = _mm256_rcp_ps(d);
+    for _ in 0..2 {
+        // r ← r + r(1 − d·r)
+        r = _mm256_fmadd_ps(r, _mm256_fnmadd_ps(d, r, one), r);
+    }
+    let odd = _mm256_cmp_ps::<_CMP_NLT_UQ>(d, _mm256_set1_ps(f32::MAX));
+    if _mm256_movemask_ps(odd) != 0 {
+        return _mm256_blendv_ps(r, _mm256_div_ps(one, d), odd);
+    }
+    r
+}
+
 #[target_feature(enable = "avx2,fma")]
 fn sigmoid(x: __m256) -> __m256 {
     let one = _mm256_set1_ps(1.0);
     let neg = _mm256_sub_ps(_mm256_setzero_ps(), x);
-    _mm256_div_ps(one, _mm256_add_ps(one, exp256(neg)))
+    recip(_mm256_add_ps(one, exp256(neg)))
 }
 
 #[target_feature(enable = "avx2,fma")]
 fn tanh(x: __m256) -> __m256 {
     let one = _mm256_set1_ps(1.0);
     let e = exp256(_mm256_mul_ps(_mm256_set1_ps(-2.0), x));
-    _mm256_sub_ps(_mm256_div_ps(_mm256_set1_ps(2.0), _mm256_add_ps(one, e)), one)
+    _mm256_fmsub_ps(_mm256_set1_ps(2.0), recip(_mm256_add_ps(one, e)), one)
 }
 
 #[cfg(test)]
