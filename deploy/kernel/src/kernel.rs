@@ -7,7 +7,7 @@ use crate::pack::{flat, Lanes, Packed, GATE_LANES, ROW_BLOCKS, UNIT_BLOCKS};
 use crate::scalar;
 use crate::weights::{LstmWeights, GROUPS, HIDDEN, INPUTS, STEPS};
 
-/// Which block step runs.
+/// Which implementation of the step runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Isa {
     /// 8-lane AVX2 with fused multiply-add (x86-64 CPUs since 2013).
@@ -44,8 +44,8 @@ impl Isa {
     }
 }
 
-/// The kernel with its weights packed and its state buffers made once: a forward allocates
-/// nothing.
+/// The kernel with its weights packed and its state buffers made once, so the per-sample
+/// call ([`NativeLstm::row_into`]) allocates nothing.
 pub struct NativeLstm {
     packed: Packed,
     isa: Isa,

@@ -5,8 +5,7 @@
 //! At batch 1 the TorchScript module's cost is per op, not arithmetic: ~13 µs per recurrent
 //! step for four small ops. The arithmetic of a step is ~93 k multiply-adds for all eight
 //! models, a few µs on one core. This crate does that arithmetic directly, on weights laid out
-//! once so that each block of eight hidden units keeps its four gates in registers from the
-//! matrix product through the cell update.
+//! once in the order a step streams them (see `pack.rs`), eight lanes at a time.
 //!
 //! The kernel is not a new model: it takes the weights of the module it replaces, and its users
 //! (the robot node) accept it only after it reproduces that module's golden outputs.
