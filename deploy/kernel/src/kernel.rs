@@ -141,10 +141,10 @@ impl NativeLstm {
 
     /// Steps 0..steps on one window, calling `emit(t, outputs)` after every step, in raw units.
     fn run(&mut self, window: &[f32], steps: usize, mut emit: impl FnMut(usize, &[f32; GROUPS])) {
-        let p = &self.packed;
+        let (p, n) = (&self.packed, &self.packed.src);
         for (t, (x, w)) in self.x.iter_mut().zip(window).enumerate() {
             let i = t % INPUTS;
-            *x = (w - p.input_mean[i]) / p.input_std[i];
+            *x = (w - n.input_mean[i]) / n.input_std[i];
         }
         let stride = GROUPS * ROW_BLOCKS;
         for g in 0..GROUPS {
@@ -183,10 +183,10 @@ impl NativeLstm {
                 }
                 let dot: f32 = flat(h_next)
                     .iter()
-                    .zip(&p.head_w[g * HIDDEN..(g + 1) * HIDDEN])
+                    .zip(&n.head_w[g * HIDDEN..(g + 1) * HIDDEN])
                     .map(|(h, w)| h * w)
                     .sum();
-                *y = (dot + p.head_b[g]) * p.output_std[g] + p.output_mean[g];
+                *y = (dot + n.head_b[g]) * n.output_std[g] + n.output_mean[g];
             }
             emit(t, &y);
             std::mem::swap(&mut cur, &mut next);

@@ -55,13 +55,8 @@ pub struct Packed {
     pub bias: Vec<Lanes>,
     /// (G, PASSES, HIDDEN, GROUP) × LANES: recurrent weights in the order a step reads them.
     pub w_h: Vec<Lanes>,
-    /// (G, H)
-    pub head_w: Vec<f32>,
-    pub head_b: Vec<f32>,
-    pub input_mean: Vec<f32>,
-    pub input_std: Vec<f32>,
-    pub output_mean: Vec<f32>,
-    pub output_std: Vec<f32>,
+    /// The weights as given (validated): the heads and the normalisation are read from it.
+    pub src: LstmWeights,
 }
 
 impl Packed {
@@ -88,12 +83,7 @@ impl Packed {
             w_x,
             bias,
             w_h,
-            head_w: src.head_w.clone(),
-            head_b: src.head_b.clone(),
-            input_mean: src.input_mean.clone(),
-            input_std: src.input_std.clone(),
-            output_mean: src.output_mean.clone(),
-            output_std: src.output_std.clone(),
+            src: src.clone(),
         }
     }
 
