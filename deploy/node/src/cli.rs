@@ -85,6 +85,12 @@ pub struct ParamArgs {
     pub max_step_rad_s: Option<f64>,
     #[arg(long)]
     pub domain_id: Option<u16>,
+    /// SCHED_FIFO priority 1..=99 for the input and engine threads (0 = off).
+    #[arg(long)]
+    pub realtime_priority: Option<u8>,
+    /// Lock all memory at start (mlockall).
+    #[arg(long)]
+    pub lock_memory: bool,
     /// What computes a prediction (overrides `kernel` in the parameter file).
     #[arg(long, value_enum)]
     pub kernel: Option<crate::params::Kernel>,
@@ -121,6 +127,12 @@ impl ParamArgs {
         set(&mut p.torque_topic, &self.torque_topic);
         if let Some(k) = self.kernel {
             p.kernel = k;
+        }
+        if let Some(r) = self.realtime_priority {
+            p.realtime_priority = r;
+        }
+        if self.lock_memory {
+            p.lock_memory = true;
         }
         if let Some(k) = self.future_distance {
             p.future_distance = k;

@@ -195,6 +195,8 @@ fn read_input(
 /// counted and reported on the status topic.
 pub fn run(mut bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Report, NodeError> {
     tch::set_num_threads(valid.params.torch_threads as i32);
+    valid.realtime.apply_process()?;
+    valid.realtime.apply_thread()?;
     bundle.warm_up(WARM_UP_RUNS)?;
     let layout = bundle.layout.clone();
     let hardware_id = bundle.model_path.display().to_string();
@@ -224,9 +226,13 @@ pub fn run(mut bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Repor
     let (tx, rx) = std::sync::mpsc::channel();
     let reader = {
         let reader_stop = reader_stop.clone();
+        let realtime = valid.realtime;
         std::thread::Builder::new()
             .name("dyad-node-input".into())
-            .spawn(move || read_input(input, tx, reader_stop))
+            .spawn(move || {
+                realtime.apply_thread()?;
+                read_input(input, tx, reader_stop)
+            })
             .map_err(NodeError::io("input thread"))?
     };
 

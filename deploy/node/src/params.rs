@@ -31,6 +31,10 @@ pub struct Params {
     pub torch_threads: usize,
     /// What runs the LSTMs: the native kernel or the TorchScript modules.
     pub kernel: Kernel,
+    /// SCHED_FIFO priority (1..=99) for the input and engine threads; 0 = normal scheduling.
+    pub realtime_priority: u8,
+    /// mlockall at start, so no page fault lands in a sample period.
+    pub lock_memory: bool,
     pub limits: LimitParams,
     pub interaction: InteractionParams,
 }
@@ -96,6 +100,8 @@ impl Default for Params {
             best_effort_input: false,
             torch_threads: 1,
             kernel: Kernel::Auto,
+            realtime_priority: 0,
+            lock_memory: false,
             limits: LimitParams::default(),
             interaction: InteractionParams::default(),
         }
@@ -140,6 +146,11 @@ torch_threads = 1
 # golden outputs at start), "torchscript" (the bundle's TorchScript modules), or "auto" (native
 # when the bundle carries its weights, else TorchScript).
 kernel = "auto"
+# Real-time scheduling of the input and engine threads: SCHED_FIFO priority 1..=99 (0 = off),
+# and all memory locked at start. Both need root or capabilities (CAP_SYS_NICE, CAP_IPC_LOCK);
+# on a dedicated core they keep the rest of the PC from delaying a sample.
+realtime_priority = 0
+lock_memory = false
 
 [limits]
 # Therapist joints in their own numbering: left hip, left knee, right hip, right knee.
@@ -202,6 +213,13 @@ impl Params {
                 "torch_threads",
                 self.torch_threads,
                 "use 1..=64 (1 is fastest for one window)",
+            ));
+        }
+        if self.realtime_priority > 99 {
+            return Err(NodeError::param(
+                "realtime_priority",
+                self.realtime_priority,
+                "use 1..=99 for SCHED_FIFO, or 0 for normal scheduling",
             ));
         }
         for ip in &self.interfaces {
@@ -284,6 +302,10 @@ impl Params {
             },
             stale_timeout: stale,
             status_period,
+            realtime: crate::realtime::Realtime {
+                priority: (self.realtime_priority > 0).then_some(self.realtime_priority),
+                lock_memory: self.lock_memory,
+            },
             torque,
         })
     }
@@ -297,6 +319,7 @@ pub struct Valid {
     pub stale_timeout: Duration,
     pub status_period: Duration,
     pub torque: Option<SpringDamper>,
+    pub realtime: crate::realtime::Realtime,
 }
 
 fn duration(key: &str, ms: f64, range: std::ops::RangeInclusive<f64>) -> Result<Duration, NodeError> {
@@ -376,6 +399,14 @@ mod tests {
         p.interaction.mirror = Some([3, 3, 1, 2]);
         assert!(check(p.clone()).unwrap().contains("mirror"));
         p.interaction.mirror = Some([3, 4, 1, 2]);
+        p.realtime_priority = 100;
+        assert!(check(p.clone()).unwrap().contains("realtime_priority"));
+        p.realtime_priority = 0;
+        assert_eq!(p.validate(&layout()).unwrap().realtime.priority, None);
+        (p.realtime_priority, p.lock_memory) = (20, true);
+        let rt = p.validate(&layout()).unwrap().realtime;
+        assert_eq!((rt.priority, rt.lock_memory), (Some(20), true));
+        (p.realtime_priority, p.lock_memory) = (0, false);
         let v = p.validate(&layout()).unwrap();
         assert_eq!(v.torque.unwrap().mirror, PAPER_MIRROR);
         assert_eq!(v.stale_timeout, Duration::from_millis(20));

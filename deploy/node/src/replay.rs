@@ -86,6 +86,8 @@ fn target(rec: &Recording, period_s: f64, i: usize, k: usize) -> Option<[f64; 8]
 
 pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -> Result<Report, NodeError> {
     tch::set_num_threads(valid.params.torch_threads as i32);
+    valid.realtime.apply_process()?;
+    valid.realtime.apply_thread()?;
     // Steady state from the first sample, as on the robot (see Bundle::warm_up).
     bundle.warm_up(20)?;
     let layout = bundle.layout.clone();

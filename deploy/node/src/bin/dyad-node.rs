@@ -100,6 +100,16 @@ fn run(cli: RunArgs) -> anyhow::Result<()> {
         p.stale_timeout_ms,
         p.domain_id
     );
+    let rt = valid.realtime;
+    if rt.priority.is_some() || rt.lock_memory {
+        eprintln!(
+            "dyad-node: real time: {}{}",
+            rt.priority.map_or("normal scheduling".to_string(), |p| format!(
+                "SCHED_FIFO priority {p}"
+            )),
+            if rt.lock_memory { ", memory locked" } else { "" }
+        );
+    }
     if cli.check {
         println!("ok");
         return Ok(());
