@@ -152,14 +152,7 @@ impl Bundle {
         let golden = GoldenFile::read(&golden_path)?;
         let v = golden.verify(&model, GOLDEN_TOLERANCE)?;
         if !v.passed() {
-            return Err(NodeError::Golden {
-                model: model_path,
-                golden: golden_path,
-                max_abs_diff: v.max_abs_diff,
-                tolerance: v.tolerance,
-                sha256: v.sha256,
-                expected_sha256: v.expected_sha256,
-            });
+            return Err(refusal(model_path, golden_path, v));
         }
         let window_entry = model_path
             .file_name()
@@ -170,14 +163,7 @@ impl Bundle {
             let m = Model::load(&path)?;
             let r = golden.verify_row(&m, &window_entry, row, GOLDEN_TOLERANCE)?;
             if !r.passed() {
-                return Err(NodeError::Golden {
-                    model: path,
-                    golden: golden_path,
-                    max_abs_diff: r.max_abs_diff,
-                    tolerance: r.tolerance,
-                    sha256: r.sha256,
-                    expected_sha256: None,
-                });
+                return Err(refusal(path, golden_path, r));
             }
             rows.insert(row, m);
         }
@@ -190,14 +176,7 @@ impl Bundle {
                 })?;
                 let v = golden.verify_native(&mut kernel, &window_entry, &source, GOLDEN_TOLERANCE)?;
                 if !v.passed() {
-                    return Err(NodeError::Golden {
-                        model: source,
-                        golden: golden_path,
-                        max_abs_diff: v.max_abs_diff,
-                        tolerance: v.tolerance,
-                        sha256: v.sha256,
-                        expected_sha256: None,
-                    });
+                    return Err(refusal(source, golden_path, v));
                 }
                 Some(Native {
                     kernel,
@@ -282,6 +261,18 @@ impl Bundle {
                 Ok(t.elapsed())
             })
             .collect()
+    }
+}
+
+/// Why `model` may not run: its check against `golden` failed.
+fn refusal(model: PathBuf, golden: PathBuf, v: dyad_torchscript::Verification) -> NodeError {
+    NodeError::Golden {
+        model,
+        golden,
+        max_abs_diff: v.max_abs_diff,
+        tolerance: v.tolerance,
+        sha256: v.sha256,
+        expected_sha256: v.expected_sha256,
     }
 }
 

@@ -42,21 +42,8 @@ fn the_authors_models_reproduce_golden_json_to_1e_5_through_the_node() {
             let valid = wide_open(&bundle, k);
             let layout = bundle.layout.clone();
             let mut engine = Engine::new(&mut bundle.model, layout, &valid);
-            let mut last = None;
-            for (i, sample) in golden_rows().iter().enumerate() {
-                last = engine
-                    .on_sample(Duration::from_micros(3003 * i as u64), sample)
-                    .output;
-            }
-            let out = last.expect("a prediction once 50 samples are in");
-            for f in 0..8 {
-                let want = expected[row * 8 + f] as f64;
-                assert!(
-                    (out.state[f] - want).abs() <= 1e-5,
-                    "{file} horizon {k} feature {f}: {} vs golden {want}",
-                    out.state[f]
-                );
-            }
+            let out = run_golden_window(&mut engine);
+            assert_row(&out, expected, row, &format!("{file} horizon {k}"));
         }
     }
 }
@@ -197,6 +184,18 @@ fn a_bare_model_needs_golden_vectors_and_a_valid_target_offset() {
     ));
 }
 
+/// Every feature of `out` is golden output row `row` to 1e-5.
+fn assert_row(out: &dyad_node::Output, expected: &[f32], row: usize, what: &str) {
+    for f in 0..8 {
+        let want = expected[row * 8 + f] as f64;
+        assert!(
+            (out.state[f] - want).abs() <= 1e-5,
+            "{what}, feature {f}: {} vs golden {want}",
+            out.state[f]
+        );
+    }
+}
+
 /// Feeds the golden window sample by sample through `engine` and returns the output.
 fn run_golden_window<P: dyad_node::Predictor>(engine: &mut Engine<P>) -> dyad_node::Output {
     let mut last = None;
@@ -230,14 +229,7 @@ fn the_native_kernel_reproduces_the_authors_models_at_every_horizon() {
             let mut engine = open_authors(file, offset).into_engine(&valid).unwrap();
             assert!(engine.kernel().starts_with("native ("), "{}", engine.kernel());
             let out = run_golden_window(&mut engine);
-            for f in 0..8 {
-                let want = expected[row * 8 + f] as f64;
-                assert!(
-                    (out.state[f] - want).abs() <= 1e-5,
-                    "{file} horizon {k} feature {f}: native {} vs golden {want}",
-                    out.state[f]
-                );
-            }
+            assert_row(&out, expected, row, &format!("{file} horizon {k}, native"));
         }
     }
 }
@@ -274,14 +266,12 @@ fn the_kernel_parameter_picks_what_runs_and_refuses_native_without_weights() {
     valid.params.kernel = Kernel::Auto;
     let mut engine = new.into_engine(&valid).unwrap();
     let out = run_golden_window(&mut engine);
-    for f in 0..8 {
-        let want = golden.models["model.pt"].output.values[(24 + 3) * 8 + f] as f64;
-        assert!(
-            (out.state[f] - want).abs() <= 1e-5,
-            "feature {f}: {} vs {want}",
-            out.state[f]
-        );
-    }
+    assert_row(
+        &out,
+        &golden.models["model.pt"].output.values,
+        24 + 3,
+        "bundle horizon 3, auto",
+    );
 }
 
 /// `bundle_from_authors` plus `lstm.safetensors` (the authors' weights, identity
