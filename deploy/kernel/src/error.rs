@@ -1,11 +1,11 @@
 #[derive(Debug, thiserror::Error)]
 pub enum KernelError {
-    #[error("LSTM weight `{field}` has {got} values, expected {expected} ({shape}); export the weights in PyTorch's layout (weight_ih_l0 is (4H, I), gates in the order input, forget, cell, output)")]
+    #[error("LSTM weight `{field}` has {got} values, expected {expected} ({}); export the weights in PyTorch's layout (weight_ih_l0 is (4H, I), gates in the order input, forget, cell, output)", shape_text(.shape))]
     Shape {
         field: &'static str,
         got: usize,
         expected: usize,
-        shape: &'static str,
+        shape: &'static [usize],
     },
 
     #[error("LSTM weight `{field}` holds a non-finite value at index {index}; the weights file is damaged or the training diverged")]
@@ -29,3 +29,9 @@ pub enum KernelError {
 }
 
 use crate::weights::{INPUTS, STEPS};
+
+/// `(8, 200, 50)`
+fn shape_text(shape: &[usize]) -> String {
+    let dims: Vec<String> = shape.iter().map(usize::to_string).collect();
+    format!("({})", dims.join(", "))
+}

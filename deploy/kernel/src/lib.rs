@@ -21,4 +21,4 @@ mod x86;
 
 pub use error::KernelError;
 pub use kernel::{Isa, NativeLstm};
-pub use weights::{LstmWeights, GROUPS, HIDDEN, INPUTS, STEPS};
+pub use weights::{LstmWeights, FIELDS, GROUPS, HIDDEN, INPUTS, STEPS};

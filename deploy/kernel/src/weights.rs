@@ -11,9 +11,24 @@ pub const HIDDEN: usize = 50;
 /// Samples per window, and so recurrent steps of a whole-window forward.
 pub const STEPS: usize = 50;
 
+/// Each field of [`LstmWeights`] by name, with its shape, in the order of
+/// [`LstmWeights::fields`]; the weights file holds one tensor of each.
+pub const FIELDS: [(&str, &[usize]); 10] = [
+    ("w_ih", &[GROUPS, 4 * HIDDEN, INPUTS]),
+    ("w_hh", &[GROUPS, 4 * HIDDEN, HIDDEN]),
+    ("b_ih", &[GROUPS, 4 * HIDDEN]),
+    ("b_hh", &[GROUPS, 4 * HIDDEN]),
+    ("head_w", &[GROUPS, HIDDEN]),
+    ("head_b", &[GROUPS]),
+    ("input_mean", &[INPUTS]),
+    ("input_std", &[INPUTS]),
+    ("output_mean", &[GROUPS]),
+    ("output_std", &[GROUPS]),
+];
+
 /// Eight LSTMs' weights in PyTorch's layout (gates in the order input, forget, cell, output),
 /// stacked on a leading model axis, with the normalisation the module applies around them.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct LstmWeights {
     /// (G, 4H, I): each model's `weight_ih_l0`.
     pub w_ih: Vec<f32>,
@@ -42,21 +57,40 @@ impl LstmWeights {
         self.output_std = vec![1.0; GROUPS];
     }
 
+    /// The fields in the order of [`FIELDS`].
+    pub fn fields(&self) -> [&Vec<f32>; 10] {
+        [
+            &self.w_ih,
+            &self.w_hh,
+            &self.b_ih,
+            &self.b_hh,
+            &self.head_w,
+            &self.head_b,
+            &self.input_mean,
+            &self.input_std,
+            &self.output_mean,
+            &self.output_std,
+        ]
+    }
+
+    pub fn fields_mut(&mut self) -> [&mut Vec<f32>; 10] {
+        [
+            &mut self.w_ih,
+            &mut self.w_hh,
+            &mut self.b_ih,
+            &mut self.b_hh,
+            &mut self.head_w,
+            &mut self.head_b,
+            &mut self.input_mean,
+            &mut self.input_std,
+            &mut self.output_mean,
+            &mut self.output_std,
+        ]
+    }
+
     pub(crate) fn check(&self) -> Result<(), KernelError> {
-        let g4h = GROUPS * 4 * HIDDEN;
-        let fields: [(&'static str, &[f32], usize, &'static str); 10] = [
-            ("w_ih", &self.w_ih, g4h * INPUTS, "(8, 200, 8)"),
-            ("w_hh", &self.w_hh, g4h * HIDDEN, "(8, 200, 50)"),
-            ("b_ih", &self.b_ih, g4h, "(8, 200)"),
-            ("b_hh", &self.b_hh, g4h, "(8, 200)"),
-            ("head_w", &self.head_w, GROUPS * HIDDEN, "(8, 50)"),
-            ("head_b", &self.head_b, GROUPS, "(8)"),
-            ("input_mean", &self.input_mean, INPUTS, "(8)"),
-            ("input_std", &self.input_std, INPUTS, "(8)"),
-            ("output_mean", &self.output_mean, GROUPS, "(8)"),
-            ("output_std", &self.output_std, GROUPS, "(8)"),
-        ];
-        for (field, values, expected, shape) in fields {
+        for ((field, shape), values) in FIELDS.into_iter().zip(self.fields()) {
+            let expected = shape.iter().product();
             if values.len() != expected {
                 return Err(KernelError::Shape {
                     field,

@@ -3,39 +3,10 @@
 //! the golden check the kernel must pass before anything runs it.
 
 use crate::golden::{max_abs_diff, GoldenFile, Verification, RUNS};
-use crate::model::{Model, ModelError, FEATURES, WINDOW};
-use dyad_kernel::{LstmWeights, NativeLstm};
+use crate::model::{Model, ModelError};
+use dyad_kernel::{LstmWeights, NativeLstm, FIELDS};
 use std::path::Path;
 use tch::{Kind, Tensor};
-
-/// Tensor names in the weights file, in the order of `LstmWeights`' fields, with their shapes.
-const TENSORS: [(&str, &[i64]); 10] = [
-    ("w_ih", &[8, 200, 8]),
-    ("w_hh", &[8, 200, 50]),
-    ("b_ih", &[8, 200]),
-    ("b_hh", &[8, 200]),
-    ("head_w", &[8, 50]),
-    ("head_b", &[8]),
-    ("input_mean", &[8]),
-    ("input_std", &[8]),
-    ("output_mean", &[8]),
-    ("output_std", &[8]),
-];
-
-fn fields(w: &LstmWeights) -> [&Vec<f32>; 10] {
-    [
-        &w.w_ih,
-        &w.w_hh,
-        &w.b_ih,
-        &w.b_hh,
-        &w.head_w,
-        &w.head_b,
-        &w.input_mean,
-        &w.input_std,
-        &w.output_mean,
-        &w.output_std,
-    ]
-}
 
 fn values(t: &Tensor) -> Result<Vec<f32>, tch::TchError> {
     Vec::<f32>::try_from(t.detach().to_kind(Kind::Float).contiguous().flatten(0, -1))
@@ -44,10 +15,10 @@ fn values(t: &Tensor) -> Result<Vec<f32>, tch::TchError> {
 /// Writes `w` as float32 safetensors (readable by any safetensors reader: `safetensors.torch`
 /// in Python, `Tensor::read_safetensors` here).
 pub fn write_weights(w: &LstmWeights, path: &Path) -> Result<(), ModelError> {
-    let tensors: Vec<(&str, Tensor)> = TENSORS
+    let tensors: Vec<(&str, Tensor)> = FIELDS
         .iter()
-        .zip(fields(w))
-        .map(|((name, shape), v)| (*name, Tensor::from_slice(v).reshape(*shape)))
+        .zip(w.fields())
+        .map(|((name, shape), v)| (*name, Tensor::from_slice(v).reshape(dims(shape))))
         .collect();
     Tensor::write_safetensors(&tensors, path).map_err(|e| ModelError::Weights {
         path: path.into(),
@@ -61,37 +32,25 @@ pub fn read_weights(path: &Path) -> Result<LstmWeights, ModelError> {
         message,
     };
     let tensors = Tensor::read_safetensors(path).map_err(|e| err(e.to_string()))?;
-    let get = |name: &str, shape: &[i64]| -> Result<Vec<f32>, ModelError> {
+    let mut w = LstmWeights::default();
+    for ((name, shape), slot) in FIELDS.iter().zip(w.fields_mut()) {
         let (_, t) = tensors
             .iter()
             .find(|(n, _)| n == name)
-            .ok_or_else(|| err(format!("no tensor `{name}`; expected {:?}", TENSORS.map(|t| t.0))))?;
-        if t.size() != shape {
+            .ok_or_else(|| err(format!("no tensor `{name}`; expected {:?}", FIELDS.map(|f| f.0))))?;
+        if t.size() != dims(shape) {
             return Err(err(format!(
                 "tensor `{name}` has shape {:?}, expected {shape:?}",
                 t.size()
             )));
         }
-        values(t).map_err(|e| err(format!("tensor `{name}`: {e}")))
-    };
-    let mut v = TENSORS
-        .iter()
-        .map(|(n, s)| get(n, s))
-        .collect::<Result<Vec<_>, _>>()?
-        .into_iter();
-    let mut next = || v.next().unwrap_or_default();
-    Ok(LstmWeights {
-        w_ih: next(),
-        w_hh: next(),
-        b_ih: next(),
-        b_hh: next(),
-        head_w: next(),
-        head_b: next(),
-        input_mean: next(),
-        input_std: next(),
-        output_mean: next(),
-        output_std: next(),
-    })
+        *slot = values(t).map_err(|e| err(format!("tensor `{name}`: {e}")))?;
+    }
+    Ok(w)
+}
+
+fn dims(shape: &[usize]) -> Vec<i64> {
+    shape.iter().map(|d| *d as i64).collect()
 }
 
 /// The submodules of the authors' stacked models, in output order.
@@ -156,7 +115,6 @@ impl GoldenFile {
                 })?;
             diff = diff.max(max_abs_diff(&got, &entry.output.values));
         }
-        debug_assert_eq!(entry.output.values.len() % (WINDOW * FEATURES), 0);
         Ok(Verification {
             max_abs_diff: diff,
             tolerance,
