@@ -6,7 +6,8 @@
 //! (PyTorch's, for the authors'); one JSON line per module.
 //! `trace_inference OUT_DIR ROW [BUNDLE_DIR MODEL_DIR...]`
 
-use dyad_lstm::{trace, GroupedLstm, Normalisation, Output, TrainedLstm};
+use dyad_lstm::{from_native_weights, trace, Output, TrainedLstm};
+use dyad_torchscript::{authors_weights, Model};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 use tch::Tensor;
@@ -60,16 +61,10 @@ fn main() {
     std::fs::create_dir_all(&out).expect("OUT_DIR");
     let authors = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/models/authors");
     let file = "stacked_future_model.pt";
-    let params = tch::CModule::load(authors.join(file))
-        .and_then(|m| m.named_parameters())
-        .expect("the authors' module loads");
-    let lstm = GroupedLstm::from_authors(&params).expect("the authors' layout");
-    let identity = Normalisation {
-        input_mean: vec![0.0; 8],
-        input_std: vec![1.0; 8],
-        target_mean: vec![0.0; 8],
-        target_std: vec![1.0; 8],
-    };
+    let weights = Model::load(&authors.join(file))
+        .and_then(|m| authors_weights(&m))
+        .expect("the authors' module loads, in their layout");
+    let (lstm, identity) = from_native_weights(&weights).expect("the authors' weights");
     let (x, y) = golden(&authors.join("golden.json"), file);
     let (window, rows) = (
         out.join("authors_window.pt"),

@@ -1,9 +1,9 @@
 //! Eight single-output LSTMs (8 → 50, one layer, a linear head at every step) — the paper's and
 //! the authors' architecture — with their weights stacked on a leading group axis, laid out
 //! exactly as PyTorch's per-model `weight_ih_l0` etc. (the tests load the authors' models into
-//! it and reproduce their outputs).
+//! it through `from_native_weights` and reproduce their outputs).
 
-use tch::{nn, Kind, Tensor};
+use tch::{nn, Tensor};
 
 pub const INPUTS: i64 = 8;
 pub const GROUPS: i64 = 8;
@@ -63,30 +63,5 @@ impl GroupedLstm {
             })
             .collect();
         Tensor::cat(&outs, -1)
-    }
-
-    /// The authors' layout: submodules `j1p..j4p, j1v..j4v`, each `lstm.{weight,bias}_{ih,hh}_l0`
-    /// and `linear.{weight,bias}`.
-    pub fn from_authors(params: &[(String, Tensor)]) -> Result<GroupedLstm, String> {
-        let names = ["j1p", "j2p", "j3p", "j4p", "j1v", "j2v", "j3v", "j4v"];
-        let get = |m: &str, p: &str| -> Result<Tensor, String> {
-            params
-                .iter()
-                .find(|(n, _)| n == &format!("{m}.{p}"))
-                .map(|(_, t)| t.detach().to_kind(Kind::Float))
-                .ok_or_else(|| format!("the module has no parameter {m}.{p}"))
-        };
-        let stack = |p: &str| -> Result<Tensor, String> {
-            let ts: Vec<Tensor> = names.iter().map(|m| get(m, p)).collect::<Result<_, _>>()?;
-            Ok(Tensor::stack(&ts, 0))
-        };
-        Ok(GroupedLstm {
-            w_ih: stack("lstm.weight_ih_l0")?,
-            w_hh: stack("lstm.weight_hh_l0")?,
-            b_ih: stack("lstm.bias_ih_l0")?,
-            b_hh: stack("lstm.bias_hh_l0")?,
-            head_w: stack("linear.weight")?.view([GROUPS, HIDDEN]),
-            head_b: stack("linear.bias")?.view([GROUPS]),
-        })
     }
 }

@@ -166,6 +166,45 @@ pub fn native_weights(l: &GroupedLstm, n: &Normalisation) -> Result<dyad_kernel:
     })
 }
 
+/// The inverse of [`native_weights`]: the grouped recurrence and its normalisation from weights
+/// in PyTorch's layout, e.g. the authors' models as `dyad_torchscript::authors_weights` reads
+/// them (their parameter names live there, once).
+pub fn from_native_weights(w: &dyad_kernel::LstmWeights) -> Result<(GroupedLstm, Normalisation), LstmError> {
+    let fields = w.fields();
+    let values = |i: usize| -> Result<&[f32], LstmError> {
+        let (name, shape) = dyad_kernel::FIELDS[i];
+        let expected: usize = shape.iter().product();
+        if fields[i].len() != expected {
+            return Err(LstmError::Data(format!(
+                "weights field `{name}` holds {} values, expected {expected} for shape {shape:?}",
+                fields[i].len()
+            )));
+        }
+        Ok(fields[i])
+    };
+    let tensor = |i: usize| -> Result<Tensor, LstmError> {
+        let dims: Vec<i64> = dyad_kernel::FIELDS[i].1.iter().map(|d| *d as i64).collect();
+        Ok(Tensor::from_slice(values(i)?).view(dims.as_slice()))
+    };
+    let vector =
+        |i: usize| -> Result<Vec<f64>, LstmError> { Ok(values(i)?.iter().map(|v| f64::from(*v)).collect()) };
+    let lstm = GroupedLstm {
+        w_ih: tensor(0)?,
+        w_hh: tensor(1)?,
+        b_ih: tensor(2)?,
+        b_hh: tensor(3)?,
+        head_w: tensor(4)?,
+        head_b: tensor(5)?,
+    };
+    let normalisation = Normalisation {
+        input_mean: vector(6)?,
+        input_std: vector(7)?,
+        target_mean: vector(8)?,
+        target_std: vector(9)?,
+    };
+    Ok((lstm, normalisation))
+}
+
 /// Traces `lstm` with normalisation `n` inside to one TorchScript module taking raw (B, 50, 8)
 /// inputs, returning raw `output`, and saves it at `path`.
 pub fn trace(lstm: &GroupedLstm, n: &Normalisation, output: Output, path: &Path) -> Result<(), LstmError> {
@@ -248,6 +287,40 @@ mod tests {
                 assert!(d < 1e-5, "row {row}: max |diff| {d}");
             }
         });
+    }
+
+    #[test]
+    fn native_weights_round_trip_and_a_short_field_is_named() {
+        let (_vs, lstm) = random_lstm();
+        let n = Normalisation {
+            input_mean: vec![0.25; 8],
+            input_std: vec![2.0; 8],
+            target_mean: vec![-0.5; 8],
+            target_std: vec![4.0; 8],
+        };
+        let w = native_weights(&lstm, &n).unwrap();
+        let (back, back_n) = from_native_weights(&w).unwrap();
+        assert_eq!(back_n, n);
+        assert_eq!(native_weights(&back, &back_n).unwrap(), w);
+        let x = Tensor::randn([2, 50, INPUTS], (Kind::Float, Device::Cpu));
+        // Bit-identical weights; libtorch may pick another kernel path for tensors that need
+        // no gradient, so the outputs agree to rounding.
+        let d = max_diff(
+            &tch::no_grad(|| back.forward(&x)),
+            &tch::no_grad(|| lstm.forward(&x)),
+        );
+        assert!(d < 1e-6, "max |diff| {d}");
+
+        let mut short = w;
+        short.b_hh.pop();
+        let err = from_native_weights(&short)
+            .err()
+            .expect("a short field is refused")
+            .to_string();
+        assert!(
+            err.contains("`b_hh`") && err.contains("1599") && err.contains("1600"),
+            "{err}"
+        );
     }
 
     #[test]

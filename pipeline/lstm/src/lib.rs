@@ -8,6 +8,6 @@ mod params;
 mod train;
 
 pub use grouped::{GroupedLstm, GROUPS, HIDDEN, INPUTS};
-pub use inference::{native_weights, trace, Output, UnrolledLstm};
+pub use inference::{from_native_weights, native_weights, trace, Output, UnrolledLstm};
 pub use params::{LstmError, LstmParams, Schedule, ValidLstmParams};
 pub use train::{raw_batch, train, EpochReport, LstmMeta, Normalisation, TrainedLstm};

@@ -1,7 +1,7 @@
 //! The grouped recurrence equals the authors' eight LSTMs: their weights loaded into it
 //! reproduce golden.json (computed by PyTorch from their TorchScript files) to 1e-5.
 
-use dyad_lstm::GroupedLstm;
+use dyad_torchscript::{authors_weights, Model};
 use std::path::PathBuf;
 
 fn authors() -> PathBuf {
@@ -20,9 +20,8 @@ fn authors_weights_in_the_grouped_recurrence_reproduce_their_golden_outputs() {
         .collect();
     let x = tch::Tensor::from_slice(&input).view([1, 50, 8]);
     for name in ["stacked_model.pt", "stacked_future_model.pt"] {
-        let module = tch::CModule::load(authors().join(name)).unwrap();
-        let params = module.named_parameters().unwrap();
-        let lstm = GroupedLstm::from_authors(&params).unwrap();
+        let weights = authors_weights(&Model::load(&authors().join(name)).unwrap()).unwrap();
+        let (lstm, _identity) = dyad_lstm::from_native_weights(&weights).unwrap();
         let y: Vec<f32> = Vec::try_from(tch::no_grad(|| lstm.forward(&x)).flatten(0, -1)).unwrap();
         let want: Vec<f64> = golden["models"][name]["output"]
             .as_array()
