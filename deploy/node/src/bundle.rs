@@ -219,48 +219,48 @@ impl Bundle {
     }
 
     /// The engine that runs this bundle under `valid`: the native kernel, or the TorchScript
-    /// modules (the row module of the horizon when there is one), as `kernel` resolves.
+    /// modules (the row module of the horizon when there is one), as `kernel` resolves. The
+    /// row modules are dropped when the native kernel runs: nothing would call them.
     pub fn into_engine(
         self,
         valid: &crate::params::Valid,
     ) -> Result<crate::engine::Engine<crate::engine::Modules>, NodeError> {
-        let native = match self.resolve_kernel(valid.params.kernel)? {
-            Kernel::Native => self.native.map(|n| n.kernel),
-            _ => None,
+        let (native, rows) = match self.resolve_kernel(valid.params.kernel)? {
+            Kernel::Native => (self.native.map(|n| n.kernel), BTreeMap::new()),
+            _ => (None, self.rows),
         };
         let modules = crate::engine::Modules {
             window: self.model,
-            rows: self.rows,
+            rows,
             native,
         };
         Ok(crate::engine::Engine::new(modules, self.layout, valid))
     }
 
-    /// Runs `runs` forwards on a zero window: TorchScript's profiling executor optimises the
-    /// graph during the first calls (tens of ms each), which must not happen on the first live
-    /// sample. Returns the duration of each run.
-    pub fn warm_up(&mut self, runs: usize) -> Result<Vec<std::time::Duration>, NodeError> {
+    /// Runs `runs` forwards on a zero window through what `kernel` resolves to: TorchScript's
+    /// profiling executor optimises the graph during the first calls (tens of ms each), which
+    /// must not happen on the first live sample, and the native kernel's first call pages in
+    /// its buffers. Only what will run is warmed (the 26 row modules cost seconds).
+    pub fn warm_up(&mut self, kernel: Kernel, runs: usize) -> Result<(), NodeError> {
         let zeros = dyad_torchscript::Window::new(vec![0.0; WINDOW * dyad_torchscript::FEATURES])?;
-        if let Some(n) = &mut self.native {
+        if let (Kernel::Native, Some(n)) = (self.resolve_kernel(kernel)?, &mut self.native) {
             for _ in 0..runs {
                 n.kernel.forward(&zeros.values).map_err(|e| NodeError::Bundle {
                     path: n.source.clone(),
                     message: e.to_string(),
                 })?;
             }
+            return Ok(());
         }
         for row in self.rows.values() {
             for _ in 0..runs {
                 row.forward_row(&zeros)?;
             }
         }
-        (0..runs)
-            .map(|_| {
-                let t = std::time::Instant::now();
-                self.model.forward(&zeros)?;
-                Ok(t.elapsed())
-            })
-            .collect()
+        for _ in 0..runs {
+            self.model.forward(&zeros)?;
+        }
+        Ok(())
     }
 }
 

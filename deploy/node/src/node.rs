@@ -197,7 +197,7 @@ pub fn run(mut bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Repor
     tch::set_num_threads(valid.params.torch_threads as i32);
     valid.realtime.apply_process()?;
     valid.realtime.apply_thread()?;
-    bundle.warm_up(WARM_UP_RUNS)?;
+    bundle.warm_up(valid.params.kernel, WARM_UP_RUNS)?;
     let layout = bundle.layout.clone();
     let hardware_id = bundle.model_path.display().to_string();
     let future_distance = Arc::new(AtomicUsize::new(valid.params.future_distance));

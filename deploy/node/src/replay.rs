@@ -89,7 +89,7 @@ pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -
     valid.realtime.apply_process()?;
     valid.realtime.apply_thread()?;
     // Steady state from the first sample, as on the robot (see Bundle::warm_up).
-    bundle.warm_up(20)?;
+    bundle.warm_up(valid.params.kernel, 20)?;
     let layout = bundle.layout.clone();
     let joints = layout.joints.clone();
     let period = Duration::from_secs_f64(1.0 / layout.rate_hz);
