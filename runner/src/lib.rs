@@ -27,4 +27,4 @@ pub use record::Recorder;
 pub use run_table::{run_table, RunTable};
 pub use slurm::cluster_is_up as slurm_cluster_is_up;
 pub use spec::{JobSpec, Metric, Progress};
-pub use table::{st_table, BaselineTable, StTable, TableRow};
+pub use table::{st_table, BaselineTable, RowBand, StTable, TableRow};

@@ -64,7 +64,8 @@ impl Stage {
     pub fn version(self) -> u32 {
         match self {
             // 2: the table gained the baseline rows.
-            Stage::Evaluate => 2,
+            // 3: plus the rMSE by output row (rmse_by_row.csv, `st_rmse_rows`).
+            Stage::Evaluate => 3,
             // 2: our own EM from one k-means run (was linfa's, from ten).
             Stage::Gmm => 2,
             // 2: the module is the unrolled grouped recurrence (same numbers, faster at batch 1).

@@ -1,8 +1,8 @@
 //! The Synthetic Therapist's rMSE table, shaped like the paper's Table I, built from a run's
 //! metric rows (`st_rmse` per fold, joint and quantity; the simulator's `noise_floor`): rows
 //! all-dyads and PT1..PTn, position and velocity averages ± std over the four joints, the
-//! per-joint values, the across-fold mean ± std of the leave-one-out folds, and the ratio to the
-//! noise floor when the data are simulated.
+//! per-joint values, the across-fold mean ± std of the leave-one-out folds, the ratio to the
+//! noise floor when the data are simulated, and the rMSE by output row (`st_rmse_rows`).
 
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -33,6 +33,36 @@ pub struct BaselineTable {
     pub loo_velocity: Option<(f64, f64)>,
 }
 
+/// One fold's rMSE over a band of output rows (joint averages; see `st_rmse_rows`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RowBand {
+    pub fold: String,
+    /// `0`, `1-9`, `10-49`, `24`: rows inclusive; row r has seen the first r + 1 inputs.
+    pub rows: String,
+    /// For a single row at or after the newest input: the node's horizon (future_distance).
+    pub horizon: Option<i64>,
+    pub position_deg: f64,
+    pub velocity_deg_s: f64,
+}
+
+impl RowBand {
+    fn first_row(&self) -> u32 {
+        self.rows
+            .split('-')
+            .next()
+            .and_then(|r| r.parse().ok())
+            .unwrap_or(u32::MAX)
+    }
+
+    fn last_row(&self) -> u32 {
+        self.rows
+            .split('-')
+            .next_back()
+            .and_then(|r| r.parse().ok())
+            .unwrap_or(u32::MAX)
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct StTable {
     pub rows: Vec<TableRow>,
@@ -42,6 +72,8 @@ pub struct StTable {
     pub noise_floor_position_deg: Option<f64>,
     pub noise_floor_velocity_deg_s: Option<f64>,
     pub baselines: Vec<BaselineTable>,
+    /// In fold order, then by first and last row.
+    pub row_bands: Vec<RowBand>,
 }
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -97,14 +129,16 @@ fn across_folds(rows: &[TableRow]) -> (MeanStd, MeanStd) {
 
 /// The metric keys the table reads; other rows are skipped, so a reader may fetch only these
 /// (the HTTP API does, for speed) and still get the same table.
-pub const TABLE_KEYS: [&str; 3] = ["st_rmse", "st_baseline_rmse", "noise_floor"];
+pub const TABLE_KEYS: [&str; 4] = ["st_rmse", "st_baseline_rmse", "noise_floor", "st_rmse_rows"];
 
 /// The table from `(key, value, labels JSON)` metric rows (`st_rmse`, `st_baseline_rmse`,
-/// `noise_floor`); `None` when the run has no `st_rmse` metrics.
+/// `noise_floor`, `st_rmse_rows`); `None` when the run has no `st_rmse` metrics.
 pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) -> Option<StTable> {
     let mut rmse: PerFold = BTreeMap::new();
     let mut baselines: BTreeMap<String, PerFold> = BTreeMap::new();
     let mut floor = [[f64::NAN; 4]; 2];
+    // (fold, rows) → (horizon, [position, velocity]).
+    let mut bands: BTreeMap<(String, String), (Option<i64>, [f64; 2])> = BTreeMap::new();
     for (key, value, labels) in metrics {
         if !TABLE_KEYS.contains(&key) {
             continue;
@@ -125,6 +159,12 @@ pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) 
                     .or_default()
                     .entry(fold())
                     .or_insert([[f64::NAN; 4]; 2])[q][j - 1] = value
+            }
+            ("st_rmse_rows", None) => {
+                let rows = l.get("rows").cloned().unwrap_or_default();
+                let band = bands.entry((fold(), rows)).or_insert((None, [f64::NAN; 2]));
+                band.0 = l.get("horizon").and_then(|h| h.parse().ok());
+                band.1[q] = value;
             }
             ("noise_floor", Some(j)) => {
                 let q = (l.get("unit").map(String::as_str) == Some("rad/s")) as usize;
@@ -158,6 +198,17 @@ pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) 
             }
         })
         .collect();
+    let mut row_bands: Vec<RowBand> = bands
+        .into_iter()
+        .map(|((fold, rows), (horizon, [p, v]))| RowBand {
+            fold,
+            rows,
+            horizon,
+            position_deg: p,
+            velocity_deg_s: v,
+        })
+        .collect();
+    row_bands.sort_by_key(|b| (fold_order(&b.fold), b.first_row(), b.last_row()));
     Some(StTable {
         rows,
         loo_position,
@@ -165,6 +216,7 @@ pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) 
         noise_floor_position_deg: fp,
         noise_floor_velocity_deg_s: fv,
         baselines,
+        row_bands,
     })
 }
 
@@ -239,6 +291,35 @@ impl StTable {
         }
         if let (Some(p), Some(v)) = (self.noise_floor_position_deg, self.noise_floor_velocity_deg_s) {
             s += &format!("\nnoise floor of the simulated therapist: {p:.2} deg, {v:.2} deg/s (mean of the four joints)\n");
+        }
+        s += &self.row_bands_markdown("all");
+        s
+    }
+
+    /// The bands of one fold: what the first rows' short history costs, and the horizons.
+    fn row_bands_markdown(&self, fold: &str) -> String {
+        let bands: Vec<&RowBand> = self.row_bands.iter().filter(|b| b.fold == fold).collect();
+        if bands.is_empty() {
+            return String::new();
+        }
+        let ratio = |v: f64, f: Option<f64>| f.map_or("–".to_string(), |f| format!("{:.2}×", v / f));
+        let mut s = format!(
+            "\n{} by output row (row r has seen the first r + 1 input samples):\n\n\
+             | rows | position (deg) | velocity (deg/s) | pos / floor | vel / floor |\n|---|---|---|---|---|\n",
+            fold_label(fold)
+        );
+        for b in bands {
+            let rows = match b.horizon {
+                Some(h) => format!("{} (horizon {h})", b.rows),
+                None => b.rows.clone(),
+            };
+            s += &format!(
+                "| {rows} | {:.2} | {:.2} | {} | {} |\n",
+                b.position_deg,
+                b.velocity_deg_s,
+                ratio(b.position_deg, self.noise_floor_position_deg),
+                ratio(b.velocity_deg_s, self.noise_floor_velocity_deg_s)
+            );
         }
         s
     }
@@ -325,7 +406,59 @@ mod tests {
         assert_eq!(t.csv().lines().count(), 5);
         assert!(t.csv().lines().nth(1).unwrap().starts_with("lstm,all,4.25"));
         assert!(t.baselines.is_empty());
+        assert!(t.row_bands.is_empty() && !t.markdown().contains("by output row"));
         assert!(st_table(std::iter::empty()).is_none());
+    }
+
+    #[test]
+    fn row_bands_sort_by_fold_and_row_and_show_the_all_dyads_model() {
+        let mut rows = vec![(
+            "st_rmse".to_string(),
+            3.0,
+            r#"{"fold":"all","joint":"1","quantity":"position"}"#.to_string(),
+        )];
+        for (fold, band, horizon, p) in [
+            ("PT1", "0", None, 9.0),
+            ("all", "24", Some(0), 3.5),
+            ("all", "10-49", None, 3.0),
+            ("all", "1-9", None, 6.0),
+            ("all", "0", None, 10.0),
+        ] {
+            for (q, v) in [("position", p), ("velocity", 10.0 * p)] {
+                let h = horizon.map_or(String::new(), |h: i64| format!(r#","horizon":"{h}""#));
+                rows.push((
+                    "st_rmse_rows".to_string(),
+                    v,
+                    format!(r#"{{"fold":"{fold}","rows":"{band}","quantity":"{q}"{h}}}"#),
+                ));
+            }
+        }
+        let t = st_table(rows.iter().map(|(k, v, l)| (k.as_str(), *v, l.as_str()))).unwrap();
+        let order: Vec<(&str, &str)> = t
+            .row_bands
+            .iter()
+            .map(|b| (b.fold.as_str(), b.rows.as_str()))
+            .collect();
+        assert_eq!(
+            order,
+            [
+                ("all", "0"),
+                ("all", "1-9"),
+                ("all", "10-49"),
+                ("all", "24"),
+                ("PT1", "0")
+            ]
+        );
+        assert_eq!(t.row_bands[3].horizon, Some(0));
+        assert_eq!(t.row_bands[3].velocity_deg_s, 35.0);
+        let md = t.markdown();
+        assert!(md.contains("all dyads by output row"), "{md}");
+        assert!(md.contains("| 24 (horizon 0) | 3.50 | 35.00 | – | – |"), "{md}");
+        assert!(
+            !md.contains("| 0 | 9.00"),
+            "only the all-dyads model's bands: {md}"
+        );
+        assert!(t.json().contains("\"row_bands\""));
     }
 
     #[test]

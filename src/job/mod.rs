@@ -5,6 +5,7 @@ use anyhow::{bail, Context};
 use dyad_runner::{JobSpec, Metric, Progress, Stage};
 use std::path::{Path, PathBuf};
 
+mod by_row;
 mod ptff;
 mod st;
 

@@ -1,7 +1,7 @@
 //! The Synthetic Therapist stages: windows, one lstm job per fold, evaluate (the rMSE table),
 //! package (the TorchScript bundle for the robot).
 
-use super::{emit, input, progress};
+use super::{by_row, emit, input, progress};
 use anyhow::{bail, Context};
 use dyad_runner::{JobSpec, Metric};
 use dyad_windows::{Fold, WindowParams};
@@ -146,18 +146,37 @@ pub fn evaluate(spec: &JobSpec) -> anyhow::Result<()> {
         }
     }
     if let Some(dir) = spec.inputs.get("windows") {
-        let folds: Vec<String> = spec
+        let set = dyad_windows::read_windows(dir)?;
+        let dyads: Vec<u32> = super::param(spec, "dyads")?;
+        let folds: Vec<(String, Fold)> = spec
             .inputs
             .keys()
-            .filter_map(|n| n.strip_prefix("fold_").map(str::to_string))
-            .collect();
-        for (baseline, fold, rmse) in baselines(spec, dir, &folds)? {
+            .filter_map(|n| n.strip_prefix("fold_"))
+            .map(|name| Ok((name.to_string(), fold_of(name, &dyads)?)))
+            .collect::<anyhow::Result<_>>()?;
+        for (baseline, fold, rmse) in baselines(&set, &folds) {
             for m in feature_metrics("st_baseline_rmse", rmse) {
                 let m = m.label("baseline", baseline).label("fold", &fold);
                 rows.push(table_row(&m)?);
                 emit(m);
             }
         }
+        let bands = by_row::bands(set.params.window, set.params.target_offset);
+        let mut profiles = Vec::new();
+        for (name, fold) in &folds {
+            let dir = input(spec, &format!("fold_{name}"))?;
+            let model = dyad_lstm::TrainedLstm::load(dir).with_context(|| format!("fold {name}"))?;
+            let by_row = model.rmse_by_row(&set, &dyad_windows::fold_split(&set, *fold).test);
+            for m in by_row::metrics(name, &by_row, &bands) {
+                rows.push(table_row(&m)?);
+                emit(m);
+            }
+            profiles.push((name.clone(), by_row));
+        }
+        std::fs::create_dir_all(&spec.output)?;
+        let path = spec.output.join(by_row::CSV_FILE);
+        std::fs::write(&path, by_row::csv(&profiles, set.params.target_offset))
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     if let Some(truth) = spec.inputs.get("truth") {
         let path = truth.join("truth.json");
@@ -196,36 +215,37 @@ pub fn evaluate(spec: &JobSpec) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The fold a fold name stands for: `all`, or PTk, the k-th dyad of the experiment.
+fn fold_of(name: &str, dyads: &[u32]) -> anyhow::Result<Fold> {
+    match name.strip_prefix("PT").map(str::parse::<usize>) {
+        None if name == "all" => Ok(Fold::AllDyads),
+        Some(Ok(k)) if (1..=dyads.len()).contains(&k) => Ok(Fold::LeaveOut(dyads[k - 1])),
+        _ => bail!(
+            "fold `{name}`: not `all` or PT1..PT{} of this experiment",
+            dyads.len()
+        ),
+    }
+}
+
 /// Both baselines on every fold's test windows (the per-phase mean fitted on the fold's own
 /// training windows), raw units.
 fn baselines(
-    spec: &JobSpec,
-    windows: &std::path::Path,
-    folds: &[String],
-) -> anyhow::Result<Vec<(&'static str, String, [f64; 8])>> {
-    let set = dyad_windows::read_windows(windows)?;
-    let dyads: Vec<u32> = super::param(spec, "dyads")?;
-    let bins = dyad_windows::phase_bins(&set);
+    set: &dyad_windows::WindowSet,
+    folds: &[(String, Fold)],
+) -> Vec<(&'static str, String, [f64; 8])> {
+    let bins = dyad_windows::phase_bins(set);
     let mut out = Vec::new();
-    for name in folds {
-        let fold = match name.strip_prefix("PT").map(str::parse::<usize>) {
-            None => Fold::AllDyads,
-            Some(Ok(k)) if (1..=dyads.len()).contains(&k) => Fold::LeaveOut(dyads[k - 1]),
-            Some(_) => bail!(
-                "fold `{name}`: not `all` or PT1..PT{} of this experiment",
-                dyads.len()
-            ),
-        };
-        let split = dyad_windows::fold_split(&set, fold);
+    for (name, fold) in folds {
+        let split = dyad_windows::fold_split(set, *fold);
         out.push((
             "mirrored_copy",
             name.clone(),
-            dyad_windows::mirrored_copy_rmse(&set, &split.test),
+            dyad_windows::mirrored_copy_rmse(set, &split.test),
         ));
-        let phase = dyad_windows::PhaseMean::fit(&set, &bins, &split.train);
-        out.push(("phase_mean", name.clone(), phase.rmse(&set, &bins, &split.test)));
+        let phase = dyad_windows::PhaseMean::fit(set, &bins, &split.train);
+        out.push(("phase_mean", name.clone(), phase.rmse(set, &bins, &split.test)));
     }
-    Ok(out)
+    out
 }
 
 fn nested(values: &[f32], batch: usize) -> serde_json::Value {

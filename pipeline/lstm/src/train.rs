@@ -334,22 +334,45 @@ impl TrainedLstm {
 
     /// rMSE per feature over whole target windows, raw units.
     pub fn rmse(&self, set: &WindowSet, idx: &[usize]) -> Vec<f64> {
-        let mut sq = vec![0f64; GROUPS as usize];
-        let mut n = 0usize;
+        // Every row holds the same windows, so the pooled MSE is the mean of the rows' MSEs.
+        let by_row = self.squared_error_by_row(set, idx);
+        (0..GROUPS as usize)
+            .map(|f| {
+                let total: f64 = by_row.iter().map(|r| r[f]).sum();
+                (total / (by_row.len() * idx.len()).max(1) as f64).sqrt()
+            })
+            .collect()
+    }
+
+    /// rMSE per output row and feature over the windows `idx`, raw units: row r has seen the
+    /// first r + 1 input samples (the recurrence is causal) and predicts the therapist at
+    /// `target_offset + r` samples after the window's newest input.
+    pub fn rmse_by_row(&self, set: &WindowSet, idx: &[usize]) -> Vec<[f64; GROUPS as usize]> {
+        let n = idx.len().max(1) as f64;
+        self.squared_error_by_row(set, idx)
+            .into_iter()
+            .map(|r| r.map(|s| (s / n).sqrt()))
+            .collect()
+    }
+
+    /// Sums of squared errors per output row and feature.
+    fn squared_error_by_row(&self, set: &WindowSet, idx: &[usize]) -> Vec<[f64; GROUPS as usize]> {
+        let mut sq = vec![[0f64; GROUPS as usize]; set.params.window];
         for chunk in idx.chunks(1024) {
             let (x, y) = raw_batch(set, chunk);
             let e = (self.predict_raw(&x) - y).pow_tensor_scalar(2).sum_dim_intlist(
-                [0i64, 1].as_slice(),
+                [0i64].as_slice(),
                 false,
                 Kind::Double,
             );
-            let v: Vec<f64> = Vec::try_from(e).expect("f64 vector");
-            for (s, x) in sq.iter_mut().zip(v) {
-                *s += x;
+            let v: Vec<f64> = Vec::try_from(e.flatten(0, -1)).expect("f64 vector");
+            for (row, sums) in sq.iter_mut().zip(v.chunks(GROUPS as usize)) {
+                for (s, x) in row.iter_mut().zip(sums) {
+                    *s += x;
+                }
             }
-            n += chunk.len() * set.params.window;
         }
-        sq.iter().map(|s| (s / n.max(1) as f64).sqrt()).collect()
+        sq
     }
 
     /// `dir/model.safetensors` and `dir/model.json`.

@@ -41,7 +41,7 @@ fn params(epochs: usize) -> dyad_lstm::ValidLstmParams {
 }
 
 #[test]
-fn a_killed_fold_resumes_from_its_last_epoch_and_learns() {
+fn a_killed_fold_resumes_from_its_last_epoch_learns_and_scores_by_row() {
     let set = windows();
     let n = set.len();
     let (tr, va): (Vec<usize>, Vec<usize>) = (0..n).partition(|i| i % 5 != 0);
@@ -69,6 +69,24 @@ fn a_killed_fold_resumes_from_its_last_epoch_and_learns() {
     let first = m.meta.history[0].validation_loss;
     let last = m.meta.history[3].validation_loss;
     assert!(last < 0.5 * first, "{first} -> {last}");
+    // By output row: the rows pool to the whole-window rMSE, and row 0, which has seen one
+    // input sample (a sinusoid's value, not whether it rises or falls), is the worst.
+    let whole = m.rmse(&set, &va);
+    let by_row = m.rmse_by_row(&set, &va);
+    assert_eq!(by_row.len(), 50);
+    for (f, w) in whole.iter().enumerate() {
+        let pooled = (by_row.iter().map(|r| r[f] * r[f]).sum::<f64>() / 50.0).sqrt();
+        assert!(
+            (pooled - w).abs() < 1e-9 * w.max(1.0),
+            "feature {f}: {pooled} vs {w}"
+        );
+        let late = by_row[40..].iter().map(|r| r[f]).fold(0.0, f64::max);
+        assert!(
+            by_row[0][f] > late,
+            "feature {f}: row 0 {} vs rows 40.. {late}",
+            by_row[0][f]
+        );
+    }
     // A fresh run with other parameters ignores the checkpoint.
     let other = train(&set, &tr, &va, &params(1), Some(dir.path()), &mut |_| {}).unwrap();
     assert_eq!(other.meta.resumed_after, 0);
