@@ -10,19 +10,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// A cluster answers `sinfo` with an idle or partly used node; without one the test is skipped,
-/// unless CI asked for it (`DYAD_REQUIRE_SLURM=1`).
-fn cluster_is_up() -> bool {
-    let up = dyad_runner::slurm_cluster_is_up();
-    if !up {
-        assert!(
-            std::env::var("DYAD_REQUIRE_SLURM").as_deref() != Ok("1"),
-            "DYAD_REQUIRE_SLURM=1 but no Slurm node is up: run scripts/slurm-cluster start"
-        );
-        eprintln!("skipped: no Slurm cluster (scripts/slurm-cluster start gives a local one)");
-    }
-    up
-}
+#[path = "../runner/tests/support/cluster.rs"]
+mod cluster;
+use cluster::cluster_is_up;
 
 fn quick() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/quick.toml")

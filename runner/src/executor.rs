@@ -71,6 +71,9 @@ pub struct SlurmResources {
 }
 
 /// `[executor.slurm]`: defaults for every job, per-stage overrides in `[executor.slurm.stage.NAME]`.
+/// The first six fields are [`SlurmResources`]'s, spelled out rather than `#[serde(flatten)]`:
+/// serde cannot combine `flatten` with `deny_unknown_fields`, and a misspelt key must be an
+/// error here (`as_resources` maps them back).
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct SlurmConfig {

@@ -11,23 +11,14 @@ mod common;
 
 use common::{fake_dyad, job};
 
+#[path = "support/cluster.rs"]
+mod cluster;
+use cluster::cluster_is_up;
+
 /// Entry point of the fake job processes.
 #[test]
 fn job_process() {
     common::job_process();
-}
-
-/// Skipped without a cluster, unless CI asked for one (`DYAD_REQUIRE_SLURM=1`).
-fn cluster_is_up() -> bool {
-    let up = dyad_runner::slurm_cluster_is_up();
-    if !up {
-        assert!(
-            std::env::var("DYAD_REQUIRE_SLURM").as_deref() != Ok("1"),
-            "DYAD_REQUIRE_SLURM=1 but no Slurm node is up: run scripts/slurm-cluster start"
-        );
-        eprintln!("skipped: no Slurm cluster (scripts/slurm-cluster start gives a local one)");
-    }
-    up
 }
 
 fn slurm(config: &str) -> Executor {
