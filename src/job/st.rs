@@ -217,14 +217,12 @@ pub fn evaluate(spec: &JobSpec) -> anyhow::Result<()> {
 
 /// The fold a fold name stands for: `all`, or PTk, the k-th dyad of the experiment.
 fn fold_of(name: &str, dyads: &[u32]) -> anyhow::Result<Fold> {
-    match name.strip_prefix("PT").map(str::parse::<usize>) {
-        None if name == "all" => Ok(Fold::AllDyads),
-        Some(Ok(k)) if (1..=dyads.len()).contains(&k) => Ok(Fold::LeaveOut(dyads[k - 1])),
-        _ => bail!(
+    Fold::from_name(name, dyads).with_context(|| {
+        format!(
             "fold `{name}`: not `all` or PT1..PT{} of this experiment",
             dyads.len()
-        ),
-    }
+        )
+    })
 }
 
 /// Both baselines on every fold's test windows (the per-phase mean fitted on the fold's own

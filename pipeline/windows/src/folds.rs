@@ -13,10 +13,20 @@ pub enum Fold {
 }
 
 impl Fold {
+    /// `all`, or PTk for the k-th of `dyads` (the experiment's dyads in order).
     pub fn name(self, dyads: &[u32]) -> String {
         match self {
             Fold::AllDyads => "all".into(),
             Fold::LeaveOut(d) => format!("PT{}", dyads.iter().position(|x| *x == d).map_or(0, |i| i + 1)),
+        }
+    }
+
+    /// The inverse of [`Fold::name`]; `None` for a name that is neither.
+    pub fn from_name(name: &str, dyads: &[u32]) -> Option<Fold> {
+        match name.strip_prefix("PT").map(str::parse::<usize>) {
+            None if name == "all" => Some(Fold::AllDyads),
+            Some(Ok(k)) if (1..=dyads.len()).contains(&k) => Some(Fold::LeaveOut(dyads[k - 1])),
+            _ => None,
         }
     }
 }
@@ -81,4 +91,21 @@ pub fn fold_split(set: &WindowSet, fold: Fold) -> FoldSplit {
         }
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fold_names_round_trip_and_unknown_names_are_none() {
+        let dyads = [3, 9, 11];
+        for fold in [Fold::AllDyads, Fold::LeaveOut(3), Fold::LeaveOut(11)] {
+            assert_eq!(Fold::from_name(&fold.name(&dyads), &dyads), Some(fold));
+        }
+        assert_eq!(Fold::LeaveOut(9).name(&dyads), "PT2");
+        for bad in ["PT0", "PT4", "PTx", "All", ""] {
+            assert_eq!(Fold::from_name(bad, &dyads), None, "{bad}");
+        }
+    }
 }
