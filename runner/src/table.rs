@@ -46,20 +46,11 @@ pub struct RowBand {
 }
 
 impl RowBand {
-    fn first_row(&self) -> u32 {
-        self.rows
-            .split('-')
-            .next()
-            .and_then(|r| r.parse().ok())
-            .unwrap_or(u32::MAX)
-    }
-
-    fn last_row(&self) -> u32 {
-        self.rows
-            .split('-')
-            .next_back()
-            .and_then(|r| r.parse().ok())
-            .unwrap_or(u32::MAX)
+    /// (first, last) row of `rows` ("10-49", or "24" for one row); unparsable sorts last.
+    fn span(&self) -> (u32, u32) {
+        let mut ends = self.rows.split('-').map(|r| r.parse().unwrap_or(u32::MAX));
+        let first = ends.next().unwrap_or(u32::MAX);
+        (first, ends.next().unwrap_or(first))
     }
 }
 
@@ -208,7 +199,7 @@ pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) 
             velocity_deg_s: v,
         })
         .collect();
-    row_bands.sort_by_key(|b| (fold_order(&b.fold), b.first_row(), b.last_row()));
+    row_bands.sort_by_key(|b| (fold_order(&b.fold), b.span()));
     Some(StTable {
         rows,
         loo_position,

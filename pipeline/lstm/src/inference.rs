@@ -259,6 +259,16 @@ mod tests {
         (a - b).abs().max().double_value(&[])
     }
 
+    /// Inputs (x - 0.1) / 2, outputs y * 3 - 0.5.
+    fn normalisation() -> Normalisation {
+        Normalisation {
+            input_mean: vec![0.1; 8],
+            input_std: vec![2.0; 8],
+            target_mean: vec![-0.5; 8],
+            target_std: vec![3.0; 8],
+        }
+    }
+
     fn random_lstm() -> (nn::VarStore, GroupedLstm) {
         tch::manual_seed(3);
         let vs = nn::VarStore::new(Device::Cpu);
@@ -292,12 +302,7 @@ mod tests {
     #[test]
     fn native_weights_round_trip_and_a_short_field_is_named() {
         let (_vs, lstm) = random_lstm();
-        let n = Normalisation {
-            input_mean: vec![0.25; 8],
-            input_std: vec![2.0; 8],
-            target_mean: vec![-0.5; 8],
-            target_std: vec![4.0; 8],
-        };
+        let n = normalisation();
         let w = native_weights(&lstm, &n).unwrap();
         let (back, back_n) = from_native_weights(&w).unwrap();
         assert_eq!(back_n, n);
@@ -335,12 +340,7 @@ mod tests {
     #[test]
     fn traced_modules_run_at_any_batch_and_refuse_a_row_past_the_window() {
         let (_vs, lstm) = random_lstm();
-        let n = Normalisation {
-            input_mean: vec![0.1; 8],
-            input_std: vec![2.0; 8],
-            target_mean: vec![-0.5; 8],
-            target_std: vec![3.0; 8],
-        };
+        let n = normalisation();
         let dir = tempfile::tempdir().unwrap();
         let (full, row) = (dir.path().join("full.pt"), dir.path().join("row.pt"));
         trace(&lstm, &n, Output::Window, &full).unwrap();
