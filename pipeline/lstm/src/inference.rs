@@ -259,10 +259,10 @@ mod tests {
         (a - b).abs().max().double_value(&[])
     }
 
-    /// Inputs (x - 0.1) / 2, outputs y * 3 - 0.5.
+    /// Inputs (x - 0.25) / 2, outputs y * 3 - 0.5 (all exact in f32, the weights file's type).
     fn normalisation() -> Normalisation {
         Normalisation {
-            input_mean: vec![0.1; 8],
+            input_mean: vec![0.25; 8],
             input_std: vec![2.0; 8],
             target_mean: vec![-0.5; 8],
             target_std: vec![3.0; 8],
@@ -346,7 +346,7 @@ mod tests {
         trace(&lstm, &n, Output::Window, &full).unwrap();
         trace(&lstm, &n, Output::Row(30), &row).unwrap();
         let x = Tensor::randn([4, 50, INPUTS], (Kind::Float, Device::Cpu));
-        let want = tch::no_grad(|| lstm.forward(&((&x - 0.1) / 2.0)) * 3.0 - 0.5);
+        let want = tch::no_grad(|| lstm.forward(&((&x - 0.25) / 2.0)) * 3.0 - 0.5);
         let full = tch::CModule::load(&full).unwrap();
         let row = tch::CModule::load(&row).unwrap();
         // Several calls: the executor profiles the first runs and then optimises the graph,
