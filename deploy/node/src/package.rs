@@ -79,7 +79,12 @@ publishes best-effort ("sensor data" QoS), set `best_effort_input = true`.
 ## Latency on this PC
 `bin/dyad-node replay SESSION.mcap --bundle bundle --params dyad-node.toml --speed 1` streams a
 recorded session (ROS 2 MCAP) through the node's logic in real time and prints the latency
-histogram, missed 3 ms deadlines and the rMSE against the recorded therapist.
+histogram, missed 3 ms deadlines and the rMSE against the recorded therapist. To tell the
+node's misses from the PC's, measure the PC alone first, at the priority the node will get:
+`cyclictest -m -t1 -p 80 -i 3003 -D 10m -h 20000 -q` (Debian/Ubuntu package `rt-tests`)
+reports how late a thread with no work wakes up. Every wake-up over 3000 us is a deadline
+that no node can meet on that PC. On the development VM there were 11 in 10 minutes, with a
+maximum of 31 ms.
 
 ## Run-time horizon
 `ros2 param set /synthetic_therapist future_distance 5` (samples ahead, 3 ms each).
