@@ -88,7 +88,9 @@ impl LstmWeights {
         ]
     }
 
-    pub(crate) fn check(&self) -> Result<(), KernelError> {
+    /// Every field has its shape's length and finite values, and the stds are positive; the
+    /// kernel refuses weights that fail this, and so should anything else that loads them.
+    pub fn check(&self) -> Result<(), KernelError> {
         for ((field, shape), values) in FIELDS.into_iter().zip(self.fields()) {
             let expected = shape.iter().product();
             if values.len() != expected {

@@ -168,39 +168,29 @@ pub fn native_weights(l: &GroupedLstm, n: &Normalisation) -> Result<dyad_kernel:
 
 /// The inverse of [`native_weights`]: the grouped recurrence and its normalisation from weights
 /// in PyTorch's layout, e.g. the authors' models as `dyad_torchscript::authors_weights` reads
-/// them (their parameter names live there, once).
+/// them (their parameter names live there, once). Checked as the kernel checks them
+/// (`LstmWeights::check`).
 pub fn from_native_weights(w: &dyad_kernel::LstmWeights) -> Result<(GroupedLstm, Normalisation), LstmError> {
+    w.check().map_err(|e| LstmError::Data(e.to_string()))?;
     let fields = w.fields();
-    let values = |i: usize| -> Result<&[f32], LstmError> {
-        let (name, shape) = dyad_kernel::FIELDS[i];
-        let expected: usize = shape.iter().product();
-        if fields[i].len() != expected {
-            return Err(LstmError::Data(format!(
-                "weights field `{name}` holds {} values, expected {expected} for shape {shape:?}",
-                fields[i].len()
-            )));
-        }
-        Ok(fields[i])
-    };
-    let tensor = |i: usize| -> Result<Tensor, LstmError> {
+    let tensor = |i: usize| {
         let dims: Vec<i64> = dyad_kernel::FIELDS[i].1.iter().map(|d| *d as i64).collect();
-        Ok(Tensor::from_slice(values(i)?).view(dims.as_slice()))
+        Tensor::from_slice(fields[i]).view(dims.as_slice())
     };
-    let vector =
-        |i: usize| -> Result<Vec<f64>, LstmError> { Ok(values(i)?.iter().map(|v| f64::from(*v)).collect()) };
+    let vector = |i: usize| fields[i].iter().map(|v| f64::from(*v)).collect();
     let lstm = GroupedLstm {
-        w_ih: tensor(0)?,
-        w_hh: tensor(1)?,
-        b_ih: tensor(2)?,
-        b_hh: tensor(3)?,
-        head_w: tensor(4)?,
-        head_b: tensor(5)?,
+        w_ih: tensor(0),
+        w_hh: tensor(1),
+        b_ih: tensor(2),
+        b_hh: tensor(3),
+        head_w: tensor(4),
+        head_b: tensor(5),
     };
     let normalisation = Normalisation {
-        input_mean: vector(6)?,
-        input_std: vector(7)?,
-        target_mean: vector(8)?,
-        target_std: vector(9)?,
+        input_mean: vector(6),
+        input_std: vector(7),
+        target_mean: vector(8),
+        target_std: vector(9),
     };
     Ok((lstm, normalisation))
 }
