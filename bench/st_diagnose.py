@@ -1,0 +1,231 @@
+"""Where the all-dyads Synthetic Therapist's position error comes from, for one `dyad run`.
+
+Reads the run's `windows` and `lstm_all` artifacts (found through the run's jobs in the
+database), rebuilds the eight LSTMs in PyTorch from `model.safetensors` + `model.json`, and
+predicts the all-dyads test windows (and the training windows, every 10th). The PyTorch
+predictions must reproduce the evaluate stage's per-joint rMSE (`evaluation.json`) to 1e-4
+relative, or the script stops: the decomposition is of the model the run scored.
+
+Position residuals on rows 10-49 (rows with 10+ samples of history) split into nested means,
+whose squares add up to the total mean square:
+  dyad       the dyad's constant bias over the split,
+  segment    a synced segment's mean (seconds) minus its dyad's,
+  window     a window's mean over its 40 rows (<= 120 ms) minus its segment's,
+  within     what is left inside the window (the trajectory's shape).
+A model that knew which dyad it was looking at would have no dyad bias on its own training
+windows.
+
+Then: how well can the dyad be named from the same 150-ms input at all? A free multilayer
+perceptron (400 inputs, three hidden layers of 512, seeded) is trained to classify the dyad on
+the training windows and scored on the test windows.
+
+usage: st_diagnose.py --db DB --artifacts DIR [--run N] [--classifier-epochs E] [--threads T]
+"""
+
+import argparse
+import json
+import sqlite3
+import struct
+import sys
+
+import numpy as np
+import torch
+from torch import nn
+
+HISTORY_ROWS = 10
+
+
+def artifacts_of(db, run):
+    con = sqlite3.connect(db)
+    if run is None:
+        row = con.execute("select max(run_id) from jobs where name = 'lstm_all'").fetchone()
+        if row[0] is None:
+            sys.exit(f"{db}: no run has an lstm_all job; run an experiment with a [lstm] section first")
+        run = row[0]
+    keys = dict(con.execute("select name, cache_key from jobs where run_id = ?", (run,)).fetchall())
+    for need in ("windows", "lstm_all"):
+        if need not in keys:
+            sys.exit(f"{db}: run {run} has no '{need}' job (jobs: {sorted(keys)}); pick a run with --run")
+    return run, keys
+
+
+def read_safetensors(path):
+    raw = open(path, "rb").read()
+    (n,) = struct.unpack("<Q", raw[:8])
+    header = json.loads(raw[8 : 8 + n])
+    data = raw[8 + n :]
+    out = {}
+    for name, t in header.items():
+        if name == "__metadata__":
+            continue
+        lo, hi = t["data_offsets"]
+        out[name] = torch.frombuffer(bytearray(data[lo:hi]), dtype=torch.float32).view(t["shape"])
+    return out
+
+
+class Model:
+    """The lstm job's eight LSTM(8, 50) + Linear(50, 1), normalisation outside, raw units."""
+
+    def __init__(self, model_dir):
+        w = read_safetensors(f"{model_dir}/model.safetensors")
+        norm = json.load(open(f"{model_dir}/model.json"))["normalisation"]
+        self.norm = {k: torch.tensor(v, dtype=torch.float32) for k, v in norm.items()}
+        self.groups = []
+        for g in range(w["w_ih"].shape[0]):
+            lstm, head = nn.LSTM(8, 50, batch_first=True), nn.Linear(50, 1)
+            with torch.no_grad():
+                lstm.weight_ih_l0.copy_(w["w_ih"][g])
+                lstm.weight_hh_l0.copy_(w["w_hh"][g])
+                lstm.bias_ih_l0.copy_(w["b_ih"][g])
+                lstm.bias_hh_l0.copy_(w["b_hh"][g])
+                head.weight.copy_(w["head_w"][g].view(1, 50))
+                head.bias.copy_(w["head_b"][g].view(1))
+            self.groups.append((lstm, head))
+
+    def predict(self, x):
+        n = self.norm
+        out = []
+        with torch.no_grad():
+            for b in range(0, len(x), 4096):
+                xn = (torch.from_numpy(x[b : b + 4096]) - n["input_mean"]) / n["input_std"]
+                y = torch.cat([h(l(xn)[0]) for l, h in self.groups], dim=2)
+                out.append((y * n["target_std"] + n["target_mean"]).numpy())
+        return np.concatenate(out).astype(np.float64)
+
+
+class Windows:
+    def __init__(self, d):
+        self.meta = json.load(open(f"{d}/windows.json"))
+        self.series = np.fromfile(f"{d}/series.f32", dtype="<f4").reshape(-1, 16)
+        p = self.meta["params"]
+        self.length, self.offset = p["window"], p["target_offset"]
+        self.ends = np.array(self.meta["window_end_row"])
+        self.dyad = np.array(self.meta["window_dyad"])
+        starts = np.array([s["first_row"] for s in self.meta["segments"]])
+        self.segment = np.searchsorted(starts, self.ends, side="right") - 1
+        # The all-dyads split: each dyad's windows in order, 70 / 20 / 10 (windows' folds.rs).
+        self.rank = np.zeros(len(self.dyad))
+        for d in np.unique(self.dyad):
+            i = np.where(self.dyad == d)[0]
+            self.rank[i] = np.arange(len(i)) / len(i)
+
+    def split(self, name):
+        lo, hi = {"train": (0.0, 0.7), "test": (0.9, 2.0)}[name]
+        return np.where((self.rank >= lo) & (self.rank < hi))[0]
+
+    def inputs(self, idx):
+        rows = self.ends[idx, None] - (self.length - 1) + np.arange(self.length)[None, :]
+        return self.series[rows, :8]
+
+    def targets(self, idx):
+        rows = self.ends[idx, None] + self.offset + np.arange(self.length)[None, :]
+        return self.series[rows, 8:].astype(np.float64)
+
+
+def nested_means(r, groups):
+    """Per nesting level the RMS (deg) of the level's mean minus its parent's, per joint."""
+    parts, parent = {}, np.zeros_like(r)
+    for name, labels in groups:
+        level = np.zeros_like(r)
+        for g in np.unique(labels):
+            k = labels == g
+            level[k] = r[k].mean(axis=(0, 1), keepdims=True)
+        parts[name] = np.sqrt(((level - parent) ** 2).mean(axis=(0, 1)))
+        parent = level
+    parts["within"] = np.sqrt(((r - parent) ** 2).mean(axis=(0, 1)))
+    parts["total"] = np.sqrt((r**2).mean(axis=(0, 1)))
+    return parts
+
+
+def decomposition(w, model, idx):
+    resid = np.degrees(model.predict(w.inputs(idx)) - w.targets(idx))[:, HISTORY_ROWS:, :4]
+    window_id = np.arange(len(idx))
+    groups = [("dyad", w.dyad[idx]), ("segment", w.segment[idx]), ("window", window_id)]
+    return nested_means(resid, groups), resid
+
+
+def check_against_run(w, model, idx, evaluation):
+    want = np.array(evaluation["rmse_raw"], dtype=np.float64)
+    got = np.sqrt(((model.predict(w.inputs(idx)) - w.targets(idx)) ** 2).mean(axis=(0, 1)))
+    worst = np.max(np.abs(got / want - 1.0))
+    if worst > 1e-4:
+        sys.exit(f"PyTorch rebuild disagrees with evaluation.json rmse_raw by {worst:.2e} relative: "
+                 f"got {got}, want {want}; the layout of model.safetensors may have changed")
+    return worst
+
+
+def classifier_accuracy(w, epochs, seed=7):
+    torch.manual_seed(seed)
+    train, test = w.split("train")[::2], w.split("test")
+    classes = np.unique(w.dyad)
+    xtr = w.inputs(train).reshape(len(train), -1)
+    mean, std = xtr.mean(0), xtr.std(0) + 1e-6
+    xtr = torch.tensor((xtr - mean) / std)
+    xte = torch.tensor((w.inputs(test).reshape(len(test), -1) - mean) / std)
+    ytr = torch.tensor(np.searchsorted(classes, w.dyad[train]))
+    yte = torch.tensor(np.searchsorted(classes, w.dyad[test]))
+    width = xtr.shape[1]
+    net = nn.Sequential(nn.Linear(width, 512), nn.ReLU(), nn.Linear(512, 512), nn.ReLU(),
+                        nn.Linear(512, 512), nn.ReLU(), nn.Linear(512, len(classes)))
+    opt = torch.optim.Adam(net.parameters(), 1e-3)
+    best = (0.0, 0.0, None)
+    for epoch in range(epochs):
+        perm = torch.randperm(len(train))
+        for b in range(0, len(train), 256):
+            i = perm[b : b + 256]
+            loss = nn.functional.cross_entropy(net(xtr[i]), ytr[i])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            right = (net(xte).argmax(1) == yte).numpy()
+            acc_te = right.mean().item()
+            acc_tr = (net(xtr[:20000]).argmax(1) == ytr[:20000]).float().mean().item()
+        print(f"  classifier epoch {epoch + 1}: train accuracy {acc_tr:.3f}, test accuracy {acc_te:.3f}",
+              file=sys.stderr, flush=True)
+        if acc_te > best[0]:
+            best = (acc_te, acc_tr, right)
+    return best, len(classes)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--db", required=True)
+    ap.add_argument("--artifacts", required=True)
+    ap.add_argument("--run", type=int)
+    ap.add_argument("--classifier-epochs", type=int, default=10)
+    ap.add_argument("--threads", type=int, default=2)
+    a = ap.parse_args()
+    torch.set_num_threads(a.threads)
+    run, keys = artifacts_of(a.db, a.run)
+    obj = lambda name: f"{a.artifacts}/objects/{keys[name]}"
+    w, model = Windows(obj("windows")), Model(obj("lstm_all"))
+    evaluation = json.load(open(f"{obj('lstm_all')}/evaluation.json"))
+    test = w.split("test")
+    worst = check_against_run(w, model, test, evaluation)
+    dyads = len(np.unique(w.dyad))
+    print(f"run {run}: {dyads} dyads, {len(test)} test windows, window {w.length}, "
+          f"shift {w.meta['params']['shift']}; PyTorch rebuild matches the run's rMSE to {worst:.1e}\n")
+    print(f"position residual of the all-dyads model, rows {HISTORY_ROWS}-{w.length - 1}, "
+          "RMS of each nested part (deg, mean of the 4 joints; per joint the squares add up to the total):\n")
+    print("| split | total | dyad bias | segment | window offset | within window |")
+    print("|---|---|---|---|---|---|")
+    for name, idx in [("test", test), ("train (every 10th)", w.split("train")[::10])]:
+        parts, resid = decomposition(w, model, idx)
+        if name == "test":
+            test_resid = resid
+        cells = [f"{parts[k].mean():.2f}" for k in ["total", "dyad", "segment", "window", "within"]]
+        print(f"| {name} | " + " | ".join(cells) + " |")
+    if a.classifier_epochs > 0 and dyads > 1:
+        (acc, acc_tr, right), n = classifier_accuracy(w, a.classifier_epochs)
+        print(f"\ndyad named from one 150-ms input window by a free MLP (best of {a.classifier_epochs} epochs): "
+              f"test accuracy {acc:.3f} (train {acc_tr:.3f}; chance {1 / n:.3f})\n")
+        print("| test windows whose dyad the MLP | share | LSTM position rMSE, rows 10+ (deg) |")
+        print("|---|---|---|")
+        for label, k in [("names", right), ("misnames", ~right)]:
+            rmse = np.sqrt((test_resid[k] ** 2).mean(axis=(0, 1))).mean()
+            print(f"| {label} | {k.mean():.3f} | {rmse:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
