@@ -3,7 +3,7 @@
 Reads the run's `windows` and `lstm_all` artifacts (found through the run's jobs in the
 database), rebuilds the eight LSTMs in PyTorch from `model.safetensors` + `model.json`, and
 predicts the all-dyads test windows (and the training windows, every 10th). The PyTorch
-predictions must reproduce the evaluate stage's per-joint rMSE (`evaluation.json`) to 1e-4
+predictions must reproduce the lstm job's per-joint test rMSE (`evaluation.json`) to 1e-4
 relative, or the script stops: the decomposition is of the model the run scored.
 
 Position residuals on rows 10-49 (rows with 10+ samples of history) split into nested means,
@@ -13,7 +13,8 @@ whose squares add up to the total mean square:
   window     a window's mean over its 40 rows (<= 120 ms) minus its segment's,
   within     what is left inside the window (the trajectory's shape).
 A model that knew which dyad it was looking at would have no dyad bias on its own training
-windows.
+windows. On a simulated data set (the run has a `simulate` job with truth.json), the test
+dyad biases are regressed on the simulated therapist's per-dyad joint offsets c_j.
 
 Then: how well can the dyad be named from the same 150-ms input at all? A free multilayer
 perceptron (400 inputs, three hidden layers of 512, seeded) is trained to classify the dyad on
@@ -24,6 +25,7 @@ usage: st_diagnose.py --db DB --artifacts DIR [--run N] [--classifier-epochs E] 
 
 import argparse
 import json
+import math
 import sqlite3
 import struct
 import sys
@@ -154,6 +156,19 @@ def check_against_run(w, model, idx, evaluation):
     return worst
 
 
+def offsets_against_bias(truth_path, w, parts_bias):
+    """Per (dyad, therapist joint): the model's dyad bias against the therapist's own offset c_j
+    (truth.json), centred on the cohort mean. Slope -1 would mean no offset learned at all, 0
+    every offset learned."""
+    truth = json.load(open(truth_path))
+    offsets = {d["dyad"]: [math.degrees(j["offset_rad"]) for j in d["policy"]["joints"]] for d in truth["dyads"]}
+    dyads = sorted(parts_bias)
+    c = np.array([offsets[d] for d in dyads])
+    b = np.array([parts_bias[d] for d in dyads])
+    x, y = (c - c.mean(0)).ravel(), b.ravel()
+    return (x * y).sum() / (x * x).sum(), np.corrcoef(x, y)[0, 1], c.std(0).mean()
+
+
 def classifier_accuracy(w, epochs, seed=7):
     torch.manual_seed(seed)
     train, test = w.split("train")[::2], w.split("test")
@@ -214,8 +229,14 @@ def main():
         parts, resid = decomposition(w, model, idx)
         if name == "test":
             test_resid = resid
+            test_bias = {int(d): resid[w.dyad[idx] == d].mean(axis=(0, 1)) for d in np.unique(w.dyad[idx])}
         cells = [f"{parts[k].mean():.2f}" for k in ["total", "dyad", "segment", "window", "within"]]
         print(f"| {name} | " + " | ".join(cells) + " |")
+    if "simulate" in keys and dyads > 2:
+        slope, corr, spread = offsets_against_bias(f"{obj('simulate')}/truth.json", w, test_bias)
+        print(f"\ntest dyad bias against the simulated therapist's per-dyad joint offset c_j (truth.json, "
+              f"sd {spread:.2f} deg across dyads): slope {slope:.2f}, correlation {corr:.2f} "
+              f"(slope -1: no offset learned, 0: all learned)")
     if a.classifier_epochs > 0 and dyads > 1:
         (acc, acc_tr, right), n = classifier_accuracy(w, a.classifier_epochs)
         print(f"\ndyad named from one 150-ms input window by a free MLP (best of {a.classifier_epochs} epochs): "
