@@ -20,7 +20,11 @@ Then: how well can the dyad be named from the same 150-ms input at all? A free m
 perceptron (400 inputs, three hidden layers of 512, seeded) is trained to classify the dyad on
 the training windows and scored on the test windows.
 
+With --longer-inputs, the same classifier also sees longer stretches of patient kinematics
+(subsampled to 50 time points), on the windows that have that much history in their segment.
+
 usage: st_diagnose.py --db DB --artifacts DIR [--run N] [--classifier-epochs E] [--threads T]
+                      [--longer-inputs SAMPLES ...]
 """
 
 import argparse
@@ -115,9 +119,16 @@ class Windows:
         lo, hi = {"train": (0.0, 0.7), "test": (0.9, 2.0)}[name]
         return np.where((self.rank >= lo) & (self.rank < hi))[0]
 
-    def inputs(self, idx):
-        rows = self.ends[idx, None] - (self.length - 1) + np.arange(self.length)[None, :]
+    def inputs(self, idx, samples=None, every=1):
+        """The patient inputs of windows `idx`; `samples` > window reaches further back into the
+        window's segment (every `every`-th sample), for windows in `with_history(samples)`."""
+        n = samples or self.length
+        rows = self.ends[idx, None] - (n - 1) + np.arange(0, n, every)[None, :]
         return self.series[rows, :8]
+
+    def with_history(self, samples):
+        starts = np.array([s["first_row"] for s in self.meta["segments"]])
+        return self.ends - (samples - 1) >= starts[self.segment]
 
     def targets(self, idx):
         rows = self.ends[idx, None] + self.offset + np.arange(self.length)[None, :]
@@ -169,14 +180,16 @@ def offsets_against_bias(truth_path, w, parts_bias):
     return (x * y).sum() / (x * x).sum(), np.corrcoef(x, y)[0, 1], c.std(0).mean()
 
 
-def classifier_accuracy(w, epochs, seed=7):
+def classifier_accuracy(w, epochs, train, test, samples=None, seed=7):
+    """Best test accuracy over the epochs of a seeded MLP naming the dyad from `samples` input
+    samples (default the window), 50 of them evenly spaced."""
     torch.manual_seed(seed)
-    train, test = w.split("train")[::2], w.split("test")
     classes = np.unique(w.dyad)
-    xtr = w.inputs(train).reshape(len(train), -1)
+    every = max(1, (samples or w.length) // w.length)
+    xtr = w.inputs(train, samples, every).reshape(len(train), -1)
     mean, std = xtr.mean(0), xtr.std(0) + 1e-6
     xtr = torch.tensor((xtr - mean) / std)
-    xte = torch.tensor((w.inputs(test).reshape(len(test), -1) - mean) / std)
+    xte = torch.tensor((w.inputs(test, samples, every).reshape(len(test), -1) - mean) / std)
     ytr = torch.tensor(np.searchsorted(classes, w.dyad[train]))
     yte = torch.tensor(np.searchsorted(classes, w.dyad[test]))
     width = xtr.shape[1]
@@ -210,6 +223,8 @@ def main():
     ap.add_argument("--run", type=int)
     ap.add_argument("--classifier-epochs", type=int, default=10)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--longer-inputs", type=int, nargs="*", default=[],
+                    help="also name the dyad from this many input samples (e.g. 200 400)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     run, keys = artifacts_of(a.db, a.run)
@@ -238,7 +253,7 @@ def main():
               f"sd {spread:.2f} deg across dyads): slope {slope:.2f}, correlation {corr:.2f} "
               f"(slope -1: no offset learned, 0: all learned)")
     if a.classifier_epochs > 0 and dyads > 1:
-        (acc, acc_tr, right), n = classifier_accuracy(w, a.classifier_epochs)
+        (acc, acc_tr, right), n = classifier_accuracy(w, a.classifier_epochs, w.split("train")[::2], test)
         print(f"\ndyad named from one 150-ms input window by a free MLP (best of {a.classifier_epochs} epochs): "
               f"test accuracy {acc:.3f} (train {acc_tr:.3f}; chance {1 / n:.3f})\n")
         print("| test windows whose dyad the MLP | share | LSTM position rMSE, rows 10+ (deg) |")
@@ -246,6 +261,19 @@ def main():
         for label, k in [("names", right), ("misnames", ~right)]:
             rmse = np.sqrt((test_resid[k] ** 2).mean(axis=(0, 1))).mean()
             print(f"| {label} | {k.mean():.3f} | {rmse:.2f} |")
+        if a.longer_inputs:
+            # Same windows for every length: those with the longest history inside their segment.
+            longest = max(a.longer_inputs)
+            ok = w.with_history(longest)
+            train = np.intersect1d(w.split("train"), np.where(ok)[0])[::2]
+            test_ok = np.intersect1d(test, np.where(ok)[0])
+            print(f"\nthe same MLP on longer inputs (windows with {longest} samples of history in their segment: "
+                  f"{len(train)} training, {len(test_ok)} test):\n")
+            print("| input | test accuracy |")
+            print("|---|---|")
+            for samples in [w.length] + sorted(a.longer_inputs):
+                (acc, _, _), _ = classifier_accuracy(w, a.classifier_epochs, train, test_ok, samples)
+                print(f"| {samples} samples ({samples / w.meta['rate_hz'] * 1000:.0f} ms) | {acc:.3f} |")
 
 
 if __name__ == "__main__":
