@@ -31,12 +31,15 @@ import argparse
 import json
 import math
 import sqlite3
-import struct
 import sys
+from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests" / "python"))
+from lstm_weights import eight_lstms, read_safetensors  # noqa: E402
 
 HISTORY_ROWS = 10
 
@@ -55,20 +58,6 @@ def artifacts_of(db, run):
     return run, keys
 
 
-def read_safetensors(path):
-    raw = open(path, "rb").read()
-    (n,) = struct.unpack("<Q", raw[:8])
-    header = json.loads(raw[8 : 8 + n])
-    data = raw[8 + n :]
-    out = {}
-    for name, t in header.items():
-        if name == "__metadata__":
-            continue
-        lo, hi = t["data_offsets"]
-        out[name] = torch.frombuffer(bytearray(data[lo:hi]), dtype=torch.float32).view(t["shape"])
-    return out
-
-
 class Model:
     """The lstm job's eight LSTM(8, 50) + Linear(50, 1), normalisation outside, raw units."""
 
@@ -76,17 +65,7 @@ class Model:
         w = read_safetensors(f"{model_dir}/model.safetensors")
         norm = json.load(open(f"{model_dir}/model.json"))["normalisation"]
         self.norm = {k: torch.tensor(v, dtype=torch.float32) for k, v in norm.items()}
-        self.groups = []
-        for g in range(w["w_ih"].shape[0]):
-            lstm, head = nn.LSTM(8, 50, batch_first=True), nn.Linear(50, 1)
-            with torch.no_grad():
-                lstm.weight_ih_l0.copy_(w["w_ih"][g])
-                lstm.weight_hh_l0.copy_(w["w_hh"][g])
-                lstm.bias_ih_l0.copy_(w["b_ih"][g])
-                lstm.bias_hh_l0.copy_(w["b_hh"][g])
-                head.weight.copy_(w["head_w"][g].view(1, 50))
-                head.bias.copy_(w["head_b"][g].view(1))
-            self.groups.append((lstm, head))
+        self.groups = eight_lstms(w)
 
     def predict(self, x):
         n = self.norm

@@ -5,10 +5,11 @@ safetensors (header length, JSON header, raw little-endian float32) and loaded i
 torch.nn.LSTM + nn.Linear modules as the manifest's layout note says, must reproduce the same
 outputs. Prints "ok" or raises."""
 import json
-import struct
 import sys
 
 import torch
+
+from lstm_weights import eight_lstms, read_safetensors
 
 bundle = sys.argv[1]
 golden = json.load(open(f"{bundle}/golden.json"))
@@ -29,34 +30,11 @@ assert len(manifest["inputs"]) == 8 and len(manifest["outputs"]) == 8
 assert manifest["units"]["outputs"][4] == "rad/s"
 
 
-def read_safetensors(path):
-    raw = open(path, "rb").read()
-    (n,) = struct.unpack("<Q", raw[:8])
-    header = json.loads(raw[8 : 8 + n])
-    data = raw[8 + n :]
-    out = {}
-    for name, t in header.items():
-        if name == "__metadata__":
-            continue
-        assert t["dtype"] == "F32", (name, t["dtype"])
-        lo, hi = t["data_offsets"]
-        out[name] = torch.frombuffer(bytearray(data[lo:hi]), dtype=torch.float32).view(t["shape"])
-    return out
-
-
 w = read_safetensors(f"{bundle}/{manifest['native']['weights']}")
 outs = []
 with torch.no_grad():
     xn = (x - w["input_mean"]) / w["input_std"]
-    for g in range(8):
-        lstm = torch.nn.LSTM(8, 50, batch_first=True)
-        head = torch.nn.Linear(50, 1)
-        lstm.weight_ih_l0.copy_(w["w_ih"][g])
-        lstm.weight_hh_l0.copy_(w["w_hh"][g])
-        lstm.bias_ih_l0.copy_(w["b_ih"][g])
-        lstm.bias_hh_l0.copy_(w["b_hh"][g])
-        head.weight.copy_(w["head_w"][g].view(1, 50))
-        head.bias.copy_(w["head_b"][g].view(1))
+    for lstm, head in eight_lstms(w):
         outs.append(head(lstm(xn)[0]))
     native = torch.cat(outs, -1) * w["output_std"] + w["output_mean"]
 diffn = (native - want).abs().max().item()
