@@ -86,8 +86,8 @@ class Windows:
         self.length, self.offset = p["window"], p["target_offset"]
         self.ends = np.array(self.meta["window_end_row"])
         self.dyad = np.array(self.meta["window_dyad"])
-        starts = np.array([s["first_row"] for s in self.meta["segments"]])
-        self.segment = np.searchsorted(starts, self.ends, side="right") - 1
+        self.segment_start = np.array([s["first_row"] for s in self.meta["segments"]])
+        self.segment = np.searchsorted(self.segment_start, self.ends, side="right") - 1
         # The all-dyads split: each dyad's windows in order, 70 / 20 / 10 (windows' folds.rs).
         self.rank = np.zeros(len(self.dyad))
         for d in np.unique(self.dyad):
@@ -106,8 +106,7 @@ class Windows:
         return self.series[rows, :8]
 
     def with_history(self, samples):
-        starts = np.array([s["first_row"] for s in self.meta["segments"]])
-        return self.ends - (samples - 1) >= starts[self.segment]
+        return self.ends - (samples - 1) >= self.segment_start[self.segment]
 
     def targets(self, idx):
         rows = self.ends[idx, None] + self.offset + np.arange(self.length)[None, :]
@@ -129,16 +128,16 @@ def nested_means(r, groups):
     return parts
 
 
-def decomposition(w, model, idx):
-    resid = np.degrees(model.predict(w.inputs(idx)) - w.targets(idx))[:, HISTORY_ROWS:, :4]
+def decomposition(w, idx, predicted):
+    resid = np.degrees(predicted - w.targets(idx))[:, HISTORY_ROWS:, :4]
     window_id = np.arange(len(idx))
     groups = [("dyad", w.dyad[idx]), ("segment", w.segment[idx]), ("window", window_id)]
     return nested_means(resid, groups), resid
 
 
-def check_against_run(w, model, idx, evaluation):
+def check_against_run(w, idx, predicted, evaluation):
     want = np.array(evaluation["rmse_raw"], dtype=np.float64)
-    got = np.sqrt(((model.predict(w.inputs(idx)) - w.targets(idx)) ** 2).mean(axis=(0, 1)))
+    got = np.sqrt(((predicted - w.targets(idx)) ** 2).mean(axis=(0, 1)))
     worst = np.max(np.abs(got / want - 1.0))
     if worst > 1e-4:
         sys.exit(f"PyTorch rebuild disagrees with evaluation.json rmse_raw by {worst:.2e} relative: "
@@ -146,7 +145,7 @@ def check_against_run(w, model, idx, evaluation):
     return worst
 
 
-def offsets_against_bias(truth_path, w, parts_bias):
+def offsets_against_bias(truth_path, parts_bias):
     """Per (dyad, therapist joint): the model's dyad bias against the therapist's own offset c_j
     (truth.json), centred on the cohort mean. Slope -1 would mean no offset learned at all, 0
     every offset learned."""
@@ -211,7 +210,8 @@ def main():
     w, model = Windows(obj("windows")), Model(obj("lstm_all"))
     evaluation = json.load(open(f"{obj('lstm_all')}/evaluation.json"))
     test = w.split("test")
-    worst = check_against_run(w, model, test, evaluation)
+    predicted_test = model.predict(w.inputs(test))
+    worst = check_against_run(w, test, predicted_test, evaluation)
     dyads = len(np.unique(w.dyad))
     print(f"run {run}: {dyads} dyads, {len(test)} test windows, window {w.length}, "
           f"shift {w.meta['params']['shift']}; PyTorch rebuild matches the run's rMSE to {worst:.1e}\n")
@@ -219,21 +219,24 @@ def main():
           "RMS of each nested part (deg, mean of the 4 joints; per joint the squares add up to the total):\n")
     print("| split | total | dyad bias | segment | window offset | within window |")
     print("|---|---|---|---|---|---|")
-    for name, idx in [("test", test), ("train (every 10th)", w.split("train")[::10])]:
-        parts, resid = decomposition(w, model, idx)
+    train_sample = w.split("train")[::10]
+    for name, idx, predicted in [("test", test, predicted_test),
+                                 ("train (every 10th)", train_sample, model.predict(w.inputs(train_sample)))]:
+        parts, resid = decomposition(w, idx, predicted)
         if name == "test":
             test_resid = resid
             test_bias = {int(d): resid[w.dyad[idx] == d].mean(axis=(0, 1)) for d in np.unique(w.dyad[idx])}
         cells = [f"{parts[k].mean():.2f}" for k in ["total", "dyad", "segment", "window", "within"]]
         print(f"| {name} | " + " | ".join(cells) + " |")
     if "simulate" in keys and dyads > 2:
-        slope, corr, spread = offsets_against_bias(f"{obj('simulate')}/truth.json", w, test_bias)
+        slope, corr, spread = offsets_against_bias(f"{obj('simulate')}/truth.json", test_bias)
         print(f"\ntest dyad bias against the simulated therapist's per-dyad joint offset c_j (truth.json, "
               f"sd {spread:.2f} deg across dyads): slope {slope:.2f}, correlation {corr:.2f} "
               f"(slope -1: no offset learned, 0: all learned)")
     if a.classifier_epochs > 0 and dyads > 1:
         (acc, acc_tr, right), n = classifier_accuracy(w, a.classifier_epochs, w.split("train")[::2], test)
-        print(f"\ndyad named from one 150-ms input window by a free MLP (best of {a.classifier_epochs} epochs): "
+        window_ms = w.length / w.meta["rate_hz"] * 1000
+        print(f"\ndyad named from one {window_ms:.0f}-ms input window by a free MLP (best of {a.classifier_epochs} epochs): "
               f"test accuracy {acc:.3f} (train {acc_tr:.3f}; chance {1 / n:.3f})\n")
         print("| test windows whose dyad the MLP | share | LSTM position rMSE, rows 10+ (deg) |")
         print("|---|---|---|")
