@@ -40,6 +40,7 @@ from torch import nn
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests" / "python"))
 from lstm_weights import eight_lstms, read_safetensors  # noqa: E402
+import st_windows  # noqa: E402
 
 HISTORY_ROWS = 10
 
@@ -80,23 +81,18 @@ class Model:
 
 class Windows:
     def __init__(self, d):
-        self.meta = json.load(open(f"{d}/windows.json"))
-        self.series = np.fromfile(f"{d}/series.f32", dtype="<f4").reshape(-1, 16)
+        self.meta, self.series = st_windows.load(d)
         p = self.meta["params"]
         self.length, self.offset = p["window"], p["target_offset"]
         self.ends = np.array(self.meta["window_end_row"])
         self.dyad = np.array(self.meta["window_dyad"])
         self.segment_start = np.array([s["first_row"] for s in self.meta["segments"]])
         self.segment = np.searchsorted(self.segment_start, self.ends, side="right") - 1
-        # The all-dyads split: each dyad's windows in order, 70 / 20 / 10 (windows' folds.rs).
-        self.rank = np.zeros(len(self.dyad))
-        for d in np.unique(self.dyad):
-            i = np.where(self.dyad == d)[0]
-            self.rank[i] = np.arange(len(i)) / len(i)
+        train, _, test = st_windows.all_dyads_split(self.meta)
+        self.splits = {"train": np.array(train), "test": np.array(test)}
 
     def split(self, name):
-        lo, hi = {"train": (0.0, 0.7), "test": (0.9, 2.0)}[name]
-        return np.where((self.rank >= lo) & (self.rank < hi))[0]
+        return self.splits[name]
 
     def inputs(self, idx, samples=None, every=1):
         """The patient inputs of windows `idx`; `samples` > window reaches further back into the

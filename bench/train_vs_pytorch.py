@@ -13,28 +13,15 @@ import subprocess
 import sys
 import time
 
-import numpy as np
 import torch
 from torch import nn
 
+import st_windows
+
 
 def load(windows_dir):
-    meta = json.load(open(f"{windows_dir}/windows.json"))
-    series = np.fromfile(f"{windows_dir}/series.f32", dtype="<f4").reshape(-1, 16)
+    meta, series = st_windows.load(windows_dir)
     return meta, torch.from_numpy(series.copy())
-
-
-def split(meta):
-    dyads = meta["window_dyad"]
-    count = {}
-    for d in dyads:
-        count[d] = count.get(d, 0) + 1
-    seen, train, val = {}, [], []
-    for i, d in enumerate(dyads):
-        frac = seen.get(d, 0) / count[d]
-        seen[d] = seen.get(d, 0) + 1
-        (train if frac < 0.7 else val if frac < 0.9 else []).append(i)
-    return train, val
 
 
 class Windows(torch.utils.data.Dataset):
@@ -68,7 +55,7 @@ class Eight(nn.Module):
 def python_side(meta, series, epochs, threads):
     torch.set_num_threads(threads)
     torch.manual_seed(7)
-    train, val = split(meta)
+    train, val, _ = st_windows.all_dyads_split(meta)
     p = meta["params"]
     w, off = p["window"], p["target_offset"]
     rows_x = torch.cat([series[t + 1 - w : t + 1, :8] for t in (meta["window_end_row"][i] for i in train)])
