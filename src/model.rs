@@ -16,8 +16,9 @@ pub struct VerifyArgs {
     /// Golden vectors (input window and expected outputs per model file name).
     #[arg(long)]
     golden: PathBuf,
-    /// Largest allowed absolute difference per output value.
-    #[arg(long, default_value_t = 1e-5)]
+    /// Largest allowed absolute difference per output value (default: the bound between two
+    /// f32 implementations of the LSTMs, the one the package stage and the node check with).
+    #[arg(long, default_value_t = dyad_tolerance::LSTM_OUTPUT)]
     tolerance: f32,
 }
 

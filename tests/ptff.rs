@@ -66,6 +66,8 @@ fn vae_beats_pca2_and_the_force_field_is_fitted_and_plotted() {
     }
     let hip = dyad_vae::TrainedVae::load(&vae_dir, "vae_hip").unwrap();
     let again = hip.encode(&[kept[0].hip_rad.clone()]).unwrap()[0];
+    // Not two implementations: the job's own encoder on one stride; oneDNN may block a batch of
+    // one differently from the job's batch, so the two agree to rounding, not bit for bit.
     assert!((again[0] - latents[0].z_hip[0]).abs() < 1e-5 && (again[1] - latents[0].z_hip[1]).abs() < 1e-5);
     let decoded = hip.decode(&[again]);
     let err = decoded[0]

@@ -211,7 +211,10 @@ fn queue_run_table_register_promote_and_download_over_http() {
         (Some(1), Some(true)),
         "{v}"
     );
-    assert!(v["golden"]["max_abs_diff"].as_f64().unwrap() < 1e-5, "{v}");
+    assert!(
+        v["golden"]["max_abs_diff"].as_f64().unwrap() < f64::from(dyad_tolerance::LSTM_OUTPUT),
+        "{v}"
+    );
     let promoted = server.write("PUT", "/api/v1/models/st/aliases/robot", &json!({"version": 1}));
     assert_eq!(promoted.status, 200, "{}", promoted.text());
     let bundle = server.get("/api/v1/models/st/aliases/robot/bundle");

@@ -75,7 +75,8 @@ fn folds_table_and_a_bundle_pytorch_reproduces() {
 
     // The bundle: PyTorch reproduces the golden vectors; so does our own loader.
     let bundle = std::path::Path::new(bundle);
-    let checked = python_check("check_bundle.py", &[bundle]);
+    let bound = dyad_tolerance::LSTM_OUTPUT.to_string();
+    let checked = python_check("check_bundle.py", &[bundle, std::path::Path::new(&bound)]);
     assert!(checked.starts_with("ok"), "{checked}");
     let v = dyad(&[
         "model",

@@ -589,12 +589,15 @@ fn compare_pairs_the_folds_and_tests_them(b: &Backend) {
         assert_eq!(folds.len(), 4);
         assert_eq!(folds[0]["fold"], "all");
         let d = folds[1]["position_deg"]["difference"].as_f64().unwrap();
+        // Not two implementations: values worked out by hand, to f64 rounding.
         assert!((d - 0.5).abs() < 1e-9, "{d}");
         let w = &c["test"]["position_deg"];
         assert_eq!(w["folds"], 3, "the leave-one-out folds only");
         // Three positive differences: W = 0, exact two-sided p = 2 / 2^3.
         assert_eq!(w["wilcoxon"]["statistic"], 0.0);
+        // Not two implementations: the exact p-value and the mean, by hand.
         assert!((w["wilcoxon"]["p_value"].as_f64().unwrap() - 0.25).abs() < 1e-12);
+        // Not two implementations: as above.
         assert!((w["mean_difference"].as_f64().unwrap() - 0.5).abs() < 1e-9);
         let same = get(&f.app, &format!("/api/v1/compare?a={0}&b={0}", f.run_a))
             .await

@@ -276,7 +276,7 @@ fn row_modules(
             &dyad_torchscript::Model::load(&path)?,
             "model.pt",
             row as usize,
-            1e-5,
+            dyad_tolerance::LSTM_OUTPUT,
         )?;
         if !v.passed() {
             bail!(
@@ -305,7 +305,7 @@ fn native_weights(
         &mut kernel,
         "model.pt",
         &path,
-        1e-5,
+        dyad_tolerance::LSTM_OUTPUT,
     )?;
     if !v.passed() {
         bail!(
@@ -319,7 +319,7 @@ fn native_weights(
         "weights": NATIVE_WEIGHTS,
         "weights_sha256": v.sha256,
         "layout": "safetensors, float32: w_ih (8, 200, 8), w_hh (8, 200, 50), b_ih and b_hh (8, 200), head_w (8, 50), head_b (8): PyTorch's nn.LSTM / nn.Linear parameters of the eight models stacked, gates in the order input, forget, cell, output; input_mean, input_std (8) and output_mean, output_std (8): y = head(LSTM((x - input_mean) / input_std)) * output_std + output_mean",
-        "use": "the same numbers as model.pt (its golden outputs reproduce to 1e-5); the node runs them with its own kernel instead of the TorchScript interpreter",
+        "use": format!("the same numbers as model.pt (its golden outputs reproduce to {:e}); the node runs them with its own kernel instead of the TorchScript interpreter", dyad_tolerance::LSTM_OUTPUT),
     }))
 }
 
@@ -357,8 +357,10 @@ pub fn package(spec: &JobSpec) -> anyhow::Result<()> {
     });
     let golden_path = spec.output.join("golden.json");
     std::fs::write(&golden_path, serde_json::to_vec_pretty(&golden)?)?;
-    let verified = dyad_torchscript::GoldenFile::read(&golden_path)?
-        .verify(&dyad_torchscript::Model::load(&module_path)?, 1e-5)?;
+    let verified = dyad_torchscript::GoldenFile::read(&golden_path)?.verify(
+        &dyad_torchscript::Model::load(&module_path)?,
+        dyad_tolerance::LSTM_OUTPUT,
+    )?;
     if !verified.passed() {
         bail!(
             "the traced module does not reproduce the model: max |diff| {}",

@@ -1,9 +1,11 @@
 """An independent peer for the robot bundle: PyTorch's own torch.jit.load runs model.pt on the
-golden input and must reproduce the golden output (1e-5), at batch 1 as well as the golden
+golden input and must reproduce the golden output (to TOLERANCE, the bound between two float32
+implementations of the LSTMs that the Rust side defines once in dyad_tolerance::LSTM_OUTPUT and
+passes here), at batch 1 as well as the golden
 batch; the manifest must describe the module. The native kernel's weights file, read as plain
 safetensors (header length, JSON header, raw little-endian float32) and loaded into eight
 torch.nn.LSTM + nn.Linear modules as the manifest's layout note says, must reproduce the same
-outputs. Prints "ok" or raises."""
+outputs. Usage: check_bundle.py BUNDLE TOLERANCE. Prints "ok" or raises."""
 import json
 import sys
 
@@ -11,7 +13,10 @@ import torch
 
 from lstm_weights import eight_lstms, read_safetensors
 
+if len(sys.argv) != 3:
+    sys.exit("usage: check_bundle.py BUNDLE_DIR TOLERANCE")
 bundle = sys.argv[1]
+tolerance = float(sys.argv[2])
 golden = json.load(open(f"{bundle}/golden.json"))
 manifest = json.load(open(f"{bundle}/manifest.json"))
 module = torch.jit.load(f"{bundle}/{manifest['module']}")
@@ -22,9 +27,9 @@ with torch.no_grad():
     got = module(x)
     one = module(x[:1])
 diff = (got - want).abs().max().item()
-assert diff <= 1e-5, f"batch: max |diff| {diff}"
+assert diff <= tolerance, f"batch: max |diff| {diff}"
 diff1 = (one - want[:1]).abs().max().item()
-assert diff1 <= 1e-5, f"batch 1: max |diff| {diff1}"
+assert diff1 <= tolerance, f"batch 1: max |diff| {diff1}"
 assert manifest["window"] == 50 and manifest["target_offsets"] == [-24, 25], manifest
 assert len(manifest["inputs"]) == 8 and len(manifest["outputs"]) == 8
 assert manifest["units"]["outputs"][4] == "rad/s"
@@ -38,5 +43,5 @@ with torch.no_grad():
         outs.append(head(lstm(xn)[0]))
     native = torch.cat(outs, -1) * w["output_std"] + w["output_mean"]
 diffn = (native - want).abs().max().item()
-assert diffn <= 1e-5, f"native weights in nn.LSTM: max |diff| {diffn}"
+assert diffn <= tolerance, f"native weights in nn.LSTM: max |diff| {diffn}"
 print("ok", diff, diff1, diffn)

@@ -16,6 +16,13 @@ pub enum Isa {
     Portable,
 }
 
+/// The environment variable that picks the instruction set for [`NativeLstm::new`]: unset or
+/// `auto` runs the fastest this CPU has; `portable` forces the plain-Rust path on any CPU (the
+/// test suite runs the kernel and node tests once more with it, so the path a CPU without
+/// AVX2 takes is tested on every machine); `avx2+fma` (or `avx2`) insists on the vector path
+/// and fails where the CPU lacks it.
+pub const KERNEL_VAR: &str = "DYAD_KERNEL";
+
 impl Isa {
     /// The fastest step this CPU runs.
     pub fn detect() -> Isa {
@@ -26,6 +33,35 @@ impl Isa {
         Isa::Portable
     }
 
+    /// The instruction set [`KERNEL_VAR`] asks for (see there); `None` (unset) is `auto`.
+    pub fn from_setting(setting: Option<&str>) -> Result<Isa, KernelError> {
+        let isa = match setting.map(str::trim) {
+            None | Some("") | Some("auto") => return Ok(Isa::detect()),
+            Some("portable") => Isa::Portable,
+            Some("avx2+fma" | "avx2") => Isa::Avx2Fma,
+            Some(other) => {
+                return Err(KernelError::Setting {
+                    value: other.to_string(),
+                })
+            }
+        };
+        if !isa.available() {
+            return Err(KernelError::Unsupported { isa: isa.name() });
+        }
+        Ok(isa)
+    }
+
+    /// [`Isa::from_setting`] of this process's [`KERNEL_VAR`].
+    pub fn from_env() -> Result<Isa, KernelError> {
+        match std::env::var(KERNEL_VAR) {
+            Ok(v) => Isa::from_setting(Some(&v)),
+            Err(std::env::VarError::NotPresent) => Isa::from_setting(None),
+            Err(std::env::VarError::NotUnicode(v)) => Err(KernelError::Setting {
+                value: v.to_string_lossy().into_owned(),
+            }),
+        }
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Isa::Avx2Fma => "avx2+fma",
@@ -33,7 +69,8 @@ impl Isa {
         }
     }
 
-    fn available(self) -> bool {
+    /// Whether this CPU runs `self`.
+    pub fn available(self) -> bool {
         match self {
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2Fma => crate::x86::available(),
@@ -63,8 +100,10 @@ pub struct NativeLstm {
 }
 
 impl NativeLstm {
+    /// The kernel on the instruction set [`KERNEL_VAR`] picks (by default the fastest this CPU
+    /// runs).
     pub fn new(weights: &LstmWeights) -> Result<NativeLstm, KernelError> {
-        NativeLstm::with_isa(weights, Isa::detect())
+        NativeLstm::with_isa(weights, Isa::from_env()?)
     }
 
     pub fn with_isa(weights: &LstmWeights, isa: Isa) -> Result<NativeLstm, KernelError> {

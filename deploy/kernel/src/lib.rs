@@ -20,5 +20,5 @@ mod weights;
 mod x86;
 
 pub use error::KernelError;
-pub use kernel::{Isa, NativeLstm};
+pub use kernel::{Isa, NativeLstm, KERNEL_VAR};
 pub use weights::{LstmWeights, FIELDS, GROUPS, HIDDEN, INPUTS, STEPS};

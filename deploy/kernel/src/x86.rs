@@ -155,9 +155,9 @@ mod tests {
     use super::*;
 
     #[test]
-    fn activations_match_the_scalar_path() {
+    fn avx2_activations_match_the_scalar_path() {
         if !available() {
-            eprintln!("skip: no AVX2+FMA on this CPU");
+            eprintln!("skipped: no AVX2+FMA on this CPU");
             return;
         }
         let specials = [f32::NAN, 1e6, -1e6, 88.5, -87.5, 0.0, -0.0, f32::MIN_POSITIVE];

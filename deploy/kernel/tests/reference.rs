@@ -1,8 +1,10 @@
 //! The kernel against a direct f64 transcription of PyTorch's LSTM equations, on seeded random
 //! weights of the size the Synthetic Therapist uses (libtorch's own numbers are checked by the
-//! node, through the bundles' golden vectors).
+//! node, through the bundles' golden vectors, and by dyad-torchscript's tests on the authors'
+//! models, on both instruction sets).
 
-use dyad_kernel::{Isa, KernelError, LstmWeights, NativeLstm, GROUPS, HIDDEN, INPUTS, STEPS};
+use dyad_kernel::{Isa, KernelError, LstmWeights, NativeLstm, GROUPS, HIDDEN, INPUTS, KERNEL_VAR, STEPS};
+use dyad_tolerance::{KERNEL_ISAS, LSTM_OUTPUT};
 
 /// splitmix64: seeded, dependency-free.
 struct Rng(u64);
@@ -93,75 +95,123 @@ fn max_diff(a: &[f32], b: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-fn isas() -> Vec<Isa> {
-    let mut v = vec![Isa::Portable];
-    if Isa::detect() != Isa::Portable {
-        v.push(Isa::detect());
-    }
-    v
+/// `#[test]`s `NAME::portable` and `NAME::avx2` running `body(isa)`; the second says it
+/// skipped on a CPU without AVX2 + FMA instead of passing silently.
+macro_rules! per_isa {
+    ($name:ident, $body:expr) => {
+        mod $name {
+            use super::*;
+
+            #[test]
+            fn portable() {
+                $body(Isa::Portable);
+            }
+
+            #[test]
+            fn avx2() {
+                match super::avx2_isa() {
+                    Some(isa) => $body(isa),
+                    None => eprintln!("skipped: no AVX2+FMA on this CPU"),
+                }
+            }
+        }
+    };
 }
 
-#[test]
-fn every_row_matches_the_lstm_equations_on_every_instruction_set() {
+fn avx2_isa() -> Option<Isa> {
+    Isa::Avx2Fma.available().then_some(Isa::Avx2Fma)
+}
+
+per_isa!(every_row_matches_the_lstm_equations, |isa: Isa| {
     let w = weights(1);
     let x = windows(2, 3);
     let want = reference(&w, &x);
-    for isa in isas() {
-        let mut k = NativeLstm::with_isa(&w, isa).unwrap();
-        let got = k.forward(&x).unwrap();
-        let d = max_diff(&got, &want);
-        assert!(d < 1e-5, "{}: max |diff| {d}", isa.name());
-        // A second call starts from a zero state again.
-        assert_eq!(k.forward(&x).unwrap(), got, "{}", isa.name());
-    }
-}
+    let mut k = NativeLstm::with_isa(&w, isa).unwrap();
+    let got = k.forward(&x).unwrap();
+    let d = max_diff(&got, &want);
+    eprintln!("{}: max |diff| {d:.2e} from the f64 equations", isa.name());
+    assert!(d < f64::from(LSTM_OUTPUT), "{}: max |diff| {d}", isa.name());
+    // A second call starts from a zero state again.
+    assert_eq!(k.forward(&x).unwrap(), got, "{}", isa.name());
+});
 
-#[test]
-fn a_row_is_the_same_row_of_the_whole_window() {
+per_isa!(a_row_is_the_same_row_of_the_whole_window, |isa: Isa| {
     let w = weights(3);
     let x = windows(4, 2);
-    for isa in isas() {
-        let mut k = NativeLstm::with_isa(&w, isa).unwrap();
-        let full = k.forward(&x).unwrap();
-        for row in [0usize, 1, 24, 30, 49] {
-            let r = k.row(&x, row).unwrap();
-            for b in 0..2 {
-                let want = &full[(b * STEPS + row) * GROUPS..(b * STEPS + row + 1) * GROUPS];
-                assert_eq!(&r[b * GROUPS..(b + 1) * GROUPS], want, "{} row {row}", isa.name());
-            }
-            let mut one = [0.0; GROUPS];
-            k.row_into(&x[..STEPS * INPUTS], row, &mut one).unwrap();
-            assert_eq!(&one[..], &r[..GROUPS]);
+    let mut k = NativeLstm::with_isa(&w, isa).unwrap();
+    let full = k.forward(&x).unwrap();
+    for row in [0usize, 1, 24, 30, 49] {
+        let r = k.row(&x, row).unwrap();
+        for b in 0..2 {
+            let want = &full[(b * STEPS + row) * GROUPS..(b * STEPS + row + 1) * GROUPS];
+            assert_eq!(&r[b * GROUPS..(b + 1) * GROUPS], want, "{} row {row}", isa.name());
         }
+        let mut one = [0.0; GROUPS];
+        k.row_into(&x[..STEPS * INPUTS], row, &mut one).unwrap();
+        assert_eq!(&one[..], &r[..GROUPS]);
     }
-}
+});
+
+per_isa!(a_non_finite_input_gives_a_non_finite_output, |isa: Isa| {
+    let w = weights(7);
+    let mut x = windows(8, 1);
+    x[10 * INPUTS + 3] = f32::NAN;
+    let y = NativeLstm::with_isa(&w, isa).unwrap().row(&x, 49).unwrap();
+    assert!(y.iter().all(|v| v.is_nan()), "{}: {y:?}", isa.name());
+});
 
 #[test]
-fn the_instruction_sets_agree_closely() {
+fn avx2_and_portable_agree_closely() {
+    let Some(fast) = avx2_isa() else {
+        eprintln!("skipped: no AVX2+FMA on this CPU");
+        return;
+    };
     let w = weights(5);
     let x = windows(6, 4);
-    let portable = NativeLstm::with_isa(&w, Isa::Portable)
-        .unwrap()
-        .forward(&x)
-        .unwrap();
-    let fast = NativeLstm::new(&w).unwrap().forward(&x).unwrap();
+    let run = |isa| NativeLstm::with_isa(&w, isa).unwrap().forward(&x).unwrap();
+    let (portable, fast) = (run(Isa::Portable), run(fast));
     let d = portable
         .iter()
         .zip(&fast)
         .map(|(a, b)| (a - b).abs())
         .fold(0.0f32, f32::max);
-    assert!(d < 2e-6, "max |diff| {d}");
+    eprintln!("portable vs avx2+fma: max |diff| {d:.2e}");
+    assert!(d < KERNEL_ISAS, "max |diff| {d}");
 }
 
 #[test]
-fn a_non_finite_input_gives_a_non_finite_output() {
-    let w = weights(7);
-    let mut x = windows(8, 1);
-    x[10 * INPUTS + 3] = f32::NAN;
-    for isa in isas() {
-        let y = NativeLstm::with_isa(&w, isa).unwrap().row(&x, 49).unwrap();
-        assert!(y.iter().all(|v| v.is_nan()), "{}: {y:?}", isa.name());
+fn the_variable_picks_the_instruction_set() {
+    assert_eq!(Isa::from_setting(None).unwrap(), Isa::detect());
+    assert_eq!(Isa::from_setting(Some("auto")).unwrap(), Isa::detect());
+    assert_eq!(Isa::from_setting(Some(" portable ")).unwrap(), Isa::Portable);
+    match Isa::from_setting(Some("avx2")) {
+        Ok(isa) => assert_eq!(isa, Isa::Avx2Fma),
+        Err(e) => assert!(
+            !Isa::Avx2Fma.available() && e.to_string().contains("not available"),
+            "{e}"
+        ),
     }
+    let e = Isa::from_setting(Some("sse9")).unwrap_err().to_string();
+    assert!(
+        e.contains(KERNEL_VAR) && e.contains("\"sse9\"") && e.contains("portable"),
+        "{e}"
+    );
+}
+
+/// Under `DYAD_KERNEL=portable` (the suite's second pass) every kernel made by `new`, the one
+/// the node and the package stage use, runs the portable path.
+#[test]
+fn new_runs_the_instruction_set_the_variable_names() {
+    let k = NativeLstm::new(&weights(13)).unwrap();
+    assert_eq!(k.isa(), Isa::from_env().unwrap());
+    if std::env::var(KERNEL_VAR).as_deref() == Ok("portable") {
+        assert_eq!(k.isa(), Isa::Portable);
+    }
+    eprintln!(
+        "{KERNEL_VAR}={:?}: {}",
+        std::env::var(KERNEL_VAR).ok(),
+        k.isa().name()
+    );
 }
 
 #[test]
@@ -213,5 +263,5 @@ fn identity_normalisation_passes_inputs_through() {
     w.identity_normalisation();
     let x = windows(12, 1);
     let got = NativeLstm::new(&w).unwrap().forward(&x).unwrap();
-    assert!(max_diff(&got, &reference(&w, &x)) < 1e-5);
+    assert!(max_diff(&got, &reference(&w, &x)) < f64::from(LSTM_OUTPUT));
 }

@@ -6,13 +6,11 @@ use crate::error::NodeError;
 use crate::params::Kernel;
 use dyad_formats::ros2::JOINT_NAMES;
 use dyad_kernel::NativeLstm;
+use dyad_tolerance::LSTM_OUTPUT;
 use dyad_torchscript::{GoldenFile, Model, WINDOW};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-
-/// Golden outputs must reproduce to this (float32, the same libtorch).
-pub const GOLDEN_TOLERANCE: f32 = 1e-5;
 
 /// The largest horizon the node offers (75 ms at 333 Hz).
 pub const MAX_FUTURE_DISTANCE: usize = 25;
@@ -72,7 +70,7 @@ pub enum Source {
 }
 
 /// The native kernel on the model's weights, after it reproduced the window module's golden
-/// outputs (every row) to [`GOLDEN_TOLERANCE`].
+/// outputs (every row) to [`LSTM_OUTPUT`], the bound between two f32 implementations.
 pub struct Native {
     pub kernel: NativeLstm,
     /// The weights file, or the authors' TorchScript file the weights were read from.
@@ -150,7 +148,7 @@ impl Bundle {
             (None, Source::Bundle(_)) => None,
         };
         let golden = GoldenFile::read(&golden_path)?;
-        let v = golden.verify(&model, GOLDEN_TOLERANCE)?;
+        let v = golden.verify(&model, LSTM_OUTPUT)?;
         if !v.passed() {
             return Err(refusal(model_path, golden_path, v));
         }
@@ -161,7 +159,7 @@ impl Bundle {
         let mut rows = BTreeMap::new();
         for (row, path) in row_files {
             let m = Model::load(&path)?;
-            let r = golden.verify_row(&m, &window_entry, row, GOLDEN_TOLERANCE)?;
+            let r = golden.verify_row(&m, &window_entry, row, LSTM_OUTPUT)?;
             if !r.passed() {
                 return Err(refusal(path, golden_path, r));
             }
@@ -174,7 +172,7 @@ impl Bundle {
                     path: source.clone(),
                     message: e.to_string(),
                 })?;
-                let v = golden.verify_native(&mut kernel, &window_entry, &source, GOLDEN_TOLERANCE)?;
+                let v = golden.verify_native(&mut kernel, &window_entry, &source, LSTM_OUTPUT)?;
                 if !v.passed() {
                     return Err(refusal(source, golden_path, v));
                 }

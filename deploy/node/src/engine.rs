@@ -361,6 +361,7 @@ mod tests {
         assert!(s.mode_changed && e.mode() == Mode::Active);
         // Horizon 1 -> row 25 of the authors' future layout.
         let expected = sample(49)[0] + 0.25;
+        // Not two implementations: the fake's own sum, rounded to f32 once on the way through.
         assert!((s.output.unwrap().state[0] - expected).abs() < 1e-6);
         assert_eq!(s.raw.unwrap(), s.output.unwrap().state);
         // The window fed to the model is the 50 samples, oldest first, as float32.
@@ -368,6 +369,7 @@ mod tests {
         assert_eq!(e.predictor.last_window[49 * 8 + 4], 0.5);
         e.set_future_distance(0).unwrap();
         let s = e.on_sample(at(50), &sample(50));
+        // Not two implementations: as above.
         assert!((s.output.unwrap().state[0] - (sample(50)[0] + 0.24)).abs() < 1e-6);
         assert_eq!(e.predictor.calls, 2);
         assert!(e.set_future_distance(26).is_err());
@@ -382,7 +384,8 @@ mod tests {
         }
         let out = last.output.unwrap().state;
         let tau = last.torque_nm.unwrap();
-        // Patient joint 1 couples to therapist joint 3 (index 2).
+        // Patient joint 1 couples to therapist joint 3 (index 2). Not two implementations: the
+        // spring law in f64, written out by hand.
         assert!((tau[0] - 10.0 * (out[2] - sample(49)[0])).abs() < 1e-9);
     }
 

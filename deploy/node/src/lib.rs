@@ -28,7 +28,7 @@ mod ring;
 mod status;
 mod torque;
 
-pub use bundle::{Bundle, Layout, Native, Source, GOLDEN_TOLERANCE, MAX_FUTURE_DISTANCE};
+pub use bundle::{Bundle, Layout, Native, Source, MAX_FUTURE_DISTANCE};
 pub use engine::{Engine, Modules, Predictor, Step};
 pub use error::NodeError;
 pub use guard::{Counters, Fault, Limits, Mode, Output};

@@ -6,6 +6,7 @@ mod common;
 
 use common::{authors, bundle_from_authors, golden_rows, manifest};
 use dyad_node::{Bundle, Engine, Kernel, NodeError, Source};
+use dyad_tolerance::LSTM_OUTPUT;
 use dyad_torchscript::GoldenFile;
 use std::time::Duration;
 
@@ -24,7 +25,7 @@ fn wide_open(bundle: &Bundle, future_distance: usize) -> dyad_node::Valid {
 }
 
 #[test]
-fn the_authors_models_reproduce_golden_json_to_1e_5_through_the_node() {
+fn the_authors_models_reproduce_golden_json_through_the_node() {
     let golden = GoldenFile::read(&authors().join("golden.json")).unwrap();
     for (file, offset, horizons) in [
         ("stacked_model.pt", -48, 0..=1),
@@ -33,7 +34,7 @@ fn the_authors_models_reproduce_golden_json_to_1e_5_through_the_node() {
         let expected = &golden.models[file].output.values;
         let mut bundle = open_authors(file, offset);
         assert!(
-            bundle.golden_max_abs_diff <= 1e-5,
+            bundle.golden_max_abs_diff <= LSTM_OUTPUT,
             "{file}: {}",
             bundle.golden_max_abs_diff
         );
@@ -184,12 +185,12 @@ fn a_bare_model_needs_golden_vectors_and_a_valid_target_offset() {
     ));
 }
 
-/// Every feature of `out` is golden output row `row` to 1e-5.
+/// Every feature of `out` is golden output row `row` within the golden bound.
 fn assert_row(out: &dyad_node::Output, expected: &[f32], row: usize, what: &str) {
     for f in 0..8 {
         let want = expected[row * 8 + f] as f64;
         assert!(
-            (out.state[f] - want).abs() <= 1e-5,
+            (out.state[f] - want).abs() <= f64::from(LSTM_OUTPUT),
             "{what}, feature {f}: {} vs golden {want}",
             out.state[f]
         );
@@ -220,7 +221,11 @@ fn the_native_kernel_reproduces_the_authors_models_at_every_horizon() {
             .native
             .as_ref()
             .expect("the authors' layout gives the native kernel its weights");
-        assert!(native.max_abs_diff <= 1e-5, "{file}: {}", native.max_abs_diff);
+        assert!(
+            native.max_abs_diff <= LSTM_OUTPUT,
+            "{file}: {}",
+            native.max_abs_diff
+        );
         assert_eq!(probe.resolve_kernel(Kernel::Auto).unwrap(), Kernel::Native);
         for k in horizons {
             let row = probe.layout.row(k);
@@ -228,6 +233,10 @@ fn the_native_kernel_reproduces_the_authors_models_at_every_horizon() {
             valid.params.kernel = Kernel::Native;
             let mut engine = open_authors(file, offset).into_engine(&valid).unwrap();
             assert!(engine.kernel().starts_with("native ("), "{}", engine.kernel());
+            // The suite's second pass forces the portable path through the node as well.
+            if std::env::var(dyad_kernel::KERNEL_VAR).as_deref() == Ok("portable") {
+                assert_eq!(engine.kernel(), "native (portable)");
+            }
             let out = run_golden_window(&mut engine);
             assert_row(&out, expected, row, &format!("{file} horizon {k}, native"));
         }
@@ -260,7 +269,7 @@ fn the_kernel_parameter_picks_what_runs_and_refuses_native_without_weights() {
     let new = Bundle::open(&Source::Bundle(dir.clone())).unwrap();
     let native = new.native.as_ref().expect("native.weights in the manifest");
     assert_eq!(native.source, dir.join("lstm.safetensors"));
-    assert!(native.max_abs_diff <= 1e-5);
+    assert!(native.max_abs_diff <= LSTM_OUTPUT);
     let golden = GoldenFile::read(&dir.join("golden.json")).unwrap();
     let mut valid = wide_open(&new, 3);
     valid.params.kernel = Kernel::Auto;

@@ -12,6 +12,7 @@ use common::{authors, spawn_authors_node};
 use dds::{gait, joint_state, stamp, Peer};
 use dyad_node::msg::{DiagnosticStatus, JointState};
 use dyad_node::Params;
+use dyad_tolerance::LSTM_OUTPUT;
 use dyad_torchscript::{Model, Window};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -151,7 +152,7 @@ fn rust_publisher_and_node_over_loopback_dds() {
         let got: Vec<f64> = out.position.iter().chain(&out.velocity).copied().collect();
         for f in 0..8 {
             assert!(
-                (got[f] - want[f]).abs() < 1e-6,
+                (got[f] - want[f]).abs() < f64::from(LSTM_OUTPUT),
                 "sample {i} feature {f}: {} vs {}",
                 got[f],
                 want[f]
@@ -175,6 +176,7 @@ fn rust_publisher_and_node_over_loopback_dds() {
     let (k, b) = ([10.0, 7.0, 10.0, 7.0], [0.5, 0.4, 0.5, 0.4]);
     for (j, m) in [2, 3, 0, 1].into_iter().enumerate() {
         let want = k[j] * (t.position[m] - p[j]) + b[j] * (t.velocity[m] - p[4 + j]);
+        // Not two implementations: the spring–damper law in f64, written out by hand.
         assert!(
             (torques[0].effort[j] - want).abs() < 1e-9,
             "joint {j}: {} vs {want}",

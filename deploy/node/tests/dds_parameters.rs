@@ -10,6 +10,7 @@ use common::{authors, spawn_authors_node};
 use dds::{gait, joint_state, Peer};
 use dyad_node::msg::{DiagnosticStatus, JointState};
 use dyad_node::Params;
+use dyad_tolerance::LSTM_OUTPUT;
 use dyad_torchscript::{Model, Window};
 use ros2_client::rcl_interfaces::{SetParametersRequest, SetParametersResponse};
 use ros2_client::{Name, Parameter, ParameterValue, ServiceMapping, ServiceTypeName};
@@ -105,7 +106,7 @@ fn future_distance_changes_at_run_time_through_ros2_parameters() {
     let row = 24 + 7;
     for f in 0..4 {
         assert!(
-            (out.position[f] - y.values[row * 8 + f] as f64).abs() < 1e-6,
+            (out.position[f] - y.values[row * 8 + f] as f64).abs() < f64::from(LSTM_OUTPUT),
             "row {row}, joint {f}"
         );
     }

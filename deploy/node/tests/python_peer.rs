@@ -10,6 +10,7 @@ mod dds;
 
 use common::authors;
 use dyad_node::{Bundle, Params, Source};
+use dyad_tolerance::LSTM_OUTPUT;
 use dyad_torchscript::{Model, Window};
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -134,14 +135,14 @@ fn python_cyclonedds_peer_receives_the_models_predictions() {
             let got = r["values"][f].as_f64().unwrap();
             let want = out.values[row * 8 + f] as f64;
             assert!(
-                (got - want).abs() < 1e-6,
+                (got - want).abs() < f64::from(LSTM_OUTPUT),
                 "sample {i} feature {f}: {got} vs tch {want}"
             );
         }
     }
     let torch = peer["torch_max_abs_diff"].as_f64().unwrap();
     assert!(
-        torch <= 1e-5,
+        torch <= f64::from(LSTM_OUTPUT),
         "received predictions differ from torch.jit by {torch}"
     );
     assert_eq!(report.counters.predictions, (COUNT - 49) as u64);

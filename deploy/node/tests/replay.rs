@@ -9,6 +9,7 @@ use dyad_formats::ros2::{JointState as CorcJointState, JOINT_NAMES};
 use dyad_node::msg::JointState;
 use dyad_node::replay::{self, Options};
 use dyad_node::{Bundle, Source, Valid};
+use dyad_tolerance::LSTM_OUTPUT;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -147,7 +148,8 @@ fn replayed_scores_equal_an_offline_evaluation_of_the_same_windows() {
     );
     for f in 0..8 {
         assert!(
-            (model.per_feature[f] - offline.per_feature[f]).abs() < 1e-6,
+            // |rMSE(a) − rMSE(b)| ≤ rMS(a − b) ≤ max |a − b|: the predictions' bound holds.
+            (model.per_feature[f] - offline.per_feature[f]).abs() < f64::from(LSTM_OUTPUT),
             "feature {f}: replay {} vs offline {}",
             model.per_feature[f],
             offline.per_feature[f]

@@ -22,7 +22,8 @@ fn die(message: impl std::fmt::Display) -> ! {
     std::process::exit(1)
 }
 
-/// The kernel on SOURCE's weights, after it reproduced SOURCE's golden outputs to 1e-5.
+/// The kernel on SOURCE's weights, after it reproduced SOURCE's golden outputs within the
+/// golden bound (`dyad_tolerance::LSTM_OUTPUT`).
 fn native(source: &Path) -> NativeLstm {
     let (weights, golden, entry) = if source.is_dir() {
         let manifest: serde_json::Value =
@@ -51,7 +52,7 @@ fn native(source: &Path) -> NativeLstm {
     .unwrap_or_else(|e| die(e));
     let mut kernel = NativeLstm::new(&w).unwrap_or_else(|e| die(e));
     let v = GoldenFile::read(&golden)
-        .and_then(|g| g.verify_native(&mut kernel, &entry, &weights, 1e-5))
+        .and_then(|g| g.verify_native(&mut kernel, &entry, &weights, dyad_tolerance::LSTM_OUTPUT))
         .unwrap_or_else(|e| die(e));
     if !v.passed() {
         die(format!(

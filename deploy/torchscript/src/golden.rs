@@ -180,8 +180,9 @@ impl GoldenFile {
 /// graph, and a check must see the graph the node will run.
 pub(crate) const RUNS: usize = 3;
 
-/// NaN anywhere counts as an infinite difference, so it never passes.
-pub(crate) fn max_abs_diff(got: &[f32], want: &[f32]) -> f32 {
+/// The largest |got − want|; NaN anywhere, or a length mismatch, counts as an infinite
+/// difference, so it never passes.
+pub fn max_abs_diff(got: &[f32], want: &[f32]) -> f32 {
     if got.len() != want.len() {
         return f32::INFINITY;
     }

@@ -9,6 +9,6 @@ mod golden;
 mod model;
 mod native;
 
-pub use golden::{sha256_file, GoldenFile, Verification};
+pub use golden::{max_abs_diff, sha256_file, GoldenFile, Verification};
 pub use model::{Model, ModelError, Row, Window, FEATURES, WINDOW};
 pub use native::{authors_weights, read_weights, write_weights};

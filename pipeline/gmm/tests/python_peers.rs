@@ -7,6 +7,7 @@ use std::path::Path;
 
 use common::{python, scratch, synthetic, write_csv, write_mixture};
 use dyad_gmm::{fit, GmmParams, Mixture};
+use dyad_tolerance::{GMM_FIT_RELATIVE, GMM_SCORE, GMR_PREDICT};
 
 const POINTS: usize = 3000;
 
@@ -40,7 +41,7 @@ fn fit_is_as_likely_as_sklearns(components: usize) {
         "K = {components}: ours {ours:.6}, sklearn {sk_score:.6} ({sk}), relative difference {rel:.2e}"
     );
     assert!(
-        rel <= 0.02,
+        rel <= GMM_FIT_RELATIVE,
         "K = {components}: ours {ours}, sklearn {sk_score}, relative difference {rel}"
     );
 }
@@ -82,7 +83,10 @@ fn mean_log_likelihood_equals_sklearn_score_for_the_same_parameters() {
             "{name}: ours {ours:.15}, sklearn {sk:.15}, |diff| {:.1e}",
             (ours - sk).abs()
         );
-        assert!((ours - sk).abs() <= 1e-9, "{name}: ours {ours}, sklearn {sk}");
+        assert!(
+            (ours - sk).abs() <= GMM_SCORE,
+            "{name}: ours {ours}, sklearn {sk}"
+        );
     }
 }
 
@@ -110,7 +114,7 @@ fn regress_equals_gmr_predict_on_a_grid_reaching_far_from_the_data() {
         for (o, t) in ours.iter().zip(theirs.as_array().unwrap()) {
             let t = t.as_f64().unwrap_or(f64::NAN);
             let diff = (o - t).abs();
-            assert!(diff <= 1e-6, "at z = {x:?}: ours {ours:?}, gmr {theirs:?}");
+            assert!(diff <= GMR_PREDICT, "at z = {x:?}: ours {ours:?}, gmr {theirs:?}");
             worst = worst.max(diff);
         }
     }

@@ -12,6 +12,9 @@ use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 use tch::Tensor;
 
+/// The bound between two f32 implementations of the LSTMs (the golden check's).
+const BOUND: f64 = dyad_tolerance::LSTM_OUTPUT as f64;
+
 fn numbers(v: &Value, out: &mut Vec<f32>) {
     match v {
         Value::Array(items) => items.iter().for_each(|i| numbers(i, out)),
@@ -45,7 +48,7 @@ fn check(label: &str, path: &Path, x: &Tensor, want: &Tensor) {
         .fold(0.0, f64::max);
     println!(
         "{}",
-        json!({"module": label, "path": path, "max_abs_diff": d, "within_1e-5": d <= 1e-5})
+        json!({"module": label, "path": path, "max_abs_diff": d, "bound": BOUND, "within_bound": d <= BOUND})
     );
 }
 
@@ -81,7 +84,7 @@ fn main() {
     let (x, y) = golden(&bundle.join("golden.json"), "model.pt");
     let found = args[3..].iter().find_map(|dir| {
         let m = TrainedLstm::load(Path::new(dir)).ok()?;
-        (max_diff(&m.predict_raw(&x), &y) <= 1e-5).then_some(m)
+        (max_diff(&m.predict_raw(&x), &y) <= BOUND).then_some(m)
     });
     let Some(model) = found else {
         eprintln!(

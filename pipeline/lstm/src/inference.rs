@@ -245,6 +245,9 @@ mod tests {
     use super::*;
     use tch::nn;
 
+    /// The bound between two f32 implementations of the LSTMs, in the f64 the tests measure in.
+    const LSTM_OUTPUT: f64 = dyad_tolerance::LSTM_OUTPUT as f64;
+
     fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
         (a - b).abs().max().double_value(&[])
     }
@@ -276,7 +279,7 @@ mod tests {
             let got = unrolled.forward(&x);
             assert_eq!(got.size(), [3, 50, GROUPS]);
             assert!(
-                max_diff(&got, &want) < 1e-5,
+                max_diff(&got, &want) < LSTM_OUTPUT,
                 "max |diff| {}",
                 max_diff(&got, &want)
             );
@@ -284,7 +287,7 @@ mod tests {
                 let r = unrolled.row(&x, row);
                 assert_eq!(r.size(), [3, GROUPS]);
                 let d = max_diff(&r, &want.select(1, row as i64));
-                assert!(d < 1e-5, "row {row}: max |diff| {d}");
+                assert!(d < LSTM_OUTPUT, "row {row}: max |diff| {d}");
             }
         });
     }
@@ -299,12 +302,12 @@ mod tests {
         assert_eq!(native_weights(&back, &back_n).unwrap(), w);
         let x = Tensor::randn([2, 50, INPUTS], (Kind::Float, Device::Cpu));
         // Bit-identical weights; libtorch may pick another kernel path for tensors that need
-        // no gradient, so the outputs agree to rounding.
+        // no gradient, so the outputs agree within the bound between two implementations.
         let d = max_diff(
             &tch::no_grad(|| back.forward(&x)),
             &tch::no_grad(|| lstm.forward(&x)),
         );
-        assert!(d < 1e-6, "max |diff| {d}");
+        assert!(d < LSTM_OUTPUT, "max |diff| {d}");
 
         let mut short = w;
         short.b_hh.pop();
@@ -343,8 +346,8 @@ mod tests {
         // which must keep the in-place writes into the step buffers in order.
         for _ in 0..5 {
             let (y, r) = tch::no_grad(|| (full.forward_ts(&[&x]).unwrap(), row.forward_ts(&[&x]).unwrap()));
-            assert!(max_diff(&y, &want) < 1e-5);
-            assert!(max_diff(&r, &want.select(1, 30)) < 1e-5);
+            assert!(max_diff(&y, &want) < LSTM_OUTPUT);
+            assert!(max_diff(&r, &want.select(1, 30)) < LSTM_OUTPUT);
         }
         let err = trace(&lstm, &n, Output::Row(50), &dir.path().join("bad.pt")).unwrap_err();
         assert!(err.to_string().contains("0..=49"), "{err}");
@@ -355,7 +358,7 @@ mod tests {
         let got = Tensor::from_slice(&native.forward(&xs).unwrap()).view([4, 50, GROUPS]);
         let d = max_diff(&got, &want);
         assert!(
-            d < 1e-5,
+            d < LSTM_OUTPUT,
             "native kernel ({}): max |diff| {d}",
             native.isa().name()
         );

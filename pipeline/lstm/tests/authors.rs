@@ -1,6 +1,8 @@
 //! The grouped recurrence equals the authors' eight LSTMs: their weights loaded into it
-//! reproduce golden.json (computed by PyTorch from their TorchScript files) to 1e-5.
+//! reproduce golden.json (computed by PyTorch from their TorchScript files) within the golden
+//! bound.
 
+use dyad_tolerance::LSTM_OUTPUT;
 use dyad_torchscript::{authors_weights, Model};
 use std::path::PathBuf;
 
@@ -35,6 +37,6 @@ fn authors_weights_in_the_grouped_recurrence_reproduce_their_golden_outputs() {
             .zip(&want)
             .map(|(a, b)| (*a as f64 - b).abs())
             .fold(0.0, f64::max);
-        assert!(err < 1e-5, "{name}: max |diff| {err}");
+        assert!(err < f64::from(LSTM_OUTPUT), "{name}: max |diff| {err}");
     }
 }
