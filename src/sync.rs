@@ -19,11 +19,14 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        args.rate_hz.is_finite() && (10.0..=2000.0).contains(&args.rate_hz),
-        "--rate-hz {} is out of range: use 10..=2000 (the logs are ~333 Hz)",
-        args.rate_hz
-    );
+    // The range `[sync] rate_hz` of an experiment is checked against too.
+    let range = dyad_params::sync::SyncParams {
+        rate_hz: args.rate_hz,
+        ..Default::default()
+    };
+    if let Err(e) = range.check() {
+        anyhow::bail!("--rate-hz {} is out of range: {}", e.value, e.fix);
+    }
     let opts = SyncOptions {
         rate_hz: args.rate_hz,
         ..SyncOptions::default()

@@ -17,10 +17,7 @@ mod table;
 
 pub use exec::{run_plan, JobOutcome, JobState, RunError, RunEvent, RunOptions, RunSummary};
 pub use executor::{Executor, ExecutorConfig, ExecutorKind, Resources, SlurmConfig, SlurmResources};
-pub use experiment::{
-    Dataset, Experiment, ExperimentError, ForcefieldStage, GmmStage, IngestStage, OutliersStage,
-    SegmentStage, SimulateDataset, StrikeSource, SyncStage, VaeStage,
-};
+pub use experiment::{Dataset, Experiment, ExperimentError};
 pub use plan::{hash_folder, plan, ContentHash, PlannedJob, Stage};
 pub use provenance::{provenance, BuildInfo};
 pub use record::Recorder;

@@ -151,10 +151,7 @@ pub fn plan(e: &Experiment) -> std::io::Result<Vec<PlannedJob>> {
     } else {
         None
     };
-    let ingest = e
-        .ingest
-        .clone()
-        .unwrap_or(crate::experiment::IngestStage { keep_going: false });
+    let ingest = e.ingest.clone().unwrap_or_default();
     let params = serde_json::json!({"keep_going": ingest.keep_going});
     let (deps, raw_input, key) = match (source, &e.dataset.raw) {
         (Some(i), _) => (

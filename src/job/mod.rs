@@ -101,10 +101,13 @@ pub fn run(spec_path: &Path) -> anyhow::Result<()> {
             emit(Metric::new("failed_files", m.failures.len() as f64));
         }
         Stage::Sync => {
+            let table: dyad_params::sync::SyncParams =
+                serde_json::from_value(spec.params.clone()).context("sync parameters")?;
+            let table = table.validate()?;
             let opts = dyad_ingest::sync::SyncOptions {
-                rate_hz: param(&spec, "rate_hz")?,
-                max_gap_s: param::<f64>(&spec, "max_gap_ms")? / 1000.0,
-                min_episode_s: param(&spec, "min_episode_s")?,
+                rate_hz: table.rate_hz,
+                max_gap_s: table.max_gap_ms / 1000.0,
+                min_episode_s: table.min_episode_s,
                 ..Default::default()
             };
             let r = dyad_ingest::sync::sync(input(&spec, "data")?, &spec.output, &opts, &|done, total| {

@@ -90,13 +90,10 @@ fn mixture_file(joint: &str, owner: Owner) -> String {
 
 /// Fits the four force-field mixtures on the training pairs and scores them on validation.
 pub fn gmm(spec: &JobSpec) -> anyhow::Result<()> {
-    let candidates: Vec<usize> = spec
-        .params
-        .get("candidates")
-        .map(|v| serde_json::from_value(v.clone()))
-        .transpose()
-        .context("gmm.candidates")?
-        .unwrap_or_default();
+    // The `[gmm]` table's own checks (candidates included), then the fit's.
+    let table: dyad_params::gmm::GmmStage =
+        serde_json::from_value(spec.params.clone()).context("gmm parameters")?;
+    let candidates = table.validate()?.into_inner().candidates;
     let mut fit_params = spec.params.clone();
     if let Some(o) = fit_params.as_object_mut() {
         o.remove("candidates");
@@ -169,8 +166,10 @@ pub fn gmm(spec: &JobSpec) -> anyhow::Result<()> {
 /// E[F|z] on a grid per joint and owner, decoded stride glyphs, the latent scatter and the
 /// force-field plots.
 pub fn forcefield(spec: &JobSpec) -> anyhow::Result<()> {
-    let n: usize = super::param(spec, "grid_points")?;
-    let g: usize = super::param(spec, "glyph_points")?;
+    let table: dyad_params::forcefield::ForcefieldParams =
+        serde_json::from_value(spec.params.clone()).context("forcefield parameters")?;
+    let table = table.validate()?;
+    let (n, g) = (table.grid_points, table.glyph_points);
     let (vae_dir, gmm_dir) = (input(spec, "vae")?, input(spec, "gmm")?);
     let latents = dyad_strides::read_latents(&vae_dir.join(dyad_strides::LATENTS_FILE))?;
     std::fs::create_dir_all(&spec.output).with_context(|| format!("creating {}", spec.output.display()))?;

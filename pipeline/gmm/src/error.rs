@@ -7,7 +7,7 @@ pub enum GmmError {
     InvalidParameter {
         name: &'static str,
         value: String,
-        fix: &'static str,
+        fix: String,
     },
 
     #[error(
@@ -38,4 +38,14 @@ pub enum GmmError {
         message: String,
         hint: &'static str,
     },
+}
+
+impl From<dyad_params::ParamError> for GmmError {
+    fn from(e: dyad_params::ParamError) -> Self {
+        GmmError::InvalidParameter {
+            name: e.key,
+            value: e.value,
+            fix: e.fix,
+        }
+    }
 }

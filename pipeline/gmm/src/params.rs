@@ -24,60 +24,31 @@ pub struct GmmParams {
 
 impl Default for GmmParams {
     fn default() -> Self {
+        use dyad_params::gmm as table;
         Self {
-            components: 10,
-            max_iter: 200,
-            tolerance: 1e-4,
-            reg_covar: 1e-6,
-            n_init: 1,
+            components: table::default_components(),
+            max_iter: table::default_max_iter(),
+            tolerance: table::default_tolerance(),
+            reg_covar: table::default_reg_covar(),
+            n_init: table::default_n_init(),
             kmeans_runs: 1,
-            seed: 7,
+            seed: dyad_params::DEFAULT_SEED,
         }
     }
 }
 
 impl GmmParams {
+    /// The fit's ranges are `dyad_params::gmm::check_fit`, the ones the `[gmm]` table of an
+    /// experiment is checked against too; `kmeans_runs` is this crate's own.
     pub fn validate(self) -> Result<ValidGmmParams, GmmError> {
-        let invalid = |name, value: &dyn ToString, fix| {
-            Err(GmmError::InvalidParameter {
-                name,
-                value: value.to_string(),
-                fix,
-            })
-        };
-        if self.components == 0 {
-            return invalid(
-                "components",
-                &self.components,
-                "use 1 or more (the paper uses 10)",
-            );
-        }
-        if self.max_iter == 0 {
-            return invalid("max_iter", &self.max_iter, "use 1 or more (the default is 200)");
-        }
-        if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
-            return invalid(
-                "tolerance",
-                &self.tolerance,
-                "use a finite value above 0 (the default is 1e-4)",
-            );
-        }
-        if !(self.reg_covar.is_finite() && self.reg_covar >= 0.0) {
-            return invalid(
-                "reg_covar",
-                &self.reg_covar,
-                "use a finite value of 0 or more (the default is 1e-6)",
-            );
-        }
-        if self.n_init == 0 {
-            return invalid("n_init", &self.n_init, "use 1 or more (the default is 1)");
-        }
+        let p = &self;
+        dyad_params::gmm::check_fit(p.components, p.max_iter, p.tolerance, p.reg_covar, p.n_init)?;
         if self.kmeans_runs == 0 {
-            return invalid(
-                "kmeans_runs",
-                &self.kmeans_runs,
-                "use 1 or more (the default is 1, as scikit-learn's GaussianMixture)",
-            );
+            return Err(GmmError::InvalidParameter {
+                name: "kmeans_runs",
+                value: self.kmeans_runs.to_string(),
+                fix: "use 1 or more (the default is 1, as scikit-learn's GaussianMixture)".into(),
+            });
         }
         Ok(ValidGmmParams(self))
     }
@@ -115,7 +86,11 @@ mod tests {
         let cases = [
             (
                 GmmParams { components: 0, ..d },
-                "`components` = 0: use 1 or more (the paper uses 10)",
+                "`components` = 0: use 1..=100 (the paper uses 10)",
+            ),
+            (
+                GmmParams { components: 101, ..d },
+                "`components` = 101: use 1..=100 (the paper uses 10)",
             ),
             (GmmParams { max_iter: 0, ..d }, "`max_iter` = 0: use 1 or more"),
             (

@@ -14,7 +14,7 @@ pub fn select_components(
         return Err(GmmError::InvalidParameter {
             name: "candidates",
             value: "[]".into(),
-            fix: "list at least one number of components, e.g. [2, 4, 6, 8, 10]",
+            fix: "list at least one number of components, e.g. [2, 4, 6, 8, 10]".into(),
         });
     }
     // Checked before any fit, so that a bad validation set does not cost the whole search.

@@ -204,7 +204,8 @@ pub fn trace(lstm: &GroupedLstm, n: &Normalisation, output: Output, path: &Path)
             return Err(LstmError::Param {
                 key: "row",
                 value: row.to_string(),
-                fix: "use 0..=49 (a window has 50 rows; k samples ahead of the newest input is row 24 + k)",
+                fix: "use 0..=49 (a window has 50 rows; k samples ahead of the newest input is row 24 + k)"
+                    .into(),
             });
         }
     }

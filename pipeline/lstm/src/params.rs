@@ -2,13 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Schedule {
-    Constant,
-    /// Cosine decay from the learning rate to zero over the epochs.
-    Cosine,
-}
+pub use dyad_params::lstm::Schedule;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -29,15 +23,26 @@ pub struct LstmParams {
 
 impl Default for LstmParams {
     fn default() -> Self {
+        use dyad_params::lstm as table;
         LstmParams {
-            epochs: 150,
-            batch_size: 256,
-            learning_rate: 1e-5,
-            seed: 7,
+            epochs: table::default_epochs(),
+            batch_size: table::default_batch(),
+            learning_rate: table::default_lr(),
+            seed: dyad_params::DEFAULT_SEED,
             patience: 0,
-            schedule: Schedule::Constant,
+            schedule: table::default_schedule(),
             normalise: false,
-            device: "cpu".into(),
+            device: table::default_device(),
+        }
+    }
+}
+
+impl From<dyad_params::ParamError> for LstmError {
+    fn from(e: dyad_params::ParamError) -> Self {
+        LstmError::Param {
+            key: e.key,
+            value: e.value,
+            fix: e.fix,
         }
     }
 }
@@ -48,7 +53,7 @@ pub enum LstmError {
     Param {
         key: &'static str,
         value: String,
-        fix: &'static str,
+        fix: String,
     },
     #[error("{0}")]
     Data(String),
@@ -71,26 +76,17 @@ impl ValidLstmParams {
 }
 
 impl LstmParams {
+    /// The ranges are `dyad_params::lstm::check_training`, the ones the `[lstm]` table of an
+    /// experiment is checked against too; whether CUDA is present is checked here.
     pub fn validate(self) -> Result<ValidLstmParams, LstmError> {
-        let bad = |key, value: String, fix| Err(LstmError::Param { key, value, fix });
-        if self.epochs == 0 {
-            return bad("epochs", "0".into(), "use 1 or more (the paper: 150)");
-        }
-        if self.batch_size == 0 {
-            return bad("batch_size", "0".into(), "use 1 or more (the paper: 256)");
-        }
-        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0 && self.learning_rate < 1.0) {
-            return bad(
-                "learning_rate",
-                self.learning_rate.to_string(),
-                "use a value in (0, 1) (the paper: 1e-5)",
-            );
-        }
-        match self.device.as_str() {
-            "cpu" => {}
-            "cuda" if tch::Cuda::is_available() => {}
-            "cuda" => return bad("device", "\"cuda\"".into(), "no CUDA device here: use \"cpu\""),
-            other => return bad("device", format!("{other:?}"), "use \"cpu\" or \"cuda\""),
+        let p = &self;
+        dyad_params::lstm::check_training(p.epochs, p.batch_size, p.learning_rate, &p.device)?;
+        if self.device == "cuda" && !tch::Cuda::is_available() {
+            return Err(LstmError::Param {
+                key: "device",
+                value: "\"cuda\"".into(),
+                fix: "no CUDA device here: use \"cpu\"".into(),
+            });
         }
         Ok(ValidLstmParams(self))
     }

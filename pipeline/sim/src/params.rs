@@ -62,37 +62,16 @@ pub struct ValidSimParams {
 
 pub use dyad_formats::PAPER_DYAD_IDS;
 
-pub const MAX_DYADS: i64 = 64;
-pub const MAX_SESSIONS: i64 = 20;
-pub const MIN_MINUTES: f64 = 1.0;
-pub const MAX_MINUTES: f64 = 120.0;
-
 impl SimParams {
     pub fn validate(&self) -> Result<ValidSimParams, SimError> {
-        let bad = |field: &'static str, value: String, fix: String| {
-            Err(SimError::InvalidParam { field, value, fix })
-        };
-        if !(1..=MAX_DYADS).contains(&self.dyads) {
-            return bad(
-                "dyads",
-                self.dyads.to_string(),
-                format!("use 1..={MAX_DYADS} (the paper has 8)"),
-            );
-        }
-        if !(1..=MAX_SESSIONS).contains(&self.sessions) {
-            return bad(
-                "sessions",
-                self.sessions.to_string(),
-                format!("use 1..={MAX_SESSIONS} (the paper has 3)"),
-            );
-        }
-        if !self.minutes.is_finite() || !(MIN_MINUTES..=MAX_MINUTES).contains(&self.minutes) {
-            return bad(
-                "minutes",
-                self.minutes.to_string(),
-                format!("use {MIN_MINUTES}..={MAX_MINUTES} minutes per session (the paper has 10); a session needs at least one walking episode"),
-            );
-        }
+        // The ranges `[dataset.simulate]` of an experiment is checked against too.
+        dyad_params::simulate::check_size(self.dyads, self.sessions, self.minutes).map_err(|e| {
+            SimError::InvalidParam {
+                field: e.key,
+                value: e.value,
+                fix: e.fix,
+            }
+        })?;
         Ok(ValidSimParams {
             dyads: self.dyads as u32,
             sessions: self.sessions as u32,

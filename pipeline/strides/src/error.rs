@@ -12,10 +12,6 @@ pub enum StridesError {
     Input { path: PathBuf, message: String },
     #[error("cannot write {path}: {message}")]
     Write { path: PathBuf, message: String },
-    #[error("`{key}` = {value}: {fix}")]
-    Param {
-        key: &'static str,
-        value: String,
-        fix: &'static str,
-    },
+    #[error(transparent)]
+    Param(#[from] dyad_params::ParamError),
 }

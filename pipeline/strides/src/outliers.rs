@@ -11,40 +11,17 @@
 use crate::error::StridesError;
 use crate::segment::patient_leg;
 use crate::table::{read_strides, write_strides, Leg, Owner, Stride};
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
 
 pub const KEPT_FILE: &str = "strides.parquet";
 pub const OUTLIER_REPORT_FILE: &str = "outlier_report.json";
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct OutlierParams {
-    /// Pairs whose score is above this percentile of their dyad and leg are removed.
-    pub percentile: f64,
-}
+pub use dyad_params::outliers::OutlierParams;
 
-impl Default for OutlierParams {
-    fn default() -> Self {
-        OutlierParams { percentile: 90.0 }
-    }
-}
-
-#[derive(Clone, Debug)]
-pub struct ValidOutlierParams(OutlierParams);
-
-impl OutlierParams {
-    pub fn validate(self) -> Result<ValidOutlierParams, StridesError> {
-        if !(50.0..=100.0).contains(&self.percentile) {
-            return Err(StridesError::Param {
-                key: "percentile",
-                value: self.percentile.to_string(),
-                fix: "use 50 to 100 (the paper removes strides outside the 90th percentile: 90)",
-            });
-        }
-        Ok(ValidOutlierParams(self))
-    }
-}
+/// Outlier parameters that passed [`OutlierParams::validate`].
+pub type ValidOutlierParams = dyad_params::Valid<OutlierParams>;
 
 #[derive(Clone, Debug, Serialize)]
 pub struct GroupReport {
@@ -150,7 +127,7 @@ pub fn remove_outliers(
     params: &ValidOutlierParams,
 ) -> Result<OutlierReport, StridesError> {
     let strides = read_strides(&input.join(crate::segment::STRIDES_FILE))?;
-    let p = &params.0;
+    let p = params.get();
     let mut by_pair: BTreeMap<u64, [Option<&Stride>; 2]> = BTreeMap::new();
     for s in &strides {
         by_pair.entry(s.pair).or_default()[(s.owner == Owner::Therapist) as usize] = Some(s);

@@ -8,89 +8,16 @@ use crate::error::StridesError;
 use crate::kinematic::heel_strikes_from_kinematics;
 use crate::table::{write_strides, Leg, Owner, Stride, SAMPLES};
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::path::{Path, PathBuf};
 
 pub const STRIDES_FILE: &str = "strides.parquet";
 pub const SEGMENT_REPORT_FILE: &str = "segment_report.json";
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum StrikeSource {
-    /// The foot plate when the recording has one (foot states not constant), else kinematics.
-    Auto,
-    FootSensor,
-    Kinematics,
-}
+pub use dyad_params::segment::{SegmentParams, StrikeSource};
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SegmentParams {
-    pub heel_strikes: StrikeSource,
-    /// Contacts shorter than this are touches, not steps.
-    pub min_contact_s: f64,
-    /// Swings shorter than this inside a contact are bounce.
-    pub min_swing_s: f64,
-    /// Strides outside this range (a missed strike, a stop) are not strides.
-    pub min_stride_s: f64,
-    pub max_stride_s: f64,
-}
-
-impl Default for SegmentParams {
-    fn default() -> Self {
-        SegmentParams {
-            heel_strikes: StrikeSource::Auto,
-            min_contact_s: 0.1,
-            min_swing_s: 0.1,
-            min_stride_s: 0.5,
-            max_stride_s: 4.0,
-        }
-    }
-}
-
-#[derive(Clone, Debug)]
-pub struct ValidSegmentParams(SegmentParams);
-
-impl SegmentParams {
-    pub fn validate(self) -> Result<ValidSegmentParams, StridesError> {
-        let p = &self;
-        let check = |key: &'static str, v: f64, ok: bool, fix: &'static str| {
-            if ok && v.is_finite() {
-                Ok(())
-            } else {
-                Err(StridesError::Param {
-                    key,
-                    value: v.to_string(),
-                    fix,
-                })
-            }
-        };
-        check(
-            "min_contact_s",
-            p.min_contact_s,
-            (0.0..1.0).contains(&p.min_contact_s),
-            "use 0 to 1 s (0.1 is typical)",
-        )?;
-        check(
-            "min_swing_s",
-            p.min_swing_s,
-            (0.0..1.0).contains(&p.min_swing_s),
-            "use 0 to 1 s (0.1 is typical)",
-        )?;
-        check(
-            "min_stride_s",
-            p.min_stride_s,
-            p.min_stride_s > 0.0,
-            "use a positive duration (0.5 s)",
-        )?;
-        check(
-            "max_stride_s",
-            p.max_stride_s,
-            p.max_stride_s > p.min_stride_s,
-            "use a duration above min_stride_s (4 s)",
-        )?;
-        Ok(ValidSegmentParams(self))
-    }
-}
+/// Segment parameters that passed [`SegmentParams::validate`] (the ranges `dyad queue` checks too).
+pub type ValidSegmentParams = dyad_params::Valid<SegmentParams>;
 
 /// Heel strikes of one patient leg in one session, and what became of them.
 #[derive(Clone, Debug, Serialize)]
@@ -341,7 +268,7 @@ pub fn segment(
     })?;
     let per_session: Vec<(Vec<Stride>, Vec<LegReport>)> = files
         .par_iter()
-        .map(|(d, s, path)| segment_session(*d, *s, path, &params.0))
+        .map(|(d, s, path)| segment_session(*d, *s, path, params.get()))
         .collect::<Result<_, _>>()?;
     let mut strides = Vec::new();
     let mut legs = Vec::new();
@@ -366,7 +293,7 @@ pub fn segment(
     strides.sort_by_key(|s| (s.pair, s.owner));
     write_strides(&out.join(STRIDES_FILE), &strides)?;
     let report = SegmentReport {
-        params: params.0.clone(),
+        params: params.get().clone(),
         legs,
         pairs: patients,
     };

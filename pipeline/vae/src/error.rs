@@ -2,12 +2,8 @@ use std::path::PathBuf;
 
 #[derive(Debug, thiserror::Error)]
 pub enum VaeError {
-    #[error("`{key}` = {value}: {fix}")]
-    Param {
-        key: &'static str,
-        value: String,
-        fix: &'static str,
-    },
+    #[error(transparent)]
+    Param(#[from] dyad_params::ParamError),
     #[error("training data: {0}")]
     Data(String),
     #[error("{path}: {message}")]

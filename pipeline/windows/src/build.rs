@@ -37,66 +37,11 @@ pub enum WindowError {
     Input { path: PathBuf, message: String },
     #[error("cannot write {path}: {message}")]
     Write { path: PathBuf, message: String },
-    #[error("`{key}` = {value}: {fix}")]
-    Param {
-        key: &'static str,
-        value: String,
-        fix: &'static str,
-    },
+    #[error(transparent)]
+    Param(#[from] dyad_params::ParamError),
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct WindowParams {
-    /// Input samples ending at t (the paper: 50, i.e. 150 ms).
-    pub window: usize,
-    /// Samples between consecutive windows (the paper: 10).
-    pub shift: usize,
-    /// First target sample relative to t (the paper's future model: −24).
-    pub target_offset: i64,
-}
-
-impl Default for WindowParams {
-    fn default() -> Self {
-        WindowParams {
-            window: 50,
-            shift: 10,
-            target_offset: -24,
-        }
-    }
-}
-
-impl WindowParams {
-    pub fn validate(&self) -> Result<(), WindowError> {
-        let bad = |key, value: String, fix| Err(WindowError::Param { key, value, fix });
-        if !(2..=1000).contains(&self.window) {
-            return bad(
-                "window",
-                self.window.to_string(),
-                "use 2..=1000 samples (the paper: 50)",
-            );
-        }
-        if !(1..=1000).contains(&self.shift) {
-            return bad(
-                "shift",
-                self.shift.to_string(),
-                "use 1..=1000 samples (the paper: 10)",
-            );
-        }
-        if self.target_offset < -(self.window as i64) + 1 || self.target_offset > 100 {
-            return bad(
-                "target_offset",
-                self.target_offset.to_string(),
-                "use -(window - 1)..=100 (the paper: -24, i.e. targets t-24..t+25)",
-            );
-        }
-        Ok(())
-    }
-
-    /// Samples after t a window needs (the last target sample).
-    pub fn lookahead(&self) -> i64 {
-        self.target_offset + self.window as i64 - 1
-    }
-}
+pub use dyad_params::windows::WindowParams;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Segment {
@@ -217,7 +162,7 @@ fn synced_tables(dir: &Path) -> Result<Vec<(u32, u32, PathBuf)>, WindowError> {
 /// Reads every synced table of `synced`, cuts it into gap-free episode segments and lists the
 /// windows; writes `series.f32` and `windows.json` into `out`.
 pub fn build_windows(synced: &Path, out: &Path, params: &WindowParams) -> Result<WindowSet, WindowError> {
-    params.validate()?;
+    params.check()?;
     let mut series: Vec<f32> = Vec::new();
     let mut segments = Vec::new();
     let mut window_dyad = Vec::new();

@@ -1,0 +1,93 @@
+//! `[lstm]`: the Synthetic Therapist's folds, the all-dyads model and one leave-one-dyad-out
+//! model per dyad.
+
+use crate::error::{at_least_one, finite, ParamError};
+use serde::{Deserialize, Serialize};
+
+/// The learning-rate schedule over the epochs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Schedule {
+    Constant,
+    Cosine,
+}
+
+/// The devices a fold may train on.
+pub const DEVICES: [&str; 2] = ["cpu", "cuda"];
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LstmStage {
+    #[serde(default = "default_epochs")]
+    pub epochs: usize,
+    #[serde(default = "default_batch")]
+    pub batch_size: usize,
+    #[serde(default = "default_lr")]
+    pub learning_rate: f64,
+    #[serde(default = "crate::default_seed")]
+    pub seed: u64,
+    /// 0: no early stopping (the paper).
+    #[serde(default)]
+    pub patience: usize,
+    #[serde(default = "default_schedule")]
+    pub schedule: Schedule,
+    #[serde(default)]
+    pub normalise: bool,
+    #[serde(default = "default_device")]
+    pub device: String,
+    /// Train the leave-one-dyad-out folds as well as the all-dyads model.
+    #[serde(default = "default_true")]
+    pub leave_one_out: bool,
+}
+
+/// The paper's recipe: 150 epochs, batch 256, lr 1e-5, constant.
+pub fn default_epochs() -> usize {
+    150
+}
+pub fn default_batch() -> usize {
+    256
+}
+pub fn default_lr() -> f64 {
+    1e-5
+}
+pub fn default_schedule() -> Schedule {
+    Schedule::Constant
+}
+pub fn default_device() -> String {
+    "cpu".into()
+}
+fn default_true() -> bool {
+    true
+}
+
+impl LstmStage {
+    pub fn check(&self) -> Result<(), ParamError> {
+        check_training(self.epochs, self.batch_size, self.learning_rate, &self.device)
+    }
+}
+
+/// The ranges of one fold's training: what `dyad_lstm::LstmParams::validate` and the `[lstm]`
+/// table share. Whether a CUDA device is present is the trainer's check, not this one.
+pub fn check_training(
+    epochs: usize,
+    batch_size: usize,
+    learning_rate: f64,
+    device: &str,
+) -> Result<(), ParamError> {
+    at_least_one("epochs", epochs as u64, "use 1 or more (the paper: 150)")?;
+    at_least_one("batch_size", batch_size as u64, "use 1 or more (the paper: 256)")?;
+    finite(
+        "learning_rate",
+        learning_rate,
+        learning_rate > 0.0 && learning_rate < 1.0,
+        "use a value in (0, 1) (the paper: 1e-5)",
+    )?;
+    if !DEVICES.contains(&device) {
+        return Err(ParamError::new(
+            "device",
+            format!("{device:?}"),
+            "use \"cpu\" or \"cuda\"",
+        ));
+    }
+    Ok(())
+}
