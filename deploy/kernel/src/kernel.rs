@@ -5,7 +5,7 @@
 use crate::error::KernelError;
 use crate::pack::{flat, Lanes, Packed, GATE_LANES, ROW_BLOCKS, UNIT_BLOCKS};
 use crate::scalar;
-use crate::weights::{LstmWeights, GROUPS, HIDDEN, INPUTS, STEPS};
+use dyad_lstm_weights::{LstmWeights, GROUPS, HIDDEN, INPUTS, STEPS};
 
 /// Which implementation of the step runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -15,10 +15,9 @@ mod exp;
 mod kernel;
 mod pack;
 mod scalar;
-mod weights;
 #[cfg(target_arch = "x86_64")]
 mod x86;
 
+pub use dyad_lstm_weights::{LstmWeights, WeightsError, FIELDS, GROUPS, HIDDEN, INPUTS, STEPS};
 pub use error::KernelError;
 pub use kernel::{Isa, NativeLstm, KERNEL_VAR};
-pub use weights::{LstmWeights, FIELDS, GROUPS, HIDDEN, INPUTS, STEPS};

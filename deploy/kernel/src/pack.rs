@@ -4,7 +4,7 @@
 //! that stream). The input weights never enter the step: all steps' input projections are one
 //! pass over the window first.
 
-use crate::weights::{LstmWeights, GROUPS, HIDDEN, INPUTS};
+use dyad_lstm_weights::{LstmWeights, GROUPS, HIDDEN, INPUTS};
 
 /// f32 lanes per register.
 pub const LANES: usize = 8;

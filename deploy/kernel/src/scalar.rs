@@ -3,7 +3,7 @@
 
 use crate::exp::{sigmoid, tanh};
 use crate::pack::{flat, flat_mut, Lanes, GROUP, HIDDEN_PAD, PASSES};
-use crate::weights::{HIDDEN, INPUTS};
+use dyad_lstm_weights::{HIDDEN, INPUTS};
 
 /// Row block input projections for `steps` steps: `out[t · stride] = bias + W_x · x_t`.
 pub fn project(w_x: &[Lanes], bias: &Lanes, x: &[f32], steps: usize, out: &mut [Lanes], stride: usize) {

@@ -3,7 +3,7 @@
 
 use crate::exp;
 use crate::pack::{Lanes, GATE_LANES, GROUP, PASSES, ROW_BLOCKS, UNIT_BLOCKS};
-use crate::weights::{HIDDEN, INPUTS};
+use dyad_lstm_weights::{HIDDEN, INPUTS};
 use std::arch::x86_64::*;
 
 pub fn available() -> bool {

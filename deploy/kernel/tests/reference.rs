@@ -3,7 +3,9 @@
 //! node, through the bundles' golden vectors, and by dyad-torchscript's tests on the authors'
 //! models, on both instruction sets).
 
-use dyad_kernel::{Isa, KernelError, LstmWeights, NativeLstm, GROUPS, HIDDEN, INPUTS, KERNEL_VAR, STEPS};
+use dyad_kernel::{
+    Isa, KernelError, LstmWeights, NativeLstm, WeightsError, GROUPS, HIDDEN, INPUTS, KERNEL_VAR, STEPS,
+};
 use dyad_tolerance::{KERNEL_ISAS, LSTM_OUTPUT};
 
 /// splitmix64: seeded, dependency-free.
@@ -219,7 +221,10 @@ fn bad_weights_and_inputs_are_refused_with_the_field_named() {
     let mut w = weights(9);
     w.w_hh.pop();
     let e = NativeLstm::new(&w).err().unwrap();
-    assert!(matches!(e, KernelError::Shape { field: "w_hh", .. }), "{e}");
+    assert!(
+        matches!(e, KernelError::Weights(WeightsError::Shape { field: "w_hh", .. })),
+        "{e}"
+    );
     assert!(e.to_string().contains("(8, 200, 50)"), "{e}");
 
     let mut w = weights(9);
@@ -236,10 +241,10 @@ fn bad_weights_and_inputs_are_refused_with_the_field_named() {
     assert!(
         matches!(
             e,
-            KernelError::NonFinite {
+            KernelError::Weights(WeightsError::NonFinite {
                 field: "b_ih",
                 index: 7
-            }
+            })
         ),
         "{e}"
     );

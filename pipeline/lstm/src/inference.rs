@@ -149,10 +149,13 @@ fn vector(v: &[f64]) -> Tensor {
 }
 
 /// `lstm` and `n` for the native kernel: f32, PyTorch's layout stacked per model.
-pub fn native_weights(l: &GroupedLstm, n: &Normalisation) -> Result<dyad_kernel::LstmWeights, LstmError> {
+pub fn native_weights(
+    l: &GroupedLstm,
+    n: &Normalisation,
+) -> Result<dyad_lstm_weights::LstmWeights, LstmError> {
     let v = |t: &Tensor| Vec::<f32>::try_from(t.detach().to_kind(Kind::Float).contiguous().flatten(0, -1));
     let f = |x: &[f64]| x.iter().map(|v| *v as f32).collect::<Vec<f32>>();
-    Ok(dyad_kernel::LstmWeights {
+    Ok(dyad_lstm_weights::LstmWeights {
         w_ih: v(&l.w_ih)?,
         w_hh: v(&l.w_hh)?,
         b_ih: v(&l.b_ih)?,
@@ -170,11 +173,13 @@ pub fn native_weights(l: &GroupedLstm, n: &Normalisation) -> Result<dyad_kernel:
 /// in PyTorch's layout, e.g. the authors' models as `dyad_torchscript::authors_weights` reads
 /// them (their parameter names live there, once). Checked as the kernel checks them
 /// (`LstmWeights::check`).
-pub fn from_native_weights(w: &dyad_kernel::LstmWeights) -> Result<(GroupedLstm, Normalisation), LstmError> {
+pub fn from_native_weights(
+    w: &dyad_lstm_weights::LstmWeights,
+) -> Result<(GroupedLstm, Normalisation), LstmError> {
     w.check().map_err(|e| LstmError::Data(e.to_string()))?;
     let fields = w.fields();
     let tensor = |i: usize| {
-        let dims: Vec<i64> = dyad_kernel::FIELDS[i].1.iter().map(|d| *d as i64).collect();
+        let dims: Vec<i64> = dyad_lstm_weights::FIELDS[i].1.iter().map(|d| *d as i64).collect();
         Tensor::from_slice(fields[i]).view(dims.as_slice())
     };
     let vector = |i: usize| fields[i].iter().map(|v| f64::from(*v)).collect();
@@ -230,7 +235,7 @@ pub fn trace(lstm: &GroupedLstm, n: &Normalisation, output: Output, path: &Path)
 impl TrainedLstm {
     /// The weights and normalisation for the native kernel (`dyad-kernel`), in PyTorch's
     /// layout stacked per model: the same numbers `trace` puts in the module.
-    pub fn native_weights(&self) -> Result<dyad_kernel::LstmWeights, LstmError> {
+    pub fn native_weights(&self) -> Result<dyad_lstm_weights::LstmWeights, LstmError> {
         native_weights(&self.lstm, &self.meta.normalisation)
     }
 
@@ -352,16 +357,5 @@ mod tests {
         }
         let err = trace(&lstm, &n, Output::Row(50), &dir.path().join("bad.pt")).unwrap_err();
         assert!(err.to_string().contains("0..=49"), "{err}");
-
-        // The native kernel on the same weights gives the traced module's numbers.
-        let mut native = dyad_kernel::NativeLstm::new(&native_weights(&lstm, &n).unwrap()).unwrap();
-        let xs: Vec<f32> = Vec::try_from(x.flatten(0, -1)).unwrap();
-        let got = Tensor::from_slice(&native.forward(&xs).unwrap()).view([4, 50, GROUPS]);
-        let d = max_diff(&got, &want);
-        assert!(
-            d < LSTM_OUTPUT,
-            "native kernel ({}): max |diff| {d}",
-            native.isa().name()
-        );
     }
 }

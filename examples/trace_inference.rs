@@ -62,7 +62,7 @@ fn main() {
     let out = PathBuf::from(&args[0]);
     let row: usize = args[1].parse().expect("ROW is a number");
     std::fs::create_dir_all(&out).expect("OUT_DIR");
-    let authors = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/models/authors");
+    let authors = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/models/authors");
     let file = "stacked_future_model.pt";
     let weights = Model::load(&authors.join(file))
         .and_then(|m| authors_weights(&m))

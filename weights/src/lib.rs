@@ -1,6 +1,34 @@
-//! The weights as PyTorch holds them, one model after another; validated before packing.
+//! The eight LSTMs' weights as PyTorch holds them, one model after another, and the checks
+//! anything that loads them runs. A leaf crate: the trainer (`dyad-lstm`) writes these weights
+//! and the robot's kernel (`dyad-kernel`) reads them, and neither depends on the other.
 
-use crate::error::KernelError;
+/// Weights that do not have the layout or the values a kernel can run.
+#[derive(Debug, thiserror::Error)]
+pub enum WeightsError {
+    #[error("LSTM weight `{field}` has {got} values, expected {expected} ({}); export the weights in PyTorch's layout (weight_ih_l0 is (4H, I), gates in the order input, forget, cell, output)", shape_text(.shape))]
+    Shape {
+        field: &'static str,
+        got: usize,
+        expected: usize,
+        shape: &'static [usize],
+    },
+
+    #[error("LSTM weight `{field}` holds a non-finite value at index {index}; the weights file is damaged or the training diverged")]
+    NonFinite { field: &'static str, index: usize },
+
+    #[error("normalisation `{field}` has {value} at index {index}; a standard deviation must be positive and finite")]
+    BadStd {
+        field: &'static str,
+        index: usize,
+        value: f32,
+    },
+}
+
+/// `(8, 200, 50)`
+fn shape_text(shape: &[usize]) -> String {
+    let dims: Vec<String> = shape.iter().map(usize::to_string).collect();
+    format!("({})", dims.join(", "))
+}
 
 /// Inputs per sample: the patient's four joint positions then four velocities.
 pub const INPUTS: usize = 8;
@@ -90,11 +118,11 @@ impl LstmWeights {
 
     /// Every field has its shape's length and finite values, and the stds are positive; the
     /// kernel refuses weights that fail this, and so should anything else that loads them.
-    pub fn check(&self) -> Result<(), KernelError> {
+    pub fn check(&self) -> Result<(), WeightsError> {
         for ((field, shape), values) in FIELDS.into_iter().zip(self.fields()) {
             let expected = shape.iter().product();
             if values.len() != expected {
-                return Err(KernelError::Shape {
+                return Err(WeightsError::Shape {
                     field,
                     got: values.len(),
                     expected,
@@ -102,12 +130,12 @@ impl LstmWeights {
                 });
             }
             if let Some(index) = values.iter().position(|v| !v.is_finite()) {
-                return Err(KernelError::NonFinite { field, index });
+                return Err(WeightsError::NonFinite { field, index });
             }
         }
         for (field, values) in [("input_std", &self.input_std), ("output_std", &self.output_std)] {
             if let Some(index) = values.iter().position(|v| *v <= 0.0) {
-                return Err(KernelError::BadStd {
+                return Err(WeightsError::BadStd {
                     field,
                     index,
                     value: values[index],
