@@ -31,6 +31,8 @@ fn params(domain: u16) -> Params {
         domain_id: domain,
         interfaces: vec!["127.0.0.1".into()],
         status_period_ms: 50.0,
+        // The silence at the end still turns the status stale, that much later.
+        stale_timeout_ms: common::TEST_STALE_TIMEOUT_MS,
         ..Params::default()
     };
     p.interaction.publish_torque = true;
@@ -191,7 +193,7 @@ fn rust_publisher_and_node_over_loopback_dds() {
         (&outputs[20].position, &outputs[20].velocity)
     );
 
-    // Silence: within the status period after the 20 ms timeout the status says stale.
+    // Silence: within the status period after the stale timeout the status says stale.
     let deadline = Instant::now() + Duration::from_secs(5);
     loop {
         take_all(&peer.status, &mut statuses);

@@ -67,6 +67,7 @@ fn future_distance_changes_at_run_time_through_ros2_parameters() {
         domain_id: domain,
         interfaces: vec!["127.0.0.1".into()],
         status_period_ms: 20.0,
+        stale_timeout_ms: common::TEST_STALE_TIMEOUT_MS,
         ..Params::default()
     };
     params.limits.position_min_rad = [-10.0; 4];

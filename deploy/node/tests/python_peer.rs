@@ -43,6 +43,7 @@ fn python_cyclonedds_peer_receives_the_models_predictions() {
         future_distance: HORIZON,
         domain_id: domain,
         interfaces: vec!["127.0.0.1".into()],
+        stale_timeout_ms: common::TEST_STALE_TIMEOUT_MS,
         ..Params::default()
     };
     params.limits.position_min_rad = [-10.0; 4];

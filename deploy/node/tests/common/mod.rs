@@ -4,6 +4,13 @@
 
 use std::path::{Path, PathBuf};
 
+/// The stale timeout of the DDS tests' nodes. The samples go out every 3 ms, but on a loaded
+/// 2-core test machine the publisher or the node can be off the CPU for tens of ms; with the
+/// default 20 ms such a stall restarts the window, and no 50 consecutive samples arrive (seen
+/// in the suite's second pass, with every test of four crates running at once). These tests
+/// compare predictions, not timing; the guard's tests cover the timeout itself.
+pub const TEST_STALE_TIMEOUT_MS: f64 = 500.0;
+
 pub fn authors() -> PathBuf {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/models/authors");
     assert!(
