@@ -170,29 +170,26 @@ fn the_experiment_refuses_exactly_what_each_stage_refuses_at_every_bound() {
         for (values, want) in [(at, true), (past, false)] {
             for v in values.iter() {
                 let line = format!("{key} = {v}");
-                let (table, line_in_table) = match section.split_once('.') {
-                    // [dataset.simulate] needs its three sizes: the case's key replaces one.
-                    Some(_) => (
-                        *section,
-                        ["dyads = 2", "sessions = 1", "minutes = 2.0"]
-                            .into_iter()
-                            .filter(|l| !l.starts_with(key))
-                            .chain([line.as_str()])
-                            .collect::<Vec<_>>()
-                            .join("\n"),
-                    ),
-                    None => (*section, line.clone()),
-                };
-                let text = match section.split_once('.') {
-                    Some(_) => BASE.replacen(
+                // [dataset.simulate] needs its three sizes: the case's key replaces one.
+                let (line_in_table, text) = if *section == "dataset.simulate" {
+                    let sizes = ["dyads = 2", "sessions = 1", "minutes = 2.0"]
+                        .into_iter()
+                        .filter(|l| !l.starts_with(key))
+                        .chain([line.as_str()])
+                        .collect::<Vec<_>>()
+                        .join("\n");
+                    let text = BASE.replacen(
                         "[dataset.simulate]\ndyads = 2\nsessions = 1\nminutes = 2.0\n",
-                        &format!("[dataset.simulate]\n{line_in_table}\n"),
+                        &format!("[dataset.simulate]\n{sizes}\n"),
                         1,
-                    ),
-                    None => experiment_with(section, &line),
+                    );
+                    (sizes, text)
+                } else {
+                    let text = experiment_with(section, &line);
+                    (line.clone(), text)
                 };
                 let queued = Experiment::parse(Path::new("bounds.toml"), &text);
-                let stage = stage_accepts(table, &line_in_table);
+                let stage = stage_accepts(section, &line_in_table);
                 assert_eq!(
                     queued.is_ok(),
                     stage,

@@ -44,11 +44,12 @@ impl GmmParams {
         let p = &self;
         dyad_params::gmm::check_fit(p.components, p.max_iter, p.tolerance, p.reg_covar, p.n_init)?;
         if self.kmeans_runs == 0 {
-            return Err(GmmError::InvalidParameter {
-                name: "kmeans_runs",
-                value: self.kmeans_runs.to_string(),
-                fix: "use 1 or more (the default is 1, as scikit-learn's GaussianMixture)".into(),
-            });
+            return Err(dyad_params::ParamError::new(
+                "kmeans_runs",
+                self.kmeans_runs,
+                "use 1 or more (the default is 1, as scikit-learn's GaussianMixture)",
+            )
+            .into());
         }
         Ok(ValidGmmParams(self))
     }

@@ -82,11 +82,12 @@ impl LstmParams {
         let p = &self;
         dyad_params::lstm::check_training(p.epochs, p.batch_size, p.learning_rate, &p.device)?;
         if self.device == "cuda" && !tch::Cuda::is_available() {
-            return Err(LstmError::Param {
-                key: "device",
-                value: "\"cuda\"".into(),
-                fix: "no CUDA device here: use \"cpu\"".into(),
-            });
+            return Err(dyad_params::ParamError::new(
+                "device",
+                "\"cuda\"",
+                "no CUDA device here: use \"cpu\"",
+            )
+            .into());
         }
         Ok(ValidLstmParams(self))
     }
