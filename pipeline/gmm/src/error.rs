@@ -1,7 +1,7 @@
 use thiserror::Error;
 
 /// Every failure of this crate. Messages name the offending value and say how to fix it.
-#[derive(Debug, Clone, Error)]
+#[derive(Debug, Error)]
 pub enum GmmError {
     #[error("`{name}` = {value}: {fix}")]
     InvalidParameter {
@@ -32,12 +32,30 @@ pub enum GmmError {
 
     /// `message` says which step failed (linfa's k-means or our EM); `hint` names the parameter
     /// of ours to change.
+    #[error("{path}: {message}")]
+    Io { path: std::path::PathBuf, message: String },
+
+    #[error(transparent)]
+    Strides(#[from] dyad_strides::StridesError),
+
+    #[error(transparent)]
+    MissingInput(#[from] dyad_stage::MissingInput),
+
     #[error("could not fit {components} components: {message}; {hint}")]
     Fit {
         components: usize,
         message: String,
         hint: &'static str,
     },
+}
+
+impl GmmError {
+    pub(crate) fn io(path: &std::path::Path, e: impl std::fmt::Display) -> GmmError {
+        GmmError::Io {
+            path: path.into(),
+            message: e.to_string(),
+        }
+    }
 }
 
 impl From<dyad_params::ParamError> for GmmError {

@@ -17,12 +17,14 @@ mod mstep;
 mod params;
 mod regress;
 mod select;
+mod stage;
 
 pub use error::GmmError;
 pub use fit::fit;
 pub use mixture::Mixture;
 pub use params::{GmmParams, ValidGmmParams};
 pub use select::select_components;
+pub use stage::{gmm_stage, mixture_file, read_mixture, JOINTS, OWNERS};
 
 #[cfg(test)]
 #[path = "../tests/common/synthetic.rs"]

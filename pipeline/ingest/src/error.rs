@@ -97,6 +97,10 @@ pub enum IngestError {
 
     #[error("{path}: {message}")]
     Input { path: PathBuf, message: String },
+    #[error(transparent)]
+    MissingInput(#[from] dyad_stage::MissingInput),
+    #[error("{data}: no session could be synced: {reasons}")]
+    NoSession { data: PathBuf, reasons: String },
 }
 
 impl IngestError {
@@ -118,6 +122,9 @@ impl IngestError {
             | Message { file, .. }
             | DuplicateStream { file, .. } => file,
             Read { path, .. } | Write { path, .. } | Input { path, .. } => path,
+            NoSession { data, .. } => data,
+            // The input is a folder the job was not given: its name is all there is.
+            MissingInput(e) => std::path::Path::new(&e.name),
         }
     }
 }

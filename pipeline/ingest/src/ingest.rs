@@ -72,7 +72,9 @@ pub struct Manifest {
     pub units: BTreeMap<&'static str, &'static str>,
 }
 
-#[derive(Clone, Debug)]
+/// The `[ingest]` table; the job's parameters.
+#[derive(Clone, Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct IngestOptions {
     pub keep_going: bool,
 }

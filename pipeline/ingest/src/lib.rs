@@ -13,6 +13,7 @@ mod mcap_in;
 mod rows;
 pub mod schema;
 mod sink;
+mod stage;
 pub mod sync;
 
 pub use error::IngestError;
@@ -21,3 +22,4 @@ pub use ingest::{
     MANIFEST,
 };
 pub use rows::RowStats;
+pub use stage::{ingest_stage, sync_stage};

@@ -64,6 +64,10 @@ pub enum LstmError {
     },
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),
+    #[error(transparent)]
+    Windows(#[from] dyad_windows::WindowError),
+    #[error(transparent)]
+    MissingInput(#[from] dyad_stage::MissingInput),
 }
 
 #[derive(Clone, Debug)]

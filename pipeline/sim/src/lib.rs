@@ -71,8 +71,10 @@ mod mcap_out;
 mod params;
 mod rng;
 mod run;
+mod stage;
 
 pub use error::SimError;
 pub use params::{OutputFormat, SimParams, ValidSimParams, PAPER_DYAD_IDS};
 pub use run::{simulate, Progress, Summary};
+pub use stage::simulate_stage;
 pub use truth::TRUTH_FILE;

@@ -10,6 +10,7 @@ mod latents;
 mod outliers;
 mod report;
 mod segment;
+mod stage;
 mod table;
 
 pub use contact::{contact_from_force, contact_from_states, heel_strikes};
@@ -24,4 +25,5 @@ pub use segment::{
     patient_leg, segment, LegReport, SegmentParams, SegmentReport, StrikeSource, ValidSegmentParams,
     SEGMENT_REPORT_FILE, STRIDES_FILE,
 };
+pub use stage::{outliers_stage, segment_stage};
 pub use table::{read_strides, write_strides, Leg, Owner, Stride, SAMPLES};

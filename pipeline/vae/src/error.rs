@@ -10,4 +10,8 @@ pub enum VaeError {
     Io { path: PathBuf, message: String },
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),
+    #[error(transparent)]
+    Strides(#[from] dyad_strides::StridesError),
+    #[error(transparent)]
+    MissingInput(#[from] dyad_stage::MissingInput),
 }

@@ -2,6 +2,7 @@
 //! with early stopping; and the PCA-2 baseline it is compared with.
 
 mod error;
+mod job;
 mod model;
 mod params;
 mod pca;
@@ -9,6 +10,7 @@ mod stage;
 mod train;
 
 pub use error::VaeError;
+pub use job::vae_stage;
 pub use model::{fourier_basis, LATENT_DIMS, STRIDE_SAMPLES};
 pub use params::{VaeParams, ValidVaeParams};
 pub use pca::Pca;

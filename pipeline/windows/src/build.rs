@@ -39,6 +39,10 @@ pub enum WindowError {
     Write { path: PathBuf, message: String },
     #[error(transparent)]
     Param(#[from] dyad_params::ParamError),
+    #[error(transparent)]
+    MissingInput(#[from] dyad_stage::MissingInput),
+    #[error("no window fits in any episode: episodes are shorter than {samples} samples; record longer episodes or shorten `windows.window`")]
+    Empty { samples: i64 },
 }
 
 pub use dyad_params::windows::WindowParams;

@@ -12,6 +12,7 @@
 mod baselines;
 mod build;
 mod folds;
+mod stage;
 
 pub use baselines::{
     mirrored_column, mirrored_copy_rmse, phase_bins, phase_mean_rmse, PhaseMean, PHASE_BINS,
@@ -21,3 +22,4 @@ pub use build::{
     WINDOWS_FILE,
 };
 pub use folds::{fold_split, Fold, FoldSplit, Split};
+pub use stage::windows_stage;

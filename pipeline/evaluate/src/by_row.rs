@@ -3,7 +3,7 @@
 //! samples after the newest input, so the first rows say what a short history costs and the
 //! rows from `-target_offset` on are the robot node's horizons.
 
-use dyad_runner::Metric;
+use dyad_stage::Metric;
 use std::fmt::Write;
 
 /// Rows whose rMSE is reported together: `rows` inclusive, and the node's horizon for a

@@ -1,0 +1,31 @@
+use std::path::PathBuf;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PackageError {
+    #[error(transparent)]
+    Lstm(#[from] dyad_lstm::LstmError),
+    #[error(transparent)]
+    Windows(#[from] dyad_windows::WindowError),
+    #[error(transparent)]
+    Bundle(#[from] dyad_bundle::BundleError),
+    #[error(transparent)]
+    MissingInput(#[from] dyad_stage::MissingInput),
+    #[error("libtorch: {0}")]
+    Torch(#[from] tch::TchError),
+    #[error("{path}: {message}")]
+    Io { path: PathBuf, message: String },
+    #[error("fold {fold} has no test windows to take golden vectors from")]
+    NoWindows { fold: String },
+    /// The robot side refused the finished bundle: a file does not reproduce golden.json.
+    #[error("the bundle in {dir} does not open as the robot node opens it: {message}")]
+    Refused { dir: PathBuf, message: String },
+}
+
+impl PackageError {
+    pub(crate) fn io(path: &std::path::Path, e: impl std::fmt::Display) -> PackageError {
+        PackageError::Io {
+            path: path.into(),
+            message: e.to_string(),
+        }
+    }
+}
