@@ -3,6 +3,10 @@
 //! log stamps the therapist's clock late by the network delay, the therapist log stamps the
 //! patient's clock late by the same delay, so the mean of the two fits cancels it.
 
+use super::stream::Stream;
+use crate::error::IngestError;
+use std::path::Path;
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -64,6 +68,10 @@ impl ClockMap {
     pub fn to_b(&self, t_a: f64) -> f64 {
         self.offset_s + self.rate * t_a
     }
+    /// The inverse of [`ClockMap::to_b`]: a therapist time on the patient clock.
+    pub fn to_a(&self, t_b: f64) -> f64 {
+        (t_b - self.offset_s) / self.rate
+    }
     pub fn drift_ppm(&self) -> f64 {
         (self.rate - 1.0) * 1e6
     }
@@ -115,9 +123,41 @@ pub fn from_stamps(a: (&[f64], &[f64]), b: (&[f64], &[f64])) -> (Option<ClockMap
     }
 }
 
+/// The clock-map step of a session: the map from the partner stamps of both logs. A session
+/// without stamps on either side is refused rather than guessed: the cross-correlation only
+/// searches a few ms around the stamp map, so it cannot find the offset on its own.
+pub fn from_streams(p: &Stream, t: &Stream, patient: &Path) -> Result<(ClockMap, StampSource), IngestError> {
+    let (map, stamps) = from_stamps(
+        (p.time(), p.col("partner_time_s")),
+        (t.time(), t.col("partner_time_s")),
+    );
+    let map = map.ok_or_else(|| IngestError::Input {
+        path: patient.into(),
+        message: "neither log has partner time stamps (TimeInteractionSubscription); cannot align the clocks"
+            .into(),
+    })?;
+    Ok((map, stamps))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn streams_without_stamps_are_refused_and_one_sided_stamps_used() {
+        let time: Vec<f64> = (0..200).map(|i| i as f64 * 0.01).collect();
+        let bare = Stream::with(&time, &[]);
+        let err = from_streams(&bare, &bare, Path::new("p.parquet")).unwrap_err();
+        assert_eq!(err.file(), Path::new("p.parquet"));
+        assert!(err.to_string().contains("partner time stamps"), "{err}");
+
+        let stamped: Vec<f64> = time.iter().map(|t| 3.0 + t).collect();
+        let p = Stream::with(&time, &[("partner_time_s", stamped)]);
+        let (map, src) = from_streams(&p, &bare, Path::new("p.parquet")).unwrap();
+        assert_eq!(src, StampSource::PatientLogOnly);
+        assert!((map.offset_s - 3.0).abs() < 1e-9 && (map.rate - 1.0).abs() < 1e-9);
+        assert!((map.to_a(map.to_b(1.25)) - 1.25).abs() < 1e-12);
+    }
 
     #[test]
     fn symmetric_delay_cancels() {

@@ -3,9 +3,12 @@
 //! the grid time (what the controller held). A grid time whose neighbours are more than
 //! `max_gap_s` apart falls in a gap and gets no value.
 
-/// For each query time (ascending), the index i with t[i] <= q < t[i+1] and the weight of
-/// t[i+1], or None if q is outside the samples or in a gap.
-pub fn brackets(t: &[f64], queries: impl Iterator<Item = f64>, max_gap_s: f64) -> Vec<Option<(usize, f64)>> {
+/// Where one query time sits between two samples: the index i with t[i] <= q < t[i+1] and the
+/// weight of t[i+1], or None if q is outside the samples or in a gap.
+pub type Bracket = Option<(usize, f64)>;
+
+/// The [`Bracket`] of each query time (ascending).
+pub fn brackets(t: &[f64], queries: impl Iterator<Item = f64>, max_gap_s: f64) -> Vec<Bracket> {
     let mut i = 0usize;
     queries
         .map(|q| {
@@ -24,7 +27,7 @@ pub fn brackets(t: &[f64], queries: impl Iterator<Item = f64>, max_gap_s: f64) -
         .collect()
 }
 
-pub fn linear(values: &[f64], at: &[Option<(usize, f64)>]) -> Vec<f64> {
+pub fn linear(values: &[f64], at: &[Bracket]) -> Vec<f64> {
     at.iter()
         .map(|b| match b {
             Some((i, w)) => values[*i] * (1.0 - w) + values[*i + 1] * w,
@@ -33,7 +36,7 @@ pub fn linear(values: &[f64], at: &[Option<(usize, f64)>]) -> Vec<f64> {
         .collect()
 }
 
-pub fn hold(values: &[f64], at: &[Option<(usize, f64)>]) -> Vec<f64> {
+pub fn hold(values: &[f64], at: &[Bracket]) -> Vec<f64> {
     at.iter()
         .map(|b| match b {
             Some((i, w)) if *w >= 1.0 => values[*i + 1],

@@ -58,3 +58,18 @@ impl Stream {
         &self.cols[crate::schema::field_index(name).expect("schema field")]
     }
 }
+
+#[cfg(test)]
+impl Stream {
+    /// A hand-built stream for the step tests: samples at `time`, the named columns set, every
+    /// other field NaN as if the source lacked it.
+    pub fn with(time: &[f64], columns: &[(&str, Vec<f64>)]) -> Stream {
+        let mut cols = vec![vec![f64::NAN; time.len()]; FIELDS.len()];
+        cols[0] = time.to_vec();
+        for (name, values) in columns {
+            assert_eq!(values.len(), time.len(), "{name}");
+            cols[crate::schema::field_index(name).expect("schema field")] = values.clone();
+        }
+        Stream { cols }
+    }
+}
