@@ -12,6 +12,7 @@ mod auth;
 mod compare;
 mod error;
 mod extract;
+mod manifest;
 mod metrics;
 mod mlflow;
 mod mlflow_filter;

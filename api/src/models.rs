@@ -1,11 +1,13 @@
 //! The model registry over HTTP: register a run's robot bundle under a name (the next
 //! version), point an alias (`robot`) at a version, download the alias's bundle as a tar, and
-//! list every alias change. Promotion checks the bundle's golden vectors again, on the files as
-//! they are now, and refuses a bundle that does not reproduce them.
+//! list every alias change. Registration refuses a bundle whose manifest the bundle format
+//! refuses; promotion checks the manifest and the golden vectors again, on the files as they
+//! are now, and refuses a bundle that fails either.
 
 use crate::artifacts::folder;
 use crate::error::ApiError;
 use crate::extract::Json;
+use crate::manifest;
 use crate::runs::existing;
 use crate::state::{ApiConfig, AppState, Caller};
 use crate::tarball;
@@ -32,7 +34,10 @@ fn check_name(what: &str, name: &str) -> Result<(), ApiError> {
     }
 }
 
-fn version_json(v: &ModelVersionRow) -> Value {
+/// The version's row, and what its bundle's manifest says (read from disk each time: the
+/// store keeps no copy).
+fn version_json(c: &ApiConfig, v: &ModelVersionRow) -> Value {
+    let (manifest, manifest_error) = manifest::view(c, &v.artifact_hash);
     json!({
         "name": v.model,
         "version": v.version,
@@ -46,6 +51,8 @@ fn version_json(v: &ModelVersionRow) -> Value {
             "message": v.golden_message,
             "checked_at": v.golden_checked_at,
         },
+        "manifest": manifest,
+        "manifest_error": manifest_error,
     })
 }
 
@@ -89,7 +96,7 @@ pub async fn register(
     Json(body): Json<Register>,
 ) -> Result<Response, ApiError> {
     check_name("name", &body.name)?;
-    let v = s
+    let (json, v) = s
         .db(move |c| {
             existing(c, body.run)?;
             let bundle = c.store.run_bundle(body.run)?.ok_or_else(|| {
@@ -101,21 +108,23 @@ pub async fn register(
                     ),
                 )
             })?;
+            manifest::checked(c, &bundle.hash, &format!("of run {} cannot be registered", body.run))?;
             let check = golden(c, &bundle.hash)?;
-            Ok(c.store.register_version(&NewVersion {
+            let v = c.store.register_version(&NewVersion {
                 model: &body.name,
                 run: body.run,
                 artifact_hash: &bundle.hash,
                 registered_by: &caller.0,
                 golden: &check,
-            })?)
+            })?;
+            Ok((version_json(c, &v), v))
         })
         .await?;
     let location = format!("/api/v1/models/{}/versions/{}", v.model, v.version);
     Ok((
         StatusCode::CREATED,
         [(header::LOCATION, location)],
-        axum::Json(version_json(&v)),
+        axum::Json(json),
     )
         .into_response())
 }
@@ -142,6 +151,11 @@ pub async fn set_alias(
                 format!("model {name:?} has no version {} (GET /api/v1/models/{name} lists them)", body.version),
             )
         })?;
+        manifest::checked(
+            c,
+            &v.artifact_hash,
+            &format!("of model {name:?} version {} cannot become `{alias}`", v.version),
+        )?;
         let check = golden(c, &v.artifact_hash)?;
         c.store.record_golden(v.id, &check)?;
         if !check.passed {
@@ -155,7 +169,7 @@ pub async fn set_alias(
         }
         let d = c.store.set_alias(&v, &alias, &caller.0)?;
         let v = c.store.model_version(&name, v.version)?.unwrap_or(v);
-        Ok(axum::Json(json!({"deployment": deployment_json(&d), "version": version_json(&v)})))
+        Ok(axum::Json(json!({"deployment": deployment_json(&d), "version": version_json(c, &v)})))
     })
     .await
 }
@@ -177,7 +191,12 @@ pub async fn get(State(s): State<AppState>, Path(name): Path<String>) -> Result<
     check_name("model", &name)?;
     s.db(move |c| {
         let m = c.store.model(&name)?.ok_or_else(|| unknown_model(&name))?;
-        let versions: Vec<Value> = c.store.model_versions(&name)?.iter().map(version_json).collect();
+        let versions: Vec<Value> = c
+            .store
+            .model_versions(&name)?
+            .iter()
+            .map(|v| version_json(c, v))
+            .collect();
         let aliases: serde_json::Map<String, Value> = c
             .store
             .aliases(&name)?
@@ -225,7 +244,7 @@ pub async fn get_alias(
     State(s): State<AppState>,
     Path((name, alias)): Path<(String, String)>,
 ) -> Result<axum::Json<Value>, ApiError> {
-    s.db(move |c| Ok(axum::Json(version_json(&aliased(c, &name, &alias)?))))
+    s.db(move |c| Ok(axum::Json(version_json(c, &aliased(c, &name, &alias)?))))
         .await
 }
 

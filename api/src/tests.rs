@@ -130,7 +130,9 @@ fn seeded_run(s: &Store, dir: &Path, base: f64, tag: &str) -> (i64, String, Stri
     let bundle = dir.join("artifacts/objects").join(&bundle_key);
     std::fs::write(bundle.join("model.pt"), b"torchscript").unwrap();
     std::fs::write(bundle.join("golden.json"), r#"{"note": "reproduces"}"#).unwrap();
-    std::fs::write(bundle.join("manifest.json"), "{}").unwrap();
+    dyad_bundle::testing::manifest()
+        .write(&bundle.join(dyad_bundle::MANIFEST_FILE))
+        .unwrap();
     let plots = dir.join("artifacts/objects").join(&plot_key);
     std::fs::create_dir_all(plots.join("plots")).unwrap();
     std::fs::write(plots.join("plots/field.png"), [0x89, b'P', b'N', b'G']).unwrap();
@@ -851,6 +853,109 @@ fn register_promote_download_and_golden_failures_block_promotion(b: &Backend) {
     });
 }
 
+/// A change to a bundle's manifest.json, as JSON.
+type ManifestEdit = fn(&mut serde_json::Map<String, Value>);
+
+fn registration_reads_the_manifest_and_refuses_a_bad_one_naming_the_field(b: &Backend) {
+    let f = fixture(b);
+    let path = f
+        .dir
+        .path()
+        .join("artifacts/objects")
+        .join(&f.bundle_hash)
+        .join(dyad_bundle::MANIFEST_FILE);
+    let good = std::fs::read(&path).unwrap();
+    let edit = |edit: ManifestEdit| {
+        let mut v: Value = serde_json::from_slice(&good).unwrap();
+        edit(v.as_object_mut().unwrap());
+        std::fs::write(&path, serde_json::to_vec(&v).unwrap()).unwrap();
+    };
+    block(async {
+        let write = |method: &'static str, uri: &'static str, body: Value| {
+            let app = f.app.clone();
+            async move { call(&app, method, uri, Some(TOKEN), json_body(body)).await }
+        };
+        let register = || write("POST", "/api/v1/models", json!({"name": "st", "run": f.run_a}));
+        let cases: [(ManifestEdit, &str); 3] = [
+            (
+                |m| {
+                    m.insert("format".into(), json!("dyad synthetic-therapist bundle 2"));
+                },
+                "field `format` is \"dyad synthetic-therapist bundle 2\"",
+            ),
+            (
+                |m| {
+                    m.remove("rate_hz");
+                },
+                "missing field `rate_hz`",
+            ),
+            (
+                |m| {
+                    m["horizon"]["choices_samples"] = json!([0, 26]);
+                },
+                "field `horizon.choices_samples` is [0, 26]",
+            ),
+        ];
+        for (change, want) in cases {
+            edit(change);
+            let refused = register().await;
+            assert_eq!(refused.error(StatusCode::CONFLICT), "invalid_manifest");
+            let message = refused.json()["message"].as_str().unwrap().to_string();
+            assert!(
+                message.contains(want)
+                    && message.contains(&f.bundle_hash)
+                    && message.contains("manifest.json"),
+                "{message}"
+            );
+        }
+        assert_eq!(
+            get(&f.app, "/api/v1/models/st")
+                .await
+                .error(StatusCode::NOT_FOUND),
+            "model_not_found",
+            "nothing registered"
+        );
+
+        std::fs::write(&path, &good).unwrap();
+        let v1 = register().await;
+        assert_eq!(v1.status, StatusCode::CREATED, "{}", v1.text());
+        let m = &v1.json()["manifest"];
+        assert_eq!(m["format"], "dyad synthetic-therapist bundle 1");
+        assert_eq!(
+            (m["fold"].as_str(), m["rate_hz"].as_f64()),
+            (Some("all"), Some(333.0))
+        );
+        assert_eq!(m["horizon"]["output_index_of_newest_input"], 24);
+        assert_eq!(m["horizon"]["choices_samples"].as_array().unwrap().len(), 26);
+        assert_eq!(
+            (m["window"].as_i64(), m["row_modules"].as_i64()),
+            (Some(50), Some(0))
+        );
+        assert_eq!(v1.json()["manifest_error"], Value::Null);
+
+        // The manifest changes on disk after registration: shown, and promotion is refused.
+        edit(|m| {
+            m.remove("golden");
+        });
+        let listed = get(&f.app, "/api/v1/models/st").await.json();
+        let version = &listed["versions"][0];
+        assert_eq!(version["manifest"], Value::Null);
+        assert!(
+            version["manifest_error"]
+                .as_str()
+                .unwrap()
+                .contains("missing field `golden`"),
+            "{version}"
+        );
+        let promote = write("PUT", "/api/v1/models/st/aliases/robot", json!({"version": 1})).await;
+        assert_eq!(promote.error(StatusCode::CONFLICT), "invalid_manifest");
+        assert!(promote.json()["message"]
+            .as_str()
+            .unwrap()
+            .contains("cannot become `robot`"));
+    });
+}
+
 fn cancel_queued_runs_and_refuse_finished_ones(b: &Backend) {
     let f = fixture(b);
     block(async {
@@ -1053,6 +1158,7 @@ on_every_backend!(
     compare_pairs_the_folds_and_tests_them,
     artifacts_are_listed_served_with_their_types_and_never_escape,
     register_promote_download_and_golden_failures_block_promotion,
+    registration_reads_the_manifest_and_refuses_a_bad_one_naming_the_field,
     cancel_queued_runs_and_refuse_finished_ones,
     mlflow_reads_experiments_runs_and_history,
     tables_of_finished_runs_are_cached_and_running_ones_read_fresh,

@@ -4,18 +4,16 @@
 
 use crate::error::NodeError;
 use crate::params::Kernel;
+use dyad_bundle::{feature_names, BundleError, Manifest, MANIFEST_FILE};
 use dyad_formats::ros2::JOINT_NAMES;
 use dyad_kernel::NativeLstm;
 use dyad_tolerance::LSTM_OUTPUT;
 use dyad_torchscript::{GoldenFile, Model, WINDOW};
-use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// The largest horizon the node offers (75 ms at 333 Hz).
 pub const MAX_FUTURE_DISTANCE: usize = 25;
-
-pub const BUNDLE_FORMAT: &str = "dyad synthetic-therapist bundle 1";
 
 /// What the node needs to know about a module's inputs and outputs.
 #[derive(Clone, Debug, PartialEq)]
@@ -98,7 +96,7 @@ impl Bundle {
     pub fn open(source: &Source) -> Result<Bundle, NodeError> {
         let (model_path, golden_path, manifest_path, layout, row_files, weights) = match source {
             Source::Bundle(dir) => {
-                let manifest_path = dir.join("manifest.json");
+                let manifest_path = dir.join(MANIFEST_FILE);
                 let m = read_manifest(&manifest_path)?;
                 let rows = m.rows.iter().map(|(r, f)| (*r, dir.join(f))).collect();
                 (
@@ -274,7 +272,8 @@ fn refusal(model: PathBuf, golden: PathBuf, v: dyad_torchscript::Verification) -
     }
 }
 
-struct Manifest {
+/// What the node takes from a bundle's manifest.
+struct Contents {
     module: String,
     golden: String,
     layout: Layout,
@@ -284,123 +283,54 @@ struct Manifest {
     native_weights: Option<String>,
 }
 
-fn read_manifest(path: &Path) -> Result<Manifest, NodeError> {
+/// The manifest as the bundle format reads and checks it, then what this node needs of it:
+/// its window, its joints' feature order, and horizons it can publish.
+fn read_manifest(path: &Path) -> Result<Contents, NodeError> {
     let bad = |message: String| NodeError::Bundle {
         path: path.into(),
         message,
     };
-    let text = std::fs::read_to_string(path).map_err(|e| {
-        bad(format!(
-            "cannot read it ({e}); --bundle takes a folder written by `dyad` (manifest.json, model.pt, golden.json)"
-        ))
+    let m = Manifest::read(path).map_err(|e| match e {
+        BundleError::Read { source, .. } => bad(format!(
+            "cannot read it ({source}); --bundle takes a folder written by `dyad` (manifest.json, model.pt, golden.json)"
+        )),
+        other => NodeError::Manifest(other),
     })?;
-    let m: Value = serde_json::from_str(&text).map_err(|e| bad(format!("not JSON: {e}")))?;
-    let field = |name: &str| m.get(name).ok_or_else(|| bad(format!("missing field `{name}`")));
-    let string = |name: &str| -> Result<String, NodeError> {
-        field(name)?
-            .as_str()
-            .map(str::to_owned)
-            .ok_or_else(|| bad(format!("field `{name}` must be a string")))
-    };
-    let strings = |name: &str, n: usize| -> Result<Vec<String>, NodeError> {
-        let items = field(name)?
-            .as_array()
-            .filter(|a| a.len() == n && a.iter().all(Value::is_string))
-            .ok_or_else(|| bad(format!("field `{name}` must be a list of {n} strings")))?;
-        Ok(items
-            .iter()
-            .map(|v| v.as_str().unwrap_or_default().to_owned())
-            .collect())
-    };
-    let format = string("format")?;
-    if format != BUNDLE_FORMAT {
+    m.check().map_err(|e| NodeError::Manifest(e.in_file(path)))?;
+    if m.window != WINDOW {
         return Err(bad(format!(
-            "field `format` is {format:?}; this node reads {BUNDLE_FORMAT:?}"
+            "field `window` is {}; the node keeps a {WINDOW}-sample window",
+            m.window
         )));
     }
-    let window = field("window")?.as_u64();
-    if window != Some(WINDOW as u64) {
-        return Err(bad(format!(
-            "field `window` is {window:?}; the node keeps a {WINDOW}-sample window"
-        )));
-    }
-    let joints: [String; 4] = strings("joints", 4)?
+    let joints: [String; 4] = m
+        .joints
+        .clone()
         .try_into()
         .map_err(|_| bad("field `joints` must list 4 joints".into()))?;
-    for (side, list) in [("patient", "inputs"), ("therapist", "outputs")] {
-        let expected: Vec<String> = ["rad", "rad_s"]
-            .iter()
-            .flat_map(|unit| joints.iter().map(move |j| format!("{side}_{j}_{unit}")))
-            .collect();
-        let got = strings(list, 8)?;
-        if got != expected {
+    for (side, list, got) in [
+        ("patient", "inputs", &m.inputs),
+        ("therapist", "outputs", &m.outputs),
+    ] {
+        let expected = feature_names(side, &joints);
+        if *got != expected {
             return Err(bad(format!(
                 "field `{list}` is {got:?}; the node feeds features in the order {expected:?}"
             )));
         }
     }
-    let rate_hz = field("rate_hz")?
-        .as_f64()
-        .filter(|r| r.is_finite() && *r > 0.0)
-        .ok_or_else(|| bad("field `rate_hz` must be a positive number".into()))?;
-    let horizon = field("horizon")?;
-    let newest = horizon
-        .get("output_index_of_newest_input")
-        .and_then(Value::as_i64)
-        .filter(|i| (0..WINDOW as i64).contains(i))
-        .ok_or_else(|| {
-            bad(format!(
-                "field `horizon.output_index_of_newest_input` must be an integer in 0..{WINDOW}"
-            ))
-        })?;
-    let choices = horizon
-        .get("choices_samples")
-        .and_then(Value::as_array)
-        .and_then(|a| a.iter().map(Value::as_i64).collect::<Option<Vec<i64>>>())
-        .filter(|c| !c.is_empty() && c.iter().all(|&k| k >= 0 && newest + k < WINDOW as i64))
-        .ok_or_else(|| {
-            bad(format!(
-                "field `horizon.choices_samples` must list horizons k >= 0 with {newest} + k < {WINDOW}"
-            ))
-        })?;
-    let max = *choices.iter().max().unwrap_or(&0) as usize;
-    // Optional (bundles before row modules have none): {"24": "rows/row_24.pt", ...}.
-    let mut rows = BTreeMap::new();
-    if let Some(files) = m.get("row_modules").and_then(|r| r.get("files")) {
-        let files = files
-            .as_object()
-            .ok_or_else(|| bad("field `row_modules.files` must map output rows to files".into()))?;
-        for (row, file) in files {
-            let r = row.parse::<usize>().ok().filter(|r| *r < WINDOW).ok_or_else(|| {
-                bad(format!(
-                    "row_modules.files: {row:?} is not an output row 0..{WINDOW}"
-                ))
-            })?;
-            let f = file
-                .as_str()
-                .ok_or_else(|| bad(format!("row_modules.files.{row} must be a file name")))?;
-            rows.insert(r, f.to_string());
-        }
-    }
-    // Optional (bundles before package stage 4 have none).
-    let native_weights = match m.get("native") {
-        None => None,
-        Some(n) => Some(
-            n.get("weights")
-                .and_then(Value::as_str)
-                .map(str::to_owned)
-                .ok_or_else(|| bad("field `native.weights` must be the weights file's name".into()))?,
-        ),
-    };
-    Ok(Manifest {
-        rows,
-        native_weights,
-        module: string("module")?,
-        golden: string("golden")?,
+    // `check` keeps the newest input's row inside the window and every horizon after it.
+    let newest = m.horizon.output_index_of_newest_input as usize;
+    let max = m.horizon.choices_samples.iter().copied().max().unwrap_or(0) as usize;
+    Ok(Contents {
+        rows: m.row_modules.map(|r| r.files).unwrap_or_default(),
+        native_weights: m.native.map(|n| n.weights),
+        module: m.module,
+        golden: m.golden,
         layout: Layout {
             joints,
-            rate_hz,
-            newest_output_row: newest as usize,
+            rate_hz: m.rate_hz,
+            newest_output_row: newest,
             max_future_distance: max.min(MAX_FUTURE_DISTANCE),
         },
     })

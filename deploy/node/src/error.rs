@@ -7,6 +7,10 @@ pub enum NodeError {
     #[error("bundle {path}: {message}")]
     Bundle { path: PathBuf, message: String },
 
+    /// A manifest that is not one of the bundle format (its message names the file and field).
+    #[error("bundle {0}")]
+    Manifest(dyad_bundle::BundleError),
+
     #[error(
         "refusing to start: {model} does not reproduce its golden vectors in {golden} (max |diff| {max_abs_diff:e}, \
          tolerance {tolerance:e}{sha}); the file is corrupt or was built for another libtorch — rebuild the bundle",

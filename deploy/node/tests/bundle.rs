@@ -5,6 +5,7 @@
 mod common;
 
 use common::{authors, bundle_from_authors, golden_rows, manifest};
+use dyad_bundle::{FormatVersion, Manifest};
 use dyad_node::{Bundle, Engine, Kernel, NodeError, Source};
 use dyad_tolerance::LSTM_OUTPUT;
 use dyad_torchscript::GoldenFile;
@@ -73,7 +74,7 @@ fn golden_vectors_that_do_not_reproduce_refuse_to_start() {
     let dir = bundle_from_authors(&tmp.path().join("b"), &manifest());
     let path = dir.join("golden.json");
     let mut golden: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
-    let first = &mut golden["models"]["model.pt"]["output"][10][3];
+    let first = &mut golden["models"]["model.pt"]["output"][0][10][3];
     *first = serde_json::json!(first.as_f64().unwrap() + 1e-3);
     std::fs::write(&path, serde_json::to_vec(&golden).unwrap()).unwrap();
     let err = refusal(&Source::Bundle(dir.clone()));
@@ -122,31 +123,107 @@ fn files_that_are_not_models_refuse_to_start() {
     );
 }
 
+/// `manifest()` edited by `edit`, in a bundle folder of its own under `dir`.
+fn edited(dir: &std::path::Path, edit: impl FnOnce(&mut Manifest)) -> Source {
+    let mut m = manifest();
+    edit(&mut m);
+    Source::Bundle(bundle_from_authors(dir, &m))
+}
+
+/// A bundle whose manifest.json is `manifest()`'s JSON edited by `edit` (for what the typed
+/// manifest cannot hold: a missing field, a format that is not a version).
+fn edited_json(
+    dir: &std::path::Path,
+    edit: impl FnOnce(&mut serde_json::Map<String, serde_json::Value>),
+) -> Source {
+    let dir = bundle_from_authors(dir, &manifest());
+    let mut m: serde_json::Value = serde_json::from_slice(&manifest().to_json().unwrap()).unwrap();
+    edit(m.as_object_mut().unwrap());
+    std::fs::write(dir.join("manifest.json"), serde_json::to_vec_pretty(&m).unwrap()).unwrap();
+    Source::Bundle(dir)
+}
+
+/// A change to a manifest that a test expects refused.
+type Edit = fn(&mut Manifest);
+
 #[test]
 fn manifest_problems_name_the_field() {
-    let cases: [(&str, serde_json::Value, &str); 5] = [
+    let tmp = tempfile::tempdir().unwrap();
+    let cases: Vec<(Edit, &str)> = vec![
         (
-            "inputs",
-            serde_json::json!(vec!["patient_left_knee_rad"; 8]),
+            (|m| m.inputs = vec!["patient_left_knee_rad".into(); 8]),
             "field `inputs`",
         ),
-        ("window", serde_json::json!(100), "field `window`"),
-        ("format", serde_json::json!("something else 2"), "field `format`"),
+        ((|m| m.outputs.swap(0, 1)), "field `outputs`"),
         (
-            "horizon",
-            serde_json::json!({"output_index_of_newest_input": 24, "choices_samples": [0, 26]}),
-            "horizon.choices_samples",
+            // Consistent as a bundle, but not the node's 50 samples.
+            (|m| {
+                m.window = 100;
+                m.target_offsets = [-24, 75];
+            }),
+            "field `window` is 100",
         ),
-        ("rate_hz", serde_json::json!(-3), "field `rate_hz`"),
+        (
+            (|m| m.horizon.choices_samples = vec![0, 26]),
+            "field `horizon.choices_samples` is [0, 26]",
+        ),
+        ((|m| m.rate_hz = -3.0), "field `rate_hz` is -3"),
+        ((|m| m.joints.truncate(3)), "field `joints`"),
     ];
-    let tmp = tempfile::tempdir().unwrap();
-    for (i, (key, value, want)) in cases.into_iter().enumerate() {
-        let mut m = manifest();
-        m[key] = value;
-        let dir = bundle_from_authors(&tmp.path().join(i.to_string()), &m);
-        let err = refusal(&Source::Bundle(dir));
-        assert!(err.contains(want), "{key}: {err}");
+    for (i, (edit, want)) in cases.into_iter().enumerate() {
+        let err = refusal(&edited(&tmp.path().join(i.to_string()), edit));
+        assert!(
+            err.contains(want) && err.contains("manifest.json"),
+            "{want}: {err}"
+        );
     }
+    let err = refusal(&edited_json(&tmp.path().join("not-a-version"), |m| {
+        m.insert("format".into(), serde_json::json!("something else 2"));
+    }));
+    assert!(err.contains("field `format` is \"something else 2\""), "{err}");
+}
+
+#[test]
+fn a_manifest_of_another_major_format_version_is_refused_naming_format() {
+    let tmp = tempfile::tempdir().unwrap();
+    let source = edited(tmp.path(), |m| {
+        m.format = FormatVersion { major: 2, minor: 0 };
+    });
+    let err = refusal(&source);
+    assert!(
+        err.starts_with("bundle ")
+            && err.contains("manifest.json: field `format` is \"dyad synthetic-therapist bundle 2\"")
+            && err.contains("reads major version 1"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_manifest_missing_a_required_field_is_refused_naming_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    for field in ["rate_hz", "horizon", "golden", "module", "joints", "window"] {
+        let err = refusal(&edited_json(&tmp.path().join(field), |m| {
+            m.remove(field).unwrap();
+        }));
+        assert!(
+            err.contains("manifest.json") && err.contains(&format!("missing field `{field}`")),
+            "{field}: {err}"
+        );
+    }
+}
+
+#[test]
+fn a_manifest_of_a_higher_minor_version_with_new_fields_opens() {
+    let tmp = tempfile::tempdir().unwrap();
+    let source = edited_json(tmp.path(), |m| {
+        m.insert(
+            "format".into(),
+            serde_json::json!("dyad synthetic-therapist bundle 1.4"),
+        );
+        m.insert("added_in_1_4".into(), serde_json::json!({"anything": true}));
+    });
+    let bundle = Bundle::open(&source).unwrap();
+    assert_eq!(bundle.layout.newest_output_row, 24);
 }
 
 #[test]
@@ -287,7 +364,12 @@ fn the_kernel_parameter_picks_what_runs_and_refuses_native_without_weights() {
 /// normalisation) listed under `native.weights`.
 fn native_bundle(dir: &std::path::Path) -> std::path::PathBuf {
     let mut m = manifest();
-    m["native"] = serde_json::json!({"weights": "lstm.safetensors"});
+    m.native = Some(dyad_bundle::Native {
+        weights: "lstm.safetensors".into(),
+        weights_sha256: String::new(),
+        layout: dyad_bundle::text::NATIVE_LAYOUT.into(),
+        r#use: dyad_bundle::text::native_use(LSTM_OUTPUT),
+    });
     let dir = bundle_from_authors(dir, &m);
     let model = dyad_torchscript::Model::load(&dir.join("model.pt")).unwrap();
     let weights = dyad_torchscript::authors_weights(&model).unwrap();

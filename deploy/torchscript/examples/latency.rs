@@ -26,17 +26,13 @@ fn die(message: impl std::fmt::Display) -> ! {
 /// golden bound (`dyad_tolerance::LSTM_OUTPUT`).
 fn native(source: &Path) -> NativeLstm {
     let (weights, golden, entry) = if source.is_dir() {
-        let manifest: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(source.join("manifest.json")).unwrap_or_else(|e| die(e)))
-                .unwrap_or_else(|e| die(e));
-        let file = manifest["native"]["weights"]
-            .as_str()
+        let manifest =
+            dyad_bundle::Manifest::read(&source.join(dyad_bundle::MANIFEST_FILE)).unwrap_or_else(|e| die(e));
+        let file = manifest
+            .native
+            .map(|n| n.weights)
             .unwrap_or_else(|| die(format!("{}: no native.weights in the manifest", source.display())));
-        (
-            source.join(file),
-            source.join("golden.json"),
-            "model.pt".to_string(),
-        )
+        (source.join(file), source.join(manifest.golden), manifest.module)
     } else {
         let name = source
             .file_name()

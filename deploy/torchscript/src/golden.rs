@@ -1,9 +1,9 @@
 //! Golden vectors: a fixed input window and the outputs PyTorch computed for it, in the
-//! layout of `shared/models/authors/golden.json` (`{"input": [[..8..] x 50] or [1][50][8],
-//! "models": {"<file name>": {"sha256": "...", "output": ...}}}`).
+//! bundle format's `golden.json` (`dyad_bundle::Golden`), which also reads the layout of
+//! `shared/models/authors/golden.json` (input `[50][8]` or `[1][50][8]`).
 
 use crate::model::{Model, ModelError, Window, FEATURES, WINDOW};
-use serde_json::Value;
+use dyad_bundle::{BundleError, Golden};
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -36,17 +36,6 @@ impl Verification {
     }
 }
 
-fn flatten(v: &Value, out: &mut Vec<f32>) -> Result<(), String> {
-    match v {
-        Value::Array(items) => items.iter().try_for_each(|i| flatten(i, out)),
-        Value::Number(n) => {
-            out.push(n.as_f64().ok_or("number out of range")? as f32);
-            Ok(())
-        }
-        other => Err(format!("expected numbers, found {other}")),
-    }
-}
-
 pub fn sha256_file(path: &Path) -> Result<String, ModelError> {
     let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
         path: path.into(),
@@ -60,49 +49,26 @@ pub fn sha256_file(path: &Path) -> Result<String, ModelError> {
 
 impl GoldenFile {
     pub fn read(path: &Path) -> Result<GoldenFile, ModelError> {
-        let bad = |message: String| ModelError::Golden {
-            path: path.into(),
-            message,
-        };
-        let text = std::fs::read_to_string(path).map_err(|source| ModelError::Io {
-            path: path.into(),
-            source,
+        let golden = Golden::read(path).map_err(|e| match e {
+            BundleError::Read { path, source } => ModelError::Io { path, source },
+            other => ModelError::GoldenFormat(other),
         })?;
-        let json: Value = serde_json::from_str(&text).map_err(|e| bad(format!("not JSON: {e}")))?;
-        let window = |v: &Value, field: &str| -> Result<Window, ModelError> {
-            let mut values = Vec::new();
-            flatten(v, &mut values).map_err(|e| bad(format!("field `{field}`: {e}")))?;
-            Window::new(values).map_err(|e| bad(format!("field `{field}`: {e}")))
-        };
-        let input = window(
-            json.get("input")
-                .ok_or_else(|| bad("missing field `input`".into()))?,
-            "input",
-        )?;
-        let mut models = BTreeMap::new();
-        let entries = json
-            .get("models")
-            .and_then(Value::as_object)
-            .ok_or_else(|| bad("missing object `models`".into()))?;
-        for (name, entry) in entries {
-            let output = window(
-                entry
-                    .get("output")
-                    .ok_or_else(|| bad(format!("models.{name}: missing `output`")))?,
-                &format!("models.{name}.output"),
-            )?;
-            if output.batch != input.batch {
-                return Err(bad(format!(
-                    "models.{name}.output has batch {}, input has {}",
-                    output.batch, input.batch
-                )));
-            }
-            let sha256 = entry.get("sha256").and_then(Value::as_str).map(str::to_owned);
-            models.insert(name.clone(), GoldenEntry { sha256, output });
-        }
+        // `Golden` holds whole windows only, which is all `Window::new` asks.
+        let window = |w: dyad_bundle::Windows| Window::new(w.into_values());
+        let models = golden
+            .models
+            .into_iter()
+            .map(|(name, e)| {
+                let entry = GoldenEntry {
+                    sha256: e.sha256,
+                    output: window(e.output)?,
+                };
+                Ok((name, entry))
+            })
+            .collect::<Result<_, ModelError>>()?;
         Ok(GoldenFile {
             path: path.into(),
-            input,
+            input: window(golden.input)?,
             models,
         })
     }
@@ -228,6 +194,30 @@ mod tests {
         assert!(golden.verify_row(&model, "model.pt", 50, 1e-6).is_err());
         assert!(golden.verify_row(&model, "other.pt", 30, 1e-6).is_err());
         std::fs::remove_file(model.path()).unwrap();
+    }
+
+    #[test]
+    fn golden_files_parse_through_the_bundle_format_and_errors_name_file_and_field() {
+        let tmp = std::env::temp_dir().join(format!("dyad-golden-{}", std::process::id()));
+        std::fs::create_dir_all(&tmp).unwrap();
+        let path = tmp.join("golden.json");
+        let window = vec![vec![0.5f32; FEATURES]; WINDOW];
+        // The authors' layout: one bare [50][8] window, no hash.
+        let text = serde_json::json!({"input": window, "models": {"m.pt": {"output": [window]}}});
+        std::fs::write(&path, text.to_string()).unwrap();
+        let g = GoldenFile::read(&path).unwrap();
+        assert_eq!((g.input.batch, g.models["m.pt"].output.batch), (1, 1));
+        assert_eq!(g.models["m.pt"].sha256, None);
+        std::fs::write(&path, r#"{"models": {}}"#).unwrap();
+        let e = GoldenFile::read(&path).unwrap_err();
+        assert!(matches!(e, ModelError::GoldenFormat(_)), "{e}");
+        let e = e.to_string();
+        assert!(
+            e.starts_with(&format!("golden file {}: missing field `input`", path.display())),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&tmp).unwrap();
+        assert!(matches!(GoldenFile::read(&path), Err(ModelError::Io { .. })));
     }
 
     #[test]

@@ -1,9 +1,7 @@
 use std::path::{Path, PathBuf};
 
-/// Samples per window (150 ms at 333 Hz).
-pub const WINDOW: usize = 50;
-/// Features per sample: joint positions 1..4 (rad) then velocities 1..4 (rad/s).
-pub const FEATURES: usize = 8;
+/// The bundle format's window shape, defined there once.
+pub use dyad_bundle::{FEATURES, WINDOW};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
@@ -33,6 +31,10 @@ pub enum ModelError {
 
     #[error("golden file {path}: {message}")]
     Golden { path: PathBuf, message: String },
+
+    /// A golden file that does not parse as one; the message names the file and the field.
+    #[error("golden file {0}")]
+    GoldenFormat(dyad_bundle::BundleError),
 
     #[error("cannot read {path}: {source}")]
     Io {

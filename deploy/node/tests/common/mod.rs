@@ -22,44 +22,21 @@ pub fn authors() -> PathBuf {
 }
 
 /// The manifest `dyad` writes for a bundle, with the future model's horizon (rows t-24..t+25).
-pub fn manifest() -> serde_json::Value {
-    let joints = ["left_hip", "left_knee", "right_hip", "right_knee"];
-    let names = |side: &str| -> Vec<String> {
-        ["rad", "rad_s"]
-            .iter()
-            .flat_map(|u| joints.iter().map(move |j| format!("{side}_{j}_{u}")))
-            .collect()
-    };
-    serde_json::json!({
-        "format": "dyad synthetic-therapist bundle 1",
-        "module": "model.pt",
-        "signature": "forward(x: Tensor[B, 50, 8] float32) -> Tensor[B, 50, 8] float32",
-        "inputs": names("patient"),
-        "outputs": names("therapist"),
-        "rate_hz": 333.0,
-        "window": 50,
-        "target_offsets": [-24, 25],
-        "horizon": {"output_index_of_newest_input": 24, "choices_samples": (0..=25).collect::<Vec<_>>()},
-        "joints": joints,
-        "golden": "golden.json",
-    })
+pub fn manifest() -> dyad_bundle::Manifest {
+    dyad_bundle::testing::manifest()
 }
 
 /// A bundle folder in `dir` holding the authors' future model as `model.pt`, its golden
-/// vectors re-keyed for that name, and `manifest`.
-pub fn bundle_from_authors(dir: &Path, manifest: &serde_json::Value) -> PathBuf {
+/// vectors re-keyed for that name, and `manifest` as the package stage writes it (unchecked,
+/// so a test can write one the node must refuse).
+pub fn bundle_from_authors(dir: &Path, manifest: &dyad_bundle::Manifest) -> PathBuf {
     std::fs::create_dir_all(dir).unwrap();
     std::fs::copy(authors().join("stacked_future_model.pt"), dir.join("model.pt")).unwrap();
-    let mut golden: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(authors().join("golden.json")).unwrap()).unwrap();
-    let entry = golden["models"]["stacked_future_model.pt"].clone();
-    golden["models"] = serde_json::json!({ "model.pt": entry });
-    std::fs::write(dir.join("golden.json"), serde_json::to_vec(&golden).unwrap()).unwrap();
-    std::fs::write(
-        dir.join("manifest.json"),
-        serde_json::to_vec_pretty(manifest).unwrap(),
-    )
-    .unwrap();
+    let mut golden = dyad_bundle::Golden::read(&authors().join("golden.json")).unwrap();
+    let entry = golden.models.remove("stacked_future_model.pt").unwrap();
+    golden.models = [("model.pt".to_string(), entry)].into();
+    golden.write(&dir.join("golden.json")).unwrap();
+    std::fs::write(dir.join("manifest.json"), manifest.to_json().unwrap()).unwrap();
     dir.to_path_buf()
 }
 
