@@ -4,8 +4,8 @@
 use crate::queue::{poll_duration, work, Doorbell, WorkerOptions};
 use crate::run::{build_info, ExecArgs, StoreArgs};
 use anyhow::Context;
-use dyad_api::{ApiConfig, BundleTools, TableCache, Tokens};
-use dyad_store::{GoldenCheck, Store};
+use dyad_api::{ApiConfig, TableCache, Tokens};
+use dyad_store::Store;
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -85,64 +85,6 @@ fn tokens(config: Option<&Path>, env_token: Option<String>) -> anyhow::Result<To
         .map(Tokens::new)
 }
 
-/// The golden-vector check as `dyad model verify` in a child process: the server itself never
-/// loads libtorch, so a module that crashes it cannot take the API down.
-struct VerifyByProcess {
-    exe: PathBuf,
-}
-
-impl BundleTools for VerifyByProcess {
-    fn verify(&self, bundle: &Path) -> Result<GoldenCheck, String> {
-        let out = std::process::Command::new(&self.exe)
-            .arg("model")
-            .arg("verify")
-            .arg(bundle.join("model.pt"))
-            .arg("--golden")
-            .arg(bundle.join("golden.json"))
-            .stdin(std::process::Stdio::null())
-            .output()
-            .map_err(|e| format!("starting {} model verify: {e}", self.exe.display()))?;
-        let text = format!(
-            "{}{}",
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
-        );
-        // "ok  model.pt  max |diff| 1.19e-7 (tolerance 1e-5), sha256 matches"
-        let max_abs_diff = text
-            .split("max |diff| ")
-            .nth(1)
-            .and_then(|rest| rest.split_whitespace().next())
-            .and_then(|v| v.parse::<f64>().ok());
-        let message = text
-            .lines()
-            .filter(|l| !l.trim().is_empty())
-            .collect::<Vec<_>>()
-            .join("; ");
-        Ok(GoldenCheck {
-            passed: out.status.success(),
-            max_abs_diff,
-            message,
-        })
-    }
-
-    /// `dyad deploy package` in a child process, with the `dyad-node` beside this binary.
-    fn package(&self, bundle: &Path, out: &Path) -> Result<(), String> {
-        let o = std::process::Command::new(&self.exe)
-            .args(["deploy", "package"])
-            .arg(bundle)
-            .arg("--out")
-            .arg(out)
-            .stdin(std::process::Stdio::null())
-            .output()
-            .map_err(|e| format!("starting {} deploy package: {e}", self.exe.display()))?;
-        if o.status.success() {
-            Ok(())
-        } else {
-            Err(String::from_utf8_lossy(&o.stderr).trim().to_string())
-        }
-    }
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(
         args.workers <= 16,
@@ -190,7 +132,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         tokens,
         reads_need_token: !loopback,
         max_body_bytes: args.max_body_kib * 1024,
-        verifier: Arc::new(VerifyByProcess {
+        verifier: Arc::new(dyad_api::DyadBinary {
             exe: std::env::current_exe().context("locating the dyad binary for golden checks")?,
         }),
         on_queued: Arc::new(move || bell.ring()),

@@ -97,6 +97,17 @@ fn folds_table_and_a_bundle_pytorch_reproduces() {
         64
     );
     assert!(manifest["metrics"]["table"]["rows"].as_array().unwrap().len() == 4);
+    // The typed format reads what the stage wrote and writes the same bytes back; the
+    // libtorch version is the linked library's, not a typed-in string.
+    let path = bundle.join("manifest.json");
+    let typed = dyad_bundle::Manifest::read(&path).unwrap();
+    typed.check().unwrap();
+    assert_eq!(typed.to_json().unwrap(), std::fs::read(&path).unwrap());
+    assert_eq!(typed.libtorch, dyad_package::LIBTORCH_VERSION);
+    assert!(!typed.libtorch.contains("tch"), "{}", typed.libtorch);
+    let golden = bundle.join("golden.json");
+    let g = dyad_bundle::Golden::read(&golden).unwrap();
+    assert_eq!(g.to_json().unwrap(), std::fs::read(&golden).unwrap());
 
     // One row module per horizon 0..=25 (output rows 24..=49); the node checks each against
     // its row of the golden outputs and refuses a bundle where one does not reproduce.

@@ -9,6 +9,7 @@
 
 mod artifacts;
 mod auth;
+mod child_tools;
 mod compare;
 mod error;
 mod extract;
@@ -26,6 +27,7 @@ mod table_cache;
 mod tarball;
 mod wilcoxon;
 
+pub use child_tools::DyadBinary;
 pub use error::ApiError;
 pub use openapi::document as openapi_document;
 pub use state::{ApiConfig, AppState, BundleTools, Caller, Tokens};

@@ -71,7 +71,9 @@ impl Stage {
             // 2: the module is the unrolled grouped recurrence (same numbers, faster at batch 1).
             // 3: plus one row module per horizon (rows/row_RR.pt) for the node.
             // 4: plus the weights for the node's native kernel (lstm.safetensors).
-            Stage::Package => 4,
+            // 5: manifest.json's `libtorch` is the linked library's version ("2.13.0"), read
+            //    from its header, not the typed-in "2.13.0 (tch 0.26)".
+            Stage::Package => 5,
             _ => 1,
         }
     }

@@ -5,41 +5,11 @@
 
 use anyhow::Context;
 use dyad_runner::{JobSpec, Stage};
-use dyad_stage::{Folders, Metric, Progress, Sink};
+use dyad_stage::{Folders, JsonLines, Sink};
 use serde::de::DeserializeOwned;
 use std::path::Path;
 
 mod robot;
-
-/// The runner reads a job's stdout line by line.
-struct Stdout;
-
-impl Sink for Stdout {
-    fn metric(&mut self, m: Metric) {
-        println!("{}", m.line());
-    }
-
-    fn progress(&mut self, done: usize, total: usize, unit: &str) {
-        let p = Progress {
-            done: done as u64,
-            total: total as u64,
-            unit: unit.into(),
-        };
-        println!("{}", p.line());
-    }
-}
-
-/// The job's parameters as the stage's table.
-fn table<T: DeserializeOwned>(spec: &JobSpec) -> anyhow::Result<T> {
-    serde_json::from_value(spec.params.clone()).with_context(|| {
-        format!(
-            "job {}: {} parameters {}",
-            spec.name,
-            spec.stage.name(),
-            spec.params
-        )
-    })
-}
 
 /// Decodes the job's parameters as the stage's table, validates them and runs the stage.
 fn call<T: DeserializeOwned, V, R, E1, E2>(
@@ -57,8 +27,18 @@ where
         output: spec.output.clone(),
         scratch: spec.scratch.clone(),
     };
-    let params = validate(table(spec)?).with_context(|| format!("job {}", spec.name))?;
-    stage(&params, &io, &mut Stdout)?;
+    let what = || {
+        format!(
+            "job {}: {} parameters {}",
+            spec.name,
+            spec.stage.name(),
+            spec.params
+        )
+    };
+    let table: T = serde_json::from_value(spec.params.clone()).with_context(what)?;
+    let params = validate(table).with_context(what)?;
+    // The runner reads the job's stdout line by line.
+    stage(&params, &io, &mut JsonLines(std::io::stdout()))?;
     Ok(())
 }
 

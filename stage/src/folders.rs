@@ -24,11 +24,14 @@ pub struct MissingInput {
 
 impl Folders {
     pub fn input(&self, name: &str) -> Result<&Path, MissingInput> {
-        self.inputs.get(name).map(PathBuf::as_path).ok_or_else(|| MissingInput {
-            job: self.job.clone(),
-            name: name.into(),
-            have: self.inputs.keys().cloned().collect::<Vec<_>>().join(", "),
-        })
+        self.inputs
+            .get(name)
+            .map(PathBuf::as_path)
+            .ok_or_else(|| MissingInput {
+                job: self.job.clone(),
+                name: name.into(),
+                have: self.inputs.keys().cloned().collect::<Vec<_>>().join(", "),
+            })
     }
 
     /// An input the stage can do without (`truth` exists for simulated data only).

@@ -9,4 +9,4 @@ mod sink;
 
 pub use folders::{Folders, MissingInput};
 pub use line::{Metric, Progress};
-pub use sink::{Collected, Sink};
+pub use sink::{Collected, JsonLines, Sink};

@@ -88,6 +88,9 @@ mod tests {
 
     #[test]
     fn a_metric_without_step_or_labels_prints_neither() {
-        assert_eq!(Metric::new("pairs", 3.0).line(), r#"{"metric":{"key":"pairs","value":3.0}}"#);
+        assert_eq!(
+            Metric::new("pairs", 3.0).line(),
+            r#"{"metric":{"key":"pairs","value":3.0}}"#
+        );
     }
 }

@@ -1,7 +1,8 @@
 //! Where a stage's metrics and progress go. Libraries never print: the binary's sink writes
 //! JSON lines for the runner, a test's sink keeps them.
 
-use crate::Metric;
+use crate::{Metric, Progress};
+use std::io::Write;
 
 /// `Send`, so a stage whose work runs on several threads can share it behind a mutex.
 pub trait Sink: Send {
@@ -20,7 +21,11 @@ pub struct Collected {
 impl Collected {
     /// The values of every metric under `key`, in the order they came.
     pub fn values(&self, key: &str) -> Vec<f64> {
-        self.metrics.iter().filter(|m| m.key == key).map(|m| m.value).collect()
+        self.metrics
+            .iter()
+            .filter(|m| m.key == key)
+            .map(|m| m.value)
+            .collect()
     }
 }
 
@@ -34,9 +39,42 @@ impl Sink for Collected {
     }
 }
 
+/// Writes each metric and progress report as one JSON line (`Metric::line`,
+/// `Progress::line`) to the writer the caller owns: a job process hands it stdout, which the
+/// runner reads line by line. A failed write is dropped: the stage's files are its result,
+/// and a runner that stopped reading has gone.
+pub struct JsonLines<W: Write + Send>(pub W);
+
+impl<W: Write + Send> Sink for JsonLines<W> {
+    fn metric(&mut self, m: Metric) {
+        let _ = writeln!(self.0, "{}", m.line()).and_then(|()| self.0.flush());
+    }
+
+    fn progress(&mut self, done: usize, total: usize, unit: &str) {
+        let p = Progress {
+            done: done as u64,
+            total: total as u64,
+            unit: unit.into(),
+        };
+        let _ = writeln!(self.0, "{}", p.line()).and_then(|()| self.0.flush());
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn json_lines_are_what_the_runner_parses() {
+        let mut sink = JsonLines(Vec::new());
+        sink.metric(Metric::new("pairs", 3.0).label("dyad", 1));
+        sink.progress(2, 4, "mixtures");
+        let text = String::from_utf8(sink.0).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 2);
+        assert_eq!(Metric::parse(lines[0]).unwrap().labels["dyad"], "1");
+        assert_eq!(Progress::parse(lines[1]).unwrap().done, 2);
+    }
 
     #[test]
     fn collected_keeps_metrics_in_order_and_filters_by_key() {
