@@ -38,7 +38,11 @@ fn src_uses_no_libtorch_polars_or_plotters() {
             }
         }
     }
-    assert!(found.is_empty(), "stage logic belongs in its pipeline crate:\n{}", found.join("\n"));
+    assert!(
+        found.is_empty(),
+        "stage logic belongs in its pipeline crate:\n{}",
+        found.join("\n")
+    );
 }
 
 #[test]
@@ -53,7 +57,9 @@ fn the_binary_has_no_direct_dependency_on_them() {
         .next()
         .unwrap();
     for heavy in ["tch", "polars", "plotters"] {
-        let direct = deps.lines().any(|l| l.split(['.', ' ', '=']).next() == Some(heavy));
+        let direct = deps
+            .lines()
+            .any(|l| l.split(['.', ' ', '=']).next() == Some(heavy));
         assert!(!direct, "the binary depends on {heavy} directly:\n{deps}");
     }
 }
@@ -64,7 +70,10 @@ fn src_is_under_1500_lines() {
         .iter()
         .map(|p| std::fs::read_to_string(p).unwrap().lines().count())
         .sum();
-    assert!(lines < 1500, "src/ has {lines} lines: move logic that is not arguments, printing or exit codes into a crate");
+    assert!(
+        lines < 1500,
+        "src/ has {lines} lines: move logic that is not arguments, printing or exit codes into a crate"
+    );
 }
 
 #[test]
@@ -72,5 +81,9 @@ fn the_line_scan_sees_a_planted_use() {
     let code = "let t = tch::Tensor::zeros(&[1], tch::kind::FLOAT_CPU); // tch:: in a comment is fine";
     let stripped = code.split("//").next().unwrap();
     assert!(HEAVY.iter().any(|h| stripped.contains(h)));
-    assert!(!HEAVY.iter().any(|h| "// tch:: only in a comment".split("//").next().unwrap().contains(h)));
+    assert!(!HEAVY.iter().any(|h| "// tch:: only in a comment"
+        .split("//")
+        .next()
+        .unwrap()
+        .contains(h)));
 }

@@ -11,7 +11,10 @@ fn main() {
     println!("cargo:rustc-link-arg=-Wl,-rpath,{lib}");
     let include = Path::new(&lib).join("../include");
     // 2.8 and later define the numbers in headeronly/; earlier ones in the C++ API's header.
-    let headers = ["torch/headeronly/version.h", "torch/csrc/api/include/torch/version.h"];
+    let headers = [
+        "torch/headeronly/version.h",
+        "torch/csrc/api/include/torch/version.h",
+    ];
     let version = headers.iter().find_map(|h| {
         let path = include.join(h);
         println!("cargo:rerun-if-changed={}", path.display());
@@ -21,8 +24,14 @@ fn main() {
                 .find_map(|l| l.trim().strip_prefix(&format!("#define TORCH_VERSION_{name} ")))
                 .map(|v| v.trim().to_string())
         };
-        Some(format!("{}.{}.{}", number("MAJOR")?, number("MINOR")?, number("PATCH")?))
+        Some(format!(
+            "{}.{}.{}",
+            number("MAJOR")?,
+            number("MINOR")?,
+            number("PATCH")?
+        ))
     });
-    let version = version.unwrap_or_else(|| format!("unknown (no torch/version.h under {})", include.display()));
+    let version =
+        version.unwrap_or_else(|| format!("unknown (no torch/version.h under {})", include.display()));
     println!("cargo:rustc-env=DYAD_LIBTORCH_VERSION={version}");
 }

@@ -8,7 +8,9 @@ pub enum EvaluateError {
     Fold { name: String, dyads: usize },
     #[error("`dyads` lists dyad {dyad} twice: fold names PTk would be ambiguous; list each dyad once")]
     DuplicateDyad { dyad: u32 },
-    #[error("no fold evaluation among the inputs: the evaluate stage needs at least one `fold_<name>` input")]
+    #[error(
+        "no fold evaluation among the inputs: the evaluate stage needs at least one `fold_<name>` input"
+    )]
     NoFold,
     #[error(transparent)]
     Lstm(#[from] dyad_lstm::LstmError),

@@ -57,11 +57,17 @@ pub fn evaluate_stage(
     }
     let table = dyad_table::st_table(rows.iter().map(|(k, v, l)| (k.as_str(), *v, l.as_str())))
         .ok_or(EvaluateError::NoFold)?;
-    for (file, text) in TABLE_FILES.into_iter().zip([table.markdown(), table.csv(), table.json()]) {
+    for (file, text) in TABLE_FILES
+        .into_iter()
+        .zip([table.markdown(), table.csv(), table.json()])
+    {
         let path = io.output.join(file);
         std::fs::write(&path, text).map_err(|e| EvaluateError::io(&path, e))?;
     }
-    for (quantity, unit, loo) in [("position", "deg", table.loo_position), ("velocity", "deg/s", table.loo_velocity)] {
+    for (quantity, unit, loo) in [
+        ("position", "deg", table.loo_position),
+        ("velocity", "deg/s", table.loo_velocity),
+    ] {
         if let Some((mean, std)) = loo {
             sink.metric(Metric::new(&format!("st_loo_{quantity}_rmse_mean"), mean).label("unit", unit));
             sink.metric(Metric::new(&format!("st_loo_{quantity}_rmse_std"), std).label("unit", unit));
@@ -75,7 +81,11 @@ fn fold_rows(io: &Folders) -> Result<Vec<Row>, EvaluateError> {
     let mut rows = Vec::new();
     for (fold, dir) in io.with_prefix("fold_") {
         let e = FoldEvaluation::read(dir)?;
-        rows.extend(feature_metrics("st_rmse", e.rmse_raw).into_iter().map(|m| row(&m.label("fold", fold))));
+        rows.extend(
+            feature_metrics("st_rmse", e.rmse_raw)
+                .into_iter()
+                .map(|m| row(&m.label("fold", fold))),
+        );
     }
     Ok(rows)
 }
@@ -119,7 +129,8 @@ fn window_rows(
         profiles.push((name.clone(), by_row));
     }
     let path = io.output.join(by_row::CSV_FILE);
-    std::fs::write(&path, by_row::csv(&profiles, set.params.target_offset)).map_err(|e| EvaluateError::io(&path, e))?;
+    std::fs::write(&path, by_row::csv(&profiles, set.params.target_offset))
+        .map_err(|e| EvaluateError::io(&path, e))?;
     Ok(rows)
 }
 
@@ -129,9 +140,18 @@ fn noise_floor_rows(path: &Path) -> Result<Vec<Row>, EvaluateError> {
     let truth: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| EvaluateError::io(path, e))?;
     let mut rows = Vec::new();
     for (key, unit) in [("position_rad", "rad"), ("velocity_rad_s", "rad/s")] {
-        for (j, v) in truth["noise_floor"][key].as_array().into_iter().flatten().enumerate() {
+        for (j, v) in truth["noise_floor"][key]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .enumerate()
+        {
             let labels = serde_json::json!({"joint": (j + 1).to_string(), "unit": unit});
-            rows.push(("noise_floor".into(), v.as_f64().unwrap_or(f64::NAN), labels.to_string()));
+            rows.push((
+                "noise_floor".into(),
+                v.as_f64().unwrap_or(f64::NAN),
+                labels.to_string(),
+            ));
         }
     }
     Ok(rows)
@@ -169,7 +189,10 @@ mod tests {
         let mut sink = Collected::default();
         let table = evaluate_stage(&EvaluateParams { dyads: vec![3, 9] }, &io, &mut sink).unwrap();
         let (mean, std) = table.loo_position.unwrap();
-        assert!((mean - 6.0).abs() < 1e-9 && (std - 1.0).abs() < 1e-9, "{mean} ± {std}");
+        assert!(
+            (mean - 6.0).abs() < 1e-9 && (std - 1.0).abs() < 1e-9,
+            "{mean} ± {std}"
+        );
         assert_eq!(sink.values("st_loo_position_rmse_mean"), [mean]);
         for file in TABLE_FILES {
             assert!(io.output.join(file).is_file(), "{file}");
@@ -185,7 +208,8 @@ mod tests {
             output: tmp.path().join("out"),
             scratch: None,
         };
-        let e = evaluate_stage(&EvaluateParams { dyads: vec![] }, &io, &mut Collected::default()).unwrap_err();
+        let e =
+            evaluate_stage(&EvaluateParams { dyads: vec![] }, &io, &mut Collected::default()).unwrap_err();
         assert!(e.to_string().contains("fold_<name>"), "{e}");
     }
 }

@@ -19,5 +19,8 @@ pub enum ForcefieldError {
         message: String,
     },
     #[error("{path}: {message}")]
-    Io { path: std::path::PathBuf, message: String },
+    Io {
+        path: std::path::PathBuf,
+        message: String,
+    },
 }

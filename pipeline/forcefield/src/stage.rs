@@ -1,7 +1,7 @@
 //! The forcefield stage: E[F|z] on a grid per joint and owner, the VAE's decoded stride glyphs,
 //! the latent scatter and the force-field plots.
 
-use crate::{ForcefieldError, FieldGrid, FieldPanel, Glyph, Group, LatentPoint};
+use crate::{FieldGrid, FieldPanel, ForcefieldError, Glyph, Group, LatentPoint};
 use dyad_gmm::{mixture_file, read_mixture, Mixture, JOINTS, OWNERS};
 use dyad_params::{forcefield::ForcefieldParams, Valid};
 use dyad_stage::{Folders, Metric, Sink};
@@ -91,7 +91,8 @@ pub fn forcefield_stage(
         for owner in OWNERS {
             let mixture = read_mixture(&gmm_dir.join(mixture_file(joint, owner)))?;
             let grid = field(&mixture, bounds, n, joint, owner)?;
-            let magnitude = grid.force.iter().map(|f| f[0].hypot(f[1])).sum::<f64>() / grid.force.len() as f64;
+            let magnitude =
+                grid.force.iter().map(|f| f[0].hypot(f[1])).sum::<f64>() / grid.force.len() as f64;
             sink.metric(
                 Metric::new("field_mean_magnitude", magnitude)
                     .label("joint", joint)
@@ -99,7 +100,10 @@ pub fn forcefield_stage(
                     .label("unit", "Nm/rad x latent"),
             );
             let key = format!("{joint}_{}", owner.name());
-            grids.insert(key, serde_json::to_value(&grid).map_err(|e| io_error(&io.output, e))?);
+            grids.insert(
+                key,
+                serde_json::to_value(&grid).map_err(|e| io_error(&io.output, e))?,
+            );
             panels.push(PanelData {
                 title: format!("{} {joint}", owner.name()),
                 grid,

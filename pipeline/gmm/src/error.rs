@@ -33,7 +33,10 @@ pub enum GmmError {
     /// `message` says which step failed (linfa's k-means or our EM); `hint` names the parameter
     /// of ours to change.
     #[error("{path}: {message}")]
-    Io { path: std::path::PathBuf, message: String },
+    Io {
+        path: std::path::PathBuf,
+        message: String,
+    },
 
     #[error(transparent)]
     Strides(#[from] dyad_strides::StridesError),

@@ -21,7 +21,10 @@ fn pairs(latents: &[LatentRow]) -> Vec<(&LatentRow, &LatentRow)> {
     for l in latents {
         by_pair.entry(l.pair).or_default()[(l.owner == Owner::Therapist) as usize] = Some(l);
     }
-    by_pair.into_values().filter_map(|[p, t]| Some((p?, t?))).collect()
+    by_pair
+        .into_values()
+        .filter_map(|[p, t]| Some((p?, t?)))
+        .collect()
 }
 
 /// [z_own, F_own] of a pair for one joint: F_p = K_p (z_t − z_p), F_t = K_t (z_p − z_t).
@@ -99,7 +102,10 @@ pub fn gmm_stage(table: &Valid<GmmStage>, io: &Folders, sink: &mut dyn Sink) -> 
             sink.metric(label(Metric::new("gmm_train_mean_log_likelihood", train_ll)));
             let valid_ll = mixture.mean_log_likelihood(&valid);
             sink.metric(label(Metric::new("gmm_validation_mean_log_likelihood", valid_ll)));
-            sink.metric(label(Metric::new("gmr_validation_r2", field_r2(&mixture, &valid)?)));
+            sink.metric(label(Metric::new(
+                "gmr_validation_r2",
+                field_r2(&mixture, &valid)?,
+            )));
             let path = io.output.join(mixture_file(joint, owner));
             let bytes = serde_json::to_vec_pretty(&mixture).map_err(|e| GmmError::io(&path, e))?;
             std::fs::write(&path, bytes).map_err(|e| GmmError::io(&path, e))?;

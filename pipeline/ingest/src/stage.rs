@@ -8,7 +8,11 @@ use dyad_stage::{Folders, Metric, Sink};
 use std::sync::Mutex;
 
 /// The `raw` input's logs as Parquet streams (files are read on several threads).
-pub fn ingest_stage(opts: &IngestOptions, io: &Folders, sink: &mut dyn Sink) -> Result<Manifest, IngestError> {
+pub fn ingest_stage(
+    opts: &IngestOptions,
+    io: &Folders,
+    sink: &mut dyn Sink,
+) -> Result<Manifest, IngestError> {
     let m = {
         let shared = Mutex::new(&mut *sink);
         ingest(io.input("raw")?, &io.output, opts, &|p| {
@@ -19,7 +23,11 @@ pub fn ingest_stage(opts: &IngestOptions, io: &Folders, sink: &mut dyn Sink) -> 
     };
     for s in &m.streams {
         let rows = Metric::new("rows_kept", s.stats.rows_kept as f64);
-        sink.metric(rows.label("dyad", s.dyad).label("session", s.session).label("role", s.role));
+        sink.metric(
+            rows.label("dyad", s.dyad)
+                .label("session", s.session)
+                .label("role", s.role),
+        );
     }
     sink.metric(Metric::new("failed_files", m.failures.len() as f64));
     Ok(m)
@@ -27,7 +35,11 @@ pub fn ingest_stage(opts: &IngestOptions, io: &Folders, sink: &mut dyn Sink) -> 
 
 /// The `data` input's patient and therapist streams aligned on one grid; a run where no
 /// session syncs is an error naming why each was skipped.
-pub fn sync_stage(params: &Valid<SyncParams>, io: &Folders, sink: &mut dyn Sink) -> Result<SyncReport, IngestError> {
+pub fn sync_stage(
+    params: &Valid<SyncParams>,
+    io: &Folders,
+    sink: &mut dyn Sink,
+) -> Result<SyncReport, IngestError> {
     let table = params.get();
     let opts = SyncOptions {
         rate_hz: table.rate_hz,
@@ -51,7 +63,11 @@ pub fn sync_stage(params: &Valid<SyncParams>, io: &Folders, sink: &mut dyn Sink)
         });
     }
     for s in &r.sessions {
-        let m = |k: &str, v: f64| Metric::new(k, v).label("dyad", s.dyad).label("session", s.session);
+        let m = |k: &str, v: f64| {
+            Metric::new(k, v)
+                .label("dyad", s.dyad)
+                .label("session", s.session)
+        };
         sink.metric(m("clock_offset_s", s.offset_s));
         sink.metric(m("clock_drift_ppm", s.drift_ppm));
         sink.metric(m("rows_kept", s.rows_kept as f64));

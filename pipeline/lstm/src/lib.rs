@@ -11,5 +11,7 @@ mod train;
 pub use grouped::{GroupedLstm, GROUPS, HIDDEN, INPUTS};
 pub use inference::{from_native_weights, native_weights, trace, Output, UnrolledLstm};
 pub use params::{LstmError, LstmParams, Schedule, ValidLstmParams};
-pub use stage::{feature_metrics, lstm_stage, FoldEvaluation, FoldJob, LstmJob, EVALUATION_FILE, FEATURE_UNITS};
+pub use stage::{
+    feature_metrics, lstm_stage, FoldEvaluation, FoldJob, LstmJob, EVALUATION_FILE, FEATURE_UNITS,
+};
 pub use train::{raw_batch, train, EpochReport, LstmMeta, Normalisation, TrainedLstm};

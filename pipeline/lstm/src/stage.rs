@@ -34,7 +34,8 @@ impl FoldEvaluation {
             message,
         };
         let bytes = std::fs::read(&path).map_err(|e| io(e.to_string()))?;
-        serde_json::from_slice(&bytes).map_err(|e| io(format!("not a fold evaluation: {e}; re-run the lstm stage")))
+        serde_json::from_slice(&bytes)
+            .map_err(|e| io(format!("not a fold evaluation: {e}; re-run the lstm stage")))
     }
 
     fn write(&self, dir: &Path) -> Result<(), LstmError> {
@@ -81,21 +82,33 @@ impl FoldJob {
             fix: fix.into(),
         };
         let mut p = params.clone();
-        let o = p
-            .as_object_mut()
-            .ok_or_else(|| bad("params", params.to_string(), "the job's parameters must be a table"))?;
+        let o = p.as_object_mut().ok_or_else(|| {
+            bad(
+                "params",
+                params.to_string(),
+                "the job's parameters must be a table",
+            )
+        })?;
         let name = match o.remove("fold_name") {
             Some(serde_json::Value::String(s)) => s,
-            other => return Err(bad("fold_name", format!("{other:?}"), "the planner names every fold: all or PT1..PTn")),
+            other => {
+                return Err(bad(
+                    "fold_name",
+                    format!("{other:?}"),
+                    "the planner names every fold: all or PT1..PTn",
+                ))
+            }
         };
         let fold = match o.remove("fold") {
             Some(serde_json::Value::String(s)) if s == "all" => Fold::AllDyads,
             Some(v) => Fold::LeaveOut(
-                serde_json::from_value(v.clone()).map_err(|_| bad("fold", v.to_string(), "\"all\" or a dyad id"))?,
+                serde_json::from_value(v.clone())
+                    .map_err(|_| bad("fold", v.to_string(), "\"all\" or a dyad id"))?,
             ),
             None => return Err(bad("fold", "missing".into(), "\"all\" or a dyad id")),
         };
-        let params = serde_json::from_value(p).map_err(|e| LstmError::Data(format!("lstm parameters: {e}")))?;
+        let params =
+            serde_json::from_value(p).map_err(|e| LstmError::Data(format!("lstm parameters: {e}")))?;
         Ok((FoldJob { fold, name }, params))
     }
 }
@@ -127,16 +140,23 @@ pub fn lstm_stage(lstm: &LstmJob, io: &Folders, sink: &mut dyn Sink) -> Result<F
     let epochs = params.get().epochs;
     let label = |m: Metric| m.label("fold", &job.name);
     let started = std::time::Instant::now();
-    let model = train(&set, &split.train, &split.validation, params, io.scratch.as_deref(), &mut |e| {
-        for (key, v) in [
-            ("st_train_loss", e.train_loss),
-            ("st_validation_loss", e.validation_loss),
-            ("st_learning_rate", e.learning_rate),
-        ] {
-            sink.metric(label(Metric::new(key, v)).at_step(e.epoch as i64));
-        }
-        sink.progress(e.epoch, epochs, "epochs");
-    })?;
+    let model = train(
+        &set,
+        &split.train,
+        &split.validation,
+        params,
+        io.scratch.as_deref(),
+        &mut |e| {
+            for (key, v) in [
+                ("st_train_loss", e.train_loss),
+                ("st_validation_loss", e.validation_loss),
+                ("st_learning_rate", e.learning_rate),
+            ] {
+                sink.metric(label(Metric::new(key, v)).at_step(e.epoch as i64));
+            }
+            sink.progress(e.epoch, epochs, "epochs");
+        },
+    )?;
     let meta = &model.meta;
     let trained_epochs = meta.epochs_run - meta.resumed_after;
     if trained_epochs > 0 {
@@ -146,7 +166,10 @@ pub fn lstm_stage(lstm: &LstmJob, io: &Folders, sink: &mut dyn Sink) -> Result<F
     }
     sink.metric(label(Metric::new("st_epochs", meta.epochs_run as f64)));
     sink.metric(label(Metric::new("st_best_epoch", meta.best_epoch as f64)));
-    sink.metric(label(Metric::new("st_resumed_after_epoch", meta.resumed_after as f64)));
+    sink.metric(label(Metric::new(
+        "st_resumed_after_epoch",
+        meta.resumed_after as f64,
+    )));
     sink.metric(label(Metric::new("st_test_windows", split.test.len() as f64)));
     std::fs::create_dir_all(&io.output).map_err(|e| LstmError::Io {
         path: io.output.clone(),
@@ -183,7 +206,13 @@ mod tests {
         v["fold"] = serde_json::json!(7);
         v["fold_name"] = serde_json::json!("PT2");
         let (job, params) = FoldJob::from_params(&v).unwrap();
-        assert_eq!(job, FoldJob { fold: Fold::LeaveOut(7), name: "PT2".into() });
+        assert_eq!(
+            job,
+            FoldJob {
+                fold: Fold::LeaveOut(7),
+                name: "PT2".into()
+            }
+        );
         assert_eq!(params, LstmParams::default());
         v["fold"] = serde_json::json!("all");
         assert_eq!(FoldJob::from_params(&v).unwrap().0.fold, Fold::AllDyads);
@@ -226,7 +255,10 @@ mod tests {
         let m = feature_metrics("st_rmse", [std::f64::consts::PI; 8]);
         assert_eq!(m.len(), 8);
         assert!((m[5].value - 180.0).abs() < 1e-12);
-        assert_eq!((m[5].labels["joint"].as_str(), m[5].labels["quantity"].as_str()), ("2", "velocity"));
+        assert_eq!(
+            (m[5].labels["joint"].as_str(), m[5].labels["quantity"].as_str()),
+            ("2", "velocity")
+        );
         assert_eq!(m[5].labels["unit"], "deg/s");
     }
 }

@@ -25,7 +25,10 @@ const GOLDEN_WINDOWS: usize = 4;
 
 fn sha256_file(path: &Path) -> Result<String, PackageError> {
     let bytes = std::fs::read(path).map_err(|e| PackageError::io(path, e))?;
-    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
+    Ok(Sha256::digest(&bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
 }
 
 /// Inputs `model` (the fold's lstm output), `windows`, and `evaluate` (its table goes into
@@ -53,21 +56,37 @@ pub fn package_stage(
         dir: out.clone(),
         message,
     })?;
-    sink.metric(Metric::new("package_golden_max_abs_diff", opened.module_max_abs_diff as f64));
+    sink.metric(Metric::new(
+        "package_golden_max_abs_diff",
+        opened.module_max_abs_diff as f64,
+    ));
     if let Some((diff, _)) = opened.native {
         sink.metric(Metric::new("package_native_max_abs_diff", diff as f64));
     }
-    let bytes = std::fs::metadata(&module_path).map_err(|e| PackageError::io(&module_path, e))?.len();
+    let bytes = std::fs::metadata(&module_path)
+        .map_err(|e| PackageError::io(&module_path, e))?
+        .len();
     sink.metric(Metric::new("package_bytes", bytes as f64));
     Ok(manifest)
 }
 
 /// Golden vectors: four held-out windows (the all-dyads test split) through our own
 /// prediction; any real windows serve, they pin the module's numbers.
-fn golden(model: &TrainedLstm, set: &WindowSet, fold: &str, module_sha256: &str) -> Result<Golden, PackageError> {
+fn golden(
+    model: &TrainedLstm,
+    set: &WindowSet,
+    fold: &str,
+    module_sha256: &str,
+) -> Result<Golden, PackageError> {
     let split = dyad_windows::fold_split(set, Fold::AllDyads);
     let step = (split.test.len() / GOLDEN_WINDOWS).max(1);
-    let picks: Vec<usize> = split.test.iter().step_by(step).take(GOLDEN_WINDOWS).copied().collect();
+    let picks: Vec<usize> = split
+        .test
+        .iter()
+        .step_by(step)
+        .take(GOLDEN_WINDOWS)
+        .copied()
+        .collect();
     if picks.is_empty() {
         return Err(PackageError::NoWindows { fold: fold.into() });
     }
@@ -188,7 +207,10 @@ mod tests {
         // torch-sys reports the libtorch it links; its header gives major.minor.patch.
         let parts: Vec<&str> = LIBTORCH_VERSION.split('.').collect();
         assert_eq!(parts.len(), 3, "{LIBTORCH_VERSION}");
-        assert!(parts.iter().all(|p| p.parse::<u32>().is_ok()), "{LIBTORCH_VERSION}");
+        assert!(
+            parts.iter().all(|p| p.parse::<u32>().is_ok()),
+            "{LIBTORCH_VERSION}"
+        );
         assert_eq!(parts[0], "2", "tch 0.26 links libtorch 2.x: {LIBTORCH_VERSION}");
     }
 }

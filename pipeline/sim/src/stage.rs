@@ -34,8 +34,16 @@ pub fn simulate_stage(
     sink.metric(Metric::new("rows", summary.therapist_rows as f64).label("role", "therapist"));
     let floor = &summary.noise_floor;
     for (j, (p, v)) in floor.position_rad.iter().zip(&floor.velocity_rad_s).enumerate() {
-        sink.metric(Metric::new("noise_floor", *p).label("joint", j + 1).label("unit", "rad"));
-        sink.metric(Metric::new("noise_floor", *v).label("joint", j + 1).label("unit", "rad/s"));
+        sink.metric(
+            Metric::new("noise_floor", *p)
+                .label("joint", j + 1)
+                .label("unit", "rad"),
+        );
+        sink.metric(
+            Metric::new("noise_floor", *v)
+                .label("joint", j + 1)
+                .label("unit", "rad/s"),
+        );
     }
     Ok(summary)
 }

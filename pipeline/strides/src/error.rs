@@ -16,6 +16,8 @@ pub enum StridesError {
     Param(#[from] dyad_params::ParamError),
     #[error(transparent)]
     MissingInput(#[from] dyad_stage::MissingInput),
-    #[error("no stride found in any session: check the foot sensors or set segment.heel_strikes = \"kinematics\"")]
+    #[error(
+        "no stride found in any session: check the foot sensors or set segment.heel_strikes = \"kinematics\""
+    )]
     NoStride,
 }

@@ -2,8 +2,8 @@
 //! metrics it reports per leg and dyad.
 
 use crate::{
-    abnormal_recall, read_strides, remove_outliers, segment, KnownAbnormal, Leg, StridesError, ValidOutlierParams,
-    ValidSegmentParams, STRIDES_FILE,
+    abnormal_recall, read_strides, remove_outliers, segment, KnownAbnormal, Leg, StridesError,
+    ValidOutlierParams, ValidSegmentParams, STRIDES_FILE,
 };
 use dyad_stage::{Folders, Metric, Sink};
 use std::path::Path;
@@ -12,7 +12,11 @@ use std::path::Path;
 const RECALL_TOLERANCE_S: f64 = 0.02;
 
 /// Heel strikes and paired strides of the `synced` input; no stride at all is an error.
-pub fn segment_stage(params: &ValidSegmentParams, io: &Folders, sink: &mut dyn Sink) -> Result<(), StridesError> {
+pub fn segment_stage(
+    params: &ValidSegmentParams,
+    io: &Folders,
+    sink: &mut dyn Sink,
+) -> Result<(), StridesError> {
     let r = segment(io.input("synced")?, &io.output, params)?;
     for l in &r.legs {
         let m = |k: &str, v: usize| {
@@ -35,11 +39,19 @@ pub fn segment_stage(params: &ValidSegmentParams, io: &Folders, sink: &mut dyn S
 
 /// The kept strides of the `strides` input; with `truth` (simulated data), how many of the
 /// simulator's abnormal strides were removed.
-pub fn outliers_stage(params: &ValidOutlierParams, io: &Folders, sink: &mut dyn Sink) -> Result<(), StridesError> {
+pub fn outliers_stage(
+    params: &ValidOutlierParams,
+    io: &Folders,
+    sink: &mut dyn Sink,
+) -> Result<(), StridesError> {
     let strides_dir = io.input("strides")?;
     let r = remove_outliers(strides_dir, &io.output, params)?;
     for g in &r.groups {
-        let m = |k: &str, v: usize| Metric::new(k, v as f64).label("dyad", g.dyad).label("leg", g.leg.name());
+        let m = |k: &str, v: usize| {
+            Metric::new(k, v as f64)
+                .label("dyad", g.dyad)
+                .label("leg", g.leg.name())
+        };
         sink.metric(m("pairs_kept", g.kept));
         sink.metric(m("pairs_removed", g.removed));
     }

@@ -23,7 +23,10 @@ pub fn vae_stage(params: &ValidVaeParams, io: &Folders, sink: &mut dyn Sink) -> 
     let max_epochs = params.get().max_epochs;
     let mut done = 0usize;
     let out = run_vae_stage(&inputs, params, &mut |joint, e| {
-        for (key, v) in [("vae_train_loss", e.train_loss), ("vae_validation_loss", e.validation_loss)] {
+        for (key, v) in [
+            ("vae_train_loss", e.train_loss),
+            ("vae_validation_loss", e.validation_loss),
+        ] {
             sink.metric(Metric::new(key, v).label("joint", joint).at_step(e.epoch as i64));
         }
         done += 1;
