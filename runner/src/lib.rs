@@ -2,13 +2,18 @@
 //! cache keys, run as child processes against a content-addressed artifact store.
 //! Runs, jobs and metrics are recorded in the SQLite store by the runner alone ([`Recorder`]).
 
+mod artifacts;
+mod backend;
 mod child;
 mod exec;
 mod executor;
 mod experiment;
+mod job_slot;
+mod local;
 mod plan;
 mod provenance;
 mod record;
+mod run_loop;
 mod run_table;
 mod slurm;
 mod slurm_exec;

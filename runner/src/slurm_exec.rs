@@ -6,10 +6,11 @@
 //! restarted takes over the tasks still queued or running and commits those that finished
 //! while it was gone, instead of submitting them again.
 
+use crate::backend::{Backend, Done, Ended, Msg, Prepared};
 use crate::child::{Line, STDERR_TAIL_LINES};
-use crate::exec::{Ended, Msg, RunError};
+use crate::exec::RunError;
 use crate::executor::SlurmConfig;
-use crate::plan::Stage;
+use crate::plan::{ContentHash, Stage};
 use crate::slurm::{self, Submission, TaskRef, TaskState};
 use crate::spec::{Metric, Progress};
 use std::collections::{BTreeMap, BTreeSet};
@@ -23,28 +24,17 @@ const SUBMITTED_FILE: &str = "submitted";
 /// Written by the task script when `dyad job` exits.
 const EXIT_FILE: &str = "exit_code";
 /// One line per submission: array id, stage, task count, then the job keys in task order.
-pub const SUBMISSIONS_LOG: &str = "submissions.log";
+const SUBMISSIONS_LOG: &str = "submissions.log";
 /// Polls in a row that Slurm must not know a task (and it left no exit code) before it counts
 /// as lost.
 const LOST_AFTER_POLLS: u32 = 3;
 
-pub fn staging_dir(artifacts: &Path, key: &str) -> PathBuf {
-    artifacts.join("staging").join(format!("{key}.slurm"))
-}
-
 /// The Slurm task already submitted for this staging folder, if any.
-pub fn submitted(staging: &Path) -> Option<TaskRef> {
+fn submitted(staging: &Path) -> Option<TaskRef> {
     std::fs::read_to_string(staging.join(SUBMITTED_FILE))
         .ok()?
         .parse()
         .ok()
-}
-
-/// A job ready for submission: its place in the plan, its key, its prepared staging folder.
-pub struct Prepared {
-    pub index: usize,
-    pub key: String,
-    pub staging: PathBuf,
 }
 
 struct Watched {
@@ -57,7 +47,7 @@ struct Watched {
     missing: u32,
 }
 
-pub struct SlurmJobs {
+pub(crate) struct SlurmJobs {
     config: SlurmConfig,
     artifacts: PathBuf,
     exe: PathBuf,
@@ -65,31 +55,26 @@ pub struct SlurmJobs {
     script: PathBuf,
     watch: mpsc::Sender<Watched>,
     arrays: BTreeSet<u64>,
-}
-
-fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
-    move |source| RunError::Store {
-        path: path.to_path_buf(),
-        source,
-    }
+    /// Jobs started since the last flush, by stage: each stage's go out as one array.
+    queued: BTreeMap<&'static str, (Stage, Vec<Prepared>)>,
 }
 
 impl SlurmJobs {
-    /// Starts the poller; its reports go to `events`.
-    pub fn start(
+    /// Writes the task script and starts the poller; its reports go to `events`.
+    pub(crate) fn new(
         config: SlurmConfig,
         artifacts: &Path,
         exe: &Path,
         events: mpsc::Sender<Msg>,
     ) -> Result<SlurmJobs, RunError> {
         let dir = slurm::submissions_dir(artifacts);
-        std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
+        std::fs::create_dir_all(&dir).map_err(RunError::store(&dir))?;
         let script = dir.join("task.sh");
-        std::fs::write(&script, slurm::TASK_SCRIPT).map_err(io_err(&script))?;
+        std::fs::write(&script, slurm::TASK_SCRIPT).map_err(RunError::store(&script))?;
         {
             use std::os::unix::fs::PermissionsExt;
             std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755))
-                .map_err(io_err(&script))?;
+                .map_err(RunError::store(&script))?;
         }
         let (watch, watched) = mpsc::channel();
         let poll = Duration::from_millis(config.poll_ms);
@@ -98,25 +83,12 @@ impl SlurmJobs {
             config,
             artifacts: artifacts.to_path_buf(),
             exe: exe.to_path_buf(),
-            workdir: std::env::current_dir().map_err(io_err(Path::new(".")))?,
+            workdir: std::env::current_dir().map_err(RunError::store(Path::new(".")))?,
             script,
             watch,
             arrays: BTreeSet::new(),
+            queued: BTreeMap::new(),
         })
-    }
-
-    pub fn retries(&self, stage: Stage) -> u32 {
-        self.config.resources(stage).retries
-    }
-
-    /// Watches the task an earlier runner submitted for this job; false when there is none.
-    pub fn adopt(&mut self, index: usize, staging: &Path) -> bool {
-        let Some(task) = submitted(staging) else {
-            return false;
-        };
-        self.arrays.insert(task.array);
-        self.watch_task(index, task, staging.to_path_buf());
-        true
     }
 
     fn watch_task(&self, index: usize, task: TaskRef, staging: PathBuf) {
@@ -132,7 +104,7 @@ impl SlurmJobs {
     }
 
     /// Submits the jobs of one stage as one array.
-    pub fn submit(&mut self, stage: Stage, jobs: &[Prepared]) -> Result<u64, RunError> {
+    fn submit(&mut self, stage: Stage, jobs: &[Prepared]) -> Result<(), RunError> {
         let dir = slurm::submissions_dir(&self.artifacts);
         let stamp = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
@@ -142,7 +114,7 @@ impl SlurmJobs {
             .iter()
             .map(|j| format!("{}\n", j.staging.display()))
             .collect();
-        std::fs::write(&tasks_file, lines).map_err(io_err(&tasks_file))?;
+        std::fs::write(&tasks_file, lines).map_err(RunError::store(&tasks_file))?;
         let resources = self.config.resources(stage);
         let array = slurm::submit(&Submission {
             name: format!("dyad-{}", stage.name()),
@@ -163,23 +135,70 @@ impl SlurmJobs {
             &log,
             &format!("{array} {} {} {}", stage.name(), jobs.len(), keys.join(",")),
         )
-        .map_err(io_err(&log))?;
+        .map_err(RunError::store(&log))?;
         for (task, job) in jobs.iter().enumerate() {
             let task = TaskRef {
                 array,
                 task: task as u32,
             };
             let f = job.staging.join(SUBMITTED_FILE);
-            std::fs::write(&f, task.to_string()).map_err(io_err(&f))?;
+            std::fs::write(&f, task.to_string()).map_err(RunError::store(&f))?;
             self.watch_task(job.index, task, job.staging.clone());
         }
-        Ok(array)
+        Ok(())
+    }
+}
+
+impl Backend for SlurmJobs {
+    /// `--jobs` does not apply: Slurm queues the tasks, and `array_throttle` limits a fan-out.
+    fn max_running(&self) -> usize {
+        usize::MAX
     }
 
+    /// No pid in the name: the folder outlives this runner, so the next one finds the task.
+    fn staging(&self, key: &ContentHash) -> PathBuf {
+        self.artifacts.join("staging").join(format!("{}.slurm", key.0))
+    }
+
+    /// Watches the task an earlier runner submitted for this job, rather than submit it twice.
+    fn adopt(&mut self, job: usize, staging: &Path) -> bool {
+        let Some(task) = submitted(staging) else {
+            return false;
+        };
+        self.arrays.insert(task.array);
+        self.watch_task(job, task, staging.to_path_buf());
+        true
+    }
+
+    fn start(&mut self, job: Prepared, _started: &mut dyn FnMut(usize)) -> Result<(), RunError> {
+        let stage = job.stage;
+        self.queued
+            .entry(stage.name())
+            .or_insert_with(|| (stage, vec![]))
+            .1
+            .push(job);
+        Ok(())
+    }
+
+    fn flush(&mut self, started: &mut dyn FnMut(usize)) -> Result<(), RunError> {
+        for (stage, jobs) in std::mem::take(&mut self.queued).into_values() {
+            self.submit(stage, &jobs)?;
+            jobs.iter().for_each(|j| started(j.index));
+        }
+        Ok(())
+    }
+
+    /// The poller stopped watching the task when it reported the end.
+    fn ended(&mut self, _job: usize) {}
+
     /// `scancel` of every array this runner submitted or took over.
-    pub fn cancel(&self) -> Result<(), RunError> {
+    fn cancel(&mut self) -> Result<(), RunError> {
         let arrays: Vec<u64> = self.arrays.iter().copied().collect();
         slurm::cancel(&arrays).map_err(|e| RunError::Slurm(e.to_string()))
+    }
+
+    fn retries(&self, stage: Stage) -> u32 {
+        self.config.resources(stage).retries
     }
 }
 
@@ -226,12 +245,12 @@ fn poll_loop(watched: mpsc::Receiver<Watched>, events: mpsc::Sender<Msg>, poll: 
                         metrics: all_metrics(&t.staging),
                         stderr_tail: stderr_tail(&t.staging),
                     };
-                    let _ = events.send(Msg::Done {
+                    let _ = events.send(Msg::Done(Done {
                         index: t.index,
                         ended,
                         staging: t.staging,
                         started: t.started,
-                    });
+                    }));
                 }
                 None => still.push(t),
             }

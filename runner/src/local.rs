@@ -1,0 +1,199 @@
+//! The local executor: each attempt is a child process of this runner (`child.rs`), at most
+//! `--jobs` at once. A failure is never retried: on one machine a second attempt would meet
+//! the same limits as the first. Cancelling kills the children.
+
+use crate::backend::{Backend, Done, Ended, Msg, Prepared};
+use crate::child;
+use crate::exec::{RunError, RunOptions};
+use crate::plan::{ContentHash, Stage};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+use std::time::Instant;
+
+pub(crate) struct LocalJobs {
+    artifacts: PathBuf,
+    exe: PathBuf,
+    memory_limit_mb: Option<u64>,
+    threads_per_job: usize,
+    jobs: usize,
+    events: mpsc::Sender<Msg>,
+    /// Pids of the attempts under way, to kill them when the run is cancelled.
+    pids: BTreeMap<usize, u32>,
+}
+
+impl LocalJobs {
+    pub fn new(opts: &RunOptions, artifacts: &Path, events: mpsc::Sender<Msg>) -> LocalJobs {
+        LocalJobs {
+            artifacts: artifacts.to_path_buf(),
+            exe: opts.exe.clone(),
+            memory_limit_mb: opts.memory_limit_mb,
+            threads_per_job: opts.threads_per_job,
+            jobs: opts.jobs,
+            events,
+            pids: BTreeMap::new(),
+        }
+    }
+}
+
+impl From<child::Ended> for Ended {
+    fn from(e: child::Ended) -> Ended {
+        let result = match &e.status {
+            Ok(s) if s.success() => Ok(()),
+            Ok(s) => Err(child::describe_exit(s, &e.stderr_tail)),
+            Err(err) => Err(format!("waiting for the job process failed: {err}")),
+        };
+        Ended {
+            result,
+            metrics: e.metrics,
+            stderr_tail: e.stderr_tail,
+        }
+    }
+}
+
+impl Backend for LocalJobs {
+    fn max_running(&self) -> usize {
+        self.jobs.max(1)
+    }
+
+    /// The runner's pid in the name tells the next runner whose folder it is: a dead runner's
+    /// is removed when the store is opened.
+    fn staging(&self, key: &ContentHash) -> PathBuf {
+        self.artifacts
+            .join("staging")
+            .join(format!("{}.{}", key.0, std::process::id()))
+    }
+
+    /// An earlier runner's children are not this runner's to wait for.
+    fn adopt(&mut self, _job: usize, _staging: &Path) -> bool {
+        false
+    }
+
+    fn start(&mut self, job: Prepared, started: &mut dyn FnMut(usize)) -> Result<(), RunError> {
+        let index = job.index;
+        let started_at = Instant::now();
+        let lines = self.events.clone();
+        let (pid, wait) = child::spawn(
+            &self.exe,
+            &job.spec,
+            self.memory_limit_mb,
+            self.threads_per_job,
+            move |line| {
+                let _ = lines.send(Msg::Line(index, line));
+            },
+        )
+        .map_err(|source| RunError::Spawn {
+            job: job.name,
+            exe: self.exe.clone(),
+            source,
+        })?;
+        started(index);
+        self.pids.insert(index, pid);
+        let done = self.events.clone();
+        let staging = job.staging;
+        // Reading the child's stdout to its end blocks: one thread per child.
+        std::thread::spawn(move || {
+            let ended = wait().into();
+            let _ = done.send(Msg::Done(Done {
+                index,
+                ended,
+                staging,
+                started: started_at,
+            }));
+        });
+        Ok(())
+    }
+
+    /// Every child started at once in `start`.
+    fn flush(&mut self, _started: &mut dyn FnMut(usize)) -> Result<(), RunError> {
+        Ok(())
+    }
+
+    fn ended(&mut self, job: usize) {
+        self.pids.remove(&job);
+    }
+
+    fn cancel(&mut self) -> Result<(), RunError> {
+        self.pids.values().for_each(|&pid| child::kill(pid));
+        Ok(())
+    }
+
+    fn retries(&self, _stage: Stage) -> u32 {
+        0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::executor::Executor;
+
+    fn local(jobs: usize, exe: &str) -> (LocalJobs, mpsc::Receiver<Msg>) {
+        let opts = RunOptions {
+            jobs,
+            artifacts: "store".into(),
+            exe: exe.into(),
+            memory_limit_mb: None,
+            threads_per_job: 1,
+            cancel: None,
+            executor: Executor::Local,
+        };
+        let (tx, rx) = mpsc::channel();
+        (LocalJobs::new(&opts, Path::new("store"), tx), rx)
+    }
+
+    fn prepared(dir: &Path) -> Prepared {
+        Prepared {
+            index: 3,
+            name: "sync".into(),
+            stage: Stage::Sync,
+            key: "k".into(),
+            staging: dir.join("staging"),
+            spec: dir.join("job.json"),
+        }
+    }
+
+    #[test]
+    fn staging_carries_the_pid_and_jobs_zero_still_runs_one() {
+        let (l, _) = local(0, "dyad");
+        assert_eq!(l.max_running(), 1);
+        let key = ContentHash("abc".into());
+        assert_eq!(
+            l.staging(&key),
+            Path::new("store/staging").join(format!("abc.{}", std::process::id()))
+        );
+        assert_eq!(l.retries(Stage::Lstm), 0);
+    }
+
+    #[test]
+    fn a_child_is_started_reported_and_forgotten_once_it_ended() {
+        let dir = tempfile::tempdir().unwrap();
+        // `false job SPEC` exits 1 at once, like a job that failed.
+        let (mut l, rx) = local(2, "false");
+        let mut started = vec![];
+        l.start(prepared(dir.path()), &mut |i| started.push(i)).unwrap();
+        assert_eq!((started, l.pids.len()), (vec![3], 1));
+        let Ok(Msg::Done(done)) = rx.recv_timeout(std::time::Duration::from_secs(30)) else {
+            panic!("no end reported");
+        };
+        assert_eq!((done.index, done.staging), (3, dir.path().join("staging")));
+        assert_eq!(done.ended.result, Err("exit code 1".into()));
+        l.ended(3);
+        assert!(l.pids.is_empty());
+    }
+
+    #[test]
+    fn a_missing_executable_is_a_spawn_error_naming_the_job() {
+        let dir = tempfile::tempdir().unwrap();
+        let (mut l, _) = local(1, "/nonexistent/dyad");
+        let mut started = vec![];
+        let err = l
+            .start(prepared(dir.path()), &mut |i| started.push(i))
+            .unwrap_err();
+        assert!(
+            matches!(err, RunError::Spawn { ref job, .. } if job == "sync"),
+            "{err}"
+        );
+        assert!(started.is_empty() && l.pids.is_empty());
+    }
+}
