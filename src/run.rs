@@ -10,7 +10,6 @@ use dyad_store::{DbLocation, Provenance, Store};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
 
 /// Where runs are recorded and artifacts kept, shared by `run`, `queue` and `worker`.
 #[derive(clap::Args, Clone)]
@@ -145,7 +144,7 @@ pub fn execute(
     };
     let done = AtomicBool::new(false);
     let planned = std::thread::scope(|scope| {
-        scope.spawn(|| watch_cancel(store, recorder.run, &cancel, &done));
+        scope.spawn(|| dyad_runner::watch_cancel(store, recorder.run, &cancel, &done));
         let summary = dyad_runner::run_plan(plan, &opts, &mut on_event);
         done.store(true, Ordering::SeqCst);
         summary
@@ -166,21 +165,6 @@ pub fn execute(
     recorder.finish(summary.succeeded())?;
     print_summary(store, recorder.run, &summary)?;
     Ok(summary)
-}
-
-/// Polls the store for a cancel request (the HTTP API's) until the run ends, and passes it on
-/// to the runner, which stops the jobs.
-fn watch_cancel(store: &Store, run: i64, cancel: &AtomicBool, done: &AtomicBool) {
-    let mut ticks = 0u32;
-    while !done.load(Ordering::SeqCst) {
-        // A short sleep keeps the run's end prompt; the query runs every 0.5 s.
-        std::thread::sleep(Duration::from_millis(100));
-        ticks += 1;
-        if ticks.is_multiple_of(5) && store.cancel_requested(run).unwrap_or(false) {
-            cancel.store(true, Ordering::SeqCst);
-            return;
-        }
-    }
 }
 
 fn print_summary(store: &Store, run: i64, summary: &RunSummary) -> anyhow::Result<()> {

@@ -4,6 +4,7 @@
 
 mod artifacts;
 mod backend;
+mod cancel;
 mod child;
 mod exec;
 mod executor;
@@ -18,8 +19,9 @@ mod run_table;
 mod slurm;
 mod slurm_exec;
 mod spec;
-mod table;
 
+pub use cancel::watch_cancel;
+pub use dyad_table::{st_table, BaselineTable, RowBand, StTable, TableRow};
 pub use exec::{run_plan, JobOutcome, JobState, RunError, RunEvent, RunOptions, RunSummary};
 pub use executor::{Executor, ExecutorConfig, ExecutorKind, Resources, SlurmConfig, SlurmResources};
 pub use experiment::{Dataset, Experiment, ExperimentError};
@@ -29,4 +31,3 @@ pub use record::Recorder;
 pub use run_table::{run_table, RunTable};
 pub use slurm::cluster_is_up as slurm_cluster_is_up;
 pub use spec::{JobSpec, Metric, Progress};
-pub use table::{st_table, BaselineTable, RowBand, StTable, TableRow};

@@ -1,8 +1,8 @@
 //! A run's rMSE table from the store, reading only the metric keys the table uses; `dyad table`
 //! and the HTTP API both build it here, so they show the same numbers.
 
-use crate::table::{st_table, StTable, TABLE_KEYS};
 use dyad_store::{Store, StoreError};
+use dyad_table::{st_table, StTable, TABLE_KEYS};
 
 pub struct RunTable {
     /// The run's state when its metrics were read.

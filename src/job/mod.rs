@@ -21,12 +21,7 @@ where
     E1: std::error::Error + Send + Sync + 'static,
     E2: std::error::Error + Send + Sync + 'static,
 {
-    let io = Folders {
-        job: spec.name.clone(),
-        inputs: spec.inputs.clone(),
-        output: spec.output.clone(),
-        scratch: spec.scratch.clone(),
-    };
+    let io = spec.folders();
     let what = || {
         format!(
             "job {}: {} parameters {}",
