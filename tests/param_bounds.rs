@@ -64,15 +64,7 @@ fn stage_accepts(section: &str, line: &str) -> bool {
         "gmm" => {
             // As the gmm job: the table's checks, then the fit's.
             let t: gmm::GmmStage = table(line);
-            let fit = dyad_gmm::GmmParams {
-                components: t.components,
-                max_iter: t.max_iter,
-                tolerance: t.tolerance,
-                reg_covar: t.reg_covar,
-                n_init: t.n_init,
-                seed: t.seed,
-                ..dyad_gmm::GmmParams::default()
-            };
+            let fit = dyad_gmm::GmmParams::from(&t);
             t.validate().is_ok() && fit.validate().is_ok()
         }
         "forcefield" => table::<forcefield::ForcefieldParams>(line).validate().is_ok(),

@@ -37,6 +37,22 @@ impl Default for GmmParams {
     }
 }
 
+/// The fit's settings of the `[gmm]` table (the table adds `candidates`; `kmeans_runs` is not
+/// an experiment key and keeps its default).
+impl From<&dyad_params::gmm::GmmStage> for GmmParams {
+    fn from(t: &dyad_params::gmm::GmmStage) -> Self {
+        GmmParams {
+            components: t.components,
+            max_iter: t.max_iter,
+            tolerance: t.tolerance,
+            reg_covar: t.reg_covar,
+            n_init: t.n_init,
+            seed: t.seed,
+            ..GmmParams::default()
+        }
+    }
+}
+
 impl GmmParams {
     /// The fit's ranges are `dyad_params::gmm::check_fit`, the ones the `[gmm]` table of an
     /// experiment is checked against too; `kmeans_runs` is this crate's own.

@@ -61,16 +61,7 @@ fn field_r2(mixture: &Mixture, valid: &[Vec<f64>]) -> Result<f64, GmmError> {
 /// components is chosen on the validation pairs) and writes each as JSON.
 pub fn gmm_stage(table: &Valid<GmmStage>, io: &Folders, sink: &mut dyn Sink) -> Result<(), GmmError> {
     let t = table.get();
-    let params = GmmParams {
-        components: t.components,
-        max_iter: t.max_iter,
-        tolerance: t.tolerance,
-        reg_covar: t.reg_covar,
-        n_init: t.n_init,
-        seed: t.seed,
-        ..GmmParams::default()
-    }
-    .validate()?;
+    let params = GmmParams::from(t).validate()?;
     let vae_dir = io.input("vae")?;
     let latents = dyad_strides::read_latents(&vae_dir.join(dyad_strides::LATENTS_FILE))?;
     let pairs = pairs(&latents);
