@@ -5,8 +5,10 @@ use crate::error::ApiError;
 use crate::table_cache::TableCache;
 use dyad_runner::BuildInfo;
 use dyad_store::{GoldenCheck, Store};
+use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use subtle::ConstantTimeEq;
 
 /// What the registry does with a robot bundle that needs libtorch, which the API must not
 /// link: the binary provides it.
@@ -43,16 +45,22 @@ impl Tokens {
         self.0.is_empty()
     }
 
-    /// The name of the token presented, comparing in constant time so response timing does not
-    /// reveal how much of a guess was right.
+    /// The name of the token presented. Both sides are hashed to fixed-length digests and
+    /// compared with `subtle`, and every token is compared: the time taken depends neither on
+    /// how much of a guess was right, nor on a token's length, nor on which token matched.
     pub fn name_of(&self, presented: &str) -> Option<&str> {
-        let eq = |a: &[u8], b: &[u8]| {
-            a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
-        };
-        self.0
-            .iter()
-            .find(|(_, token)| eq(token.as_bytes(), presented.as_bytes()))
-            .map(|(name, _)| name.as_str())
+        let presented = Sha256::digest(presented.as_bytes());
+        let mut found = None;
+        for (name, token) in &self.0 {
+            let hit: bool = Sha256::digest(token.as_bytes())
+                .as_slice()
+                .ct_eq(presented.as_slice())
+                .into();
+            if hit && found.is_none() {
+                found = Some(name.as_str());
+            }
+        }
+        found
     }
 }
 
@@ -112,5 +120,18 @@ mod tests {
         assert_eq!(t.name_of("0123456789abcde"), None);
         assert_eq!(t.name_of("0123456789abcdefg"), None);
         assert_eq!(format!("{t:?}"), r#"["alice"]"#);
+    }
+
+    #[test]
+    fn every_token_is_checked_and_the_first_match_names_the_caller() {
+        let t = Tokens::new(vec![
+            ("alice".into(), "0123456789abcdef".into()),
+            ("bob".into(), "fedcba9876543210fedcba".into()),
+            ("carol".into(), "fedcba9876543210fedcba".into()),
+        ]);
+        assert_eq!(t.name_of("fedcba9876543210fedcba"), Some("bob"));
+        assert_eq!(t.name_of(""), None);
+        assert_eq!(t.name_of("Bearer 0123456789abcdef"), None);
+        assert_eq!(Tokens::default().name_of("0123456789abcdef"), None);
     }
 }
