@@ -9,4 +9,4 @@ mod sink;
 
 pub use folders::{Folders, MissingInput};
 pub use line::{Metric, Progress};
-pub use sink::{Collected, JsonLines, Sink};
+pub use sink::{Collected, JsonLines, Shared, Sink};

@@ -3,12 +3,31 @@
 
 use crate::{Metric, Progress};
 use std::io::Write;
+use std::sync::Mutex;
 
 /// `Send`, so a stage whose work runs on several threads can share it behind a mutex.
 pub trait Sink: Send {
     fn metric(&mut self, m: Metric);
     /// `done` of `total` `unit`s (sessions, epochs, mixtures) are finished.
     fn progress(&mut self, done: usize, total: usize, unit: &str);
+}
+
+/// A sink the threads of one stage share for progress: a library's progress callback is
+/// `Fn + Sync` (a thread pool calls it), which a `&mut dyn Sink` is not.
+pub struct Shared<'a>(Mutex<&'a mut dyn Sink>);
+
+impl<'a> Shared<'a> {
+    pub fn new(sink: &'a mut dyn Sink) -> Shared<'a> {
+        Shared(Mutex::new(sink))
+    }
+
+    pub fn progress(&self, done: usize, total: usize, unit: &str) {
+        // A poisoned lock means another thread panicked mid-report: that panic is the error
+        // the caller sees, not a lost progress line.
+        if let Ok(mut s) = self.0.lock() {
+            s.progress(done, total, unit);
+        }
+    }
 }
 
 /// A sink that keeps everything, for tests and for callers that want the metrics as values.
@@ -63,6 +82,24 @@ impl<W: Write + Send> Sink for JsonLines<W> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn threads_report_progress_through_one_shared_sink() {
+        let mut c = Collected::default();
+        {
+            let shared = Shared::new(&mut c);
+            std::thread::scope(|scope| {
+                for i in 0..4 {
+                    let shared = &shared;
+                    scope.spawn(move || shared.progress(i, 4, "files"));
+                }
+            });
+        }
+        let mut done: Vec<usize> = c.progress.iter().map(|p| p.0).collect();
+        done.sort();
+        assert_eq!(done, [0, 1, 2, 3]);
+        assert!(c.progress.iter().all(|p| p.1 == 4 && p.2 == "files"));
+    }
 
     #[test]
     fn json_lines_are_what_the_runner_parses() {

@@ -4,8 +4,7 @@
 use crate::sync::{sync, SyncOptions, SyncReport};
 use crate::{ingest, IngestError, IngestOptions, Manifest};
 use dyad_params::{sync::SyncParams, Valid};
-use dyad_stage::{Folders, Metric, Sink};
-use std::sync::Mutex;
+use dyad_stage::{Folders, Metric, Shared, Sink};
 
 /// The `raw` input's logs as Parquet streams (files are read on several threads).
 pub fn ingest_stage(
@@ -14,11 +13,9 @@ pub fn ingest_stage(
     sink: &mut dyn Sink,
 ) -> Result<Manifest, IngestError> {
     let m = {
-        let shared = Mutex::new(&mut *sink);
+        let shared = Shared::new(&mut *sink);
         ingest(io.input("raw")?, &io.output, opts, &|p| {
-            if let Ok(mut s) = shared.lock() {
-                s.progress(p.done, p.total, "files")
-            }
+            shared.progress(p.done, p.total, "files")
         })?
     };
     for s in &m.streams {
@@ -49,11 +46,9 @@ pub fn sync_stage(
     };
     let data = io.input("data")?;
     let r = {
-        let shared = Mutex::new(&mut *sink);
+        let shared = Shared::new(&mut *sink);
         sync(data, &io.output, &opts, &|done, total| {
-            if let Ok(mut s) = shared.lock() {
-                s.progress(done, total, "sessions")
-            }
+            shared.progress(done, total, "sessions")
         })?
     };
     if r.sessions.is_empty() {

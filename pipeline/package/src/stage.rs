@@ -5,6 +5,7 @@
 use crate::{PackageError, RobotSide};
 use dyad_bundle::{text, FormatVersion, Golden, GoldenEntry, Horizon, Manifest, Metrics, Native, RowModules};
 use dyad_bundle::{Training, Units, Windows};
+use dyad_formats::ros2::JOINT_NAMES;
 use dyad_lstm::{FoldEvaluation, TrainedLstm};
 use dyad_params::{package::PackageParams, Valid};
 use dyad_stage::{Folders, Metric, Sink};
@@ -19,7 +20,6 @@ pub const LIBTORCH_VERSION: &str = env!("DYAD_LIBTORCH_VERSION");
 const MODULE: &str = "model.pt";
 const GOLDEN: &str = "golden.json";
 const NATIVE_WEIGHTS: &str = "lstm.safetensors";
-const JOINTS: [&str; 4] = ["left_hip", "left_knee", "right_hip", "right_knee"];
 /// Golden windows: enough to pin the module's numbers, few enough to check at every start.
 const GOLDEN_WINDOWS: usize = 4;
 
@@ -178,7 +178,7 @@ fn manifest(
             rule: text::HORIZON_RULE.into(),
         },
         mirroring: text::MIRRORING.into(),
-        joints: JOINTS.map(String::from).to_vec(),
+        joints: JOINT_NAMES.map(String::from).to_vec(),
         libtorch: LIBTORCH_VERSION.into(),
         fold: params.get().fold.clone(),
         training: Training {

@@ -3,8 +3,7 @@
 
 use crate::{simulate, OutputFormat, SimError, SimParams, Summary};
 use dyad_params::{simulate::SimulateDataset, Valid};
-use dyad_stage::{Folders, Metric, Sink};
-use std::sync::Mutex;
+use dyad_stage::{Folders, Metric, Shared, Sink};
 
 /// CSV, the lab's recording format: the ingest stage after it reads either.
 pub fn simulate_stage(
@@ -23,11 +22,9 @@ pub fn simulate_stage(
     .validate()?;
     let summary = {
         // Sessions are simulated on several threads; each reports when it is done.
-        let shared = Mutex::new(&mut *sink);
+        let shared = Shared::new(&mut *sink);
         simulate(&params, &io.output, false, &|p| {
-            if let Ok(mut s) = shared.lock() {
-                s.progress(p.done, p.total, "sessions");
-            }
+            shared.progress(p.done, p.total, "sessions")
         })?
     };
     sink.metric(Metric::new("rows", summary.patient_rows as f64).label("role", "patient"));
