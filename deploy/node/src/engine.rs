@@ -1,11 +1,18 @@
-//! One sample in, at most one prediction out: the window, the model and the safety guard,
-//! with no DDS in sight, so the ROS 2 node and replay run the very same logic.
+//! Samples in, at most one prediction out per answer: input sanity (stamps, rate), the window,
+//! the model and the safety guard, with no DDS in sight, so the ROS 2 node and replay run the
+//! very same logic.
+//!
+//! [`Engine::enter`] puts a message into the window; [`Engine::answer`] answers the newest
+//! window state. Replay answers every message ([`Engine::on_message`]); the node enters a
+//! backlog message by message and answers once, so a backlog costs one prediction, not one per
+//! message (the superseded ones are counted as `skipped`).
 
 use crate::bundle::Layout;
 use crate::decode::{Features64, JointMap};
 use crate::error::NodeError;
 use crate::guard::{Counters, Fault, Guard, Mode, Output, State8};
-use crate::msg::JointState;
+use crate::input::{Admit, InputRate, Intake, MAX_EMIT};
+use crate::msg::{JointState, Time};
 use crate::params::Valid;
 use crate::ring::Ring;
 use crate::torque::SpringDamper;
@@ -23,6 +30,25 @@ pub trait Predictor {
     /// [`Predictor::predict`].
     fn predict_row(&mut self, _window: &[f32], _row: usize) -> Option<Result<Vec<f32>, String>> {
         None
+    }
+
+    /// [`Predictor::predict_row`] for one window into `out`: the node's per-sample call. The
+    /// native kernel overrides it to allocate nothing; by default it copies `predict_row`.
+    fn predict_row_into(
+        &mut self,
+        window: &[f32],
+        row: usize,
+        out: &mut [f32; FEATURES],
+    ) -> Option<Result<(), String>> {
+        let values = self.predict_row(window, row)?;
+        Some(values.and_then(|v| {
+            let v: &[f32; FEATURES] = v
+                .as_slice()
+                .try_into()
+                .map_err(|_| format!("a row of {} values, not {FEATURES}", v.len()))?;
+            *out = *v;
+            Ok(())
+        }))
     }
 
     /// What computes the predictions, for the status topic.
@@ -66,6 +92,27 @@ impl Predictor for Modules {
         )
     }
 
+    fn predict_row_into(
+        &mut self,
+        window: &[f32],
+        row: usize,
+        out: &mut [f32; FEATURES],
+    ) -> Option<Result<(), String>> {
+        match &mut self.native {
+            // No allocation per sample (dyad_kernel::NativeLstm::row_into).
+            Some(k) => Some(k.row_into(window, row, out).map_err(|e| e.to_string())),
+            None => {
+                let values = self.predict_row(window, row)?;
+                Some(values.and_then(|v| {
+                    let v: &[f32; FEATURES] =
+                        v.as_slice().try_into().map_err(|_| "row length".to_string())?;
+                    *out = *v;
+                    Ok(())
+                }))
+            }
+        }
+    }
+
     fn kernel(&self) -> String {
         match &self.native {
             Some(k) => format!("native ({})", k.isa().name()),
@@ -91,12 +138,21 @@ impl<P: Predictor + ?Sized> Predictor for &mut P {
         (**self).predict_row(window, row)
     }
 
+    fn predict_row_into(
+        &mut self,
+        window: &[f32],
+        row: usize,
+        out: &mut [f32; FEATURES],
+    ) -> Option<Result<(), String>> {
+        (**self).predict_row_into(window, row, out)
+    }
+
     fn kernel(&self) -> String {
         (**self).kernel()
     }
 }
 
-/// What one message led to.
+/// What one answer led to.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Step {
     /// The guarded therapist state to publish (positions then velocities, output joint order).
@@ -108,6 +164,19 @@ pub struct Step {
     /// The message could not be used.
     pub malformed: Option<String>,
     pub mode_changed: bool,
+    /// The header stamp of the sample answered (what the output is stamped with).
+    pub stamp: Time,
+}
+
+/// The newest sample entered and not yet answered.
+#[derive(Clone, Copy, Debug)]
+struct Pending {
+    stamp: Time,
+    features: Features64,
+    /// It went into the window (else it was refused and is answered with a hold).
+    entered: bool,
+    /// The window was full with it: answering it would run the model.
+    full: bool,
 }
 
 pub struct Engine<P> {
@@ -115,10 +184,18 @@ pub struct Engine<P> {
     layout: Layout,
     joints: JointMap,
     guard: Guard,
+    intake: Intake,
     ring: Ring,
     window: Vec<f32>,
+    row_out: [f32; FEATURES],
+    grid: [Features64; MAX_EMIT],
     future_distance: usize,
     torque: Option<SpringDamper>,
+    pending: Option<Pending>,
+    /// The mode the last answer or tick reported.
+    mode_seen: Mode,
+    /// What the last answer published ([`Output::kind`], or "none").
+    last_output: &'static str,
 }
 
 impl<P: Predictor> Engine<P> {
@@ -126,12 +203,18 @@ impl<P: Predictor> Engine<P> {
         Engine {
             predictor,
             joints: JointMap::new(layout.joints.clone()),
+            intake: Intake::new(layout.rate_hz, valid.stale_timeout),
             layout,
             guard: Guard::new(valid.limits.clone(), valid.stale_timeout),
             ring: Ring::default(),
             window: Vec::with_capacity(WINDOW * FEATURES),
+            row_out: [0.0; FEATURES],
+            grid: [[0.0; 8]; MAX_EMIT],
             future_distance: valid.params.future_distance,
             torque: valid.torque.clone(),
+            pending: None,
+            mode_seen: Mode::Filling,
+            last_output: "none",
         }
     }
 
@@ -144,6 +227,11 @@ impl<P: Predictor> Engine<P> {
         self.predictor.kernel()
     }
 
+    /// The model in use, e.g. to swap a fault into it in a test.
+    pub fn predictor_mut(&mut self) -> &mut P {
+        &mut self.predictor
+    }
+
     pub fn mode(&self) -> Mode {
         self.guard.mode()
     }
@@ -154,6 +242,21 @@ impl<P: Predictor> Engine<P> {
 
     pub fn counters(&self) -> &Counters {
         self.guard.counters()
+    }
+
+    /// Whether the input stream is used as it comes, resampled or refused.
+    pub fn input_rate(&self) -> InputRate {
+        self.intake.rate()
+    }
+
+    /// The input stream's rate measured on its header stamps (0 until measured).
+    pub fn input_rate_hz(&self) -> f64 {
+        self.intake.measured_hz()
+    }
+
+    /// What the last answer published: "fresh", "ramping", "clamped", "held" or "none".
+    pub fn last_output(&self) -> &'static str {
+        self.last_output
     }
 
     pub fn future_distance(&self) -> usize {
@@ -180,68 +283,135 @@ impl<P: Predictor> Engine<P> {
         self.guard.malformed();
     }
 
+    /// Enters and answers one message.
     pub fn on_message(&mut self, now: Duration, msg: &JointState) -> Step {
-        match self.joints.features(msg) {
-            Ok(features) => self.on_sample(now, &features),
-            Err(why) => {
-                self.guard.malformed();
-                Step {
-                    malformed: Some(why),
-                    ..Step::default()
-                }
-            }
-        }
-    }
-
-    pub fn on_sample(&mut self, now: Duration, features: &Features64) -> Step {
-        let before = self.guard.mode();
-        let mut step = Step::default();
-        let finite = features.iter().all(|v| v.is_finite());
-        match self.guard.sample(now, finite) {
-            crate::guard::Verdict::Reject => {
-                self.ring.clear();
-                step.output = self.guard.held(now);
-            }
-            crate::guard::Verdict::Use { restart } => {
-                if restart {
-                    self.ring.clear();
-                }
-                self.ring.push(features.map(|v| v as f32));
-                if self.ring.window_into(&mut self.window).is_none() {
-                    step.output = self.guard.filling(now);
-                } else {
-                    let raw = self.run_model();
-                    step.raw = raw.ok();
-                    step.output = self.guard.output(now, raw);
-                }
-            }
-        }
-        if let (Some(law), Some(out)) = (&self.torque, &step.output) {
-            if finite {
-                step.torque_nm = Some(law.patient_torque_nm(features, &out.state));
-            }
-        }
-        step.mode_changed = self.guard.mode() != before;
+        let malformed = self.enter(now, msg);
+        let mut step = self.answer(now);
+        step.malformed = malformed;
         step
     }
 
-    /// Applies the stale timeout; true when the mode changed.
-    pub fn tick(&mut self, now: Duration) -> bool {
-        let changed = self.guard.tick(now);
-        if self.guard.mode() == Mode::Stale {
+    /// Enters and answers one sample stamped with its arrival time.
+    pub fn on_sample(&mut self, now: Duration, features: &Features64) -> Step {
+        self.enter_sample(now, Time::from_nanos(now.as_nanos() as i64), features);
+        self.answer(now)
+    }
+
+    /// Puts a message into the window without answering it; why it could not be used, if so.
+    pub fn enter(&mut self, now: Duration, msg: &JointState) -> Option<String> {
+        match self.joints.features(msg) {
+            Ok(features) => {
+                self.enter_sample(now, msg.header.stamp, &features);
+                None
+            }
+            Err(why) => {
+                self.guard.malformed();
+                Some(why)
+            }
+        }
+    }
+
+    /// A decoded sample that arrived at `now`, stamped `stamp` by its sender.
+    pub fn enter_sample(&mut self, now: Duration, stamp: Time, features: &Features64) {
+        let finite = features.iter().all(|v| v.is_finite());
+        let admit = self
+            .intake
+            .admit(stamp.as_nanos(), finite.then_some(features), &mut self.grid);
+        if admit == Admit::BadStamp {
+            // A repeat (or a sample from the past) carries nothing new: skipped, counted, and
+            // no sign of life; only a stream of nothing else is a fault (`Guard::tick`).
+            self.guard.stamp_error(now);
+            return;
+        }
+        if self.guard.arrive(now) {
             self.ring.clear();
         }
-        changed
+        let refused = |fault| (Some(fault), false);
+        let (fault, entered) = match (finite, admit) {
+            (false, _) => refused(Fault::NonFiniteInput),
+            // (Bad stamps returned above.)
+            (true, Admit::Refused | Admit::BadStamp) => refused(Fault::InputRate),
+            (true, Admit::Samples { n, restart }) => {
+                if restart {
+                    self.ring.clear();
+                }
+                if self.intake.rate() == InputRate::Resampled {
+                    self.guard.counters_mut().resampled += n as u64;
+                }
+                for x in &self.grid[..n] {
+                    self.ring.push(x.map(|v| v as f32));
+                    self.guard.clean_sample();
+                }
+                if n == 0 {
+                    // Between two grid times of a resampled stream: nothing new to answer.
+                    return;
+                }
+                (None, true)
+            }
+        };
+        if let Some(fault) = fault {
+            self.guard.raise(now, fault);
+            // The window would span the bad sample's place (or a rate change).
+            self.ring.clear();
+        }
+        // A full window superseded before it was answered: a prediction not made.
+        if self.pending.is_some_and(|p| p.full) {
+            self.guard.counters_mut().skipped += 1;
+        }
+        self.pending = Some(Pending {
+            stamp,
+            features: *features,
+            entered,
+            full: entered && self.ring.is_full(),
+        });
+    }
+
+    /// Answers the newest window state entered since the last answer: at most one output.
+    pub fn answer(&mut self, now: Duration) -> Step {
+        let mut step = Step::default();
+        if let Some(p) = self.pending.take() {
+            step.stamp = p.stamp;
+            step.output = if !p.entered {
+                self.guard.held(now)
+            } else if self.ring.window_into(&mut self.window).is_none() {
+                self.guard.filling(now)
+            } else {
+                let raw = self.run_model();
+                step.raw = raw.ok();
+                self.guard.output(now, raw)
+            };
+            if let (Some(law), Some(out), true) = (&self.torque, &step.output, p.entered) {
+                step.torque_nm = Some(law.patient_torque_nm(&p.features, &out.state));
+            }
+            self.last_output = step.output.as_ref().map_or("none", Output::kind);
+        }
+        step.mode_changed = self.take_mode_change();
+        step
+    }
+
+    /// Applies the stale timeout; true when the mode changed since the last answer or tick.
+    pub fn tick(&mut self, now: Duration) -> bool {
+        self.guard.tick(now);
+        if self.guard.mode() == Mode::Stale {
+            self.ring.clear();
+            self.last_output = "none";
+        }
+        self.take_mode_change()
+    }
+
+    fn take_mode_change(&mut self) -> bool {
+        let mode = self.guard.mode();
+        std::mem::replace(&mut self.mode_seen, mode) != mode
     }
 
     fn run_model(&mut self) -> Result<State8, Fault> {
         let row = self.layout.row(self.future_distance);
-        if let Some(out) = self.predictor.predict_row(&self.window, row) {
-            let values = out.map_err(|_| Fault::ModelError)?;
-            if values.len() != FEATURES {
-                return Err(Fault::ModelError);
-            }
-            return Ok(std::array::from_fn(|i| values[i] as f64));
+        if let Some(out) = self
+            .predictor
+            .predict_row_into(&self.window, row, &mut self.row_out)
+        {
+            out.map_err(|_| Fault::ModelError)?;
+            return Ok(std::array::from_fn(|i| self.row_out[i] as f64));
         }
         let out = self
             .predictor
@@ -332,6 +502,8 @@ mod tests {
         let mut p = Params::default();
         p.limits.max_step_rad = 1.0;
         p.limits.max_step_rad_s = 10.0;
+        // A step of 1 rad per sample is 333 rad/s: the velocity clamp must allow it.
+        p.limits.velocity_max_rad_s = [400.0; 4];
         p.interaction.publish_torque = true;
         p.interaction.stiffness_nm_per_rad = Some([10.0; 4]);
         p.interaction.damping_nm_s_per_rad = Some([0.0; 4]);
@@ -411,21 +583,28 @@ mod tests {
         e.predictor.fail = true;
         let s = e.on_sample(at(52), &sample(52));
         assert!(s.output.unwrap().held && s.raw.is_none());
-        let s = e.on_sample(at(53), &sample(53));
-        assert!(!s.output.unwrap().held, "recovers on the next good output");
+        // Hysteresis: the hold ends after HOLD_CLEAR_SAMPLES good outputs in a row.
+        for i in 53..55 {
+            let s = e.on_sample(at(i), &sample(i));
+            assert!(s.output.unwrap().held, "sample {i}: still holding");
+        }
+        let s = e.on_sample(at(55), &sample(55));
+        assert!(!s.output.unwrap().held, "recovers on the third good output");
+        assert_eq!(e.mode(), Mode::Active);
         // A NaN input empties the window: hold while fresh, then inactive until refilled.
-        let mut bad = sample(54);
+        let mut bad = sample(56);
         bad[5] = f64::NAN;
-        let s = e.on_sample(at(54), &bad);
+        let s = e.on_sample(at(56), &bad);
         assert!(s.output.unwrap().held && s.torque_nm.is_none());
         let calls = e.predictor.calls;
-        let mut i = 55;
+        let mut i = 57;
         while e.on_sample(at(i), &sample(i)).output.is_some() {
             i += 1;
         }
-        assert_eq!(i, 60, "held while the output of sample 53 is at most 20 ms old");
+        assert_eq!(i, 62, "held while the output of sample 55 is at most 20 ms old");
         assert!(!e.mode().is_active());
-        let refilled = 55 + WINDOW - 1;
+        assert_eq!(e.mode(), Mode::Fault);
+        let refilled = 57 + WINDOW - 1;
         for j in i + 1..refilled {
             assert!(e.on_sample(at(j), &sample(j)).output.is_none());
         }
@@ -438,6 +617,7 @@ mod tests {
         assert_eq!(e.counters().nonfinite_input, 1);
         assert_eq!(e.counters().nonfinite_output, 1);
         assert_eq!(e.counters().model_errors, 1);
+        assert_eq!(e.counters().fault_events, 1);
     }
 
     #[test]
@@ -452,5 +632,92 @@ mod tests {
         let resume = at(49) + Duration::from_millis(40);
         assert!(e.on_sample(resume, &sample(60)).output.is_none());
         assert_eq!(e.mode(), Mode::Filling);
+    }
+
+    fn msg_at(i: usize, stamp_ns: i64, s: &Features64) -> JointState {
+        JointState {
+            header: crate::msg::Header {
+                stamp: Time::from_nanos(stamp_ns),
+                frame_id: String::new(),
+            },
+            name: Vec::new(),
+            position: s[..4].to_vec(),
+            velocity: s[4..].to_vec(),
+            effort: vec![i as f64],
+        }
+    }
+
+    #[test]
+    fn a_backlog_is_entered_whole_and_answered_once() {
+        let mut e = engine(Fake::default());
+        for i in 0..60 {
+            e.enter_sample(at(i), Time::from_nanos(at(i).as_nanos() as i64), &sample(i));
+        }
+        let s = e.answer(at(59));
+        assert_eq!(e.predictor.calls, 1, "one prediction for the newest window");
+        assert_eq!(e.counters().skipped, 10, "full windows 49..=58 were superseded");
+        assert_eq!(e.predictor.last_window[49 * 8], sample(59)[0] as f32);
+        assert_eq!(s.stamp, Time::from_nanos(at(59).as_nanos() as i64));
+        assert!(s.output.is_some() && e.mode() == Mode::Active);
+        assert_eq!(e.answer(at(59)), Step::default(), "nothing new to answer");
+    }
+
+    #[test]
+    fn a_1khz_or_500hz_stream_is_resampled_to_the_models_rate() {
+        for (period_ns, hz) in [(1_000_000i64, 1000.0), (2_000_000, 500.0)] {
+            let mut e = engine(Fake::default());
+            let n = 1000;
+            let mut outputs = 0;
+            for i in 0..n {
+                let t = i as i64 * period_ns;
+                let now = Duration::from_nanos(t as u64);
+                outputs += e.on_message(now, &msg_at(i, t, &sample(i))).output.is_some() as usize;
+            }
+            assert_eq!(e.input_rate(), InputRate::Resampled, "{hz} Hz");
+            assert!((e.input_rate_hz() - hz).abs() < 1.0, "{}", e.input_rate_hz());
+            // One output per 3.003 ms of stamps once the window is full.
+            let span_ms = (n - 1) as f64 * period_ns as f64 / 1e6;
+            let grid = (span_ms / 3.003003) as usize;
+            assert!(
+                outputs + WINDOW >= grid - 4 && outputs + WINDOW <= grid + 4,
+                "{hz} Hz: {outputs} outputs"
+            );
+            assert_eq!(e.predictor.calls, outputs);
+            assert_eq!(e.fault(), None);
+        }
+    }
+
+    #[test]
+    fn a_slow_stream_is_refused_and_a_repeated_stamp_skipped() {
+        let mut e = engine(Fake::default());
+        for i in 0..200 {
+            let t = i as i64 * 4_000_000;
+            let s = e.on_message(Duration::from_nanos(t as u64), &msg_at(i, t, &sample(i)));
+            assert!(s.output.is_none(), "250 Hz: nothing is published");
+        }
+        assert_eq!(e.input_rate(), InputRate::Refused);
+        assert_eq!((e.mode(), e.fault()), (Mode::Fault, Some(Fault::InputRate)));
+        assert!(e.counters().rate_refused > 150);
+        let mut e = engine(Fake::default());
+        for i in 0..WINDOW {
+            e.on_sample(at(i), &sample(i));
+        }
+        // A repeated stamp is not a new sample: skipped and counted, no hold.
+        let t = at(49).as_nanos() as i64;
+        let s = e.on_message(at(50), &msg_at(50, t, &sample(50)));
+        assert_eq!(s.output, None);
+        assert_eq!(
+            (e.mode(), e.fault(), e.counters().stamp_errors),
+            (Mode::Active, None, 1)
+        );
+        let s = e.on_message(at(51), &msg_at(51, at(51).as_nanos() as i64, &sample(51)));
+        assert!(!s.output.unwrap().held, "the next real sample is answered fresh");
+        // Nothing but repeats for the stale timeout: a fault that says so.
+        for k in 1..=8 {
+            e.on_message(at(51 + k), &msg_at(51, at(51).as_nanos() as i64, &sample(51)));
+            e.tick(at(51 + k));
+        }
+        assert_eq!((e.mode(), e.fault()), (Mode::Fault, Some(Fault::InputStamp)));
+        assert_eq!(e.counters().stale_events, 0);
     }
 }

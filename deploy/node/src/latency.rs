@@ -55,7 +55,13 @@ impl Latencies {
 
     /// Percentiles of the recent window (max is since start).
     pub fn recent(&self) -> Summary {
-        let mut s = summarize(&self.recent_us);
+        self.recent_with(&mut Vec::new())
+    }
+
+    /// [`Latencies::recent`] sorting in `scratch`: no allocation once `scratch` has room for
+    /// the window (the status topic's call).
+    pub fn recent_with(&self, scratch: &mut Vec<f64>) -> Summary {
+        let mut s = summarize_with(&self.recent_us, scratch);
         s.max_us = self.max_us;
         s
     }
@@ -63,11 +69,18 @@ impl Latencies {
 
 /// Nearest-rank percentiles of a set of latencies in µs.
 pub fn summarize(values_us: &[f64]) -> Summary {
+    summarize_with(values_us, &mut Vec::new())
+}
+
+/// [`summarize`] sorting a copy in `scratch` (unstable sort: no buffer of its own).
+pub fn summarize_with(values_us: &[f64], scratch: &mut Vec<f64>) -> Summary {
     if values_us.is_empty() {
         return Summary::default();
     }
-    let mut v = values_us.to_vec();
-    v.sort_by(f64::total_cmp);
+    scratch.clear();
+    scratch.extend_from_slice(values_us);
+    scratch.sort_unstable_by(f64::total_cmp);
+    let v = &scratch[..];
     let rank = |p: f64| v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
     Summary {
         count: v.len(),

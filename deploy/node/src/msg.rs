@@ -8,6 +8,7 @@
 
 use dyad_formats::cdr::{CdrError, CdrReader, CdrWriter};
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Time {
@@ -129,8 +130,31 @@ impl DiagnosticStatus {
     }
 }
 
+/// A message handed to the DDS writer by reference count instead of by value: the writer
+/// serialises it inside `publish` and drops its handle, so the node updates the same
+/// allocation in place for the next sample (no allocation per message). It serialises as `M`.
+#[derive(Debug)]
+pub struct Shared<M>(pub Arc<M>);
+
+impl<M> Clone for Shared<M> {
+    fn clone(&self) -> Self {
+        Shared(Arc::clone(&self.0))
+    }
+}
+
+impl<M: Serialize> Serialize for Shared<M> {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        (*self.0).serialize(serializer)
+    }
+}
+
+/// `frame_id` of a published prediction that republishes an earlier output (a hold): a
+/// consumer tells a held output from a fresh one without the status topic.
+pub const HELD_FRAME_ID: &str = "held";
+
 /// The predicted therapist state: joints named, positions and velocities, no effort. The
 /// stamp is the input sample's, so a consumer can pair them; the horizon is in the status.
+/// A held output says so in `frame_id` ([`HELD_FRAME_ID`]).
 pub fn prediction_msg(stamp: Time, joints: &[String; 4], state: &[f64; 8]) -> JointState {
     JointState {
         header: Header {
@@ -142,6 +166,26 @@ pub fn prediction_msg(stamp: Time, joints: &[String; 4], state: &[f64; 8]) -> Jo
         velocity: state[4..].to_vec(),
         effort: Vec::new(),
     }
+}
+
+/// [`prediction_msg`] for `out`, written into `msg` (made by [`prediction_msg`] once) in place.
+pub fn set_prediction(msg: &mut JointState, stamp: Time, out: &crate::guard::Output) {
+    msg.header.stamp = stamp;
+    msg.header.frame_id.clear();
+    if out.held {
+        msg.header.frame_id.push_str(HELD_FRAME_ID);
+    }
+    msg.position.clear();
+    msg.position.extend_from_slice(&out.state[..4]);
+    msg.velocity.clear();
+    msg.velocity.extend_from_slice(&out.state[4..]);
+}
+
+/// [`torque_msg`] written into `msg` (made by [`torque_msg`] once) in place.
+pub fn set_torque(msg: &mut JointState, stamp: Time, torque_nm: &[f64; 4]) {
+    msg.header.stamp = stamp;
+    msg.effort.clear();
+    msg.effort.extend_from_slice(torque_nm);
 }
 
 /// Interaction torque on the patient's joints as `effort` (Nm).

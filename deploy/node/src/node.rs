@@ -1,16 +1,24 @@
 //! The ROS 2 side: one DDS participant, the patient's joint states in, the prediction,
 //! optional torque and status out. Data-driven: a reader thread takes each sample off DDS the
-//! moment it arrives and stamps it; the main loop sleeps until a sample (or the stale watchdog,
-//! or the status period) is due and answers each sample at once.
+//! moment it arrives and stamps it; the engine thread sleeps until a sample (or the stale
+//! watchdog, or the status period) is due and answers the newest window state at once
+//! ([`Driver`]). Between the two, a bounded queue where the latest wins ([`Mailbox`]): a
+//! backlog is entered into the window, answered once, and what overflowed is counted.
+//!
+//! Threads: the DDS participant's and the spinner's are started first, under normal
+//! scheduling; then the input thread and the engine thread (the caller) each put themselves
+//! under SCHED_FIFO when `realtime_priority` is set ([`Realtime::apply_thread_as`]).
 
 use crate::bundle::Bundle;
 
+use crate::driver::{Arrival, Driver};
 use crate::error::NodeError;
 use crate::guard::Counters;
-use crate::latency::{Latencies, Summary};
-use crate::msg::{self, DiagnosticStatus, JointState};
+use crate::latency::Summary;
+use crate::mailbox::{Mailbox, QUEUE_CAPACITY};
+use crate::msg::{self, DiagnosticStatus, JointState, Shared};
 use crate::params::{split_topic, Valid};
-use crate::status::status;
+use crate::realtime::Realtime;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::dds::rustdds::DomainParticipantBuilder;
 use ros2_client::qos::{History, QosProfile, Reliability, WhenFull};
@@ -28,6 +36,8 @@ pub struct Report {
     pub latency: Summary,
     pub missed_deadlines: u64,
     pub publish_errors: u64,
+    /// Samples the input queue dropped (the engine was behind; the newest won).
+    pub dropped: u64,
 }
 
 fn dds<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> NodeError + '_ {
@@ -67,9 +77,9 @@ pub fn reliable_qos() -> QosProfile {
 struct Wiring {
     node: Node,
     input: Subscription<JointState>,
-    output: Publisher<JointState>,
-    torque: Option<Publisher<JointState>>,
-    status: Publisher<DiagnosticStatus>,
+    output: Publisher<Shared<JointState>>,
+    torque: Option<Publisher<Shared<JointState>>>,
+    status: Publisher<Shared<DiagnosticStatus>>,
 }
 
 fn wire(
@@ -143,13 +153,6 @@ fn wire(
     })
 }
 
-/// A sample as the reader thread took it from DDS, stamped on arrival.
-enum Arrival {
-    Message(Instant, JointState),
-    /// Bytes that did not decode as a JointState (the reader has moved past them).
-    Undecodable,
-}
-
 /// Number of forwards before going live (the first few are slow, see [`Bundle::warm_up`]).
 const WARM_UP_RUNS: usize = 20;
 
@@ -157,8 +160,8 @@ const WARM_UP_RUNS: usize = 20;
 /// rule and the latency figures use) do not depend on how long the model takes.
 fn read_input(
     mut input: Subscription<JointState>,
-    tx: std::sync::mpsc::Sender<Arrival>,
-    stop: Arc<AtomicBool>,
+    mailbox: &Mailbox<Arrival>,
+    stop: &AtomicBool,
 ) -> Result<(), NodeError> {
     let mut poll = Poll::new().map_err(NodeError::io("mio poll"))?;
     poll.registry()
@@ -175,20 +178,31 @@ fn read_input(
         // that repeats without consuming anything.
         let mut errors = 0;
         while errors < 64 {
-            let arrival = match input.take() {
-                Ok(Some((m, _info))) => Arrival::Message(Instant::now(), m),
+            match input.take() {
+                Ok(Some((msg, _info))) => {
+                    mailbox.push(Arrival {
+                        at: Instant::now(),
+                        msg,
+                    });
+                }
                 Ok(None) => break,
                 Err(_) => {
                     errors += 1;
-                    Arrival::Undecodable
+                    mailbox.note_undecodable();
                 }
-            };
-            if tx.send(arrival).is_err() {
-                return Ok(());
             }
         }
     }
     Ok(())
+}
+
+/// Closes the mailbox when the input thread ends, however it ends.
+struct CloseOnDrop<'a>(&'a Mailbox<Arrival>);
+
+impl Drop for CloseOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.close();
+    }
 }
 
 /// Runs the node until `stop` is set. Errors only at start-up; at run time every problem is
@@ -196,11 +210,12 @@ fn read_input(
 pub fn run(mut bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Report, NodeError> {
     tch::set_num_threads(valid.params.torch_threads as i32);
     valid.realtime.apply_process()?;
-    valid.realtime.apply_thread()?;
     bundle.warm_up(valid.params.kernel, WARM_UP_RUNS)?;
     let layout = bundle.layout.clone();
     let hardware_id = bundle.model_path.display().to_string();
     let future_distance = Arc::new(AtomicUsize::new(valid.params.future_distance));
+    // The DDS participant's threads and the spinner start under normal scheduling: a thread
+    // inherits its creator's policy, so the real-time policy is given only after them.
     let context = context(valid.params.domain_id, &valid.params.interfaces)?;
     let w = wire(
         &context,
@@ -220,83 +235,80 @@ pub fn run(mut bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Repor
         .name("ros2-spinner".into())
         .spawn(move || futures::executor::block_on(spinner.spin()))
         .map_err(NodeError::io("spinner thread"))?;
+    let engine = bundle.into_engine(valid)?;
     // The node's clock starts before the first sample can arrive.
     let start = Instant::now();
+    let mut driver = Driver::new(engine, start, &hardware_id);
+    let mailbox = Arc::new(Mailbox::<Arrival>::new(QUEUE_CAPACITY));
     let reader_stop = Arc::new(AtomicBool::new(false));
-    let (tx, rx) = std::sync::mpsc::channel();
+    let (rt_tx, rt_rx) = std::sync::mpsc::sync_channel(1);
     let reader = {
-        let reader_stop = reader_stop.clone();
-        let realtime = valid.realtime;
+        let (reader_stop, mailbox) = (reader_stop.clone(), mailbox.clone());
+        let realtime: Realtime = valid.realtime;
         std::thread::Builder::new()
             .name("dyad-node-input".into())
             .spawn(move || {
-                realtime.apply_thread()?;
-                read_input(input, tx, reader_stop)
+                let _close = CloseOnDrop(&mailbox);
+                let granted = realtime.apply_thread_as("input");
+                let ok = granted.is_ok();
+                let _ = rt_tx.send(granted);
+                if !ok {
+                    return Ok(());
+                }
+                read_input(input, &mailbox, &reader_stop)
             })
             .map_err(NodeError::io("input thread"))?
     };
+    let engine_rt = valid.realtime.apply_thread_as("engine");
+    let input_rt = rt_rx
+        .recv()
+        .unwrap_or_else(|_| Err(NodeError::Dds("the input thread stopped".into())));
+    let stop_threads = |node: &mut Node| {
+        reader_stop.store(true, Ordering::Relaxed);
+        node.stop_spinner();
+    };
+    if let Err(e) = engine_rt.and(input_rt) {
+        stop_threads(&mut node);
+        let _ = spin.join();
+        let _ = reader.join();
+        return Err(e);
+    }
 
-    let joints = layout.joints.clone();
-    let period = Duration::from_secs_f64(1.0 / layout.rate_hz);
-    let mut engine = bundle.into_engine(valid)?;
-    let mut latencies = Latencies::new(1000, period);
-    let mut publish_errors = 0u64;
     // The watchdog must notice silence well within the stale timeout.
     let wake = (valid.stale_timeout / 4).max(Duration::from_millis(1));
     let mut next_status = start;
     let mut reader_failed = false;
+    let mut batch = mailbox.buffer();
     while !stop.load(Ordering::Relaxed) {
         let until_status = next_status.saturating_duration_since(Instant::now());
-        let mut changed = false;
-        let mut pending = match rx.recv_timeout(wake.min(until_status)) {
-            Ok(a) => Some(a),
-            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => None,
-            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
-                reader_failed = true;
-                break;
-            }
-        };
-        // Everything that has arrived is handled before the watchdog looks at the clock.
-        while let Some(arrival) = pending.take().or_else(|| rx.try_recv().ok()) {
-            let (arrived, msg) = match arrival {
-                Arrival::Message(at, m) => (at, m),
-                Arrival::Undecodable => {
-                    engine.note_malformed();
-                    continue;
-                }
-            };
-            let wanted = future_distance.load(Ordering::Relaxed);
-            if wanted != engine.future_distance() {
-                // Already range-checked by the parameter validator.
-                let _ = engine.set_future_distance(wanted);
-                changed = true;
-            }
-            let step = engine.on_message(arrived - start, &msg);
-            changed |= step.mode_changed;
-            if let Some(out) = step.output {
-                let stamp = msg.header.stamp;
-                publish_errors += output
-                    .publish(msg::prediction_msg(stamp, &joints, &out.state))
-                    .is_err() as u64;
-                if let (Some(p), Some(tau)) = (&torque, step.torque_nm) {
-                    publish_errors += p.publish(msg::torque_msg(stamp, &joints, &tau)).is_err() as u64;
-                }
-                latencies.record(arrived.elapsed());
-            }
+        let taken = mailbox.wait_take(&mut batch, wake.min(until_status));
+        if taken.closed && batch.is_empty() {
+            reader_failed = true;
+            break;
         }
-        changed |= engine.tick(start.elapsed());
+        // Everything that has arrived is entered, the newest answered, before the watchdog
+        // looks at the clock.
+        let answer = driver.handle(&mut batch, taken, future_distance.load(Ordering::Relaxed));
+        let mut changed = answer.changed;
+        let mut errors = 0;
+        if let Some(m) = answer.prediction {
+            errors += output.publish(m).is_err() as u64;
+        }
+        if let (Some(p), Some(m)) = (&torque, answer.torque) {
+            errors += p.publish(m).is_err() as u64;
+        }
+        if let Some(arrived) = answer.arrived {
+            driver.record_latency(arrived.elapsed());
+        }
+        driver.note_publish_errors(errors);
+        changed |= driver.tick(Instant::now());
         if changed || Instant::now() >= next_status {
-            let mut s = status(&engine, &latencies, &hardware_id);
-            s.values.push(msg::KeyValue {
-                key: "publish_errors".into(),
-                value: publish_errors.to_string(),
-            });
-            publish_errors += status_pub.publish(s).is_err() as u64;
+            let failed = status_pub.publish(driver.status()).is_err() as u64;
+            driver.note_publish_errors(failed);
             next_status = Instant::now() + valid.status_period;
         }
     }
-    reader_stop.store(true, Ordering::Relaxed);
-    node.stop_spinner();
+    stop_threads(&mut node);
     let _ = spin.join();
     let read = reader.join();
     if reader_failed {
@@ -305,10 +317,12 @@ pub fn run(mut bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Repor
             _ => NodeError::Dds("the input thread stopped".into()),
         });
     }
+    let latencies = driver.latencies();
     Ok(Report {
-        counters: *engine.counters(),
+        counters: *driver.engine().counters(),
         latency: latencies.recent(),
         missed_deadlines: latencies.missed_deadlines,
-        publish_errors,
+        publish_errors: driver.publish_errors(),
+        dropped: driver.dropped(),
     })
 }

@@ -66,10 +66,12 @@ Runs the therapist model as a ROS 2 node beside the exoskeleton-interaction cont
   left_knee, right_hip, right_knee; positions rad, velocities rad/s).
 - out: `/synthetic_therapist/joint_states` — the predicted therapist state (exoskeleton B's own
   joint numbering, positions and velocities, stamped with the input sample's stamp), one per
-  input sample once 50 samples (150 ms) are in. Remap it onto what the controller reads in place
-  of exoskeleton B.
+  input sample once 50 samples (150 ms) are in; a held output has `frame_id` "held". Remap it
+  onto what the controller reads in place of exoskeleton B.
 - out: `/synthetic_therapist/status` (`diagnostic_msgs/msg/DiagnosticStatus`): key `active` is
-  `true` only while predictions are fresh; drop the coupling otherwise. Also counters and latency.
+  `true` only while predictions are fresh; drop the coupling otherwise. `fault` says why not,
+  `output` what the last output was (fresh, ramping, clamped, held), `input_rate` whether the
+  input is used as it comes, resampled or refused. Also counters and latency.
 - out (optional): `/synthetic_therapist/interaction_torque` — spring–damper torque per patient
   joint in `effort` (Nm), when `interaction.publish_torque` and the gains are set.
 
@@ -90,9 +92,14 @@ maximum of 31 ms.
 `ros2 param set /synthetic_therapist future_distance 5` (samples ahead, 3 ms each).
 
 ## Safety
-Outputs are clamped to the joint limits and to a maximum change per sample; NaN/inf input or
-output holds the last safe output for at most the stale timeout (20 ms) and flags it; no input
-for the stale timeout publishes an inactive status; malformed messages are counted and skipped.
+Outputs are clamped to the joint limits and to a maximum change per sample (which must not
+exceed the velocity limits), also after an outage: the output ramps from the last published
+value, it never jumps. NaN/inf input or output, a stamp that does not move forward, or an input
+slower than the model's 333 Hz holds the last output for at most the stale timeout (20 ms),
+marked held, then the node goes inactive (`fault`) until a whole fresh window (50 clean samples)
+is in; a faster input (500 Hz, 1 kHz) is resampled onto 333 Hz by its stamps. No input for the
+stale timeout publishes an inactive status (`stale`); malformed messages are counted and
+skipped. If the node falls behind, it answers only the newest sample (`skipped`, `dropped`).
 "#
     )
 }

@@ -116,7 +116,8 @@ impl Default for LimitParams {
             position_min_rad: [-0.6, -2.1, -0.6, -2.1],
             position_max_rad: [1.6, 0.05, 1.6, 0.05],
             velocity_max_rad_s: [5.0, 8.0, 5.0, 8.0],
-            max_step_rad: 0.05,
+            // The knees' 8 rad/s at 333 Hz; the hips' 5 rad/s cap theirs at 0.015.
+            max_step_rad: 0.024,
             max_step_rad_s: 2.0,
         }
     }
@@ -157,8 +158,11 @@ lock_memory = false
 position_min_rad = [-0.6, -2.1, -0.6, -2.1]
 position_max_rad = [1.6, 0.05, 1.6, 0.05]
 velocity_max_rad_s = [5.0, 8.0, 5.0, 8.0]
-# Largest change between two consecutive outputs.
-max_step_rad = 0.05
+# Largest change between two consecutive outputs, also after a stale period or a fault (the
+# output ramps from the last published value). A position step is a velocity: each joint's is
+# also capped at its velocity_max_rad_s per sample (5 rad/s at 333 Hz: 0.015 rad for the
+# hips), and a max_step_rad above every joint's clamp is refused. 0.024 rad = 8 rad/s.
+max_step_rad = 0.024
 max_step_rad_s = 2.0
 
 [interaction]
@@ -253,6 +257,27 @@ impl Params {
                 return Err(NodeError::param(key, v, "use a positive change per sample"));
             }
         }
+        // A position step per sample is a velocity: it must not exceed the velocity clamp, or
+        // the published positions could move faster than the published velocities allow.
+        // Each joint's step is capped at its own clamp; a step above every clamp is refused.
+        let fastest = l.velocity_max_rad_s.iter().copied().fold(0.0, f64::max);
+        let per_second = l.max_step_rad * layout.rate_hz;
+        if per_second > fastest * (1.0 + 1e-9) {
+            return Err(NodeError::param(
+                "limits.max_step_rad",
+                l.max_step_rad,
+                format!(
+                    "{} rad per sample at {} Hz is {per_second:.1} rad/s, above every joint's \
+                     limits.velocity_max_rad_s (at most {fastest} rad/s); use at most {:.4} rad, or raise the \
+                     velocity limits",
+                    l.max_step_rad,
+                    layout.rate_hz,
+                    fastest / layout.rate_hz
+                ),
+            ));
+        }
+        let max_step_rad: [f64; 4] =
+            std::array::from_fn(|j| l.max_step_rad.min(l.velocity_max_rad_s[j] / layout.rate_hz));
         let i = &self.interaction;
         let mirror = match i.mirror {
             None => PAPER_MIRROR,
@@ -297,7 +322,7 @@ impl Params {
                 position_min_rad: l.position_min_rad,
                 position_max_rad: l.position_max_rad,
                 velocity_max_rad_s: l.velocity_max_rad_s,
-                max_step_rad: l.max_step_rad,
+                max_step_rad,
                 max_step_rad_s: l.max_step_rad_s,
             },
             stale_timeout: stale,
@@ -389,6 +414,23 @@ mod tests {
         p.limits.position_min_rad[1] = 1.0;
         assert!(check(p.clone()).unwrap().contains("joint 2"));
         p.limits = LimitParams::default();
+        // The position step limit must not exceed the velocity clamp: 0.05 rad/sample at
+        // 333 Hz is 16.7 rad/s, over every joint's (5 and 8 rad/s) ...
+        p.limits.max_step_rad = 0.05;
+        let err = check(p.clone()).unwrap();
+        assert!(
+            err.contains("limits.max_step_rad") && err.contains("16.7 rad/s"),
+            "{err}"
+        );
+        p.limits.max_step_rad = 8.0 / 333.0;
+        assert!(check(p.clone()).is_none(), "exactly the fastest clamp is allowed");
+        // ... and each joint's step is capped at its own clamp.
+        p.limits = LimitParams::default();
+        let steps = p.validate(&layout()).unwrap().limits.max_step_rad;
+        assert_eq!(steps, [5.0 / 333.0, 0.024, 5.0 / 333.0, 0.024]);
+        for (step, v) in steps.iter().zip(p.limits.velocity_max_rad_s) {
+            assert!(step * 333.0 <= v + 1e-9);
+        }
         p.input_topic = "X2_SRA_A/joint_states".into();
         assert!(check(p.clone()).unwrap().contains("input_topic"));
         p.input_topic = "/X2_SRA_A/joint_states".into();

@@ -54,6 +54,10 @@ pub struct Report {
     pub out: Option<PathBuf>,
     /// What computed the predictions ([`Engine::kernel`]).
     pub kernel: String,
+    /// The input's rate as measured on its stamps, and whether it was used as it came,
+    /// resampled or refused ([`crate::input::InputRate`]).
+    pub input_rate_hz: f64,
+    pub input_rate: &'static str,
 }
 
 #[derive(Default)]
@@ -87,7 +91,7 @@ fn target(rec: &Recording, period_s: f64, i: usize, k: usize) -> Option<[f64; 8]
 pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -> Result<Report, NodeError> {
     tch::set_num_threads(valid.params.torch_threads as i32);
     valid.realtime.apply_process()?;
-    valid.realtime.apply_thread()?;
+    valid.realtime.apply_thread_as("replay")?;
     // Steady state from the first sample, as on the robot (see Bundle::warm_up).
     bundle.warm_up(valid.params.kernel, 20)?;
     let layout = bundle.layout.clone();
@@ -106,6 +110,7 @@ pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -
     let mut status_latencies = crate::latency::Latencies::new(1000, period);
     let mut next_status = 0.0;
     let k = engine.future_distance();
+    let mut prediction = msg::prediction_msg(msg::Time::default(), &joints, &[0.0; 8]);
     let wall = Instant::now();
     for (i, (t, original)) in rec.input.iter().enumerate() {
         let clock = Duration::from_secs_f64(t - t0);
@@ -132,8 +137,8 @@ pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -
         };
         changed |= step.mode_changed;
         let published = step.output.map(|out| {
-            let m = msg::prediction_msg(original.header.stamp, &joints, &out.state);
-            (m.encode_cdr(), out)
+            msg::set_prediction(&mut prediction, step.stamp, &out);
+            (prediction.encode_cdr(), out)
         });
         if published.is_some() {
             let done = Instant::now();
@@ -201,6 +206,8 @@ pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -
         model: model.rmse(),
         out,
         kernel: engine.kernel(),
+        input_rate_hz: engine.input_rate_hz(),
+        input_rate: engine.input_rate().as_str(),
     })
 }
 

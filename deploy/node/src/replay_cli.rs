@@ -90,6 +90,11 @@ pub fn replay(args: &ReplayArgs, progress: &dyn Fn(&str)) -> Result<String, Node
             "live_rmse": r.live.map(|x| x.per_feature.to_vec()),
             "model_rmse": r.model.map(|x| x.per_feature.to_vec()),
             "offline_rmse": offline.map(|x| x.per_feature.to_vec()),
+            "input_rate_hz": r.input_rate_hz,
+            "input_rate": r.input_rate,
+            "clamped_limit": r.counters.clamped_limit,
+            "clamped_step": r.counters.clamped_step,
+            "stamp_errors": r.counters.stamp_errors,
         });
         let bytes = serde_json::to_vec(&json).map_err(|e| NodeError::io(path)(e.into()))?;
         std::fs::write(path, bytes).map_err(NodeError::io(path))?;
@@ -128,7 +133,8 @@ pub fn render(r: &Report, offline: Option<&Rmse>, future_distance: usize, no_tru
     let _ = writeln!(
         s,
         "replayed {} messages ({:.1} s recorded) in {:.1} s: {} predictions, {} held, {} malformed, \
-         {} non-finite in, {} stale events, {} clamped",
+         {} non-finite in, {} repeated stamps skipped, {} stale events, {} faults, {} clamped to the limits, \
+         {} step-limited; input {:.1} Hz ({})",
         r.messages,
         r.recording_s,
         r.wall_s,
@@ -136,8 +142,13 @@ pub fn render(r: &Report, offline: Option<&Rmse>, future_distance: usize, no_tru
         c.held,
         c.malformed,
         c.nonfinite_input,
+        c.stamp_errors,
         c.stale_events,
-        c.clamped_limit + c.clamped_step
+        c.fault_events,
+        c.clamped_limit,
+        c.clamped_step,
+        r.input_rate_hz,
+        r.input_rate
     );
     let l = &r.latency;
     let _ = writeln!(

@@ -1,72 +1,174 @@
 //! The `/synthetic_therapist/status` message: mode, whether the controller may couple,
-//! the latest fault, counters and latencies, as a `diagnostic_msgs/msg/DiagnosticStatus`.
+//! the latest fault, what the last output was (fresh, ramping, clamped, held), the input
+//! stream's rate and what was done about it, counters and latencies, as a
+//! `diagnostic_msgs/msg/DiagnosticStatus`. [`StatusBuilder`] rewrites one message in place, so
+//! publishing a status allocates nothing on the node's side.
 
 use crate::engine::{Engine, Predictor};
 use crate::guard::Mode;
 use crate::latency::Latencies;
-use crate::msg::{DiagnosticStatus, KeyValue};
+use crate::msg::{DiagnosticStatus, KeyValue, Shared};
+use std::fmt::Write;
+use std::sync::Arc;
 
 pub const OK: u8 = 0;
 pub const WARN: u8 = 1;
 pub const ERROR: u8 = 2;
 pub const STALE: u8 = 3;
 
+/// The status keys, in the order they are published.
+pub const KEYS: [&str; 30] = [
+    "state",
+    "active",
+    "fault",
+    "output",
+    "future_distance",
+    "kernel",
+    "input_rate",
+    "input_rate_hz",
+    "samples",
+    "malformed",
+    "nonfinite_input",
+    "nonfinite_output",
+    "model_errors",
+    "stamp_errors",
+    "rate_refused",
+    "predictions",
+    "held",
+    "clamped_limit",
+    "clamped_step",
+    "stale_events",
+    "fault_events",
+    "resampled",
+    "skipped",
+    "dropped",
+    "latency_last_us",
+    "latency_p50_us",
+    "latency_p99_us",
+    "latency_max_us",
+    "missed_deadlines",
+    "publish_errors",
+];
+
+/// What the engine does not know: the node's queue and its publisher.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Extra {
+    /// Samples the bounded input queue dropped (latest wins) before the engine saw them.
+    pub dropped: u64,
+    pub publish_errors: u64,
+}
+
+/// One status message, rewritten in place for each publish.
+pub struct StatusBuilder {
+    msg: Arc<DiagnosticStatus>,
+    kernel: String,
+    scratch: Vec<f64>,
+}
+
+impl StatusBuilder {
+    /// For an engine computing with `kernel` ([`Engine::kernel`]); `window` latencies are
+    /// summarised per status.
+    pub fn new(kernel: String, hardware_id: &str, window: usize) -> StatusBuilder {
+        let room = kernel.len().max(32);
+        let msg = DiagnosticStatus {
+            level: WARN,
+            name: "synthetic_therapist".into(),
+            message: String::with_capacity(64),
+            hardware_id: hardware_id.into(),
+            values: KEYS
+                .iter()
+                .map(|k| KeyValue {
+                    key: (*k).into(),
+                    value: String::with_capacity(room),
+                })
+                .collect(),
+        };
+        StatusBuilder {
+            msg: Arc::new(msg),
+            kernel,
+            scratch: Vec::with_capacity(window),
+        }
+    }
+
+    /// The status now, as a handle to publish (the same message each time, rewritten).
+    pub fn update<P: Predictor>(
+        &mut self,
+        engine: &Engine<P>,
+        latencies: &Latencies,
+        extra: Extra,
+    ) -> Shared<DiagnosticStatus> {
+        let l = latencies.recent_with(&mut self.scratch);
+        // Unique unless a publish kept a handle (then this clones once).
+        let msg = Arc::make_mut(&mut self.msg);
+        let mode = engine.mode();
+        msg.level = match mode {
+            Mode::Active => OK,
+            Mode::Holding | Mode::Filling => WARN,
+            Mode::Fault => ERROR,
+            Mode::Stale => STALE,
+        };
+        let fault = engine.fault().map_or("none", |f| f.as_str());
+        msg.message.clear();
+        msg.message.push_str(mode.as_str());
+        if fault != "none" {
+            let _ = write!(msg.message, " ({fault})");
+        }
+        let c = engine.counters();
+        let v = &mut msg.values;
+        let mut i = 0;
+        let mut put = |args: std::fmt::Arguments| {
+            let value = &mut v[i].value;
+            value.clear();
+            let _ = value.write_fmt(args);
+            i += 1;
+        };
+        put(format_args!("{}", mode.as_str()));
+        put(format_args!("{}", mode.is_active()));
+        put(format_args!("{fault}"));
+        put(format_args!("{}", engine.last_output()));
+        put(format_args!("{}", engine.future_distance()));
+        put(format_args!("{}", self.kernel));
+        put(format_args!("{}", engine.input_rate().as_str()));
+        put(format_args!("{:.1}", engine.input_rate_hz()));
+        for n in [
+            c.samples,
+            c.malformed,
+            c.nonfinite_input,
+            c.nonfinite_output,
+            c.model_errors,
+            c.stamp_errors,
+            c.rate_refused,
+            c.predictions,
+            c.held,
+            c.clamped_limit,
+            c.clamped_step,
+            c.stale_events,
+            c.fault_events,
+            c.resampled,
+            c.skipped,
+            extra.dropped,
+        ] {
+            put(format_args!("{n}"));
+        }
+        for us in [latencies.last_us, l.p50_us, l.p99_us, l.max_us] {
+            put(format_args!("{us:.1}"));
+        }
+        put(format_args!("{}", latencies.missed_deadlines));
+        put(format_args!("{}", extra.publish_errors));
+        debug_assert_eq!(i, KEYS.len());
+        Shared(Arc::clone(&self.msg))
+    }
+}
+
+/// The status of `engine` as a new message (replay and tests; the node rewrites one in place
+/// with [`StatusBuilder`]).
 pub fn status<P: Predictor>(
     engine: &Engine<P>,
     latencies: &Latencies,
     hardware_id: &str,
 ) -> DiagnosticStatus {
-    let mode = engine.mode();
-    let level = match mode {
-        Mode::Active => OK,
-        Mode::Holding | Mode::Filling => WARN,
-        Mode::Fault => ERROR,
-        Mode::Stale => STALE,
-    };
-    let fault = engine.fault().map_or("none", |f| f.as_str());
-    let c = engine.counters();
-    let l = latencies.recent();
-    let values = vec![
-        ("state", mode.as_str().to_string()),
-        ("active", mode.is_active().to_string()),
-        ("fault", fault.to_string()),
-        ("future_distance", engine.future_distance().to_string()),
-        ("kernel", engine.kernel()),
-        ("samples", c.samples.to_string()),
-        ("malformed", c.malformed.to_string()),
-        ("nonfinite_input", c.nonfinite_input.to_string()),
-        ("nonfinite_output", c.nonfinite_output.to_string()),
-        ("model_errors", c.model_errors.to_string()),
-        ("predictions", c.predictions.to_string()),
-        ("held", c.held.to_string()),
-        ("clamped_limit", c.clamped_limit.to_string()),
-        ("clamped_step", c.clamped_step.to_string()),
-        ("stale_events", c.stale_events.to_string()),
-        ("latency_last_us", format!("{:.1}", latencies.last_us)),
-        ("latency_p50_us", format!("{:.1}", l.p50_us)),
-        ("latency_p99_us", format!("{:.1}", l.p99_us)),
-        ("latency_max_us", format!("{:.1}", l.max_us)),
-        ("missed_deadlines", latencies.missed_deadlines.to_string()),
-    ];
-    DiagnosticStatus {
-        level,
-        name: "synthetic_therapist".into(),
-        message: format!(
-            "{}{}",
-            mode.as_str(),
-            if fault == "none" {
-                String::new()
-            } else {
-                format!(" ({fault})")
-            }
-        ),
-        hardware_id: hardware_id.into(),
-        values: values
-            .into_iter()
-            .map(|(k, v)| KeyValue {
-                key: k.into(),
-                value: v,
-            })
-            .collect(),
-    }
+    let mut b = StatusBuilder::new(engine.kernel(), hardware_id, 0);
+    let shared = b.update(engine, latencies, Extra::default());
+    drop(b);
+    Arc::try_unwrap(shared.0).unwrap_or_else(|a| (*a).clone())
 }

@@ -1,7 +1,8 @@
 //! The node and a Rust publisher in one process, over DDS on loopback only: every sample
-//! after the window fills gets the model's prediction for exactly that window; malformed
-//! messages (a joint missing, a payload that is not a JointState) are counted and skipped; a
-//! NaN sample republishes the last output; the interaction torque follows each output;
+//! after the window fills gets the model's prediction for exactly that window (or, when a
+//! newer sample was already waiting, is counted as skipped); malformed messages (a joint
+//! missing, a payload that is not a JointState) are counted and skipped; a NaN sample
+//! republishes the last output, marked held; the interaction torque follows each output;
 //! silence turns the status stale.
 
 mod common;
@@ -42,7 +43,8 @@ fn params(domain: u16) -> Params {
     p.limits.position_min_rad = [-10.0; 4];
     p.limits.position_max_rad = [10.0; 4];
     p.limits.velocity_max_rad_s = [100.0; 4];
-    p.limits.max_step_rad = 100.0;
+    // A step per sample may not exceed the velocity clamp: 100 rad/s at 333 Hz.
+    p.limits.max_step_rad = 0.3;
     p.limits.max_step_rad_s = 1000.0;
     p
 }
@@ -128,28 +130,49 @@ fn rust_publisher_and_node_over_loopback_dds() {
     nan[2] = f64::NAN;
     send(70, joint_state(70, &nan));
 
-    // 21 predictions (samples 49..=69) and one held output for the NaN sample.
+    // A prediction for each of samples 49..=69 whose window was not superseded before the
+    // node answered it (the node answers the newest sample; on a loaded machine two may
+    // arrive together, and the older one is counted as skipped), then one held output for
+    // the NaN sample, the last one sent.
     let deadline = Instant::now() + Duration::from_secs(10);
-    while outputs.len() < 22 && Instant::now() < deadline {
+    while !outputs.last().is_some_and(|o| o.header.stamp == stamp(70)) && Instant::now() < deadline {
         take_all(&peer.output, &mut outputs);
         std::thread::sleep(Duration::from_millis(2));
     }
-    if outputs.len() != 22 {
+    if !outputs.last().is_some_and(|o| o.header.stamp == stamp(70)) {
         take_all(&peer.status, &mut statuses);
         stop.store(true, Ordering::Relaxed);
         let report = node.join().unwrap();
         panic!(
-            "{} predictions received; node: {report:?}; last status {:?}",
+            "{} predictions received, none for the NaN sample; node: {report:?}; last status {:?}",
             outputs.len(),
             statuses.last()
         );
     }
+    let (held, predictions) = outputs.split_last().unwrap();
+    assert!(!predictions.is_empty(), "no sample 49..=69 answered");
 
     let model = Model::load(&authors().join("stacked_future_model.pt")).unwrap();
-    for (n, out) in outputs[..21].iter().enumerate() {
-        let i = 49 + n;
-        assert_eq!(out.header.stamp, stamp(i), "prediction {n} answers sample {i}");
+    let index = |out: &JointState| {
+        (49..70)
+            .find(|&i| stamp(i) == out.header.stamp)
+            .unwrap_or_else(|| {
+                panic!(
+                    "a prediction stamped {:?} answers no sample 49..=69",
+                    out.header.stamp
+                )
+            })
+    };
+    let mut answered = Vec::new();
+    for out in predictions {
+        let i = index(out);
+        assert!(
+            answered.last().is_none_or(|&last| i > last),
+            "in order, one per sample"
+        );
+        answered.push(i);
         assert_eq!(out.name, dds::JOINTS);
+        assert!(out.header.frame_id.is_empty(), "sample {i}: a fresh prediction");
         let want = expected(&model, i);
         let got: Vec<f64> = out.position.iter().chain(&out.velocity).copied().collect();
         for f in 0..8 {
@@ -161,20 +184,20 @@ fn rust_publisher_and_node_over_loopback_dds() {
             );
         }
     }
-    // The spring–damper torque on the patient for the first prediction (sample 49): patient
-    // joint j couples to therapist joint m(j) = [3, 4, 1, 2].
+    // The spring–damper torque on the patient for the first prediction: patient joint j
+    // couples to therapist joint m(j) = [3, 4, 1, 2].
     let mut torques: Vec<JointState> = Vec::new();
     let deadline = Instant::now() + Duration::from_secs(5);
-    while torques.len() < 21 && Instant::now() < deadline {
+    while torques.len() < predictions.len() && Instant::now() < deadline {
         take_all(&torque, &mut torques);
         std::thread::sleep(Duration::from_millis(2));
     }
     assert_eq!(
         torques.len(),
-        21,
+        predictions.len(),
         "one per prediction; none for the NaN sample (patient state unknown)"
     );
-    let (p, t) = (gait(49), &outputs[0]);
+    let (p, t) = (gait(answered[0]), &predictions[0]);
     let (k, b) = ([10.0, 7.0, 10.0, 7.0], [0.5, 0.4, 0.5, 0.4]);
     for (j, m) in [2, 3, 0, 1].into_iter().enumerate() {
         let want = k[j] * (t.position[m] - p[j]) + b[j] * (t.velocity[m] - p[4 + j]);
@@ -185,13 +208,15 @@ fn rust_publisher_and_node_over_loopback_dds() {
             torques[0].effort[j]
         );
     }
-    assert_eq!(torques[0].header.stamp, stamp(49));
-    let held = &outputs[21];
+    assert_eq!(torques[0].header.stamp, stamp(answered[0]));
     assert_eq!(held.header.stamp, stamp(70));
     assert_eq!(
-        (&held.position, &held.velocity),
-        (&outputs[20].position, &outputs[20].velocity)
+        held.header.frame_id,
+        dyad_node::msg::HELD_FRAME_ID,
+        "a held output says so"
     );
+    let last = predictions.last().unwrap();
+    assert_eq!((&held.position, &held.velocity), (&last.position, &last.velocity));
 
     // Silence: within the status period after the stale timeout the status says stale.
     let deadline = Instant::now() + Duration::from_secs(5);
@@ -216,7 +241,13 @@ fn rust_publisher_and_node_over_loopback_dds() {
         "a missing joint and an undecodable payload"
     );
     assert_eq!(last.get("nonfinite_input"), Some("1"));
-    assert_eq!(last.get("predictions"), Some("21"));
+    let count = |key: &str| last.get(key).unwrap().parse::<usize>().unwrap();
+    assert_eq!(count("predictions"), predictions.len());
+    assert_eq!(
+        count("predictions") + count("skipped"),
+        21,
+        "every full window answered or counted as skipped"
+    );
     assert_eq!(last.get("future_distance"), Some("5"));
     assert!(
         statuses.iter().any(|s| s.get("state") == Some("active")),
@@ -229,6 +260,7 @@ fn rust_publisher_and_node_over_loopback_dds() {
     let report = node.join().unwrap();
     assert_eq!(report.counters.samples, 71);
     assert_eq!(report.counters.malformed, 2);
-    assert_eq!(report.counters.predictions, 21);
-    assert_eq!(report.counters.held, 1);
+    assert_eq!(report.counters.predictions as usize, predictions.len());
+    assert_eq!(report.counters.predictions + report.counters.skipped, 21);
+    assert_eq!((report.counters.held, report.dropped), (1, 0));
 }

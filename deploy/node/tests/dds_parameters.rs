@@ -73,7 +73,8 @@ fn future_distance_changes_at_run_time_through_ros2_parameters() {
     params.limits.position_min_rad = [-10.0; 4];
     params.limits.position_max_rad = [10.0; 4];
     params.limits.velocity_max_rad_s = [100.0; 4];
-    params.limits.max_step_rad = 100.0;
+    // A step per sample may not exceed the velocity clamp: 100 rad/s at 333 Hz.
+    params.limits.max_step_rad = 0.3;
     params.limits.max_step_rad_s = 1000.0;
     let stop = Arc::new(AtomicBool::new(false));
     let node = spawn_authors_node(params, stop.clone());

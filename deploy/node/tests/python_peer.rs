@@ -2,7 +2,8 @@
 //! (Eclipse Cyclone DDS, from PyPI) publishes the patient's JointState on
 //! rt/X2_SRA_A/joint_states and subscribes the node's output, all on loopback. The
 //! predictions it receives must equal the model's output for the window each answers — as
-//! computed here by tch and there by torch.jit.
+//! computed here by tch and there by torch.jit — and every full window is answered or
+//! counted as skipped.
 
 mod common;
 #[path = "common/dds.rs"]
@@ -49,7 +50,8 @@ fn python_cyclonedds_peer_receives_the_models_predictions() {
     params.limits.position_min_rad = [-10.0; 4];
     params.limits.position_max_rad = [10.0; 4];
     params.limits.velocity_max_rad_s = [100.0; 4];
-    params.limits.max_step_rad = 100.0;
+    // A step per sample may not exceed the velocity clamp: 100 rad/s at 333 Hz.
+    params.limits.max_step_rad = 0.3;
     params.limits.max_step_rad_s = 1000.0;
     let model_path = authors().join("stacked_future_model.pt");
     let stop = Arc::new(AtomicBool::new(false));
@@ -120,15 +122,23 @@ fn python_cyclonedds_peer_receives_the_models_predictions() {
         .collect();
     let received = peer["received"].as_array().unwrap();
     assert_eq!(sent.len(), COUNT);
+    // One prediction per sample once 50 are in, except where a newer sample was already
+    // waiting when the node answered (counted as skipped; the node answers the newest).
     assert_eq!(
-        received.len(),
-        COUNT - 49,
-        "one prediction per sample once 50 are in; node: {report:?}"
+        received.len() as u64 + report.counters.skipped,
+        (COUNT - 49) as u64,
+        "every full window answered or skipped; node: {report:?}"
     );
+    assert!(!received.is_empty(), "node: {report:?}");
     let model = Model::load(&model_path).unwrap();
-    for (n, r) in received.iter().enumerate() {
+    let mut previous = None;
+    for r in received {
         let i = r["index"].as_u64().unwrap() as usize;
-        assert_eq!(i, 49 + n, "in order, one per sample");
+        assert!(
+            i >= 49 && previous.is_none_or(|p| i > p),
+            "in order, one per sample: {i} after {previous:?}"
+        );
+        previous = Some(i);
         assert_eq!(r["name"], serde_json::json!(dds::JOINTS));
         let window: Vec<f32> = sent[i - 49..=i].concat();
         let out = model.forward(&Window::new(window).unwrap()).unwrap();
@@ -146,5 +156,5 @@ fn python_cyclonedds_peer_receives_the_models_predictions() {
         torch <= f64::from(LSTM_OUTPUT),
         "received predictions differ from torch.jit by {torch}"
     );
-    assert_eq!(report.counters.predictions, (COUNT - 49) as u64);
+    assert_eq!(report.counters.predictions, received.len() as u64);
 }

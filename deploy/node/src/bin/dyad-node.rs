@@ -105,7 +105,7 @@ fn run(cli: RunArgs) -> anyhow::Result<()> {
         eprintln!(
             "dyad-node: real time: {}{}",
             rt.priority.map_or("normal scheduling".to_string(), |p| format!(
-                "SCHED_FIFO priority {p}"
+                "SCHED_FIFO priority {p} for the input and engine threads"
             )),
             if rt.lock_memory { ", memory locked" } else { "" }
         );
@@ -123,8 +123,9 @@ fn run(cli: RunArgs) -> anyhow::Result<()> {
     let c = report.counters;
     eprintln!(
         "dyad-node: stopped after {} samples: {} predictions, {} held, {} malformed, {} non-finite in / {} out, \
-         {} model errors, {} stale events, {} publish errors; latency p50 {:.0} us, p99 {:.0} us, max {:.0} us, \
-         {} missed deadlines",
+         {} model errors, {} bad stamps, {} refused for their rate, {} resampled, {} stale events, {} faults, \
+         {} skipped and {} dropped behind newer samples, {} publish errors; latency p50 {:.0} us, p99 {:.0} us, \
+         max {:.0} us, {} missed deadlines",
         c.samples,
         c.predictions,
         c.held,
@@ -132,7 +133,13 @@ fn run(cli: RunArgs) -> anyhow::Result<()> {
         c.nonfinite_input,
         c.nonfinite_output,
         c.model_errors,
+        c.stamp_errors,
+        c.rate_refused,
+        c.resampled,
         c.stale_events,
+        c.fault_events,
+        c.skipped,
+        report.dropped,
         report.publish_errors,
         report.latency.p50_us,
         report.latency.p99_us,

@@ -77,7 +77,8 @@ pub fn wide_open(bundle: &dyad_node::Bundle, future_distance: usize) -> dyad_nod
     p.limits.position_min_rad = [-10.0; 4];
     p.limits.position_max_rad = [10.0; 4];
     p.limits.velocity_max_rad_s = [100.0; 4];
-    p.limits.max_step_rad = 100.0;
+    // A step per sample may not exceed the velocity clamp: 100 rad/s at 333 Hz.
+    p.limits.max_step_rad = 0.3;
     p.limits.max_step_rad_s = 1000.0;
     p.validate(&bundle.layout).unwrap()
 }

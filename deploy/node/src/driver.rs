@@ -1,0 +1,160 @@
+//! The node's engine thread without DDS: takes what the reader thread queued (a
+//! [`Mailbox`](crate::mailbox::Mailbox) of [`Arrival`]s), enters it all into the [`Engine`],
+//! answers the newest window state once, and fills in the messages to publish — the
+//! prediction, the torque and the status — in place, so that none of it allocates per message
+//! after start-up ([`Shared`]). `node.rs` adds only the DDS calls; the fault campaign and the
+//! allocation test drive this very code.
+
+use crate::engine::{Engine, Predictor, Step};
+use crate::latency::{Latencies, Summary};
+use crate::mailbox::Taken;
+use crate::msg::{self, DiagnosticStatus, JointState, Shared, Time};
+use crate::status::{Extra, StatusBuilder};
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Latencies the status topic summarises.
+const STATUS_WINDOW: usize = 1000;
+
+/// A sample as the reader thread took it from DDS, stamped on arrival.
+#[derive(Clone, Debug)]
+pub struct Arrival {
+    pub at: Instant,
+    pub msg: JointState,
+}
+
+/// What one batch led to: the messages to publish now.
+#[derive(Debug, Default)]
+pub struct Answer {
+    pub prediction: Option<Shared<JointState>>,
+    pub torque: Option<Shared<JointState>>,
+    pub step: Step,
+    /// Arrival of the sample answered.
+    pub arrived: Option<Instant>,
+    /// The mode or the horizon changed: publish a status now.
+    pub changed: bool,
+}
+
+pub struct Driver<P> {
+    engine: Engine<P>,
+    start: Instant,
+    prediction: Arc<JointState>,
+    torque: Arc<JointState>,
+    status: StatusBuilder,
+    latencies: Latencies,
+    dropped: u64,
+    publish_errors: u64,
+}
+
+impl<P: Predictor> Driver<P> {
+    /// `start` is the engine's time zero (arrivals are measured from it).
+    pub fn new(engine: Engine<P>, start: Instant, hardware_id: &str) -> Driver<P> {
+        let joints = engine.layout().joints.clone();
+        let period = Duration::from_secs_f64(1.0 / engine.layout().rate_hz);
+        let mut prediction = msg::prediction_msg(Time::default(), &joints, &[0.0; 8]);
+        prediction.header.frame_id.reserve(16);
+        let torque = msg::torque_msg(Time::default(), &joints, &[0.0; 4]);
+        Driver {
+            status: StatusBuilder::new(engine.kernel(), hardware_id, STATUS_WINDOW),
+            engine,
+            start,
+            prediction: Arc::new(prediction),
+            torque: Arc::new(torque),
+            latencies: Latencies::new(STATUS_WINDOW, period),
+            dropped: 0,
+            publish_errors: 0,
+        }
+    }
+
+    pub fn engine(&self) -> &Engine<P> {
+        &self.engine
+    }
+
+    pub fn engine_mut(&mut self) -> &mut Engine<P> {
+        &mut self.engine
+    }
+
+    pub fn latencies(&self) -> &Latencies {
+        &self.latencies
+    }
+
+    pub fn latency(&self) -> Summary {
+        self.latencies.recent()
+    }
+
+    /// Samples the input queue dropped so far.
+    pub fn dropped(&self) -> u64 {
+        self.dropped
+    }
+
+    pub fn publish_errors(&self) -> u64 {
+        self.publish_errors
+    }
+
+    pub fn note_publish_errors(&mut self, n: u64) {
+        self.publish_errors += n;
+    }
+
+    /// Enters every arrival in `batch` (oldest first, emptying it) and answers the newest
+    /// window state once; `taken` is what the mailbox reported with it, `future_distance`
+    /// the horizon wanted now (the ROS 2 parameter).
+    pub fn handle(&mut self, batch: &mut VecDeque<Arrival>, taken: Taken, future_distance: usize) -> Answer {
+        let mut answer = Answer::default();
+        self.dropped = taken.dropped;
+        for _ in 0..taken.undecodable {
+            self.engine.note_malformed();
+        }
+        if future_distance != self.engine.future_distance() {
+            // Range-checked by the parameter validator; a refused value keeps the horizon.
+            answer.changed |= self.engine.set_future_distance(future_distance).is_ok();
+        }
+        let mut newest = None;
+        let mut malformed = None;
+        while let Some(a) = batch.pop_front() {
+            let now = a.at.saturating_duration_since(self.start);
+            malformed = self.engine.enter(now, &a.msg).or(malformed);
+            newest = Some(a.at);
+        }
+        let Some(at) = newest else {
+            return answer;
+        };
+        let step = self.engine.answer(at.saturating_duration_since(self.start));
+        answer.changed |= step.mode_changed;
+        if let Some(out) = &step.output {
+            msg::set_prediction(Arc::make_mut(&mut self.prediction), step.stamp, out);
+            answer.prediction = Some(Shared(Arc::clone(&self.prediction)));
+            if let Some(tau) = &step.torque_nm {
+                msg::set_torque(Arc::make_mut(&mut self.torque), step.stamp, tau);
+                answer.torque = Some(Shared(Arc::clone(&self.torque)));
+            }
+            answer.arrived = Some(at);
+        }
+        answer.step = step;
+        answer.step.malformed = malformed;
+        answer
+    }
+
+    /// Message in → prediction published, for the status and the report.
+    pub fn record_latency(&mut self, latency: Duration) {
+        self.latencies.record(latency);
+    }
+
+    /// The stale watchdog; true when the mode changed.
+    pub fn tick(&mut self, now: Instant) -> bool {
+        self.engine.tick(now.saturating_duration_since(self.start))
+    }
+
+    /// The status message now (rewritten in place).
+    pub fn status(&mut self) -> Shared<DiagnosticStatus> {
+        let extra = Extra {
+            dropped: self.dropped,
+            publish_errors: self.publish_errors,
+        };
+        self.status.update(&self.engine, &self.latencies, extra)
+    }
+
+    pub fn into_engine(self) -> Engine<P> {
+        self.engine
+    }
+}
