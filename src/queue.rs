@@ -4,7 +4,7 @@
 use crate::run::{execute, provenance, ExecArgs, StoreArgs};
 use anyhow::Context;
 use dyad_runner::{ContentHash, Experiment, Recorder};
-use dyad_store::{QueuedRun, Store};
+use dyad_store::{QueuedRun, Store, StoreError};
 use std::path::PathBuf;
 use std::sync::{Condvar, Mutex};
 use std::time::Duration;
@@ -60,6 +60,14 @@ enum End {
     Succeeded,
     Failed,
     Cancelled,
+    /// Another runner took it over (this worker's lease on it expired): it is theirs now.
+    TakenOver,
+}
+
+/// Whether `e` says this worker lost its lease on the run (the store refused a write).
+fn lease_lost(e: &anyhow::Error) -> bool {
+    e.chain()
+        .any(|c| matches!(c.downcast_ref::<StoreError>(), Some(StoreError::LeaseLost { .. })))
 }
 
 fn work_on(store: &Store, q: &QueuedRun, resumed: bool, opts: &WorkerOptions) -> anyhow::Result<End> {
@@ -74,8 +82,15 @@ fn work_on(store: &Store, q: &QueuedRun, resumed: bool, opts: &WorkerOptions) ->
             return Ok(End::Failed);
         }
     };
-    let plan = dyad_runner::plan(&experiment).context("planning the experiment")?;
-    let recorder = Recorder::attach(store, q.id, resumed, &plan)?;
+    // Planning hashes the raw data, which can take longer than the lease: keep it meanwhile.
+    let Some(planned) = dyad_runner::keep_lease_while(store, q.id, || -> anyhow::Result<_> {
+        let plan = dyad_runner::plan(&experiment).context("planning the experiment")?;
+        let recorder = Recorder::attach(store, q.id, resumed, &plan)?;
+        Ok((plan, recorder))
+    }) else {
+        return Ok(End::TakenOver);
+    };
+    let (plan, recorder) = planned?;
     let summary = execute(store, &recorder, &experiment, &plan, &opts.exec, &opts.store)?;
     Ok(if summary.cancelled {
         End::Cancelled
@@ -126,10 +141,15 @@ pub struct Tally {
     pub succeeded: usize,
     pub failed: usize,
     pub cancelled: usize,
+    /// Runs this worker lost to another runner (it was stopped or cut off past the lease).
+    pub taken_over: usize,
 }
 
 /// Takes runs (orphaned ones first, then the queue in order) and runs them; returns when the
-/// queue is empty if `exit_when_empty`, else never, unless the store fails.
+/// queue is empty if `exit_when_empty`, else never, unless the store fails. A run whose lease
+/// this worker lost is left to the runner that took it over, and the worker goes on. A run
+/// whose execution errors keeps its lease no longer: after [`dyad_store::LEASE_INTERVALS_TO_EXPIRY`]
+/// intervals any worker (of this process too, as the one that restarts) takes it over.
 pub fn work(store: &Store, opts: &WorkerOptions, bell: &Doorbell) -> anyhow::Result<Tally> {
     let mut tally = Tally::default();
     loop {
@@ -139,10 +159,22 @@ pub fn work(store: &Store, opts: &WorkerOptions, bell: &Doorbell) -> anyhow::Res
             None => store.claim_queued_run()?.map(|q| (q, false)),
         };
         match next {
-            Some((q, resumed)) => match work_on(store, &q, resumed, opts)? {
-                End::Succeeded => tally.succeeded += 1,
-                End::Failed => tally.failed += 1,
-                End::Cancelled => tally.cancelled += 1,
+            Some((q, resumed)) => match work_on(store, &q, resumed, opts) {
+                Ok(End::Succeeded) => tally.succeeded += 1,
+                Ok(End::Failed) => tally.failed += 1,
+                Ok(End::Cancelled) => tally.cancelled += 1,
+                Ok(End::TakenOver) => {
+                    eprintln!(
+                        "run {}: another runner took it over while it was being planned",
+                        q.id
+                    );
+                    tally.taken_over += 1
+                }
+                Err(e) if lease_lost(&e) => {
+                    eprintln!("{e:#}");
+                    tally.taken_over += 1
+                }
+                Err(e) => return Err(e),
             },
             None if opts.exit_when_empty => return Ok(tally),
             None => bell.wait(since, opts.poll),
@@ -168,20 +200,32 @@ pub fn worker(args: WorkerArgs) -> anyhow::Result<()> {
     let store = Store::open_at(&opts.store.db)?;
     eprintln!("worker {} on {}", std::process::id(), opts.store.db.display());
     let t = work(&store, &opts, &Doorbell::default())?;
-    println!(
-        "queue empty: {} runs succeeded, {} failed{}",
-        t.succeeded,
-        t.failed,
-        if t.cancelled > 0 {
-            format!(", {} cancelled", t.cancelled)
+    let also = |n: usize, what: &str| {
+        if n > 0 {
+            format!(", {n} {what}")
         } else {
             String::new()
         }
+    };
+    println!(
+        "queue empty: {} runs succeeded, {} failed{}{}",
+        t.succeeded,
+        t.failed,
+        also(t.cancelled, "cancelled"),
+        also(t.taken_over, "taken over by another runner")
     );
     anyhow::ensure!(
         t.failed == 0,
         "{} queued runs failed (dyad status shows their jobs)",
         t.failed
+    );
+    anyhow::ensure!(
+        t.taken_over == 0,
+        "{} runs were taken over by another runner: this worker was stopped or cut off from the \
+         database for longer than {} lease intervals of {:?}, so it stopped them",
+        t.taken_over,
+        dyad_store::LEASE_INTERVALS_TO_EXPIRY,
+        store.lease_interval()
     );
     Ok(())
 }

@@ -4,12 +4,12 @@
 
 mod artifacts;
 mod backend;
-mod cancel;
 mod child;
 mod exec;
 mod executor;
 mod experiment;
 mod job_slot;
+mod lease;
 mod local;
 mod plan;
 mod provenance;
@@ -20,11 +20,11 @@ mod slurm;
 mod slurm_exec;
 mod spec;
 
-pub use cancel::watch_cancel;
 pub use dyad_table::{st_table, BaselineTable, RowBand, StTable, TableRow};
 pub use exec::{run_plan, JobOutcome, JobState, RunError, RunEvent, RunOptions, RunSummary};
 pub use executor::{Executor, ExecutorConfig, ExecutorKind, Resources, SlurmConfig, SlurmResources};
 pub use experiment::{Dataset, Experiment, ExperimentError};
+pub use lease::{keep_lease_while, watch_cancel, Watched};
 pub use plan::{hash_folder, plan, ContentHash, PlannedJob, Stage};
 pub use provenance::{provenance, BuildInfo};
 pub use record::Recorder;

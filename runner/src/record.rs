@@ -1,5 +1,7 @@
 //! The runner's record of a run in the store: the run row (new, or resumed when the previous
 //! runner of the same experiment died), one row per job, its state changes and its metrics.
+//! Every write is the run's lease holder's: once another runner took the run over, the store
+//! refuses them ([`StoreError::LeaseLost`]).
 
 use crate::exec::{JobOutcome, JobState, RunEvent};
 use crate::plan::{PlannedJob, Stage};
@@ -25,7 +27,8 @@ fn metric_row(m: &Metric) -> MetricRow {
 }
 
 impl<'a> Recorder<'a> {
-    /// A new run of this experiment, or the unfinished one whose runner died.
+    /// A new run of this experiment, or the unfinished one whose runner's lease expired (it
+    /// died, or was stopped or cut off for longer than the lease), taken over.
     pub fn start(
         store: &'a Store,
         name: &str,
@@ -35,11 +38,8 @@ impl<'a> Recorder<'a> {
     ) -> Result<Recorder<'a>, StoreError> {
         let hash = crate::plan::ContentHash::of(content.as_bytes());
         let experiment = store.experiment(name, content, &hash.0)?;
-        let (run, resumed) = match store.resumable_run(experiment)? {
-            Some(run) => {
-                store.resume_run(run)?;
-                (run, true)
-            }
+        let (run, resumed) = match store.claim_resumable_run(experiment)? {
+            Some(run) => (run, true),
             None => (store.create_run(experiment, provenance)?, false),
         };
         Self::attach(store, run, resumed, plan)
@@ -92,7 +92,7 @@ impl<'a> Recorder<'a> {
 
     pub fn event(&self, e: &RunEvent) -> Result<(), StoreError> {
         match e {
-            RunEvent::Started { name, .. } => self.store.job_started(self.job_ids[name]),
+            RunEvent::Started { name, .. } => self.store.job_started(self.run, self.job_ids[name]),
             // The next attempt's Started counts it; the failure is in the job's stderr tail if
             // the last attempt fails too.
             RunEvent::Progress { .. } | RunEvent::Retrying { .. } => Ok(()),

@@ -16,23 +16,6 @@ pub enum CancelOutcome {
 }
 
 impl Store {
-    /// Marks a run whose runner died after a cancel request cancelled; compare-and-set on the
-    /// dead runner's pid, so a worker that took the run over meanwhile wins.
-    pub(crate) fn finish_cancelled(&self, run: i64, pid: Option<i64>) -> Result<(), StoreError> {
-        let sql = self.sql(
-            "UPDATE runs SET state = 'cancelled', finished_at = {now} \
-             WHERE id = $1 AND state = 'running' AND runner_pid IS NOT DISTINCT FROM $2",
-        );
-        on_pool!(self, |pool| async {
-            sqlx::query(&sql)
-                .bind(run)
-                .bind(pid)
-                .execute(pool)
-                .await
-                .map(|_| ())
-        })
-    }
-
     /// Cancels a queued run or asks the runner of a running one to stop. Each step is a
     /// compare-and-set on the state, so a worker claiming the run at the same moment either
     /// never sees it or sees the request.
@@ -101,10 +84,10 @@ mod tests {
                 CancelOutcome::Finished("cancelled".into())
             );
             assert_eq!(s.request_cancel(999).unwrap(), CancelOutcome::NotFound);
-            // A requested run whose runner is gone is cancelled, never resumed (our pid is alive,
-            // so pretend the runner died by clearing it).
+            // A requested run whose runner is gone is cancelled, never resumed (pretend its
+            // lease ran out by clearing it).
             on_pool!(s, |pool| async {
-                sqlx::query("UPDATE runs SET runner_pid = NULL WHERE id = $1")
+                sqlx::query("UPDATE runs SET heartbeat_at = NULL WHERE id = $1")
                     .bind(running)
                     .execute(pool)
                     .await
@@ -114,6 +97,9 @@ mod tests {
             assert_eq!(s.claim_orphaned_run().unwrap(), None);
             let states: Vec<String> = s.runs().unwrap().into_iter().map(|r| r.state).collect();
             assert_eq!(states, ["cancelled", "cancelled"]);
+            // Its runner, should it wake, owns it no more.
+            assert!(s.finish_run(running, "succeeded").is_err());
+            assert_eq!(s.run(running).unwrap().unwrap().state, "cancelled");
         });
     }
 }

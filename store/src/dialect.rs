@@ -12,6 +12,19 @@ pub(crate) enum Dialect {
 }
 
 impl Dialect {
+    /// The statement that opens a transaction that writes. SQLite's default (deferred) takes
+    /// the write lock only at the first write: a transaction that read first then finds the
+    /// lock taken and fails at once with SQLITE_BUSY, as the busy timeout does not apply to
+    /// that upgrade. `BEGIN IMMEDIATE` takes the lock first, waiting up to the busy timeout.
+    /// PostgreSQL locks rows, not the database: its read-then-write transactions lock the rows
+    /// they read with `{lock}` (FOR UPDATE) instead.
+    pub(crate) fn begin_write(self) -> &'static str {
+        match self {
+            Dialect::Sqlite => "BEGIN IMMEDIATE",
+            Dialect::Postgres => "BEGIN",
+        }
+    }
+
     /// The SQL of `template` for this backend. Panics on an unknown token: that is a typo in
     /// a query of this crate, which every test run on either backend finds.
     pub(crate) fn sql(self, template: &str) -> Cow<'_, str> {
@@ -42,6 +55,14 @@ impl Dialect {
             ("run_seconds", Sqlite) => "(julianday(r.finished_at) - julianday(r.created_at)) * 86400.0",
             ("run_seconds", Postgres) => {
                 "CAST(EXTRACT(EPOCH FROM CAST(r.finished_at AS TIMESTAMPTZ) - CAST(r.created_at AS TIMESTAMPTZ)) \
+                 AS DOUBLE PRECISION)"
+            }
+            // Seconds since a run's lease was renewed (`heartbeat_at`, written with {now}), on
+            // the database's clock: the server's for PostgreSQL; for SQLite the clock of the
+            // one host whose processes share the file.
+            ("lease_age_s", Sqlite) => "((julianday('now') - julianday(heartbeat_at)) * 86400.0)",
+            ("lease_age_s", Postgres) => {
+                "CAST(EXTRACT(EPOCH FROM statement_timestamp() - CAST(heartbeat_at AS TIMESTAMPTZ)) \
                  AS DOUBLE PRECISION)"
             }
             // The `fold` label of a metric row `m` (labels are JSON text).

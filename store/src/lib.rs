@@ -7,6 +7,7 @@
 mod backend;
 mod cancel;
 mod dialect;
+mod lease;
 mod location;
 #[cfg(test)]
 mod migrations_in_step;
@@ -16,6 +17,7 @@ mod registry;
 pub mod testing;
 
 pub use cancel::CancelOutcome;
+pub use lease::{LEASE_INTERVAL, LEASE_INTERVALS_TO_EXPIRY, LEASE_INTERVAL_MS_VAR};
 pub use location::DbLocation;
 pub use pages::{ExperimentName, MetricFilter, MetricPage, MetricPageRow, Page, RunFilter};
 pub use registry::{DeploymentRow, GoldenCheck, ModelRow, ModelVersionRow, NewVersion};
@@ -30,12 +32,30 @@ pub enum StoreError {
     Db { location: DbLocation, message: String },
     #[error("database location {given:?}: {reason}")]
     Location { given: String, reason: String },
+    #[error("{var}={value:?}: {reason}")]
+    Setting {
+        var: &'static str,
+        value: String,
+        reason: String,
+    },
+    /// The run's lease passed to another runner (this one did not renew it for
+    /// [`LEASE_INTERVALS_TO_EXPIRY`] intervals): nothing was written, and its owner must stop.
+    #[error(
+        "run {run} in {location}: this runner lost its lease on the run, which another runner \
+         took over (no renewal for {LEASE_INTERVALS_TO_EXPIRY} lease intervals: the process was \
+         stopped or cut off from the database); it stops and writes nothing more to the run"
+    )]
+    LeaseLost { location: DbLocation, run: i64 },
 }
 
 pub struct Store {
     rt: tokio::runtime::Runtime,
     pool: Pool,
     location: DbLocation,
+    /// This store's runner identity: the runs it claims are leased to this token.
+    token: String,
+    /// How often the runs this store claims are renewed (recorded with each claim).
+    lease_interval: std::time::Duration,
 }
 
 #[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
@@ -103,6 +123,26 @@ const RUN_COLUMNS: &str =
      (SELECT COUNT(*) FROM jobs j WHERE j.run_id = r.id AND j.state IN ('failed', 'skipped')) AS jobs_failed \
      FROM runs r JOIN experiments e ON e.id = r.experiment_id";
 
+/// The run ($1) is leased to this store's token ($2) (it may have ended since: its runner still
+/// records what it knows), or queued (no runner has it yet, so there is nobody to fence off);
+/// the row stays locked until the transaction ends, so a takeover cannot slip between this
+/// check and the writes.
+const HOLDS_LEASE: &str = "SELECT id FROM runs WHERE id = $1 \
+     AND (owner_token = $2 OR (owner_token IS NULL AND state = 'queued')) {lock}";
+
+/// In write transaction `$tx`: whether this store holds the lease of `$run` (see
+/// [`HOLDS_LEASE`]); on `false` the caller writes nothing and returns.
+macro_rules! holds_lease {
+    ($tx:ident, $sql:expr, $run:expr, $token:expr) => {
+        sqlx::query_scalar::<_, i64>($sql)
+            .bind($run)
+            .bind($token)
+            .fetch_optional(&mut *$tx)
+            .await?
+            .is_some()
+    };
+}
+
 /// A metric already recorded (same run, job, key, step and labels) is left as it is.
 const INSERT_METRIC: &str = "INSERT INTO metrics (run_id, job_id, key, value, step, labels) \
      VALUES ($1, $2, $3, $4, $5, $6) ON CONFLICT DO NOTHING";
@@ -141,11 +181,14 @@ impl Store {
                 location: location.clone(),
                 message: e.to_string(),
             })?;
+        let lease_interval = lease::interval_from_env()?;
         let pool = rt.block_on(Pool::open(location))?;
         Ok(Store {
             rt,
             pool,
             location: location.clone(),
+            token: lease::new_token(),
+            lease_interval,
         })
     }
 
@@ -163,6 +206,11 @@ impl Store {
             location: self.location.clone(),
             message,
         }
+    }
+
+    /// The statement that opens a transaction that writes (see [`dialect::Dialect::begin_write`]).
+    fn begin_write(&self) -> &'static str {
+        self.pool.dialect().begin_write()
     }
 
     /// `template` in this store's SQL dialect (see [`dialect`]).
@@ -189,56 +237,102 @@ impl Store {
         })
     }
 
-    /// The newest unfinished run of this experiment whose runner process is gone, if any.
-    pub fn resumable_run(&self, experiment_id: i64) -> Result<Option<i64>, StoreError> {
-        let rows: Vec<(i64, Option<i64>)> = on_pool!(self, |pool| sqlx::query_as(
-            "SELECT id, runner_pid FROM runs WHERE experiment_id = $1 AND state = 'running' \
-             AND cancel_requested = FALSE ORDER BY id DESC"
-        )
-        .bind(experiment_id)
-        .fetch_all(pool))?;
-        Ok(rows.into_iter().find_map(|(id, pid)| {
-            let alive = pid
-                .is_some_and(|p| p as u32 != std::process::id() && Path::new(&format!("/proc/{p}")).exists());
-            (!alive).then_some(id)
-        }))
+    /// Takes over the newest orphaned run of this experiment (see [`lease`]), if any:
+    /// compare-and-set on its owner, so two runners never both take it.
+    pub fn claim_resumable_run(&self, experiment_id: i64) -> Result<Option<i64>, StoreError> {
+        for (id, owner, _) in self.orphaned_runs(Some(experiment_id))? {
+            if self.take_over(id, owner.as_deref())? {
+                return Ok(Some(id));
+            }
+        }
+        Ok(None)
     }
 
-    pub fn create_run(&self, experiment_id: i64, p: &Provenance) -> Result<i64, StoreError> {
-        on_pool!(self, |pool| sqlx::query_scalar(
-            "INSERT INTO runs (experiment_id, state, git_commit, host, provenance, runner_pid) \
-             VALUES ($1, 'running', $2, $3, $4, $5) RETURNING id"
-        )
-        .bind(experiment_id)
-        .bind(&p.git_commit)
-        .bind(&p.host)
-        .bind(&p.details)
-        .bind(pid())
-        .fetch_one(pool))
+    /// The running runs (of one experiment, or all) whose owner is gone: its lease expired, or
+    /// it provably died on this machine ([`lease::owner_died_here`]). Without a cancel request
+    /// for one experiment, newest first; else oldest first. `(id, owner token, cancel requested)`.
+    fn orphaned_runs(&self, experiment: Option<i64>) -> Result<Vec<(i64, Option<String>, bool)>, StoreError> {
+        let orphaned = lease::orphaned();
+        let sql = self
+            .sql(&format!(
+                "SELECT id, owner_token, cancel_requested, {orphaned} FROM runs WHERE state = 'running' \
+                 AND ($1 IS NULL OR (experiment_id = $1 AND cancel_requested = FALSE)) \
+                 ORDER BY CASE WHEN $1 IS NULL THEN id ELSE -id END"
+            ))
+            .into_owned();
+        let rows: Vec<(i64, Option<String>, bool, Option<bool>)> = on_pool!(self, |pool| {
+            sqlx::query_as(&sql).bind(experiment).fetch_all(pool)
+        })?;
+        Ok(rows
+            .into_iter()
+            .filter(|(_, owner, _, expired)| {
+                expired.unwrap_or(true) || lease::owner_died_here(owner.as_deref())
+            })
+            .map(|(id, owner, cancel, _)| (id, owner, cancel))
+            .collect())
     }
 
-    /// Takes over an unfinished run after its runner died.
-    pub fn resume_run(&self, run: i64) -> Result<(), StoreError> {
-        on_pool!(self, |pool| async {
-            sqlx::query("UPDATE runs SET runner_pid = $1, resumes = resumes + 1 WHERE id = $2")
+    /// Takes the lease of run `id` from `owner`, found gone: compare-and-set on the owner, and
+    /// again on its being gone (the owner may have renewed meanwhile).
+    fn take_over(&self, id: i64, owner: Option<&str>) -> Result<bool, StoreError> {
+        let orphaned = lease::orphaned();
+        let sql = self
+            .sql(&format!(
+                "UPDATE runs SET owner_token = $3, heartbeat_at = {{now}}, lease_s = $4, runner_pid = $5, \
+                 resumes = resumes + 1 WHERE id = $1 AND state = 'running' \
+                 AND owner_token IS NOT DISTINCT FROM $2 AND ($6 OR {orphaned})"
+            ))
+            .into_owned();
+        let taken = on_pool!(self, |pool| async {
+            sqlx::query(&sql)
+                .bind(id)
+                .bind(owner)
+                .bind(&self.token)
+                .bind(self.lease_interval.as_secs_f64())
                 .bind(pid())
-                .bind(run)
+                .bind(lease::owner_died_here(owner))
                 .execute(pool)
                 .await
-                .map(|_| ())
-        })
+                .map(|r| r.rows_affected())
+        })?;
+        Ok(taken == 1)
     }
 
+    /// A new running run, leased to this store.
+    pub fn create_run(&self, experiment_id: i64, p: &Provenance) -> Result<i64, StoreError> {
+        let sql = self.sql(
+            "INSERT INTO runs (experiment_id, state, git_commit, host, provenance, runner_pid, \
+             owner_token, heartbeat_at, lease_s) \
+             VALUES ($1, 'running', $2, $3, $4, $5, $6, {now}, $7) RETURNING id",
+        );
+        on_pool!(self, |pool| sqlx::query_scalar(&sql)
+            .bind(experiment_id)
+            .bind(&p.git_commit)
+            .bind(&p.host)
+            .bind(&p.details)
+            .bind(pid())
+            .bind(&self.token)
+            .bind(self.lease_interval.as_secs_f64())
+            .fetch_one(pool))
+    }
+
+    /// Ends a run this store holds the lease of, or a queued one ([`StoreError::LeaseLost`]
+    /// otherwise).
     pub fn finish_run(&self, run: i64, state: &str) -> Result<(), StoreError> {
-        let sql = self.sql("UPDATE runs SET state = $1, finished_at = {now} WHERE id = $2");
-        on_pool!(self, |pool| async {
+        let sql = self.sql(
+            "UPDATE runs SET state = $1, finished_at = {now} \
+             WHERE id = $2 AND (owner_token = $3 OR (owner_token IS NULL AND state = 'queued'))",
+        );
+        let updated = on_pool!(self, |pool| async {
             sqlx::query(&sql)
                 .bind(state)
                 .bind(run)
+                .bind(&self.token)
                 .execute(pool)
                 .await
-                .map(|_| ())
-        })
+                .map(|r| r.rows_affected())
+        })?;
+        self.held(run, updated == 1)
     }
 
     /// The job row of `name` in `run`, created as pending on first sight.
@@ -250,7 +344,12 @@ impl Store {
         cache_key: &str,
         params: &[(String, String)],
     ) -> Result<i64, StoreError> {
-        on_pool!(self, |pool| async {
+        let holds = self.sql(HOLDS_LEASE);
+        let id = on_pool!(self, |pool| async {
+            let mut tx = pool.begin_with(self.begin_write()).await?;
+            if !holds_lease!(tx, &holds, run, &self.token) {
+                return Ok(None);
+            }
             sqlx::query(
                 "INSERT INTO jobs (run_id, name, stage, cache_key, state) VALUES ($1, $2, $3, $4, 'pending') \
                  ON CONFLICT DO NOTHING",
@@ -259,7 +358,7 @@ impl Store {
             .bind(name)
             .bind(stage)
             .bind(cache_key)
-            .execute(pool)
+            .execute(&mut *tx)
             .await?;
             for (k, v) in params {
                 sqlx::query(
@@ -270,24 +369,35 @@ impl Store {
                 .bind(name)
                 .bind(k)
                 .bind(v)
-                .execute(pool)
+                .execute(&mut *tx)
                 .await?;
             }
-            sqlx::query_scalar("SELECT id FROM jobs WHERE run_id = $1 AND name = $2")
+            let id: i64 = sqlx::query_scalar("SELECT id FROM jobs WHERE run_id = $1 AND name = $2")
                 .bind(run)
                 .bind(name)
-                .fetch_one(pool)
-                .await
-        })
+                .fetch_one(&mut *tx)
+                .await?;
+            tx.commit().await?;
+            Ok(Some(id))
+        })?;
+        id.ok_or_else(|| self.lease_lost(run))
     }
 
-    pub fn job_started(&self, job: i64) -> Result<(), StoreError> {
+    pub fn job_started(&self, run: i64, job: i64) -> Result<(), StoreError> {
+        let holds = self.sql(HOLDS_LEASE);
         let sql = self.sql(
-            "UPDATE jobs SET state = 'running', attempts = attempts + 1, started_at = {now} WHERE id = $1",
+            "UPDATE jobs SET state = 'running', attempts = attempts + 1, started_at = {now} \
+             WHERE id = $1 AND run_id = $2",
         );
-        on_pool!(self, |pool| async {
-            sqlx::query(&sql).bind(job).execute(pool).await.map(|_| ())
-        })
+        let held = on_pool!(self, |pool| async {
+            let mut tx = pool.begin_with(self.begin_write()).await?;
+            if !holds_lease!(tx, &holds, run, &self.token) {
+                return Ok(false);
+            }
+            sqlx::query(&sql).bind(job).bind(run).execute(&mut *tx).await?;
+            tx.commit().await.map(|_| true)
+        })?;
+        self.held(run, held)
     }
 
     /// Records a job's end and its metrics in one transaction; metrics already recorded (a
@@ -309,7 +419,8 @@ impl Store {
         self.record_metrics(run, job, Some(end), metrics)
     }
 
-    /// Metrics of a job in one transaction, with the job's end when it has ended.
+    /// Metrics of a job in one transaction, with the job's end when it has ended; nothing when
+    /// this store no longer holds the run's lease.
     fn record_metrics(
         &self,
         run: i64,
@@ -320,8 +431,12 @@ impl Store {
         let finish = self.sql(
             "UPDATE jobs SET state = $1, seconds = $2, stderr_tail = $3, finished_at = {now} WHERE id = $4",
         );
-        on_pool!(self, |pool| async {
-            let mut tx = pool.begin().await?;
+        let holds = self.sql(HOLDS_LEASE);
+        let held = on_pool!(self, |pool| async {
+            let mut tx = pool.begin_with(self.begin_write()).await?;
+            if !holds_lease!(tx, &holds, run, &self.token) {
+                return Ok(false);
+            }
             if let Some(end) = &end {
                 sqlx::query(&finish)
                     .bind(end.state)
@@ -342,8 +457,9 @@ impl Store {
                     .execute(&mut *tx)
                     .await?;
             }
-            tx.commit().await
-        })
+            tx.commit().await.map(|_| true)
+        })?;
+        self.held(run, held)
     }
 
     /// Adds a run to the queue; a worker claims it later ([`Store::claim_queued_run`]).
@@ -368,16 +484,19 @@ impl Store {
         .fetch_optional(pool))
     }
 
-    /// Takes the oldest queued run for this process in one statement, so two workers never
-    /// claim the same run.
+    /// Takes the oldest queued run for this store in one statement, so two workers never
+    /// claim the same run; its lease starts now.
     pub fn claim_queued_run(&self) -> Result<Option<QueuedRun>, StoreError> {
         let sql = self.sql(
-            "UPDATE runs SET state = 'running', runner_pid = $1 \
+            "UPDATE runs SET state = 'running', runner_pid = $1, owner_token = $2, heartbeat_at = {now}, \
+             lease_s = $3 \
              WHERE id = (SELECT id FROM runs WHERE state = 'queued' ORDER BY id LIMIT 1 {skip_locked}) \
              AND state = 'queued' RETURNING id",
         );
         let claimed: Option<i64> = on_pool!(self, |pool| sqlx::query_scalar(&sql)
             .bind(pid())
+            .bind(&self.token)
+            .bind(self.lease_interval.as_secs_f64())
             .fetch_optional(pool))?;
         Ok(match claimed {
             Some(id) => self.queued_run(id)?,
@@ -385,36 +504,32 @@ impl Store {
         })
     }
 
-    /// Takes over a running run whose runner process is gone (any experiment), compare-and-set
-    /// on the dead pid so two workers never both take it. Such a run with a cancel request is
-    /// marked cancelled instead.
+    /// Takes over the oldest orphaned run of any experiment (its lease expired, whatever host
+    /// its runner was on, or its runner provably died here; see [`lease`]), compare-and-set on
+    /// its owner so two workers never both take it. Orphaned runs with a cancel request are
+    /// marked cancelled instead (the request wins over resuming) and owned by nobody: their
+    /// runner, should it wake, writes nothing more.
     pub fn claim_orphaned_run(&self) -> Result<Option<QueuedRun>, StoreError> {
-        let rows: Vec<(i64, Option<i64>, bool)> = on_pool!(self, |pool| sqlx::query_as(
-            "SELECT id, runner_pid, cancel_requested FROM runs WHERE state = 'running' ORDER BY id",
-        )
-        .fetch_all(pool))?;
-        for (id, pid_then, cancel_requested) in rows {
-            if pid_then.is_some_and(|p| Path::new(&format!("/proc/{p}")).exists()) {
-                continue;
-            }
-            // Its runner died after a cancel request: the request wins over resuming.
+        let orphaned = lease::orphaned();
+        let cancel = self
+            .sql(&format!(
+                "UPDATE runs SET state = 'cancelled', finished_at = {{now}}, owner_token = NULL \
+                 WHERE id = $1 AND state = 'running' AND owner_token IS NOT DISTINCT FROM $2 \
+                 AND ($3 OR {orphaned})"
+            ))
+            .into_owned();
+        for (id, owner, cancel_requested) in self.orphaned_runs(None)? {
             if cancel_requested {
-                self.finish_cancelled(id, pid_then)?;
-                continue;
-            }
-            let taken = on_pool!(self, |pool| async {
-                sqlx::query(
-                    "UPDATE runs SET runner_pid = $1, resumes = resumes + 1 \
-                     WHERE id = $2 AND state = 'running' AND runner_pid IS NOT DISTINCT FROM $3",
-                )
-                .bind(pid())
-                .bind(id)
-                .bind(pid_then)
-                .execute(pool)
-                .await
-                .map(|r| r.rows_affected())
-            })?;
-            if taken == 1 {
+                on_pool!(self, |pool| async {
+                    sqlx::query(&cancel)
+                        .bind(id)
+                        .bind(owner.as_deref())
+                        .bind(lease::owner_died_here(owner.as_deref()))
+                        .execute(pool)
+                        .await
+                        .map(|_| ())
+                })?;
+            } else if self.take_over(id, owner.as_deref())? {
                 return self.queued_run(id);
             }
         }
@@ -424,16 +539,21 @@ impl Store {
     /// Sets `provenance.<key>` of a run to a JSON value (e.g. the dataset's file hashes once
     /// ingest has read them).
     pub fn add_provenance(&self, run: i64, key: &str, json: &str) -> Result<(), StoreError> {
-        let sql = self.sql("UPDATE runs SET provenance = {provenance_with} WHERE id = $3");
-        on_pool!(self, |pool| async {
+        let sql = self.sql(
+            "UPDATE runs SET provenance = {provenance_with} \
+             WHERE id = $3 AND (owner_token = $4 OR (owner_token IS NULL AND state = 'queued'))",
+        );
+        let updated = on_pool!(self, |pool| async {
             sqlx::query(&sql)
                 .bind(key)
                 .bind(json)
                 .bind(run)
+                .bind(&self.token)
                 .execute(pool)
                 .await
-                .map(|_| ())
-        })
+                .map(|r| r.rows_affected())
+        })?;
+        self.held(run, updated == 1)
     }
 
     pub fn provenance(&self, run: i64) -> Result<Option<String>, StoreError> {
@@ -600,10 +720,15 @@ pub(crate) mod tests {
             assert_eq!((state.as_str(), keyed), ("running", vec![m[1].clone()]));
             assert_eq!(s.run_metrics_with_keys(run + 1, &["loss"]).unwrap(), None);
             assert_eq!(s.job(run, "sync", "sync", "k1", &[]).unwrap(), job);
-            // Our own pid is "alive", so the run is not resumable by us... but it is by a new process.
-            assert_eq!(s.resumable_run(e).unwrap(), Some(run));
+            // Its lease is fresh: no other runner may resume it, nor any once it is finished.
+            let other = Store::open_at(s.location()).unwrap();
+            assert_eq!(other.claim_resumable_run(e).unwrap(), None);
             s.finish_run(run, "succeeded").unwrap();
-            assert_eq!(s.resumable_run(e).unwrap(), None);
+            assert_eq!(other.claim_resumable_run(e).unwrap(), None);
+            assert!(
+                !s.renew_lease(run).unwrap(),
+                "a finished run has no lease to renew"
+            );
             assert_eq!(s.runs().unwrap()[0].state, "succeeded");
             s.add_provenance(run, "dataset", r#"{"files": {"a.csv": "ff"}}"#)
                 .unwrap();
@@ -710,6 +835,184 @@ pub(crate) mod tests {
         });
     }
 
+    /// A lease short enough that a test outwaits its expiry in about half a second.
+    const SHORT_LEASE: Duration = Duration::from_millis(100);
+
+    fn outwait_the_lease() {
+        std::thread::sleep(SHORT_LEASE * (LEASE_INTERVALS_TO_EXPIRY + 2));
+    }
+
+    /// Issue 19.4: a serve worker whose run errored leaves the run `running`; a worker of the
+    /// same process (another store on the database) must take it over, as `dyad run` would:
+    /// one rule (the lease) for both.
+    #[test]
+    fn a_run_whose_runner_stopped_is_taken_over_by_a_worker_of_the_same_process() {
+        each_backend(|s| {
+            let e = s.experiment("quick", "a", "h").unwrap();
+            let first = Store::open_at(s.location())
+                .unwrap()
+                .with_lease_interval(SHORT_LEASE);
+            first.queue_run(e, &provenance()).unwrap();
+            let run = first.claim_queued_run().unwrap().unwrap().id;
+            let resumed = first.create_run(e, &provenance()).unwrap();
+            // Its runner errors out here: nothing renews the runs any more.
+            let worker = Store::open_at(s.location()).unwrap();
+            assert_eq!(worker.claim_orphaned_run().unwrap(), None, "leases still fresh");
+            assert_eq!(worker.claim_resumable_run(e).unwrap(), None, "leases still fresh");
+            outwait_the_lease();
+            assert_eq!(worker.claim_orphaned_run().unwrap().map(|q| q.id), Some(run));
+            assert_eq!(worker.claim_resumable_run(e).unwrap(), Some(resumed));
+            let resumes: Vec<i64> = worker.runs().unwrap().iter().map(|r| r.resumes).collect();
+            assert_eq!(resumes, [1, 1]);
+            // The new owner's lease is fresh: nobody takes the runs again.
+            assert_eq!(s.claim_orphaned_run().unwrap(), None);
+            assert_eq!(s.claim_resumable_run(e).unwrap(), None);
+        });
+    }
+
+    /// Issue 19.5: liveness is the lease, not `/proc/<pid>` of this host: a run renewed by a
+    /// runner on another host (whose pid means nothing here) is not taken over, and a run
+    /// nobody renews is, even when its pid is a live process here (pid reuse). The runner that
+    /// lost its run learns it and can write nothing more to it.
+    #[test]
+    fn liveness_is_the_lease_not_a_pid_on_this_host() {
+        each_backend(|s| {
+            let e = s.experiment("quick", "a", "h").unwrap();
+            let owner = Store::open_at(s.location())
+                .unwrap()
+                .with_lease_interval(SHORT_LEASE);
+            let remote = owner.create_run(e, &provenance()).unwrap();
+            let stale = owner.create_run(e, &provenance()).unwrap();
+            let job = owner.job(stale, "sync", "sync", "k", &[]).unwrap();
+            let set_pid = |run: i64, pid: i64| {
+                on_pool!(s, |pool| async {
+                    sqlx::query("UPDATE runs SET runner_pid = $1, host = 'elsewhere' WHERE id = $2")
+                        .bind(pid)
+                        .bind(run)
+                        .execute(pool)
+                        .await
+                        .map(|_| ())
+                })
+                .unwrap()
+            };
+            // Above Linux's pid_max: no process here, as for a runner on another machine.
+            set_pid(remote, 1 << 23);
+            // pid 1 is always alive here, as a reused pid is.
+            set_pid(stale, 1);
+            outwait_the_lease();
+            assert!(owner.renew_lease(remote).unwrap(), "the remote runner renews");
+            let worker = Store::open_at(s.location()).unwrap();
+            assert_eq!(worker.claim_orphaned_run().unwrap().map(|q| q.id), Some(stale));
+            assert_eq!(
+                worker.claim_orphaned_run().unwrap(),
+                None,
+                "the remote run is alive"
+            );
+            // The stale run's first owner wakes up: it lost the run and writes nothing more.
+            assert!(!owner.renew_lease(stale).unwrap());
+            let lost = |r: Result<(), StoreError>| matches!(r, Err(StoreError::LeaseLost { run, .. }) if run == stale);
+            let row = MetricRow {
+                key: "rows".into(),
+                value: 1.0,
+                step: None,
+                labels: "{}".into(),
+            };
+            assert!(lost(owner.job_started(stale, job)));
+            assert!(lost(owner.metrics_seen(stale, job, std::slice::from_ref(&row))));
+            assert!(lost(owner.job_finished(
+                stale,
+                job,
+                "succeeded",
+                1.0,
+                None,
+                std::slice::from_ref(&row)
+            )));
+            assert!(lost(owner.add_provenance(stale, "dataset", "{}")));
+            assert!(lost(owner.job(stale, "ingest", "ingest", "k2", &[]).map(|_| ())));
+            assert!(lost(owner.finish_run(stale, "failed")));
+            let e = owner.finish_run(stale, "failed").unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("run {stale}")) && e.contains("took over"),
+                "{e}"
+            );
+            assert!(s.metrics(stale).unwrap().is_empty());
+            assert_eq!(s.jobs(stale).unwrap()[0].state, "pending");
+            assert_eq!(s.run(stale).unwrap().unwrap().state, "running");
+            // Its new owner writes as usual.
+            worker
+                .job_finished(stale, job, "succeeded", 1.0, None, &[row])
+                .unwrap();
+            worker.finish_run(stale, "succeeded").unwrap();
+            assert_eq!(s.metrics(stale).unwrap().len(), 1);
+        });
+    }
+
+    /// A runner that provably died on this machine (its pid gone, or reused by a process
+    /// started at another time) needs no lease expiry: `dyad run` after `kill -9` resumes at
+    /// once. An owner on another machine keeps its fresh lease whatever its pid is here.
+    #[test]
+    fn a_runner_that_died_on_this_machine_is_orphaned_at_once() {
+        each_backend(|s| {
+            let e = s.experiment("quick", "a", "h").unwrap();
+            let machine = s.token.split('/').next().unwrap().to_string();
+            assert!(machine.contains("~pid:["), "{}", s.token);
+            let mut gone = std::process::Command::new("true").spawn().unwrap();
+            let gone_pid = gone.id();
+            gone.wait().unwrap();
+            let owners = [
+                format!("{machine}/{gone_pid}/1/x"),
+                // Our own pid, but started at another time: the pid was reused.
+                format!("{machine}/{}/1/x", std::process::id()),
+                format!("another-boot~pid:[1]/{gone_pid}/1/x"),
+            ];
+            let runs: Vec<i64> = owners
+                .iter()
+                .map(|owner| {
+                    let run = s.create_run(e, &provenance()).unwrap();
+                    on_pool!(s, |pool| async {
+                        sqlx::query("UPDATE runs SET owner_token = $1 WHERE id = $2")
+                            .bind(owner)
+                            .bind(run)
+                            .execute(pool)
+                            .await
+                            .map(|_| ())
+                    })
+                    .unwrap();
+                    run
+                })
+                .collect();
+            assert!(lease::owner_died_here(Some(&owners[0])) && lease::owner_died_here(Some(&owners[1])));
+            assert!(!lease::owner_died_here(Some(&owners[2])) && !lease::owner_died_here(Some(&s.token)));
+            assert!(!lease::owner_died_here(None) && !lease::owner_died_here(Some("garbage")));
+            let worker = Store::open_at(s.location()).unwrap();
+            assert_eq!(
+                worker.claim_resumable_run(e).unwrap(),
+                Some(runs[1]),
+                "newest first"
+            );
+            assert_eq!(worker.claim_orphaned_run().unwrap().map(|q| q.id), Some(runs[0]));
+            assert_eq!(
+                worker.claim_orphaned_run().unwrap(),
+                None,
+                "the other machine's lease is fresh"
+            );
+        });
+    }
+
+    #[test]
+    fn a_bad_lease_interval_setting_names_the_variable_and_the_range() {
+        let interval = |v: &str| lease::interval_from(Some(v.to_string()));
+        assert_eq!(interval("250").unwrap(), Duration::from_millis(250));
+        assert_eq!(lease::interval_from(None).unwrap(), LEASE_INTERVAL);
+        for bad in ["0", "5", "-1", "1.5", "soon", "3600001"] {
+            let e = interval(bad).unwrap_err().to_string();
+            assert!(
+                e.starts_with(&format!("{LEASE_INTERVAL_MS_VAR}=\"{bad}\"")) && e.contains("10 to 3600000"),
+                "{e}"
+            );
+        }
+    }
+
     /// Both backends hand callers the same timestamp strings and a run's seconds from them.
     #[test]
     fn timestamps_are_utc_iso_with_milliseconds_on_every_backend() {
@@ -727,7 +1030,7 @@ pub(crate) mod tests {
             let e = s.experiment("quick", "a", "h").unwrap();
             let run = s.create_run(e, &provenance()).unwrap();
             let job = s.job(run, "sync", "sync", "k", &[]).unwrap();
-            s.job_started(job).unwrap();
+            s.job_started(run, job).unwrap();
             assert_eq!(s.runs().unwrap()[0].seconds, None);
             std::thread::sleep(Duration::from_millis(20));
             s.job_finished(run, job, "succeeded", 0.5, Some("tail"), &[])

@@ -108,7 +108,13 @@ fn applied_sqlite_migrations_are_unchanged() {
     let applied = [
         "fab004a8328c6631a978622bcdf22370576581fe1db974818110f3500f23880286f81835af66ef4c2e7c1a19e94f0435",
         "0e336fde7fbc5c78023ed6ea9f26eab490ce3b8e0389d98fb03c8468fe30bd033879eea3243da511bc0af8108fb31720",
+        "ff354a4ac2bae6e790d478fe357457f2f75bd5c9ac57a03b823bae2ea94660998c0cdb1b129d980877b2f4fed1c7860f",
     ];
+    assert_eq!(
+        SQLITE_MIGRATIONS.iter().count(),
+        applied.len(),
+        "a new migration's checksum goes here once applied"
+    );
     for (m, want) in SQLITE_MIGRATIONS.iter().zip(applied) {
         let got: String = m.checksum.iter().map(|b| format!("{b:02x}")).collect();
         assert_eq!(

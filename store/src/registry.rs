@@ -84,14 +84,14 @@ impl Store {
     }
 
     /// Registers a bundle as the next version of `model` (created on first use). Two
-    /// registrations never get the same version: in SQLite the first statement writes, so the
-    /// transaction holds the database's write lock from its start; in PostgreSQL the model's
-    /// row is locked until the transaction ends.
+    /// registrations never get the same version: in SQLite the transaction is immediate, so it
+    /// holds the database's write lock from its start (waiting for another writer up to the busy
+    /// timeout); in PostgreSQL the model's row is locked until the transaction ends.
     pub fn register_version(&self, v: &NewVersion) -> Result<ModelVersionRow, StoreError> {
         let lock = self.sql("SELECT id FROM models WHERE name = $1 {lock}");
         let row_sql = format!("SELECT {VERSION_COLUMNS} WHERE v.id = $1");
         on_pool!(self, |pool| async {
-            let mut tx = pool.begin().await?;
+            let mut tx = pool.begin_with(self.begin_write()).await?;
             sqlx::query("INSERT INTO models (name) VALUES ($1) ON CONFLICT DO NOTHING")
                 .bind(v.model)
                 .execute(&mut *tx)
@@ -193,8 +193,9 @@ impl Store {
 
     /// Points `alias` of the version's model at it and appends the change to the deployments
     /// log in one transaction. Two changes of one alias never log the same previous version:
-    /// in SQLite the log entry is written first, so the transaction holds the write lock before
-    /// it reads the alias's previous version; in PostgreSQL the model's row is locked first.
+    /// in SQLite the transaction is immediate, so it holds the write lock before it reads (a
+    /// deferred one that read first would fail at once with SQLITE_BUSY beside another writer,
+    /// issue 19.7); in PostgreSQL the model's row is locked first.
     pub fn set_alias(
         &self,
         v: &ModelVersionRow,
@@ -206,7 +207,7 @@ impl Store {
         );
         let row_sql = format!("SELECT {DEPLOYMENT_COLUMNS} WHERE d.id = $1");
         on_pool!(self, |pool| async {
-            let mut tx = pool.begin().await?;
+            let mut tx = pool.begin_with(self.begin_write()).await?;
             let model_id: i64 = sqlx::query_scalar(&lock).bind(v.id).fetch_one(&mut *tx).await?;
             let id: i64 = sqlx::query_scalar(
                 "INSERT INTO deployments (model_id, alias, from_version, to_version, actor) VALUES ($1, $2, \
@@ -249,8 +250,67 @@ impl Store {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::backend::on_pool;
     use crate::testing::each_backend;
     use crate::tests::provenance;
+    use std::time::{Duration, Instant};
+
+    /// Issue 19.7: `set_alias` while another connection holds the write lock waits for it
+    /// (busy timeout) instead of failing at once with SQLITE_BUSY.
+    #[test]
+    fn set_alias_waits_for_a_concurrent_writer() {
+        each_backend(|s| {
+            let e = s.experiment("st", "a", "h").unwrap();
+            let run = s.create_run(e, &provenance()).unwrap();
+            s.artifact(&ArtifactRow {
+                hash: "b".into(),
+                path: "/art/objects/b".into(),
+                bytes: 1,
+                kind: "package".into(),
+            })
+            .unwrap();
+            let ok = GoldenCheck {
+                passed: true,
+                max_abs_diff: None,
+                message: "ok".into(),
+            };
+            let v = s
+                .register_version(&NewVersion {
+                    model: "st",
+                    run,
+                    artifact_hash: "b",
+                    registered_by: "alice",
+                    golden: &ok,
+                })
+                .unwrap();
+            s.set_alias(&v, "robot", "alice").unwrap();
+            let writer = Store::open_at(s.location()).unwrap();
+            let hold = Duration::from_millis(400);
+            let (locked_tx, locked) = std::sync::mpsc::channel();
+            let waited = std::thread::scope(|scope| {
+                scope.spawn(|| {
+                    on_pool!(&writer, |pool| async {
+                        let mut tx = pool.begin_with(writer.pool.dialect().begin_write()).await?;
+                        sqlx::query("UPDATE models SET name = name WHERE name = 'st'")
+                            .execute(&mut *tx)
+                            .await?;
+                        locked_tx.send(()).unwrap();
+                        std::thread::sleep(hold);
+                        tx.commit().await
+                    })
+                    .unwrap()
+                });
+                locked.recv().unwrap();
+                let t = Instant::now();
+                let d = s.set_alias(&v, "robot", "bob");
+                (d, t.elapsed())
+            });
+            let (d, took) = waited;
+            let d = d.unwrap_or_else(|e| panic!("set_alias beside a writer: {e}"));
+            assert_eq!((d.from_version, d.actor.as_str()), (Some(1), "bob"));
+            assert!(took >= hold / 2, "it waited for the writer: {took:?}");
+        });
+    }
 
     #[test]
     fn versions_count_up_and_alias_changes_are_logged() {
