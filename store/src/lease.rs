@@ -68,11 +68,16 @@ fn identity(pid: u32) -> Option<(String, String, String)> {
     Some((machine, pid.to_string(), start_ticks(pid)?))
 }
 
-/// Field 22 of `/proc/<pid>/stat` (after the command name, which may hold spaces).
+/// The start time of process `pid` (field 22 of `/proc/<pid>/stat`, after the command name,
+/// which may hold spaces); `None` when it is gone or a zombie (dead, not yet reaped).
 fn start_ticks(pid: u32) -> Option<String> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    let after_name = &stat[stat.rfind(')')? + 2..];
-    after_name.split(' ').nth(19).map(str::to_string)
+    let mut fields = stat[stat.rfind(')')? + 2..].split(' ');
+    let state = fields.next()?;
+    if state == "Z" || state == "X" {
+        return None;
+    }
+    fields.nth(18).map(str::to_string)
 }
 
 /// A token no other store shares: this process's identity ([`identity`]) and 128 bits from

@@ -959,6 +959,21 @@ pub(crate) mod tests {
             let mut gone = std::process::Command::new("true").spawn().unwrap();
             let gone_pid = gone.id();
             gone.wait().unwrap();
+            // Killed and not reaped yet: a zombie is dead too.
+            let mut zombie = std::process::Command::new("true").spawn().unwrap();
+            let zombie_start = loop {
+                let stat = std::fs::read_to_string(format!("/proc/{}/stat", zombie.id())).unwrap();
+                let fields: Vec<&str> = stat[stat.rfind(')').unwrap() + 2..].split(' ').collect();
+                if fields[0] == "Z" {
+                    break fields[19].to_string();
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            };
+            assert!(lease::owner_died_here(Some(&format!(
+                "{machine}/{}/{zombie_start}/x",
+                zombie.id()
+            ))));
+            zombie.wait().unwrap();
             let owners = [
                 format!("{machine}/{gone_pid}/1/x"),
                 // Our own pid, but started at another time: the pid was reused.
