@@ -6,34 +6,49 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// Distinguishes the temporaries of two threads of one process writing the same name.
 static NEXT: AtomicU64 = AtomicU64::new(0);
 
-/// `.NAME.PID.N.tmp` beside `path`: a rename is only atomic within one file system, and the
-/// leading dot keeps it out of listings that skip hidden files.
+/// Names of temporaries start so.
+const PREFIX: &str = ".tmp.";
+
+/// `.tmp.PID.N.NAME` beside `path`: a rename is only atomic within one file system, the
+/// leading dot keeps it out of listings that skip hidden files, and the name keeps its
+/// extension for writers that choose a format by it (plotters' PNG).
 pub fn temporary(path: &Path) -> PathBuf {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let n = NEXT.fetch_add(1, Ordering::Relaxed);
-    path.with_file_name(format!(".{name}.{}.{n}.tmp", std::process::id()))
+    path.with_file_name(format!("{PREFIX}{}.{n}.{name}", std::process::id()))
+}
+
+/// Whether `name` is one of [`temporary`]'s names (what a crash mid-write leaves behind).
+pub fn is_temporary(name: &str) -> bool {
+    name.starts_with(PREFIX)
 }
 
 /// Writes `bytes` to `path` crash-safely (see the crate docs).
 pub fn write(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    write_with(path, |tmp| {
-        let mut f = File::create(tmp)?;
-        f.write_all(bytes)
-    })
+    write_with(
+        path,
+        |tmp| {
+            let mut f = File::create(tmp)?;
+            f.write_all(bytes)
+        },
+        |e| e,
+    )
 }
 
 /// Lets `fill` write the file at a temporary path (with any writer: Parquet, safetensors, a
-/// stream), then makes it `path` as [`write`] does. On an error from `fill` or from the disk
-/// the temporary is removed and `path` is untouched.
-pub fn write_with<T, E: From<std::io::Error>>(
+/// stream), then makes it `path` as [`write`] does; `disk` turns an error of the flush or the
+/// rename into the caller's error type. On any error the temporary is removed and `path` is
+/// untouched.
+pub fn write_with<T, E>(
     path: &Path,
     fill: impl FnOnce(&Path) -> Result<T, E>,
+    disk: impl FnOnce(std::io::Error) -> E,
 ) -> Result<T, E> {
     let tmp = temporary(path);
-    let done = fill(&tmp).and_then(|v| finish(&tmp, path).map(|()| v).map_err(E::from));
+    let done = fill(&tmp).and_then(|v| finish(&tmp, path).map(|()| v).map_err(disk));
     if done.is_err() {
         // Best effort: the first error is what the caller needs to see.
         let _ = std::fs::remove_file(&tmp);
@@ -76,13 +91,10 @@ pub fn sync_tree(root: &Path) -> std::io::Result<()> {
 
 /// Makes the complete folder `new` be `target`, whether or not `target` exists: the old one
 /// is moved aside, the new one renamed in, then the old one removed. A crash between the two
-/// renames leaves the old folder beside under `.NAME.old.*`, never a mix of the two.
+/// renames leaves the old folder beside under a [`temporary`] name, never a mix of the two.
 pub fn replace_dir(new: &Path, target: &Path) -> std::io::Result<()> {
     sync_tree(new)?;
-    let aside = target.exists().then(|| {
-        let name = temporary(target);
-        name.with_extension("old")
-    });
+    let aside = target.exists().then(|| temporary(target));
     if let Some(aside) = &aside {
         std::fs::rename(target, aside)?;
     }
@@ -120,11 +132,11 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("a.parquet");
         write(&path, b"old").unwrap();
-        let err = write_with(&path, |tmp| -> std::io::Result<()> {
+        let fill = |tmp: &Path| -> std::io::Result<()> {
             std::fs::write(tmp, b"half")?;
             Err(std::io::Error::other("disk full"))
-        })
-        .unwrap_err();
+        };
+        let err = write_with(&path, fill, |e| e).unwrap_err();
         assert_eq!(err.to_string(), "disk full");
         assert_eq!(std::fs::read(&path).unwrap(), b"old");
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
@@ -135,8 +147,10 @@ mod tests {
         let p = Path::new("/x/y.json");
         let (a, b) = (temporary(p), temporary(p));
         assert_ne!(a, b);
+        assert!(is_temporary(&a.file_name().unwrap().to_string_lossy()));
+        assert!(!is_temporary("y.json"));
         assert_eq!(a.parent(), p.parent());
-        assert!(a.file_name().unwrap().to_string_lossy().starts_with(".y.json."));
+        assert!(a.file_name().unwrap().to_string_lossy().ends_with(".y.json"));
     }
 
     #[test]

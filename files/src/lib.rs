@@ -9,5 +9,5 @@
 mod atomic;
 mod digest;
 
-pub use atomic::{replace_dir, sync_dir, sync_tree, temporary, write, write_with};
+pub use atomic::{is_temporary, replace_dir, sync_dir, sync_tree, temporary, write, write_with};
 pub use digest::{sha256_file, sha256_hex, Sha256Writer};

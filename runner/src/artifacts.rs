@@ -1,9 +1,13 @@
 //! The artifact store's folders as the runner uses them (ARCHITECTURE 4.4), whichever executor
 //! runs the jobs: `objects/<key>` holds finished outputs, `staging/` the attempts under way,
-//! `scratch/<key>` what one attempt leaves for the next. An output becomes an object by one
-//! rename, so a crash never leaves a complete-looking artifact.
+//! `scratch/<key>` what one attempt leaves for the next, `locks/<key>` who runs a key now. An
+//! output becomes an object by one rename after its files and its completion record are on
+//! disk, and only an object whose record matches is a cache hit, so a crash never leaves a
+//! complete-looking artifact.
 
+use crate::completion;
 use crate::exec::{JobOutcome, JobState, RunError};
+use crate::job_lock::JobLock;
 use crate::plan::{ContentHash, PlannedJob};
 use crate::spec::Metric;
 use std::path::{Path, PathBuf};
@@ -30,6 +34,11 @@ pub(crate) fn object(artifacts: &Path, key: &ContentHash) -> PathBuf {
     artifacts.join("objects").join(&key.0)
 }
 
+/// Whether the key's object is there and complete (its files match its completion record).
+pub(crate) fn is_complete(artifacts: &Path, key: &ContentHash) -> bool {
+    completion::check(&object(artifacts, key)).is_ok()
+}
+
 pub(crate) fn scratch(artifacts: &Path, key: &ContentHash) -> PathBuf {
     artifacts.join("scratch").join(&key.0)
 }
@@ -42,19 +51,29 @@ fn read_metrics(dir: &Path) -> Vec<Metric> {
         .collect()
 }
 
-/// Local staging folders are named `<key>.<runner pid>`; those of runners that are gone (killed
-/// mid-job) are garbage. Slurm's (`<key>.slurm`) are not: their tasks may still run.
+/// Local staging folders are named `<key>.<runner pid>...`; those of runners that are gone
+/// (killed mid-job) are garbage once no attempt holds the key's lock. Slurm's (`<key>.slurm`)
+/// are not: their tasks may still run.
 fn remove_dead_staging(staging: &Path) {
+    let Some(artifacts) = staging.parent() else {
+        return;
+    };
     for entry in std::fs::read_dir(staging).into_iter().flatten().flatten() {
         let name = entry.file_name().to_string_lossy().into_owned();
-        let pid = name.rsplit_once('.').and_then(|(_, p)| p.parse::<u32>().ok());
-        if pid.is_some_and(|p| p != std::process::id() && !Path::new(&format!("/proc/{p}")).exists()) {
+        let mut parts = name.split('.');
+        let key = ContentHash(parts.next().unwrap_or_default().into());
+        let pid = parts.next().and_then(|p| p.parse::<u32>().ok());
+        let dead = |p: u32| p != std::process::id() && !Path::new(&format!("/proc/{p}")).exists();
+        if pid.is_some_and(dead) && matches!(JobLock::try_take(artifacts, &key), Ok(Some(_))) {
             let _ = std::fs::remove_dir_all(entry.path());
         }
     }
 }
 
-/// Makes a succeeded attempt's output the job's object, with its metrics.
+/// Makes a succeeded attempt's output the job's object, with its metrics: every file and the
+/// folder flushed to disk, the completion record written last, then one rename. An object
+/// already there stays when it is complete (another runner finished the same key first: same
+/// content) and is replaced when it is not (a crash or a full disk cut it short).
 pub(crate) fn commit(
     artifacts: &Path,
     key: &ContentHash,
@@ -65,13 +84,18 @@ pub(crate) fn commit(
     let lines: String = metrics.iter().map(|m| m.line() + "\n").collect();
     let out_dir = staging.join("out");
     std::fs::create_dir_all(&out_dir).map_err(RunError::store(&out_dir))?;
-    std::fs::write(out_dir.join(METRICS_FILE), lines).map_err(RunError::store(&out_dir))?;
-    match std::fs::rename(&out_dir, &obj) {
-        Ok(()) => Ok(()),
-        // Another runner finished the same key first: same content.
-        Err(_) if obj.is_dir() => Ok(()),
-        Err(e) => Err(RunError::Store { path: obj, source: e }),
+    dyad_files::write(&out_dir.join(METRICS_FILE), lines.as_bytes()).map_err(RunError::store(&out_dir))?;
+    completion::write(&out_dir).map_err(RunError::store(&out_dir))?;
+    dyad_files::sync_tree(&out_dir).map_err(RunError::store(&out_dir))?;
+    if obj.exists() {
+        if completion::check(&obj).is_ok() {
+            return Ok(());
+        }
+        return dyad_files::replace_dir(&out_dir, &obj).map_err(RunError::store(&obj));
     }
+    std::fs::rename(&out_dir, &obj).map_err(RunError::store(&obj))?;
+    let objects = artifacts.join("objects");
+    dyad_files::sync_dir(&objects).map_err(RunError::store(&objects))
 }
 
 /// After an attempt: its staging folder goes; the scratch folder only once the job succeeded,

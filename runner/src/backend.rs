@@ -14,8 +14,16 @@ pub(crate) trait Backend {
     /// Attempts under way at once, at most: the loop starts no more until one ends.
     fn max_running(&self) -> usize;
 
-    /// The staging folder an attempt of the job with this key runs in.
-    fn staging(&self, key: &ContentHash) -> PathBuf;
+    /// The staging folder attempt `attempt` (1, 2, ...) of the job with this key runs in: no
+    /// two runners, nor two runs inside one process, share one.
+    fn staging(&self, key: &ContentHash, attempt: u32) -> PathBuf;
+
+    /// Takes the right to start an attempt of `job` now; false while an attempt of the same key
+    /// is still alive elsewhere (another runner, or one a killed runner left), so the loop
+    /// waits and asks again, and finds the key cached once that attempt commits.
+    fn claim(&mut self, _job: usize, _key: &ContentHash) -> Result<bool, RunError> {
+        Ok(true)
+    }
 
     /// Watches the attempt an earlier runner left in `staging`, instead of starting one;
     /// false when there is none to take over. Asked only before a job's first attempt.
@@ -28,7 +36,8 @@ pub(crate) trait Backend {
     /// Sends out what `start` held back; the loop calls it after each round of `start`s.
     fn flush(&mut self, started: &mut dyn FnMut(usize)) -> Result<(), RunError>;
 
-    /// The loop has taken this job's [`Msg::Done`]: the executor stops tracking the attempt.
+    /// The loop has taken this job's [`Msg::Done`] and committed or discarded its output: the
+    /// executor stops tracking the attempt (and lets go of its claim).
     fn ended(&mut self, job: usize);
 
     /// Stops every attempt under way; each still reports its end as [`Msg::Done`].

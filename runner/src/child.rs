@@ -1,10 +1,14 @@
-//! One job process: started with an optional address-space limit, its stdout read line by line
-//! (metrics and progress arrive while it runs), its stderr kept as a bounded tail, and its end
-//! described in words a user can act on (panic, signal, out of memory).
+//! One job process: started in a process group of its own that dies with the runner (parent-
+//! death signal), holding the job's lock, with an optional address-space limit; its stdout read
+//! line by line (metrics and progress arrive while it runs), its stderr kept as a bounded tail,
+//! and its end described in words a user can act on (panic, signal, out of memory). Whatever
+//! the job left behind in its group is killed before the job is reaped.
 
 use crate::spec::{Metric, Progress};
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader};
+use std::os::fd::RawFd;
+use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Command, ExitStatus, Stdio};
 
@@ -22,16 +26,26 @@ pub struct Ended {
     pub stderr_tail: String,
 }
 
-/// Starts `exe job SPEC` and returns its pid (to stop it when the run is cancelled) and a
-/// handle that blocks until it ends; `on_line` sees each metric and progress line as it is
-/// printed.
+/// How a job process is started, besides its spec.
+pub struct Limits {
+    pub memory_limit_mb: Option<u64>,
+    pub threads: usize,
+    /// An open file the job inherits (its lock): held until the job and all it started are
+    /// gone, whatever happens to the runner.
+    pub inherit_fd: Option<RawFd>,
+}
+
+/// Starts `exe job SPEC` and returns its pid (= its process group, to stop it when the run is
+/// cancelled) and a handle that blocks until it ends; `on_line` sees each metric and progress
+/// line as it is printed. The job is killed when the thread that called this dies, so call it
+/// from a thread that outlives the job (the run loop's).
 pub fn spawn(
     exe: &Path,
     spec: &Path,
-    memory_limit_mb: Option<u64>,
-    threads: usize,
+    limits: &Limits,
     on_line: impl Fn(Line) + Send + 'static,
 ) -> std::io::Result<(u32, impl FnOnce() -> Ended + Send)> {
+    let threads = limits.threads;
     let mut cmd = Command::new(exe);
     // Jobs run side by side: each gets its share of the cores, or OpenMP/MKL pools of every
     // job spin on all of them (two LSTM folds ran 7x slower than one).
@@ -44,8 +58,11 @@ pub fn spawn(
         .arg(spec)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
-        .stderr(Stdio::piped());
-    if let Some(mb) = memory_limit_mb {
+        .stderr(Stdio::piped())
+        // Its own group: a cancel or a failure kills all it started, not only itself.
+        .process_group(0);
+    die_with_runner(&mut cmd, limits.inherit_fd);
+    if let Some(mb) = limits.memory_limit_mb {
         limit_address_space(&mut cmd, mb * 1024 * 1024);
     }
     let mut child = cmd.spawn()?;
@@ -74,6 +91,10 @@ pub fn spawn(
                 on_line(Line::Progress(p));
             }
         }
+        // The job closed its stdout: wait for it to exit without reaping it, so its pid (the
+        // group's id) cannot be reused, then kill what it left in its group, then reap it.
+        wait_unreaped(pid);
+        kill(pid);
         let status = child.wait();
         let stderr_tail = err_thread.join().unwrap_or_default();
         Ended {
@@ -84,19 +105,64 @@ pub fn spawn(
     }))
 }
 
-/// SIGKILL to a job process of this runner (the run was cancelled). Its staging folder is
-/// removed as for any failed job, so nothing half-written remains.
+/// SIGKILL to a job's process group (the run was cancelled, or the job is over). Its staging
+/// folder is removed as for any failed job, so nothing half-written remains.
 pub fn kill(pid: u32) {
-    // SAFETY: kill(2) on a child we spawned and have not reaped yet, so the pid is still ours.
+    // SAFETY: killpg(2) on the group of a child we spawned and have not reaped yet, so the
+    // group id is still ours.
     unsafe {
-        libc::kill(pid as libc::pid_t, libc::SIGKILL);
+        libc::killpg(pid as libc::pid_t, libc::SIGKILL);
+    }
+}
+
+/// Blocks until the child `pid` has exited, leaving it a zombie for `Child::wait` to reap.
+fn wait_unreaped(pid: u32) {
+    loop {
+        // SAFETY: waitid with WNOWAIT on our own child only reads its state.
+        let r = unsafe {
+            let mut info: libc::siginfo_t = std::mem::zeroed();
+            libc::waitid(
+                libc::P_PID,
+                pid as libc::id_t,
+                &mut info,
+                libc::WEXITED | libc::WNOWAIT,
+            )
+        };
+        if r == 0 || std::io::Error::last_os_error().raw_os_error() != Some(libc::EINTR) {
+            return;
+        }
+    }
+}
+
+/// SIGKILL to the job when the runner's thread dies (even by `kill -9`), and `fd` kept open
+/// across exec. A runner that died between fork and prctl sends no signal: the job sees its
+/// new parent and exits at once.
+fn die_with_runner(cmd: &mut Command, fd: Option<RawFd>) {
+    // SAFETY: getpid before the fork; in the child only prctl, getppid and fcntl, which are
+    // async-signal-safe and touch no memory of the parent.
+    let runner = unsafe { libc::getpid() };
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            if libc::getppid() != runner {
+                return Err(std::io::Error::other("the runner died as the job started"));
+            }
+            if let Some(fd) = fd {
+                let flags = libc::fcntl(fd, libc::F_GETFD);
+                if flags < 0 || libc::fcntl(fd, libc::F_SETFD, flags & !libc::FD_CLOEXEC) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+            }
+            Ok(())
+        });
     }
 }
 
 /// RLIMIT_AS in the child only: an allocation beyond it fails inside the job (Rust aborts with
 /// "memory allocation ... failed"), which the runner reports as out of memory.
 fn limit_address_space(cmd: &mut Command, bytes: u64) {
-    use std::os::unix::process::CommandExt;
     // SAFETY: setrlimit is async-signal-safe and touches no memory of the parent.
     unsafe {
         cmd.pre_exec(move || {

@@ -5,11 +5,17 @@
 use crate::backend::{Backend, Done, Ended, Msg, Prepared};
 use crate::child;
 use crate::exec::{RunError, RunOptions};
+use crate::job_lock::JobLock;
 use crate::plan::{ContentHash, Stage};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc;
 use std::time::Instant;
+
+/// Numbers the runners of one process (the queue workers of one `dyad serve`), so their
+/// staging folders differ although their pid is the same.
+static NEXT_RUNNER: AtomicU64 = AtomicU64::new(0);
 
 pub(crate) struct LocalJobs {
     artifacts: PathBuf,
@@ -20,6 +26,10 @@ pub(crate) struct LocalJobs {
     events: mpsc::Sender<Msg>,
     /// Pids of the attempts under way, to kill them when the run is cancelled.
     pids: BTreeMap<usize, u32>,
+    /// The keys' locks, from `claim` until the attempt's output is committed or discarded.
+    locks: BTreeMap<usize, JobLock>,
+    /// This runner among those of its process.
+    runner: u64,
 }
 
 impl LocalJobs {
@@ -32,6 +42,8 @@ impl LocalJobs {
             jobs: opts.jobs,
             events,
             pids: BTreeMap::new(),
+            locks: BTreeMap::new(),
+            runner: NEXT_RUNNER.fetch_add(1, Ordering::Relaxed),
         }
     }
 }
@@ -56,12 +68,25 @@ impl Backend for LocalJobs {
         self.jobs.max(1)
     }
 
-    /// The runner's pid in the name tells the next runner whose folder it is: a dead runner's
-    /// is removed when the store is opened.
-    fn staging(&self, key: &ContentHash) -> PathBuf {
-        self.artifacts
-            .join("staging")
-            .join(format!("{}.{}", key.0, std::process::id()))
+    /// `<key>.<pid>.<runner>.<attempt>`: the pid tells the next runner whose folder it is (a
+    /// dead runner's is removed when the store is opened); the runner and attempt numbers keep
+    /// two runs of one key in one process, and two attempts, apart.
+    fn staging(&self, key: &ContentHash, attempt: u32) -> PathBuf {
+        let name = format!("{}.{}.{}.{attempt}", key.0, std::process::id(), self.runner);
+        self.artifacts.join("staging").join(name)
+    }
+
+    fn claim(&mut self, job: usize, key: &ContentHash) -> Result<bool, RunError> {
+        if self.locks.contains_key(&job) {
+            return Ok(true);
+        }
+        Ok(match JobLock::try_take(&self.artifacts, key)? {
+            Some(lock) => {
+                self.locks.insert(job, lock);
+                true
+            }
+            None => false,
+        })
     }
 
     /// An earlier runner's children are not this runner's to wait for.
@@ -73,15 +98,14 @@ impl Backend for LocalJobs {
         let index = job.index;
         let started_at = Instant::now();
         let lines = self.events.clone();
-        let (pid, wait) = child::spawn(
-            &self.exe,
-            &job.spec,
-            self.memory_limit_mb,
-            self.threads_per_job,
-            move |line| {
-                let _ = lines.send(Msg::Line(index, line));
-            },
-        )
+        let limits = child::Limits {
+            memory_limit_mb: self.memory_limit_mb,
+            threads: self.threads_per_job,
+            inherit_fd: self.locks.get(&index).map(JobLock::fd),
+        };
+        let (pid, wait) = child::spawn(&self.exe, &job.spec, &limits, move |line| {
+            let _ = lines.send(Msg::Line(index, line));
+        })
         .map_err(|source| RunError::Spawn {
             job: job.name,
             exe: self.exe.clone(),
@@ -111,6 +135,7 @@ impl Backend for LocalJobs {
 
     fn ended(&mut self, job: usize) {
         self.pids.remove(&job);
+        self.locks.remove(&job);
     }
 
     fn cancel(&mut self) -> Result<(), RunError> {
@@ -154,15 +179,32 @@ mod tests {
     }
 
     #[test]
-    fn staging_carries_the_pid_and_jobs_zero_still_runs_one() {
+    fn staging_names_the_pid_runner_and_attempt_and_jobs_zero_still_runs_one() {
         let (l, _) = local(0, "dyad");
+        let (other, _) = local(1, "dyad");
         assert_eq!(l.max_running(), 1);
         let key = ContentHash("abc".into());
-        assert_eq!(
-            l.staging(&key),
-            Path::new("store/staging").join(format!("abc.{}", std::process::id()))
-        );
+        let name = |l: &LocalJobs, attempt| l.staging(&key, attempt).file_name().unwrap().to_owned();
+        let pid = std::process::id();
+        assert_eq!(name(&l, 2), std::ffi::OsString::from(format!("abc.{pid}.{}.2", l.runner)));
+        // Two runners of one process (two queue workers), and two attempts, never share one.
+        assert_ne!(name(&l, 1), name(&other, 1));
+        assert_ne!(name(&l, 1), name(&l, 2));
         assert_eq!(l.retries(Stage::Lstm), 0);
+    }
+
+    #[test]
+    fn a_key_claimed_by_one_runner_waits_in_another_until_the_first_is_done() {
+        let dir = tempfile::tempdir().unwrap();
+        let key = ContentHash("k".into());
+        let (mut a, _) = local(1, "dyad");
+        let (mut b, _) = local(1, "dyad");
+        a.artifacts = dir.path().into();
+        b.artifacts = dir.path().into();
+        assert!(a.claim(0, &key).unwrap() && a.claim(0, &key).unwrap(), "a claim is kept");
+        assert!(!b.claim(5, &key).unwrap());
+        a.ended(0);
+        assert!(b.claim(5, &key).unwrap());
     }
 
     #[test]

@@ -7,7 +7,7 @@
 
 use crate::experiment::Experiment;
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -85,7 +85,7 @@ pub struct ContentHash(pub String);
 
 impl ContentHash {
     pub fn of(bytes: &[u8]) -> ContentHash {
-        ContentHash(Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect())
+        ContentHash(dyad_files::sha256_hex(bytes))
     }
     pub fn short(&self) -> &str {
         &self.0[..12]
@@ -112,17 +112,15 @@ pub fn hash_folder(dir: &Path) -> std::io::Result<ContentHash> {
         .filter(|p| p.is_file())
         .collect();
     entries.sort();
-    let mut h = Sha256::new();
+    let mut h = dyad_files::Sha256Writer::default();
     for p in entries {
-        h.update(p.file_name().unwrap_or_default().to_string_lossy().as_bytes());
-        h.update([0]);
-        let bytes = std::fs::read(&p)?;
-        h.update((bytes.len() as u64).to_le_bytes());
-        h.update(&bytes);
+        let mut file = std::fs::File::open(&p)?;
+        h.write_all(p.file_name().unwrap_or_default().to_string_lossy().as_bytes())?;
+        h.write_all(&[0])?;
+        h.write_all(&file.metadata()?.len().to_le_bytes())?;
+        std::io::copy(&mut file, &mut h)?;
     }
-    Ok(ContentHash(
-        h.finalize().iter().map(|b| format!("{b:02x}")).collect(),
-    ))
+    Ok(ContentHash(h.finish().0))
 }
 
 fn key_of(stage: Stage, params: &serde_json::Value, inputs: &[&ContentHash]) -> ContentHash {

@@ -27,6 +27,8 @@ pub(crate) struct Run<'a> {
     running: usize,
     /// The executor was told to stop everything: attempts that fail now were stopped by us.
     killed: bool,
+    /// A ready job waits for another runner's attempt of its key to end.
+    blocked: bool,
 }
 
 /// Runs until no attempt is under way. `events` is the channel the executor reports on; its
@@ -39,7 +41,7 @@ pub(crate) fn drive(
     loop {
         run.settle();
         run.launch(backend)?;
-        if run.running == 0 {
+        if run.running == 0 && !run.blocked {
             return Ok(run.summary());
         }
         if run.cancelled() && !run.killed {
@@ -49,9 +51,10 @@ pub(crate) fn drive(
         match events.recv_timeout(WAKE_EVERY) {
             Ok(Msg::Line(i, line)) => run.line(i, line),
             Ok(Msg::Done(done)) => {
-                backend.ended(done.index);
-                let retries = backend.retries(run.plan[done.index].stage);
-                run.finish(done, retries)?;
+                let (index, stage) = (done.index, run.plan[done.index].stage);
+                // The claim is let go only once the output is committed or discarded.
+                run.finish(done, backend.retries(stage))?;
+                backend.ended(index);
             }
             Err(mpsc::RecvTimeoutError::Timeout) => {}
             Err(mpsc::RecvTimeoutError::Disconnected) => unreachable!("the caller holds a sender"),
@@ -74,6 +77,7 @@ impl<'a> Run<'a> {
             slots: plan.iter().map(|_| JobSlot::default()).collect(),
             running: 0,
             killed: false,
+            blocked: false,
         }
     }
 
@@ -89,7 +93,7 @@ impl<'a> Run<'a> {
             for i in 0..self.plan.len() {
                 let store = self.artifacts;
                 let settled = job_slot::settled(self.plan, &self.slots, i, |key| {
-                    artifacts::object(store, key).is_dir()
+                    artifacts::is_complete(store, key)
                 });
                 if let Some(state) = settled {
                     self.conclude(i, state, 0.0);
@@ -99,17 +103,23 @@ impl<'a> Run<'a> {
         }
     }
 
-    /// Starts the ready jobs the executor has room for, unless the run is cancelled.
+    /// Starts the ready jobs the executor has room for, unless the run is cancelled. A job
+    /// whose key another attempt still holds stays ready, and the run waits for it.
     fn launch(&mut self, backend: &mut dyn Backend) -> Result<(), RunError> {
+        self.blocked = false;
         for i in job_slot::ready(self.plan, &self.slots) {
             if self.cancelled() || self.running >= backend.max_running() {
                 break;
             }
             let job = &self.plan[i];
-            let staging = backend.staging(&job.key);
+            let staging = backend.staging(&job.key, self.slots[i].attempts() + 1);
             // Only before a first attempt: a retry must go out afresh.
             if self.slots[i].attempts() == 0 && backend.adopt(i, &staging) {
                 self.begin(i);
+                continue;
+            }
+            if !backend.claim(i, &job.key)? {
+                self.blocked = true;
                 continue;
             }
             let spec = write_spec(self.plan, i, self.artifacts, &staging)?;
@@ -285,7 +295,7 @@ mod tests {
         fn max_running(&self) -> usize {
             self.max
         }
-        fn staging(&self, key: &ContentHash) -> PathBuf {
+        fn staging(&self, key: &ContentHash, _attempt: u32) -> PathBuf {
             self.artifacts.join("staging").join(&key.0)
         }
         fn adopt(&mut self, job: usize, staging: &Path) -> bool {

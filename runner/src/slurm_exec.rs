@@ -156,7 +156,9 @@ impl Backend for SlurmJobs {
     }
 
     /// No pid in the name: the folder outlives this runner, so the next one finds the task.
-    fn staging(&self, key: &ContentHash) -> PathBuf {
+    /// One name per key, whatever the attempt: a later runner finds the task submitted for it
+    /// there and adopts it (a retry clears the folder first).
+    fn staging(&self, key: &ContentHash, _attempt: u32) -> PathBuf {
         self.artifacts.join("staging").join(format!("{}.slurm", key.0))
     }
 

@@ -28,6 +28,17 @@ pub fn job_process() {
         }
         "sleep" => std::thread::sleep(std::time::Duration::from_secs(60)),
         "sleep_long" => std::thread::sleep(std::time::Duration::from_secs(600)),
+        // Starts a grandchild (`sleep`, in the job's process group), writes both pids to
+        // `pids` in its scratch folder, then sleeps: a job that left something running.
+        "family" => {
+            let scratch = std::path::PathBuf::from(spec["scratch"].as_str().unwrap());
+            std::fs::create_dir_all(&scratch).unwrap();
+            let grandchild = std::process::Command::new("sleep").arg("120").spawn().unwrap();
+            let pids = format!("{} {}", std::process::id(), grandchild.id());
+            std::fs::write(scratch.join("pids.tmp"), pids).unwrap();
+            std::fs::rename(scratch.join("pids.tmp"), scratch.join("pids")).unwrap();
+            std::thread::sleep(std::time::Duration::from_secs(120));
+        }
         // Fails its first attempt, succeeds on the next: the scratch folder survives retries.
         "fail_once" => {
             let scratch = std::path::PathBuf::from(spec["scratch"].as_str().unwrap());
@@ -40,11 +51,24 @@ pub fn job_process() {
             std::fs::create_dir_all(&output).unwrap();
             println!("\n{}", dyad_runner::Metric::new("answer", 43.0).line());
         }
+        // Writes `bytes` of output (a job that may meet a full disk), then reports as "none".
+        "big" => {
+            std::fs::create_dir_all(&output).unwrap();
+            let bytes = spec["params"]["bytes"].as_u64().unwrap() as usize;
+            if let Err(e) = std::fs::write(output.join("big.bin"), vec![7u8; bytes]) {
+                eprintln!("error: writing {}: {e}", output.join("big.bin").display());
+                std::process::exit(5)
+            }
+            println!("\n{}", dyad_runner::Metric::new("answer", 44.0).line());
+        }
         "exit" => {
             eprintln!("error: input folder is empty");
             std::process::exit(3)
         }
-        "none" => {
+        "slow" | "none" => {
+            if spec["params"]["crash"] == "slow" {
+                std::thread::sleep(std::time::Duration::from_secs(1));
+            }
             std::fs::create_dir_all(&output).unwrap();
             std::fs::write(output.join("result.txt"), "ok").unwrap();
             // libtest has printed "test job_process ... " without a newline: start a fresh line.
@@ -64,6 +88,38 @@ pub fn job(name: &str, crash: &str, deps: Vec<(String, usize)>) -> PlannedJob {
         deps,
         raw_input: None,
     }
+}
+
+/// Whether `pid` names a live process (a zombie is not one).
+pub fn alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .is_ok_and(|s| s.rsplit_once(") ").is_some_and(|(_, rest)| !rest.starts_with('Z')))
+}
+
+/// The pids a `family` job wrote into its scratch folder under `artifacts`, once it has.
+pub fn family_pids(artifacts: &std::path::Path, within: std::time::Duration) -> Option<Vec<u32>> {
+    let started = std::time::Instant::now();
+    while started.elapsed() < within {
+        for entry in std::fs::read_dir(artifacts.join("scratch")).into_iter().flatten().flatten() {
+            if let Ok(text) = std::fs::read_to_string(entry.path().join("pids")) {
+                return Some(text.split(' ').map(|p| p.parse().unwrap()).collect());
+            }
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    None
+}
+
+/// Waits until none of `pids` is alive; false if one still is after `within`.
+pub fn all_gone(pids: &[u32], within: std::time::Duration) -> bool {
+    let started = std::time::Instant::now();
+    while pids.iter().any(|&p| alive(p)) {
+        if started.elapsed() > within {
+            return false;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    true
 }
 
 /// A script that starts this test binary's `job_process` as the job process.
