@@ -1,6 +1,5 @@
 use crate::BundleError;
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// Pretty JSON through a `serde_json::Value`, as the package stage's earlier `json!` writer
 /// went: a `Value` sorts object keys, and holds an f32 as the f64 it widens to (printing that
@@ -18,35 +17,13 @@ pub(crate) fn read(path: &Path) -> Result<Vec<u8>, BundleError> {
     })
 }
 
-/// Writes `bytes` to a temporary file beside `path` and renames it over `path`, so a reader
-/// (the node, the registry) never sees half a file, and a crash leaves the old one or none.
+/// Writes `bytes` through the one crash-safe writer (`dyad_files`), so a reader (the node, the
+/// registry) never sees half a file, and a crash leaves the old one or none.
 pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), BundleError> {
-    let err = |source| BundleError::Write {
+    dyad_files::write(path, bytes).map_err(|source| BundleError::Write {
         path: path.into(),
         source,
-    };
-    let tmp = temporary(path);
-    let written = std::fs::File::create(&tmp).and_then(|mut f| {
-        f.write_all(bytes)?;
-        f.sync_all()
-    });
-    match written.and_then(|()| std::fs::rename(&tmp, path)) {
-        Ok(()) => Ok(()),
-        Err(e) => {
-            // Best effort: the write error is what the caller needs to see.
-            let _ = std::fs::remove_file(&tmp);
-            Err(err(e))
-        }
-    }
-}
-
-/// `.NAME.PID.tmp` in the same folder: a rename is only atomic within one file system.
-fn temporary(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    path.with_file_name(format!(".{name}.{}.tmp", std::process::id()))
+    })
 }
 
 #[cfg(test)]

@@ -4,7 +4,6 @@
 
 use crate::model::{Model, ModelError, Window, FEATURES, WINDOW};
 use dyad_bundle::{BundleError, Golden};
-use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -37,14 +36,12 @@ impl Verification {
 }
 
 pub fn sha256_file(path: &Path) -> Result<String, ModelError> {
-    let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
-        path: path.into(),
-        source,
-    })?;
-    Ok(Sha256::digest(&bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect())
+    dyad_files::sha256_file(path)
+        .map(|(hex, _bytes)| hex)
+        .map_err(|source| ModelError::Io {
+            path: path.into(),
+            source,
+        })
 }
 
 impl GoldenFile {

@@ -20,10 +20,12 @@ pub fn write_weights(w: &LstmWeights, path: &Path) -> Result<(), ModelError> {
         .zip(w.fields())
         .map(|((name, shape), v)| (*name, Tensor::from_slice(v).reshape(dims(shape))))
         .collect();
-    Tensor::write_safetensors(&tensors, path).map_err(|e| ModelError::Weights {
+    let err = |message: String| ModelError::Weights {
         path: path.into(),
-        message: e.to_string(),
-    })
+        message,
+    };
+    let fill = |tmp: &Path| Tensor::write_safetensors(&tensors, tmp).map_err(|e| err(e.to_string()));
+    dyad_files::write_with(path, fill, |e| err(e.to_string()))
 }
 
 pub fn read_weights(path: &Path) -> Result<LstmWeights, ModelError> {

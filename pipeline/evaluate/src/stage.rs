@@ -62,7 +62,7 @@ pub fn evaluate_stage(
         .zip([table.markdown(), table.csv(), table.json()])
     {
         let path = io.output.join(file);
-        std::fs::write(&path, text).map_err(|e| EvaluateError::io(&path, e))?;
+        dyad_files::write(&path, text.as_bytes()).map_err(|e| EvaluateError::io(&path, e))?;
     }
     for (quantity, unit, loo) in [
         ("position", "deg", table.loo_position),
@@ -129,7 +129,7 @@ fn window_rows(
         profiles.push((name.clone(), by_row));
     }
     let path = io.output.join(by_row::CSV_FILE);
-    std::fs::write(&path, by_row::csv(&profiles, set.params.target_offset))
+    dyad_files::write(&path, by_row::csv(&profiles, set.params.target_offset).as_bytes())
         .map_err(|e| EvaluateError::io(&path, e))?;
     Ok(rows)
 }

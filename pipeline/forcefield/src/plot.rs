@@ -312,8 +312,12 @@ fn both(
         message,
     };
     font().map_err(|m| err(&png, m))?;
-    draw_png(&BitMapBackend::new(&png, size).into_drawing_area()).map_err(|m| err(&png, m))?;
-    draw_svg(&SVGBackend::new(&svg, size).into_drawing_area()).map_err(|m| err(&svg, m))?;
+    // Through the one crash-safe writer: a killed plot leaves no half PNG.
+    let io = |path: &Path| move |e: std::io::Error| err(path, e.to_string());
+    let png_at = |tmp: &Path| draw_png(&BitMapBackend::new(tmp, size).into_drawing_area()).map_err(|m| err(&png, m));
+    dyad_files::write_with(&png, png_at, io(&png))?;
+    let svg_at = |tmp: &Path| draw_svg(&SVGBackend::new(tmp, size).into_drawing_area()).map_err(|m| err(&svg, m));
+    dyad_files::write_with(&svg, svg_at, io(&svg))?;
     Ok(vec![png, svg])
 }
 

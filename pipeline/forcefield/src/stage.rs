@@ -115,7 +115,7 @@ pub fn forcefield_stage(
     }
     let path = io.output.join(FIELDS_FILE);
     let bytes = serde_json::to_vec_pretty(&grids).map_err(|e| io_error(&path, e))?;
-    std::fs::write(&path, bytes).map_err(|e| io_error(&path, e))?;
+    dyad_files::write(&path, &bytes).map_err(|e| io_error(&path, e))?;
     let files = plot(&io.output, &panels)?;
     sink.metric(Metric::new("plots", (files + 4) as f64));
     Ok(())

@@ -99,7 +99,7 @@ pub fn gmm_stage(table: &Valid<GmmStage>, io: &Folders, sink: &mut dyn Sink) -> 
             )));
             let path = io.output.join(mixture_file(joint, owner));
             let bytes = serde_json::to_vec_pretty(&mixture).map_err(|e| GmmError::io(&path, e))?;
-            std::fs::write(&path, bytes).map_err(|e| GmmError::io(&path, e))?;
+            dyad_files::write(&path, &bytes).map_err(|e| GmmError::io(&path, e))?;
             done += 1;
             sink.progress(done, 4, "mixtures");
         }

@@ -10,7 +10,6 @@ use dyad_lstm::{FoldEvaluation, TrainedLstm};
 use dyad_params::{package::PackageParams, Valid};
 use dyad_stage::{Folders, Metric, Sink};
 use dyad_windows::{Fold, WindowParams, WindowSet};
-use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -24,11 +23,9 @@ const NATIVE_WEIGHTS: &str = "lstm.safetensors";
 const GOLDEN_WINDOWS: usize = 4;
 
 fn sha256_file(path: &Path) -> Result<String, PackageError> {
-    let bytes = std::fs::read(path).map_err(|e| PackageError::io(path, e))?;
-    Ok(Sha256::digest(&bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect())
+    dyad_files::sha256_file(path)
+        .map(|(hex, _bytes)| hex)
+        .map_err(|e| PackageError::io(path, e))
 }
 
 /// Inputs `model` (the fold's lstm output), `windows`, and `evaluate` (its table goes into

@@ -37,11 +37,13 @@ pub struct Summary {
     pub noise_floor: NoiseFloor,
 }
 
+/// What earlier versions named their temporaries; still recognised as ours.
 const PARTIAL_PREFIX: &str = ".partial-";
 
 fn is_ours(name: &str) -> bool {
     name == TRUTH_FILE
         || name.starts_with(PARTIAL_PREFIX)
+        || dyad_files::is_temporary(name)
         || (name.ends_with(".csv") && CorcFileName::parse(name).is_ok())
         || (name.starts_with("Dyad") && name.contains("_Session") && name.ends_with(".mcap"))
 }
@@ -83,24 +85,15 @@ fn prepare_out_dir(out: &Path, overwrite: bool) -> Result<(), SimError> {
     fs::create_dir_all(out).map_err(SimError::io(out))
 }
 
-/// Writes through a temporary name and renames on success, so a complete-looking file is
+/// Writes through the one crash-safe writer (`dyad_files`), so a complete-looking file is
 /// never half-written.
 fn write_atomic<T>(
     dir: &Path,
     name: &str,
     write: impl FnOnce(&Path) -> Result<T, SimError>,
 ) -> Result<(PathBuf, T), SimError> {
-    let tmp = dir.join(format!("{PARTIAL_PREFIX}{name}"));
-    let result = write(&tmp);
-    let value = match result {
-        Ok(v) => v,
-        Err(e) => {
-            let _ = fs::remove_file(&tmp);
-            return Err(e);
-        }
-    };
     let path = dir.join(name);
-    fs::rename(&tmp, &path).map_err(SimError::io(&path))?;
+    let value = dyad_files::write_with(&path, write, SimError::io(&path))?;
     Ok((path, value))
 }
 

@@ -87,13 +87,14 @@ pub fn write_latents(
         Column::new("z_knee_2".into(), f64s(&|i| z[i][3])),
     ];
     let mut df = DataFrame::new_infer_height(cols).map_err(|e| werr(&e))?;
-    let tmp = path.with_extension("partial");
-    let file = std::fs::File::create(&tmp).map_err(|e| werr(&e))?;
-    if let Err(e) = ParquetWriter::new(file).finish(&mut df) {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(werr(&e));
-    }
-    std::fs::rename(&tmp, path).map_err(|e| werr(&e))
+    let fill = |tmp: &Path| {
+        let file = std::fs::File::create(tmp).map_err(|e| werr(&e))?;
+        ParquetWriter::new(file)
+            .finish(&mut df)
+            .map(|_| ())
+            .map_err(|e| werr(&e))
+    };
+    dyad_files::write_with(path, fill, |e| werr(&e))
 }
 
 pub fn read_latents(path: &Path) -> Result<Vec<LatentRow>, StridesError> {

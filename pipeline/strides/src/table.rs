@@ -122,20 +122,15 @@ pub fn write_strides(path: &Path, strides: &[Stride]) -> Result<(), StridesError
         list_column("knee_rad", strides.iter().map(|s| s.knee_rad.clone())),
     ];
     let mut df = DataFrame::new_infer_height(cols).map_err(|e| werr(&e))?;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".partial-{name}"));
-    let file = std::fs::File::create(&tmp).map_err(|e| werr(&e))?;
-    if let Err(e) = ParquetWriter::new(file)
-        .with_compression(ParquetCompression::Zstd(None))
-        .finish(&mut df)
-    {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(werr(&e));
-    }
-    std::fs::rename(&tmp, path).map_err(|e| werr(&e))
+    let fill = |tmp: &Path| {
+        let file = std::fs::File::create(tmp).map_err(|e| werr(&e))?;
+        ParquetWriter::new(file)
+            .with_compression(ParquetCompression::Zstd(None))
+            .finish(&mut df)
+            .map(|_| ())
+            .map_err(|e| werr(&e))
+    };
+    dyad_files::write_with(path, fill, |e| werr(&e))
 }
 
 /// Reads a stride table written by [`write_strides`].

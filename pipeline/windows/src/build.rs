@@ -1,6 +1,5 @@
 use polars::prelude::*;
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 
 pub const SERIES_FILE: &str = "series.f32";
@@ -101,10 +100,7 @@ impl WindowSet {
             }],
             window_dyad: vec![1; ends.len()],
             window_end_row: ends,
-            series_sha256: Sha256::digest(&bytes)
-                .iter()
-                .map(|b| format!("{b:02x}"))
-                .collect(),
+            series_sha256: dyad_files::sha256_hex(&bytes),
             series,
         }
     }
@@ -269,21 +265,15 @@ pub fn build_windows(synced: &Path, out: &Path, params: &WindowParams) -> Result
         segments,
         window_dyad,
         window_end_row,
-        series_sha256: Sha256::digest(&bytes)
-            .iter()
-            .map(|b| format!("{b:02x}"))
-            .collect(),
+        series_sha256: dyad_files::sha256_hex(&bytes),
         series,
     };
     let write = |name: &str, data: &[u8]| {
         let path = out.join(name);
-        let tmp = out.join(format!(".partial-{name}"));
-        std::fs::write(&tmp, data)
-            .and_then(|_| std::fs::rename(&tmp, &path))
-            .map_err(|e| WindowError::Write {
-                path,
-                message: e.to_string(),
-            })
+        dyad_files::write(&path, data).map_err(|e| WindowError::Write {
+            path,
+            message: e.to_string(),
+        })
     };
     write(SERIES_FILE, &bytes)?;
     write(
