@@ -5,9 +5,11 @@
 mod artifacts;
 mod backend;
 mod child;
+mod completion;
 mod exec;
 mod executor;
 mod experiment;
+mod job_lock;
 mod job_slot;
 mod lease;
 mod local;
