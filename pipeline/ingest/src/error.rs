@@ -85,6 +85,9 @@ pub enum IngestError {
         role: &'static str,
     },
 
+    #[error("{raw}: {} streams have two sources each; keep one of each: {}", .each.len(), .each.join("; "))]
+    DuplicateStreams { raw: PathBuf, each: Vec<String> },
+
     #[error("cannot read {path}: {source}")]
     Read {
         path: PathBuf,
@@ -123,6 +126,7 @@ impl IngestError {
             | DuplicateStream { file, .. } => file,
             Read { path, .. } | Write { path, .. } | Input { path, .. } => path,
             NoSession { data, .. } => data,
+            DuplicateStreams { raw, .. } => raw,
             // The input is a folder the job was not given: its name is all there is.
             MissingInput(e) => std::path::Path::new(&e.name),
         }

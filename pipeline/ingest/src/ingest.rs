@@ -1,9 +1,13 @@
 //! `ingest`: every raw log in a folder to one typed Parquet file per stream
-//! (`dyad{N}_session{S}_{patient|therapist}.parquet`) plus `manifest.json`.
+//! (`dyad{N}_session{S}_{patient|therapist}.parquet`) plus `manifest.json`. Which file feeds
+//! which stream is settled from the names (and a session MCAP's summary) before anything is
+//! converted; the output is built beside the folder it replaces ([`OutDir`]).
 
+use crate::atomic;
 use crate::csv_in::read_csv;
 use crate::error::IngestError;
-use crate::mcap_in::{present_fields, read_mcap, write_robot};
+use crate::mcap_in::{present_fields, read_mcap, robots_in, write_robot};
+use crate::out_dir::{OutDir, Owner};
 use crate::rows::RowStats;
 use crate::schema::FIELDS;
 use crate::sink::ParquetSink;
@@ -18,6 +22,12 @@ pub const MANIFEST: &str = "manifest.json";
 pub const GENERATOR: &str = "dyad-ingest";
 /// Patient and therapist logs whose names start within this many seconds are one session.
 pub const SESSION_GAP_S: i64 = 300;
+
+const OWNER: Owner = Owner {
+    report: MANIFEST,
+    generator: GENERATOR,
+    stage: "ingest",
+};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -36,6 +46,9 @@ struct Source {
     session: u32,
     /// The single role of a CSV or a CORC-named MCAP; None for a session MCAP (both robots).
     role: Option<Role>,
+    /// The streams to convert from it: its role, or the robots a session MCAP holds, less
+    /// those another file already provides.
+    streams: Vec<Role>,
     /// Seconds since 1970 from the file name, for session grouping.
     start_s: Option<i64>,
 }
@@ -112,6 +125,7 @@ fn classify(path: &Path) -> Result<Option<Source>, IngestError> {
                 dyad,
                 session,
                 role: None,
+                streams: Vec::new(),
                 start_s: None,
             }));
         }
@@ -123,6 +137,7 @@ fn classify(path: &Path) -> Result<Option<Source>, IngestError> {
             dyad: n.dyad,
             session: 0,
             role: Some(n.role),
+            streams: Vec::new(),
             start_s: Some(n.start_seconds()),
         })),
         Err(e) => Err(IngestError::FileName {
@@ -185,10 +200,14 @@ fn convert(source: &Source, out: &Path) -> Result<Vec<StreamEntry>, IngestError>
             let role = source.role.expect("CSV sources have a role");
             let output = stream_file_name(source.dyad, source.session, role);
             let meta = metadata(source, role);
-            let (res, sink) = read_csv(&source.path, |present| {
-                ParquetSink::new(&out.join(&output), present, meta)
+            let path = out.join(&output);
+            let res = atomic::write_with(&path, |tmp| {
+                let (res, sink) = read_csv(&source.path, |present| {
+                    ParquetSink::new(tmp, &path, present, meta)
+                })?;
+                sink.finish()?;
+                Ok(res)
             })?;
-            sink.finish()?;
             let rate = res.stats.rate_hz();
             Ok(vec![StreamEntry {
                 source: source.path.clone(),
@@ -206,10 +225,9 @@ fn convert(source: &Source, out: &Path) -> Result<Vec<StreamEntry>, IngestError>
         }
         SourceFormat::Mcap => {
             let contents = read_mcap(&source.path)?;
-            let mut entries = Vec::new();
-            let mut sinks = Vec::new();
+            let mut entries: Vec<StreamEntry> = Vec::new();
             for (&role, messages) in &contents.robots {
-                if source.role.is_some_and(|r| r != role) {
+                if !source.streams.contains(&role) {
                     continue;
                 }
                 let output = stream_file_name(source.dyad, source.session, role);
@@ -220,9 +238,24 @@ fn convert(source: &Source, out: &Path) -> Result<Vec<StreamEntry>, IngestError>
                     .filter(|(_, p)| !**p)
                     .map(|(f, _)| f.corc)
                     .collect();
-                let mut sink = ParquetSink::new(&out.join(&output), present, metadata(source, role));
-                let stats = write_robot(&source.path, role, messages, &mut sink)?;
-                sinks.push(sink);
+                let path = out.join(&output);
+                let written = atomic::write_with(&path, |tmp| {
+                    let mut sink = ParquetSink::new(tmp, &path, present, metadata(source, role));
+                    let stats = write_robot(&source.path, role, messages, &mut sink)?;
+                    sink.finish()?;
+                    Ok(stats)
+                });
+                let stats = match written {
+                    Ok(stats) => stats,
+                    Err(e) => {
+                        // All robots of the file or none: a kept-going ingest lists the file
+                        // as failed, so none of its streams may stay.
+                        for done in &entries {
+                            let _ = std::fs::remove_file(out.join(&done.output));
+                        }
+                        return Err(e);
+                    }
+                };
                 entries.push(StreamEntry {
                     source: source.path.clone(),
                     format: source.format,
@@ -237,54 +270,83 @@ fn convert(source: &Source, out: &Path) -> Result<Vec<StreamEntry>, IngestError>
                     ignored_columns: contents.ignored_topics.len(),
                 });
             }
-            // Rename only after every robot of the file converted.
-            for sink in sinks {
-                sink.finish()?;
-            }
             Ok(entries)
         }
     }
 }
 
-fn prepare_out(out: &Path) -> Result<(), IngestError> {
-    let bad = |message: String| IngestError::Input {
-        path: out.into(),
-        message,
-    };
-    if out.is_dir() {
-        let names: Vec<String> = std::fs::read_dir(out)
-            .map_err(|source| IngestError::Read {
-                path: out.into(),
-                source,
-            })?
-            .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
-            .collect();
-        if !names.is_empty() {
-            let manifest = std::fs::read_to_string(out.join(MANIFEST)).unwrap_or_default();
-            if !manifest.contains(&format!("\"generator\": \"{GENERATOR}\"")) {
-                return Err(bad(format!(
-                    "output folder is not empty and holds no earlier ingest (found {}); choose a new folder",
-                    names[0]
-                )));
-            }
-            let ours = |n: &str| n == MANIFEST || n.ends_with(".parquet") || n.starts_with(".partial-");
-            // Check everything before removing anything.
-            if let Some(foreign) = names.iter().find(|n| !ours(n)) {
-                return Err(bad(format!(
-                    "{foreign} was not written by dyad ingest; move it away"
-                )));
-            }
-            for n in names {
-                std::fs::remove_file(out.join(&n)).map_err(|e| bad(format!("cannot replace {n}: {e}")))?;
-            }
+/// The streams each source holds: a CSV's or CORC-named MCAP's from its name, a session
+/// MCAP's from its summary (channels, not data).
+fn find_streams(source: &Source) -> Result<Vec<Role>, IngestError> {
+    match source.role {
+        Some(role) => Ok(vec![role]),
+        None => Ok(robots_in(&source.path)?.into_iter().collect()),
+    }
+}
+
+/// Two sources of one stream (a CSV and a session MCAP of the same session, say). The first by
+/// path keeps the stream. With `keep_going` the others lose it and are listed as failures;
+/// without, every duplicate is reported at once, naming both files.
+fn settle_duplicates(
+    raw: &Path,
+    sources: &mut [Source],
+    keep_going: bool,
+    failures: &mut Vec<Failure>,
+) -> Result<(), IngestError> {
+    let mut claims: Vec<(u32, u32, Role, PathBuf, usize)> = sources
+        .iter()
+        .enumerate()
+        .flat_map(|(i, s)| {
+            s.streams
+                .iter()
+                .map(move |&r| (s.dyad, s.session, r, s.path.clone(), i))
+        })
+        .collect();
+    claims.sort();
+    let mut duplicates = Vec::new();
+    let mut first: Option<&(u32, u32, Role, PathBuf, usize)> = None;
+    for c in &claims {
+        match first {
+            Some(f) if (f.0, f.1, f.2) == (c.0, c.1, c.2) => duplicates.push((
+                c.4,
+                c.2,
+                IngestError::DuplicateStream {
+                    file: c.3.clone(),
+                    other: f.3.clone(),
+                    dyad: c.0,
+                    session: c.1,
+                    role: c.2.as_str(),
+                },
+            )),
+            _ => first = Some(c),
         }
     }
-    std::fs::create_dir_all(out).map_err(|e| bad(format!("cannot create: {e}")))
+    if duplicates.is_empty() {
+        return Ok(());
+    }
+    if !keep_going {
+        if duplicates.len() == 1 {
+            return Err(duplicates.remove(0).2);
+        }
+        return Err(IngestError::DuplicateStreams {
+            raw: raw.into(),
+            each: duplicates.iter().map(|(_, _, e)| e.to_string()).collect(),
+        });
+    }
+    for (i, role, e) in duplicates {
+        sources[i].streams.retain(|&r| r != role);
+        failures.push(Failure {
+            source: sources[i].path.clone(),
+            error: e.to_string(),
+        });
+    }
+    Ok(())
 }
 
 /// Ingests every `.csv` and `.mcap` directly in `raw`. Without `keep_going` the first bad
-/// file stops the ingest and nothing stays in `out`; with it, good files are ingested and the
-/// failures listed in the manifest.
+/// file stops the ingest and `out` stays as it was (an earlier ingest there is kept whole);
+/// with it, good files are ingested and the failures listed in the manifest. The new output
+/// replaces `out` only once complete.
 pub fn ingest(
     raw: &Path,
     out: &Path,
@@ -320,7 +382,25 @@ pub fn ingest(
         });
     }
     assign_sessions(&mut sources);
-    prepare_out(out)?;
+    let mut named = Vec::with_capacity(sources.len());
+    for mut s in sources {
+        match find_streams(&s) {
+            Ok(streams) => {
+                s.streams = streams;
+                named.push(s);
+            }
+            Err(e) if opts.keep_going => failures.push(Failure {
+                source: s.path.clone(),
+                error: e.to_string(),
+            }),
+            Err(e) => return Err(e),
+        }
+    }
+    let mut sources = named;
+    settle_duplicates(raw, &mut sources, opts.keep_going, &mut failures)?;
+    sources.retain(|s| !s.streams.is_empty());
+    let dir = OutDir::begin(out, &OWNER)?;
+    let building = dir.path();
 
     let done = AtomicUsize::new(0);
     let stop = AtomicBool::new(false);
@@ -340,7 +420,7 @@ pub fn ingest(
                 if stop.load(Ordering::SeqCst) {
                     return None;
                 }
-                let r = convert(source, out);
+                let r = convert(source, building);
                 if r.is_err() && !opts.keep_going {
                     stop.store(true, Ordering::SeqCst);
                 }
@@ -369,54 +449,22 @@ pub fn ingest(
             None => {}
         }
     }
-    // Two sources for the same stream: keep the first (by path), report the other.
-    streams
-        .sort_by(|a, b| (a.dyad, a.session, a.role, &a.source).cmp(&(b.dyad, b.session, b.role, &b.source)));
-    let mut kept: Vec<StreamEntry> = Vec::new();
-    for s in streams {
-        if let Some(prev) = kept
-            .last()
-            .filter(|p| (p.dyad, p.session, p.role) == (s.dyad, s.session, s.role))
-        {
-            let e = IngestError::DuplicateStream {
-                file: s.source.clone(),
-                other: prev.source.clone(),
-                dyad: s.dyad,
-                session: s.session,
-                role: s.role,
-            };
-            failures.push(Failure {
-                source: s.source.clone(),
-                error: e.to_string(),
-            });
-            first_error.get_or_insert(e);
-            continue;
-        }
-        kept.push(s);
-    }
     if let (Some(e), false) = (first_error, opts.keep_going) {
-        // All or nothing: remove what this run wrote.
-        for s in &kept {
-            let _ = std::fs::remove_file(out.join(&s.output));
-        }
+        // All or nothing: the new folder goes when `dir` drops.
         return Err(e);
     }
+    streams.sort_by(|a, b| (a.dyad, a.session, a.role).cmp(&(b.dyad, b.session, b.role)));
     failures.sort_by(|a, b| a.source.cmp(&b.source));
     let manifest = Manifest {
         generator: GENERATOR,
         raw_dir: raw.into(),
-        streams: kept,
+        streams,
         failures,
         units: FIELDS.iter().map(|f| (f.name, f.unit)).collect(),
     };
     let text = serde_json::to_vec_pretty(&manifest).expect("manifest serialises");
-    let tmp = out.join(format!(".partial-{MANIFEST}"));
-    let write_err = |e: std::io::Error| IngestError::Write {
-        path: out.join(MANIFEST),
-        message: e.to_string(),
-    };
-    std::fs::write(&tmp, text).map_err(write_err)?;
-    std::fs::rename(&tmp, out.join(MANIFEST)).map_err(write_err)?;
+    atomic::write(&building.join(MANIFEST), &text)?;
+    dir.commit()?;
     Ok(manifest)
 }
 

@@ -6,10 +6,12 @@
 //! `source`). Time is sorted and unique: a row repeating the previous row's time is a
 //! duplicate and dropped; time going backwards is an error.
 
+mod atomic;
 mod csv_in;
 mod error;
 mod ingest;
 mod mcap_in;
+mod out_dir;
 mod rows;
 pub mod schema;
 mod sink;

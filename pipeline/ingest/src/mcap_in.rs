@@ -10,7 +10,7 @@ use crate::sink::ParquetSink;
 use dyad_formats::ros2::{AnyJointState, CorcState, JOINT_NAMES};
 use dyad_formats::Role;
 use sha2::{Digest, Sha256};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
 /// The messages of one robot in one MCAP file.
@@ -34,22 +34,122 @@ pub fn role_of_robot(robot: &str) -> Option<Role> {
     }
 }
 
-pub fn read_mcap(path: &Path) -> Result<McapContents, IngestError> {
-    let bytes = std::fs::read(path).map_err(|source| IngestError::Read {
+fn read_bytes(path: &Path) -> Result<Vec<u8>, IngestError> {
+    std::fs::read(path).map_err(|source| IngestError::Read {
         path: path.into(),
         source,
-    })?;
+    })
+}
+
+fn mcap_error(path: &Path, message: String) -> IngestError {
+    IngestError::Mcap {
+        file: path.into(),
+        message,
+    }
+}
+
+/// `roles`, or the error of a file with no robot's joint states.
+fn some_robot(path: &Path, roles: BTreeSet<Role>) -> Result<BTreeSet<Role>, IngestError> {
+    if roles.is_empty() {
+        return Err(mcap_error(
+            path,
+            "no sensor_msgs/msg/JointState on /X2_SRA_A/joint_states or /X2_SRA_B/joint_states".into(),
+        ));
+    }
+    Ok(roles)
+}
+
+/// The robot of a `/<robot>/<leaf>` channel whose schema is one of `schemas`.
+fn robot_of(topic: &str, schema: &str, leaf: &str, schemas: &[&str]) -> Option<Role> {
+    let mut parts = topic.trim_start_matches('/').splitn(2, '/');
+    let (robot, rest) = (parts.next().unwrap_or(""), parts.next().unwrap_or(""));
+    role_of_robot(robot).filter(|_| rest == leaf && schemas.contains(&schema))
+}
+
+/// The robot whose joint states a channel carries, if any; the one test both the summary and
+/// the reader use, so they agree on which robots a file holds.
+fn joint_states_role(topic: &str, schema: &str) -> Option<Role> {
+    robot_of(
+        topic,
+        schema,
+        "joint_states",
+        &["sensor_msgs/msg/JointState", "sensor_msgs/JointState"],
+    )
+}
+
+/// The robots whose joint states a session MCAP holds, known before any data is read: from
+/// the summary section at the end of the file (its channels and their message counts). A
+/// file without one (an unfinished recording) is scanned instead, without decoding messages.
+pub fn robots_in(path: &Path) -> Result<BTreeSet<Role>, IngestError> {
+    if let Some(summary) = read_summary(path)? {
+        if !summary.channels.is_empty() {
+            // Counts per channel, where the writer kept them; a channel with none is assumed used.
+            let counts = summary
+                .stats
+                .as_ref()
+                .map(|s| &s.channel_message_counts)
+                .filter(|c| !c.is_empty());
+            let roles: BTreeSet<Role> = summary
+                .channels
+                .iter()
+                .filter(|(id, _)| counts.is_none_or(|c| c.get(id).is_some_and(|&n| n > 0)))
+                .filter_map(|(_, ch)| {
+                    let schema = ch.schema.as_ref().map_or("", |s| s.name.as_str());
+                    joint_states_role(&ch.topic, schema)
+                })
+                .collect();
+            return some_robot(path, roles);
+        }
+    }
+    let bytes = read_bytes(path)?;
+    let stream = mcap::MessageStream::new(&bytes).map_err(|e| mcap_error(path, e.to_string()))?;
+    let mut roles = BTreeSet::new();
+    for (index, message) in stream.enumerate() {
+        let message = message.map_err(|e| mcap_error(path, format!("{e} (after {index} messages)")))?;
+        let schema = message.channel.schema.as_ref().map_or("", |s| s.name.as_str());
+        roles.extend(joint_states_role(&message.channel.topic, schema));
+    }
+    some_robot(path, roles)
+}
+
+/// The summary section, read by seeking to the footer; None where the file has none or it
+/// cannot be read (the scan then reports what is wrong).
+fn read_summary(path: &Path) -> Result<Option<mcap::Summary>, IngestError> {
+    use mcap::sans_io::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
+    use std::io::{Read, Seek};
+    let read_err = |source| IngestError::Read {
+        path: path.into(),
+        source,
+    };
+    let mut file = std::fs::File::open(path).map_err(read_err)?;
+    let size = file.metadata().map_err(read_err)?.len();
+    let mut reader = SummaryReader::new_with_options(SummaryReaderOptions::default().with_file_size(size));
+    while let Some(event) = reader.next_event() {
+        match event {
+            Ok(SummaryReadEvent::ReadRequest(n)) => match file.read(reader.insert(n)) {
+                Ok(read) => reader.notify_read(read),
+                Err(_) => return Ok(None),
+            },
+            Ok(SummaryReadEvent::SeekRequest(to)) => match file.seek(to) {
+                Ok(pos) => reader.notify_seeked(pos),
+                Err(_) => return Ok(None),
+            },
+            Err(_) => return Ok(None),
+        }
+    }
+    Ok(reader.finish())
+}
+
+pub fn read_mcap(path: &Path) -> Result<McapContents, IngestError> {
+    let bytes = read_bytes(path)?;
     let sha256 = Sha256::digest(&bytes)
         .iter()
         .map(|b| format!("{b:02x}"))
         .collect();
-    let bad = |message: String| IngestError::Mcap {
-        file: path.into(),
-        message,
-    };
+    let bad = |message: String| mcap_error(path, message);
     let stream = mcap::MessageStream::new(&bytes).map_err(|e| bad(e.to_string()))?;
     let mut robots: BTreeMap<Role, RobotMessages> = BTreeMap::new();
-    let mut ignored = std::collections::BTreeSet::new();
+    let mut ignored = BTreeSet::new();
     for (index, message) in stream.enumerate() {
         let message = message.map_err(|e| bad(format!("{e} (after {index} messages)")))?;
         let topic = &message.channel.topic;
@@ -59,21 +159,19 @@ pub fn read_mcap(path: &Path) -> Result<McapContents, IngestError> {
             .as_ref()
             .map(|s| s.name.as_str())
             .unwrap_or("");
-        let mut parts = topic.trim_start_matches('/').splitn(2, '/');
-        let (robot, leaf) = (parts.next().unwrap_or(""), parts.next().unwrap_or(""));
-        let role = role_of_robot(robot);
         let msg_err = |m: String| IngestError::Message {
             file: path.into(),
             topic: topic.clone(),
             index: index as u64,
             message: m,
         };
-        match (role, leaf, schema) {
-            (Some(role), "joint_states", "sensor_msgs/msg/JointState" | "sensor_msgs/JointState") => {
+        let corc_role = robot_of(topic, schema, "corc_state", &["dyad_msgs/msg/CorcState"]);
+        match (joint_states_role(topic, schema), corc_role) {
+            (Some(role), _) => {
                 let js = AnyJointState::decode(&message.data).map_err(|e| msg_err(e.to_string()))?;
                 robots.entry(role).or_default().joints.push(js);
             }
-            (Some(role), "corc_state", "dyad_msgs/msg/CorcState") => {
+            (None, Some(role)) => {
                 let cs = CorcState::decode(&message.data).map_err(|e| msg_err(e.to_string()))?;
                 robots.entry(role).or_default().corc.push(cs);
             }
@@ -83,11 +181,7 @@ pub fn read_mcap(path: &Path) -> Result<McapContents, IngestError> {
         }
     }
     robots.retain(|_, m| !m.joints.is_empty());
-    if robots.is_empty() {
-        return Err(bad(
-            "no sensor_msgs/msg/JointState on /X2_SRA_A/joint_states or /X2_SRA_B/joint_states".into(),
-        ));
-    }
+    some_robot(path, robots.keys().copied().collect())?;
     Ok(McapContents {
         sha256,
         robots,

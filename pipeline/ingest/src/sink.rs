@@ -1,5 +1,6 @@
-//! Streams rows into a Parquet file through a temporary name: memory stays bounded by one
-//! chunk, and the final name appears only when the whole file is written.
+//! Streams rows into a Parquet file: memory stays bounded by one chunk. The sink writes the
+//! temporary that [`crate::atomic::write_with`] gives it, so the final name appears only when
+//! the whole file is written and flushed.
 
 use crate::error::IngestError;
 use crate::schema::{Kind, FIELDS};
@@ -15,19 +16,17 @@ pub struct ParquetSink {
     present: Vec<bool>,
     writer: Option<polars::io::parquet::write::BatchedWriter<File>>,
     metadata: Vec<(String, String)>,
-    tmp: PathBuf,
+    /// Where the rows go (a temporary).
+    file: PathBuf,
+    /// The final name, for messages.
     path: PathBuf,
     rows: u64,
-    done: bool,
 }
 
 impl ParquetSink {
-    /// `present[i]` says whether the source has field i; absent fields are written as nulls.
-    pub fn new(path: &Path, present: Vec<bool>, metadata: Vec<(String, String)>) -> ParquetSink {
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
+    /// Writes `file`; errors name `path`, the name it will have. `present[i]` says whether the
+    /// source has field i; absent fields are written as nulls.
+    pub fn new(file: &Path, path: &Path, present: Vec<bool>, metadata: Vec<(String, String)>) -> ParquetSink {
         ParquetSink {
             columns: (0..FIELDS.len())
                 .map(|_| Vec::with_capacity(CHUNK_ROWS))
@@ -35,10 +34,9 @@ impl ParquetSink {
             present,
             writer: None,
             metadata,
-            tmp: path.with_file_name(format!(".partial-{name}")),
+            file: file.into(),
             path: path.into(),
             rows: 0,
-            done: false,
         }
     }
 
@@ -83,7 +81,7 @@ impl ParquetSink {
     fn flush(&mut self) -> Result<(), IngestError> {
         let df = self.chunk_frame()?;
         if self.writer.is_none() {
-            let file = File::create(&self.tmp).map_err(|e| self.err(e))?;
+            let file = File::create(&self.file).map_err(|e| self.err(e))?;
             let w = ParquetWriter::new(file)
                 .with_compression(ParquetCompression::Lz4Raw)
                 .set_parallel(false)
@@ -99,8 +97,8 @@ impl ParquetSink {
         })
     }
 
-    /// Writes the remaining rows and the footer, then renames the file into place.
-    pub fn finish(mut self) -> Result<PathBuf, IngestError> {
+    /// Writes the remaining rows and the footer and closes the file.
+    pub fn finish(mut self) -> Result<(), IngestError> {
         if self.rows == 0 {
             return Err(self.err("no rows to write"));
         }
@@ -109,18 +107,6 @@ impl ParquetSink {
         }
         let w = self.writer.take().expect("at least one chunk was written");
         w.finish().map_err(|e| self.err(e))?;
-        drop(w);
-        std::fs::rename(&self.tmp, &self.path).map_err(|e| self.err(e))?;
-        self.done = true;
-        Ok(self.path.clone())
-    }
-}
-
-impl Drop for ParquetSink {
-    fn drop(&mut self) {
-        if !self.done {
-            self.writer = None;
-            let _ = std::fs::remove_file(&self.tmp);
-        }
+        Ok(())
     }
 }

@@ -28,8 +28,10 @@ pub use clock::{ClockMap, StampSource};
 pub use report::{EpisodeSpan, Gap, SessionReport, SyncReport};
 pub use xcorr::LagEstimate;
 
+use crate::atomic;
 use crate::error::IngestError;
 use crate::ingest::MANIFEST;
+use crate::out_dir::{OutDir, Owner};
 use columns::Side;
 use grid::{Grid, Rows};
 use rayon::prelude::*;
@@ -39,6 +41,12 @@ use std::path::{Path, PathBuf};
 use stream::Stream;
 
 pub const REPORT: &str = "sync_report.json";
+pub const GENERATOR: &str = "dyad-sync";
+const OWNER: Owner = Owner {
+    report: REPORT,
+    generator: GENERATOR,
+    stage: "sync",
+};
 const JOINTS: [&str; 4] = ["left_hip", "left_knee", "right_hip", "right_knee"];
 const MIRROR: [usize; 4] = [2, 3, 0, 1];
 
@@ -115,7 +123,9 @@ fn sync_session(s: &Session, out: &Path, opts: &SyncOptions) -> Result<SessionRe
     })
 }
 
-/// Syncs every session of an ingest output (`data`, with its manifest.json) into `out`.
+/// Syncs every session of an ingest output (`data`, with its manifest.json) into `out`: new,
+/// empty or an earlier sync, which is replaced only once every session is written (a failed
+/// sync leaves it as it was).
 pub fn sync(
     data: &Path,
     out: &Path,
@@ -139,10 +149,8 @@ pub fn sync(
         let slot = if s["role"] == "patient" { 0 } else { 1 };
         pairs.entry(key).or_default()[slot] = s["output"].as_str().map(|o| data.join(o));
     }
-    std::fs::create_dir_all(out).map_err(|e| IngestError::Write {
-        path: out.into(),
-        message: e.to_string(),
-    })?;
+    let dir = OutDir::begin(out, &OWNER)?;
+    let building = dir.path();
     let mut skipped = Vec::new();
     let mut jobs = Vec::new();
     for ((dyad, session), [p, t]) in &pairs {
@@ -162,7 +170,7 @@ pub fn sync(
     let sessions = jobs
         .par_iter()
         .map(|job| {
-            let r = sync_session(job, out, opts);
+            let r = sync_session(job, building, opts);
             progress(
                 done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1,
                 jobs.len(),
@@ -171,15 +179,13 @@ pub fn sync(
         })
         .collect::<Result<Vec<SessionReport>, IngestError>>()?;
     let report = SyncReport {
-        generator: "dyad-sync",
+        generator: GENERATOR,
         options: opts.clone(),
         sessions,
         skipped,
     };
     let text = serde_json::to_vec_pretty(&report).expect("report serialises");
-    std::fs::write(out.join(REPORT), text).map_err(|e| IngestError::Write {
-        path: out.join(REPORT),
-        message: e.to_string(),
-    })?;
+    atomic::write(&building.join(REPORT), &text)?;
+    dir.commit()?;
     Ok(report)
 }

@@ -2,6 +2,7 @@
 //! the clock map, the mirroring) in its key-value metadata.
 
 use super::clock::ClockMap;
+use crate::atomic;
 use crate::error::IngestError;
 use polars::prelude::*;
 use std::collections::BTreeMap;
@@ -34,30 +35,29 @@ pub fn metadata(
     ]
 }
 
-/// Writes `out/name` through a temporary name, so that a failed or interrupted write never
-/// leaves a file that looks finished to the next stage.
+/// Writes `out/name` crash-safely ([`crate::atomic`]), so that a failed or interrupted write
+/// never leaves a file that looks finished to the next stage.
 pub fn parquet(
     out: &Path,
     name: &str,
     columns: Vec<Column>,
     meta: Vec<(String, String)>,
 ) -> Result<(), IngestError> {
+    let path = out.join(name);
     let werr = |e: &dyn std::fmt::Display| IngestError::Write {
-        path: out.join(name),
+        path: path.clone(),
         message: e.to_string(),
     };
     let mut df = DataFrame::new_infer_height(columns).map_err(|e| werr(&e))?;
-    let tmp = out.join(format!(".partial-{name}"));
-    let file = std::fs::File::create(&tmp).map_err(|e| werr(&e))?;
-    let written = ParquetWriter::new(file)
-        .with_compression(ParquetCompression::Zstd(None))
-        .with_key_value_metadata(Some(KeyValueMetadata::from_static(meta)))
-        .finish(&mut df);
-    if let Err(e) = written {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(werr(&e));
-    }
-    std::fs::rename(&tmp, out.join(name)).map_err(|e| werr(&e))
+    atomic::write_with(&path, |tmp| {
+        let file = std::fs::File::create(tmp).map_err(|e| werr(&e))?;
+        ParquetWriter::new(file)
+            .with_compression(ParquetCompression::Zstd(None))
+            .with_key_value_metadata(Some(KeyValueMetadata::from_static(meta)))
+            .finish(&mut df)
+            .map_err(|e| werr(&e))?;
+        Ok(())
+    })
 }
 
 #[cfg(test)]
