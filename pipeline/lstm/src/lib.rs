@@ -2,16 +2,20 @@
 //! trained per fold with checkpoints, evaluated as rMSE over whole target windows, and traced
 //! to one TorchScript module in raw units.
 
+mod adam;
+mod checkpoint;
 mod grouped;
 mod inference;
 mod params;
 mod stage;
 mod train;
 
+pub use adam::Adam;
+pub use checkpoint::FILE as CHECKPOINT_FILE;
 pub use grouped::{GroupedLstm, GROUPS, HIDDEN, INPUTS};
 pub use inference::{from_native_weights, native_weights, trace, Output, UnrolledLstm};
 pub use params::{LstmError, LstmParams, Schedule, ValidLstmParams};
 pub use stage::{
     feature_metrics, lstm_stage, FoldEvaluation, FoldJob, LstmJob, EVALUATION_FILE, FEATURE_UNITS,
 };
-pub use train::{raw_batch, train, EpochReport, LstmMeta, Normalisation, TrainedLstm};
+pub use train::{raw_batch, train, EpochReport, LstmMeta, Normalisation, Progress, TrainedLstm};

@@ -1,7 +1,7 @@
 //! The lstm stage: one fold trained, evaluated on its test windows and saved, with the fold's
 //! `evaluation.json` (what the evaluate and package stages read back).
 
-use crate::{train, LstmError, LstmParams, ValidLstmParams};
+use crate::{train, LstmError, LstmParams, Progress, ValidLstmParams};
 use dyad_stage::{Folders, Metric, Sink};
 use dyad_windows::Fold;
 use serde::{Deserialize, Serialize};
@@ -146,15 +146,17 @@ pub fn lstm_stage(lstm: &LstmJob, io: &Folders, sink: &mut dyn Sink) -> Result<F
         &split.validation,
         params,
         io.scratch.as_deref(),
-        &mut |e| {
-            for (key, v) in [
-                ("st_train_loss", e.train_loss),
-                ("st_validation_loss", e.validation_loss),
-                ("st_learning_rate", e.learning_rate),
-            ] {
-                sink.metric(label(Metric::new(key, v)).at_step(e.epoch as i64));
+        &mut |progress| {
+            if let Progress::Epoch(e) = progress {
+                for (key, v) in [
+                    ("st_train_loss", e.train_loss),
+                    ("st_validation_loss", e.validation_loss),
+                    ("st_learning_rate", e.learning_rate),
+                ] {
+                    sink.metric(label(Metric::new(key, v)).at_step(e.epoch as i64));
+                }
+                sink.progress(e.epoch, epochs, "epochs");
             }
-            sink.progress(e.epoch, epochs, "epochs");
         },
     )?;
     let meta = &model.meta;

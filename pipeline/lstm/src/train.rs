@@ -1,16 +1,21 @@
-//! Training one fold: batches gathered from the window set, Adam, optional cosine schedule and
-//! early stopping, the best epoch's weights kept, and a checkpoint after every epoch so a killed
-//! job resumes from its last finished epoch (the batch order of epoch e depends only on the seed
-//! and e, so a resumed run sees the same batches; Adam's moments restart from zero).
+//! Training one fold: batches gathered from the window set, Adam (ours, `adam.rs`), optional
+//! cosine schedule and early stopping, the best epoch's weights kept, and a checkpoint after
+//! every epoch (`checkpoint.rs`) so a killed job resumes from its last finished epoch and ends
+//! bit for bit where an uninterrupted one ends: the checkpoint holds the weights, Adam's
+//! moments and step count, the best weights and the history, and the batch order of epoch e
+//! depends only on the seed and e.
 
+use crate::adam::Adam;
+use crate::checkpoint::{self, State};
 use crate::grouped::{GroupedLstm, GROUPS};
 use crate::params::{LstmError, LstmParams, Schedule, ValidLstmParams};
 use dyad_windows::WindowSet;
 use rand_chacha::ChaCha8Rng;
 use rand_core::{RngCore, SeedableRng};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::Path;
-use tch::{nn, nn::OptimizerConfig, Device, Kind, Tensor};
+use tch::{nn, Device, Kind, Tensor};
 
 /// Per-feature mean and std of inputs and targets on the training split (identity when
 /// `normalise` is off).
@@ -160,13 +165,30 @@ fn loss_on(lstm: &GroupedLstm, set: &WindowSet, idx: &[usize], s: &Scales, devic
     sum / n.max(1) as f64
 }
 
-#[derive(Serialize, Deserialize)]
-struct Checkpoint {
-    params: LstmParams,
-    epoch: usize,
-    best_epoch: usize,
-    best_validation_loss: f64,
-    history: Vec<EpochReport>,
+/// What [`train`] reports as it goes.
+#[derive(Debug)]
+pub enum Progress<'a> {
+    /// Training starts after epoch `resumed_after` (0: from the start); `ignored` says why a
+    /// checkpoint found in the folder was not used.
+    Started {
+        resumed_after: usize,
+        ignored: Option<String>,
+    },
+    /// Batch `batch` of `batches` of `epoch` took its step.
+    Batch {
+        epoch: usize,
+        batch: usize,
+        batches: usize,
+    },
+    /// An epoch trained and validated; its checkpoint is written next.
+    Epoch(&'a EpochReport),
+    /// The checkpoint after `epoch` is on disk.
+    Checkpointed { epoch: usize },
+}
+
+/// Early stopping: `patience` epochs without a better validation loss.
+fn stopped_early(p: &LstmParams, state: &State) -> bool {
+    p.patience > 0 && state.epoch > 0 && state.epoch - state.best_epoch >= p.patience
 }
 
 /// Trains the eight models of one fold on windows `train`, validating on `validation`.
@@ -177,7 +199,7 @@ pub fn train(
     validation: &[usize],
     params: &ValidLstmParams,
     checkpoints: Option<&Path>,
-    on_epoch: &mut dyn FnMut(&EpochReport),
+    on_progress: &mut dyn FnMut(Progress<'_>),
 ) -> Result<TrainedLstm, LstmError> {
     let p = params.get();
     if train.is_empty() || validation.is_empty() {
@@ -197,42 +219,57 @@ pub fn train(
     let scales = Scales::new(&norm, device);
     let mut vs = nn::VarStore::new(device);
     let lstm = GroupedLstm::new(&vs.root());
-    let io = |path: &Path, e: &dyn std::fmt::Display| LstmError::Io {
-        path: path.into(),
-        message: e.to_string(),
-    };
-    // Resume from the last finished epoch when a checkpoint of the same parameters exists.
-    let mut state = Checkpoint {
-        params: p.clone(),
-        epoch: 0,
-        best_epoch: 0,
-        best_validation_loss: f64::INFINITY,
-        history: vec![],
-    };
+    // By name, so the checkpoint and Adam see one order.
+    let vars: Vec<(String, Tensor)> = vs
+        .variables()
+        .into_iter()
+        .collect::<BTreeMap<_, _>>()
+        .into_iter()
+        .collect();
+    let mut adam = Adam::new(
+        vars.iter().map(|(_, v)| v.shallow_clone()).collect(),
+        p.learning_rate,
+    );
+    let mut state = State::fresh();
+    let mut best: Vec<Tensor> = vec![];
+    let params_json = serde_json::to_string(p).expect("parameters serialise");
+    let mut ignored = None;
     if let Some(dir) = checkpoints {
-        std::fs::create_dir_all(dir).map_err(|e| io(dir, &e))?;
-        let path = dir.join("checkpoint.json");
-        if let Ok(bytes) = std::fs::read(&path) {
-            if let Ok(c) = serde_json::from_slice::<Checkpoint>(&bytes) {
-                if c.params == *p && dir.join("last.safetensors").is_file() {
-                    vs.load(dir.join("last.safetensors"))?;
-                    state = c;
-                }
+        std::fs::create_dir_all(dir).map_err(|e| LstmError::Io {
+            path: dir.into(),
+            message: e.to_string(),
+        })?;
+        match checkpoint::read(dir, &params_json, &vars) {
+            Ok(Some(saved)) => {
+                tch::no_grad(|| {
+                    for ((_, v), w) in vars.iter().zip(&saved.weights) {
+                        v.shallow_clone().copy_(w);
+                    }
+                });
+                adam.moments = saved.moments;
+                adam.steps = saved.adam_steps;
+                best = saved.best;
+                state = saved.state;
+            }
+            Ok(None) => {}
+            Err(checkpoint::Ignored(why)) => ignored = Some(why),
+        }
+        for old in checkpoint::old_files(dir) {
+            if old.is_file() {
+                std::fs::remove_file(&old).map_err(|e| LstmError::Io {
+                    path: old.clone(),
+                    message: e.to_string(),
+                })?;
             }
         }
     }
     let resumed_after = state.epoch;
-    let mut opt = nn::Adam::default().build(&vs, p.learning_rate)?;
-    let mut best: Vec<(String, Tensor)> = match checkpoints.map(|d| d.join("best.safetensors")) {
-        Some(b) if resumed_after > 0 && b.is_file() => {
-            let mut tmp = nn::VarStore::new(device);
-            let _ = GroupedLstm::new(&tmp.root());
-            tmp.load(&b)?;
-            tmp.variables().into_iter().collect()
-        }
-        _ => vec![],
-    };
-    for epoch in state.epoch + 1..=p.epochs {
+    on_progress(Progress::Started {
+        resumed_after,
+        ignored,
+    });
+    while state.epoch < p.epochs && !stopped_early(p, &state) {
+        let epoch = state.epoch + 1;
         let started = std::time::Instant::now();
         let lr = match p.schedule {
             Schedule::Constant => p.learning_rate,
@@ -242,18 +279,23 @@ pub fn train(
                     * (1.0 + (std::f64::consts::PI * (epoch - 1) as f64 / p.epochs as f64).cos())
             }
         };
-        opt.set_lr(lr);
+        adam.set_lr(lr);
         let ord = order(train.len(), p.seed, epoch);
-        let (mut sum, mut batches) = (0.0, 0usize);
-        for chunk in ord.chunks(p.batch_size) {
+        let batches = ord.len().div_ceil(p.batch_size);
+        let mut sum = 0.0;
+        for (b, chunk) in ord.chunks(p.batch_size).enumerate() {
             let idx: Vec<usize> = chunk.iter().map(|&k| train[k]).collect();
             let (x, y) = raw_batch(set, &idx);
             let (x, y) = (x.to_device(device), y.to_device(device));
             let pred = lstm.forward(&((x - &scales.in_mean) / &scales.in_std));
             let loss = pred.mse_loss(&((y - &scales.out_mean) / &scales.out_std), tch::Reduction::Mean);
-            opt.backward_step(&loss);
+            adam.backward_step(&loss);
             sum += loss.double_value(&[]);
-            batches += 1;
+            on_progress(Progress::Batch {
+                epoch,
+                batch: b + 1,
+                batches,
+            });
         }
         let validation_loss = loss_on(&lstm, set, validation, &scales, device);
         if !validation_loss.is_finite() {
@@ -268,41 +310,24 @@ pub fn train(
             validation_loss,
             seconds: started.elapsed().as_secs_f64(),
         };
-        on_epoch(&report);
+        on_progress(Progress::Epoch(&report));
         state.history.push(report);
         state.epoch = epoch;
         if validation_loss < state.best_validation_loss {
             state.best_validation_loss = validation_loss;
             state.best_epoch = epoch;
-            best = vs
-                .variables()
-                .into_iter()
-                .map(|(k, v)| (k, v.detach().copy()))
-                .collect();
-            if let Some(dir) = checkpoints {
-                tch::Tensor::write_safetensors(&best, dir.join("best.safetensors"))?;
-            }
+            best = vars.iter().map(|(_, v)| v.detach().copy()).collect();
         }
         if let Some(dir) = checkpoints {
-            vs.save(dir.join("last.safetensors"))?;
-            let path = dir.join("checkpoint.json");
-            std::fs::write(&path, serde_json::to_vec(&state).expect("checkpoint serialises"))
-                .map_err(|e| io(&path, &e))?;
-        }
-        if p.patience > 0 && epoch - state.best_epoch >= p.patience {
-            break;
+            checkpoint::write(dir, &params_json, &state, &vars, &adam, &best)?;
+            on_progress(Progress::Checkpointed { epoch });
         }
     }
-    if !best.is_empty() {
-        let vars = vs.variables();
-        tch::no_grad(|| {
-            for (k, w) in &best {
-                if let Some(v) = vars.get(k) {
-                    v.shallow_clone().copy_(w);
-                }
-            }
-        });
-    }
+    tch::no_grad(|| {
+        for ((_, v), w) in vars.iter().zip(&best) {
+            v.shallow_clone().copy_(w);
+        }
+    });
     vs.freeze();
     Ok(TrainedLstm {
         vs,

@@ -1,7 +1,7 @@
 //! A fold killed mid-training resumes from its last finished epoch, and learning works on a
 //! known mapping (the target is a delayed copy of the input).
 
-use dyad_lstm::{train, LstmParams, Schedule};
+use dyad_lstm::{train, LstmParams, Progress, Schedule};
 use dyad_windows::{WindowParams, WindowSet};
 
 /// One segment where the "therapist" repeats the "patient" 5 samples later, plus noise-free
@@ -48,17 +48,21 @@ fn a_killed_fold_resumes_from_its_last_epoch_learns_and_scores_by_row() {
     let dir = tempfile::tempdir().unwrap();
     // "Kill" the job after its second epoch: the callback panics, the checkpoint stays.
     let killed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        let _ = train(&set, &tr, &va, &params(4), Some(dir.path()), &mut |e| {
-            if e.epoch == 2 {
-                panic!("killed");
+        let _ = train(&set, &tr, &va, &params(4), Some(dir.path()), &mut |p| {
+            if let Progress::Epoch(e) = p {
+                if e.epoch == 2 {
+                    panic!("killed");
+                }
             }
         });
     }));
     assert!(killed.is_err());
     // The checkpoint is written after the callback, so epoch 1 is the last finished one.
     let mut seen = vec![];
-    let m = train(&set, &tr, &va, &params(4), Some(dir.path()), &mut |e| {
-        seen.push(e.epoch)
+    let m = train(&set, &tr, &va, &params(4), Some(dir.path()), &mut |p| {
+        if let Progress::Epoch(e) = p {
+            seen.push(e.epoch)
+        }
     })
     .unwrap();
     assert_eq!(m.meta.resumed_after, 1);
