@@ -33,6 +33,8 @@ pub fn job_process() {
         "family" => {
             let scratch = std::path::PathBuf::from(spec["scratch"].as_str().unwrap());
             std::fs::create_dir_all(&scratch).unwrap();
+            // Never waited for on purpose: what the runner must kill when it kills the job.
+            #[allow(clippy::zombie_processes)]
             let grandchild = std::process::Command::new("sleep").arg("120").spawn().unwrap();
             let pids = format!("{} {}", std::process::id(), grandchild.id());
             std::fs::write(scratch.join("pids.tmp"), pids).unwrap();
