@@ -4,7 +4,7 @@
 use crate::queue::{poll_duration, work, Doorbell, WorkerOptions};
 use crate::run::{build_info, ExecArgs, StoreArgs};
 use anyhow::Context;
-use dyad_api::{ApiConfig, TableCache, Tokens};
+use dyad_api::{ApiConfig, RunViews, TableCache, Tokens};
 use dyad_store::Store;
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -30,6 +30,11 @@ pub struct Args {
     /// Folder of named experiments (`{"experiment": "quick"}` in POST /api/v1/runs).
     #[arg(long, default_value = "experiments")]
     experiments: PathBuf,
+    /// A folder under which experiments submitted over HTTP may name raw data
+    /// (`[dataset] raw`); give it once per folder. Without one, HTTP runs may use only
+    /// `[dataset.simulate]` or data already in the artifact store.
+    #[arg(long = "data-root", value_name = "FOLDER")]
+    data_roots: Vec<PathBuf>,
     /// TOML file with a `[tokens]` table (name = "token"); DYAD_API_TOKEN adds one more.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -39,7 +44,8 @@ pub struct Args {
     /// Largest request body accepted, in KiB.
     #[arg(long, default_value_t = 1024)]
     max_body_kib: usize,
-    /// rMSE tables of finished runs kept in memory (0: read every table from the database).
+    /// rMSE tables of finished runs kept in memory, and as many MLflow run views (0: read
+    /// every table and view from the database).
     #[arg(long, default_value_t = 4096)]
     table_cache: usize,
 }
@@ -97,6 +103,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.max_body_kib
     );
     let tokens = tokens(args.config.as_deref(), std::env::var("DYAD_API_TOKEN").ok())?;
+    let data_roots = args
+        .data_roots
+        .iter()
+        .map(|r| dyad_api::data_root(r).map_err(anyhow::Error::msg))
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let opts = WorkerOptions {
         poll: poll_duration(args.poll_s)?,
         exec: args.exec,
@@ -128,6 +139,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         store,
         artifacts: opts.store.artifacts.clone(),
         experiments: args.experiments,
+        data_roots,
         build: build_info(),
         tokens,
         reads_need_token: !loopback,
@@ -137,14 +149,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }),
         on_queued: Arc::new(move || bell.ring()),
         table_cache: TableCache::new(args.table_cache),
+        run_views: RunViews::new(args.table_cache),
     };
     let db = opts.store.db.display().to_string();
+    let raw_data = if config.data_roots.is_empty() {
+        "HTTP runs read raw data from no folder (no --data-root)".to_string()
+    } else {
+        let roots: Vec<String> = config
+            .data_roots
+            .iter()
+            .map(|r| r.display().to_string())
+            .collect();
+        format!("HTTP runs read raw data only under {}", roots.join(", "))
+    };
     dyad_api::serve(config, args.addr, |bound| {
         // Tests and scripts read this line to find the port.
         println!("dyad serve: listening on http://{bound}");
         let _ = std::io::stdout().flush();
         eprintln!(
-            "database {db}, {} queue worker(s); {}{}",
+            "database {db}, {} queue worker(s); {raw_data}; {}{}",
             args.workers,
             if no_token {
                 "no API token configured, so writes are refused (set DYAD_API_TOKEN)"

@@ -29,8 +29,10 @@ mod wilcoxon;
 
 pub use child_tools::DyadBinary;
 pub use error::ApiError;
+pub use mlflow::RunViews;
 pub use openapi::document as openapi_document;
 pub use state::{ApiConfig, AppState, BundleTools, Caller, Tokens};
+pub use submit::data_root;
 pub use table_cache::TableCache;
 pub use wilcoxon::{signed_rank, Method as WilcoxonMethod, SignedRank};
 

@@ -8,19 +8,31 @@
 //! `position_rmse_deg` / `velocity_rmse_deg_s` (the all-dyads model, mean of the four joints)
 //! and `loo_position_rmse_deg` / `loo_velocity_rmse_deg_s` (mean over the leave-one-out folds).
 //! A job parameter is `<job>.<key>`. Errors use MLflow's codes.
+//!
+//! runs/search is SQL ([`dyad_store::search`]) for the experiments, the clauses on attributes,
+//! tags and parameters, the order and the page; clauses and orders on metrics are decided on the
+//! runs' views ([`RunViews`] keeps those of finished runs), and the answers are those of the
+//! in-memory search it replaced (`tests::mlflow_search_in_sql_answers_as_the_search_in_memory`).
 
 use crate::error::ApiError;
 use crate::extract::Query;
 use crate::mlflow_filter::{self, RunView};
 use crate::state::{ApiConfig, AppState};
+use crate::table_cache::is_final;
 use axum::body::Bytes;
 use axum::extract::State;
-use axum::http::Method;
+use axum::http::{header, Method};
+use axum::response::{IntoResponse, Response};
 use axum::Json;
-use dyad_store::{ExperimentName, RunFilter, RunRow};
+use dyad_store::search::{
+    RunSearch, RunViewData, SearchClause, SearchField, SearchOp, SearchRow, SearchValue,
+};
+use dyad_store::ExperimentName;
 use serde::Deserialize;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
 
 fn invalid(message: impl Into<String>) -> ApiError {
     ApiError::bad("INVALID_PARAMETER_VALUE", message)
@@ -102,19 +114,26 @@ fn experiment_matches(e: &ExperimentName, clauses: &[mlflow_filter::Clause]) -> 
     )
 }
 
-/// One run as MLflow sees it, with what a filter is checked against.
-struct MlflowRun {
-    row: RunRow,
+/// One run as MLflow sees it, with what a filter is checked against, and its JSON (written
+/// once: a finished run's view is kept in [`RunViews`]).
+pub(crate) struct MlflowRun {
+    row: SearchRow,
     experiment_id: String,
     user: String,
     metrics: BTreeMap<String, (f64, i64)>,
     latest: BTreeMap<String, f64>,
     params: BTreeMap<String, String>,
     tags: BTreeMap<String, String>,
+    /// The attributes a filter reads, made once with the view (a search checks every
+    /// candidate's).
+    text: BTreeMap<&'static str, String>,
+    numbers: BTreeMap<&'static str, f64>,
+    json: String,
 }
 
-fn load_run(c: &ApiConfig, row: RunRow, experiment_id: String) -> Result<MlflowRun, ApiError> {
-    let rows = c.store.metrics(row.id)?;
+/// The view of `row` from its stored metric rows, parameters and provenance.
+fn view(row: SearchRow, experiment_id: String, data: RunViewData) -> MlflowRun {
+    let rows = data.metrics;
     let mut metrics: BTreeMap<String, (f64, i64)> = BTreeMap::new();
     for m in &rows {
         let step = m.step.unwrap_or(0);
@@ -137,9 +156,8 @@ fn load_run(c: &ApiConfig, row: RunRow, experiment_id: String) -> Result<MlflowR
             metrics.insert("loo_velocity_rmse_deg_s".into(), (v.0, 0));
         }
     }
-    let params = c
-        .store
-        .params(row.id)?
+    let params = data
+        .params
         .into_iter()
         .map(|(job, key, value)| {
             let value = match serde_json::from_str::<Value>(&value) {
@@ -149,9 +167,8 @@ fn load_run(c: &ApiConfig, row: RunRow, experiment_id: String) -> Result<MlflowR
             (format!("{job}.{key}"), value)
         })
         .collect();
-    let provenance: Value = c
-        .store
-        .provenance(row.id)?
+    let provenance: Value = data
+        .provenance
         .and_then(|p| serde_json::from_str(&p).ok())
         .unwrap_or(Value::Null);
     let user = provenance["submitted_by"].as_str().unwrap_or("").to_string();
@@ -166,7 +183,7 @@ fn load_run(c: &ApiConfig, row: RunRow, experiment_id: String) -> Result<MlflowR
         ("dyad.state".to_string(), row.state.clone()),
     ]);
     let latest = metrics.iter().map(|(k, (v, _))| (k.clone(), *v)).collect();
-    Ok(MlflowRun {
+    let mut run = MlflowRun {
         row,
         experiment_id,
         user,
@@ -174,10 +191,70 @@ fn load_run(c: &ApiConfig, row: RunRow, experiment_id: String) -> Result<MlflowR
         latest,
         params,
         tags,
-    })
+        text: BTreeMap::new(),
+        numbers: BTreeMap::new(),
+        json: String::new(),
+    };
+    run.text = BTreeMap::from([
+        ("status", status(&run.row.state).to_string()),
+        ("run_name", run.tags["mlflow.runName"].clone()),
+        ("run_id", run.row.id.to_string()),
+        ("user_id", run.user.clone()),
+    ]);
+    run.numbers = BTreeMap::from([("start_time", run.start() as f64)]);
+    if let Some(end) = run.end() {
+        run.numbers.insert("end_time", end as f64);
+    }
+    run.json = run.json_value().to_string();
+    run
+}
+
+/// The views of `rows` in their order: a finished run's from the cache when its row is the
+/// one cached, the others read in one batch (and the finished ones kept).
+fn views(
+    c: &ApiConfig,
+    rows: Vec<SearchRow>,
+    experiment_ids: &BTreeMap<String, String>,
+) -> Result<Vec<Arc<MlflowRun>>, ApiError> {
+    let mut out: Vec<Option<Arc<MlflowRun>>> = c.run_views.get_all(&rows);
+    let missing: Vec<i64> = rows
+        .iter()
+        .zip(&out)
+        .filter(|(_, v)| v.is_none())
+        .map(|(r, _)| r.id)
+        .collect();
+    if !missing.is_empty() {
+        let mut data: BTreeMap<i64, RunViewData> = c
+            .store
+            .run_view_data(&missing)?
+            .into_iter()
+            .map(|d| (d.id, d))
+            .collect();
+        for (row, slot) in rows.into_iter().zip(out.iter_mut()) {
+            if slot.is_some() {
+                continue;
+            }
+            let Some(d) = data.remove(&row.id) else {
+                continue;
+            };
+            let experiment_id = experiment_ids.get(&row.experiment).cloned().unwrap_or_default();
+            let v = Arc::new(view(row, experiment_id, d));
+            if is_final(&v.row.state) {
+                c.run_views.put(v.clone());
+            }
+            *slot = Some(v);
+        }
+    }
+    Ok(out.into_iter().flatten().collect())
 }
 
 impl MlflowRun {
+    /// The run's id and its MLflow JSON (for the tests).
+    #[cfg(test)]
+    pub(crate) fn id_and_json(&self) -> (i64, &str) {
+        (self.row.id, &self.json)
+    }
+
     fn start(&self) -> i64 {
         millis(&self.row.created_at).unwrap_or(0)
     }
@@ -186,7 +263,7 @@ impl MlflowRun {
         self.row.finished_at.as_deref().and_then(millis)
     }
 
-    fn json(&self) -> Value {
+    fn json_value(&self) -> Value {
         let id = self.row.id.to_string();
         let mut info = json!({
             "run_id": id,
@@ -218,24 +295,14 @@ impl MlflowRun {
     }
 
     fn matches(&self, clauses: &[mlflow_filter::Clause]) -> bool {
-        let text = BTreeMap::from([
-            ("status", status(&self.row.state).to_string()),
-            ("run_name", self.tags["mlflow.runName"].clone()),
-            ("run_id", self.row.id.to_string()),
-            ("user_id", self.user.clone()),
-        ]);
-        let mut numbers = BTreeMap::from([("start_time", self.start() as f64)]);
-        if let Some(end) = self.end() {
-            numbers.insert("end_time", end as f64);
-        }
         mlflow_filter::matches(
             clauses,
             &RunView {
                 metrics: &self.latest,
                 params: &self.params,
                 tags: &self.tags,
-                text: &text,
-                numbers: &numbers,
+                text: &self.text,
+                numbers: &self.numbers,
             },
         )
     }
@@ -404,8 +471,11 @@ pub struct SearchRuns {
     page_token: Option<String>,
 }
 
+/// A number or a text to sort by, either missing.
+type SortKey = (Option<f64>, Option<String>);
+
 /// `attributes.start_time DESC`, `metrics.rmse`, `params.x ASC`: one sort key.
-fn order_key(r: &MlflowRun, field: &str) -> (Option<f64>, Option<String>) {
+fn order_key(r: &MlflowRun, field: &str) -> SortKey {
     let (entity, key) = field.split_once('.').unwrap_or(("attributes", field));
     let key = key.trim_matches('`').trim_matches('"');
     match entity.to_ascii_lowercase().as_str() {
@@ -421,13 +491,184 @@ fn order_key(r: &MlflowRun, field: &str) -> (Option<f64>, Option<String>) {
     }
 }
 
-pub async fn search_runs(
-    State(s): State<AppState>,
-    method: Method,
-    uri: axum::http::Uri,
-    body: Bytes,
-) -> Result<Json<Value>, ApiError> {
-    let q: SearchRuns = request(&method, uri.query().unwrap_or(""), &body)?;
+/// The SQL field of a tag (the five every run has); any other tag is missing on every run.
+fn tag_field(key: &str) -> SearchField {
+    match key {
+        "mlflow.runName" => SearchField::RunName,
+        "mlflow.user" => SearchField::User,
+        "mlflow.source.git.commit" => SearchField::GitCommit,
+        "dyad.experiment" => SearchField::Experiment,
+        "dyad.state" => SearchField::State,
+        _ => SearchField::Missing,
+    }
+}
+
+/// The SQL sort key of an `order_by` field, as [`order_key`] reads it; `None` for a metric,
+/// which only the runs' views have.
+fn sql_order(field: &str) -> Option<SearchField> {
+    let (entity, key) = field.split_once('.').unwrap_or(("attributes", field));
+    let key = key.trim_matches('`').trim_matches('"');
+    Some(match entity.to_ascii_lowercase().as_str() {
+        "metric" | "metrics" => return None,
+        "param" | "params" => SearchField::Param(key.to_string()),
+        "tag" | "tags" => tag_field(key),
+        _ => match key {
+            "end_time" => SearchField::EndText,
+            "run_name" => SearchField::RunName,
+            "status" => SearchField::Status,
+            _ => SearchField::StartText,
+        },
+    })
+}
+
+/// A filter clause as SQL, when SQL decides it exactly as [`MlflowRun::matches`] does; `None`
+/// for a metric (only the runs' views have their latest values), a comparison with a number
+/// that is not finite, and ILIKE with a pattern beyond ASCII (SQLite folds ASCII case only).
+fn sql_clause(c: &mlflow_filter::Clause) -> Option<SearchClause> {
+    use mlflow_filter::{Entity, Value as V};
+    let field = match c.entity {
+        Entity::Metric => return None,
+        Entity::Param => SearchField::Param(c.key.clone()),
+        Entity::Tag => tag_field(&c.key),
+        Entity::Attribute => match c.key.as_str() {
+            "start_time" => SearchField::StartMs,
+            "end_time" => SearchField::EndMs,
+            "status" => SearchField::Status,
+            "run_name" => SearchField::RunName,
+            "run_id" => SearchField::RunId,
+            "user_id" => SearchField::User,
+            _ => return None,
+        },
+    };
+    let op = match c.op.as_str() {
+        "=" => SearchOp::Eq,
+        "!=" => SearchOp::Ne,
+        "<" => SearchOp::Lt,
+        "<=" => SearchOp::Le,
+        ">" => SearchOp::Gt,
+        ">=" => SearchOp::Ge,
+        "LIKE" => SearchOp::Like,
+        "ILIKE" => SearchOp::ILike,
+        "IN" => SearchOp::In,
+        "NOT IN" => SearchOp::NotIn,
+        _ => return None,
+    };
+    let value = match &c.value {
+        V::Number(n) if n.is_finite() => SearchValue::Number(*n),
+        V::Number(_) => return None,
+        V::Text(t) if op == SearchOp::ILike && !t.is_ascii() => return None,
+        V::Text(t) => SearchValue::Text(t.clone()),
+        V::List(l) => SearchValue::List(l.clone()),
+    };
+    Some(SearchClause { field, op, value })
+}
+
+/// A parsed runs/search request.
+pub(crate) struct Search {
+    experiment_ids: Vec<String>,
+    clauses: Vec<mlflow_filter::Clause>,
+    /// `order_by` fields, descending or not.
+    order: Vec<(String, bool)>,
+    limit: usize,
+    offset: usize,
+    deleted_only: bool,
+}
+
+/// The page of runs and the next page's token. `in_memory` makes it read every run of the
+/// experiments and filter, sort and page their views, as the search did before it was SQL
+/// (the tests compare the two ways on the same requests).
+pub(crate) fn search(
+    c: &ApiConfig,
+    q: &Search,
+    in_memory: bool,
+) -> Result<(Vec<Arc<MlflowRun>>, Option<String>), ApiError> {
+    let names = c.store.experiment_ids()?;
+    let mut experiments: Vec<String> = Vec::new();
+    for id in &q.experiment_ids {
+        if let Some((_, name)) = names.iter().find(|(e, _)| e.to_string() == *id) {
+            if !experiments.contains(name) {
+                experiments.push(name.clone());
+            }
+        }
+    }
+    if q.deleted_only || experiments.is_empty() {
+        return Ok((vec![], None));
+    }
+    let ids: BTreeMap<String, String> = names
+        .into_iter()
+        .map(|(id, name)| (name, id.to_string()))
+        .collect();
+    let pushed: Vec<Option<SearchClause>> = if in_memory {
+        vec![]
+    } else {
+        q.clauses.iter().map(sql_clause).collect()
+    };
+    let sql_order: Vec<Option<(SearchField, bool)>> = q
+        .order
+        .iter()
+        .map(|(f, desc)| sql_order(f).map(|x| (x, *desc)))
+        .collect();
+    let all_sql = !in_memory && pushed.iter().all(Option::is_some) && sql_order.iter().all(Option::is_some);
+    let mut search = RunSearch {
+        experiments,
+        clauses: pushed.into_iter().flatten().collect(),
+        order: vec![],
+        page: None,
+    };
+    if all_sql {
+        // All of it in SQL: one page (and one run more, to know whether another follows).
+        let Ok(sql_offset) = i64::try_from(q.offset) else {
+            return Ok((vec![], None));
+        };
+        search.order = sql_order.into_iter().flatten().collect();
+        search.page = Some(dyad_store::Page {
+            limit: q.limit as i64 + 1,
+            offset: sql_offset,
+        });
+        let mut rows = c.store.search_runs(&search)?;
+        let more = rows.len() > q.limit;
+        rows.truncate(q.limit);
+        let runs = views(c, rows, &ids)?;
+        let token = more.then(|| (q.offset + q.limit).to_string());
+        return Ok((runs, token));
+    }
+    let rows = c.store.search_runs(&search)?;
+    let runs: Vec<Arc<MlflowRun>> = views(c, rows, &ids)?
+        .into_iter()
+        .filter(|r| r.matches(&q.clauses))
+        .collect();
+    // The sort keys once per run, then MLflow's order: the keys, then newest first,
+    // then by run id.
+    let mut keyed: Vec<(Vec<SortKey>, i64, Arc<MlflowRun>)> = runs
+        .into_iter()
+        .map(|r| {
+            let keys = q.order.iter().map(|(f, _)| order_key(&r, f)).collect();
+            (keys, r.start(), r)
+        })
+        .collect();
+    keyed.sort_by(|(ka, sa, a), (kb, sb, b)| {
+        for (i, (_, desc)) in q.order.iter().enumerate() {
+            let (x, y) = (&ka[i], &kb[i]);
+            let o =
+                x.0.partial_cmp(&y.0)
+                    .unwrap_or(std::cmp::Ordering::Equal)
+                    .then_with(|| x.1.cmp(&y.1));
+            if o != std::cmp::Ordering::Equal {
+                return if *desc { o.reverse() } else { o };
+            }
+        }
+        sb.cmp(sa).then(b.row.id.cmp(&a.row.id))
+    });
+    let runs: Vec<Arc<MlflowRun>> = keyed.into_iter().map(|(_, _, r)| r).collect();
+    let total = runs.len();
+    let page: Vec<Arc<MlflowRun>> = runs.into_iter().skip(q.offset).take(q.limit).collect();
+    let token = next_token(q.offset, page.len(), total);
+    Ok((page, token))
+}
+
+/// A runs/search request as MLflow's client sends it (JSON body for POST, else the query).
+pub(crate) fn parse_search(method: &Method, query: &str, body: &Bytes) -> Result<Search, ApiError> {
+    let q: SearchRuns = request(method, query, body)?;
     let clauses = mlflow_filter::parse(q.filter.as_deref().unwrap_or(""))
         .map_err(|e| invalid(format!("filter: {e}")))?;
     let limit = max_results(q.max_results, 1000, 50_000)?;
@@ -443,60 +684,103 @@ pub async fn search_runs(
         };
         order.push((field, desc));
     }
-    let deleted_only = q.run_view_type.as_deref() == Some("DELETED_ONLY");
-    s.db(move |c| {
-        let names = c.store.experiment_names()?;
-        let mut runs = Vec::new();
-        for id in &q.experiment_ids {
-            let Some(e) = names.iter().find(|e| e.id.to_string() == *id) else {
-                continue;
-            };
-            let filter = RunFilter {
-                experiment: Some(e.name.clone()),
-                state: None,
-            };
-            let (rows, _) = c.store.runs_page(
-                &filter,
-                dyad_store::Page {
-                    limit: i64::MAX,
-                    offset: 0,
-                },
-            )?;
-            for row in rows {
-                let run = load_run(c, row, id.clone())?;
-                if !deleted_only && run.matches(&clauses) {
-                    runs.push(run);
-                }
-            }
-        }
-        // MLflow's default order: newest first, then by run id.
-        runs.sort_by(|a, b| {
-            for (field, desc) in &order {
-                let (x, y) = (order_key(a, field), order_key(b, field));
-                let o =
-                    x.0.partial_cmp(&y.0)
-                        .unwrap_or(std::cmp::Ordering::Equal)
-                        .then_with(|| x.1.cmp(&y.1));
-                if o != std::cmp::Ordering::Equal {
-                    return if *desc { o.reverse() } else { o };
-                }
-            }
-            b.start().cmp(&a.start()).then(b.row.id.cmp(&a.row.id))
-        });
-        let total = runs.len();
-        let page: Vec<Value> = runs
-            .iter()
-            .skip(offset)
-            .take(limit)
-            .map(MlflowRun::json)
-            .collect();
-        let mut out = json!({"runs": page});
-        if let Some(t) = next_token(offset, page.len(), total) {
-            out["next_page_token"] = json!(t);
-        }
-        Ok(Json(out))
+    Ok(Search {
+        experiment_ids: q.experiment_ids,
+        clauses,
+        order,
+        limit,
+        offset,
+        deleted_only: q.run_view_type.as_deref() == Some("DELETED_ONLY"),
     })
-    .await
+}
+
+/// MLflow's runs/search. The experiments, every clause on attributes, tags and parameters,
+/// the order and the page are one SQL query ([`dyad_store::search`]), and only the page's runs
+/// are read. A clause or sort key on a metric needs each candidate's latest values: SQL still
+/// narrows the runs by everything else, and the values come from the runs' views, kept in
+/// memory for finished runs (a run's metric rows are read once, not on every search).
+pub async fn search_runs(
+    State(s): State<AppState>,
+    method: Method,
+    uri: axum::http::Uri,
+    body: Bytes,
+) -> Result<Response, ApiError> {
+    let q = parse_search(&method, uri.query().unwrap_or(""), &body)?;
+    let (page, token) = s.db(move |c| search(c, &q, false)).await?;
+    // The runs' JSON was written when their views were made; the reply only joins them (keys
+    // in the order serde_json writes them).
+    let mut out = String::with_capacity(page.iter().map(|r| r.json.len() + 1).sum::<usize>() + 64);
+    out.push('{');
+    if let Some(t) = token {
+        out.push_str(&format!("\"next_page_token\":{},", json!(t)));
+    }
+    out.push_str("\"runs\":[");
+    for (i, r) in page.iter().enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        out.push_str(&r.json);
+    }
+    out.push_str("]}");
+    Ok(([(header::CONTENT_TYPE, "application/json")], out).into_response())
+}
+
+/// MLflow views of finished runs, kept in memory: a run that has ended never gets another
+/// metric row or parameter, so its view never changes (an entry counts only while the run's row,
+/// state and resumes included, is the one it was made from). Bounded; the oldest entry goes
+/// first.
+pub struct RunViews {
+    capacity: usize,
+    entries: Mutex<ViewEntries>,
+}
+
+#[derive(Default)]
+struct ViewEntries {
+    views: HashMap<i64, Arc<MlflowRun>>,
+    order: std::collections::VecDeque<i64>,
+}
+
+impl RunViews {
+    /// Holds up to `capacity` views (0 turns the cache off).
+    pub fn new(capacity: usize) -> RunViews {
+        RunViews {
+            capacity,
+            entries: Mutex::new(ViewEntries::default()),
+        }
+    }
+
+    /// The kept view of each row, where it was made from that row.
+    fn get_all(&self, rows: &[SearchRow]) -> Vec<Option<Arc<MlflowRun>>> {
+        let e = self.entries.lock().unwrap_or_else(|p| p.into_inner());
+        rows.iter()
+            .map(|row| e.views.get(&row.id).filter(|v| v.row == *row).cloned())
+            .collect()
+    }
+
+    fn put(&self, view: Arc<MlflowRun>) {
+        if self.capacity == 0 {
+            return;
+        }
+        let mut e = self.entries.lock().unwrap_or_else(|p| p.into_inner());
+        let id = view.row.id;
+        if e.views.insert(id, view).is_none() {
+            e.order.push_back(id);
+        }
+        while e.order.len() > self.capacity {
+            if let Some(old) = e.order.pop_front() {
+                e.views.remove(&old);
+            }
+        }
+    }
+
+    /// How many views are kept.
+    pub fn len(&self) -> usize {
+        self.entries.lock().unwrap_or_else(|p| p.into_inner()).views.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
 }
 
 #[derive(Deserialize)]
@@ -505,7 +789,7 @@ pub struct RunQuery {
     run_uuid: Option<String>,
 }
 
-fn run_of(c: &ApiConfig, run_id: Option<&str>) -> Result<MlflowRun, ApiError> {
+fn run_of(c: &ApiConfig, run_id: Option<&str>) -> Result<Arc<MlflowRun>, ApiError> {
     let text = run_id.ok_or_else(|| invalid("give run_id"))?;
     let id: i64 = text
         .parse()
@@ -514,19 +798,24 @@ fn run_of(c: &ApiConfig, run_id: Option<&str>) -> Result<MlflowRun, ApiError> {
         .store
         .run(id)?
         .ok_or_else(|| missing(format!("run {id} does not exist")))?;
-    let experiment_id = c
+    let ids: BTreeMap<String, String> = c
         .store
-        .experiment_names()?
-        .iter()
-        .find(|e| e.name == row.experiment)
-        .map_or_else(String::new, |e| e.id.to_string());
-    load_run(c, row, experiment_id)
+        .experiment_ids()?
+        .into_iter()
+        .filter(|(_, name)| *name == row.experiment)
+        .map(|(id, name)| (name, id.to_string()))
+        .collect();
+    views(c, vec![SearchRow::from(row)], &ids)?
+        .pop()
+        .ok_or_else(|| missing(format!("run {id} does not exist")))
 }
 
 pub async fn get_run(State(s): State<AppState>, Query(q): Query<RunQuery>) -> Result<Json<Value>, ApiError> {
     s.db(move |c| {
         let run = run_of(c, q.run_id.as_deref().or(q.run_uuid.as_deref()))?;
-        Ok(Json(json!({"run": run.json()})))
+        let run: Value =
+            serde_json::from_str(&run.json).map_err(|e| ApiError::Internal(format!("a run's view: {e}")))?;
+        Ok(Json(json!({"run": run})))
     })
     .await
 }

@@ -1,5 +1,6 @@
 //! The model registry over HTTP: register a run's robot bundle under a name (the next
-//! version), point an alias (`robot`) at a version, download the alias's bundle as a tar, and
+//! version), point an alias (`robot`) at a version (which builds its robot package), download
+//! the alias's package as a tar (a read never builds anything), and
 //! list every alias change. Registration refuses a bundle whose manifest the bundle format
 //! refuses; promotion checks the manifest and the golden vectors again, on the files as they
 //! are now, and refuses a bundle that fails either.
@@ -167,6 +168,9 @@ pub async fn set_alias(
                 ),
             ));
         }
+        // The robot package is built now, by the token holder, so that a download (a read,
+        // open to anyone on loopback) only ever serves what exists.
+        robot_package(c, &v.artifact_hash, &folder(c, &v.artifact_hash)?)?;
         let d = c.store.set_alias(&v, &alias, &caller.0)?;
         let v = c.store.model_version(&name, v.version)?.unwrap_or(v);
         Ok(axum::Json(json!({"deployment": deployment_json(&d), "version": version_json(c, &v)})))
@@ -248,15 +252,20 @@ pub async fn get_alias(
         .await
 }
 
-/// The robot package of a bundle, built on first download into `ARTIFACTS/packages/<hash>`
-/// (the packager builds under a temporary name and renames, so two downloads at once leave
-/// one whole package) and reused after.
+/// Where the robot package of a bundle lives.
+fn package_dir(c: &ApiConfig, hash: &str) -> std::path::PathBuf {
+    c.artifacts.join("packages").join(hash)
+}
+
+/// The robot package of a bundle, built when an alias is set to its version, into
+/// `ARTIFACTS/packages/<hash>` (the packager builds under a temporary name and renames, so two
+/// promotions at once leave one whole package), and reused after.
 fn robot_package(
     c: &ApiConfig,
     hash: &str,
     bundle: &std::path::Path,
 ) -> Result<std::path::PathBuf, ApiError> {
-    let dir = c.artifacts.join("packages").join(hash);
+    let dir = package_dir(c, hash);
     if dir.is_dir() {
         return Ok(dir);
     }
@@ -273,7 +282,8 @@ fn robot_package(
     }
 }
 
-/// The aliased version's robot package as `<name>-v<version>.tar`, entries under
+/// The aliased version's robot package (built when the alias was set; a GET never builds) as
+/// `<name>-v<version>.tar`, entries under
 /// `<name>-v<version>/`: `bundle/` (model.pt, manifest.json, golden.json), `bin/dyad-node`,
 /// `dyad-node.toml`, `run-dyad-node.sh` and `README.md`.
 pub async fn bundle(
@@ -283,8 +293,21 @@ pub async fn bundle(
     let (v, dir) = s
         .db(move |c| {
             let v = aliased(c, &name, &alias)?;
-            let bundle = folder(c, &v.artifact_hash)?;
-            let dir = robot_package(c, &v.artifact_hash, &bundle)?;
+            let dir = package_dir(c, &v.artifact_hash);
+            if !dir.is_dir() {
+                return Err(ApiError::conflict(
+                    "package_missing",
+                    format!(
+                        "model {name:?} version {} (alias `{alias}`) has no robot package on this server \
+                         (it is built when the alias is set, and {} is missing): set the alias again \
+                         with PUT /api/v1/models/{name}/aliases/{alias} {{\"version\": {}}} and the token, \
+                         which rebuilds it",
+                        v.version,
+                        dir.display(),
+                        v.version
+                    ),
+                ));
+            }
             Ok((v, dir))
         })
         .await?;

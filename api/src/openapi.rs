@@ -75,7 +75,7 @@ pub const ROUTES: &[Route] = &[
         query: &[],
         body: Some("alias"),
     },
-    Route { method: "get", path: "/api/v1/models/{name}/aliases/{alias}/bundle", summary: "The aliased version's robot package as a tar: bundle/, bin/dyad-node, dyad-node.toml, run-dyad-node.sh, README.md", query: &[], body: None },
+    Route { method: "get", path: "/api/v1/models/{name}/aliases/{alias}/bundle", summary: "The aliased version's robot package as a tar: bundle/, bin/dyad-node, dyad-node.toml, run-dyad-node.sh, README.md (built when the alias is set; a GET never builds: 409 package_missing says to set the alias again)", query: &[], body: None },
     Route { method: "post", path: "/api/2.0/mlflow/experiments/search", summary: "MLflow: experiments (one per dyad experiment name); GET works too", query: &[], body: None },
     Route { method: "get", path: "/api/2.0/mlflow/experiments/get", summary: "MLflow: one experiment", query: &[("experiment_id", "string", "")], body: None },
     Route { method: "get", path: "/api/2.0/mlflow/experiments/get-by-name", summary: "MLflow: one experiment by name", query: &[("experiment_name", "string", "")], body: None },

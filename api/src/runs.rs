@@ -97,7 +97,7 @@ pub async fn create(
         .to_string();
     let run = s
         .db(move |c| {
-            let sub = submit::parse(&content_type, &body, &c.experiments)?;
+            let sub = submit::parse(&content_type, &body, &c.experiments, &submit::DataRoots::of(c))?;
             let hash = ContentHash::of(sub.content.as_bytes());
             let experiment = c.store.experiment(&sub.experiment.name, &sub.content, &hash.0)?;
             let provenance = dyad_runner::provenance(

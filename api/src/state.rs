@@ -69,6 +69,10 @@ pub struct ApiConfig {
     pub artifacts: PathBuf,
     /// Where named experiments (`{"experiment": "quick"}`) are looked up.
     pub experiments: PathBuf,
+    /// The only folders (canonical: [`data_root`](crate::data_root) makes them) under which an
+    /// experiment submitted over HTTP may name raw data, besides the artifact store; empty:
+    /// HTTP runs use simulated data or data in the artifact store only.
+    pub data_roots: Vec<PathBuf>,
     pub build: BuildInfo,
     pub tokens: Tokens,
     /// Reads need a token too (the server listens beyond loopback).
@@ -78,6 +82,8 @@ pub struct ApiConfig {
     /// Called after a run is queued, so idle workers start at once instead of at their next poll.
     pub on_queued: Arc<dyn Fn() + Send + Sync>,
     pub table_cache: TableCache,
+    /// MLflow's views of finished runs (runs/search, runs/get).
+    pub run_views: crate::RunViews,
 }
 
 #[derive(Clone)]

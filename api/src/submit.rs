@@ -2,6 +2,11 @@
 //! `{"toml": ...}`), or the name of one in the experiments folder (`{"experiment": "quick"}`),
 //! with optional overrides of single keys (`{"overrides": {"lstm.epochs": 2}}`). The result is
 //! validated exactly as `dyad queue` validates a file, before anything is queued.
+//!
+//! A raw dataset named over HTTP (`[dataset] raw = "..."`, in the file or as an override) must
+//! lie under one of the server's `--data-root` folders or its artifact store, checked on the
+//! canonical path (no `..` or symlink leads out), before the experiment is validated: a token
+//! holder cannot make the server read, or even probe for, folders outside them.
 
 use crate::error::ApiError;
 use dyad_runner::Experiment;
@@ -31,7 +36,140 @@ pub struct Submitted {
 /// (which resolve against the server's working folder).
 const BODY: &str = "request body";
 
-pub fn parse(content_type: &str, body: &[u8], experiments: &Path) -> Result<Submitted, ApiError> {
+/// Where HTTP submissions may read raw data from: the `--data-root` folders and the artifact
+/// store, all canonical.
+#[derive(Clone, Debug, Default)]
+pub struct DataRoots {
+    pub roots: Vec<PathBuf>,
+    pub artifacts: Option<PathBuf>,
+}
+
+impl DataRoots {
+    /// The server's roots (canonical already, see `ApiConfig::data_roots`) and its artifact store.
+    pub fn of(c: &crate::state::ApiConfig) -> DataRoots {
+        DataRoots {
+            roots: c.data_roots.clone(),
+            artifacts: Some(resolve(&absolute(&c.artifacts))),
+        }
+    }
+
+    fn allowed(&self) -> impl Iterator<Item = &PathBuf> {
+        self.roots.iter().chain(self.artifacts.iter())
+    }
+
+    fn describe(&self) -> String {
+        let roots = if self.roots.is_empty() {
+            "no --data-root is set, so HTTP runs may use [dataset.simulate] or data already in the artifact store".to_string()
+        } else {
+            format!(
+                "the server's --data-root folders are {}",
+                self.roots
+                    .iter()
+                    .map(|r| format!("{:?}", r.display().to_string()))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        };
+        match &self.artifacts {
+            Some(a) => format!("{roots} (and the artifact store {:?})", a.display().to_string()),
+            None => roots,
+        }
+    }
+
+    /// Refuses `raw` (as the experiment gives it; relative to `file`'s folder) unless its
+    /// canonical path lies under an allowed root. A path that does not exist is judged by its
+    /// lexically normalised form, and gets the same answer as an existing folder outside the
+    /// roots would: the reply says nothing about what exists outside them.
+    pub fn check(&self, file: &Path, raw: &Path) -> Result<(), ApiError> {
+        let joined = if raw.is_relative() {
+            file.parent().unwrap_or(Path::new(".")).join(raw)
+        } else {
+            raw.to_path_buf()
+        };
+        let resolved = resolve(&absolute(&joined));
+        if self.allowed().any(|root| resolved.starts_with(root)) {
+            return Ok(());
+        }
+        Err(ApiError::bad(
+            "raw_path_not_allowed",
+            format!(
+                "dataset.raw = {:?}: experiments submitted over HTTP may read raw data only under the server's data roots; {}. Ask the server's operator to start `dyad serve --data-root FOLDER`, or use [dataset.simulate]",
+                raw.display().to_string(),
+                self.describe()
+            ),
+        ))
+    }
+}
+
+/// `path` against the working folder when relative (as the runner resolves it).
+fn absolute(path: &Path) -> PathBuf {
+    if path.is_relative() {
+        std::env::current_dir()
+            .map(|d| d.join(path))
+            .unwrap_or_else(|_| path.to_path_buf())
+    } else {
+        path.to_path_buf()
+    }
+}
+
+/// The canonical form of a root for `--data-root`: it must be an existing folder.
+pub fn data_root(path: &Path) -> Result<PathBuf, String> {
+    let real = std::fs::canonicalize(path).map_err(|e| format!("--data-root {}: {e}", path.display()))?;
+    if real.is_dir() {
+        Ok(real)
+    } else {
+        Err(format!("--data-root {}: not a folder", path.display()))
+    }
+}
+
+/// The canonical form of an absolute path as the OS resolves it: its longest prefix that exists
+/// canonicalised (every symlink and `..` in it followed), the rest, which does not exist and so
+/// holds no symlink, normalised lexically.
+fn resolve(path: &Path) -> PathBuf {
+    let parts: Vec<_> = path.components().collect();
+    for k in (1..=parts.len()).rev() {
+        let prefix: PathBuf = parts[..k].iter().collect();
+        if let Ok(real) = std::fs::canonicalize(&prefix) {
+            let rest: PathBuf = parts[k..].iter().collect();
+            return normalise(&real.join(rest));
+        }
+    }
+    normalise(path)
+}
+
+/// `.` and `..` taken out without touching the file system (`..` above the root stays at it).
+fn normalise(path: &Path) -> PathBuf {
+    use std::path::Component;
+    let mut out = PathBuf::new();
+    for c in path.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir => {
+                out.pop();
+            }
+            other => out.push(other.as_os_str()),
+        }
+    }
+    out
+}
+
+/// `dataset.raw` of the experiment text, when it is a string (anything else is left for the
+/// experiment's own validation to refuse).
+fn raw_of(text: &str) -> Option<PathBuf> {
+    let doc: toml::Table = toml::from_str(text).ok()?;
+    doc.get("dataset")?
+        .as_table()?
+        .get("raw")?
+        .as_str()
+        .map(PathBuf::from)
+}
+
+pub fn parse(
+    content_type: &str,
+    body: &[u8],
+    experiments: &Path,
+    roots: &DataRoots,
+) -> Result<Submitted, ApiError> {
     let mime = content_type
         .split(';')
         .next()
@@ -72,6 +210,9 @@ pub fn parse(content_type: &str, body: &[u8], experiments: &Path) -> Result<Subm
     } else {
         apply_overrides(&text, &file, &overrides)?
     };
+    if let Some(raw) = raw_of(&content) {
+        roots.check(&file, &raw)?;
+    }
     let experiment =
         Experiment::parse(&file, &content).map_err(|e| ApiError::bad("invalid_experiment", e.to_string()))?;
     Ok(Submitted {
@@ -194,7 +335,7 @@ mod tests {
     }
 
     fn err(content_type: &str, body: &str) -> ApiError {
-        parse(content_type, body.as_bytes(), dir().path())
+        parse(content_type, body.as_bytes(), dir().path(), &DataRoots::default())
             .err()
             .expect("an error")
     }
@@ -202,18 +343,26 @@ mod tests {
     #[test]
     fn names_bodies_and_overrides() {
         let d = dir();
-        let named = parse("application/json", br#"{"experiment": "tiny"}"#, d.path()).unwrap();
+        let none = DataRoots::default();
+        let named = parse("application/json", br#"{"experiment": "tiny"}"#, d.path(), &none).unwrap();
         assert_eq!(
             (named.experiment.name.as_str(), named.content.as_str()),
             ("tiny", TINY)
         );
         assert_eq!(named.file, d.path().join("tiny.toml"));
-        let body = parse("application/toml; charset=utf-8", TINY.as_bytes(), d.path()).unwrap();
+        let body = parse(
+            "application/toml; charset=utf-8",
+            TINY.as_bytes(),
+            d.path(),
+            &none,
+        )
+        .unwrap();
         assert_eq!(body.file, PathBuf::from(BODY));
         let o = parse(
             "application/json",
             br#"{"experiment": "tiny", "overrides": {"sync.rate_hz": 250, "dataset.simulate.dyads": 3, "windows.shift": 25}}"#,
             d.path(),
+            &none,
         )
         .unwrap();
         assert_eq!(o.experiment.sync.unwrap().rate_hz, 250.0);
@@ -266,9 +415,76 @@ mod tests {
         assert_eq!(null.code(), "invalid_override");
         assert_eq!(err("application/json", "{not json").code(), "invalid_json");
         assert_eq!(err("image/png", "x").code(), "unsupported_media_type");
-        let binary = parse("application/toml", &[0xff, 0xfe], dir().path())
+        let binary = parse(
+            "application/toml",
+            &[0xff, 0xfe],
+            dir().path(),
+            &DataRoots::default(),
+        )
+        .err()
+        .unwrap();
+        assert_eq!(binary.code(), "invalid_body");
+    }
+
+    /// Issue 19.9: before, `[dataset] raw = "/etc"` over HTTP was queued.
+    #[test]
+    fn raw_data_only_under_the_data_roots() {
+        let d = dir();
+        let root = d.path().join("lab-data");
+        std::fs::create_dir_all(root.join("session1")).unwrap();
+        std::fs::create_dir_all(d.path().join("outside")).unwrap();
+        std::os::unix::fs::symlink(d.path().join("outside"), root.join("escape")).unwrap();
+        let artifacts = d.path().join("artifacts");
+        std::fs::create_dir_all(artifacts.join("objects/abc")).unwrap();
+        let roots = DataRoots {
+            roots: vec![data_root(&root).unwrap()],
+            artifacts: Some(resolve(&artifacts)),
+        };
+        let body = |raw: &str| format!("name = \"r\"\n[dataset]\nraw = {raw:?}\n[ingest]\n");
+        let submit =
+            |raw: &str, roots: &DataRoots| parse("application/toml", body(raw).as_bytes(), d.path(), roots);
+        let refused = |raw: &str, roots: &DataRoots| {
+            let e = submit(raw, roots)
+                .err()
+                .unwrap_or_else(|| panic!("{raw} was accepted"));
+            assert_eq!(e.code(), "raw_path_not_allowed", "{raw}: {e}");
+            let m = e.to_string();
+            assert!(
+                m.contains("dataset.raw") && m.contains(&format!("{raw:?}")),
+                "{m}"
+            );
+            m
+        };
+        let inside = root.join("session1").display().to_string();
+        let ok = submit(&inside, &roots).unwrap();
+        assert_eq!(ok.experiment.dataset.raw.unwrap(), root.join("session1"));
+        submit(&artifacts.join("objects/abc").display().to_string(), &roots).unwrap();
+        let m = refused("/etc", &roots);
+        assert!(m.contains(&root.display().to_string()), "names the roots: {m}");
+        refused(&format!("{}/../outside", root.display()), &roots);
+        refused(&format!("{}/escape", root.display()), &roots);
+        refused(&format!("{}/escape/nope/..", root.display()), &roots);
+        // A folder that does not exist is refused alike: no probing outside the roots.
+        refused("/no/such/folder", &roots);
+        // No roots: only the artifact store (and simulated data).
+        let none = DataRoots::default();
+        let m = refused(&inside, &none);
+        assert!(m.contains("no --data-root"), "{m}");
+        parse("application/toml", TINY.as_bytes(), d.path(), &none).unwrap();
+        // An override cannot smuggle a path in either.
+        let o = parse(
+            "application/json",
+            br#"{"experiment": "tiny", "overrides": {"dataset.raw": "/etc"}}"#,
+            d.path(),
+            &roots,
+        )
+        .err()
+        .unwrap();
+        assert_eq!(o.code(), "raw_path_not_allowed", "{o}");
+        // Inside a root but missing: the experiment's own check speaks.
+        let missing = submit(&root.join("nope").display().to_string(), &roots)
             .err()
             .unwrap();
-        assert_eq!(binary.code(), "invalid_body");
+        assert_eq!(missing.code(), "invalid_experiment", "{missing}");
     }
 }

@@ -161,6 +161,7 @@ fn fixture_with(b: &Backend, tokens: Tokens, reads_need_token: bool) -> Fixture 
         store,
         artifacts: dir.path().join("artifacts"),
         experiments: dir.path().join("experiments"),
+        data_roots: vec![],
         build: BuildInfo {
             git_commit: "abc".into(),
             dyad_version: "0.1.0".into(),
@@ -173,6 +174,7 @@ fn fixture_with(b: &Backend, tokens: Tokens, reads_need_token: bool) -> Fixture 
             counter.fetch_add(1, Ordering::SeqCst);
         }),
         table_cache: TableCache::new(16),
+        run_views: RunViews::new(16),
     };
     let state = AppState(Arc::new(config));
     Fixture {
@@ -415,6 +417,14 @@ fn queueing_validates_first_and_records_who(b: &Backend) {
         )
         .await;
         assert_eq!(malformed.error(StatusCode::BAD_REQUEST), "invalid_json");
+        // Issue 19.9: raw data over HTTP only under --data-root (none here).
+        let etc = bad("name = \"etc\"\n[dataset]\nraw = \"/etc\"\n[ingest]\n").await;
+        assert_eq!(etc.error(StatusCode::BAD_REQUEST), "raw_path_not_allowed");
+        let message = etc.json()["message"].as_str().unwrap().to_string();
+        assert!(
+            message.contains("dataset.raw") && message.contains("--data-root"),
+            "{message}"
+        );
         let huge = call(
             &f.app,
             "POST",
@@ -760,6 +770,12 @@ fn register_promote_download_and_golden_failures_block_promotion(b: &Backend) {
             (Some(1), Some(2))
         );
 
+        // Issue 19.11: the package is built by the PUT (the token holder), before any GET.
+        let packages = f.dir.path().join("artifacts/packages");
+        assert!(
+            packages.join(&f.bundle_hash).is_dir(),
+            "built when the alias was set"
+        );
         let bundle = get(&f.app, "/api/v1/models/st/aliases/robot/bundle").await;
         assert_eq!(
             (
@@ -783,6 +799,27 @@ fn register_promote_download_and_golden_failures_block_promotion(b: &Backend) {
         for f in ["st-v2/bundle/model.pt", "st-v2/README.md"] {
             assert!(names.iter().any(|n| n == f), "{f} in {names:?}");
         }
+
+        // A GET only serves what exists: with the package gone it says how to rebuild it, and
+        // builds nothing.
+        std::fs::remove_dir_all(packages.join(&f.bundle_hash)).unwrap();
+        let gone = get(&f.app, "/api/v1/models/st/aliases/robot/bundle").await;
+        assert_eq!(gone.error(StatusCode::CONFLICT), "package_missing");
+        let how = gone.json()["message"].as_str().unwrap().to_string();
+        assert!(
+            how.contains("PUT /api/v1/models/st/aliases/robot") && how.contains("\"version\": 2"),
+            "{how}"
+        );
+        assert!(!packages.join(&f.bundle_hash).exists(), "the GET built nothing");
+        let rebuilt = write(
+            "PUT",
+            "/api/v1/models/st/aliases/robot".into(),
+            json!({"version": 2}),
+        )
+        .await;
+        assert_eq!(rebuilt.status, StatusCode::OK, "{}", rebuilt.text());
+        let again = get(&f.app, "/api/v1/models/st/aliases/robot/bundle").await;
+        assert_eq!(again.status, StatusCode::OK, "{}", again.text());
 
         // The bundle's files change on disk: the golden check fails and promotion is refused.
         let golden = f
@@ -817,7 +854,7 @@ fn register_promote_download_and_golden_failures_block_promotion(b: &Backend) {
             .iter()
             .map(|d| (d["actor"].as_str().unwrap(), d["to_version"].as_i64().unwrap()))
             .collect();
-        assert_eq!(actors, [("alice", 1), ("alice", 2)]);
+        assert_eq!(actors, [("alice", 1), ("alice", 2), ("alice", 2)]);
 
         let no_bundle = write("POST", "/api/v1/models".into(), json!({"name": "st", "run": 999})).await;
         assert_eq!(no_bundle.error(StatusCode::NOT_FOUND), "run_not_found");
@@ -1090,6 +1127,165 @@ fn mlflow_reads_experiments_runs_and_history(b: &Backend) {
     });
 }
 
+/// Issue 19.12: runs/search is SQL now (filters, order, page); every request here gets the
+/// same page, token and JSON as the search that read every run and filtered in memory.
+fn mlflow_search_in_sql_answers_as_the_search_in_memory(b: &Backend) {
+    let f = fixture(b);
+    let store = &f.state.store;
+    let e = store.experiment("st", "name = \"st\" # c", "c").unwrap();
+    let other = store.experiment("other", "name = \"other\"", "o").unwrap();
+    let by = |who: &str| Provenance {
+        git_commit: "def".into(),
+        host: "test".into(),
+        details: format!(r#"{{"submitted_by": "{who}"}}"#),
+    };
+    for (i, (state, who, epochs)) in [
+        ("succeeded", "bob", Some("5")),
+        ("failed", "carol", Some("20")),
+        ("running", "bob", None),
+        ("queued", "", Some("5")),
+        ("succeeded", "dave", Some("\"x\"")),
+        ("cancelled", "bob", Some("7")),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let run = if state == "queued" {
+            store.queue_run(e, &by(who)).unwrap()
+        } else {
+            store.create_run(e, &by(who)).unwrap()
+        };
+        let mut params = vec![("device".to_string(), "\"cpu\"".to_string())];
+        if let Some(n) = epochs {
+            params.push(("epochs".into(), n.into()));
+        }
+        let job = store
+            .job(run, "lstm_PT1", "lstm", &format!("key{i}"), &params)
+            .unwrap();
+        store
+            .metrics_seen(run, job, &st_metrics(1.0 + i as f64 * 0.3))
+            .unwrap();
+        if !["running", "queued"].contains(&state) {
+            store.finish_run(run, state).unwrap();
+        }
+    }
+    let elsewhere = store.create_run(other, &by("bob")).unwrap();
+    store.finish_run(elsewhere, "succeeded").unwrap();
+    let id = store.experiment_names().unwrap()[0].id.to_string();
+    // A page in SQL reads only its own runs: one run's metric rows here, not the experiment's.
+    let bytes = Bytes::from(
+        json!({"experiment_ids": [id], "filter": "attributes.status = 'FINISHED'", "max_results": 1})
+            .to_string(),
+    );
+    let q = crate::mlflow::parse_search(&axum::http::Method::POST, "", &bytes).unwrap();
+    let (page, token) = crate::mlflow::search(&f.state, &q, false).unwrap();
+    assert_eq!((page.len(), token.as_deref()), (1, Some("1")));
+    assert_eq!(f.state.run_views.len(), 1, "only the page's run was read");
+    let filters = [
+        "",
+        "attributes.status = 'FINISHED'",
+        "attributes.status != 'FINISHED'",
+        "attributes.status IN ('RUNNING', 'SCHEDULED')",
+        "attributes.status NOT IN ('FAILED', 'KILLED')",
+        "attributes.run_name LIKE 'st-%'",
+        "attributes.run_name ILIKE 'ST-_'",
+        "attributes.run_name LIKE 'st-1_'",
+        "attributes.user_id = 'bob'",
+        "attributes.user_id = ''",
+        "attributes.run_id IN ('1', '3', '5')",
+        "attributes.start_time > 0 AND attributes.start_time < 99999999999999",
+        "attributes.end_time > 0",
+        "attributes.end_time <= 0",
+        "tags.mlflow.user = 'bob' AND attributes.status = 'FINISHED'",
+        "tags.`dyad.state` != 'failed'",
+        "tags.`mlflow.source.git.commit` = 'def'",
+        "tags.nope = 'x'",
+        "tags.nope != 'x'",
+        "params.`lstm_PT1.epochs` = '5'",
+        "params.`lstm_PT1.epochs` != '5'",
+        "params.`lstm_PT1.epochs` LIKE '%0'",
+        "params.lstm_PT1.device = 'cpu'",
+        "params.`lstm_PT1.epochs` = 'x'",
+        "metrics.position_rmse_deg < 2.0",
+        "metrics.`st_rmse/fold=PT1/joint=1/quantity=position/unit=deg` > 1.5 AND attributes.status != 'RUNNING'",
+    ];
+    let orders: [&[&str]; 9] = [
+        &[],
+        &["attributes.start_time DESC"],
+        &["attributes.end_time"],
+        &["end_time DESC"],
+        &["params.`lstm_PT1.epochs` DESC"],
+        &["params.lstm_PT1.epochs", "attributes.run_name DESC"],
+        &["tags.mlflow.user ASC", "attributes.status DESC"],
+        &["tags.nope", "attributes.status"],
+        &["metrics.position_rmse_deg ASC"],
+    ];
+    let pages = [
+        (1000, None),
+        (1, Some("0")),
+        (2, Some("1")),
+        (3, Some("3")),
+        (5, Some("40")),
+    ];
+    let mut compared = 0;
+    for filter in filters {
+        for order in orders {
+            for (max, token) in pages {
+                let mut body = json!({"experiment_ids": [id, "999"], "filter": filter, "order_by": order, "max_results": max});
+                if let Some(t) = token {
+                    body["page_token"] = json!(t);
+                }
+                let bytes = Bytes::from(body.to_string());
+                let q = crate::mlflow::parse_search(&axum::http::Method::POST, "", &bytes).unwrap();
+                let answer = |in_memory| {
+                    let (runs, token) = crate::mlflow::search(&f.state, &q, in_memory).unwrap();
+                    let runs: Vec<(i64, String)> = runs
+                        .iter()
+                        .map(|r| {
+                            let (id, json) = r.id_and_json();
+                            (id, json.to_string())
+                        })
+                        .collect();
+                    (runs, token)
+                };
+                let (sql, memory) = (answer(false), answer(true));
+                let ids = |a: &(Vec<(i64, String)>, Option<String>)| {
+                    (a.0.iter().map(|r| r.0).collect::<Vec<_>>(), a.1.clone())
+                };
+                assert_eq!(ids(&sql), ids(&memory), "{body}");
+                assert_eq!(sql, memory, "{body}");
+                compared += 1;
+            }
+        }
+    }
+    assert_eq!(compared, filters.len() * orders.len() * pages.len());
+    // The views of finished runs were kept; the running and queued ones are read each time.
+    assert_eq!(f.state.run_views.len(), 2 + 4);
+    // Through the router: the SQL page, its token, and the same run JSON as runs/get.
+    block(async {
+        let page = call(
+            &f.app,
+            "POST",
+            "/api/2.0/mlflow/runs/search",
+            None,
+            json_body(
+                json!({"experiment_ids": [id], "filter": "tags.mlflow.user = 'bob'", "max_results": 2}),
+            ),
+        )
+        .await;
+        assert_eq!(page.status, StatusCode::OK, "{}", page.text());
+        assert_eq!(page.headers["content-type"], "application/json");
+        let v = page.json();
+        assert_eq!(v["runs"].as_array().unwrap().len(), 2, "{v}");
+        assert_eq!(v["next_page_token"], "2");
+        let first = v["runs"][0]["info"]["run_id"].as_str().unwrap().to_string();
+        let one = get(&f.app, &format!("/api/2.0/mlflow/runs/get?run_id={first}"))
+            .await
+            .json();
+        assert_eq!(one["run"], v["runs"][0]);
+    });
+}
+
 fn tables_of_finished_runs_are_cached_and_running_ones_read_fresh(b: &Backend) {
     let f = fixture(b);
     let store = &f.state.store;
@@ -1131,6 +1327,9 @@ fn tables_of_finished_runs_are_cached_and_running_ones_read_fresh(b: &Backend) {
     );
 }
 
+mod campaign;
+use campaign::mutated_json_bodies_never_get_a_500_and_refusals_say_where;
+
 /// The `#[test]`s: each test above once per backend under test.
 macro_rules! on_every_backend {
     ($($name:ident),* $(,)?) => {
@@ -1161,5 +1360,7 @@ on_every_backend!(
     registration_reads_the_manifest_and_refuses_a_bad_one_naming_the_field,
     cancel_queued_runs_and_refuse_finished_ones,
     mlflow_reads_experiments_runs_and_history,
+    mlflow_search_in_sql_answers_as_the_search_in_memory,
     tables_of_finished_runs_are_cached_and_running_ones_read_fresh,
+    mutated_json_bodies_never_get_a_500_and_refusals_say_where,
 );

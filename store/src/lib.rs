@@ -13,6 +13,7 @@ mod location;
 mod migrations_in_step;
 mod pages;
 mod registry;
+pub mod search;
 #[cfg(any(test, feature = "testing"))]
 pub mod testing;
 

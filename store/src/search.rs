@@ -1,0 +1,788 @@
+//! The run search behind MLflow's `runs/search`, as SQL: the experiments, the clauses on a run's
+//! attributes, tags and parameters, the order and the page are all one query, so a request
+//! reads only the runs it returns (the API used to load every run and every metric row, then
+//! filter, sort and page in memory). A run's metrics are not searched here: the API keeps the
+//! latest value of each metric of a finished run in memory (see `dyad-api`'s `mlflow` module),
+//! which a per-run subquery over the metric rows cannot match for speed.
+//!
+//! Every value is a bound parameter; the two dialects differ only in the expressions of
+//! [`Store::search_field`].
+
+use crate::backend::on_pool;
+use crate::dialect::Dialect;
+use crate::{MetricRow, Page, RunRow, Store, StoreError};
+
+/// A run as the search returns it: the columns MLflow's run view is made of.
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
+pub struct SearchRow {
+    pub id: i64,
+    pub experiment: String,
+    pub state: String,
+    pub created_at: String,
+    pub finished_at: Option<String>,
+    pub git_commit: String,
+    pub resumes: i64,
+}
+
+impl From<RunRow> for SearchRow {
+    fn from(r: RunRow) -> SearchRow {
+        SearchRow {
+            id: r.id,
+            experiment: r.experiment,
+            state: r.state,
+            created_at: r.created_at,
+            finished_at: r.finished_at,
+            git_commit: r.git_commit,
+            resumes: r.resumes,
+        }
+    }
+}
+
+/// What a clause or a sort key reads of a run, as MLflow names it.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SearchField {
+    /// MLflow's status of the run's state (`SCHEDULED`, `RUNNING`, `FINISHED`, `FAILED`,
+    /// `KILLED`).
+    Status,
+    /// The id as text.
+    RunId,
+    /// `<experiment>-<id>`.
+    RunName,
+    /// `submitted_by` of the provenance, `""` without one.
+    User,
+    GitCommit,
+    Experiment,
+    /// The run's own state (`queued`, ...).
+    State,
+    /// Milliseconds since the epoch of `created_at`.
+    StartMs,
+    /// Milliseconds since the epoch of `finished_at`; missing while the run is unfinished.
+    EndMs,
+    /// `created_at` as stored: it sorts as [`StartMs`](SearchField::StartMs) does (one fixed
+    /// ISO form, UTC, on both backends), without computing a time per run.
+    StartText,
+    /// `finished_at` as stored, sorting as [`EndMs`](SearchField::EndMs).
+    EndText,
+    /// A job parameter `<job>.<key>`, as MLflow shows it: a JSON string's text, any other value
+    /// as its JSON. Missing when the run has no such parameter.
+    Param(String),
+    /// Missing on every run (a tag no run has): matches no clause, sorts as missing.
+    Missing,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum SearchValue {
+    Number(f64),
+    Text(String),
+    List(Vec<String>),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SearchOp {
+    Eq,
+    Ne,
+    Lt,
+    Le,
+    Gt,
+    Ge,
+    /// SQL LIKE, case-sensitive: `%` any run of characters, `_` one, no escape character.
+    Like,
+    /// LIKE with ASCII letters of either case (the caller sends only ASCII patterns here).
+    ILike,
+    In,
+    NotIn,
+}
+
+/// `field op value`; a run whose field is missing never matches (as in MLflow).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SearchClause {
+    pub field: SearchField,
+    pub op: SearchOp,
+    pub value: SearchValue,
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RunSearch {
+    /// Experiment names; none matches no run.
+    pub experiments: Vec<String>,
+    /// All must hold.
+    pub clauses: Vec<SearchClause>,
+    /// Sort keys (`true`: descending), a missing value before every other ascending; then the
+    /// newest run first, then the highest id.
+    pub order: Vec<(SearchField, bool)>,
+    /// `None`: every matching run, unordered.
+    pub page: Option<Page>,
+}
+
+/// A value bound to a placeholder.
+enum Bind {
+    Text(String),
+    Real(f64),
+    Int(i64),
+}
+
+/// The `$N` placeholders of one query and their values, in order.
+#[derive(Default)]
+struct Binds(Vec<Bind>);
+
+impl Binds {
+    fn push(&mut self, b: Bind) -> String {
+        self.0.push(b);
+        format!("${}", self.0.len())
+    }
+
+    /// `q` with every value bound, in order.
+    fn bound<'q, DB, O>(
+        &'q self,
+        mut q: sqlx::query::QueryScalar<'q, DB, O, <DB as sqlx::Database>::Arguments<'q>>,
+    ) -> sqlx::query::QueryScalar<'q, DB, O, <DB as sqlx::Database>::Arguments<'q>>
+    where
+        DB: sqlx::Database,
+        String: sqlx::Encode<'q, DB> + sqlx::Type<DB>,
+        f64: sqlx::Encode<'q, DB> + sqlx::Type<DB>,
+        i64: sqlx::Encode<'q, DB> + sqlx::Type<DB>,
+    {
+        for b in &self.0 {
+            q = match b {
+                Bind::Text(t) => q.bind(t.clone()),
+                Bind::Real(f) => q.bind(*f),
+                Bind::Int(i) => q.bind(*i),
+            };
+        }
+        q
+    }
+}
+
+/// An SQL LIKE pattern as a GLOB pattern (SQLite's LIKE ignores ASCII case; GLOB does not).
+fn like_to_glob(pattern: &str) -> String {
+    let mut out = String::with_capacity(pattern.len() + 8);
+    for c in pattern.chars() {
+        match c {
+            '%' => out.push('*'),
+            '_' => out.push('?'),
+            '*' | '?' | '[' => {
+                out.push('[');
+                out.push(c);
+                out.push(']');
+            }
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+/// One metric row as the view loader reads it (value as exact text, see `metric_rows_json`).
+type MetricJson = (String, String, Option<i64>, String);
+
+/// What MLflow's view of one run is made of, read in one query with others.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunViewData {
+    pub id: i64,
+    pub provenance: Option<String>,
+    /// In recording order.
+    pub metrics: Vec<MetricRow>,
+    /// `(job, key, value)` in job and key order; values are JSON.
+    pub params: Vec<(String, String, String)>,
+}
+
+impl Store {
+    /// The SQL expression of `field` for a run `r` of experiment `e`, with its placeholders.
+    fn search_field(&self, field: &SearchField, binds: &mut Binds) -> String {
+        let d = self.pool.dialect();
+        match field {
+            SearchField::Status => {
+                "(CASE r.state WHEN 'queued' THEN 'SCHEDULED' WHEN 'running' THEN 'RUNNING' \
+                 WHEN 'succeeded' THEN 'FINISHED' WHEN 'failed' THEN 'FAILED' ELSE 'KILLED' END)"
+                    .into()
+            }
+            SearchField::RunId => "CAST(r.id AS TEXT)".into(),
+            SearchField::RunName => "(e.name || '-' || CAST(r.id AS TEXT))".into(),
+            SearchField::User => match d {
+                Dialect::Sqlite => "COALESCE(CASE WHEN json_valid(r.provenance) THEN \
+                     CASE WHEN json_type(r.provenance, '$.submitted_by') = 'text' \
+                     THEN json_extract(r.provenance, '$.submitted_by') END END, '')"
+                    .into(),
+                Dialect::Postgres => {
+                    "COALESCE(CASE WHEN json_typeof(CAST(r.provenance AS JSON) -> 'submitted_by') = 'string' \
+                     THEN CAST(r.provenance AS JSON) ->> 'submitted_by' END, '')"
+                        .into()
+                }
+            },
+            SearchField::GitCommit => "r.git_commit".into(),
+            SearchField::Experiment => "e.name".into(),
+            SearchField::State => "r.state".into(),
+            SearchField::StartMs => millis(d, "r.created_at"),
+            SearchField::EndMs => millis(d, "r.finished_at"),
+            SearchField::StartText => "r.created_at".into(),
+            SearchField::EndText => "r.finished_at".into(),
+            SearchField::Param(key) => {
+                let key = binds.push(Bind::Text(key.clone()));
+                let value = match d {
+                    Dialect::Sqlite => {
+                        "CASE WHEN json_valid(p.value) THEN CASE WHEN json_type(p.value) = 'text' \
+                         THEN json_extract(p.value, '$') ELSE p.value END ELSE p.value END"
+                    }
+                    Dialect::Postgres => {
+                        "CASE WHEN p.value LIKE '\"%' THEN CAST(p.value AS JSON) #>> '{}' ELSE p.value END"
+                    }
+                };
+                // Of two parameters with one MLflow name, the last in job and key order wins,
+                // as it does in the run's view.
+                format!(
+                    "(SELECT {value} FROM params p WHERE p.run_id = r.id AND p.job_name || '.' || p.key = {key} \
+                     ORDER BY p.job_name DESC, p.key DESC LIMIT 1)"
+                )
+            }
+            SearchField::Missing => "NULL".into(),
+        }
+    }
+
+    fn is_text(field: &SearchField) -> bool {
+        !matches!(
+            field,
+            SearchField::StartMs | SearchField::EndMs | SearchField::Missing
+        )
+    }
+
+    fn search_clause(&self, c: &SearchClause, binds: &mut Binds) -> String {
+        let d = self.pool.dialect();
+        let x = self.search_field(&c.field, binds);
+        let scalar = |binds: &mut Binds| match &c.value {
+            SearchValue::Number(n) => binds.push(Bind::Real(*n)),
+            SearchValue::Text(t) => binds.push(Bind::Text(t.clone())),
+            SearchValue::List(_) => "NULL".into(),
+        };
+        let text = |binds: &mut Binds, f: fn(&str) -> String| match &c.value {
+            SearchValue::Text(t) => binds.push(Bind::Text(f(t))),
+            _ => "NULL".into(),
+        };
+        match c.op {
+            SearchOp::Eq => format!("{x} = {}", scalar(binds)),
+            SearchOp::Ne => format!("{x} <> {}", scalar(binds)),
+            SearchOp::Lt => format!("{x} < {}", scalar(binds)),
+            SearchOp::Le => format!("{x} <= {}", scalar(binds)),
+            SearchOp::Gt => format!("{x} > {}", scalar(binds)),
+            SearchOp::Ge => format!("{x} >= {}", scalar(binds)),
+            SearchOp::Like => match d {
+                Dialect::Sqlite => format!("{x} GLOB {}", text(binds, like_to_glob)),
+                Dialect::Postgres => format!("{x} LIKE {} ESCAPE ''", text(binds, str::to_string)),
+            },
+            SearchOp::ILike => match d {
+                Dialect::Sqlite => format!(
+                    "lower({x}) GLOB {}",
+                    text(binds, |p| like_to_glob(&p.to_ascii_lowercase()))
+                ),
+                Dialect::Postgres => format!("{x} ILIKE {} ESCAPE ''", text(binds, str::to_string)),
+            },
+            SearchOp::In | SearchOp::NotIn => {
+                let items: Vec<String> = match &c.value {
+                    SearchValue::List(l) => l.iter().map(|s| binds.push(Bind::Text(s.clone()))).collect(),
+                    _ => vec![],
+                };
+                let not = if c.op == SearchOp::NotIn { "NOT " } else { "" };
+                if items.is_empty() {
+                    // No list: nothing is in it, and a missing field still matches nothing.
+                    format!(
+                        "({x} IS NOT NULL AND {})",
+                        if not.is_empty() { "1 = 0" } else { "1 = 1" }
+                    )
+                } else {
+                    format!("{x} {not}IN ({})", items.join(", "))
+                }
+            }
+        }
+    }
+
+    /// The runs of `search`: one page of them in its order, or (`page: None`) every matching
+    /// run in no particular order, for a caller that orders them itself.
+    pub fn search_runs(&self, search: &RunSearch) -> Result<Vec<SearchRow>, StoreError> {
+        if search.experiments.is_empty() {
+            return Ok(vec![]);
+        }
+        let d = self.pool.dialect();
+        let mut binds = Binds::default();
+        let names: Vec<String> = search
+            .experiments
+            .iter()
+            .map(|n| binds.push(Bind::Text(n.clone())))
+            .collect();
+        let mut conditions = vec![format!("e.name IN ({})", names.join(", "))];
+        for c in &search.clauses {
+            let sql = self.search_clause(c, &mut binds);
+            conditions.push(format!("({sql})"));
+        }
+        let from = format!(
+            "FROM runs r JOIN experiments e ON e.id = r.experiment_id WHERE {}",
+            conditions.join(" AND ")
+        );
+        let Some(page) = search.page else {
+            // Every match as one row of JSON text: sqlx hands SQLite's rows over one at a
+            // time, which for a thousand runs costs more than the query.
+            let aggregate = match d {
+                Dialect::Sqlite => {
+                    "json_group_array(json_array(r.id, e.name, r.state, r.created_at, r.finished_at, \
+                     r.git_commit, r.resumes))"
+                }
+                Dialect::Postgres => {
+                    "CAST(COALESCE(json_agg(json_build_array(r.id, e.name, r.state, r.created_at, \
+                     r.finished_at, r.git_commit, r.resumes)), '[]') AS TEXT)"
+                }
+            };
+            let sql = format!("SELECT {aggregate} {from}");
+            let text: String = on_pool!(self, |pool| binds.bound(sqlx::query_scalar(&sql)).fetch_one(pool))?;
+            type Row = (i64, String, String, String, Option<String>, String, i64);
+            let rows: Vec<Row> =
+                serde_json::from_str(&text).map_err(|e| self.fail(format!("the run search's rows: {e}")))?;
+            return Ok(rows
+                .into_iter()
+                .map(
+                    |(id, experiment, state, created_at, finished_at, git_commit, resumes)| SearchRow {
+                        id,
+                        experiment,
+                        state,
+                        created_at,
+                        finished_at,
+                        git_commit,
+                        resumes,
+                    },
+                )
+                .collect());
+        };
+        // Byte order for text on both (PostgreSQL's default collation follows the locale).
+        let collate = match d {
+            Dialect::Sqlite => "",
+            Dialect::Postgres => " COLLATE \"C\"",
+        };
+        let mut order = Vec::new();
+        let mut terms: &[(SearchField, bool)] = &search.order;
+        // Newest first is the order every search ends with anyway.
+        while let [rest @ .., (SearchField::StartText, true) | (SearchField::Missing, _)] = terms {
+            terms = rest;
+        }
+        for (field, desc) in terms {
+            if *field == SearchField::Missing {
+                // The same on every run: it orders nothing.
+                continue;
+            }
+            let x = self.search_field(field, &mut binds);
+            let dir = if *desc { "DESC" } else { "ASC" };
+            order.push(format!("({x} IS NOT NULL) {dir}"));
+            let c = if Self::is_text(field) { collate } else { "" };
+            order.push(format!("{x}{c} {dir}"));
+        }
+        order.push(format!("r.created_at{collate} DESC"));
+        order.push("r.id DESC".into());
+        // The page's ids first, sorting nothing but the keys and the id; then their rows.
+        let sql = format!(
+            "SELECT r.id {from} ORDER BY {} LIMIT {} OFFSET {}",
+            order.join(", "),
+            binds.push(Bind::Int(page.limit)),
+            binds.push(Bind::Int(page.offset))
+        );
+        let ids: Vec<i64> = on_pool!(self, |pool| binds.bound(sqlx::query_scalar(&sql)).fetch_all(pool))?;
+        if ids.is_empty() {
+            return Ok(vec![]);
+        }
+        let list: Vec<String> = (1..=ids.len()).map(|i| format!("${i}")).collect();
+        let sql = format!(
+            "SELECT r.id, e.name AS experiment, r.state, r.created_at, r.finished_at, r.git_commit, r.resumes \
+             FROM runs r JOIN experiments e ON e.id = r.experiment_id WHERE r.id IN ({})",
+            list.join(", ")
+        );
+        let rows: Vec<SearchRow> = on_pool!(self, |pool| {
+            let mut q = sqlx::query_as::<_, SearchRow>(&sql);
+            for id in &ids {
+                q = q.bind(*id);
+            }
+            q.fetch_all(pool)
+        })?;
+        let mut by_id: std::collections::HashMap<i64, SearchRow> =
+            rows.into_iter().map(|r| (r.id, r)).collect();
+        Ok(ids.iter().filter_map(|id| by_id.remove(id)).collect())
+    }
+
+    /// Each experiment name with the first id of its versions (MLflow's experiment id).
+    pub fn experiment_ids(&self) -> Result<Vec<(i64, String)>, StoreError> {
+        on_pool!(self, |pool| sqlx::query_as(
+            "SELECT MIN(id), name FROM experiments GROUP BY name ORDER BY MIN(id)"
+        )
+        .fetch_all(pool))
+    }
+
+    /// The provenance, metric rows and parameters of each of `runs` (that exists), a few
+    /// queries for all of them rather than three per run, each run's rows aggregated to one
+    /// JSON text by the database.
+    pub fn run_view_data(&self, runs: &[i64]) -> Result<Vec<RunViewData>, StoreError> {
+        let params = match self.pool.dialect() {
+            Dialect::Sqlite => {
+                "json_group_array(json_array(p.job_name, p.key, p.value) ORDER BY p.job_name, p.key)"
+            }
+            Dialect::Postgres => {
+                "CAST(COALESCE(json_agg(json_build_array(p.job_name, p.key, p.value) \
+                 ORDER BY p.job_name, p.key), '[]') AS TEXT)"
+            }
+        };
+        let mut out = Vec::with_capacity(runs.len());
+        for chunk in runs.chunks(50) {
+            let list: Vec<String> = (1..=chunk.len()).map(|i| format!("${i}")).collect();
+            let sql = self
+                .sql(&format!(
+                    "SELECT r.id, r.provenance, \
+                     (SELECT {{metric_rows_json}} FROM metrics m WHERE m.run_id = r.id), \
+                     (SELECT {params} FROM params p WHERE p.run_id = r.id) \
+                     FROM runs r WHERE r.id IN ({}) ORDER BY r.id",
+                    list.join(", ")
+                ))
+                .into_owned();
+            let rows: Vec<(i64, Option<String>, String, String)> = on_pool!(self, |pool| {
+                let mut q = sqlx::query_as(&sql);
+                for id in chunk {
+                    q = q.bind(*id);
+                }
+                q.fetch_all(pool)
+            })?;
+            for (id, provenance, metrics, params) in rows {
+                let metrics: Vec<MetricJson> = serde_json::from_str(&metrics)
+                    .map_err(|e| self.fail(format!("metric rows of run {id}: {e}")))?;
+                let metrics = metrics
+                    .into_iter()
+                    .map(|(key, value, step, labels)| {
+                        let value = value.parse::<f64>().map_err(|e| {
+                            self.fail(format!("metric {key} of run {id}: value {value:?}: {e}"))
+                        })?;
+                        Ok(MetricRow {
+                            key,
+                            value,
+                            step,
+                            labels,
+                        })
+                    })
+                    .collect::<Result<Vec<_>, StoreError>>()?;
+                let params: Vec<(String, String, String)> = serde_json::from_str(&params)
+                    .map_err(|e| self.fail(format!("parameters of run {id}: {e}")))?;
+                out.push(RunViewData {
+                    id,
+                    provenance,
+                    metrics,
+                    params,
+                });
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// Milliseconds since the epoch of a timestamp column (`YYYY-MM-DDTHH:MM:SS.fffZ`, UTC).
+fn millis(d: Dialect, column: &str) -> String {
+    match d {
+        Dialect::Sqlite => {
+            format!("CAST(ROUND((julianday({column}) - 2440587.5) * 86400000.0) AS INTEGER)")
+        }
+        Dialect::Postgres => {
+            format!("CAST(ROUND(EXTRACT(EPOCH FROM CAST({column} AS TIMESTAMPTZ)) * 1000) AS BIGINT)")
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::each_backend;
+    use crate::tests::provenance;
+
+    fn clause(field: SearchField, op: SearchOp, value: SearchValue) -> SearchClause {
+        SearchClause { field, op, value }
+    }
+
+    fn text(s: &str) -> SearchValue {
+        SearchValue::Text(s.into())
+    }
+
+    #[test]
+    fn globs_match_like_patterns_literally() {
+        assert_eq!(like_to_glob("a%b_c"), "a*b?c");
+        assert_eq!(like_to_glob("x*y?[z]"), "x[*]y[?][[]z]");
+    }
+
+    #[test]
+    fn runs_search_filters_orders_and_pages_in_sql() {
+        each_backend(|s| {
+            let quick = s.experiment("quick", "a", "h1").unwrap();
+            let paper = s.experiment("paper", "b", "h2").unwrap();
+            let mut p = provenance();
+            p.details = r#"{"submitted_by": "alice"}"#.into();
+            let r1 = s.create_run(quick, &p).unwrap();
+            let r2 = s.queue_run(paper, &provenance()).unwrap();
+            let r3 = s.queue_run(quick, &provenance()).unwrap();
+            let r4 = s.create_run(quick, &provenance()).unwrap();
+            s.finish_run(r1, "succeeded").unwrap();
+            s.finish_run(r4, "failed").unwrap();
+            let j1 = s
+                .job(
+                    r1,
+                    "lstm_all",
+                    "lstm",
+                    "k1",
+                    &[("epochs".into(), "5".into()), ("device".into(), "\"cpu\"".into())],
+                )
+                .unwrap();
+            let _ = j1;
+            s.job(r4, "lstm_all", "lstm", "k4", &[("epochs".into(), "20".into())])
+                .unwrap();
+            // Every search twice: as one page in its order, and unpaged (the same runs, in no
+            // particular order).
+            let ids = |mut search: RunSearch| -> Vec<i64> {
+                let mut all: Vec<i64> = s.search_runs(&search).unwrap().iter().map(|r| r.id).collect();
+                if search.page.is_some() {
+                    return all;
+                }
+                search.page = Some(Page {
+                    limit: 100,
+                    offset: 0,
+                });
+                let page: Vec<i64> = s.search_runs(&search).unwrap().iter().map(|r| r.id).collect();
+                let mut sorted = page.clone();
+                sorted.sort_unstable();
+                all.sort_unstable();
+                assert_eq!(all, sorted, "{search:?}");
+                page
+            };
+            let both = || RunSearch {
+                experiments: vec!["quick".into(), "paper".into()],
+                ..Default::default()
+            };
+            assert_eq!(ids(both()), [r4, r3, r2, r1], "newest first, then the highest id");
+            assert_eq!(ids(RunSearch::default()), Vec::<i64>::new());
+            let quick_only = RunSearch {
+                experiments: vec!["quick".into()],
+                ..Default::default()
+            };
+            assert_eq!(ids(quick_only.clone()), [r4, r3, r1]);
+            let with = |clauses: Vec<SearchClause>| ids(RunSearch { clauses, ..both() });
+            assert_eq!(
+                with(vec![clause(SearchField::Status, SearchOp::Eq, text("FINISHED"))]),
+                [r1]
+            );
+            assert_eq!(
+                with(vec![clause(
+                    SearchField::Status,
+                    SearchOp::In,
+                    SearchValue::List(vec!["FAILED".into(), "SCHEDULED".into()])
+                )]),
+                [r4, r3, r2]
+            );
+            assert_eq!(
+                with(vec![clause(
+                    SearchField::Status,
+                    SearchOp::NotIn,
+                    SearchValue::List(vec!["SCHEDULED".into()])
+                )]),
+                [r4, r1]
+            );
+            assert_eq!(
+                with(vec![clause(SearchField::User, SearchOp::Eq, text("alice"))]),
+                [r1]
+            );
+            assert_eq!(
+                with(vec![clause(SearchField::User, SearchOp::Eq, text(""))]),
+                [r4, r3, r2]
+            );
+            assert_eq!(
+                with(vec![clause(
+                    SearchField::RunName,
+                    SearchOp::Like,
+                    text("quick-%")
+                )]),
+                [r4, r3, r1]
+            );
+            assert_eq!(
+                with(vec![clause(
+                    SearchField::RunName,
+                    SearchOp::Like,
+                    text("QUICK-%")
+                )]),
+                Vec::<i64>::new(),
+                "LIKE is case-sensitive"
+            );
+            assert_eq!(
+                with(vec![clause(
+                    SearchField::RunName,
+                    SearchOp::ILike,
+                    text("QUICK-_")
+                )]),
+                [r4, r3, r1]
+            );
+            assert_eq!(
+                with(vec![clause(SearchField::RunName, SearchOp::Like, text("quick*"))]),
+                Vec::<i64>::new(),
+                "GLOB characters are literal"
+            );
+            assert_eq!(
+                with(vec![clause(
+                    SearchField::RunId,
+                    SearchOp::Eq,
+                    text(&r2.to_string())
+                )]),
+                [r2]
+            );
+            assert_eq!(
+                with(vec![clause(
+                    SearchField::Param("lstm_all.epochs".into()),
+                    SearchOp::Eq,
+                    text("5")
+                )]),
+                [r1]
+            );
+            assert_eq!(
+                with(vec![clause(
+                    SearchField::Param("lstm_all.device".into()),
+                    SearchOp::Eq,
+                    text("cpu")
+                )]),
+                [r1],
+                "a JSON string parameter compares as its text"
+            );
+            assert_eq!(
+                with(vec![clause(
+                    SearchField::Param("lstm_all.epochs".into()),
+                    SearchOp::Ne,
+                    text("5")
+                )]),
+                [r4],
+                "a run without the parameter never matches"
+            );
+            assert_eq!(
+                with(vec![clause(SearchField::Missing, SearchOp::Ne, text("x"))]),
+                Vec::<i64>::new()
+            );
+            assert_eq!(
+                with(vec![clause(
+                    SearchField::StartMs,
+                    SearchOp::Gt,
+                    SearchValue::Number(0.0)
+                )])
+                .len(),
+                4
+            );
+            assert_eq!(
+                with(vec![clause(
+                    SearchField::EndMs,
+                    SearchOp::Gt,
+                    SearchValue::Number(0.0)
+                )]),
+                [r4, r1],
+                "unfinished runs have no end time"
+            );
+            let start = s.run(r1).unwrap().unwrap().created_at;
+            let day = &start[..10];
+            let midnight = (chrono_like_days(day) * 86_400_000) as f64;
+            assert_eq!(
+                with(vec![clause(
+                    SearchField::StartMs,
+                    SearchOp::Ge,
+                    SearchValue::Number(midnight)
+                )])
+                .len(),
+                4
+            );
+            assert_eq!(
+                with(vec![clause(
+                    SearchField::StartMs,
+                    SearchOp::Lt,
+                    SearchValue::Number(midnight)
+                )]),
+                Vec::<i64>::new()
+            );
+            // A value is data, never SQL.
+            assert_eq!(
+                with(vec![clause(
+                    SearchField::Experiment,
+                    SearchOp::Eq,
+                    text("quick' OR '1'='1")
+                )]),
+                Vec::<i64>::new()
+            );
+            // Order: a missing parameter first ascending, last descending; then the default.
+            let by = |field: SearchField, desc: bool| {
+                ids(RunSearch {
+                    order: vec![(field, desc)],
+                    ..quick_only.clone()
+                })
+            };
+            let epochs = || SearchField::Param("lstm_all.epochs".into());
+            assert_eq!(by(epochs(), false), [r3, r4, r1], "'20' < '5' as text");
+            assert_eq!(by(epochs(), true), [r1, r4, r3]);
+            assert_eq!(by(SearchField::EndMs, false)[0], r3);
+            assert_eq!(by(SearchField::EndText, false)[0], r3);
+            assert_eq!(by(SearchField::StartText, true), [r4, r3, r1]);
+            assert_eq!(by(SearchField::Status, false), [r4, r1, r3]);
+            assert_eq!(by(SearchField::Missing, true), [r4, r3, r1]);
+            let page = |limit, offset| {
+                ids(RunSearch {
+                    page: Some(Page { limit, offset }),
+                    ..both()
+                })
+            };
+            assert_eq!(page(2, 0), [r4, r3]);
+            assert_eq!(page(2, 3), [r1]);
+            assert_eq!(page(2, 9), Vec::<i64>::new());
+            let rows = s.search_runs(&quick_only).unwrap();
+            let row = rows.into_iter().find(|r| r.id == r1).unwrap();
+            assert_eq!(row, SearchRow::from(s.run(r1).unwrap().unwrap()));
+            let paged = RunSearch {
+                page: Some(Page { limit: 1, offset: 2 }),
+                ..quick_only.clone()
+            };
+            assert_eq!(
+                s.search_runs(&paged).unwrap(),
+                [row],
+                "a page's rows are whole too"
+            );
+            assert_eq!(
+                s.experiment_ids().unwrap(),
+                [(quick, "quick".to_string()), (paper, "paper".to_string())]
+            );
+
+            let job = s.job(r3, "evaluate", "evaluate", "k3", &[]).unwrap();
+            let rows = [
+                MetricRow {
+                    key: "loss".into(),
+                    value: 0.1 + 0.2,
+                    step: Some(1),
+                    labels: r#"{"fold":"all"}"#.into(),
+                },
+                MetricRow {
+                    key: "loss".into(),
+                    value: 1e300,
+                    step: Some(2),
+                    labels: r#"{"fold":"all"}"#.into(),
+                },
+            ];
+            s.metrics_seen(r3, job, &rows).unwrap();
+            let data = s.run_view_data(&[r3, r1, 999]).unwrap();
+            assert_eq!(data.iter().map(|d| d.id).collect::<Vec<_>>(), [r1, r3]);
+            assert_eq!(data[1].metrics, rows, "values exact, in recording order");
+            assert_eq!(
+                data[0].params,
+                [
+                    ("lstm_all".into(), "device".into(), "\"cpu\"".into()),
+                    ("lstm_all".into(), "epochs".into(), "5".into())
+                ]
+            );
+            assert!(data[0].provenance.as_deref().unwrap().contains("alice"));
+            assert!(data[0].metrics.is_empty());
+        });
+    }
+
+    /// Days since the epoch of `YYYY-MM-DD`.
+    fn chrono_like_days(date: &str) -> i64 {
+        let mut d = date.split('-').map(|x| x.parse::<i64>().unwrap());
+        let (y, m, day) = (d.next().unwrap(), d.next().unwrap(), d.next().unwrap());
+        let y = if m <= 2 { y - 1 } else { y };
+        let era = y.div_euclid(400);
+        let yoe = y - era * 400;
+        let doy = (153 * ((m + 9) % 12) + 2) / 5 + day - 1;
+        let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+        era * 146_097 + doe - 719_468
+    }
+}
