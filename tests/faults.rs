@@ -36,7 +36,10 @@ impl Rng {
 }
 
 fn env_or(name: &str, default: u64) -> u64 {
-    std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
 }
 
 /// Pids of live processes whose command line mentions `needle` (an artifact folder: every job
@@ -126,7 +129,10 @@ fn fault_campaign() {
     }
     let finish = killed.run();
     rows.push(Row {
-        fault: format!("kill -9 of the runner at {kills} seeded moments (s: {})", moments.join(", ")),
+        fault: format!(
+            "kill -9 of the runner at {kills} seeded moments (s: {})",
+            moments.join(", ")
+        ),
         must: "0 orphaned processes",
         held: format!("{} orphaned", orphans.len()),
         ok: orphans.is_empty(),
@@ -148,7 +154,11 @@ fn fault_campaign() {
     rows.push(Row {
         fault: "  … rMSE table".into(),
         must: "equal to an uninterrupted run's to the last digit",
-        held: if got_table == want_table { "equal".into() } else { format!("differs:\n{got_table}\nvs\n{want_table}") },
+        held: if got_table == want_table {
+            "equal".into()
+        } else {
+            format!("differs:\n{got_table}\nvs\n{want_table}")
+        },
         ok: got_table == want_table && !want_table.is_empty(),
     });
 
@@ -178,14 +188,30 @@ fn fault_campaign() {
     rows.push(Row {
         fault: "kill -9 of one job".into(),
         must: "the run fails naming the job; a rerun completes it",
-        held: format!("first run exit {:?}, rerun exit {:?}", status.code(), rerun.status.code()),
-        ok: victim.is_some() && !status.success() && rerun.status.success() && table_of(&one.db) == want_table,
+        held: format!(
+            "first run exit {:?}, rerun exit {:?}",
+            status.code(),
+            rerun.status.code()
+        ),
+        ok: victim.is_some()
+            && !status.success()
+            && rerun.status.success()
+            && table_of(&one.db) == want_table,
     });
     let _ = text;
 
     print_table(&rows);
     let missed: Vec<&Row> = rows.iter().filter(|r| !r.ok).collect();
-    assert!(missed.is_empty(), "{} fault(s) not survived: {}", missed.len(), missed.iter().map(|r| r.fault.as_str()).collect::<Vec<_>>().join("; "));
+    assert!(
+        missed.is_empty(),
+        "{} fault(s) not survived: {}",
+        missed.len(),
+        missed
+            .iter()
+            .map(|r| r.fault.as_str())
+            .collect::<Vec<_>>()
+            .join("; ")
+    );
 }
 
 fn print_table(rows: &[Row]) {
@@ -193,6 +219,11 @@ fn print_table(rows: &[Row]) {
     println!("|---|---|---|---|");
     for r in rows {
         let mark = if r.ok { "ok" } else { "MISS" };
-        println!("| {} | {} | {} | {mark} |", r.fault, r.must, r.held.replace('\n', " "));
+        println!(
+            "| {} | {} | {} | {mark} |",
+            r.fault,
+            r.must,
+            r.held.replace('\n', " ")
+        );
     }
 }

@@ -123,7 +123,11 @@ mod tests {
         write(&path, b"old").unwrap();
         write(&path, b"new").unwrap();
         assert_eq!(std::fs::read(&path).unwrap(), b"new");
-        let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().flatten().map(|e| e.file_name()).collect();
+        let names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name())
+            .collect();
         assert_eq!(names, vec![std::ffi::OsString::from("report.json")]);
     }
 
@@ -163,7 +167,11 @@ mod tests {
         std::fs::write(new.join("fresh"), "2").unwrap();
         replace_dir(&new, &target).unwrap();
         assert!(target.join("fresh").is_file() && !target.join("sub").exists() && !new.exists());
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "nothing left aside");
+        assert_eq!(
+            std::fs::read_dir(dir.path()).unwrap().count(),
+            1,
+            "nothing left aside"
+        );
         // Into a place that does not exist yet.
         std::fs::create_dir_all(&new).unwrap();
         replace_dir(&new, &dir.path().join("other")).unwrap();

@@ -40,10 +40,18 @@ pub(crate) fn check(dir: &Path) -> Result<(), String> {
     let record: Completion =
         serde_json::from_slice(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
     if record.format != FORMAT {
-        return Err(format!("{}: format {:?}, not {FORMAT:?}", path.display(), record.format));
+        return Err(format!(
+            "{}: format {:?}, not {FORMAT:?}",
+            path.display(),
+            record.format
+        ));
     }
     let found = listing(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    match record.files.iter().find(|(name, want)| found.get(*name) != Some(want)) {
+    match record
+        .files
+        .iter()
+        .find(|(name, want)| found.get(*name) != Some(want))
+    {
         Some((name, _)) => Err(format!("{}: {name} differs from its record", dir.display())),
         None if found.len() != record.files.len() => {
             Err(format!("{}: holds files its record does not list", dir.display()))

@@ -53,8 +53,14 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let (a, b) = (ContentHash::of(b"a"), ContentHash::of(b"b"));
         let held = JobLock::try_take(dir.path(), &a).unwrap().expect("free at first");
-        assert!(JobLock::try_take(dir.path(), &a).unwrap().is_none(), "held, even within one process");
-        assert!(JobLock::try_take(dir.path(), &b).unwrap().is_some(), "other keys are free");
+        assert!(
+            JobLock::try_take(dir.path(), &a).unwrap().is_none(),
+            "held, even within one process"
+        );
+        assert!(
+            JobLock::try_take(dir.path(), &b).unwrap().is_some(),
+            "other keys are free"
+        );
         drop(held);
         assert!(JobLock::try_take(dir.path(), &a).unwrap().is_some());
     }

@@ -186,7 +186,10 @@ mod tests {
         let key = ContentHash("abc".into());
         let name = |l: &LocalJobs, attempt| l.staging(&key, attempt).file_name().unwrap().to_owned();
         let pid = std::process::id();
-        assert_eq!(name(&l, 2), std::ffi::OsString::from(format!("abc.{pid}.{}.2", l.runner)));
+        assert_eq!(
+            name(&l, 2),
+            std::ffi::OsString::from(format!("abc.{pid}.{}.2", l.runner))
+        );
         // Two runners of one process (two queue workers), and two attempts, never share one.
         assert_ne!(name(&l, 1), name(&other, 1));
         assert_ne!(name(&l, 1), name(&l, 2));
@@ -201,7 +204,10 @@ mod tests {
         let (mut b, _) = local(1, "dyad");
         a.artifacts = dir.path().into();
         b.artifacts = dir.path().into();
-        assert!(a.claim(0, &key).unwrap() && a.claim(0, &key).unwrap(), "a claim is kept");
+        assert!(
+            a.claim(0, &key).unwrap() && a.claim(0, &key).unwrap(),
+            "a claim is kept"
+        );
         assert!(!b.claim(5, &key).unwrap());
         a.ended(0);
         assert!(b.claim(5, &key).unwrap());

@@ -51,7 +51,10 @@ fn a_full_disk_fails_the_job_commits_nothing_and_the_run_resumes_once_there_is_s
     let tmp = tempfile::tempdir().unwrap();
     let Some(disk) = Tmpfs::mount(&tmp.path().join("disk"), "1m") else {
         eprintln!("skipped: mounting a tmpfs needs root (CI runs this as root)");
-        assert!(std::env::var_os("DYAD_REQUIRE_ROOT_TESTS").is_none(), "a tmpfs could not be mounted");
+        assert!(
+            std::env::var_os("DYAD_REQUIRE_ROOT_TESTS").is_none(),
+            "a tmpfs could not be mounted"
+        );
         return;
     };
     let params = serde_json::json!({ "crash": "big", "bytes": 3 << 20 });
@@ -81,12 +84,20 @@ fn a_full_disk_fails_the_job_commits_nothing_and_the_run_resumes_once_there_is_s
     }
     let objects = std::fs::read_dir(opts.artifacts.join("objects")).unwrap().count();
     let staging = std::fs::read_dir(opts.artifacts.join("staging")).unwrap().count();
-    assert_eq!((objects, staging), (0, 0), "nothing committed, nothing half-written left");
+    assert_eq!(
+        (objects, staging),
+        (0, 0),
+        "nothing committed, nothing half-written left"
+    );
 
     disk.resize("16m");
     let summary = run_plan(&plan, &opts, &mut |_| {}).unwrap();
     assert!(summary.succeeded(), "{:?}", summary.outcomes);
     assert_eq!(summary.outcomes[0].state, JobState::Executed);
     let again = run_plan(&plan, &opts, &mut |_| {}).unwrap();
-    assert_eq!(again.outcomes[0].state, JobState::Cached, "the object is complete");
+    assert_eq!(
+        again.outcomes[0].state,
+        JobState::Cached,
+        "the object is complete"
+    );
 }

@@ -26,7 +26,10 @@ fn runner_process() {
     let _ = run_plan(&plan, &options(&dir, None), &mut |_| {});
 }
 
-fn options(dir: &std::path::Path, cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>) -> RunOptions {
+fn options(
+    dir: &std::path::Path,
+    cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+) -> RunOptions {
     RunOptions {
         jobs: 1,
         artifacts: dir.join("artifacts"),
@@ -77,7 +80,10 @@ fn a_cancel_kills_the_job_and_everything_it_started() {
     let pids = watcher.join().unwrap();
     assert!(summary.cancelled);
     assert!(matches!(summary.outcomes[0].state, JobState::Failed { .. }));
-    assert!(all_gone(&pids, Duration::from_secs(10)), "{pids:?} outlived the cancel");
+    assert!(
+        all_gone(&pids, Duration::from_secs(10)),
+        "{pids:?} outlived the cancel"
+    );
 }
 
 /// A key whose lock another process holds (an attempt a killed runner left, still dying) is not

@@ -313,9 +313,11 @@ fn both(
     };
     font().map_err(|m| err(&png, m))?;
     // Through the one crash-safe writer: a killed plot leaves no half PNG.
-    let png_at = |tmp: &Path| draw_png(&BitMapBackend::new(tmp, size).into_drawing_area()).map_err(|m| err(&png, m));
+    let png_at =
+        |tmp: &Path| draw_png(&BitMapBackend::new(tmp, size).into_drawing_area()).map_err(|m| err(&png, m));
     dyad_files::write_with(&png, png_at, |e| err(&png, e.to_string()))?;
-    let svg_at = |tmp: &Path| draw_svg(&SVGBackend::new(tmp, size).into_drawing_area()).map_err(|m| err(&svg, m));
+    let svg_at =
+        |tmp: &Path| draw_svg(&SVGBackend::new(tmp, size).into_drawing_area()).map_err(|m| err(&svg, m));
     dyad_files::write_with(&svg, svg_at, |e| err(&svg, e.to_string()))?;
     Ok(vec![png, svg])
 }

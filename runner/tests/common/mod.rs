@@ -94,15 +94,21 @@ pub fn job(name: &str, crash: &str, deps: Vec<(String, usize)>) -> PlannedJob {
 
 /// Whether `pid` names a live process (a zombie is not one).
 pub fn alive(pid: u32) -> bool {
-    std::fs::read_to_string(format!("/proc/{pid}/stat"))
-        .is_ok_and(|s| s.rsplit_once(") ").is_some_and(|(_, rest)| !rest.starts_with('Z')))
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| {
+        s.rsplit_once(") ")
+            .is_some_and(|(_, rest)| !rest.starts_with('Z'))
+    })
 }
 
 /// The pids a `family` job wrote into its scratch folder under `artifacts`, once it has.
 pub fn family_pids(artifacts: &std::path::Path, within: std::time::Duration) -> Option<Vec<u32>> {
     let started = std::time::Instant::now();
     while started.elapsed() < within {
-        for entry in std::fs::read_dir(artifacts.join("scratch")).into_iter().flatten().flatten() {
+        for entry in std::fs::read_dir(artifacts.join("scratch"))
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
             if let Ok(text) = std::fs::read_to_string(entry.path().join("pids")) {
                 return Some(text.split(' ').map(|p| p.parse().unwrap()).collect());
             }
