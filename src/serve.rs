@@ -4,13 +4,11 @@
 use crate::queue::{poll_duration, work, Doorbell, WorkerOptions};
 use crate::run::{build_info, ExecArgs, StoreArgs};
 use anyhow::Context;
-use dyad_api::{ApiConfig, RunViews, TableCache, Tokens};
+use dyad_api::{ApiConfig, RunViews, TableCache};
 use dyad_store::Store;
-use serde::Deserialize;
-use std::collections::BTreeMap;
 use std::io::Write;
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -50,47 +48,6 @@ pub struct Args {
     table_cache: usize,
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ConfigFile {
-    #[serde(default)]
-    tokens: BTreeMap<String, String>,
-}
-
-/// A shorter token is guessable; the check names the fix.
-const MIN_TOKEN_CHARS: usize = 16;
-
-/// The tokens of the config file and the `DYAD_API_TOKEN` value, if any.
-fn tokens(config: Option<&Path>, env_token: Option<String>) -> anyhow::Result<Tokens> {
-    let mut entries = Vec::new();
-    if let Some(path) = config {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let file: ConfigFile =
-            toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
-        entries.extend(
-            file.tokens
-                .into_iter()
-                .map(|(name, token)| (format!("{} [tokens] {name}", path.display()), name, token)),
-        );
-    }
-    if let Some(token) = env_token {
-        entries.push(("DYAD_API_TOKEN".into(), "DYAD_API_TOKEN".into(), token));
-    }
-    entries
-        .into_iter()
-        .map(|(source, name, token)| {
-            let token = token.trim().to_string();
-            anyhow::ensure!(
-                token.chars().count() >= MIN_TOKEN_CHARS,
-                "{source}: the token has {} characters; use {MIN_TOKEN_CHARS} or more (e.g. `openssl rand -hex 32`)",
-                token.chars().count()
-            );
-            Ok((name, token))
-        })
-        .collect::<anyhow::Result<Vec<_>>>()
-        .map(Tokens::new)
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(
         args.workers <= 16,
@@ -102,7 +59,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "--max-body-kib {} is out of range: use 1..=65536",
         args.max_body_kib
     );
-    let tokens = tokens(args.config.as_deref(), std::env::var("DYAD_API_TOKEN").ok())?;
+    let tokens = dyad_api::tokens_from(args.config.as_deref(), std::env::var("DYAD_API_TOKEN").ok())
+        .map_err(anyhow::Error::msg)?;
     let data_roots = args
         .data_roots
         .iter()
@@ -182,32 +140,4 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     })?;
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn tokens_come_from_the_config_file_and_the_environment() {
-        let dir = tempfile::tempdir().unwrap();
-        let config = dir.path().join("api.toml");
-        std::fs::write(&config, "[tokens]\nalice = \"0123456789abcdef-alice\"\n").unwrap();
-        let t = tokens(Some(&config), Some("0123456789abcdef-env".into())).unwrap();
-        assert_eq!(t.name_of("0123456789abcdef-alice"), Some("alice"));
-        assert_eq!(t.name_of("0123456789abcdef-env"), Some("DYAD_API_TOKEN"));
-        assert_eq!(t.name_of("0123456789abcdef"), None);
-        assert!(tokens(None, None).unwrap().is_empty());
-        let short = tokens(None, Some("secret".into())).unwrap_err().to_string();
-        assert!(
-            short.contains("DYAD_API_TOKEN") && short.contains("16 or more"),
-            "{short}"
-        );
-        std::fs::write(&config, "[tokens]\nbob = \"short\"\n").unwrap();
-        let named = tokens(Some(&config), None).unwrap_err().to_string();
-        assert!(named.contains("api.toml [tokens] bob"), "{named}");
-        std::fs::write(&config, "tokenz = {}\n").unwrap();
-        let typo = format!("{:#}", tokens(Some(&config), None).unwrap_err());
-        assert!(typo.contains("tokenz"), "{typo}");
-    }
 }

@@ -72,8 +72,19 @@ fn orphans_after(needle: &Path, within: Duration) -> Vec<u32> {
     }
 }
 
+/// The latest run's table, its run number left out (a resumed run and a fresh one differ there).
 fn table_of(db: &Path) -> String {
-    stdout(&dyad(&["table", "latest", "--db", db.to_str().unwrap()]))
+    let text = stdout(&dyad(&["table", "latest", "--db", db.to_str().unwrap()]));
+    text.lines()
+        .map(|l| match l.split_once(" of run ") {
+            Some((head, rest)) => format!(
+                "{head} of run N{}",
+                rest.trim_start_matches(|c: char| c.is_ascii_digit())
+            ),
+            None => l.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
 }
 
 fn metric_rows(db: &Path) -> String {

@@ -25,6 +25,7 @@ mod submit;
 mod table;
 mod table_cache;
 mod tarball;
+mod tokens_config;
 mod wilcoxon;
 
 pub use child_tools::DyadBinary;
@@ -34,6 +35,7 @@ pub use openapi::document as openapi_document;
 pub use state::{ApiConfig, AppState, BundleTools, Caller, Tokens};
 pub use submit::data_root;
 pub use table_cache::TableCache;
+pub use tokens_config::tokens_from;
 pub use wilcoxon::{signed_rank, Method as WilcoxonMethod, SignedRank};
 
 use axum::extract::{DefaultBodyLimit, State};

@@ -493,7 +493,7 @@ mod tests {
         let out = g.output(ms(6), Ok(state(1.0, 4.0))).unwrap();
         let expected = [0.3, -0.3, 0.3, -0.3, 1.0, 1.0, 1.0, 1.0];
         for (a, b) in out.state.iter().zip(expected) {
-            assert!((a - b).abs() < 1e-12, "{:?}", out.state);
+            assert!((a - b).abs() <= f64::EPSILON, "{:?}", out.state);
         }
         assert_eq!(g.counters().clamped_step, 1);
         // Near a limit the step rule cannot push past it.
@@ -598,7 +598,10 @@ mod tests {
         }
         let out = published.unwrap();
         assert_eq!(g.mode(), Mode::Active);
-        assert!(out.step_limited && (out.state[0] - 0.3).abs() < 1e-12, "{out:?}");
+        assert!(
+            out.step_limited && (out.state[0] - 0.3).abs() <= f64::EPSILON,
+            "{out:?}"
+        );
     }
 
     #[test]
