@@ -1,6 +1,7 @@
 //! Helpers for integration tests that run the real `dyad` binary.
 #![allow(dead_code)]
 
+pub mod campaign;
 pub mod http;
 
 use std::path::{Path, PathBuf};
