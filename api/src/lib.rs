@@ -17,6 +17,7 @@ mod manifest;
 mod metrics;
 mod mlflow;
 mod mlflow_filter;
+mod mlflow_latest;
 mod models;
 mod openapi;
 mod runs;

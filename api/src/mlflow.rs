@@ -25,7 +25,7 @@ use axum::http::{header, Method};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use dyad_store::search::{
-    RunSearch, RunViewData, SearchClause, SearchField, SearchOp, SearchRow, SearchValue,
+    LatestSide, RunSearch, RunViewData, SearchClause, SearchField, SearchOp, SearchRow, SearchValue,
 };
 use dyad_store::ExperimentName;
 use serde::Deserialize;
@@ -117,11 +117,12 @@ fn experiment_matches(e: &ExperimentName, clauses: &[mlflow_filter::Clause]) -> 
 /// One run as MLflow sees it, with what a filter is checked against, and its JSON (written
 /// once: a finished run's view is kept in [`RunViews`]).
 pub(crate) struct MlflowRun {
-    row: SearchRow,
+    pub(crate) row: SearchRow,
     experiment_id: String,
     user: String,
     metrics: BTreeMap<String, (f64, i64)>,
-    latest: BTreeMap<String, f64>,
+    /// Each metric's latest value, by MLflow name: what a metric clause or order reads.
+    pub(crate) latest: BTreeMap<String, f64>,
     params: BTreeMap<String, String>,
     tags: BTreeMap<String, String>,
     /// The attributes a filter reads, made once with the view (a search checks every
@@ -211,7 +212,7 @@ fn view(row: SearchRow, experiment_id: String, data: RunViewData) -> MlflowRun {
 
 /// The views of `rows` in their order: a finished run's from the cache when its row is the
 /// one cached, the others read in one batch (and the finished ones kept).
-fn views(
+pub(crate) fn views(
     c: &ApiConfig,
     rows: Vec<SearchRow>,
     experiment_ids: &BTreeMap<String, String>,
@@ -294,7 +295,7 @@ impl MlflowRun {
         })
     }
 
-    fn matches(&self, clauses: &[mlflow_filter::Clause]) -> bool {
+    pub(crate) fn matches(&self, clauses: &[mlflow_filter::Clause]) -> bool {
         mlflow_filter::matches(
             clauses,
             &RunView {
@@ -503,13 +504,13 @@ fn tag_field(key: &str) -> SearchField {
     }
 }
 
-/// The SQL sort key of an `order_by` field, as [`order_key`] reads it; `None` for a metric,
-/// which only the runs' views have.
+/// The SQL sort key of an `order_by` field, as [`order_key`] reads it (a metric's only on the
+/// runs whose latest values are made, see [`crate::mlflow_latest`]).
 fn sql_order(field: &str) -> Option<SearchField> {
     let (entity, key) = field.split_once('.').unwrap_or(("attributes", field));
     let key = key.trim_matches('`').trim_matches('"');
     Some(match entity.to_ascii_lowercase().as_str() {
-        "metric" | "metrics" => return None,
+        "metric" | "metrics" => SearchField::Metric(key.to_string()),
         "param" | "params" => SearchField::Param(key.to_string()),
         "tag" | "tags" => tag_field(key),
         _ => match key {
@@ -522,12 +523,19 @@ fn sql_order(field: &str) -> Option<SearchField> {
 }
 
 /// A filter clause as SQL, when SQL decides it exactly as [`MlflowRun::matches`] does; `None`
-/// for a metric (only the runs' views have their latest values), a comparison with a number
-/// that is not finite, and ILIKE with a pattern beyond ASCII (SQLite folds ASCII case only).
+/// for a comparison with a number that is not finite, a metric compared otherwise than with a
+/// number, and ILIKE with a pattern beyond ASCII (SQLite folds ASCII case only). A metric's
+/// clause holds only on the runs whose latest values are made (see [`crate::mlflow_latest`]).
 fn sql_clause(c: &mlflow_filter::Clause) -> Option<SearchClause> {
     use mlflow_filter::{Entity, Value as V};
     let field = match c.entity {
-        Entity::Metric => return None,
+        Entity::Metric => {
+            let comparison = matches!(c.op.as_str(), "=" | "!=" | "<" | "<=" | ">" | ">=");
+            if !comparison || !matches!(c.value, V::Number(_)) {
+                return None;
+            }
+            SearchField::Metric(c.key.clone())
+        }
         Entity::Param => SearchField::Param(c.key.clone()),
         Entity::Tag => tag_field(&c.key),
         Entity::Attribute => match c.key.as_str() {
@@ -566,11 +574,11 @@ fn sql_clause(c: &mlflow_filter::Clause) -> Option<SearchClause> {
 /// A parsed runs/search request.
 pub(crate) struct Search {
     experiment_ids: Vec<String>,
-    clauses: Vec<mlflow_filter::Clause>,
+    pub(crate) clauses: Vec<mlflow_filter::Clause>,
     /// `order_by` fields, descending or not.
-    order: Vec<(String, bool)>,
-    limit: usize,
-    offset: usize,
+    pub(crate) order: Vec<(String, bool)>,
+    pub(crate) limit: usize,
+    pub(crate) offset: usize,
     deleted_only: bool,
 }
 
@@ -614,7 +622,15 @@ pub(crate) fn search(
         clauses: pushed.into_iter().flatten().collect(),
         order: vec![],
         page: None,
+        latest: LatestSide::All,
     };
+    let on_metric = |f: &SearchField| matches!(f, SearchField::Metric(_));
+    let metric = search.clauses.iter().any(|c| on_metric(&c.field))
+        || sql_order.iter().flatten().any(|(f, _)| on_metric(f));
+    if all_sql && metric {
+        search.order = sql_order.into_iter().flatten().collect();
+        return crate::mlflow_latest::search(c, q, search, &ids);
+    }
     if all_sql {
         // All of it in SQL: one page (and one run more, to know whether another follows).
         let Ok(sql_offset) = i64::try_from(q.offset) else {
@@ -637,17 +653,25 @@ pub(crate) fn search(
         .into_iter()
         .filter(|r| r.matches(&q.clauses))
         .collect();
-    // The sort keys once per run, then MLflow's order: the keys, then newest first,
-    // then by run id.
+    let runs = sorted(runs, &q.order);
+    let total = runs.len();
+    let page: Vec<Arc<MlflowRun>> = runs.into_iter().skip(q.offset).take(q.limit).collect();
+    let token = next_token(q.offset, page.len(), total);
+    Ok((page, token))
+}
+
+/// `runs` in MLflow's order: the keys of `order`, then newest first, then by run id (the sort
+/// keys made once per run).
+pub(crate) fn sorted(runs: Vec<Arc<MlflowRun>>, order: &[(String, bool)]) -> Vec<Arc<MlflowRun>> {
     let mut keyed: Vec<(Vec<SortKey>, i64, Arc<MlflowRun>)> = runs
         .into_iter()
         .map(|r| {
-            let keys = q.order.iter().map(|(f, _)| order_key(&r, f)).collect();
+            let keys = order.iter().map(|(f, _)| order_key(&r, f)).collect();
             (keys, r.start(), r)
         })
         .collect();
     keyed.sort_by(|(ka, sa, a), (kb, sb, b)| {
-        for (i, (_, desc)) in q.order.iter().enumerate() {
+        for (i, (_, desc)) in order.iter().enumerate() {
             let (x, y) = (&ka[i], &kb[i]);
             let o =
                 x.0.partial_cmp(&y.0)
@@ -659,11 +683,7 @@ pub(crate) fn search(
         }
         sb.cmp(sa).then(b.row.id.cmp(&a.row.id))
     });
-    let runs: Vec<Arc<MlflowRun>> = keyed.into_iter().map(|(_, _, r)| r).collect();
-    let total = runs.len();
-    let page: Vec<Arc<MlflowRun>> = runs.into_iter().skip(q.offset).take(q.limit).collect();
-    let token = next_token(q.offset, page.len(), total);
-    Ok((page, token))
+    keyed.into_iter().map(|(_, _, r)| r).collect()
 }
 
 /// A runs/search request as MLflow's client sends it (JSON body for POST, else the query).

@@ -1208,8 +1208,10 @@ fn mlflow_search_in_sql_answers_as_the_search_in_memory(b: &Backend) {
         "params.`lstm_PT1.epochs` = 'x'",
         "metrics.position_rmse_deg < 2.0",
         "metrics.`st_rmse/fold=PT1/joint=1/quantity=position/unit=deg` > 1.5 AND attributes.status != 'RUNNING'",
+        "metrics.position_rmse_deg >= 1.0 AND metrics.velocity_rmse_deg_s != 0 AND params.`lstm_PT1.epochs` != '7'",
+        "metrics.nope < 1",
     ];
-    let orders: [&[&str]; 9] = [
+    let orders: [&[&str]; 11] = [
         &[],
         &["attributes.start_time DESC"],
         &["attributes.end_time"],
@@ -1219,6 +1221,8 @@ fn mlflow_search_in_sql_answers_as_the_search_in_memory(b: &Backend) {
         &["tags.mlflow.user ASC", "attributes.status DESC"],
         &["tags.nope", "attributes.status"],
         &["metrics.position_rmse_deg ASC"],
+        &["metrics.velocity_rmse_deg_s DESC", "attributes.run_name"],
+        &["metrics.nope DESC", "metrics.position_rmse_deg"],
     ];
     let pages = [
         (1000, None),

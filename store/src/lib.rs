@@ -7,6 +7,7 @@
 mod backend;
 mod cancel;
 mod dialect;
+mod latest;
 mod lease;
 mod location;
 #[cfg(test)]
@@ -18,6 +19,7 @@ pub mod search;
 pub mod testing;
 
 pub use cancel::CancelOutcome;
+pub use latest::RunLatest;
 pub use lease::{LEASE_INTERVAL, LEASE_INTERVALS_TO_EXPIRY, LEASE_INTERVAL_MS_VAR};
 pub use location::DbLocation;
 pub use pages::{ExperimentName, MetricFilter, MetricPage, MetricPageRow, Page, RunFilter};

@@ -1,9 +1,10 @@
 //! The run search behind MLflow's `runs/search`, as SQL: the experiments, the clauses on a run's
 //! attributes, tags and parameters, the order and the page are all one query, so a request
 //! reads only the runs it returns (the API used to load every run and every metric row, then
-//! filter, sort and page in memory). A run's metrics are not searched here: the API keeps the
-//! latest value of each metric of a finished run in memory (see `dyad-api`'s `mlflow` module),
-//! which a per-run subquery over the metric rows cannot match for speed.
+//! filter, sort and page in memory). A metric is searched on the latest values of finished runs
+//! (`run_latest`, [`crate::latest`]): each metric named joins that table once, so a clause and an
+//! order on a metric walk its `(name, value)` index; such a search covers only the runs whose
+//! values are made ([`LatestSide::Made`]), and the API searches the others on their views.
 //!
 //! Every value is a bound parameter; the two dialects differ only in the expressions of
 //! [`Store::search_field`].
@@ -68,6 +69,20 @@ pub enum SearchField {
     Param(String),
     /// Missing on every run (a tag no run has): matches no clause, sorts as missing.
     Missing,
+    /// The latest value of a metric, by its MLflow name; only in a [`LatestSide::Made`] search.
+    Metric(String),
+}
+
+/// Which runs a search covers, by whether their latest metric values are made (see
+/// [`crate::latest`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum LatestSide {
+    #[default]
+    All,
+    /// Only runs whose values are made from their current row: a search on a metric.
+    Made,
+    /// The rest: the runs a search on a metric leaves to the caller.
+    NotMade,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -112,6 +127,7 @@ pub struct RunSearch {
     pub order: Vec<(SearchField, bool)>,
     /// `None`: every matching run, unordered.
     pub page: Option<Page>,
+    pub latest: LatestSide,
 }
 
 /// A value bound to a placeholder.
@@ -187,9 +203,13 @@ pub struct RunViewData {
 
 impl Store {
     /// The SQL expression of `field` for a run `r` of experiment `e`, with its placeholders.
-    fn search_field(&self, field: &SearchField, binds: &mut Binds) -> String {
+    fn search_field(&self, field: &SearchField, binds: &mut Binds, metrics: &[String]) -> String {
         let d = self.pool.dialect();
         match field {
+            SearchField::Metric(name) => {
+                let i = metrics.iter().position(|m| m == name).unwrap_or(usize::MAX);
+                format!("l{i}.value")
+            }
             SearchField::Status => {
                 "(CASE r.state WHEN 'queued' THEN 'SCHEDULED' WHEN 'running' THEN 'RUNNING' \
                  WHEN 'succeeded' THEN 'FINISHED' WHEN 'failed' THEN 'FAILED' ELSE 'KILLED' END)"
@@ -240,13 +260,13 @@ impl Store {
     fn is_text(field: &SearchField) -> bool {
         !matches!(
             field,
-            SearchField::StartMs | SearchField::EndMs | SearchField::Missing
+            SearchField::StartMs | SearchField::EndMs | SearchField::Missing | SearchField::Metric(_)
         )
     }
 
-    fn search_clause(&self, c: &SearchClause, binds: &mut Binds) -> String {
+    fn search_clause(&self, c: &SearchClause, binds: &mut Binds, metrics: &[String]) -> String {
         let d = self.pool.dialect();
-        let x = self.search_field(&c.field, binds);
+        let x = self.search_field(&c.field, binds, metrics);
         let scalar = |binds: &mut Binds| match &c.value {
             SearchValue::Number(n) => binds.push(Bind::Real(*n)),
             SearchValue::Text(t) => binds.push(Bind::Text(t.clone())),
@@ -306,13 +326,39 @@ impl Store {
             .iter()
             .map(|n| binds.push(Bind::Text(n.clone())))
             .collect();
+        let metrics = metric_names(search);
+        if !metrics.is_empty() && search.latest != LatestSide::Made {
+            return Err(self.fail(format!(
+                "a run search on metrics ({}) covers only runs whose latest values are made",
+                metrics.join(", ")
+            )));
+        }
         let mut conditions = vec![format!("e.name IN ({})", names.join(", "))];
+        match search.latest {
+            LatestSide::All => {}
+            LatestSide::Made => conditions.push(crate::latest::LATEST_MADE.into()),
+            LatestSide::NotMade => conditions.push(format!("NOT {}", crate::latest::LATEST_MADE)),
+        }
         for c in &search.clauses {
-            let sql = self.search_clause(c, &mut binds);
+            let sql = self.search_clause(c, &mut binds, &metrics);
             conditions.push(format!("({sql})"));
         }
+        // A metric with a clause is present on every match (a missing value matches nothing),
+        // so its join is inner, and the planner may walk its (name, value) index.
+        let mut joins = String::new();
+        for (i, name) in metrics.iter().enumerate() {
+            let inner = search
+                .clauses
+                .iter()
+                .any(|c| matches!(&c.field, SearchField::Metric(m) if m == name));
+            let kind = if inner { "JOIN" } else { "LEFT JOIN" };
+            let name = binds.push(Bind::Text(name.clone()));
+            joins.push_str(&format!(
+                " {kind} run_latest l{i} ON l{i}.run_id = r.id AND l{i}.name = {name}"
+            ));
+        }
         let from = format!(
-            "FROM runs r JOIN experiments e ON e.id = r.experiment_id WHERE {}",
+            "FROM runs r JOIN experiments e ON e.id = r.experiment_id{joins} WHERE {}",
             conditions.join(" AND ")
         );
         let Some(page) = search.page else {
@@ -364,9 +410,13 @@ impl Store {
                 // The same on every run: it orders nothing.
                 continue;
             }
-            let x = self.search_field(field, &mut binds);
+            let x = self.search_field(field, &mut binds, &metrics);
             let dir = if *desc { "DESC" } else { "ASC" };
-            order.push(format!("({x} IS NOT NULL) {dir}"));
+            let present = matches!(field, SearchField::Metric(m)
+                if search.clauses.iter().any(|c| c.field == SearchField::Metric(m.clone())));
+            if !present {
+                order.push(format!("({x} IS NOT NULL) {dir}"));
+            }
             let c = if Self::is_text(field) { collate } else { "" };
             order.push(format!("{x}{c} {dir}"));
         }
@@ -470,6 +520,24 @@ impl Store {
         }
         Ok(out)
     }
+}
+
+/// The metrics a search names, each once, in the order they first appear.
+fn metric_names(search: &RunSearch) -> Vec<String> {
+    let fields = search
+        .clauses
+        .iter()
+        .map(|c| &c.field)
+        .chain(search.order.iter().map(|(f, _)| f));
+    let mut names: Vec<String> = Vec::new();
+    for f in fields {
+        if let SearchField::Metric(m) = f {
+            if !names.contains(m) {
+                names.push(m.clone());
+            }
+        }
+    }
+    names
 }
 
 /// Milliseconds since the epoch of a timestamp column (`YYYY-MM-DDTHH:MM:SS.fffZ`, UTC).
