@@ -5,95 +5,12 @@
 
 mod common;
 
-use common::http::{request, Reply};
+use common::http::request;
+use common::server::{serve, TOKEN};
 use common::*;
 use serde_json::{json, Value};
-use std::io::BufRead;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-
-const TOKEN: &str = "integration-test-token-0123456789";
-
-/// A running `dyad serve`; killed when dropped.
-struct Server {
-    child: Child,
-    addr: String,
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn serve(dir: &Path, token: Option<&str>, extra: &[&str]) -> Server {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_dyad"));
-    cmd.arg("serve")
-        .args(["--addr", "127.0.0.1:0", "--poll-s", "0.5"])
-        .arg("--db")
-        .arg(dir.join("db.sqlite"))
-        .arg("--artifacts")
-        .arg(dir.join("artifacts"))
-        .arg("--experiments")
-        .arg(dir.join("experiments"))
-        .args(extra)
-        .env_remove("DYAD_API_TOKEN")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit());
-    if let Some(t) = token {
-        cmd.env("DYAD_API_TOKEN", t);
-    }
-    let mut child = cmd.spawn().unwrap();
-    let mut lines = std::io::BufReader::new(child.stdout.take().unwrap()).lines();
-    let addr = loop {
-        let line = lines
-            .next()
-            .expect("dyad serve printed its address before exiting")
-            .unwrap();
-        if let Some(a) = line.split("listening on http://").nth(1) {
-            break a.trim().to_string();
-        }
-    };
-    // Keep reading the workers' output so they never block on a full pipe.
-    std::thread::spawn(move || lines.for_each(drop));
-    Server { child, addr }
-}
-
-impl Server {
-    fn get(&self, path: &str) -> Reply {
-        request(&self.addr, "GET", path, &[], b"")
-    }
-
-    fn write(&self, method: &str, path: &str, body: &Value) -> Reply {
-        let auth = format!("Bearer {TOKEN}");
-        request(
-            &self.addr,
-            method,
-            path,
-            &[("Authorization", &auth), ("Content-Type", "application/json")],
-            body.to_string().as_bytes(),
-        )
-    }
-
-    /// Polls the run until it is no longer queued or running.
-    fn wait_for(&self, run: i64, limit: Duration) -> Value {
-        let started = Instant::now();
-        loop {
-            let r = self.get(&format!("/api/v1/runs/{run}")).json();
-            if !["queued", "running"].contains(&r["state"].as_str().unwrap()) {
-                return r;
-            }
-            assert!(
-                started.elapsed() < limit,
-                "run {run} still {} after {limit:?}: {r}",
-                r["state"]
-            );
-            std::thread::sleep(Duration::from_millis(300));
-        }
-    }
-}
 
 fn experiments(dir: &Path) {
     std::fs::create_dir_all(dir.join("experiments")).unwrap();

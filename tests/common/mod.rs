@@ -3,6 +3,7 @@
 
 pub mod campaign;
 pub mod http;
+pub mod server;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
