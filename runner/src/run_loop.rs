@@ -40,7 +40,10 @@ pub(crate) fn drive(
 ) -> Result<RunSummary, RunError> {
     loop {
         run.settle();
-        run.launch(backend)?;
+        if run.launch(backend)? {
+            // A job turned out cached at its claim: its dependants may be ready now.
+            continue;
+        }
         if run.running == 0 && !run.blocked {
             return Ok(run.summary());
         }
@@ -104,9 +107,11 @@ impl<'a> Run<'a> {
     }
 
     /// Starts the ready jobs the executor has room for, unless the run is cancelled. A job
-    /// whose key another attempt still holds stays ready, and the run waits for it.
-    fn launch(&mut self, backend: &mut dyn Backend) -> Result<(), RunError> {
+    /// whose key another attempt still holds stays ready, and the run waits for it. True when
+    /// a job was found cached at its claim instead (the caller settles and launches again).
+    fn launch(&mut self, backend: &mut dyn Backend) -> Result<bool, RunError> {
         self.blocked = false;
+        let mut cached = false;
         for i in job_slot::ready(self.plan, &self.slots) {
             if self.cancelled() || self.running >= backend.max_running() {
                 break;
@@ -122,6 +127,14 @@ impl<'a> Run<'a> {
                 self.blocked = true;
                 continue;
             }
+            // The attempt that held the key may have committed it after `settle` looked and
+            // before the claim: then it is a cache hit, not a second execution.
+            if self.slots[i].attempts() == 0 && artifacts::is_complete(self.artifacts, &job.key) {
+                backend.ended(i);
+                self.conclude(i, JobState::Cached, 0.0);
+                cached = true;
+                continue;
+            }
             let spec = write_spec(self.plan, i, self.artifacts, &staging)?;
             let prepared = Prepared {
                 index: i,
@@ -133,7 +146,8 @@ impl<'a> Run<'a> {
             };
             backend.start(prepared, &mut |i| self.begin(i))?;
         }
-        backend.flush(&mut |i| self.begin(i))
+        backend.flush(&mut |i| self.begin(i))?;
+        Ok(cached)
     }
 
     /// A job (or its next attempt) is under way.
@@ -239,6 +253,8 @@ mod tests {
         adoptable: Vec<usize>,
         /// Started attempts are held until `cancel`, which fails them all.
         hold: bool,
+        /// A claim finds the key just committed by another runner (its object made in `claim`).
+        committed_by_another: bool,
         held: Vec<Done>,
         running: usize,
         peak: usize,
@@ -257,6 +273,7 @@ mod tests {
                 attempts: BTreeMap::new(),
                 adoptable: vec![],
                 hold: false,
+                committed_by_another: false,
                 held: vec![],
                 running: 0,
                 peak: 0,
@@ -294,6 +311,17 @@ mod tests {
     impl Backend for Fake {
         fn max_running(&self) -> usize {
             self.max
+        }
+        fn claim(&mut self, _job: usize, key: &ContentHash) -> Result<bool, RunError> {
+            if self.committed_by_another {
+                let theirs = self.artifacts.join("staging").join(format!("{}.theirs", key.0));
+                std::fs::create_dir_all(&theirs).unwrap();
+                std::fs::write(theirs.join("out.txt"), "theirs").unwrap();
+                artifacts::commit(&self.artifacts, key, &theirs, &[]).unwrap();
+                // The loop lets go of this claim with `ended`, as of an attempt's.
+                self.running += 1;
+            }
+            Ok(true)
         }
         fn staging(&self, key: &ContentHash, _attempt: u32) -> PathBuf {
             self.artifacts.join("staging").join(&key.0)
@@ -405,6 +433,15 @@ mod tests {
             "{events:?}"
         );
         assert!(!summary.succeeded());
+    }
+
+    #[test]
+    fn a_key_committed_by_another_runner_before_the_claim_is_a_cache_hit() {
+        let dir = tempfile::tempdir().unwrap();
+        let plan = vec![job("a", &[]), job("b", &[0])];
+        let (summary, events, fake) = run_on(&plan, dir.path(), None, |f| f.committed_by_another = true);
+        assert_eq!(events, ["end a Cached", "end b Cached"]);
+        assert_eq!((summary.cached(), fake.attempts.len(), fake.running), (2, 0, 0));
     }
 
     #[test]
