@@ -5,7 +5,7 @@
 //! The job processes are this test binary itself, started through a wrapper script that runs
 //! only `job_process` with the spec in the environment, so each crash is a real one.
 
-use dyad_runner::{run_plan, Executor, JobState, RunEvent, RunOptions};
+use dyad_runner::{run_plan, JobState, RunEvent, RunOptions};
 
 mod common;
 
@@ -28,13 +28,8 @@ fn a_cancelled_run_kills_its_jobs_and_skips_the_rest() {
     ];
     let cancel = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let opts = RunOptions {
-        jobs: 1,
-        artifacts: tmp.path().join("artifacts"),
-        exe: fake_dyad(tmp.path()),
-        memory_limit_mb: None,
-        threads_per_job: 1,
         cancel: Some(cancel.clone()),
-        executor: Executor::Local,
+        ..common::options(tmp.path())
     };
     let started = std::time::Instant::now();
     let summary = run_plan(&plan, &opts, &mut |e| {
@@ -76,12 +71,9 @@ fn crashing_jobs_fail_alone_and_their_dependants_are_skipped() {
     ];
     let opts = RunOptions {
         jobs: 2,
-        artifacts: tmp.path().join("artifacts"),
         exe: wrapper,
         memory_limit_mb: Some(512),
-        threads_per_job: 1,
-        cancel: None,
-        executor: Executor::Local,
+        ..common::options(tmp.path())
     };
     let mut live_metrics = 0;
     let summary = run_plan(&plan, &opts, &mut |e| {

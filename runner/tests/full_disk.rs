@@ -3,12 +3,10 @@
 //! space again. The artifact store lives on a size-limited tmpfs, which needs root (CI runs as
 //! root); elsewhere the test says why it did not run.
 
-use dyad_runner::{run_plan, Executor, JobState, RunOptions};
+use dyad_runner::{run_plan, JobState, RunOptions};
 use std::path::{Path, PathBuf};
 
 mod common;
-
-use common::fake_dyad;
 
 /// Entry point of the fake job processes.
 #[test]
@@ -67,13 +65,8 @@ fn a_full_disk_fails_the_job_commits_nothing_and_the_run_resumes_once_there_is_s
         raw_input: None,
     }];
     let opts = RunOptions {
-        jobs: 1,
         artifacts: disk.0.join("artifacts"),
-        exe: fake_dyad(tmp.path()),
-        memory_limit_mb: None,
-        threads_per_job: 1,
-        cancel: None,
-        executor: Executor::Local,
+        ..common::options(tmp.path())
     };
     let summary = run_plan(&plan, &opts, &mut |_| {}).unwrap();
     match &summary.outcomes[0].state {

@@ -2,12 +2,12 @@
 //! cancelled, when the job fails, and when the runner itself is killed with -9; and a resumed
 //! runner does not start a key again while an earlier attempt of it is still alive.
 
-use dyad_runner::{run_plan, Executor, JobState, RunOptions};
+use dyad_runner::{run_plan, JobState, RunOptions};
 use std::time::Duration;
 
 mod common;
 
-use common::{alive, all_gone, fake_dyad, family_pids, job};
+use common::{alive, all_gone, family_pids, job};
 
 /// Entry point of the fake job processes.
 #[test]
@@ -31,13 +31,8 @@ fn options(
     cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 ) -> RunOptions {
     RunOptions {
-        jobs: 1,
-        artifacts: dir.join("artifacts"),
-        exe: fake_dyad(dir),
-        memory_limit_mb: None,
-        threads_per_job: 1,
         cancel,
-        executor: Executor::Local,
+        ..common::options(dir)
     }
 }
 

@@ -9,7 +9,7 @@ use std::process::Command;
 
 mod common;
 
-use common::{fake_dyad, job};
+use common::job;
 
 #[path = "support/cluster.rs"]
 mod cluster;
@@ -27,13 +27,8 @@ fn slurm(config: &str) -> Executor {
 
 fn options(dir: &std::path::Path, executor: Executor) -> RunOptions {
     RunOptions {
-        jobs: 1,
-        artifacts: dir.join("artifacts"),
-        exe: fake_dyad(dir),
-        memory_limit_mb: None,
-        threads_per_job: 1,
-        cancel: None,
         executor,
+        ..common::options(dir)
     }
 }
 

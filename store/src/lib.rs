@@ -651,10 +651,14 @@ impl Store {
         let Some((state, rows)) = found else {
             return Ok(None);
         };
+        Ok(Some((state, self.metric_rows_from_json(run, &rows)?)))
+    }
+
+    /// The metric rows of run `run` from their `{metric_rows_json}` text (see [`dialect`]).
+    pub(crate) fn metric_rows_from_json(&self, run: i64, json: &str) -> Result<Vec<MetricRow>, StoreError> {
         let rows: Vec<(String, String, Option<i64>, String)> =
-            serde_json::from_str(&rows).map_err(|e| self.fail(format!("metric rows of run {run}: {e}")))?;
-        let rows = rows
-            .into_iter()
+            serde_json::from_str(json).map_err(|e| self.fail(format!("metric rows of run {run}: {e}")))?;
+        rows.into_iter()
             .map(|(key, value, step, labels)| {
                 let value = value
                     .parse::<f64>()
@@ -666,8 +670,7 @@ impl Store {
                     labels,
                 })
             })
-            .collect::<Result<Vec<_>, StoreError>>()?;
-        Ok(Some((state, rows)))
+            .collect()
     }
 
     pub fn metrics(&self, run: i64) -> Result<Vec<MetricRow>, StoreError> {

@@ -187,9 +187,6 @@ fn like_to_glob(pattern: &str) -> String {
     out
 }
 
-/// One metric row as the view loader reads it (value as exact text, see `metric_rows_json`).
-type MetricJson = (String, String, Option<i64>, String);
-
 /// What MLflow's view of one run is made of, read in one query with others.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RunViewData {
@@ -492,22 +489,7 @@ impl Store {
                 q.fetch_all(pool)
             })?;
             for (id, provenance, metrics, params) in rows {
-                let metrics: Vec<MetricJson> = serde_json::from_str(&metrics)
-                    .map_err(|e| self.fail(format!("metric rows of run {id}: {e}")))?;
-                let metrics = metrics
-                    .into_iter()
-                    .map(|(key, value, step, labels)| {
-                        let value = value.parse::<f64>().map_err(|e| {
-                            self.fail(format!("metric {key} of run {id}: value {value:?}: {e}"))
-                        })?;
-                        Ok(MetricRow {
-                            key,
-                            value,
-                            step,
-                            labels,
-                        })
-                    })
-                    .collect::<Result<Vec<_>, StoreError>>()?;
+                let metrics = self.metric_rows_from_json(id, &metrics)?;
                 let params: Vec<(String, String, String)> = serde_json::from_str(&params)
                     .map_err(|e| self.fail(format!("parameters of run {id}: {e}")))?;
                 out.push(RunViewData {

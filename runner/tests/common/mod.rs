@@ -3,7 +3,7 @@
 //! each crash is a real one.
 #![allow(dead_code)]
 
-use dyad_runner::{ContentHash, PlannedJob, Stage};
+use dyad_runner::{ContentHash, Executor, PlannedJob, RunOptions, Stage};
 use std::os::unix::fs::PermissionsExt;
 
 /// Entry point of the fake job processes; in a normal test run (no spec given) it has nothing
@@ -144,4 +144,18 @@ pub fn fake_dyad(dir: &std::path::Path) -> std::path::PathBuf {
     .unwrap();
     std::fs::set_permissions(&wrapper, std::fs::Permissions::from_mode(0o755)).unwrap();
     wrapper
+}
+
+/// Options of a run of fake jobs in `dir` (its `artifacts` folder): one job at a time, locally,
+/// no limits, no cancel flag; tests change what they need with `..options(dir)`.
+pub fn options(dir: &std::path::Path) -> RunOptions {
+    RunOptions {
+        jobs: 1,
+        artifacts: dir.join("artifacts"),
+        exe: fake_dyad(dir),
+        memory_limit_mb: None,
+        threads_per_job: 1,
+        cancel: None,
+        executor: Executor::Local,
+    }
 }
