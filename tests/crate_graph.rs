@@ -13,14 +13,18 @@ fn cargo() -> Command {
     c
 }
 
-/// (crate name, folder relative to the workspace root, workspace crates it depends on).
-fn workspace() -> Vec<(String, String, Vec<String>)> {
+fn metadata() -> serde_json::Value {
     let out = cargo()
         .args(["metadata", "--format-version", "1", "--no-deps", "--offline"])
         .output()
         .expect("cargo metadata runs");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let meta: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// (crate name, folder relative to the workspace root, workspace crates it depends on).
+fn workspace() -> Vec<(String, String, Vec<String>)> {
+    let meta = metadata();
     let root = Path::new(meta["workspace_root"].as_str().unwrap());
     let packages = meta["packages"].as_array().unwrap();
     let names: Vec<&str> = packages.iter().map(|p| p["name"].as_str().unwrap()).collect();
@@ -67,6 +71,26 @@ fn pipeline_and_deploy_crates_do_not_depend_on_each_other() {
         "move what both sides need into a top-level leaf crate:\n{}",
         wrong.join("\n")
     );
+}
+
+/// The fault campaigns' mutator is test code: no crate links it outside its tests.
+#[test]
+fn dyad_mutate_is_a_dev_dependency_only() {
+    let meta = metadata();
+    let mut users = Vec::new();
+    for p in meta["packages"].as_array().unwrap() {
+        for d in p["dependencies"].as_array().unwrap() {
+            if d["name"] == "dyad-mutate" {
+                users.push(format!("{} ({})", p["name"], d["kind"]));
+                assert_eq!(
+                    d["kind"], "dev",
+                    "{} depends on dyad-mutate outside its tests",
+                    p["name"]
+                );
+            }
+        }
+    }
+    assert!(!users.is_empty(), "the campaigns use dyad-mutate");
 }
 
 #[test]

@@ -56,11 +56,15 @@ fn fault_campaign() {
     let mut rng = dyad_mutate::Rng::new(seed);
     let mut orphans = Vec::new();
     let mut moments = Vec::new();
+    // A resumed run finds its finished jobs cached and may end before its kill moment: such a
+    // kill hits nothing, and the next command makes a new run of cache hits. Counted, not hidden.
+    let mut hits = 0;
     for _ in 0..kills {
         let at = uninterrupted.mul_f64(0.05 + 0.9 * rng.unit_f64());
         moments.push(format!("{:.1}", at.as_secs_f64()));
         let mut child = spawn_run(&killed);
         std::thread::sleep(at);
+        hits += usize::from(child.try_wait().unwrap().is_none());
         let _ = child.kill();
         let _ = child.wait();
         orphans.extend(orphans_after(&killed.artifacts, Duration::from_secs(10)));
@@ -68,7 +72,7 @@ fn fault_campaign() {
     let finish = killed.run();
     rows.push(Row {
         fault: format!(
-            "kill -9 of the runner at {kills} seeded moments (s: {})",
+            "kill -9 of the runner at {kills} seeded moments (s: {}; {hits} found it running)",
             moments.join(", ")
         ),
         must: "0 orphaned processes",

@@ -71,9 +71,13 @@ pub struct Experiment {
 impl Experiment {
     /// Reads, parses and validates an experiment file.
     pub fn load(path: &Path) -> Result<Experiment, ExperimentError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ExperimentError::Read {
+        let bytes = std::fs::read(path).map_err(|source| ExperimentError::Read {
             path: path.into(),
             source,
+        })?;
+        let text = String::from_utf8(bytes).map_err(|e| ExperimentError::Parse {
+            path: path.into(),
+            message: not_utf8(e.as_bytes(), e.utf8_error().valid_up_to()),
         })?;
         Self::parse(path, &text)
     }
@@ -223,6 +227,14 @@ impl Experiment {
     }
 }
 
+/// Where a file stops being UTF-8 (`bad` is the first byte that is not), as toml says where.
+fn not_utf8(bytes: &[u8], bad: usize) -> String {
+    let before = std::str::from_utf8(&bytes[..bad]).expect("valid up to `bad`");
+    let line = before.matches('\n').count() + 1;
+    let column = before.rsplit('\n').next().unwrap_or("").chars().count() + 1;
+    format!("line {line}, column {column} (byte {bad}) is not UTF-8 text; save the file as UTF-8")
+}
+
 /// A stage's range error as the experiment file's `section.key`.
 fn in_section(path: &Path, section: &str, r: Result<(), ParamError>) -> Result<(), ExperimentError> {
     r.map_err(|e| ExperimentError::Invalid {
@@ -239,6 +251,20 @@ mod tests {
 
     fn root() -> PathBuf {
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+    }
+
+    #[test]
+    fn a_file_that_is_not_utf8_is_refused_naming_the_line_and_column() {
+        let dir = std::env::temp_dir().join(format!("dyad-experiment-utf8-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("bad.toml");
+        std::fs::write(&path, b"name = \"q\"\n[lstm]\nepo\xffchs = 5\n").unwrap();
+        let err = Experiment::load(&path).unwrap_err().to_string();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(
+            err.starts_with(&format!("{}: line 3, column 4 (byte 21)", path.display())),
+            "{err}"
+        );
     }
 
     #[test]

@@ -7,24 +7,8 @@
 //! of it on PostgreSQL); `DYAD_API_SEED` the seed.
 
 use super::*;
+use dyad_mutate::{flip_bits, overwrite_bytes, truncate, Rng};
 use std::collections::BTreeMap;
-
-/// splitmix64: small, seeded, and the same everywhere.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
 
 /// Stands for a raw token (NaN, 1e999, ...) in a value until the body is text.
 const RAW: &str = "\u{1}raw\u{1}";
@@ -88,24 +72,9 @@ fn mutate(rng: &mut Rng, valid: &Value) -> (&'static str, Vec<u8>) {
     pointers(&v, String::new(), &mut ps);
     let pick = ps[rng.below(ps.len())].clone();
     match rng.below(9) {
-        0 => {
-            let n = rng.below(text.len());
-            ("truncated", text[..n].to_vec())
-        }
-        1 => {
-            let mut t = text;
-            let i = rng.below(t.len());
-            t[i] ^= 1 << rng.below(8);
-            ("bit flip", t)
-        }
-        2 => {
-            let mut t = text;
-            for _ in 0..1 + rng.below(8) {
-                let i = rng.below(t.len());
-                t[i] = rng.next() as u8;
-            }
-            ("random bytes", t)
-        }
+        0 => ("truncated", truncate(rng, &text)),
+        1 => ("bit flip", flip_bits(rng, &text, 1)),
+        2 => ("random bytes", overwrite_bytes(rng, &text)),
         3..=5 => {
             let (odd, raw) = odd_value(rng);
             if pick.is_empty() {
@@ -262,7 +231,7 @@ pub(super) fn mutated_json_bodies_never_get_a_500_and_refusals_say_where(b: &Bac
     }) as usize;
     let experiment_id = f.state.store.experiment_names().unwrap()[0].id.to_string();
     let endpoints = endpoints(&f, &experiment_id);
-    let mut rng = Rng(seed);
+    let mut rng = Rng::new(seed);
     // (endpoint, mutation) → statuses seen.
     let mut seen: BTreeMap<(String, &'static str), BTreeMap<u16, usize>> = BTreeMap::new();
     let mut misses: Vec<String> = Vec::new();

@@ -10,6 +10,7 @@ mod atomic;
 mod csv_in;
 mod error;
 mod ingest;
+mod mcap_frame;
 mod mcap_in;
 mod out_dir;
 mod rows;

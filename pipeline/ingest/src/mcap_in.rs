@@ -4,6 +4,7 @@
 //! (matched by header stamp). Robot `X2_SRA_A` is the patient, `X2_SRA_B` the therapist.
 
 use crate::error::IngestError;
+use crate::mcap_frame::check_framing;
 use crate::rows::RowStats;
 use crate::schema::{field_index, FIELDS};
 use crate::sink::ParquetSink;
@@ -48,15 +49,33 @@ fn mcap_error(path: &Path, message: String) -> IngestError {
     }
 }
 
-/// `roles`, or the error of a file with no robot's joint states.
-fn some_robot(path: &Path, roles: BTreeSet<Role>) -> Result<BTreeSet<Role>, IngestError> {
+/// `roles`, or the error of a file with no robot's joint states, listing the channels it has
+/// (`channels`: "topic (schema)"), so a misnamed one can be found.
+fn some_robot(
+    path: &Path,
+    roles: BTreeSet<Role>,
+    channels: &BTreeSet<String>,
+) -> Result<BTreeSet<Role>, IngestError> {
     if roles.is_empty() {
+        let found = match channels.len() {
+            0 => "the file has no channels".to_string(),
+            _ => format!(
+                "the file's channels: {}",
+                channels.iter().cloned().collect::<Vec<_>>().join(", ")
+            ),
+        };
         return Err(mcap_error(
             path,
-            "no sensor_msgs/msg/JointState on /X2_SRA_A/joint_states or /X2_SRA_B/joint_states".into(),
+            format!(
+                "no sensor_msgs/msg/JointState on /X2_SRA_A/joint_states or /X2_SRA_B/joint_states; {found}"
+            ),
         ));
     }
     Ok(roles)
+}
+
+fn channel_name(topic: &str, schema: &str) -> String {
+    format!("{topic} ({schema})")
 }
 
 /// The robot of a `/<robot>/<leaf>` channel whose schema is one of `schemas`.
@@ -98,18 +117,27 @@ pub fn robots_in(path: &Path) -> Result<BTreeSet<Role>, IngestError> {
                     joint_states_role(&ch.topic, schema)
                 })
                 .collect();
-            return some_robot(path, roles);
+            let channels = summary
+                .channels
+                .values()
+                .map(|ch| channel_name(&ch.topic, ch.schema.as_ref().map_or("", |s| s.name.as_str())))
+                .collect();
+            return some_robot(path, roles, &channels);
         }
     }
     let bytes = read_bytes(path)?;
+    check_framing(&bytes).map_err(|m| mcap_error(path, m))?;
     let stream = mcap::MessageStream::new(&bytes).map_err(|e| mcap_error(path, e.to_string()))?;
-    let mut roles = BTreeSet::new();
+    let (mut roles, mut channels, mut ids) = (BTreeSet::new(), BTreeSet::new(), BTreeSet::new());
     for (index, message) in stream.enumerate() {
         let message = message.map_err(|e| mcap_error(path, format!("{e} (after {index} messages)")))?;
         let schema = message.channel.schema.as_ref().map_or("", |s| s.name.as_str());
         roles.extend(joint_states_role(&message.channel.topic, schema));
+        if ids.insert(message.channel.id) {
+            channels.insert(channel_name(&message.channel.topic, schema));
+        }
     }
-    some_robot(path, roles)
+    some_robot(path, roles, &channels)
 }
 
 /// The summary section, read by seeking to the footer; None where the file has none or it
@@ -123,7 +151,11 @@ fn read_summary(path: &Path) -> Result<Option<mcap::Summary>, IngestError> {
     };
     let mut file = std::fs::File::open(path).map_err(read_err)?;
     let size = file.metadata().map_err(read_err)?.len();
-    let mut reader = SummaryReader::new_with_options(SummaryReaderOptions::default().with_file_size(size));
+    let mut reader = SummaryReader::new_with_options(
+        SummaryReaderOptions::default()
+            .with_file_size(size)
+            .with_record_length_limit(usize::try_from(size).unwrap_or(usize::MAX)),
+    );
     while let Some(event) = reader.next_event() {
         match event {
             Ok(SummaryReadEvent::ReadRequest(n)) => match file.read(reader.insert(n)) {
@@ -147,9 +179,10 @@ pub fn read_mcap(path: &Path) -> Result<McapContents, IngestError> {
         .map(|b| format!("{b:02x}"))
         .collect();
     let bad = |message: String| mcap_error(path, message);
+    check_framing(&bytes).map_err(bad)?;
     let stream = mcap::MessageStream::new(&bytes).map_err(|e| bad(e.to_string()))?;
     let mut robots: BTreeMap<Role, RobotMessages> = BTreeMap::new();
-    let mut ignored = BTreeSet::new();
+    let (mut ignored, mut channels, mut ids) = (BTreeSet::new(), BTreeSet::new(), BTreeSet::new());
     for (index, message) in stream.enumerate() {
         let message = message.map_err(|e| bad(format!("{e} (after {index} messages)")))?;
         let topic = &message.channel.topic;
@@ -159,6 +192,9 @@ pub fn read_mcap(path: &Path) -> Result<McapContents, IngestError> {
             .as_ref()
             .map(|s| s.name.as_str())
             .unwrap_or("");
+        if ids.insert(message.channel.id) {
+            channels.insert(channel_name(topic, schema));
+        }
         let msg_err = |m: String| IngestError::Message {
             file: path.into(),
             topic: topic.clone(),
@@ -181,7 +217,7 @@ pub fn read_mcap(path: &Path) -> Result<McapContents, IngestError> {
         }
     }
     robots.retain(|_, m| !m.joints.is_empty());
-    some_robot(path, robots.keys().copied().collect())?;
+    some_robot(path, robots.keys().copied().collect(), &channels)?;
     Ok(McapContents {
         sha256,
         robots,
@@ -313,4 +349,68 @@ fn fill_corc(row: &mut [f64], c: &CorcState) {
     }
     set(row, "foot_state_left", c.ankle_position_actual[0] as f64);
     set(row, "foot_state_right", c.ankle_position_actual[1] as f64);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dyad_formats::ros2::{self, JointState};
+
+    /// An MCAP whose only channel carries joint states on a misspelt topic.
+    fn misnamed(path: &Path) {
+        let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+        let mut w = mcap::WriteOptions::new()
+            .profile(ros2::PROFILE)
+            .create(file)
+            .unwrap();
+        let schema = w
+            .add_schema(
+                ros2::JOINT_STATE_TYPE,
+                ros2::SCHEMA_ENCODING,
+                ros2::joint_state_schema().as_bytes(),
+            )
+            .unwrap();
+        let channel = w
+            .add_channel(
+                schema,
+                "/X2_SRA_A/joint_stbtes",
+                ros2::MESSAGE_ENCODING,
+                &BTreeMap::new(),
+            )
+            .unwrap();
+        let data = JointState {
+            stamp: ros2::stamp_from_micros(0),
+            position: [0.0; 4],
+            velocity: [0.0; 4],
+            effort: [0.0; 4],
+        }
+        .encode();
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: 0,
+            log_time: 1,
+            publish_time: 1,
+        };
+        w.write_to_known_channel(&header, &data).unwrap();
+        w.finish().unwrap();
+    }
+
+    #[test]
+    fn a_file_without_joint_states_is_refused_listing_its_channels() {
+        let dir = std::env::temp_dir().join(format!("dyad-ingest-channels-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("Dyad1_Session1_04-03-2024_09-05-19.mcap");
+        misnamed(&path);
+        let errors = [
+            robots_in(&path).err().unwrap().to_string(),
+            read_mcap(&path).err().unwrap().to_string(),
+        ];
+        std::fs::remove_dir_all(&dir).unwrap();
+        for err in errors {
+            assert!(
+                err.ends_with("the file's channels: /X2_SRA_A/joint_stbtes (sensor_msgs/msg/JointState)"),
+                "{err}"
+            );
+        }
+    }
 }

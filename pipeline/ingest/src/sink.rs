@@ -6,6 +6,7 @@ use crate::error::IngestError;
 use crate::schema::{Kind, FIELDS};
 use polars::prelude::*;
 use std::fs::File;
+use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 /// Rows buffered before they are written as a Parquet row group.
@@ -14,7 +15,7 @@ pub const CHUNK_ROWS: usize = 65_536;
 pub struct ParquetSink {
     columns: Vec<Vec<f64>>,
     present: Vec<bool>,
-    writer: Option<polars::io::parquet::write::BatchedWriter<File>>,
+    writer: Option<polars::io::parquet::write::BatchedWriter<BufWriter<File>>>,
     metadata: Vec<(String, String)>,
     /// Where the rows go (a temporary).
     file: PathBuf,
@@ -82,7 +83,9 @@ impl ParquetSink {
         let df = self.chunk_frame()?;
         if self.writer.is_none() {
             let file = File::create(&self.file).map_err(|e| self.err(e))?;
-            let w = ParquetWriter::new(file)
+            // Buffered: the Parquet writer writes its metadata a byte at a time (thousands of
+            // system calls per file). Its `finish` flushes the buffer and returns the error.
+            let w = ParquetWriter::new(BufWriter::with_capacity(1 << 16, file))
                 .with_compression(ParquetCompression::Lz4Raw)
                 .set_parallel(false)
                 .with_key_value_metadata(Some(KeyValueMetadata::from_static(self.metadata.clone())))

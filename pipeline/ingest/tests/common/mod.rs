@@ -37,13 +37,18 @@ fn corc_name(dyad: u32, role: Role, ext: &str) -> String {
 
 /// A good CORC CSV of `role` in dyad `dyad`, session 1.
 pub fn csv(dir: &Path, dyad: u32, role: Role) -> PathBuf {
+    csv_of(dir, dyad, role, ROWS)
+}
+
+/// [`csv`] with `rows` data rows.
+pub fn csv_of(dir: &Path, dyad: u32, role: Role, rows: usize) -> PathBuf {
     std::fs::create_dir_all(dir).unwrap();
     let mut text = String::from(
         "time,JointPositions_1,JointPositions_2,JointPositions_3,JointPositions_4,\
          JointVelocities_1,JointVelocities_2,JointVelocities_3,JointVelocities_4,\
          greenButton,TimeInteractionSubscription\n",
     );
-    for i in 0..ROWS {
+    for i in 0..rows {
         let (t, p, v, s) = sample(dyad, role, i);
         text += &format!(
             "{t:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},1,{s:.6}\n",
@@ -70,6 +75,18 @@ pub fn corrupt_csv(dir: &Path, dyad: u32, role: Role) -> PathBuf {
 /// without the summary section a recorder writes at the end. `declared` robots get a
 /// joint_states channel but no messages.
 pub fn session_mcap(dir: &Path, dyad: u32, robots: &[Role], declared: &[Role], summary: bool) -> PathBuf {
+    session_mcap_of(dir, dyad, robots, declared, summary, ROWS)
+}
+
+/// [`session_mcap`] with `rows` messages per robot.
+pub fn session_mcap_of(
+    dir: &Path,
+    dyad: u32,
+    robots: &[Role],
+    declared: &[Role],
+    summary: bool,
+    rows: usize,
+) -> PathBuf {
     std::fs::create_dir_all(dir).unwrap();
     let path = dir.join(ros2::mcap_file_name(dyad, 1, (2024, 3, 4), (9, 5, 19)));
     let mut opts = mcap::WriteOptions::new().profile(ros2::PROFILE).compression(None);
@@ -101,7 +118,7 @@ pub fn session_mcap(dir: &Path, dyad: u32, robots: &[Role], declared: &[Role], s
             .unwrap();
         channels.insert(role, id);
     }
-    for i in 0..ROWS {
+    for i in 0..rows {
         for &role in robots {
             let (t, position, velocity, _) = sample(dyad, role, i);
             let micros = (t * 1e6).round() as i64;
