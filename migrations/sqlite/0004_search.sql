@@ -8,8 +8,7 @@ CREATE INDEX runs_by_created ON runs (created_at, id, experiment_id, state);
 -- The latest value of each metric of a finished run as MLflow names it (the run's view in the
 -- API: its `key/label=value` names and the table's summary values), so a clause or an order on
 -- a metric is an indexed join. Written by the API from the run's view, which a finished run
--- never changes; `run_latest_made` records the run's row it was made from, and the values count
--- only while the run's row still matches it (a resumed run's do not).
+-- never changes.
 CREATE TABLE run_latest (
     run_id INTEGER NOT NULL REFERENCES runs(id),
     name   TEXT NOT NULL,
@@ -18,9 +17,22 @@ CREATE TABLE run_latest (
 );
 CREATE INDEX run_latest_by_value ON run_latest (name, value, run_id);
 
-CREATE TABLE run_latest_made (
-    run_id      INTEGER PRIMARY KEY REFERENCES runs(id),
-    state       TEXT NOT NULL,
-    resumes     INTEGER NOT NULL,
-    finished_at TEXT NOT NULL
+-- The runs whose latest values are not made from their current row: every new run, and every
+-- run whose state, resumes or end changes (its values are dropped then). A search on a metric
+-- reads these few runs' views instead, and the API takes a finished one off once it has written
+-- its values.
+CREATE TABLE run_latest_pending (
+    run_id INTEGER PRIMARY KEY REFERENCES runs(id)
 );
+INSERT INTO run_latest_pending (run_id) SELECT id FROM runs;
+
+CREATE TRIGGER runs_latest_pending_new AFTER INSERT ON runs
+BEGIN
+    INSERT OR IGNORE INTO run_latest_pending (run_id) VALUES (NEW.id);
+END;
+
+CREATE TRIGGER runs_latest_pending_changed AFTER UPDATE OF state, resumes, finished_at ON runs
+BEGIN
+    DELETE FROM run_latest WHERE run_id = NEW.id;
+    INSERT OR IGNORE INTO run_latest_pending (run_id) VALUES (NEW.id);
+END;

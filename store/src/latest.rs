@@ -1,8 +1,10 @@
 //! The latest metric values of finished runs, under the names the API's MLflow view gives them
-//! (migration 0004: `run_latest`, `run_latest_made`), so that the run search filters and orders
-//! on a metric with an indexed join instead of reading every candidate's view. The store does
-//! not compute them: the API writes the values of a run's view, which a finished run never
-//! changes, and each run's values count only while the run's row is the one they were made from.
+//! (migration 0004: `run_latest`, `run_latest_pending`), so that the run search filters and
+//! orders on a metric with an indexed join instead of reading every candidate's view. The store
+//! does not compute them: the API writes the values of a run's view, which a finished run never
+//! changes. A run is pending until its values are made from its current row: every new run is,
+//! and the database's triggers drop a run's values and make it pending again whenever its state,
+//! resumes or end change, so the pending runs are always few and found without a scan.
 
 use crate::backend::on_pool;
 use crate::search::SearchRow;
@@ -49,7 +51,7 @@ impl Store {
                 if still.is_none() {
                     continue;
                 }
-                for table in ["run_latest", "run_latest_made"] {
+                for table in ["run_latest", "run_latest_pending"] {
                     sqlx::query(&format!("DELETE FROM {table} WHERE run_id = $1"))
                         .bind(run.row.id)
                         .execute(&mut *tx)
@@ -69,15 +71,6 @@ impl Store {
                     }
                     q.execute(&mut *tx).await?;
                 }
-                sqlx::query(
-                    "INSERT INTO run_latest_made (run_id, state, resumes, finished_at) VALUES ($1, $2, $3, $4)",
-                )
-                .bind(run.row.id)
-                .bind(&run.row.state)
-                .bind(run.row.resumes)
-                .bind(finished_at)
-                .execute(&mut *tx)
-                .await?;
                 recorded.push(run.row.id);
             }
             tx.commit().await?;
@@ -86,9 +79,9 @@ impl Store {
     }
 }
 
-/// The condition "run `r`'s latest values were made from its current row".
-pub(crate) const LATEST_MADE: &str = "EXISTS (SELECT 1 FROM run_latest_made d WHERE d.run_id = r.id \
-     AND d.state = r.state AND d.resumes = r.resumes AND d.finished_at = r.finished_at)";
+/// The condition "run `r`'s latest values are pending" (not made from its current row), as a
+/// list the query can drive from: there are few.
+pub(crate) const LATEST_PENDING: &str = "r.id IN (SELECT p.run_id FROM run_latest_pending p)";
 
 #[cfg(test)]
 mod tests {

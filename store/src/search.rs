@@ -333,8 +333,8 @@ impl Store {
         let mut conditions = vec![format!("e.name IN ({})", names.join(", "))];
         match search.latest {
             LatestSide::All => {}
-            LatestSide::Made => conditions.push(crate::latest::LATEST_MADE.into()),
-            LatestSide::NotMade => conditions.push(format!("NOT {}", crate::latest::LATEST_MADE)),
+            LatestSide::Made => conditions.push(format!("NOT {}", crate::latest::LATEST_PENDING)),
+            LatestSide::NotMade => conditions.push(crate::latest::LATEST_PENDING.into()),
         }
         for c in &search.clauses {
             let sql = self.search_clause(c, &mut binds, &metrics);
