@@ -68,11 +68,18 @@ fn a_cancel_kills_the_job_and_everything_it_started() {
     let watcher = std::thread::spawn(move || {
         let pids = family_pids(&artifacts, Duration::from_secs(60)).expect("the job started");
         cancel.store(true, std::sync::atomic::Ordering::SeqCst);
-        pids
+        (pids, std::time::Instant::now())
     });
     let plan = vec![job("family", "family", vec![])];
     let summary = run_plan(&plan, &opts, &mut |_| {}).unwrap();
-    let pids = watcher.join().unwrap();
+    let (pids, cancelled_at) = watcher.join().unwrap();
+    // Before jobs had their own process group, the grandchild outlived the cancel and held the
+    // job's output pipe, so the run only ended when it did (its `sleep 120`).
+    assert!(
+        cancelled_at.elapsed() < Duration::from_secs(30),
+        "the run ended {:?} after the cancel",
+        cancelled_at.elapsed()
+    );
     assert!(summary.cancelled);
     assert!(matches!(summary.outcomes[0].state, JobState::Failed { .. }));
     assert!(
@@ -97,15 +104,25 @@ fn a_resumed_runner_waits_for_an_earlier_attempt_of_its_key() {
         .spawn()
         .unwrap();
     std::thread::sleep(Duration::from_millis(300));
-    let started = std::time::Instant::now();
-    let summary = run_plan(&plan, &opts, &mut |_| {}).unwrap();
+    let artifacts = opts.artifacts.clone();
+    let run = std::thread::spawn(move || run_plan(&plan, &opts, &mut |_| {}).unwrap());
+    // While the holder lives, no attempt of the key may begin: no staging folder, no object and
+    // no finished run. (How long the run takes proves nothing: a slow machine starts a job late
+    // anyway.)
+    let count = |dir: &str| std::fs::read_dir(artifacts.join(dir)).map(|d| d.count()).unwrap_or(0);
+    let mut began_early = None;
+    while holder.try_wait().unwrap().is_none() {
+        let seen = (count("staging"), count("objects"), run.is_finished());
+        if seen != (0, 0, false) && holder.try_wait().unwrap().is_none() {
+            began_early = Some(seen);
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
     holder.wait().unwrap();
+    let summary = run.join().unwrap();
+    assert_eq!(began_early, None, "an attempt began while the earlier one held the key");
     assert!(summary.succeeded(), "{:?}", summary.outcomes);
-    assert!(
-        started.elapsed() >= Duration::from_millis(1500),
-        "started after {:?}, while the earlier attempt held the key",
-        started.elapsed()
-    );
 }
 
 /// Two runs of one plan at once inside one process (two queue workers of one `dyad serve`):
