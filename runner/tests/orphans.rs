@@ -109,7 +109,11 @@ fn a_resumed_runner_waits_for_an_earlier_attempt_of_its_key() {
     // While the holder lives, no attempt of the key may begin: no staging folder, no object and
     // no finished run. (How long the run takes proves nothing: a slow machine starts a job late
     // anyway.)
-    let count = |dir: &str| std::fs::read_dir(artifacts.join(dir)).map(|d| d.count()).unwrap_or(0);
+    let count = |dir: &str| {
+        std::fs::read_dir(artifacts.join(dir))
+            .map(|d| d.count())
+            .unwrap_or(0)
+    };
     let mut began_early = None;
     while holder.try_wait().unwrap().is_none() {
         let seen = (count("staging"), count("objects"), run.is_finished());
@@ -121,7 +125,10 @@ fn a_resumed_runner_waits_for_an_earlier_attempt_of_its_key() {
     }
     holder.wait().unwrap();
     let summary = run.join().unwrap();
-    assert_eq!(began_early, None, "an attempt began while the earlier one held the key");
+    assert_eq!(
+        began_early, None,
+        "an attempt began while the earlier one held the key"
+    );
     assert!(summary.succeeded(), "{:?}", summary.outcomes);
 }
 
