@@ -56,11 +56,17 @@ fn fault_campaign() {
     let mut rng = dyad_mutate::Rng::new(seed);
     let mut orphans = Vec::new();
     let mut moments = Vec::new();
-    // A resumed run finds its finished jobs cached and may end before its kill moment: such a
-    // kill hits nothing, and the next command makes a new run of cache hits. Counted, not hidden.
+    // A resumed run finds its finished jobs cached, so each kill's moment is drawn within what
+    // is left of the uninterrupted run's time once the earlier kills' moments are spent (the
+    // work left is at least that: a killed job starts again from its start or checkpoint), and
+    // never under a second. A kill that finds the runner already done hits nothing, and the next
+    // command makes a new run of cache hits: counted in the table, not hidden.
     let mut hits = 0;
+    let mut spent = Duration::ZERO;
     for _ in 0..kills {
-        let at = uninterrupted.mul_f64(0.05 + 0.9 * rng.unit_f64());
+        let left = uninterrupted.saturating_sub(spent).max(Duration::from_secs(1));
+        let at = left.mul_f64(0.05 + 0.9 * rng.unit_f64());
+        spent += at;
         moments.push(format!("{:.1}", at.as_secs_f64()));
         let mut child = spawn_run(&killed);
         std::thread::sleep(at);
