@@ -83,6 +83,7 @@ pub struct ParamArgs {
     pub max_step_rad: Option<f64>,
     #[arg(long)]
     pub max_step_rad_s: Option<f64>,
+    /// The DDS domain (default: ROS_DOMAIN_ID, then the parameter file's `domain_id`).
     #[arg(long)]
     pub domain_id: Option<u16>,
     /// SCHED_FIFO priority 1..=99 for the input and engine threads (0 = off).
@@ -109,9 +110,37 @@ fn four(flag: &str, v: &[f64]) -> Result<[f64; 4], NodeError> {
     })
 }
 
+/// The environment variable ROS 2 reads its DDS domain from.
+pub const ROS_DOMAIN_ID_VAR: &str = "ROS_DOMAIN_ID";
+
+/// ROS 2's domain ids: 0..=232 (what its DDS port arithmetic allows).
+const MAX_DOMAIN_ID: u16 = 232;
+
+/// The domain of a ROS_DOMAIN_ID value; an empty one counts as unset, as in ROS 2.
+fn domain_from_env(value: &str) -> Result<Option<u16>, NodeError> {
+    let value = value.trim();
+    if value.is_empty() {
+        return Ok(None);
+    }
+    match value.parse::<u16>() {
+        Ok(d) if d <= MAX_DOMAIN_ID => Ok(Some(d)),
+        _ => Err(NodeError::param(
+            ROS_DOMAIN_ID_VAR,
+            format!("{value:?}"),
+            format!("set it to a domain id 0..={MAX_DOMAIN_ID}, as for the rest of the robot's ROS 2 stack, or pass --domain-id"),
+        )),
+    }
+}
+
 impl ParamArgs {
-    /// The parameter file (or defaults) with the flags applied.
+    /// The parameter file (or defaults) with ROS_DOMAIN_ID and the flags applied.
     pub fn params(&self) -> Result<Params, NodeError> {
+        self.params_with(std::env::var(ROS_DOMAIN_ID_VAR).ok().as_deref())
+    }
+
+    /// [`ParamArgs::params`] with `ros_domain_id` as ROS_DOMAIN_ID's value: the domain is the
+    /// flag's, else the variable's, else the parameter file's.
+    pub fn params_with(&self, ros_domain_id: Option<&str>) -> Result<Params, NodeError> {
         let mut p = match &self.params {
             Some(path) => Params::read(path)?,
             None => Params::default(),
@@ -159,7 +188,17 @@ impl ParamArgs {
         if let Some(v) = self.max_step_rad_s {
             p.limits.max_step_rad_s = v;
         }
+        if let Some(d) = ros_domain_id.map(domain_from_env).transpose()?.flatten() {
+            p.domain_id = d;
+        }
         if let Some(d) = self.domain_id {
+            if d > MAX_DOMAIN_ID {
+                return Err(NodeError::param(
+                    "--domain-id",
+                    d,
+                    format!("use 0..={MAX_DOMAIN_ID}"),
+                ));
+            }
             p.domain_id = d;
         }
         if !self.interfaces.is_empty() {
@@ -231,5 +270,39 @@ mod tests {
             .params()
             .unwrap_err();
         assert!(err.to_string().contains("/nonexistent.toml"), "{err}");
+    }
+
+    fn domain(args: &[&str], env: Option<&str>) -> Result<u16, NodeError> {
+        let cli = Cli::parse_from([&["dyad-node"], args].concat());
+        cli.params.params_with(env).map(|p| p.domain_id)
+    }
+
+    #[test]
+    fn the_domain_is_the_flags_then_ros_domain_id_then_the_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("p.toml");
+        std::fs::write(&file, "domain_id = 3\n").unwrap();
+        let f = file.to_str().unwrap();
+        assert_eq!(domain(&[], None).unwrap(), 0);
+        assert_eq!(domain(&["--params", f], None).unwrap(), 3);
+        assert_eq!(domain(&["--params", f], Some("7")).unwrap(), 7);
+        assert_eq!(
+            domain(&["--params", f], Some("")).unwrap(),
+            3,
+            "empty is unset, as in ROS 2"
+        );
+        assert_eq!(
+            domain(&["--params", f, "--domain-id", "9"], Some("7")).unwrap(),
+            9
+        );
+        for bad in ["seven", "-1", "233", "70000"] {
+            let err = domain(&[], Some(bad)).unwrap_err().to_string();
+            assert!(
+                err.contains("ROS_DOMAIN_ID") && err.contains("0..=232"),
+                "{bad}: {err}"
+            );
+        }
+        let err = domain(&["--domain-id", "300"], None).unwrap_err().to_string();
+        assert!(err.contains("--domain-id"), "{err}");
     }
 }

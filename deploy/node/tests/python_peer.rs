@@ -9,7 +9,7 @@ mod common;
 #[path = "common/dds.rs"]
 mod dds;
 
-use common::authors;
+use common::{authors, venv_python, CYCLONE_LOOPBACK};
 use dyad_node::{Bundle, Params, Source};
 use dyad_tolerance::LSTM_OUTPUT;
 use dyad_torchscript::{Model, Window};
@@ -21,21 +21,6 @@ use std::time::{Duration, Instant};
 
 const COUNT: usize = 100;
 const HORIZON: usize = 3;
-
-const CYCLONE_LOOPBACK: &str = "<CycloneDDS><Domain id=\"any\"><General><Interfaces>\
-<NetworkInterface address=\"127.0.0.1\"/></Interfaces><AllowMulticast>false</AllowMulticast></General>\
-<Discovery><ParticipantIndex>auto</ParticipantIndex><Peers><Peer address=\"127.0.0.1\"/></Peers>\
-</Discovery></Domain></CycloneDDS>";
-
-fn venv_python() -> std::path::PathBuf {
-    let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
-    assert!(
-        python.exists(),
-        "{} is missing: run scripts/setup first",
-        python.display()
-    );
-    python
-}
 
 #[test]
 fn python_cyclonedds_peer_receives_the_models_predictions() {

@@ -82,3 +82,20 @@ pub fn wide_open(bundle: &dyad_node::Bundle, future_distance: usize) -> dyad_nod
     p.limits.max_step_rad_s = 1000.0;
     p.validate(&bundle.layout).unwrap()
 }
+
+/// Cyclone DDS on loopback only, unicast discovery: the Python peers' `CYCLONEDDS_URI`.
+pub const CYCLONE_LOOPBACK: &str = "<CycloneDDS><Domain id=\"any\"><General><Interfaces>\
+<NetworkInterface address=\"127.0.0.1\"/></Interfaces><AllowMulticast>false</AllowMulticast></General>\
+<Discovery><ParticipantIndex>auto</ParticipantIndex><Peers><Peer address=\"127.0.0.1\"/></Peers>\
+</Discovery></Domain></CycloneDDS>";
+
+/// The project's Python (`scripts/setup`), which has the `cyclonedds` peer.
+pub fn venv_python() -> std::path::PathBuf {
+    let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
+    assert!(
+        python.exists(),
+        "{} is missing: run scripts/setup first",
+        python.display()
+    );
+    python
+}
