@@ -55,7 +55,9 @@ Runs the therapist model as a ROS 2 node beside the exoskeleton-interaction cont
 2. Make libtorch 2.13.0 available: `python3 -m pip install torch==2.13.0`, then
    `export DYAD_LIBTORCH=$(python3 -c 'import os, torch; print(os.path.dirname(torch.__file__))')`.
 3. Check: `./run-dyad-node.sh --check` prints `ok` after verifying the bundle and parameters.
-4. Run: `./run-dyad-node.sh` (same ROS_DOMAIN_ID as the controller: `--domain-id N`).
+4. Run: `./run-dyad-node.sh` on the controller's DDS domain: the node reads `ROS_DOMAIN_ID` as
+   every ROS 2 node does (`--domain-id N` overrides it; without either, `domain_id` of the
+   parameter file).
 5. Optional, for the fewest late outputs: `realtime_priority = 10` and `lock_memory = true` in
    `dyad-node.toml` (SCHED_FIFO for the node's input and engine threads, memory locked); they
    need root or `setcap cap_sys_nice,cap_ipc_lock+ep bin/dyad-node`, and the node refuses to

@@ -137,6 +137,7 @@ future_distance = 1
 # No usable input for this long -> status inactive (the controller drops the coupling).
 stale_timeout_ms = 20.0
 status_period_ms = 100.0
+# The DDS domain when ROS_DOMAIN_ID is unset and --domain-id not given (either overrides this).
 domain_id = 0
 # Local IP addresses DDS may use; [] = all. ["127.0.0.1"] keeps traffic on this computer.
 interfaces = []
