@@ -56,18 +56,21 @@ fn fault_campaign() {
     let mut rng = dyad_mutate::Rng::new(seed);
     let mut orphans = Vec::new();
     let mut moments = Vec::new();
-    // A resumed run finds its finished jobs cached, so each kill's moment is drawn within what
-    // is left of the uninterrupted run's time once the earlier kills' moments are spent (the
-    // work left is at least that: a killed job starts again from its start or checkpoint), and
-    // never under a second. A kill that finds the runner already done hits nothing, and the next
-    // command makes a new run of cache hits: counted in the table, not hidden.
+    // The kills cut the uninterrupted run's timeline at seeded moments (sorted): each command
+    // again is killed after the gap to the next cut. A resumed run finds its finished jobs
+    // cached and redoes the one it lost, so it is still working at its cut unless the machine
+    // got faster meanwhile; a kill that finds the runner already done hits nothing and is
+    // counted in the table, not hidden.
+    let mut cuts: Vec<Duration> = (0..kills)
+        .map(|_| uninterrupted.mul_f64(0.05 + 0.9 * rng.unit_f64()))
+        .collect();
+    cuts.sort();
     let mut hits = 0;
-    let mut spent = Duration::ZERO;
-    for _ in 0..kills {
-        let left = uninterrupted.saturating_sub(spent).max(Duration::from_secs(1));
-        let at = left.mul_f64(0.05 + 0.9 * rng.unit_f64());
-        spent += at;
-        moments.push(format!("{:.1}", at.as_secs_f64()));
+    let mut previous = Duration::ZERO;
+    for cut in cuts {
+        let at = cut - previous;
+        previous = cut;
+        moments.push(format!("{:.1}", cut.as_secs_f64()));
         let mut child = spawn_run(&killed);
         std::thread::sleep(at);
         hits += usize::from(child.try_wait().unwrap().is_none());
