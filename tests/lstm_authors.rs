@@ -7,11 +7,10 @@
 
 use dyad_tolerance::LSTM_OUTPUT;
 use dyad_torchscript::{authors_weights, Model};
-use std::path::PathBuf;
 
-fn authors() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/models/authors")
-}
+mod common;
+
+use common::authors;
 
 #[test]
 fn authors_weights_in_the_grouped_recurrence_reproduce_their_golden_outputs() {

@@ -4,11 +4,6 @@
 mod common;
 
 use common::*;
-use std::path::PathBuf;
-
-fn authors() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/models/authors")
-}
 
 #[test]
 fn verifies_the_authors_models_without_library_path() {
