@@ -12,9 +12,12 @@ use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// What `tests/python/check_rosbags.py` read: the topics' types, and each message as
-/// `(topic, log time, fields)` in log order (its floats as Python's exact repr text).
-fn rosbags(mcap: &Path) -> (BTreeMap<String, String>, Vec<(String, u64, Value)>) {
+/// An MCAP as read: each topic's type, and each message as `(topic, log time, fields)`.
+type Read = (BTreeMap<String, String>, Vec<(String, u64, Value)>);
+
+/// What `tests/python/check_rosbags.py` read, in log order (its floats as Python's exact repr
+/// text).
+fn rosbags(mcap: &Path) -> Read {
     let text = python_check("check_rosbags.py", &[mcap]);
     let v: Value = serde_json::from_str(&text).expect("check_rosbags.py prints JSON");
     let topics = serde_json::from_value(v["topics"].clone()).unwrap();
@@ -59,7 +62,7 @@ fn diagnostic_status(payload: &[u8]) -> Value {
 }
 
 /// Our reading of every message of `mcap`, by its schema's type, in log order.
-fn ours(mcap: &Path) -> (BTreeMap<String, String>, Vec<(String, u64, Value)>) {
+fn ours(mcap: &Path) -> Read {
     let bytes = std::fs::read(mcap).unwrap();
     let (mut topics, mut messages) = (BTreeMap::new(), Vec::new());
     for m in mcap::MessageStream::new(&bytes).unwrap() {
