@@ -4,6 +4,7 @@
 use crate::bundle::Source;
 use crate::error::NodeError;
 use crate::params::Params;
+use crate::ros_args::RosArgs;
 use std::path::PathBuf;
 
 #[derive(Clone, Debug, clap::Args)]
@@ -98,6 +99,10 @@ pub struct ParamArgs {
     /// Local IP address DDS may use (repeatable; default all). 127.0.0.1 = this computer only.
     #[arg(long = "interface")]
     pub interfaces: Vec<String>,
+    /// ROS 2 arguments, last (up to `--`): -r from:=to, -r __ns:=/ns, -r __node:=name,
+    /// -p name:=value, --params-file FILE.yaml (ROS 2's layout). They override the above.
+    #[arg(long = "ros-args", num_args = 0.., allow_hyphen_values = true, value_terminator = "--")]
+    pub ros_args: Option<Vec<String>>,
 }
 
 fn four(flag: &str, v: &[f64]) -> Result<[f64; 4], NodeError> {
@@ -204,7 +209,9 @@ impl ParamArgs {
         if !self.interfaces.is_empty() {
             p.interfaces = self.interfaces.clone();
         }
-        Ok(p)
+        // Without --ros-args too: relative topic names resolve against the namespace.
+        let ros = RosArgs::parse(self.ros_args.as_deref().unwrap_or_default())?;
+        ros.apply(p)
     }
 }
 

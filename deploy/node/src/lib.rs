@@ -29,6 +29,7 @@ mod recording;
 pub mod replay;
 pub mod replay_cli;
 mod ring;
+pub mod ros_args;
 pub mod status;
 mod torque;
 

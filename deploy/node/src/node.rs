@@ -106,7 +106,7 @@ fn wire(
         }));
     let mut node = context
         .new_node(
-            NodeName::new("/", &p.node_name).map_err(dds("node_name"))?,
+            NodeName::new(&p.namespace, &p.node_name).map_err(dds("node_name"))?,
             options,
         )
         .map_err(dds("creating the node"))?;

@@ -57,7 +57,8 @@ Runs the therapist model as a ROS 2 node beside the exoskeleton-interaction cont
 3. Check: `./run-dyad-node.sh --check` prints `ok` after verifying the bundle and parameters.
 4. Run: `./run-dyad-node.sh` on the controller's DDS domain: the node reads `ROS_DOMAIN_ID` as
    every ROS 2 node does (`--domain-id N` overrides it; without either, `domain_id` of the
-   parameter file).
+   parameter file). A launch file may pass ROS 2 arguments last: `--ros-args -r __ns:=/lab
+   -r /X2_SRA_A/joint_states:=/exo_a/joint_states -p future_distance:=5 --params-file p.yaml`.
 5. Optional, for the fewest late outputs: `realtime_priority = 10` and `lock_memory = true` in
    `dyad-node.toml` (SCHED_FIFO for the node's input and engine threads, memory locked); they
    need root or `setcap cap_sys_nice,cap_ipc_lock+ep bin/dyad-node`, and the node refuses to

@@ -14,6 +14,8 @@ use std::time::Duration;
 #[serde(deny_unknown_fields, default)]
 pub struct Params {
     pub node_name: String,
+    /// The node's ROS 2 namespace; relative topic names join it.
+    pub namespace: String,
     pub input_topic: String,
     pub output_topic: String,
     pub status_topic: String,
@@ -88,6 +90,7 @@ impl Default for Params {
     fn default() -> Self {
         Params {
             node_name: "synthetic_therapist".into(),
+            namespace: "/".into(),
             input_topic: "/X2_SRA_A/joint_states".into(),
             output_topic: "/synthetic_therapist/joint_states".into(),
             status_topic: "/synthetic_therapist/status".into(),
@@ -126,6 +129,8 @@ impl Default for LimitParams {
 /// The parameter file the robot package ships: every key with its default and why.
 pub const TEMPLATE: &str = r#"# dyad-node parameters. Every key is optional; command-line flags override this file.
 node_name = "synthetic_therapist"
+# The node's ROS 2 namespace (--ros-args -r __ns:=/name); a relative topic name below joins it.
+namespace = "/"
 # Patient exoskeleton (exo A) joint states in, predicted therapist joint states out.
 input_topic = "/X2_SRA_A/joint_states"
 output_topic = "/synthetic_therapist/joint_states"
