@@ -24,7 +24,7 @@ pub trait BundleTools: Send + Sync {
 
 /// Bearer tokens and the names they stand for (the deployments log records the name).
 #[derive(Clone, Default)]
-pub struct Tokens(Vec<(String, String)>);
+pub struct Tokens(Vec<(String, [u8; 32])>);
 
 /// Names only: a token never reaches a log through `{:?}`.
 impl std::fmt::Debug for Tokens {
@@ -36,26 +36,29 @@ impl std::fmt::Debug for Tokens {
 }
 
 impl Tokens {
-    /// `(name, token)` pairs.
+    /// `(name, token)` pairs. Only each token's SHA-256 digest is kept: the text is not held
+    /// (so it cannot be logged), and a check's time does not depend on a token's length.
     pub fn new(entries: Vec<(String, String)>) -> Tokens {
-        Tokens(entries)
+        Tokens(
+            entries
+                .into_iter()
+                .map(|(name, token)| (name, Sha256::digest(token.as_bytes()).into()))
+                .collect(),
+        )
     }
 
     pub fn is_empty(&self) -> bool {
         self.0.is_empty()
     }
 
-    /// The name of the token presented. Both sides are hashed to fixed-length digests and
-    /// compared with `subtle`, and every token is compared: the time taken depends neither on
-    /// how much of a guess was right, nor on a token's length, nor on which token matched.
+    /// The name of the token presented. It is hashed to a fixed-length digest and compared with
+    /// every token's (made once, in [`Tokens::new`]) by `subtle`: the time taken depends neither
+    /// on how much of a guess was right, nor on a token's length, nor on which token matched.
     pub fn name_of(&self, presented: &str) -> Option<&str> {
         let presented = Sha256::digest(presented.as_bytes());
         let mut found = None;
-        for (name, token) in &self.0 {
-            let hit: bool = Sha256::digest(token.as_bytes())
-                .as_slice()
-                .ct_eq(presented.as_slice())
-                .into();
+        for (name, digest) in &self.0 {
+            let hit: bool = digest.as_slice().ct_eq(presented.as_slice()).into();
             if hit && found.is_none() {
                 found = Some(name.as_str());
             }
