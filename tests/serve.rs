@@ -164,6 +164,7 @@ fn queue_run_table_register_promote_and_download_over_http() {
         assert!(names.iter().any(|n| n == f), "{f} in {names:?}");
     }
     assert_eq!(model, std::fs::read(bundle_dir.join("model.pt")).unwrap());
+    robot_package_checks_itself(&bundle.body);
     let log = server.get("/api/v1/models/st/deployments").json();
     assert_eq!(log["deployments"].as_array().unwrap().len(), 1, "{log}");
     assert_eq!(log["deployments"][0]["actor"], "DYAD_API_TOKEN");
@@ -186,6 +187,45 @@ fn queue_run_table_register_promote_and_download_over_http() {
         refused.text()
     );
     assert_eq!(server.get("/api/v1/models/st/aliases/robot").json()["version"], 1);
+}
+
+/// The downloaded tarball, untarred into an empty folder, checks itself with its own start
+/// script and nothing but what it holds plus libtorch (issue 20.1): the bundle loads, its golden
+/// vectors and the native kernel verify, it prints what it would publish; a DYAD_LIBTORCH
+/// without libtorch is refused naming the variable.
+fn robot_package_checks_itself(tarball: &[u8]) {
+    let robot = tempfile::tempdir().unwrap();
+    tar::Archive::new(tarball).unpack(robot.path()).unwrap();
+    let script = robot.path().join("st-v1/run-dyad-node.sh");
+    let libtorch = Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/libtorch");
+    let check = |libtorch: &Path| {
+        std::process::Command::new(&script)
+            .arg("--check")
+            .env_clear()
+            .env("PATH", "/usr/bin:/bin")
+            .env("DYAD_LIBTORCH", libtorch)
+            .current_dir(robot.path())
+            .output()
+            .unwrap()
+    };
+    let ok = check(&libtorch);
+    let text = format!("{}{}", stdout(&ok), stderr(&ok));
+    assert!(ok.status.success(), "the package's --check failed:\n{text}");
+    for want in [
+        "golden",
+        "the native kernel",
+        "reproduces",
+        "/synthetic_therapist/joint_states",
+        "ok",
+    ] {
+        assert!(
+            text.contains(want),
+            "{want:?} not in the package's --check:\n{text}"
+        );
+    }
+    let missing = check(Path::new("/nonexistent/torch"));
+    assert_eq!(missing.status.code(), Some(2), "{}", stderr(&missing));
+    assert!(stderr(&missing).contains("DYAD_LIBTORCH=/nonexistent/torch has no lib/libtorch_cpu.so"));
 }
 
 #[test]

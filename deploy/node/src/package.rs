@@ -27,6 +27,10 @@ const LAUNCH: &str = r#"#!/bin/sh
 set -eu
 here="$(cd "$(dirname "$0")" && pwd)"
 if [ -n "${DYAD_LIBTORCH:-}" ]; then
+  if [ ! -e "$DYAD_LIBTORCH/lib/libtorch_cpu.so" ]; then
+    echo "run-dyad-node.sh: DYAD_LIBTORCH=$DYAD_LIBTORCH has no lib/libtorch_cpu.so; point it at the torch folder of pip install torch==2.13.0 (README.md, Install)" >&2
+    exit 2
+  fi
   LD_LIBRARY_PATH="$DYAD_LIBTORCH/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
   export LD_LIBRARY_PATH
 fi
