@@ -324,6 +324,16 @@ impl Store {
             .map(|n| binds.push(Bind::Text(n.clone())))
             .collect();
         let metrics = metric_names(search);
+        // The metrics a clause reads: present on every match, so their joins are inner and their
+        // order needs no missing-first term.
+        let clause_metrics: Vec<&String> = search
+            .clauses
+            .iter()
+            .filter_map(|c| match &c.field {
+                SearchField::Metric(m) => Some(m),
+                _ => None,
+            })
+            .collect();
         if !metrics.is_empty() && search.latest != LatestSide::Made {
             return Err(self.fail(format!(
                 "a run search on metrics ({}) covers only runs whose latest values are made",
@@ -344,11 +354,11 @@ impl Store {
         // so its join is inner, and the planner may walk its (name, value) index.
         let mut joins = String::new();
         for (i, name) in metrics.iter().enumerate() {
-            let inner = search
-                .clauses
-                .iter()
-                .any(|c| matches!(&c.field, SearchField::Metric(m) if m == name));
-            let kind = if inner { "JOIN" } else { "LEFT JOIN" };
+            let kind = if clause_metrics.contains(&name) {
+                "JOIN"
+            } else {
+                "LEFT JOIN"
+            };
             let name = binds.push(Bind::Text(name.clone()));
             joins.push_str(&format!(
                 " {kind} run_latest l{i} ON l{i}.run_id = r.id AND l{i}.name = {name}"
@@ -409,8 +419,7 @@ impl Store {
             }
             let x = self.search_field(field, &mut binds, &metrics);
             let dir = if *desc { "DESC" } else { "ASC" };
-            let present = matches!(field, SearchField::Metric(m)
-                if search.clauses.iter().any(|c| c.field == SearchField::Metric(m.clone())));
+            let present = matches!(field, SearchField::Metric(m) if clause_metrics.contains(&m));
             if !present {
                 order.push(format!("({x} IS NOT NULL) {dir}"));
             }

@@ -167,12 +167,12 @@ fn params_file(path: &Path, p: Params, node: Option<&str>, ns: Option<&str>) -> 
     };
     let node = node.unwrap_or(&p.node_name).to_string();
     let ns = ns.unwrap_or(&p.namespace).trim_end_matches('/').to_string();
-    let ours = [
-        "/**".to_string(),
-        node.clone(),
-        format!("/{node}"),
-        format!("{ns}/{node}"),
-    ];
+    let mut ours = vec!["/**".to_string(), node.clone(), format!("/{node}")];
+    // In the root namespace `/<ns>/<node>` is `/<node>` again: each entry is applied once.
+    let qualified = format!("{ns}/{node}");
+    if !ours.contains(&qualified) {
+        ours.push(qualified);
+    }
     let mut p = p;
     for key in &ours {
         let Some(entry) = entries.get(key) else { continue };
