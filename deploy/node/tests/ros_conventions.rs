@@ -13,13 +13,26 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::{Command, Stdio};
 
-/// Seconds the peer watches discovery on each domain.
-const LISTEN_S: &str = "6";
+/// The most seconds the peer waits for the names it wants: the node loads and checks its model
+/// first, which takes seconds on a busy CI machine (CI missed it once with a fixed 6 s window).
+const DEADLINE_S: &str = "60";
+/// Seconds the peer keeps watching every domain once it heard what it wanted, so a domain that
+/// must stay silent is watched past the moment discovery succeeded on the one that hears.
+const GRACE_S: &str = "3";
 
 /// Starts the node on the authors' model, loopback only, with `ROS_DOMAIN_ID=env_domain` and
-/// `args`, and returns what the peer discovered on each of `domains`: writers' topics, and
-/// `reader <topic>` for readers.
-fn heard(env_domain: u16, args: &[&str], domains: &[u16]) -> BTreeMap<String, Vec<String>> {
+/// `args`, and returns what the peer discovered on each of `domains` (writers' topics, and
+/// `reader <topic>` for readers) once it heard every name `wanted` lists for a domain.
+fn heard(
+    env_domain: u16,
+    args: &[&str],
+    domains: &[u16],
+    wanted: &[(u16, &str)],
+) -> BTreeMap<String, Vec<String>> {
+    let mut want = BTreeMap::<String, Vec<&str>>::new();
+    for (domain, name) in wanted {
+        want.entry(domain.to_string()).or_default().push(name);
+    }
     let model = authors().join("stacked_future_model.pt");
     let mut node = Command::new(env!("CARGO_BIN_EXE_dyad-node"))
         .args([
@@ -39,7 +52,7 @@ fn heard(env_domain: u16, args: &[&str], domains: &[u16]) -> BTreeMap<String, Ve
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/domain_listener.py");
     let peer = Command::new(venv_python())
         .arg(&script)
-        .arg(LISTEN_S)
+        .args([DEADLINE_S, GRACE_S, &serde_json::to_string(&want).unwrap()])
         .args(domains.iter().map(u16::to_string))
         .env("CYCLONEDDS_URI", CYCLONE_LOOPBACK)
         .output()
@@ -61,7 +74,12 @@ fn ros_domain_id_places_the_node_and_the_flag_overrides_it() {
     let domain = dds::domain(150);
     let topic = format!("/dyad_domain_test_{}/status", std::process::id());
     let dds_topic = format!("rt{topic}");
-    let by_env = heard(domain, &["--status-topic", &topic], &[domain, 0]);
+    let by_env = heard(
+        domain,
+        &["--status-topic", &topic],
+        &[domain, 0],
+        &[(domain, &dds_topic)],
+    );
     assert!(
         by_env[&domain.to_string()].contains(&dds_topic),
         "a peer on ROS_DOMAIN_ID={domain} does not hear the node: {by_env:?}"
@@ -75,6 +93,7 @@ fn ros_domain_id_places_the_node_and_the_flag_overrides_it() {
         domain,
         &["--status-topic", &topic, "--domain-id", &flagged],
         &[domain + 1, domain],
+        &[(domain + 1, &dds_topic)],
     );
     assert!(
         by_flag[&flagged].contains(&dds_topic) && !by_flag[&domain.to_string()].contains(&dds_topic),
@@ -94,6 +113,12 @@ fn ros_args_remap_rename_and_set_parameters_as_ros_2_does() {
         "st:\n  ros__parameters:\n    status_topic: diagnostics_st\n",
     )
     .unwrap();
+    let wanted = [
+        format!("reader rt{ns}/exo_a/joint_states"),
+        format!("rt{ns}/predicted"),
+        format!("rt{ns}/diagnostics_st"),
+        format!("rr{ns}/st/get_parametersReply"),
+    ];
     let found = heard(
         domain,
         &[
@@ -111,15 +136,11 @@ fn ros_args_remap_rename_and_set_parameters_as_ros_2_does() {
             "--",
         ],
         &[domain],
+        &wanted.iter().map(|w| (domain, w.as_str())).collect::<Vec<_>>(),
     );
     let names = &found[&domain.to_string()];
-    for want in [
-        format!("reader rt{ns}/exo_a/joint_states"),
-        format!("rt{ns}/predicted"),
-        format!("rt{ns}/diagnostics_st"),
-        format!("rr{ns}/st/get_parametersReply"),
-    ] {
-        assert!(names.contains(&want), "{want} not discovered: {names:?}");
+    for want in &wanted {
+        assert!(names.contains(want), "{want} not discovered: {names:?}");
     }
     assert!(
         !names.iter().any(|n| n.contains("X2_SRA_A")),
