@@ -52,7 +52,38 @@ fn corc_state(payload: &[u8]) -> Value {
 
 /// `diagnostic_msgs/msg/DiagnosticStatus`, read field by field as its `.msg` lays it out.
 fn diagnostic_status(payload: &[u8]) -> Value {
+    read_status(&mut CdrReader::new(payload).unwrap())
+}
+
+fn read_header(r: &mut CdrReader) -> Value {
+    let stamp = (r.i32().unwrap(), r.u32().unwrap());
+    json!({"stamp": {"sec": stamp.0, "nanosec": stamp.1}, "frame_id": r.string().unwrap()})
+}
+
+fn diagnostic_array(payload: &[u8]) -> Value {
     let mut r = CdrReader::new(payload).unwrap();
+    let header = read_header(&mut r);
+    let status: Vec<Value> = (0..r.u32().unwrap()).map(|_| read_status(&mut r)).collect();
+    json!({"header": header, "status": status})
+}
+
+fn joint_trajectory(payload: &[u8]) -> Value {
+    let mut r = CdrReader::new(payload).unwrap();
+    let header = read_header(&mut r);
+    let joint_names = r.string_seq().unwrap();
+    let points: Vec<Value> = (0..r.u32().unwrap())
+        .map(|_| {
+            let (positions, velocities) = (r.f64_seq().unwrap(), r.f64_seq().unwrap());
+            let (accelerations, effort) = (r.f64_seq().unwrap(), r.f64_seq().unwrap());
+            let t = (r.i32().unwrap(), r.u32().unwrap());
+            json!({"positions": positions, "velocities": velocities, "accelerations": accelerations,
+                   "effort": effort, "time_from_start": {"sec": t.0, "nanosec": t.1}})
+        })
+        .collect();
+    json!({"header": header, "joint_names": joint_names, "points": points})
+}
+
+fn read_status(r: &mut CdrReader) -> Value {
     let level = r.u8().unwrap();
     let (name, message, hardware_id) = (r.string().unwrap(), r.string().unwrap(), r.string().unwrap());
     let values: Vec<Value> = (0..r.u32().unwrap())
@@ -72,6 +103,8 @@ fn ours(mcap: &Path) -> Read {
             "sensor_msgs/msg/JointState" => joint_state(&m.data),
             "dyad_msgs/msg/CorcState" => corc_state(&m.data),
             "diagnostic_msgs/msg/DiagnosticStatus" => diagnostic_status(&m.data),
+            "diagnostic_msgs/msg/DiagnosticArray" => diagnostic_array(&m.data),
+            "trajectory_msgs/msg/JointTrajectory" => joint_trajectory(&m.data),
             other => panic!(
                 "{}: no decoder here for {other} on {}",
                 mcap.display(),
@@ -156,6 +189,10 @@ fn rosbags_reads_simulated_and_replayed_mcaps_as_we_do() {
         "-24",
         "--speed",
         "0",
+        // Six trajectory points per output (rows 44..=49) instead of 25 at the default horizon:
+        // the same message type, a quarter of the values to compare (25 points took 150 s).
+        "--future-distance",
+        "20",
         "--out",
         replayed.to_str().unwrap(),
     ]);
@@ -165,6 +202,8 @@ fn rosbags_reads_simulated_and_replayed_mcaps_as_we_do() {
         "/X2_SRA_A/joint_states",
         "/synthetic_therapist/joint_states",
         "/synthetic_therapist/status",
+        "/synthetic_therapist_controller/joint_trajectory",
+        "/diagnostics",
     ] {
         assert!(
             per_topic.get(topic).is_some_and(|&n| n > 0),

@@ -21,7 +21,9 @@ pub const CORC_STATE_TYPE: &str = "dyad_msgs/msg/CorcState";
 
 pub const JOINT_NAMES: [&str; 4] = ["left_hip", "left_knee", "right_hip", "right_knee"];
 
-const HEADER_DEPS: &str = "================================================================================
+/// The `ros2msg` definitions a message with a `std_msgs/Header` appends after its own fields.
+pub const HEADER_DEPS: &str =
+    "================================================================================
 MSG: std_msgs/Header
 builtin_interfaces/Time stamp
 string frame_id

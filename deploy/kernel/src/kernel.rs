@@ -178,6 +178,27 @@ impl NativeLstm {
         Ok(())
     }
 
+    /// One window (exactly 50 × 8 values) → its rows `first..first + out.len() / 8` into `out`,
+    /// row after row, allocating nothing: the predicted trajectory from a horizon on. The steps
+    /// after the last row asked for are not run.
+    pub fn rows_into(&mut self, window: &[f32], first: usize, out: &mut [f32]) -> Result<(), KernelError> {
+        if window.len() != STEPS * INPUTS {
+            return Err(KernelError::Window { got: window.len() });
+        }
+        let rows = out.len() / GROUPS;
+        if rows == 0 || !out.len().is_multiple_of(GROUPS) || first + rows > STEPS {
+            return Err(KernelError::Row {
+                row: first + rows.max(1) - 1,
+            });
+        }
+        self.run(window, first + rows, |t, y| {
+            if t >= first {
+                out[(t - first) * GROUPS..(t - first + 1) * GROUPS].copy_from_slice(y)
+            }
+        });
+        Ok(())
+    }
+
     /// Steps 0..steps on one window, calling `emit(t, outputs)` after every step, in raw units.
     fn run(&mut self, window: &[f32], steps: usize, mut emit: impl FnMut(usize, &[f32; GROUPS])) {
         let (p, n) = (&self.packed, &self.packed.src);

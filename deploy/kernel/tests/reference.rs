@@ -152,6 +152,17 @@ per_isa!(a_row_is_the_same_row_of_the_whole_window, |isa: Isa| {
         k.row_into(&x[..STEPS * INPUTS], row, &mut one).unwrap();
         assert_eq!(&one[..], &r[..GROUPS]);
     }
+    // Rows from a horizon on (the trajectory): the same rows of the whole window.
+    for (first, rows) in [(0usize, 1usize), (24, 26), (27, 3), (49, 1)] {
+        let mut out = vec![0.0; rows * GROUPS];
+        k.rows_into(&x[..STEPS * INPUTS], first, &mut out).unwrap();
+        assert_eq!(
+            out,
+            full[first * GROUPS..(first + rows) * GROUPS],
+            "{} rows {first}+{rows}",
+            isa.name()
+        );
+    }
 });
 
 per_isa!(a_non_finite_input_gives_a_non_finite_output, |isa: Isa| {
@@ -260,6 +271,12 @@ fn bad_weights_and_inputs_are_refused_with_the_field_named() {
     ));
     let mut out = [0.0; GROUPS];
     assert!(k.row_into(&[0.0; 800], 3, &mut out).is_err());
+    let mut rows = [0.0; 3 * GROUPS];
+    assert!(matches!(
+        k.rows_into(&[0.0; 400], 48, &mut rows),
+        Err(KernelError::Row { row: 50 })
+    ));
+    assert!(k.rows_into(&[0.0; 400], 0, &mut rows[..5]).is_err());
 }
 
 #[test]

@@ -8,8 +8,9 @@
 use crate::engine::{Engine, Predictor, Step};
 use crate::latency::{Latencies, Summary};
 use crate::mailbox::Taken;
-use crate::msg::{self, DiagnosticStatus, JointState, Shared, Time};
-use crate::status::{Extra, StatusBuilder};
+use crate::msg::{self, DiagnosticArray, DiagnosticStatus, JointState, JointTrajectory, Shared, Time};
+use crate::status::{Extra, Identity, StatusBuilder};
+use crate::trajectory::TrajectoryBuilder;
 use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -28,6 +29,8 @@ pub struct Arrival {
 #[derive(Debug, Default)]
 pub struct Answer {
     pub prediction: Option<Shared<JointState>>,
+    /// The predicted window from the horizon on, when `publish_trajectory` is on.
+    pub trajectory: Option<Shared<JointTrajectory>>,
     pub torque: Option<Shared<JointState>>,
     pub step: Step,
     /// Arrival of the sample answered.
@@ -41,6 +44,7 @@ pub struct Driver<P> {
     start: Instant,
     prediction: Arc<JointState>,
     torque: Arc<JointState>,
+    trajectory: Option<TrajectoryBuilder>,
     status: StatusBuilder,
     latencies: Latencies,
     dropped: u64,
@@ -48,15 +52,22 @@ pub struct Driver<P> {
 }
 
 impl<P: Predictor> Driver<P> {
-    /// `start` is the engine's time zero (arrivals are measured from it).
-    pub fn new(engine: Engine<P>, start: Instant, hardware_id: &str) -> Driver<P> {
+    /// `start` is the engine's time zero (arrivals are measured from it); `identity` names the
+    /// node and its model in the status. The trajectory is published when `trajectory` is on.
+    pub fn new(engine: Engine<P>, start: Instant, identity: impl Into<Identity>) -> Driver<P> {
+        let identity = identity.into();
         let joints = engine.layout().joints.clone();
         let period = Duration::from_secs_f64(1.0 / engine.layout().rate_hz);
         let mut prediction = msg::prediction_msg(Time::default(), &joints, &[0.0; 8]);
         prediction.header.frame_id.reserve(16);
         let torque = msg::torque_msg(Time::default(), &joints, &[0.0; 4]);
+        let trajectory = engine.trajectory_enabled().then(|| {
+            let layout = engine.layout();
+            TrajectoryBuilder::new(&joints, layout.rate_hz, layout.max_future_distance + 1)
+        });
         Driver {
-            status: StatusBuilder::new(engine.kernel(), hardware_id, STATUS_WINDOW),
+            status: StatusBuilder::new(engine.kernel(), &identity, STATUS_WINDOW),
+            trajectory,
             engine,
             start,
             prediction: Arc::new(prediction),
@@ -124,6 +135,10 @@ impl<P: Predictor> Driver<P> {
         if let Some(out) = &step.output {
             msg::set_prediction(Arc::make_mut(&mut self.prediction), step.stamp, out);
             answer.prediction = Some(Shared(Arc::clone(&self.prediction)));
+            if let Some(t) = &mut self.trajectory {
+                let rows = self.engine.trajectory_rows();
+                answer.trajectory = Some(t.update(step.stamp, self.engine.future_distance(), out, rows));
+            }
             if let Some(tau) = &step.torque_nm {
                 msg::set_torque(Arc::make_mut(&mut self.torque), step.stamp, tau);
                 answer.torque = Some(Shared(Arc::clone(&self.torque)));
@@ -152,6 +167,12 @@ impl<P: Predictor> Driver<P> {
             publish_errors: self.publish_errors,
         };
         self.status.update(&self.engine, &self.latencies, extra)
+    }
+
+    /// The last [`Driver::status`] as the `/diagnostics` array stamped `stamp` (rewritten in
+    /// place).
+    pub fn diagnostics(&mut self, stamp: Time) -> Shared<DiagnosticArray> {
+        self.status.diagnostics(stamp)
     }
 
     pub fn into_engine(self) -> Engine<P> {

@@ -51,6 +51,18 @@ pub trait Predictor {
         }))
     }
 
+    /// Output rows `first..first + out.len() / FEATURES` of one window into `out`, allocating
+    /// nothing, when the predictor can stop after the last of them (the native kernel); `None`
+    /// sends the caller to [`Predictor::predict`].
+    fn predict_rows_into(
+        &mut self,
+        _window: &[f32],
+        _first: usize,
+        _out: &mut [f32],
+    ) -> Option<Result<(), String>> {
+        None
+    }
+
     /// What computes the predictions, for the status topic.
     fn kernel(&self) -> String {
         "model".into()
@@ -113,6 +125,16 @@ impl Predictor for Modules {
         }
     }
 
+    fn predict_rows_into(
+        &mut self,
+        window: &[f32],
+        first: usize,
+        out: &mut [f32],
+    ) -> Option<Result<(), String>> {
+        let k = self.native.as_mut()?;
+        Some(k.rows_into(window, first, out).map_err(|e| e.to_string()))
+    }
+
     fn kernel(&self) -> String {
         match &self.native {
             Some(k) => format!("native ({})", k.isa().name()),
@@ -145,6 +167,15 @@ impl<P: Predictor + ?Sized> Predictor for &mut P {
         out: &mut [f32; FEATURES],
     ) -> Option<Result<(), String>> {
         (**self).predict_row_into(window, row, out)
+    }
+
+    fn predict_rows_into(
+        &mut self,
+        window: &[f32],
+        first: usize,
+        out: &mut [f32],
+    ) -> Option<Result<(), String>> {
+        (**self).predict_rows_into(window, first, out)
     }
 
     fn kernel(&self) -> String {
@@ -196,6 +227,13 @@ pub struct Engine<P> {
     mode_seen: Mode,
     /// What the last answer published ([`Output::kind`], or "none").
     last_output: &'static str,
+    /// Whether answers also compute the rows after the horizon (the trajectory).
+    trajectory: bool,
+    /// The model's rows from the horizon on, as computed (f32) and held to the limits (f64).
+    rows_out: Vec<f32>,
+    trajectory_rows: Vec<f64>,
+    /// `trajectory_rows` belong to the last answer (the model ran and they are finite).
+    rows_fresh: bool,
 }
 
 impl<P: Predictor> Engine<P> {
@@ -215,7 +253,22 @@ impl<P: Predictor> Engine<P> {
             pending: None,
             mode_seen: Mode::Filling,
             last_output: "none",
+            trajectory: valid.params.publish_trajectory,
+            rows_out: Vec::with_capacity(WINDOW * FEATURES),
+            trajectory_rows: Vec::with_capacity(WINDOW * FEATURES),
+            rows_fresh: false,
         }
+    }
+
+    /// The model's rows from the horizon to the last the bundle predicts (`FEATURES` values
+    /// each, held to the joint limits and the velocity clamp), when the last answer ran the
+    /// model and `publish_trajectory` is on.
+    pub fn trajectory_enabled(&self) -> bool {
+        self.trajectory
+    }
+
+    pub fn trajectory_rows(&self) -> Option<&[f64]> {
+        self.rows_fresh.then_some(&self.trajectory_rows[..])
     }
 
     pub fn layout(&self) -> &Layout {
@@ -369,6 +422,7 @@ impl<P: Predictor> Engine<P> {
     /// Answers the newest window state entered since the last answer: at most one output.
     pub fn answer(&mut self, now: Duration) -> Step {
         let mut step = Step::default();
+        self.rows_fresh = false;
         if let Some(p) = self.pending.take() {
             step.stamp = p.stamp;
             step.output = if !p.entered {
@@ -405,6 +459,9 @@ impl<P: Predictor> Engine<P> {
     }
 
     fn run_model(&mut self) -> Result<State8, Fault> {
+        if self.trajectory {
+            return self.run_model_rows();
+        }
         let row = self.layout.row(self.future_distance);
         if let Some(out) = self
             .predictor
@@ -421,6 +478,44 @@ impl<P: Predictor> Engine<P> {
             .get(row * FEATURES..(row + 1) * FEATURES)
             .ok_or(Fault::ModelError)?;
         Ok(std::array::from_fn(|i| values[i] as f64))
+    }
+}
+
+impl<P: Predictor> Engine<P> {
+    /// [`Engine::run_model`] with the rows after the horizon too (the trajectory): one kernel
+    /// run to the last row, or the window module.
+    fn run_model_rows(&mut self) -> Result<State8, Fault> {
+        let first = self.layout.row(self.future_distance);
+        let last = self.layout.row(self.layout.max_future_distance);
+        // Within the capacity made at start: no allocation.
+        self.rows_out.resize((last + 1 - first) * FEATURES, 0.0);
+        match self
+            .predictor
+            .predict_rows_into(&self.window, first, &mut self.rows_out)
+        {
+            Some(out) => out.map_err(|_| Fault::ModelError)?,
+            None => {
+                let out = self
+                    .predictor
+                    .predict(&self.window)
+                    .map_err(|_| Fault::ModelError)?;
+                let rows = out
+                    .get(first * FEATURES..(last + 1) * FEATURES)
+                    .ok_or(Fault::ModelError)?;
+                self.rows_out.copy_from_slice(rows);
+            }
+        }
+        let raw: State8 = std::array::from_fn(|i| self.rows_out[i] as f64);
+        // A non-finite value anywhere in the window is a non-finite output: the guard holds.
+        if !self.rows_out.iter().all(|v| v.is_finite()) {
+            return Ok([f64::NAN; 8]);
+        }
+        self.trajectory_rows.clear();
+        self.trajectory_rows
+            .extend(self.rows_out.iter().map(|v| *v as f64));
+        crate::trajectory::limit_rows(&mut self.trajectory_rows, self.guard.limits());
+        self.rows_fresh = true;
+        Ok(raw)
     }
 }
 
@@ -476,11 +571,15 @@ mod tests {
 
     #[test]
     fn a_row_module_for_the_horizon_is_used_instead_of_the_whole_window() {
+        // Without the trajectory: it needs every row from the horizon on.
+        let no_trajectory = |e: &mut Engine<Fake>| e.trajectory = false;
         let mut whole = engine(Fake::default());
         let mut rows = engine(Fake {
             rows: true,
             ..Fake::default()
         });
+        no_trajectory(&mut whole);
+        no_trajectory(&mut rows);
         rows.set_future_distance(3).unwrap();
         whole.set_future_distance(3).unwrap();
         let (mut a, mut b) = (None, None);
@@ -495,6 +594,42 @@ mod tests {
             (0, vec![24 + 3])
         );
         assert_eq!(whole.predictor.calls, 1);
+    }
+
+    #[test]
+    fn the_trajectory_is_the_windows_rows_from_the_horizon_held_to_the_limits() {
+        let mut e = engine(Fake {
+            rows: true,
+            ..Fake::default()
+        });
+        e.set_future_distance(20).unwrap();
+        let mut out = None;
+        for i in 0..WINDOW {
+            out = e.on_sample(at(i), &sample(i)).output;
+        }
+        let out = out.unwrap();
+        // The row modules give one row; the trajectory takes the window module.
+        assert_eq!((e.predictor.calls, e.predictor.row_calls.len()), (1, 0));
+        let rows = e.trajectory_rows().unwrap();
+        assert_eq!(rows.len(), 6 * FEATURES, "rows 44..=49");
+        let newest = sample(WINDOW - 1);
+        let limits = e.guard.limits().clone();
+        for (k, row) in rows.chunks_exact(FEATURES).enumerate() {
+            for f in 0..FEATURES {
+                let raw = (newest[f] as f32 + (44 + k) as f32 / 100.0) as f64;
+                let (lo, hi) = limits.range(f);
+                assert_eq!(row[f], raw.clamp(lo, hi), "row {} feature {f}", 44 + k);
+            }
+        }
+        assert_eq!(
+            &rows[..FEATURES],
+            &out.state[..],
+            "the first point is the published output"
+        );
+        // Not after an answer that did not run the model.
+        e.tick(at(WINDOW) + Duration::from_secs(1));
+        e.on_sample(at(WINDOW) + Duration::from_secs(1), &sample(0));
+        assert!(e.trajectory_rows().is_none());
     }
 
     fn engine(fake: Fake) -> Engine<Fake> {

@@ -45,6 +45,17 @@ pub struct Limits {
     pub max_step_rad_s: f64,
 }
 
+impl Limits {
+    /// The range output feature `i` (positions 0..4, then velocities) is held to.
+    pub fn range(&self, i: usize) -> (f64, f64) {
+        if i < 4 {
+            (self.position_min_rad[i], self.position_max_rad[i])
+        } else {
+            (-self.velocity_max_rad_s[i - 4], self.velocity_max_rad_s[i - 4])
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Mode {
     /// Collecting a full window; nothing to publish yet.
@@ -196,6 +207,10 @@ impl Guard {
             clean: 0,
             counters: Counters::default(),
         }
+    }
+
+    pub fn limits(&self) -> &Limits {
+        &self.limits
     }
 
     pub fn mode(&self) -> Mode {
@@ -405,21 +420,17 @@ impl Guard {
         let mut out = raw;
         let (mut stepped, mut clamped) = (false, false);
         for (i, v) in out.iter_mut().enumerate() {
-            let (j, step) = if i < 4 {
-                (i, l.max_step_rad[i])
+            let step = if i < 4 {
+                l.max_step_rad[i]
             } else {
-                (i - 4, l.max_step_rad_s)
+                l.max_step_rad_s
             };
             if let Some(prev) = previous {
                 let limited = v.clamp(prev[i] - step, prev[i] + step);
                 stepped |= limited != *v;
                 *v = limited;
             }
-            let (lo, hi) = if i < 4 {
-                (l.position_min_rad[j], l.position_max_rad[j])
-            } else {
-                (-l.velocity_max_rad_s[j], l.velocity_max_rad_s[j])
-            };
+            let (lo, hi) = l.range(i);
             let limited = v.clamp(lo, hi);
             clamped |= limited != *v;
             *v = limited;

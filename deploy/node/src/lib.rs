@@ -32,6 +32,7 @@ mod ring;
 pub mod ros_args;
 pub mod status;
 mod torque;
+pub mod trajectory;
 
 pub use bundle::{Bundle, Layout, Native, Source, MAX_FUTURE_DISTANCE};
 pub use decode::Features64;
@@ -42,5 +43,5 @@ pub use latency::{histogram, summarize, Latencies, Summary};
 pub use package::{package, PackageReport};
 pub use params::{Kernel, Params, Valid, TEMPLATE as PARAMS_TEMPLATE};
 pub use realtime::Realtime;
-pub use status::status;
+pub use status::{status, Identity};
 pub use torque::SpringDamper;

@@ -5,6 +5,10 @@
 //! - `sensor_msgs/msg/JointState`: patient input, predicted therapist state, interaction torque.
 //! - `diagnostic_msgs/msg/DiagnosticStatus`: the node's status (a standard type, so
 //!   `ros2 topic echo` and any controller read it without our own message package).
+//! - `diagnostic_msgs/msg/DiagnosticArray`: the same status on `/diagnostics`, for the
+//!   diagnostic aggregator and rqt_robot_monitor.
+//! - `trajectory_msgs/msg/JointTrajectory`: the predicted window, for a joint_trajectory_controller.
+//! - `rosgraph_msgs/msg/Clock`: `/clock`, read under `use_sim_time`.
 
 use dyad_formats::cdr::{CdrError, CdrReader, CdrWriter};
 use serde::{Deserialize, Serialize};
@@ -47,8 +51,63 @@ pub struct DiagnosticStatus {
     pub values: Vec<KeyValue>,
 }
 
+/// `builtin_interfaces/msg/Duration`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RosDuration {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+impl RosDuration {
+    pub fn from_nanos(nanos: i64) -> RosDuration {
+        let t = Time::from_nanos(nanos);
+        RosDuration {
+            sec: t.sec,
+            nanosec: t.nanosec,
+        }
+    }
+
+    pub fn as_nanos(&self) -> i64 {
+        self.sec as i64 * 1_000_000_000 + self.nanosec as i64
+    }
+}
+
+/// `trajectory_msgs/msg/JointTrajectoryPoint`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct JointTrajectoryPoint {
+    pub positions: Vec<f64>,
+    pub velocities: Vec<f64>,
+    pub accelerations: Vec<f64>,
+    pub effort: Vec<f64>,
+    pub time_from_start: RosDuration,
+}
+
+/// `trajectory_msgs/msg/JointTrajectory`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct JointTrajectory {
+    pub header: Header,
+    pub joint_names: Vec<String>,
+    pub points: Vec<JointTrajectoryPoint>,
+}
+
+/// `diagnostic_msgs/msg/DiagnosticArray`: what `/diagnostics` carries (the aggregator, rqt).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosticArray {
+    pub header: Header,
+    pub status: Vec<DiagnosticStatus>,
+}
+
+/// `rosgraph_msgs/msg/Clock`: simulated time on `/clock`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Clock {
+    pub clock: Time,
+}
+
 pub const JOINT_STATE_TYPE: (&str, &str) = ("sensor_msgs", "JointState");
 pub const DIAGNOSTIC_STATUS_TYPE: (&str, &str) = ("diagnostic_msgs", "DiagnosticStatus");
+pub const DIAGNOSTIC_ARRAY_TYPE: (&str, &str) = ("diagnostic_msgs", "DiagnosticArray");
+pub const JOINT_TRAJECTORY_TYPE: (&str, &str) = ("trajectory_msgs", "JointTrajectory");
+pub const CLOCK_TYPE: (&str, &str) = ("rosgraph_msgs", "Clock");
 
 /// `ros2msg` schema of `diagnostic_msgs/msg/DiagnosticStatus` for MCAP channels.
 pub fn diagnostic_status_schema() -> &'static str {
@@ -56,6 +115,30 @@ pub fn diagnostic_status_schema() -> &'static str {
      string hardware_id\nKeyValue[] values\n\n\
      ================================================================================\n\
      MSG: diagnostic_msgs/KeyValue\nstring key\nstring value\n"
+}
+
+/// `ros2msg` schema of `diagnostic_msgs/msg/DiagnosticArray` for MCAP channels.
+pub fn diagnostic_array_schema() -> String {
+    format!(
+        "std_msgs/Header header\nDiagnosticStatus[] status\n\n\
+         ================================================================================\n\
+         MSG: diagnostic_msgs/DiagnosticStatus\n{}\n\n{}",
+        diagnostic_status_schema().trim_end(),
+        dyad_formats::ros2::HEADER_DEPS
+    )
+}
+
+/// `ros2msg` schema of `trajectory_msgs/msg/JointTrajectory` for MCAP channels.
+pub fn joint_trajectory_schema() -> String {
+    format!(
+        "std_msgs/Header header\nstring[] joint_names\nJointTrajectoryPoint[] points\n\n\
+         ================================================================================\n\
+         MSG: trajectory_msgs/JointTrajectoryPoint\nfloat64[] positions\nfloat64[] velocities\n\
+         float64[] accelerations\nfloat64[] effort\nbuiltin_interfaces/Duration time_from_start\n\n\
+         ================================================================================\n\
+         MSG: builtin_interfaces/Duration\nint32 sec\nuint32 nanosec\n\n{}",
+        dyad_formats::ros2::HEADER_DEPS
+    )
 }
 
 impl Time {
@@ -107,9 +190,45 @@ impl JointState {
     }
 }
 
+impl JointTrajectory {
+    pub fn encode_cdr(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        write_header(&mut w, &self.header);
+        let names: Vec<&str> = self.joint_names.iter().map(String::as_str).collect();
+        w.string_seq(&names);
+        w.u32(self.points.len() as u32);
+        for p in &self.points {
+            w.f64_seq(&p.positions);
+            w.f64_seq(&p.velocities);
+            w.f64_seq(&p.accelerations);
+            w.f64_seq(&p.effort);
+            w.i32(p.time_from_start.sec);
+            w.u32(p.time_from_start.nanosec);
+        }
+        w.finish()
+    }
+}
+
+impl DiagnosticArray {
+    pub fn encode_cdr(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        write_header(&mut w, &self.header);
+        w.u32(self.status.len() as u32);
+        for s in &self.status {
+            s.write(&mut w);
+        }
+        w.finish()
+    }
+}
+
 impl DiagnosticStatus {
     pub fn encode_cdr(&self) -> Vec<u8> {
         let mut w = CdrWriter::new();
+        self.write(&mut w);
+        w.finish()
+    }
+
+    fn write(&self, w: &mut CdrWriter) {
         w.u8(self.level);
         w.string(&self.name);
         w.string(&self.message);
@@ -119,7 +238,6 @@ impl DiagnosticStatus {
             w.string(&kv.key);
             w.string(&kv.value);
         }
-        w.finish()
     }
 
     pub fn get(&self, key: &str) -> Option<&str> {

@@ -16,7 +16,7 @@ use crate::error::NodeError;
 use crate::guard::Counters;
 use crate::latency::Summary;
 use crate::mailbox::{Mailbox, QUEUE_CAPACITY};
-use crate::msg::{self, DiagnosticStatus, JointState, Shared};
+use crate::msg::{self, DiagnosticArray, DiagnosticStatus, JointState, JointTrajectory, Shared, Time};
 use crate::params::{split_topic, Valid};
 use crate::realtime::Realtime;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
@@ -79,7 +79,9 @@ struct Wiring {
     input: Subscription<JointState>,
     output: Publisher<Shared<JointState>>,
     torque: Option<Publisher<Shared<JointState>>>,
+    trajectory: Option<Publisher<Shared<JointTrajectory>>>,
     status: Publisher<Shared<DiagnosticStatus>>,
+    diagnostics: Publisher<Shared<DiagnosticArray>>,
 }
 
 fn wire(
@@ -144,13 +146,48 @@ fn wire(
         )
         .map_err(dds("status topic"))?;
     let status = node.create_publisher(&t, None).map_err(dds("status publisher"))?;
+    let trajectory = if p.publish_trajectory {
+        let t = node
+            .create_topic(
+                &topic_name(&p.trajectory_topic)?,
+                MessageTypeName::new(msg::JOINT_TRAJECTORY_TYPE.0, msg::JOINT_TRAJECTORY_TYPE.1),
+                &qos,
+            )
+            .map_err(dds("trajectory topic"))?;
+        Some(
+            node.create_publisher(&t, None)
+                .map_err(dds("trajectory publisher"))?,
+        )
+    } else {
+        None
+    };
+    let t = node
+        .create_topic(
+            &topic_name(&p.diagnostics_topic)?,
+            MessageTypeName::new(msg::DIAGNOSTIC_ARRAY_TYPE.0, msg::DIAGNOSTIC_ARRAY_TYPE.1),
+            &qos,
+        )
+        .map_err(dds("diagnostics topic"))?;
+    let diagnostics = node
+        .create_publisher(&t, None)
+        .map_err(dds("diagnostics publisher"))?;
     Ok(Wiring {
         node,
         input,
         output,
         torque,
+        trajectory,
         status,
+        diagnostics,
     })
+}
+
+/// ROS time: the system clock, as rclcpp's default clock (no allocation).
+fn ros_now() -> Time {
+    let since = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    Time::from_nanos(since.as_nanos() as i64)
 }
 
 /// Number of forwards before going live (the first few are slow, see [`Bundle::warm_up`]).
@@ -212,7 +249,11 @@ pub fn run(mut bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Repor
     valid.realtime.apply_process()?;
     bundle.warm_up(valid.params.kernel, WARM_UP_RUNS)?;
     let layout = bundle.layout.clone();
-    let hardware_id = bundle.model_path.display().to_string();
+    let identity = crate::status::Identity {
+        node_name: valid.params.node_name.clone(),
+        hardware_id: bundle.model_path.display().to_string(),
+        model_sha256: bundle.sha256.clone(),
+    };
     let future_distance = Arc::new(AtomicUsize::new(valid.params.future_distance));
     // The DDS participant's threads and the spinner start under normal scheduling: a thread
     // inherits its creator's policy, so the real-time policy is given only after them.
@@ -228,7 +269,9 @@ pub fn run(mut bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Repor
         input,
         output,
         torque,
+        trajectory,
         status: status_pub,
+        diagnostics,
     } = w;
     let spinner = node.spinner().map_err(dds("starting the spinner"))?;
     let spin = std::thread::Builder::new()
@@ -238,7 +281,7 @@ pub fn run(mut bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Repor
     let engine = bundle.into_engine(valid)?;
     // The node's clock starts before the first sample can arrive.
     let start = Instant::now();
-    let mut driver = Driver::new(engine, start, &hardware_id);
+    let mut driver = Driver::new(engine, start, identity);
     let mailbox = Arc::new(Mailbox::<Arrival>::new(QUEUE_CAPACITY));
     let reader_stop = Arc::new(AtomicBool::new(false));
     let (rt_tx, rt_rx) = std::sync::mpsc::sync_channel(1);
@@ -277,10 +320,13 @@ pub fn run(mut bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Repor
     // The watchdog must notice silence well within the stale timeout.
     let wake = (valid.stale_timeout / 4).max(Duration::from_millis(1));
     let mut next_status = start;
+    let mut next_diagnostics = start;
     let mut reader_failed = false;
     let mut batch = mailbox.buffer();
     while !stop.load(Ordering::Relaxed) {
-        let until_status = next_status.saturating_duration_since(Instant::now());
+        let until_status = next_status
+            .min(next_diagnostics)
+            .saturating_duration_since(Instant::now());
         let taken = mailbox.wait_take(&mut batch, wake.min(until_status));
         if taken.closed && batch.is_empty() {
             reader_failed = true;
@@ -297,15 +343,30 @@ pub fn run(mut bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Repor
         if let (Some(p), Some(m)) = (&torque, answer.torque) {
             errors += p.publish(m).is_err() as u64;
         }
+        if let (Some(p), Some(m)) = (&trajectory, answer.trajectory) {
+            errors += p.publish(m).is_err() as u64;
+        }
         if let Some(arrived) = answer.arrived {
             driver.record_latency(arrived.elapsed());
         }
         driver.note_publish_errors(errors);
         changed |= driver.tick(Instant::now());
-        if changed || Instant::now() >= next_status {
-            let failed = status_pub.publish(driver.status()).is_err() as u64;
+        let now = Instant::now();
+        let (status_due, diagnostics_due) =
+            (changed || now >= next_status, changed || now >= next_diagnostics);
+        if status_due || diagnostics_due {
+            // Brought up to date for either; published on its own topic when due.
+            let status = driver.status();
+            if status_due {
+                let failed = status_pub.publish(status).is_err() as u64;
+                driver.note_publish_errors(failed);
+                next_status = now + valid.status_period;
+            }
+        }
+        if diagnostics_due {
+            let failed = diagnostics.publish(driver.diagnostics(ros_now())).is_err() as u64;
             driver.note_publish_errors(failed);
-            next_status = Instant::now() + valid.status_period;
+            next_diagnostics = now + valid.diagnostics_period;
         }
     }
     stop_threads(&mut node);

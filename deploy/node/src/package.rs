@@ -33,6 +33,9 @@ if [ -n "${DYAD_LIBTORCH:-}" ]; then
   fi
   LD_LIBRARY_PATH="$DYAD_LIBTORCH/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
   export LD_LIBRARY_PATH
+elif command -v ldd >/dev/null 2>&1 && ldd "$here/bin/dyad-node" 2>/dev/null | grep -q 'libtorch.*not found'; then
+  echo "run-dyad-node.sh: libtorch 2.13.0 is not found on this PC; pip install torch==2.13.0 and set DYAD_LIBTORCH to its torch folder (README.md, Install)" >&2
+  exit 2
 fi
 exec "$here/bin/dyad-node" --bundle "$here/bundle" --params "$here/dyad-node.toml" "$@"
 "#;
@@ -79,6 +82,17 @@ Runs the therapist model as a ROS 2 node beside the exoskeleton-interaction cont
   `true` only while predictions are fresh; drop the coupling otherwise. `fault` says why not,
   `output` what the last output was (fresh, ramping, clamped, held), `input_rate` whether the
   input is used as it comes, resampled or refused. Also counters and latency.
+- out: `/synthetic_therapist_controller/joint_trajectory` (`trajectory_msgs/msg/JointTrajectory`,
+  `trajectory_topic`; off with `publish_trajectory = false`) — the predicted window: header
+  stamp = the newest input sample's stamp, one point per predicted sample from the horizon
+  (`future_distance`) to the last the bundle predicts (25 samples ahead), positions and
+  velocities, `time_from_start` = horizon × 3.003 ms. Points obey the same joint and velocity
+  limits as the JointState output; while the guard holds or ramps, the trajectory is that one
+  guarded point, so a controller following it is never ahead of the guard.
+- out: `/diagnostics` (`diagnostic_msgs/msg/DiagnosticArray`, `diagnostics_topic`) at
+  `diagnostics_rate_hz` (default 2, 1..=10) and at once when the mode changes: one status named
+  `synthetic_therapist: synthetic_therapist` (node name, then task, as diagnostic_updater
+  names them) with the status topic's keys plus `model_sha256`.
 - out (optional): `/synthetic_therapist/interaction_torque` — spring–damper torque per patient
   joint in `effort` (Nm), when `interaction.publish_torque` and the gains are set.
 
@@ -94,6 +108,45 @@ node's misses from the PC's, measure the PC alone first, at the priority the nod
 reports how late a thread with no work wakes up. Every wake-up over 3000 us is a deadline
 that no node can meet on that PC. On the development VM there were 11 in 10 minutes, with a
 maximum of 31 ms.
+
+## Wiring to ros2_control
+The trajectory is what a `joint_trajectory_controller` takes. For a controller named
+`therapist_controller` driving exoskeleton B's four joints, start the node with
+`-p trajectory_topic:=/therapist_controller/joint_trajectory` (after `--ros-args`) or set
+`trajectory_topic` in `dyad-node.toml`, and give the controller the node's joint names:
+
+```yaml
+therapist_controller:
+  ros__parameters:
+    joints: [left_hip, left_knee, right_hip, right_knee]
+    command_interfaces: [position]
+    state_interfaces: [position, velocity]
+    # Each window ends moving: the next one (3 ms later) replaces it from its stamp on.
+    allow_nonzero_velocity_at_trajectory_end: true
+```
+
+Each message starts at the newest input's time, so the controller samples it `now - stamp`
+into the window: the 75 ms horizon the model predicts ahead covers the transport and the
+controller's own delay. Keep the JointState output for a controller that renders the spring
+anchor itself (it is the trajectory's first point). When `/diagnostics` (or the status topic's
+`active`) leaves OK, the controller must drop the coupling; the node stops sending fresh
+windows then, and a held trajectory is a single point.
+
+## Reading /diagnostics
+`ros2 topic echo /diagnostics`, `rqt_robot_monitor`, or the diagnostic aggregator read the
+array. Levels: OK (active, fresh predictions), WARN (filling the first 150 ms, or holding after
+a bad sample), ERROR (fault: `fault` says which), STALE (no input for the stale timeout). The
+keys include `latency_p50_us`, `latency_p99_us`, `latency_max_us`, `missed_deadlines`,
+`dropped`, `clamped_limit`, `clamped_step`, `held`, `stale_events` and `model_sha256` (the
+bundle's model, to tell which version runs).
+
+## Rolling back
+The lab's server keeps every promotion: `curl -H "Authorization: Bearer $TOKEN"
+$SERVER/api/v1/models/st/deployments` lists who moved the `robot` alias, when and from which
+version. Move it back (`PUT /api/v1/models/st/aliases/robot {{"version": N}}`), download the
+package again (`GET /api/v1/models/st/aliases/robot/bundle`), unpack it beside this one, run its
+`--check`, stop this node and start the other. The `model_sha256` on `/diagnostics` says which
+model is live.
 
 ## Run-time horizon
 `ros2 param set /synthetic_therapist future_distance 5` (samples ahead, 3 ms each).

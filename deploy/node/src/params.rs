@@ -20,6 +20,14 @@ pub struct Params {
     pub output_topic: String,
     pub status_topic: String,
     pub torque_topic: String,
+    /// Also publish the predicted window as `trajectory_msgs/JointTrajectory` on
+    /// `trajectory_topic` (a joint_trajectory_controller's `<controller>/joint_trajectory`).
+    pub publish_trajectory: bool,
+    pub trajectory_topic: String,
+    /// `diagnostic_msgs/DiagnosticArray` for the aggregator and rqt, at `diagnostics_rate_hz`
+    /// (1..=10) and at once when the mode changes.
+    pub diagnostics_topic: String,
+    pub diagnostics_rate_hz: f64,
     /// Samples ahead of the newest input the published prediction is for (0..=25, at most the
     /// bundle's horizon).
     pub future_distance: usize,
@@ -95,6 +103,10 @@ impl Default for Params {
             output_topic: "/synthetic_therapist/joint_states".into(),
             status_topic: "/synthetic_therapist/status".into(),
             torque_topic: "/synthetic_therapist/interaction_torque".into(),
+            publish_trajectory: true,
+            trajectory_topic: "/synthetic_therapist_controller/joint_trajectory".into(),
+            diagnostics_topic: "/diagnostics".into(),
+            diagnostics_rate_hz: 2.0,
             future_distance: 1,
             stale_timeout_ms: 20.0,
             status_period_ms: 100.0,
@@ -136,6 +148,15 @@ input_topic = "/X2_SRA_A/joint_states"
 output_topic = "/synthetic_therapist/joint_states"
 status_topic = "/synthetic_therapist/status"
 torque_topic = "/synthetic_therapist/interaction_torque"
+# The predicted window (horizon future_distance to the bundle's last row) as a
+# trajectory_msgs/JointTrajectory, stamped with the newest input's time, for a ros2_control
+# joint_trajectory_controller: name its topic <controller_name>/joint_trajectory.
+publish_trajectory = true
+trajectory_topic = "/synthetic_therapist_controller/joint_trajectory"
+# diagnostic_msgs/DiagnosticArray for the diagnostic aggregator and rqt_robot_monitor, at this
+# rate (1..=10 Hz) and at once whenever the mode changes.
+diagnostics_topic = "/diagnostics"
+diagnostics_rate_hz = 2.0
 # Samples after the newest input the prediction is for (3 ms each at 333 Hz), 0..=25 and at most
 # what the bundle offers. Changeable at run time: ros2 param set /synthetic_therapist future_distance 5
 future_distance = 1
@@ -182,6 +203,30 @@ publish_torque = false
 "#;
 
 impl Params {
+    /// Every topic parameter, by name: the one list validation and name resolution use.
+    pub fn topics(&self) -> [(&'static str, &String); 6] {
+        [
+            ("input_topic", &self.input_topic),
+            ("output_topic", &self.output_topic),
+            ("status_topic", &self.status_topic),
+            ("torque_topic", &self.torque_topic),
+            ("trajectory_topic", &self.trajectory_topic),
+            ("diagnostics_topic", &self.diagnostics_topic),
+        ]
+    }
+
+    /// [`Params::topics`], to rewrite them.
+    pub fn topics_mut(&mut self) -> [&mut String; 6] {
+        [
+            &mut self.input_topic,
+            &mut self.output_topic,
+            &mut self.status_topic,
+            &mut self.torque_topic,
+            &mut self.trajectory_topic,
+            &mut self.diagnostics_topic,
+        ]
+    }
+
     pub fn read(path: &Path) -> Result<Params, NodeError> {
         let text = std::fs::read_to_string(path).map_err(NodeError::io(path))?;
         toml::from_str(&text).map_err(|e| NodeError::ParamFile {
@@ -192,12 +237,7 @@ impl Params {
 
     /// Checks every value against the bundle; returns what the node runs with.
     pub fn validate(&self, layout: &Layout) -> Result<Valid, NodeError> {
-        for (key, topic) in [
-            ("input_topic", &self.input_topic),
-            ("output_topic", &self.output_topic),
-            ("status_topic", &self.status_topic),
-            ("torque_topic", &self.torque_topic),
-        ] {
+        for (key, topic) in self.topics() {
             split_topic(topic).ok_or_else(|| {
                 NodeError::param(
                     key,
@@ -218,6 +258,15 @@ impl Params {
         }
         let stale = duration("stale_timeout_ms", self.stale_timeout_ms, 1.0..=1000.0)?;
         let status_period = duration("status_period_ms", self.status_period_ms, 1.0..=10_000.0)?;
+        let rate = self.diagnostics_rate_hz;
+        if !(rate.is_finite() && (1.0..=10.0).contains(&rate)) {
+            return Err(NodeError::param(
+                "diagnostics_rate_hz",
+                rate,
+                "use 1..=10 Hz (diagnostic_updater publishes at 1 Hz)",
+            ));
+        }
+        let diagnostics_period = Duration::from_secs_f64(1.0 / rate);
         if !(1..=64).contains(&self.torch_threads) {
             return Err(NodeError::param(
                 "torch_threads",
@@ -333,6 +382,7 @@ impl Params {
             },
             stale_timeout: stale,
             status_period,
+            diagnostics_period,
             realtime: crate::realtime::Realtime {
                 priority: (self.realtime_priority > 0).then_some(self.realtime_priority),
                 lock_memory: self.lock_memory,
@@ -349,6 +399,7 @@ pub struct Valid {
     pub limits: Limits,
     pub stale_timeout: Duration,
     pub status_period: Duration,
+    pub diagnostics_period: Duration,
     pub torque: Option<SpringDamper>,
     pub realtime: crate::realtime::Realtime,
 }
@@ -417,6 +468,12 @@ mod tests {
         p.stale_timeout_ms = 0.0;
         assert!(check(p.clone()).unwrap().contains("stale_timeout_ms"));
         p.stale_timeout_ms = 20.0;
+        p.diagnostics_rate_hz = 20.0;
+        assert!(check(p.clone()).unwrap().contains("diagnostics_rate_hz"));
+        p.diagnostics_rate_hz = 1.0;
+        p.trajectory_topic = "/a b".into();
+        assert!(check(p.clone()).unwrap().contains("trajectory_topic"));
+        p.trajectory_topic = "/c/joint_trajectory".into();
         p.limits.position_min_rad[1] = 1.0;
         assert!(check(p.clone()).unwrap().contains("joint 2"));
         p.limits = LimitParams::default();

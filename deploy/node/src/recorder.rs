@@ -1,10 +1,11 @@
 //! An MCAP log of a replay (ROS 2 profile, CDR messages, viewable in Foxglove): the inputs as
-//! streamed, the published predictions, torque and status, and the recorded therapist.
+//! streamed, the published predictions, trajectories, torque, status and `/diagnostics`, and the
+//! recorded therapist.
 //! Written to a temporary name and renamed when complete, so a crash never leaves a
 //! half-written file that looks finished.
 
 use crate::error::NodeError;
-use crate::msg::{self, DiagnosticStatus, JointState};
+use crate::msg::{self, DiagnosticArray, DiagnosticStatus, JointState};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
@@ -17,6 +18,8 @@ pub struct Recorder {
     channels: BTreeMap<String, u16>,
     joint_state_schema: u16,
     status_schema: u16,
+    array_schema: u16,
+    trajectory_schema: u16,
     sequence: u32,
 }
 
@@ -45,6 +48,20 @@ impl Recorder {
                 msg::diagnostic_status_schema().as_bytes(),
             )
             .map_err(record_err(path))?;
+        let array_schema = writer
+            .add_schema(
+                "diagnostic_msgs/msg/DiagnosticArray",
+                dyad_formats::ros2::SCHEMA_ENCODING,
+                msg::diagnostic_array_schema().as_bytes(),
+            )
+            .map_err(record_err(path))?;
+        let trajectory_schema = writer
+            .add_schema(
+                "trajectory_msgs/msg/JointTrajectory",
+                dyad_formats::ros2::SCHEMA_ENCODING,
+                msg::joint_trajectory_schema().as_bytes(),
+            )
+            .map_err(record_err(path))?;
         Ok(Recorder {
             path: path.into(),
             tmp,
@@ -52,6 +69,8 @@ impl Recorder {
             channels: BTreeMap::new(),
             joint_state_schema,
             status_schema,
+            array_schema,
+            trajectory_schema,
             sequence: 0,
         })
     }
@@ -85,6 +104,22 @@ impl Recorder {
     pub fn status(&mut self, topic: &str, log_time_ns: u64, s: &DiagnosticStatus) -> Result<(), NodeError> {
         let channel_id = self.channel(topic, self.status_schema)?;
         self.write(channel_id, log_time_ns, &s.encode_cdr())
+    }
+
+    pub fn diagnostics(
+        &mut self,
+        topic: &str,
+        log_time_ns: u64,
+        a: &DiagnosticArray,
+    ) -> Result<(), NodeError> {
+        let channel_id = self.channel(topic, self.array_schema)?;
+        self.write(channel_id, log_time_ns, &a.encode_cdr())
+    }
+
+    /// A `trajectory_msgs/msg/JointTrajectory` already encoded (as published).
+    pub fn trajectory(&mut self, topic: &str, log_time_ns: u64, cdr: &[u8]) -> Result<(), NodeError> {
+        let channel_id = self.channel(topic, self.trajectory_schema)?;
+        self.write(channel_id, log_time_ns, cdr)
     }
 
     fn write(&mut self, channel_id: u16, log_time_ns: u64, data: &[u8]) -> Result<(), NodeError> {

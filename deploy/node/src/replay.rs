@@ -17,7 +17,8 @@ use crate::msg::{self, JointState};
 use crate::params::Valid;
 use crate::recorder::Recorder;
 pub use crate::recording::{read, Recording, Series};
-use crate::status::status;
+use crate::status::{Extra, Identity, StatusBuilder};
+use crate::trajectory::TrajectoryBuilder;
 use dyad_torchscript::{FEATURES, WINDOW};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -98,9 +99,17 @@ pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -
     let joints = layout.joints.clone();
     let period = Duration::from_secs_f64(1.0 / layout.rate_hz);
     let period_s = period.as_secs_f64();
-    let hardware_id = bundle.model_path.display().to_string();
-    let mut engine = bundle.into_engine(valid)?;
     let p = &valid.params;
+    let identity = Identity {
+        node_name: p.node_name.clone(),
+        hardware_id: bundle.model_path.display().to_string(),
+        model_sha256: bundle.sha256.clone(),
+    };
+    let mut engine = bundle.into_engine(valid)?;
+    let mut statuses = StatusBuilder::new(engine.kernel(), &identity, 1000);
+    let mut trajectory = engine
+        .trajectory_enabled()
+        .then(|| TrajectoryBuilder::new(&joints, layout.rate_hz, layout.max_future_distance + 1));
     let mut recorder = opts.out.as_deref().map(Recorder::create).transpose()?;
     let t0 = rec.input[0].0;
     let ns = |t: f64| ((t.max(0.0)) * 1e9).round() as u64;
@@ -108,7 +117,7 @@ pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -
     let mut missed = 0;
     let (mut live, mut model) = (Score::default(), Score::default());
     let mut status_latencies = crate::latency::Latencies::new(1000, period);
-    let mut next_status = 0.0;
+    let (mut next_status, mut next_diagnostics) = (0.0, 0.0);
     let k = engine.future_distance();
     let mut prediction = msg::prediction_msg(msg::Time::default(), &joints, &[0.0; 8]);
     let wall = Instant::now();
@@ -138,7 +147,12 @@ pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -
         changed |= step.mode_changed;
         let published = step.output.map(|out| {
             msg::set_prediction(&mut prediction, step.stamp, &out);
-            (prediction.encode_cdr(), out)
+            let window = trajectory.as_mut().map(|b| {
+                b.update(step.stamp, k, &out, engine.trajectory_rows())
+                    .0
+                    .encode_cdr()
+            });
+            (prediction.encode_cdr(), out, window)
         });
         if published.is_some() {
             let done = Instant::now();
@@ -162,8 +176,11 @@ pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -
         if let Some(r) = recorder.as_mut() {
             let log = ns(*t);
             r.raw(&p.input_topic, log, &cdr)?;
-            if let Some((bytes, _)) = &published {
+            if let Some((bytes, _, window)) = &published {
                 r.raw(&p.output_topic, log, bytes)?;
+                if let Some(window) = window {
+                    r.trajectory(&p.trajectory_topic, log, window)?;
+                }
             }
             if let (Some(tau), Some(_)) = (step.torque_nm, &published) {
                 r.joint_state(
@@ -172,10 +189,21 @@ pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -
                     &msg::torque_msg(original.header.stamp, &joints, &tau),
                 )?;
             }
-            if changed || t - t0 >= next_status {
-                let s = status(&engine, &status_latencies, &hardware_id);
-                r.status(&p.status_topic, log, &s)?;
-                next_status = t - t0 + valid.status_period.as_secs_f64();
+            let (status_due, diagnostics_due) = (
+                changed || t - t0 >= next_status,
+                changed || t - t0 >= next_diagnostics,
+            );
+            if status_due || diagnostics_due {
+                let s = statuses.update(&engine, &status_latencies, Extra::default());
+                if status_due {
+                    r.status(&p.status_topic, log, &s.0)?;
+                    next_status = t - t0 + valid.status_period.as_secs_f64();
+                }
+            }
+            if diagnostics_due {
+                let a = statuses.diagnostics(msg::Time::from_nanos(log as i64));
+                r.diagnostics(&p.diagnostics_topic, log, &a.0)?;
+                next_diagnostics = t - t0 + valid.diagnostics_period.as_secs_f64();
             }
         }
     }

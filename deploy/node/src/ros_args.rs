@@ -215,12 +215,7 @@ fn resolve_topics(p: &mut Params, remaps: &[(String, String)]) -> Result<(), Nod
         .iter()
         .map(|(from, to)| (resolve(from, &ns, &node), resolve(to, &ns, &node)))
         .collect();
-    for topic in [
-        &mut p.input_topic,
-        &mut p.output_topic,
-        &mut p.status_topic,
-        &mut p.torque_topic,
-    ] {
+    for topic in p.topics_mut() {
         let resolved = resolve(topic, &ns, &node);
         *topic = remaps
             .iter()

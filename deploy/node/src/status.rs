@@ -1,13 +1,16 @@
 //! The `/synthetic_therapist/status` message: mode, whether the controller may couple,
 //! the latest fault, what the last output was (fresh, ramping, clamped, held), the input
 //! stream's rate and what was done about it, counters and latencies, as a
-//! `diagnostic_msgs/msg/DiagnosticStatus`. [`StatusBuilder`] rewrites one message in place, so
-//! publishing a status allocates nothing on the node's side.
+//! `diagnostic_msgs/msg/DiagnosticStatus`; the same status, named `<node>: synthetic_therapist`
+//! as diagnostic_updater names its tasks, inside a `diagnostic_msgs/msg/DiagnosticArray` for
+//! `/diagnostics`. Levels as diagnostic_updater uses them: OK while active, WARN while filling
+//! or holding, ERROR in a fault, STALE when the input went silent. [`StatusBuilder`] rewrites
+//! both messages in place, so publishing a status allocates nothing on the node's side.
 
 use crate::engine::{Engine, Predictor};
 use crate::guard::Mode;
 use crate::latency::Latencies;
-use crate::msg::{DiagnosticStatus, KeyValue, Shared};
+use crate::msg::{DiagnosticArray, DiagnosticStatus, Header, KeyValue, Shared, Time};
 use std::fmt::Write;
 use std::sync::Arc;
 
@@ -17,13 +20,14 @@ pub const ERROR: u8 = 2;
 pub const STALE: u8 = 3;
 
 /// The status keys, in the order they are published.
-pub const KEYS: [&str; 30] = [
+pub const KEYS: [&str; 31] = [
     "state",
     "active",
     "fault",
     "output",
     "future_distance",
     "kernel",
+    "model_sha256",
     "input_rate",
     "input_rate_hz",
     "samples",
@@ -58,23 +62,47 @@ pub struct Extra {
     pub publish_errors: u64,
 }
 
-/// One status message, rewritten in place for each publish.
+/// Who reports: the node, the hardware it drives (the model file) and the model's SHA-256.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Identity {
+    pub node_name: String,
+    pub hardware_id: String,
+    pub model_sha256: String,
+}
+
+/// A test's or a tool's identity: `name` as node and hardware, no model hash.
+impl From<&str> for Identity {
+    fn from(name: &str) -> Identity {
+        Identity {
+            node_name: name.into(),
+            hardware_id: name.into(),
+            model_sha256: String::new(),
+        }
+    }
+}
+
+/// The task name inside `/diagnostics`, after the node's as diagnostic_updater writes it.
+pub const TASK: &str = "synthetic_therapist";
+
+/// One status message and its `/diagnostics` array, rewritten in place for each publish.
 pub struct StatusBuilder {
     msg: Arc<DiagnosticStatus>,
+    array: Arc<DiagnosticArray>,
     kernel: String,
+    model_sha256: String,
     scratch: Vec<f64>,
 }
 
 impl StatusBuilder {
     /// For an engine computing with `kernel` ([`Engine::kernel`]); `window` latencies are
     /// summarised per status.
-    pub fn new(kernel: String, hardware_id: &str, window: usize) -> StatusBuilder {
-        let room = kernel.len().max(32);
+    pub fn new(kernel: String, identity: &Identity, window: usize) -> StatusBuilder {
+        let room = kernel.len().max(identity.model_sha256.len()).max(32);
         let msg = DiagnosticStatus {
             level: WARN,
-            name: "synthetic_therapist".into(),
+            name: TASK.into(),
             message: String::with_capacity(64),
-            hardware_id: hardware_id.into(),
+            hardware_id: identity.hardware_id.clone(),
             values: KEYS
                 .iter()
                 .map(|k| KeyValue {
@@ -83,11 +111,33 @@ impl StatusBuilder {
                 })
                 .collect(),
         };
+        let mut in_array = msg.clone();
+        in_array.name = format!("{}: {TASK}", identity.node_name);
         StatusBuilder {
             msg: Arc::new(msg),
+            array: Arc::new(DiagnosticArray {
+                header: Header::default(),
+                status: vec![in_array],
+            }),
             kernel,
+            model_sha256: identity.model_sha256.clone(),
             scratch: Vec::with_capacity(window),
         }
+    }
+
+    /// The last [`StatusBuilder::update`] as the `/diagnostics` array stamped `stamp` (the same
+    /// message each time, rewritten).
+    pub fn diagnostics(&mut self, stamp: Time) -> Shared<DiagnosticArray> {
+        let array = Arc::make_mut(&mut self.array);
+        array.header.stamp = stamp;
+        let (to, from) = (&mut array.status[0], &*self.msg);
+        // Field by field: String::clone_from reuses the buffer, a derived clone would not.
+        to.level = from.level;
+        to.message.clone_from(&from.message);
+        for (t, f) in to.values.iter_mut().zip(&from.values) {
+            t.value.clone_from(&f.value);
+        }
+        Shared(Arc::clone(&self.array))
     }
 
     /// The status now, as a handle to publish (the same message each time, rewritten).
@@ -128,6 +178,7 @@ impl StatusBuilder {
         put(format_args!("{}", engine.last_output()));
         put(format_args!("{}", engine.future_distance()));
         put(format_args!("{}", self.kernel));
+        put(format_args!("{}", self.model_sha256));
         put(format_args!("{}", engine.input_rate().as_str()));
         put(format_args!("{:.1}", engine.input_rate_hz()));
         for n in [
@@ -165,9 +216,9 @@ impl StatusBuilder {
 pub fn status<P: Predictor>(
     engine: &Engine<P>,
     latencies: &Latencies,
-    hardware_id: &str,
+    identity: &Identity,
 ) -> DiagnosticStatus {
-    let mut b = StatusBuilder::new(engine.kernel(), hardware_id, 0);
+    let mut b = StatusBuilder::new(engine.kernel(), identity, 0);
     let shared = b.update(engine, latencies, Extra::default());
     drop(b);
     Arc::try_unwrap(shared.0).unwrap_or_else(|a| (*a).clone())

@@ -124,39 +124,50 @@ fn ten_thousand_messages_allocate_nothing_after_warm_up() {
     let mut inputs: VecDeque<JointState> = (0..WARM_UP + MEASURED).map(message).collect();
     let mut run = |n: usize, driver: &mut Driver<_>| {
         let (mut predictions, mut torques, mut statuses) = (0usize, 0usize, 0usize);
+        let mut trajectories = 0usize;
         for _ in 0..n {
             let msg = inputs.pop_front().unwrap();
+            let stamp = msg.header.stamp;
             let at = start + Duration::from_nanos((msg.header.stamp.as_nanos() - 100_000_000_000) as u64);
             mailbox.push(Arrival { at, msg });
             let taken = mailbox.wait_take(&mut batch, Duration::ZERO);
             let answer = driver.handle(&mut batch, taken, 1);
             predictions += answer.prediction.is_some() as usize;
             torques += answer.torque.is_some() as usize;
+            // The window (rows 25..=49) for a fresh output, the one guarded point while ramping.
+            let points = answer.trajectory.as_ref().map(|t| t.0.points.len());
+            let ramping = answer.step.output.is_some_and(|o| o.step_limited || o.held);
+            trajectories += (points == Some(if ramping { 1 } else { 25 })) as usize;
             // Published here (DDS serialises and drops its handle).
             drop(answer);
             driver.record_latency(Duration::from_micros(140));
             driver.tick(at);
             // A status for every message, not every 100 ms: the strictest case.
-            let status = driver.status();
-            statuses += (status.0.get("state") == Some("active")) as usize;
+            let active = driver.status().0.get("state") == Some("active");
+            // And the /diagnostics array, also for every message.
+            let array = driver.diagnostics(stamp);
+            statuses += (active && array.0.status[0].get("state") == Some("active")) as usize;
         }
-        (predictions, torques, statuses)
+        (predictions, torques, statuses, trajectories)
     };
-    let (warm, _, _) = run(WARM_UP, &mut driver);
+    let (warm, ..) = run(WARM_UP, &mut driver);
     assert!(warm > 250, "warm-up predicted {warm} times");
     ALLOCATIONS.store(0, Ordering::Relaxed);
     COUNTING.with(|c| c.set(true));
-    let (predictions, torques, statuses) = run(MEASURED, &mut driver);
+    let (predictions, torques, statuses, trajectories) = run(MEASURED, &mut driver);
     COUNTING.with(|c| c.set(false));
     let allocations = ALLOCATIONS.load(Ordering::Relaxed);
     assert_eq!(
-        (predictions, torques, statuses),
-        (MEASURED, MEASURED, MEASURED),
-        "every message answered, with torque, status active"
+        (predictions, torques, statuses, trajectories),
+        (MEASURED, MEASURED, MEASURED, MEASURED),
+        "every message answered, with torque, status and diagnostics active and its trajectory"
     );
     assert_eq!(
         allocations, 0,
         "{allocations} heap allocations over {MEASURED} messages after warm-up"
     );
-    eprintln!("alloc_free: {MEASURED} messages, {predictions} predictions and statuses, 0 allocations");
+    eprintln!(
+        "alloc_free: {MEASURED} messages, {predictions} predictions, trajectories, statuses and \
+         diagnostics, 0 allocations"
+    );
 }

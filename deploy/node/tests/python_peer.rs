@@ -3,7 +3,9 @@
 //! rt/X2_SRA_A/joint_states and subscribes the node's output, all on loopback. The
 //! predictions it receives must equal the model's output for the window each answers — as
 //! computed here by tch and there by torch.jit — and every full window is answered or
-//! counted as skipped.
+//! counted as skipped. The same peer takes the node's JointTrajectory (each point the model's
+//! row from the horizon on, at its horizon's time) and its DiagnosticArray on /diagnostics,
+//! whose level goes to STALE while the peer pauses and back to OK after.
 
 mod common;
 #[path = "common/dds.rs"]
@@ -19,8 +21,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+/// Samples per burst; the peer sends two, with a pause between.
 const COUNT: usize = 100;
 const HORIZON: usize = 3;
+/// Longer than the test's stale timeout (500 ms), so the input goes stale.
+const PAUSE_S: &str = "1.5";
 
 #[test]
 fn python_cyclonedds_peer_receives_the_models_predictions() {
@@ -66,6 +71,7 @@ fn python_cyclonedds_peer_receives_the_models_predictions() {
             model_path.display().to_string(),
             row.to_string(),
             COUNT.to_string(),
+            PAUSE_S.to_string(),
         ])
         .env("CYCLONEDDS_URI", CYCLONE_LOOPBACK)
         .stdout(Stdio::from(std::fs::File::create(&out_path).unwrap()))
@@ -106,12 +112,13 @@ fn python_cyclonedds_peer_receives_the_models_predictions() {
         })
         .collect();
     let received = peer["received"].as_array().unwrap();
-    assert_eq!(sent.len(), COUNT);
-    // One prediction per sample once 50 are in, except where a newer sample was already
-    // waiting when the node answered (counted as skipped; the node answers the newest).
+    assert_eq!(sent.len(), 2 * COUNT);
+    // One prediction per sample once 50 are in (in each burst), except where a newer sample
+    // was already waiting when the node answered (counted as skipped; the node answers the
+    // newest).
     assert_eq!(
         received.len() as u64 + report.counters.skipped,
-        (COUNT - 49) as u64,
+        2 * (COUNT - 49) as u64,
         "every full window answered or skipped; node: {report:?}"
     );
     assert!(!received.is_empty(), "node: {report:?}");
@@ -142,4 +149,96 @@ fn python_cyclonedds_peer_receives_the_models_predictions() {
         "received predictions differ from torch.jit by {torch}"
     );
     assert_eq!(report.counters.predictions, received.len() as u64);
+    check_trajectories(&peer, &sent, &model_path, received.len());
+    check_diagnostics(&peer);
+}
+
+/// Every trajectory holds the model's rows from the horizon to the last (row 49), at each
+/// horizon's time: equal to the node's own kernel on that window (to 1e-6) and to tch and
+/// torch.jit to the two implementations' bound; one trajectory per prediction.
+fn check_trajectories(peer: &serde_json::Value, sent: &[Vec<f32>], model_path: &Path, predictions: usize) {
+    let windows = peer["trajectories"].as_array().unwrap();
+    assert_eq!(windows.len(), predictions, "one trajectory per prediction");
+    let mut bundle = Bundle::open(&Source::Model {
+        path: model_path.to_path_buf(),
+        golden: None,
+        target_offset: -24,
+    })
+    .unwrap();
+    let kernel = &mut bundle
+        .native
+        .as_mut()
+        .expect("the authors' layout has a native kernel")
+        .kernel;
+    let model = Model::load(model_path).unwrap();
+    let first = 24 + HORIZON;
+    let period_ns = 1e9 / 333.0;
+    let (mut own, mut tch) = (0.0f64, 0.0f64);
+    for w in windows {
+        let i = w["index"].as_u64().unwrap() as usize;
+        assert_eq!(w["joint_names"], serde_json::json!(dds::JOINTS));
+        let window: Vec<f32> = sent[i - 49..=i].concat();
+        let ours = kernel.forward(&window).unwrap();
+        let theirs = model.forward(&Window::new(window).unwrap()).unwrap().values;
+        let points = w["points"].as_array().unwrap();
+        assert_eq!(points.len(), 50 - first, "rows {first}..=49 at sample {i}");
+        for (k, p) in points.iter().enumerate() {
+            let t = p["time_from_start_ns"].as_i64().unwrap();
+            let want_t = ((HORIZON + k) as f64 * period_ns).round() as i64;
+            assert_eq!(t, want_t, "sample {i} point {k}: time_from_start");
+            for f in 0..8 {
+                let got = p["values"][f].as_f64().unwrap();
+                let at = (first + k) * 8 + f;
+                own = own.max((got - ours[at] as f64).abs());
+                tch = tch.max((got - theirs[at] as f64).abs());
+            }
+        }
+    }
+    assert!(own <= 1e-6, "trajectory vs the node's kernel: {own}");
+    assert!(tch <= f64::from(LSTM_OUTPUT), "trajectory vs tch: {tch}");
+    let torch = peer["trajectory_torch_max_abs_diff"].as_f64().unwrap();
+    assert!(
+        torch <= f64::from(LSTM_OUTPUT),
+        "trajectory vs torch.jit: {torch}"
+    );
+    eprintln!("trajectory points vs the node's kernel {own:.1e}, vs tch {tch:.1e}, vs torch.jit {torch:.1e}");
+}
+
+/// `/diagnostics` carries one status named after the node, with every key, the model's hash,
+/// and levels OK → STALE (the pause) → OK.
+fn check_diagnostics(peer: &serde_json::Value) {
+    let arrays = peer["diagnostics"].as_array().unwrap();
+    assert!(!arrays.is_empty(), "no DiagnosticArray on /diagnostics");
+    let mut levels: Vec<u64> = Vec::new();
+    for a in arrays {
+        let status = a["status"].as_array().unwrap();
+        assert_eq!(status.len(), 1, "{a}");
+        let s = &status[0];
+        assert_eq!(s["name"], "synthetic_therapist: synthetic_therapist", "{s}");
+        for key in dyad_node::status::KEYS {
+            assert!(s["values"].get(key).is_some(), "{key} missing from {s}");
+        }
+        let hash = s["values"]["model_sha256"].as_str().unwrap();
+        assert!(
+            hash.len() == 64 && hash.chars().all(|c| c.is_ascii_hexdigit()),
+            "{hash:?}"
+        );
+        let level = s["level"].as_u64().unwrap();
+        if levels.last() != Some(&level) {
+            levels.push(level);
+        }
+    }
+    let ok = dyad_node::status::OK as u64;
+    let stale = dyad_node::status::STALE as u64;
+    let first_ok = levels.iter().position(|l| *l == ok).expect("OK");
+    let stale_at = levels[first_ok..]
+        .iter()
+        .position(|l| *l == stale)
+        .expect("STALE after OK")
+        + first_ok;
+    assert!(
+        levels[stale_at..].contains(&ok),
+        "back to OK after STALE: {levels:?}"
+    );
+    eprintln!("diagnostics levels {levels:?} over {} arrays", arrays.len());
 }
