@@ -1,7 +1,7 @@
 //! The Slurm executor on a real one-node cluster (`scripts/slurm-cluster start`; CI starts one):
-//! `experiments/quick.toml` run with `--executor slurm` gives the very numbers of the local
-//! executor, and a runner killed while its Slurm jobs run, then started again, neither loses
-//! nor resubmits work.
+//! `experiments/quick.toml`'s stages on three dyads, run with `--executor slurm`, give the very
+//! numbers of the local executor, and a runner killed while its Slurm jobs run, then started
+//! again, neither loses nor resubmits work.
 
 mod common;
 
@@ -14,16 +14,40 @@ use std::time::{Duration, Instant};
 mod cluster;
 use cluster::cluster_is_up;
 
-fn quick() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/quick.toml")
+/// Dyads of the experiment: the all-dyads model and this many leave-one-out folds.
+const DYADS: usize = 3;
+
+/// `experiments/quick.toml` with every stage and parameter as shipped, on three one-minute
+/// sessions instead of eight of two minutes: the executors' equality and the restart do not
+/// depend on the data's size (the LSTM array still has more tasks than the cluster has CPUs,
+/// so some are queued when the runner is killed), and the whole suite shares two cores with
+/// this test. The full quick experiment, run twice, took 10 minutes of CI's 58 on 2026-12-21
+/// and 15 minutes in a local run of the suite; this takes 1.7 minutes alone (AMD EPYC, 2 cores).
+fn small_quick(dir: &Path) -> PathBuf {
+    let quick = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/quick.toml");
+    let mut exp: toml::Table = std::fs::read_to_string(quick).unwrap().parse().unwrap();
+    exp.insert("name".into(), "slurm_small".into());
+    let sim = exp["dataset"]["simulate"].as_table().unwrap().clone();
+    let mut sim = sim;
+    sim.insert("dyads".into(), (DYADS as i64).into());
+    sim.insert("minutes".into(), 1.0.into());
+    exp.get_mut("dataset")
+        .unwrap()
+        .as_table_mut()
+        .unwrap()
+        .insert("simulate".into(), sim.into());
+    std::fs::create_dir_all(dir).unwrap();
+    let path = dir.join("slurm_small.toml");
+    std::fs::write(&path, toml::to_string(&exp).unwrap()).unwrap();
+    path
 }
 
-/// `dyad run experiments/quick.toml` with one thread per job, so both executors compute with
+/// `dyad run` of [`small_quick`] with one thread per job, so both executors compute with
 /// the same thread count whatever the machine's cores.
 fn run_cmd(dir: &Path, extra: &[&str]) -> Command {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_dyad"));
     cmd.arg("run")
-        .arg(quick())
+        .arg(small_quick(dir))
         .arg("--artifacts")
         .arg(dir.join("artifacts"))
         .arg("--db")
@@ -129,7 +153,11 @@ fn quick_on_slurm_equals_local_and_survives_a_runner_restart() {
         .filter(|l| l.split_whitespace().nth(1) == Some("lstm"))
         .map(|l| l.split_whitespace().nth(2).unwrap().parse::<usize>().unwrap())
         .sum();
-    assert_eq!(lstm_tasks, 9, "the 9 LSTM folds go out as one array:\n{log}");
+    assert_eq!(
+        lstm_tasks,
+        DYADS + 1,
+        "the all-dyads model and the {DYADS} folds go out as one array:\n{log}"
+    );
     assert_eq!(log.lines().filter(|l| l.contains(" lstm ")).count(), 1, "{log}");
     // Nothing left behind: every staging folder was committed or removed.
     let left: Vec<_> = std::fs::read_dir(artifacts.join("staging"))
@@ -139,6 +167,6 @@ fn quick_on_slurm_equals_local_and_survives_a_runner_restart() {
     assert!(left.is_empty(), "{left:?}");
 
     let (a, b) = (table_csv(&local), table_csv(&slurm));
-    assert!(a.lines().count() > 10, "{a}");
+    assert!(a.lines().count() > DYADS + 2, "{a}");
     assert_eq!(a, b, "local and Slurm tables differ");
 }

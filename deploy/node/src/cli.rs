@@ -60,6 +60,16 @@ pub struct ParamArgs {
     pub status_topic: Option<String>,
     #[arg(long)]
     pub torque_topic: Option<String>,
+    /// Topic of the predicted window (`trajectory_msgs/JointTrajectory`), e.g.
+    /// /therapist_controller/joint_trajectory.
+    #[arg(long)]
+    pub trajectory_topic: Option<String>,
+    /// Do not publish the trajectory.
+    #[arg(long)]
+    pub no_trajectory: bool,
+    /// Run on /clock (what `dyad-node play` publishes) instead of the arrival times.
+    #[arg(long)]
+    pub use_sim_time: bool,
     /// Horizon in samples after the newest input (0..=25).
     #[arg(long)]
     pub future_distance: Option<usize>,
@@ -137,6 +147,14 @@ fn domain_from_env(value: &str) -> Result<Option<u16>, NodeError> {
     }
 }
 
+/// The domain this process's ROS_DOMAIN_ID names (`None` when unset or empty).
+pub fn domain_from_env_var() -> Result<Option<u16>, NodeError> {
+    match std::env::var(ROS_DOMAIN_ID_VAR) {
+        Ok(v) => domain_from_env(&v),
+        Err(_) => Ok(None),
+    }
+}
+
 impl ParamArgs {
     /// The parameter file (or defaults) with ROS_DOMAIN_ID and the flags applied.
     pub fn params(&self) -> Result<Params, NodeError> {
@@ -159,6 +177,13 @@ impl ParamArgs {
         set(&mut p.output_topic, &self.output_topic);
         set(&mut p.status_topic, &self.status_topic);
         set(&mut p.torque_topic, &self.torque_topic);
+        set(&mut p.trajectory_topic, &self.trajectory_topic);
+        if self.no_trajectory {
+            p.publish_trajectory = false;
+        }
+        if self.use_sim_time {
+            p.use_sim_time = true;
+        }
         if let Some(k) = self.kernel {
             p.kernel = k;
         }

@@ -5,6 +5,7 @@
 //! after start-up ([`Shared`]). `node.rs` adds only the DDS calls; the fault campaign and the
 //! allocation test drive this very code.
 
+use crate::clock::SimClock;
 use crate::engine::{Engine, Predictor, Step};
 use crate::latency::{Latencies, Summary};
 use crate::mailbox::Taken;
@@ -49,6 +50,8 @@ pub struct Driver<P> {
     latencies: Latencies,
     dropped: u64,
     publish_errors: u64,
+    /// Under `use_sim_time`, the engine's clock (arrivals still time the latency).
+    sim: Option<Arc<SimClock>>,
 }
 
 impl<P: Predictor> Driver<P> {
@@ -75,6 +78,20 @@ impl<P: Predictor> Driver<P> {
             latencies: Latencies::new(STATUS_WINDOW, period),
             dropped: 0,
             publish_errors: 0,
+            sim: None,
+        }
+    }
+
+    /// Runs the engine on `/clock` instead of the arrival times (`use_sim_time`).
+    pub fn use_sim_clock(&mut self, clock: Arc<SimClock>) {
+        self.sim = Some(clock);
+    }
+
+    /// The engine's time of `at`: since start, or the simulated time now.
+    fn engine_time(&self, at: Instant) -> Duration {
+        match &self.sim {
+            Some(c) => c.elapsed(),
+            None => at.saturating_duration_since(self.start),
         }
     }
 
@@ -123,14 +140,14 @@ impl<P: Predictor> Driver<P> {
         let mut newest = None;
         let mut malformed = None;
         while let Some(a) = batch.pop_front() {
-            let now = a.at.saturating_duration_since(self.start);
+            let now = self.engine_time(a.at);
             malformed = self.engine.enter(now, &a.msg).or(malformed);
             newest = Some(a.at);
         }
         let Some(at) = newest else {
             return answer;
         };
-        let step = self.engine.answer(at.saturating_duration_since(self.start));
+        let step = self.engine.answer(self.engine_time(at));
         answer.changed |= step.mode_changed;
         if let Some(out) = &step.output {
             msg::set_prediction(Arc::make_mut(&mut self.prediction), step.stamp, out);
@@ -157,7 +174,7 @@ impl<P: Predictor> Driver<P> {
 
     /// The stale watchdog; true when the mode changed.
     pub fn tick(&mut self, now: Instant) -> bool {
-        self.engine.tick(now.saturating_duration_since(self.start))
+        self.engine.tick(self.engine_time(now))
     }
 
     /// The status message now (rewritten in place).

@@ -10,6 +10,7 @@
 
 mod bundle;
 pub mod cli;
+pub mod clock;
 mod decode;
 pub mod driver;
 mod engine;
@@ -23,6 +24,8 @@ pub mod msg;
 pub mod node;
 mod package;
 mod params;
+#[cfg(feature = "dds")]
+pub mod play;
 pub mod realtime;
 mod recorder;
 mod recording;

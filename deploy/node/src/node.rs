@@ -10,13 +10,14 @@
 //! under SCHED_FIFO when `realtime_priority` is set ([`Realtime::apply_thread_as`]).
 
 use crate::bundle::Bundle;
+use crate::clock::SimClock;
 
 use crate::driver::{Arrival, Driver};
 use crate::error::NodeError;
 use crate::guard::Counters;
 use crate::latency::Summary;
 use crate::mailbox::{Mailbox, QUEUE_CAPACITY};
-use crate::msg::{self, DiagnosticArray, DiagnosticStatus, JointState, JointTrajectory, Shared, Time};
+use crate::msg::{self, Clock, DiagnosticArray, DiagnosticStatus, JointState, JointTrajectory, Shared, Time};
 use crate::params::{split_topic, Valid};
 use crate::realtime::Realtime;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
@@ -82,6 +83,8 @@ struct Wiring {
     trajectory: Option<Publisher<Shared<JointTrajectory>>>,
     status: Publisher<Shared<DiagnosticStatus>>,
     diagnostics: Publisher<Shared<DiagnosticArray>>,
+    /// `/clock`, under `use_sim_time`.
+    clock: Option<Subscription<Clock>>,
 }
 
 fn wire(
@@ -171,6 +174,26 @@ fn wire(
     let diagnostics = node
         .create_publisher(&t, None)
         .map_err(dds("diagnostics publisher"))?;
+    let clock = if p.use_sim_time {
+        // Best effort matches every /clock publisher; only the latest value matters.
+        let clock_qos = qos
+            .clone()
+            .reliability(Reliability::BestEffort)
+            .history(History::KeepLast { depth: 1 });
+        let t = node
+            .create_topic(
+                &topic_name("/clock")?,
+                MessageTypeName::new(msg::CLOCK_TYPE.0, msg::CLOCK_TYPE.1),
+                &clock_qos,
+            )
+            .map_err(dds("/clock topic"))?;
+        Some(
+            node.create_subscription(&t, None)
+                .map_err(dds("subscribing /clock"))?,
+        )
+    } else {
+        None
+    };
     Ok(Wiring {
         node,
         input,
@@ -179,11 +202,13 @@ fn wire(
         trajectory,
         status,
         diagnostics,
+        clock,
     })
 }
 
-/// ROS time: the system clock, as rclcpp's default clock (no allocation).
-fn ros_now() -> Time {
+/// ROS time without `use_sim_time`: the system clock, as rclcpp's default clock (no
+/// allocation).
+fn system_now() -> Time {
     let since = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap_or_default();
@@ -197,6 +222,7 @@ const WARM_UP_RUNS: usize = 20;
 /// rule and the latency figures use) do not depend on how long the model takes.
 fn read_input(
     mut input: Subscription<JointState>,
+    mut clock: Option<(Subscription<Clock>, Arc<SimClock>)>,
     mailbox: &Mailbox<Arrival>,
     stop: &AtomicBool,
 ) -> Result<(), NodeError> {
@@ -204,11 +230,22 @@ fn read_input(
     poll.registry()
         .register(&mut input, Token(0), Interest::READABLE)
         .map_err(NodeError::io("registering the input subscription"))?;
+    if let Some((sub, _)) = &mut clock {
+        poll.registry()
+            .register(sub, Token(1), Interest::READABLE)
+            .map_err(NodeError::io("registering the /clock subscription"))?;
+    }
     let mut events = Events::with_capacity(16);
     while !stop.load(Ordering::Relaxed) {
         if let Err(e) = poll.poll(&mut events, Some(Duration::from_millis(5))) {
             if e.kind() != std::io::ErrorKind::Interrupted {
                 return Err(NodeError::Dds(format!("poll: {e}")));
+            }
+        }
+        // The clock first: a sample arrives at the simulated time of its own /clock.
+        if let Some((sub, sim)) = &clock {
+            while let Ok(Some((m, _))) = sub.take() {
+                sim.set(m.clock);
             }
         }
         // Errors advance the reader past the bad sample; the cap only guards against an error
@@ -272,6 +309,7 @@ pub fn run(mut bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Repor
         trajectory,
         status: status_pub,
         diagnostics,
+        clock,
     } = w;
     let spinner = node.spinner().map_err(dds("starting the spinner"))?;
     let spin = std::thread::Builder::new()
@@ -282,6 +320,12 @@ pub fn run(mut bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Repor
     // The node's clock starts before the first sample can arrive.
     let start = Instant::now();
     let mut driver = Driver::new(engine, start, identity);
+    let sim = clock.map(|sub| (sub, Arc::new(SimClock::default())));
+    if let Some((_, c)) = &sim {
+        driver.use_sim_clock(c.clone());
+    }
+    let sim_now = sim.as_ref().map(|(_, c)| c.clone());
+    let ros_now = move || sim_now.as_ref().map_or_else(system_now, |c| c.now());
     let mailbox = Arc::new(Mailbox::<Arrival>::new(QUEUE_CAPACITY));
     let reader_stop = Arc::new(AtomicBool::new(false));
     let (rt_tx, rt_rx) = std::sync::mpsc::sync_channel(1);
@@ -298,7 +342,7 @@ pub fn run(mut bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Repor
                 if !ok {
                     return Ok(());
                 }
-                read_input(input, &mailbox, &reader_stop)
+                read_input(input, sim, &mailbox, &reader_stop)
             })
             .map_err(NodeError::io("input thread"))?
     };

@@ -28,6 +28,9 @@ pub struct Params {
     /// (1..=10) and at once when the mode changes.
     pub diagnostics_topic: String,
     pub diagnostics_rate_hz: f64,
+    /// Run on the latest `/clock` (`rosgraph_msgs/Clock`) instead of the arrival times, as a
+    /// ROS 2 node does under the parameter of this name: for replays, never on the robot.
+    pub use_sim_time: bool,
     /// Samples ahead of the newest input the published prediction is for (0..=25, at most the
     /// bundle's horizon).
     pub future_distance: usize,
@@ -107,6 +110,7 @@ impl Default for Params {
             trajectory_topic: "/synthetic_therapist_controller/joint_trajectory".into(),
             diagnostics_topic: "/diagnostics".into(),
             diagnostics_rate_hz: 2.0,
+            use_sim_time: false,
             future_distance: 1,
             stale_timeout_ms: 20.0,
             status_period_ms: 100.0,
@@ -157,6 +161,10 @@ trajectory_topic = "/synthetic_therapist_controller/joint_trajectory"
 # rate (1..=10 Hz) and at once whenever the mode changes.
 diagnostics_topic = "/diagnostics"
 diagnostics_rate_hz = 2.0
+# Simulated time: the stale timeout, holds and /diagnostics stamps follow the latest /clock
+# (what `dyad-node replay --publish` sends) instead of the arrival times. For replays at any
+# speed; never on the robot, where a silent /clock would stop the stale watchdog.
+use_sim_time = false
 # Samples after the newest input the prediction is for (3 ms each at 333 Hz), 0..=25 and at most
 # what the bundle offers. Changeable at run time: ros2 param set /synthetic_therapist future_distance 5
 future_distance = 1

@@ -99,6 +99,41 @@ fn the_package_holds_everything_and_its_node_checks_out() {
     assert_eq!(params, dyad_node::Params::default());
     let readme = std::fs::read_to_string(out.join("README.md")).unwrap();
     assert!(readme.contains(&report.model_sha256));
+    for section in [
+        "## Install",
+        "cyclictest",
+        "## Wiring to ros2_control",
+        "## Reading /diagnostics",
+        "## Rolling back",
+    ] {
+        assert!(
+            readme.contains(section),
+            "the robot PC's README lacks {section:?}"
+        );
+    }
+
+    // A PC where the binary cannot find libtorch (as ldd reports it) and DYAD_LIBTORCH is unset:
+    // the start script says what to install and where to point, instead of a loader error.
+    let fake = tmp.path().join("fake-ldd");
+    std::fs::create_dir_all(&fake).unwrap();
+    let ldd = fake.join("ldd");
+    std::fs::write(&ldd, "#!/bin/sh\necho '\tlibtorch_cpu.so => not found'\n").unwrap();
+    std::fs::set_permissions(&ldd, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
+    let missing = Command::new(out.join("run-dyad-node.sh"))
+        .arg("--check")
+        .env_remove("DYAD_LIBTORCH")
+        .env(
+            "PATH",
+            format!("{}:{}", fake.display(), std::env::var("PATH").unwrap()),
+        )
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&missing.stderr);
+    assert_eq!(missing.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("libtorch 2.13.0 is not found") && err.contains("DYAD_LIBTORCH"),
+        "{err}"
+    );
 
     let again = dyad_node::package(&bundle, &node_binary(), &out)
         .unwrap_err()

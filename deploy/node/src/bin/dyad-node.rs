@@ -26,7 +26,10 @@ struct Cli {
 enum Command {
     /// Stream a recorded session through the node's logic at real time (latency on this
     /// computer, rMSE against the recorded therapist, an MCAP of everything published).
-    Replay(dyad_node::replay_cli::ReplayArgs),
+    Replay(Box<dyad_node::replay_cli::ReplayArgs>),
+    /// Publish a recorded session over DDS with /clock, as `ros2 bag play --clock` does, for a
+    /// node run with --use-sim-time (or `-p use_sim_time:=true`) at any --speed.
+    Play(dyad_node::play::PlayArgs),
 }
 
 #[derive(clap::Args)]
@@ -88,16 +91,24 @@ fn run(cli: RunArgs) -> anyhow::Result<()> {
     }
     let p = &valid.params;
     eprintln!(
-        "dyad-node: {} -> {} (status {}{}), stale after {} ms, domain {}",
+        "dyad-node: {} -> {}{} (status {}, {} at {} Hz{}), stale after {} ms{}, domain {}",
         p.input_topic,
         p.output_topic,
+        if p.publish_trajectory {
+            format!(" and {} (trajectory)", p.trajectory_topic)
+        } else {
+            String::new()
+        },
         p.status_topic,
+        p.diagnostics_topic,
+        p.diagnostics_rate_hz,
         if valid.torque.is_some() {
             format!(", torque {}", p.torque_topic)
         } else {
             String::new()
         },
         p.stale_timeout_ms,
+        if p.use_sim_time { " of /clock time" } else { "" },
         p.domain_id
     );
     let rt = valid.realtime;
@@ -154,6 +165,14 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Some(Command::Replay(args)) => dyad_node::replay_cli::replay(&args, &|line| eprintln!("{line}"))
             .map(|report| print!("{report}"))
+            .map_err(anyhow::Error::from),
+        Some(Command::Play(args)) => dyad_node::play::play(&args, &|line| eprintln!("{line}"))
+            .map(|r| {
+                println!(
+                    "published {} samples and /clock ticks ({:.1} s of recording) in {:.1} s",
+                    r.samples, r.recording_s, r.wall_s
+                )
+            })
             .map_err(anyhow::Error::from),
         None => run(cli.run),
     };
