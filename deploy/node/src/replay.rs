@@ -189,22 +189,28 @@ pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -
                     &msg::torque_msg(original.header.stamp, &joints, &tau),
                 )?;
             }
-            let (status_due, diagnostics_due) = (
-                changed || t - t0 >= next_status,
-                changed || t - t0 >= next_diagnostics,
-            );
-            if status_due || diagnostics_due {
-                let s = statuses.update(&engine, &status_latencies, Extra::default());
-                if status_due {
+        }
+        // Status and /diagnostics at their rates, as the node makes them, recorded when asked.
+        let log = ns(*t);
+        let (status_due, diagnostics_due) = (
+            changed || t - t0 >= next_status,
+            changed || t - t0 >= next_diagnostics,
+        );
+        if status_due || diagnostics_due {
+            let s = statuses.update(&engine, &status_latencies, Extra::default());
+            if status_due {
+                if let Some(r) = recorder.as_mut() {
                     r.status(&p.status_topic, log, &s.0)?;
-                    next_status = t - t0 + valid.status_period.as_secs_f64();
                 }
+                next_status = t - t0 + valid.status_period.as_secs_f64();
             }
-            if diagnostics_due {
-                let a = statuses.diagnostics(msg::Time::from_nanos(log as i64));
+        }
+        if diagnostics_due {
+            let a = statuses.diagnostics(msg::Time::from_nanos(log as i64));
+            if let Some(r) = recorder.as_mut() {
                 r.diagnostics(&p.diagnostics_topic, log, &a.0)?;
-                next_diagnostics = t - t0 + valid.diagnostics_period.as_secs_f64();
             }
+            next_diagnostics = t - t0 + valid.diagnostics_period.as_secs_f64();
         }
     }
     let wall_s = wall.elapsed().as_secs_f64();
