@@ -55,16 +55,29 @@ impl Tokens {
     /// every token's (made once, in [`Tokens::new`]) by `subtle`: the time taken depends neither
     /// on how much of a guess was right, nor on a token's length, nor on which token matched.
     pub fn name_of(&self, presented: &str) -> Option<&str> {
-        let presented = Sha256::digest(presented.as_bytes());
+        let presented: [u8; 32] = Sha256::digest(presented.as_bytes()).into();
         let mut found = None;
         for (name, digest) in &self.0 {
-            let hit: bool = digest.as_slice().ct_eq(presented.as_slice()).into();
+            let hit = same_digest(digest, &presented);
             if hit && found.is_none() {
                 found = Some(name.as_str());
             }
         }
         found
     }
+}
+
+/// The one comparison of a presented token: both digests in full, in constant time.
+fn same_digest(stored: &[u8; 32], presented: &[u8; 32]) -> bool {
+    #[cfg(test)]
+    COMPARED.with(|c| c.borrow_mut().push(stored.len()));
+    stored.ct_eq(presented).into()
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Bytes each comparison of the last checks covered (the tests' window on the timing).
+    static COMPARED: std::cell::RefCell<Vec<usize>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
 pub struct ApiConfig {
@@ -129,6 +142,32 @@ mod tests {
         assert_eq!(t.name_of("0123456789abcde"), None);
         assert_eq!(t.name_of("0123456789abcdefg"), None);
         assert_eq!(format!("{t:?}"), r#"["alice"]"#);
+    }
+
+    /// What the time of a check can reveal: a check compares every token's digest in full,
+    /// whatever was presented — a wrong length, a right prefix, the right token, a huge one.
+    /// (The hand-written fold this replaced returned at the first length mismatch: with this
+    /// hook in it, "" and "x" showed no bytes compared.)
+    #[test]
+    fn a_check_compares_every_token_in_full_whatever_is_presented() {
+        let t = Tokens::new(vec![
+            ("alice".into(), "0123456789abcdef".into()),
+            ("bob".into(), "fedcba9876543210fedcba".into()),
+        ]);
+        let long = "y".repeat(10_000);
+        for presented in [
+            "",
+            "x",
+            "0123",
+            "0123456789abcdef",
+            "fedcba9876543210fedcba",
+            &long,
+        ] {
+            COMPARED.with(|c| c.borrow_mut().clear());
+            t.name_of(presented);
+            let compared = COMPARED.with(|c| c.borrow().clone());
+            assert_eq!(compared, [32, 32], "{:?}", &presented[..presented.len().min(8)]);
+        }
     }
 
     #[test]

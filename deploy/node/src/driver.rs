@@ -30,8 +30,6 @@ pub struct Arrival {
 #[derive(Debug, Default)]
 pub struct Answer {
     pub prediction: Option<Shared<JointState>>,
-    /// The predicted window from the horizon on, when `publish_trajectory` is on.
-    pub trajectory: Option<Shared<JointTrajectory>>,
     pub torque: Option<Shared<JointState>>,
     pub step: Step,
     /// Arrival of the sample answered.
@@ -46,6 +44,8 @@ pub struct Driver<P> {
     prediction: Arc<JointState>,
     torque: Arc<JointState>,
     trajectory: Option<TrajectoryBuilder>,
+    /// The last output published, for its trajectory ([`Driver::trajectory`]).
+    published: Option<(Time, crate::guard::Output)>,
     status: StatusBuilder,
     latencies: Latencies,
     dropped: u64,
@@ -71,6 +71,7 @@ impl<P: Predictor> Driver<P> {
         Driver {
             status: StatusBuilder::new(engine.kernel(), &identity, STATUS_WINDOW),
             trajectory,
+            published: None,
             engine,
             start,
             prediction: Arc::new(prediction),
@@ -152,10 +153,7 @@ impl<P: Predictor> Driver<P> {
         if let Some(out) = &step.output {
             msg::set_prediction(Arc::make_mut(&mut self.prediction), step.stamp, out);
             answer.prediction = Some(Shared(Arc::clone(&self.prediction)));
-            if let Some(t) = &mut self.trajectory {
-                let rows = self.engine.trajectory_rows();
-                answer.trajectory = Some(t.update(step.stamp, self.engine.future_distance(), out, rows));
-            }
+            self.published = Some((step.stamp, *out));
             if let Some(tau) = &step.torque_nm {
                 msg::set_torque(Arc::make_mut(&mut self.torque), step.stamp, tau);
                 answer.torque = Some(Shared(Arc::clone(&self.torque)));
@@ -165,6 +163,17 @@ impl<P: Predictor> Driver<P> {
         answer.step = step;
         answer.step.malformed = malformed;
         answer
+    }
+
+    /// The trajectory of the output [`Driver::handle`] just answered, when `publish_trajectory`
+    /// is on: asked for after the prediction is published, because the rows after the horizon
+    /// take as long again to compute. `None` when that answer published nothing.
+    pub fn trajectory(&mut self) -> Option<Shared<JointTrajectory>> {
+        let (stamp, out) = self.published.take()?;
+        let builder = self.trajectory.as_mut()?;
+        let future_distance = self.engine.future_distance();
+        let rows = self.engine.trajectory_rows();
+        Some(builder.update(stamp, future_distance, &out, rows))
     }
 
     /// Message in → prediction published, for the status and the report.

@@ -227,13 +227,22 @@ pub struct Engine<P> {
     mode_seen: Mode,
     /// What the last answer published ([`Output::kind`], or "none").
     last_output: &'static str,
-    /// Whether answers also compute the rows after the horizon (the trajectory).
+    /// Whether the rows after the horizon (the trajectory) are wanted.
     trajectory: bool,
     /// The model's rows from the horizon on, as computed (f32) and held to the limits (f64).
     rows_out: Vec<f32>,
     trajectory_rows: Vec<f64>,
-    /// `trajectory_rows` belong to the last answer (the model ran and they are finite).
-    rows_fresh: bool,
+    rows: Rows,
+}
+
+/// The trajectory rows of the last answer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Rows {
+    /// The last answer did not run the model (or they could not be had).
+    None,
+    /// The model ran for the horizon; the rows after it are computed when asked for.
+    Due,
+    Ready,
 }
 
 impl<P: Predictor> Engine<P> {
@@ -256,19 +265,27 @@ impl<P: Predictor> Engine<P> {
             trajectory: valid.params.publish_trajectory,
             rows_out: Vec::with_capacity(WINDOW * FEATURES),
             trajectory_rows: Vec::with_capacity(WINDOW * FEATURES),
-            rows_fresh: false,
+            rows: Rows::None,
         }
     }
 
-    /// The model's rows from the horizon to the last the bundle predicts (`FEATURES` values
-    /// each, held to the joint limits and the velocity clamp), when the last answer ran the
-    /// model and `publish_trajectory` is on.
     pub fn trajectory_enabled(&self) -> bool {
         self.trajectory
     }
 
-    pub fn trajectory_rows(&self) -> Option<&[f64]> {
-        self.rows_fresh.then_some(&self.trajectory_rows[..])
+    /// The model's rows from the horizon to the last the bundle predicts (`FEATURES` values
+    /// each, held to the joint limits and the velocity clamp) for the window of the last
+    /// answer, when it ran the model and `publish_trajectory` is on. Computed here, after the
+    /// answer, so the prediction goes out first at the latency of its own row; `None` also when
+    /// a row after the horizon is not finite.
+    pub fn trajectory_rows(&mut self) -> Option<&[f64]> {
+        if self.rows == Rows::Due {
+            self.rows = match self.run_model_rows() {
+                Ok(()) => Rows::Ready,
+                Err(_) => Rows::None,
+            };
+        }
+        (self.rows == Rows::Ready).then_some(&self.trajectory_rows[..])
     }
 
     pub fn layout(&self) -> &Layout {
@@ -422,7 +439,7 @@ impl<P: Predictor> Engine<P> {
     /// Answers the newest window state entered since the last answer: at most one output.
     pub fn answer(&mut self, now: Duration) -> Step {
         let mut step = Step::default();
-        self.rows_fresh = false;
+        self.rows = Rows::None;
         if let Some(p) = self.pending.take() {
             step.stamp = p.stamp;
             step.output = if !p.entered {
@@ -432,6 +449,9 @@ impl<P: Predictor> Engine<P> {
             } else {
                 let raw = self.run_model();
                 step.raw = raw.ok();
+                if self.trajectory && raw.is_ok() {
+                    self.rows = Rows::Due;
+                }
                 self.guard.output(now, raw)
             };
             if let (Some(law), Some(out), true) = (&self.torque, &step.output, p.entered) {
@@ -459,9 +479,6 @@ impl<P: Predictor> Engine<P> {
     }
 
     fn run_model(&mut self) -> Result<State8, Fault> {
-        if self.trajectory {
-            return self.run_model_rows();
-        }
         let row = self.layout.row(self.future_distance);
         if let Some(out) = self
             .predictor
@@ -482,9 +499,9 @@ impl<P: Predictor> Engine<P> {
 }
 
 impl<P: Predictor> Engine<P> {
-    /// [`Engine::run_model`] with the rows after the horizon too (the trajectory): one kernel
-    /// run to the last row, or the window module.
-    fn run_model_rows(&mut self) -> Result<State8, Fault> {
+    /// The rows from the horizon to the last (the trajectory) of the window last answered: one
+    /// kernel run to the last row, or the window module.
+    fn run_model_rows(&mut self) -> Result<(), Fault> {
         let first = self.layout.row(self.future_distance);
         let last = self.layout.row(self.layout.max_future_distance);
         // Within the capacity made at start: no allocation.
@@ -505,17 +522,14 @@ impl<P: Predictor> Engine<P> {
                 self.rows_out.copy_from_slice(rows);
             }
         }
-        let raw: State8 = std::array::from_fn(|i| self.rows_out[i] as f64);
-        // A non-finite value anywhere in the window is a non-finite output: the guard holds.
         if !self.rows_out.iter().all(|v| v.is_finite()) {
-            return Ok([f64::NAN; 8]);
+            return Err(Fault::NonFiniteOutput);
         }
         self.trajectory_rows.clear();
         self.trajectory_rows
             .extend(self.rows_out.iter().map(|v| *v as f64));
         crate::trajectory::limit_rows(&mut self.trajectory_rows, self.guard.limits());
-        self.rows_fresh = true;
-        Ok(raw)
+        Ok(())
     }
 }
 
@@ -571,15 +585,11 @@ mod tests {
 
     #[test]
     fn a_row_module_for_the_horizon_is_used_instead_of_the_whole_window() {
-        // Without the trajectory: it needs every row from the horizon on.
-        let no_trajectory = |e: &mut Engine<Fake>| e.trajectory = false;
         let mut whole = engine(Fake::default());
         let mut rows = engine(Fake {
             rows: true,
             ..Fake::default()
         });
-        no_trajectory(&mut whole);
-        no_trajectory(&mut rows);
         rows.set_future_distance(3).unwrap();
         whole.set_future_distance(3).unwrap();
         let (mut a, mut b) = (None, None);
@@ -608,12 +618,15 @@ mod tests {
             out = e.on_sample(at(i), &sample(i)).output;
         }
         let out = out.unwrap();
-        // The row modules give one row; the trajectory takes the window module.
-        assert_eq!((e.predictor.calls, e.predictor.row_calls.len()), (1, 0));
-        let rows = e.trajectory_rows().unwrap();
+        // The answer used the horizon's row module; the trajectory, asked for after, the window.
+        assert_eq!((e.predictor.calls, e.predictor.row_calls.clone()), (0, vec![44]));
+        let limits = e.guard.limits().clone();
+        let rows = e.trajectory_rows().unwrap().to_vec();
+        assert_eq!(e.predictor.calls, 1);
+        e.trajectory_rows().unwrap();
+        assert_eq!(e.predictor.calls, 1, "computed once per answer");
         assert_eq!(rows.len(), 6 * FEATURES, "rows 44..=49");
         let newest = sample(WINDOW - 1);
-        let limits = e.guard.limits().clone();
         for (k, row) in rows.chunks_exact(FEATURES).enumerate() {
             for f in 0..FEATURES {
                 let raw = (newest[f] as f32 + (44 + k) as f32 / 100.0) as f64;

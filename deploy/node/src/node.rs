@@ -387,11 +387,11 @@ pub fn run(mut bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Repor
         if let (Some(p), Some(m)) = (&torque, answer.torque) {
             errors += p.publish(m).is_err() as u64;
         }
-        if let (Some(p), Some(m)) = (&trajectory, answer.trajectory) {
-            errors += p.publish(m).is_err() as u64;
-        }
         if let Some(arrived) = answer.arrived {
             driver.record_latency(arrived.elapsed());
+        }
+        if let (Some(p), Some(m)) = (&trajectory, driver.trajectory()) {
+            errors += p.publish(m).is_err() as u64;
         }
         driver.note_publish_errors(errors);
         changed |= driver.tick(Instant::now());

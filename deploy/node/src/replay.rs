@@ -45,6 +45,9 @@ pub struct Report {
     /// Message handed to the node → prediction encoded, µs, one per published output.
     pub latencies_us: Vec<f64>,
     pub latency: Summary,
+    /// Message handed to the node → trajectory encoded (after the prediction), µs, when the
+    /// trajectory is on.
+    pub trajectory_latencies_us: Vec<f64>,
     /// Outputs later than one sample period after their input was due.
     pub missed_deadlines: usize,
     pub period: Duration,
@@ -114,6 +117,7 @@ pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -
     let t0 = rec.input[0].0;
     let ns = |t: f64| ((t.max(0.0)) * 1e9).round() as u64;
     let mut latencies_us = Vec::with_capacity(rec.input.len());
+    let mut trajectory_us = Vec::with_capacity(rec.input.len());
     let mut missed = 0;
     let (mut live, mut model) = (Score::default(), Score::default());
     let mut status_latencies = crate::latency::Latencies::new(1000, period);
@@ -145,21 +149,22 @@ pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -
             }
         };
         changed |= step.mode_changed;
-        let published = step.output.map(|out| {
+        let mut published = step.output.map(|out| {
             msg::set_prediction(&mut prediction, step.stamp, &out);
-            let window = trajectory.as_mut().map(|b| {
-                b.update(step.stamp, k, &out, engine.trajectory_rows())
-                    .0
-                    .encode_cdr()
-            });
-            (prediction.encode_cdr(), out, window)
+            (prediction.encode_cdr(), out, None)
         });
-        if published.is_some() {
+        if let Some((_, out, window)) = &mut published {
             let done = Instant::now();
             let us = (done - received).as_secs_f64() * 1e6;
             latencies_us.push(us);
             status_latencies.record(done - received);
             missed += (done.saturating_duration_since(due) > period) as usize;
+            // After the prediction is out, as the node does: the rows after the horizon.
+            if let Some(b) = trajectory.as_mut() {
+                let rows = engine.trajectory_rows();
+                *window = Some(b.update(step.stamp, k, out, rows).0.encode_cdr());
+                trajectory_us.push((Instant::now() - received).as_secs_f64() * 1e6);
+            }
         }
         if let Some(out) = &published {
             if !out.1.held {
@@ -232,6 +237,7 @@ pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -
         counters: *engine.counters(),
         latency: summarize(&latencies_us),
         latencies_us,
+        trajectory_latencies_us: trajectory_us,
         missed_deadlines: missed,
         period,
         recording_s,

@@ -4,7 +4,7 @@
 use crate::bundle::Bundle;
 use crate::cli::{ModelArgs, ParamArgs};
 use crate::error::NodeError;
-use crate::latency::histogram;
+use crate::latency::{histogram, summarize};
 use crate::replay::{self, Options, Report, Rmse};
 use std::fmt::Write;
 use std::path::PathBuf;
@@ -86,6 +86,7 @@ pub fn replay(args: &ReplayArgs, progress: &dyn Fn(&str)) -> Result<String, Node
             "future_distance": valid.params.future_distance,
             "kernel": r.kernel,
             "latencies_us": r.latencies_us,
+            "trajectory_latencies_us": r.trajectory_latencies_us,
             "missed_deadlines": r.missed_deadlines,
             "live_rmse": r.live.map(|x| x.per_feature.to_vec()),
             "model_rmse": r.model.map(|x| x.per_feature.to_vec()),
@@ -168,6 +169,14 @@ pub fn render(r: &Report, offline: Option<&Rmse>, future_distance: usize, no_tru
     for (lo, n) in histogram(&r.latencies_us, bin, 17) {
         let bar = "#".repeat((60.0 * n as f64 / l.count.max(1) as f64).ceil() as usize);
         let _ = writeln!(s, "  {lo:>7.0} us {n:>8} {bar}");
+    }
+    if !r.trajectory_latencies_us.is_empty() {
+        let t = summarize(&r.trajectory_latencies_us);
+        let _ = writeln!(
+            s,
+            "latency message in -> trajectory out (after the prediction): p50 {:.0} us, p99 {:.0} us, max {:.0} us",
+            t.p50_us, t.p99_us, t.max_us
+        );
     }
     match (&r.live, &r.model) {
         (Some(live), Some(model)) => {

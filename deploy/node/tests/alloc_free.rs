@@ -134,12 +134,12 @@ fn ten_thousand_messages_allocate_nothing_after_warm_up() {
             let answer = driver.handle(&mut batch, taken, 1);
             predictions += answer.prediction.is_some() as usize;
             torques += answer.torque.is_some() as usize;
-            // The window (rows 25..=49) for a fresh output, the one guarded point while ramping.
-            let points = answer.trajectory.as_ref().map(|t| t.0.points.len());
             let ramping = answer.step.output.is_some_and(|o| o.step_limited || o.held);
-            trajectories += (points == Some(if ramping { 1 } else { 25 })) as usize;
             // Published here (DDS serialises and drops its handle).
             drop(answer);
+            // The window (rows 25..=49) for a fresh output, the one guarded point while ramping.
+            let points = driver.trajectory().map(|t| t.0.points.len());
+            trajectories += (points == Some(if ramping { 1 } else { 25 })) as usize;
             driver.record_latency(Duration::from_micros(140));
             driver.tick(at);
             // A status for every message, not every 100 ms: the strictest case.
