@@ -148,6 +148,13 @@ package again (`GET /api/v1/models/st/aliases/robot/bundle`), unpack it beside t
 `--check`, stop this node and start the other. The `model_sha256` on `/diagnostics` says which
 model is live.
 
+## Replaying a session to the node (simulated time)
+`bin/dyad-node play SESSION.mcap --speed 0.25` publishes a recorded session's joint states with
+`/clock` (like `ros2 bag play --clock`); a node started with `-p use_sim_time:=true` (after
+`--ros-args`) or `--use-sim-time` then runs its stale timeout and holds on the recording's time
+and stamps `/diagnostics` with it, at any speed. Never set `use_sim_time` on the robot: a
+silent `/clock` would stop the stale watchdog.
+
 ## Run-time horizon
 `ros2 param set /synthetic_therapist future_distance 5` (samples ahead, 3 ms each).
 

@@ -4,8 +4,10 @@
 //! predictions it receives must equal the model's output for the window each answers — as
 //! computed here by tch and there by torch.jit — and every full window is answered or
 //! counted as skipped. The same peer takes the node's JointTrajectory (each point the model's
-//! row from the horizon on, at its horizon's time) and its DiagnosticArray on /diagnostics,
-//! whose level goes to STALE while the peer pauses and back to OK after.
+//! row from the horizon on, at its horizon's time), its status (DiagnosticStatus) and its
+//! DiagnosticArray on /diagnostics, whose level goes to STALE while the peer pauses and back to
+//! OK after. The node runs under `use_sim_time` on the peer's /clock (rosgraph_msgs/Clock), so
+//! every type the node takes or sends crosses to an implementation that is not ours.
 
 mod common;
 #[path = "common/dds.rs"]
@@ -35,6 +37,7 @@ fn python_cyclonedds_peer_receives_the_models_predictions() {
         domain_id: domain,
         interfaces: vec!["127.0.0.1".into()],
         stale_timeout_ms: common::TEST_STALE_TIMEOUT_MS,
+        use_sim_time: true,
         ..Params::default()
     };
     params.limits.position_min_rad = [-10.0; 4];
@@ -205,12 +208,34 @@ fn check_trajectories(peer: &serde_json::Value, sent: &[Vec<f32>], model_path: &
 }
 
 /// `/diagnostics` carries one status named after the node, with every key, the model's hash,
-/// and levels OK → STALE (the pause) → OK.
+/// and levels OK → STALE (the pause) → OK, stamped with the peer's /clock; the status topic
+/// carries every key too.
 fn check_diagnostics(peer: &serde_json::Value) {
+    let statuses = peer["statuses"].as_array().unwrap();
+    assert!(!statuses.is_empty(), "no DiagnosticStatus on the status topic");
+    for s in statuses {
+        let keys: Vec<&str> = s["keys"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|k| k.as_str().unwrap())
+            .collect();
+        assert_eq!(keys, dyad_node::status::KEYS, "{s}");
+    }
     let arrays = peer["diagnostics"].as_array().unwrap();
     assert!(!arrays.is_empty(), "no DiagnosticArray on /diagnostics");
+    let (first, last) = (
+        peer["base_ns"].as_i64().unwrap(),
+        peer["last_ns"].as_i64().unwrap(),
+    );
     let mut levels: Vec<u64> = Vec::new();
     for a in arrays {
+        // Simulated time: 0 before the first /clock, else within the peer's clock.
+        let stamp = a["header_ns"].as_i64().unwrap();
+        assert!(
+            stamp == 0 || (first..=last).contains(&stamp),
+            "header stamp {stamp} not on /clock [{first}, {last}]"
+        );
         let status = a["status"].as_array().unwrap();
         assert_eq!(status.len(), 1, "{a}");
         let s = &status[0];

@@ -7,8 +7,11 @@ on rt/diagnostics, and prints JSON with what it sent and received, plus the larg
 difference between each received prediction (and each trajectory point) and torch.jit's output
 for the window that ends at the sample it answers (so the check does not rest on Rust at all).
 
-After COUNT samples it pauses PAUSE_S seconds (the node's input goes stale) and then sends COUNT
-more, so the diagnostics show the level go to STALE and back to OK. The types are declared here
+It also publishes rosgraph_msgs/msg/Clock on rt/clock, the node running under use_sim_time: a
+tick with each sample's stamp, and every 10 ms of a pause. After COUNT samples it pauses PAUSE_S
+seconds (the clock runs on, the node's input goes stale) and then sends COUNT more, so the
+diagnostics show the level go to STALE and back to OK, stamped with the simulated time. It
+subscribes the status topic (DiagnosticStatus) as well. The types are declared here
 from ROS 2's .msg layouts and DDS type names, not from the node's Rust structs.
 
 usage: dds_peer.py DOMAIN MODEL.pt ROW COUNT PAUSE_S
@@ -94,6 +97,11 @@ class DiagnosticArray(IdlStruct, typename="diagnostic_msgs::msg::dds_::Diagnosti
     status: sequence[DiagnosticStatus]
 
 
+@dataclass
+class Clock(IdlStruct, typename="rosgraph_msgs::msg::dds_::Clock_"):
+    clock: Time
+
+
 JOINTS = ["left_hip", "left_knee", "right_hip", "right_knee"]
 
 
@@ -119,33 +127,44 @@ def main():
     trajectories = DataReader(
         dp, Topic(dp, "rt/synthetic_therapist_controller/joint_trajectory", JointTrajectory, qos=qos), qos=qos)
     diagnostics = DataReader(dp, Topic(dp, "rt/diagnostics", DiagnosticArray, qos=qos), qos=qos)
-    readers = [reader, trajectories, diagnostics]
+    statuses = DataReader(dp, Topic(dp, "rt/synthetic_therapist/status", DiagnosticStatus, qos=qos), qos=qos)
+    clock = DataWriter(dp, Topic(dp, "rt/clock", Clock, qos=qos), qos=qos)
+    readers = [reader, trajectories, diagnostics, statuses]
     deadline = time.monotonic() + 30
-    while not (writer.get_matched_subscriptions() and all(r.get_matched_publications() for r in readers)):
+    while not (writer.get_matched_subscriptions() and clock.get_matched_subscriptions()
+               and all(r.get_matched_publications() for r in readers)):
         if time.monotonic() > deadline:
             sys.exit("dds_peer: the node was not discovered within 30 s")
         time.sleep(0.02)
     time.sleep(0.3)
 
-    sent, received, windows, arrays = [], [], [], []
+    sent, received, windows, arrays, status_msgs = [], [], [], [], []
 
     def take():
-        nonlocal received, windows, arrays
+        nonlocal received, windows, arrays, status_msgs
         received += reader.take(N=64)
         windows += trajectories.take(N=64)
         arrays += [(time.monotonic(), a) for a in diagnostics.take(N=16)]
+        status_msgs += statuses.take(N=16)
+
+    def tick(ns):
+        clock.write(Clock(Time(ns // 10**9, ns % 10**9)))
 
     base_ns = 200 * 10**9
     # Two bursts of COUNT samples with a silence between (the stamps jump with it).
     for i in range(2 * count):
         if i == count:
-            end = time.monotonic() + pause_s
-            while time.monotonic() < end:
+            # Simulated time runs on through the pause: the input goes stale on /clock time.
+            last_ns = base_ns + (count - 1) * 3_003_003
+            start = time.monotonic()
+            while time.monotonic() < start + pause_s:
+                tick(last_ns + int((time.monotonic() - start) * 1e9))
                 take()
                 time.sleep(0.01)
         s = sample(i)
         sent.append(s)
         ns = base_ns + i * 3_003_003 + (i >= count) * int(pause_s * 1e9)
+        tick(ns)
         writer.write(JointState(Header(Time(ns // 10**9, ns % 10**9), ""), JOINTS, s[:4], s[4:], []))
         take()
         time.sleep(0.003)
@@ -200,7 +219,10 @@ def main():
                                "hardware_id": s.hardware_id,
                                "values": {kv.key: kv.value for kv in s.values}} for s in a.status]}
                   for at, a in arrays]
+    out_statuses = [{"level": int(s.level), "keys": [kv.key for kv in s.values]} for s in status_msgs]
     print(json.dumps({"sent": sent, "received": out, "trajectories": out_windows, "diagnostics": out_arrays,
+                      "statuses": out_statuses, "base_ns": base_ns,
+                      "last_ns": base_ns + (2 * count - 1) * 3_003_003 + int(pause_s * 1e9),
                       "torch_max_abs_diff": max_diff, "trajectory_torch_max_abs_diff": traj_diff}))
 
 
