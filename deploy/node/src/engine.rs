@@ -487,14 +487,23 @@ impl<P: Predictor> Engine<P> {
             out.map_err(|_| Fault::ModelError)?;
             return Ok(std::array::from_fn(|i| self.row_out[i] as f64));
         }
-        let out = self
+        let values = self.window_rows(row, row)?;
+        Ok(std::array::from_fn(|i| values[i] as f64))
+    }
+
+    /// Rows `first..=last` of the window module's output for the current window (it allocates:
+    /// the path without the native kernel or a row module).
+    fn window_rows(&mut self, first: usize, last: usize) -> Result<Vec<f32>, Fault> {
+        let mut out = self
             .predictor
             .predict(&self.window)
             .map_err(|_| Fault::ModelError)?;
-        let values = out
-            .get(row * FEATURES..(row + 1) * FEATURES)
-            .ok_or(Fault::ModelError)?;
-        Ok(std::array::from_fn(|i| values[i] as f64))
+        if out.len() < (last + 1) * FEATURES {
+            return Err(Fault::ModelError);
+        }
+        out.truncate((last + 1) * FEATURES);
+        out.drain(..first * FEATURES);
+        Ok(out)
     }
 }
 
@@ -512,14 +521,8 @@ impl<P: Predictor> Engine<P> {
         {
             Some(out) => out.map_err(|_| Fault::ModelError)?,
             None => {
-                let out = self
-                    .predictor
-                    .predict(&self.window)
-                    .map_err(|_| Fault::ModelError)?;
-                let rows = out
-                    .get(first * FEATURES..(last + 1) * FEATURES)
-                    .ok_or(Fault::ModelError)?;
-                self.rows_out.copy_from_slice(rows);
+                let rows = self.window_rows(first, last)?;
+                self.rows_out.copy_from_slice(&rows);
             }
         }
         if !self.rows_out.iter().all(|v| v.is_finite()) {

@@ -41,7 +41,7 @@ pub struct Report {
     pub dropped: u64,
 }
 
-fn dds<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> NodeError + '_ {
+pub(crate) fn dds<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> NodeError + '_ {
     move |e| NodeError::Dds(format!("{what}: {e:?}"))
 }
 

@@ -5,7 +5,7 @@
 
 use crate::error::NodeError;
 use crate::msg::{self, Clock, JointState};
-use crate::node::{context, reliable_qos};
+use crate::node::{context, dds, reliable_qos};
 use crate::params::split_topic;
 use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions};
 use std::path::PathBuf;
@@ -43,10 +43,6 @@ pub struct PlayReport {
     pub wall_s: f64,
     /// Subscribers of the samples when publishing started.
     pub subscribers: usize,
-}
-
-fn dds<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> NodeError + '_ {
-    move |e| NodeError::Dds(format!("{what}: {e:?}"))
 }
 
 fn topic(name: &str, key: &str) -> Result<Name, NodeError> {

@@ -157,8 +157,8 @@ fn python_cyclonedds_peer_receives_the_models_predictions() {
 }
 
 /// Every trajectory holds the model's rows from the horizon to the last (row 49), at each
-/// horizon's time: equal to the node's own kernel on that window (to 1e-6) and to tch and
-/// torch.jit to the two implementations' bound; one trajectory per prediction.
+/// horizon's time: exactly the node's own kernel's f32 rows on that window, and tch's and
+/// torch.jit's to the two implementations' bound; one trajectory per prediction.
 fn check_trajectories(peer: &serde_json::Value, sent: &[Vec<f32>], model_path: &Path, predictions: usize) {
     let windows = peer["trajectories"].as_array().unwrap();
     assert_eq!(windows.len(), predictions, "one trajectory per prediction");
@@ -176,7 +176,7 @@ fn check_trajectories(peer: &serde_json::Value, sent: &[Vec<f32>], model_path: &
     let model = Model::load(model_path).unwrap();
     let first = 24 + HORIZON;
     let period_ns = 1e9 / 333.0;
-    let (mut own, mut tch) = (0.0f64, 0.0f64);
+    let (mut differ, mut values, mut tch) = (0usize, 0usize, 0.0f64);
     for w in windows {
         let i = w["index"].as_u64().unwrap() as usize;
         assert_eq!(w["joint_names"], serde_json::json!(dds::JOINTS));
@@ -192,19 +192,26 @@ fn check_trajectories(peer: &serde_json::Value, sent: &[Vec<f32>], model_path: &
             for f in 0..8 {
                 let got = p["values"][f].as_f64().unwrap();
                 let at = (first + k) * 8 + f;
-                own = own.max((got - ours[at] as f64).abs());
+                // The f32 the kernel computed, sent as f64 (JSON may round the f64's last bit).
+                differ += (got as f32 != ours[at]) as usize;
+                values += 1;
                 tch = tch.max((got - theirs[at] as f64).abs());
             }
         }
     }
-    assert!(own <= 1e-6, "trajectory vs the node's kernel: {own}");
+    assert_eq!(
+        differ, 0,
+        "trajectory values that are not the node's kernel's, of {values}"
+    );
     assert!(tch <= f64::from(LSTM_OUTPUT), "trajectory vs tch: {tch}");
     let torch = peer["trajectory_torch_max_abs_diff"].as_f64().unwrap();
     assert!(
         torch <= f64::from(LSTM_OUTPUT),
         "trajectory vs torch.jit: {torch}"
     );
-    eprintln!("trajectory points vs the node's kernel {own:.1e}, vs tch {tch:.1e}, vs torch.jit {torch:.1e}");
+    eprintln!(
+        "trajectory: {values} values equal to the node's kernel's, vs tch {tch:.1e}, vs torch.jit {torch:.1e}"
+    );
 }
 
 /// `/diagnostics` carries one status named after the node, with every key, the model's hash,
