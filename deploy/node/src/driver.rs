@@ -56,7 +56,7 @@ pub struct Driver<P> {
 
 impl<P: Predictor> Driver<P> {
     /// `start` is the engine's time zero (arrivals are measured from it); `identity` names the
-    /// node and its model in the status. The trajectory is published when `trajectory` is on.
+    /// node and its model in the status. A trajectory is made when `publish_trajectory` is on.
     pub fn new(engine: Engine<P>, start: Instant, identity: impl Into<Identity>) -> Driver<P> {
         let identity = identity.into();
         let joints = engine.layout().joints.clone();
@@ -64,10 +64,9 @@ impl<P: Predictor> Driver<P> {
         let mut prediction = msg::prediction_msg(Time::default(), &joints, &[0.0; 8]);
         prediction.header.frame_id.reserve(16);
         let torque = msg::torque_msg(Time::default(), &joints, &[0.0; 4]);
-        let trajectory = engine.trajectory_enabled().then(|| {
-            let layout = engine.layout();
-            TrajectoryBuilder::new(&joints, layout.rate_hz, layout.max_future_distance + 1)
-        });
+        let trajectory = engine
+            .trajectory_enabled()
+            .then(|| TrajectoryBuilder::new(engine.layout()));
         Driver {
             status: StatusBuilder::new(engine.kernel(), &identity, STATUS_WINDOW),
             trajectory,

@@ -505,9 +505,7 @@ impl<P: Predictor> Engine<P> {
         out.drain(..first * FEATURES);
         Ok(out)
     }
-}
 
-impl<P: Predictor> Engine<P> {
     /// The rows from the horizon to the last (the trajectory) of the window last answered: one
     /// kernel run to the last row, or the window module.
     fn run_model_rows(&mut self) -> Result<(), Fault> {

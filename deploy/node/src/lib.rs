@@ -46,5 +46,5 @@ pub use latency::{histogram, summarize, Latencies, Summary};
 pub use package::{package, PackageReport};
 pub use params::{Kernel, Params, Valid, TEMPLATE as PARAMS_TEMPLATE};
 pub use realtime::Realtime;
-pub use status::{status, Identity};
+pub use status::Identity;
 pub use torque::SpringDamper;

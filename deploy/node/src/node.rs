@@ -286,11 +286,7 @@ pub fn run(mut bundle: Bundle, valid: &Valid, stop: &AtomicBool) -> Result<Repor
     valid.realtime.apply_process()?;
     bundle.warm_up(valid.params.kernel, WARM_UP_RUNS)?;
     let layout = bundle.layout.clone();
-    let identity = crate::status::Identity {
-        node_name: valid.params.node_name.clone(),
-        hardware_id: bundle.model_path.display().to_string(),
-        model_sha256: bundle.sha256.clone(),
-    };
+    let identity = crate::status::Identity::of(&valid.params.node_name, &bundle);
     let future_distance = Arc::new(AtomicUsize::new(valid.params.future_distance));
     // The DDS participant's threads and the spinner start under normal scheduling: a thread
     // inherits its creator's policy, so the real-time policy is given only after them.

@@ -103,16 +103,12 @@ pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -
     let period = Duration::from_secs_f64(1.0 / layout.rate_hz);
     let period_s = period.as_secs_f64();
     let p = &valid.params;
-    let identity = Identity {
-        node_name: p.node_name.clone(),
-        hardware_id: bundle.model_path.display().to_string(),
-        model_sha256: bundle.sha256.clone(),
-    };
+    let identity = Identity::of(&p.node_name, &bundle);
     let mut engine = bundle.into_engine(valid)?;
     let mut statuses = StatusBuilder::new(engine.kernel(), &identity, 1000);
     let mut trajectory = engine
         .trajectory_enabled()
-        .then(|| TrajectoryBuilder::new(&joints, layout.rate_hz, layout.max_future_distance + 1));
+        .then(|| TrajectoryBuilder::new(&layout));
     let mut recorder = opts.out.as_deref().map(Recorder::create).transpose()?;
     let t0 = rec.input[0].0;
     let ns = |t: f64| ((t.max(0.0)) * 1e9).round() as u64;

@@ -70,6 +70,17 @@ pub struct Identity {
     pub model_sha256: String,
 }
 
+impl Identity {
+    /// The node `node_name` running `bundle`: its model file as the hardware, and its hash.
+    pub fn of(node_name: &str, bundle: &crate::bundle::Bundle) -> Identity {
+        Identity {
+            node_name: node_name.into(),
+            hardware_id: bundle.model_path.display().to_string(),
+            model_sha256: bundle.sha256.clone(),
+        }
+    }
+}
+
 /// A test's or a tool's identity: `name` as node and hardware, no model hash.
 impl From<&str> for Identity {
     fn from(name: &str) -> Identity {
@@ -209,17 +220,4 @@ impl StatusBuilder {
         debug_assert_eq!(i, KEYS.len());
         Shared(Arc::clone(&self.msg))
     }
-}
-
-/// The status of `engine` as a new message (replay and tests; the node rewrites one in place
-/// with [`StatusBuilder`]).
-pub fn status<P: Predictor>(
-    engine: &Engine<P>,
-    latencies: &Latencies,
-    identity: &Identity,
-) -> DiagnosticStatus {
-    let mut b = StatusBuilder::new(engine.kernel(), identity, 0);
-    let shared = b.update(engine, latencies, Extra::default());
-    drop(b);
-    Arc::try_unwrap(shared.0).unwrap_or_else(|a| (*a).clone())
 }

@@ -9,6 +9,7 @@
 //! following the trajectory is never ahead of the guard. [`TrajectoryBuilder`] rewrites one
 //! message in place: publishing a trajectory allocates nothing after start-up.
 
+use crate::bundle::Layout;
 use crate::guard::{Limits, Output};
 use crate::msg::{Header, JointTrajectory, JointTrajectoryPoint, RosDuration, Shared, Time};
 use dyad_torchscript::FEATURES;
@@ -23,8 +24,8 @@ pub struct TrajectoryBuilder {
 }
 
 impl TrajectoryBuilder {
-    /// For `joints` at `rate_hz`, with room for `max_points` points.
-    pub fn new(joints: &[String; 4], rate_hz: f64, max_points: usize) -> TrajectoryBuilder {
+    /// For a bundle of `layout`: its joints and rate, room for every horizon it predicts.
+    pub fn new(layout: &Layout) -> TrajectoryBuilder {
         let point = || JointTrajectoryPoint {
             positions: Vec::with_capacity(4),
             velocities: Vec::with_capacity(4),
@@ -32,25 +33,24 @@ impl TrajectoryBuilder {
             effort: Vec::new(),
             time_from_start: RosDuration::default(),
         };
-        let max_points = max_points.max(1);
+        let max_points = layout.max_future_distance + 1;
         TrajectoryBuilder {
             msg: Arc::new(JointTrajectory {
                 header: Header {
                     stamp: Time::default(),
                     frame_id: String::new(),
                 },
-                joint_names: joints.to_vec(),
+                joint_names: layout.joints.to_vec(),
                 points: Vec::with_capacity(max_points),
             }),
             spare: (0..max_points).map(|_| point()).collect(),
-            period_ns: 1e9 / rate_hz,
+            period_ns: 1e9 / layout.rate_hz,
         }
     }
 
     /// The trajectory for an answer stamped `stamp` at horizon `future_distance`: `rows` (the
     /// model's rows from that horizon on, `FEATURES` values each, already limited with
-    /// [`limit_rows`]) when the
-    /// guard published them fresh, else the guarded `output` alone.
+    /// [`limit_rows`]) when the guard published them fresh, else the guarded `output` alone.
     pub fn update(
         &mut self,
         stamp: Time,
@@ -61,29 +61,19 @@ impl TrajectoryBuilder {
         let msg = Arc::make_mut(&mut self.msg);
         msg.header.stamp = stamp;
         self.spare.extend(msg.points.drain(..).rev());
-        let mut put = |k: usize, state: &mut dyn Iterator<Item = f64>| {
+        let fresh = rows.filter(|_| !output.held && !output.step_limited);
+        // The guarded output is one row of the same layout.
+        for (i, row) in fresh.unwrap_or(&output.state).chunks_exact(FEATURES).enumerate() {
             let Some(mut p) = self.spare.pop() else {
-                return;
+                break;
             };
             p.positions.clear();
+            p.positions.extend_from_slice(&row[..4]);
             p.velocities.clear();
-            for (i, v) in state.enumerate() {
-                if i < 4 {
-                    p.positions.push(v);
-                } else {
-                    p.velocities.push(v);
-                }
-            }
-            p.time_from_start = RosDuration::from_nanos((k as f64 * self.period_ns).round() as i64);
+            p.velocities.extend_from_slice(&row[4..]);
+            let k = (future_distance + i) as f64;
+            p.time_from_start = RosDuration::from_nanos((k * self.period_ns).round() as i64);
             msg.points.push(p);
-        };
-        match rows.filter(|_| !output.held && !output.step_limited) {
-            Some(rows) => {
-                for (i, row) in rows.chunks_exact(FEATURES).enumerate() {
-                    put(future_distance + i, &mut row.iter().copied());
-                }
-            }
-            None => put(future_distance, &mut output.state.iter().copied()),
         }
         Shared(Arc::clone(&self.msg))
     }
@@ -104,8 +94,8 @@ pub fn limit_rows(rows: &mut [f64], limits: &Limits) {
 mod tests {
     use super::*;
 
-    fn joints() -> [String; 4] {
-        ["a", "b", "c", "d"].map(String::from)
+    fn layout() -> Layout {
+        Layout::authors(-24).unwrap()
     }
 
     fn fresh(state: [f64; 8]) -> Output {
@@ -119,12 +109,12 @@ mod tests {
 
     #[test]
     fn points_follow_the_horizon_at_the_streams_rate() {
-        let mut b = TrajectoryBuilder::new(&joints(), 333.0, 26);
+        let mut b = TrajectoryBuilder::new(&layout());
         let rows: Vec<f64> = (0..3 * FEATURES).map(|i| i as f64).collect();
         let m = b.update(Time::from_nanos(7), 2, &fresh([0.0; 8]), Some(&rows));
         let m = &m.0;
         assert_eq!(m.header.stamp, Time::from_nanos(7));
-        assert_eq!(m.joint_names, joints());
+        assert_eq!(m.joint_names, layout().joints);
         assert_eq!(m.points.len(), 3);
         assert_eq!(m.points[0].time_from_start, RosDuration::from_nanos(6_006_006));
         assert_eq!(m.points[2].time_from_start, RosDuration::from_nanos(12_012_012));
@@ -134,7 +124,7 @@ mod tests {
 
     #[test]
     fn a_held_or_ramping_output_is_the_whole_trajectory() {
-        let mut b = TrajectoryBuilder::new(&joints(), 333.0, 26);
+        let mut b = TrajectoryBuilder::new(&layout());
         let rows = vec![0.5f64; 10 * FEATURES];
         let state = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0];
         for out in [
