@@ -52,6 +52,7 @@ fn stage_accepts(section: &str, line: &str) -> bool {
                 minutes: t.minutes,
                 seed: t.seed,
                 format: dyad_sim::OutputFormat::Csv,
+                therapist: t.therapist,
             }
             .validate()
             .is_ok()

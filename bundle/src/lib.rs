@@ -14,6 +14,7 @@ mod file;
 mod format;
 mod golden;
 mod manifest;
+mod patient;
 #[cfg(any(test, feature = "testing"))]
 pub mod testing;
 #[cfg(test)]
@@ -24,6 +25,10 @@ pub use error::BundleError;
 pub use format::{FormatVersion, FORMAT_NAME};
 pub use golden::{Golden, GoldenEntry, Windows};
 pub use manifest::{feature_names, Horizon, Manifest, Metrics, Native, RowModules, Training, Units};
+pub use patient::{
+    add_calibration, calibration_file, check_patient, CalibrationMethod, CalibrationRef, Correction,
+    PatientCalibration, CALIBRATION_DIR, CALIBRATION_FORMAT,
+};
 
 /// Samples per window (150 ms at 333 Hz): every module in a bundle takes `[B][WINDOW][FEATURES]`.
 pub const WINDOW: usize = 50;

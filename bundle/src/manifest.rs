@@ -48,6 +48,9 @@ pub struct Manifest {
     /// Absent in bundles from before package stage 4.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub native: Option<Native>,
+    /// Per-patient calibrations by patient id (issue 21); absent when the bundle has none.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub calibrations: BTreeMap<String, crate::CalibrationRef>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

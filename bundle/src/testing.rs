@@ -47,5 +47,6 @@ pub fn manifest() -> Manifest {
         golden: "golden.json".into(),
         row_modules: None,
         native: None,
+        calibrations: Default::default(),
     }
 }

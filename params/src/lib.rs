@@ -4,9 +4,10 @@
 //! runs; the stage crates call the same functions when they validate their own parameters, so
 //! `dyad queue` refuses exactly what a stage would refuse minutes into a run.
 //!
-//! Light on purpose (serde and thiserror only): the runner, the store and the API depend on it
+//! Light on purpose (serde, thiserror and the serde-only `dyad-calibration`): the runner, the store and the API depend on it
 //! without linking libtorch or polars.
 
+pub mod calibrate;
 mod error;
 pub mod forcefield;
 pub mod gmm;
@@ -74,5 +75,6 @@ validate_by_check!(
     package::PackageParams,
     gmm::GmmStage,
     lstm::LstmStage,
-    simulate::SimulateDataset
+    simulate::SimulateDataset,
+    calibrate::CalibrateParams
 );

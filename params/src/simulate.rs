@@ -8,6 +8,28 @@ pub const MAX_SESSIONS: i64 = 20;
 pub const MIN_MINUTES: f64 = 1.0;
 pub const MAX_MINUTES: f64 = 120.0;
 
+/// Who the simulated therapists are (issue 21.5).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TherapistMode {
+    /// One therapist for every dyad, as in the paper: the same reaction delays, motor noise,
+    /// joint impedance and foot delay; what depends on the patient (offsets, gains,
+    /// overcompensation) stays per dyad.
+    #[default]
+    Shared,
+    /// Every dyad its own therapist: every trait drawn per dyad (before issue 21).
+    PerDyad,
+}
+
+impl TherapistMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            TherapistMode::Shared => "shared",
+            TherapistMode::PerDyad => "per_dyad",
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimulateDataset {
@@ -16,6 +38,9 @@ pub struct SimulateDataset {
     pub minutes: f64,
     #[serde(default = "crate::default_seed")]
     pub seed: u64,
+    /// `shared` (default) or `per_dyad`.
+    #[serde(default)]
+    pub therapist: TherapistMode,
 }
 
 impl SimulateDataset {

@@ -4,6 +4,7 @@
 //! stage's own range checks from `dyad-params`, the ones the stage itself runs, naming the key.
 //! Both happen before anything runs.
 
+use dyad_params::calibrate::CalibrateParams;
 use dyad_params::forcefield::ForcefieldParams;
 use dyad_params::gmm::GmmStage;
 use dyad_params::ingest::IngestParams;
@@ -62,6 +63,8 @@ pub struct Experiment {
     pub forcefield: Option<ForcefieldParams>,
     pub windows: Option<WindowParams>,
     pub lstm: Option<LstmStage>,
+    /// Per-patient calibration of the folds (issue 21).
+    pub calibrate: Option<CalibrateParams>,
     pub package: Option<PackageParams>,
     /// Where the jobs run (default: child processes of the runner).
     #[serde(default)]
@@ -137,7 +140,7 @@ impl Experiment {
             }
         }
         // Each table needs the one it reads from.
-        let needs: [(&str, bool, bool, &str); 8] = [
+        let needs: [(&str, bool, bool, &str); 9] = [
             (
                 "segment",
                 self.segment.is_some(),
@@ -181,6 +184,12 @@ impl Experiment {
                 "add a [windows] table: the folds train on its windows",
             ),
             (
+                "calibrate",
+                self.calibrate.is_some(),
+                self.lstm.is_some(),
+                "add an [lstm] table: calibration corrects its folds",
+            ),
+            (
                 "package",
                 self.package.is_some(),
                 self.lstm.is_some(),
@@ -208,11 +217,28 @@ impl Experiment {
             ("forcefield", self.forcefield.as_ref().map(|t| t.check())),
             ("windows", self.windows.as_ref().map(|t| t.check())),
             ("lstm", self.lstm.as_ref().map(|t| t.check())),
+            ("calibrate", self.calibrate.as_ref().map(|t| t.check())),
             ("package", self.package.as_ref().map(|t| t.check())),
         ];
         for (section, checked) in checks {
             if let Some(r) = checked {
                 in_section(path, section, r)?;
+            }
+        }
+        if let (Some(p), Some(c)) = (&self.package, &self.calibrate) {
+            if !c.methods.contains(&p.calibration_method) {
+                return bad(
+                    "package.calibration_method",
+                    format!("{:?}", p.calibration_method.name()),
+                    "use one of calibrate.methods: the bundle carries calibrations the calibrate stage fitted",
+                );
+            }
+            if p.fold != "all" && !c.seconds.contains(&p.calibration_seconds) {
+                return bad(
+                    "package.calibration_seconds",
+                    p.calibration_seconds.to_string(),
+                    "use one of calibrate.seconds above 0: the held-out patient's calibration at that span goes into the bundle",
+                );
             }
         }
         if let Some((key, value, fix)) = self.executor.slurm.invalid() {

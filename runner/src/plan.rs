@@ -23,12 +23,13 @@ pub enum Stage {
     Forcefield,
     Windows,
     Lstm,
+    Calibrate,
     Evaluate,
     Package,
 }
 
 impl Stage {
-    pub const ALL: [Stage; 12] = [
+    pub const ALL: [Stage; 13] = [
         Stage::Simulate,
         Stage::Ingest,
         Stage::Sync,
@@ -39,6 +40,7 @@ impl Stage {
         Stage::Forcefield,
         Stage::Windows,
         Stage::Lstm,
+        Stage::Calibrate,
         Stage::Evaluate,
         Stage::Package,
     ];
@@ -55,6 +57,7 @@ impl Stage {
             Stage::Forcefield => "forcefield",
             Stage::Windows => "windows",
             Stage::Lstm => "lstm",
+            Stage::Calibrate => "calibrate",
             Stage::Evaluate => "evaluate",
             Stage::Package => "package",
         }
@@ -312,6 +315,24 @@ pub fn plan(e: &Experiment) -> std::io::Result<Vec<PlannedJob>> {
             fold_jobs.iter().map(|(n, i)| (format!("fold_{n}"), *i)).collect();
         // The windows too: the baselines are scored on each fold's own test windows.
         deps.push(("windows".into(), windows));
+        if let Some(c) = &e.calibrate {
+            let mut params = serde_json::to_value(c).expect("calibrate params serialise");
+            params
+                .as_object_mut()
+                .expect("an object")
+                .insert("dyads".into(), serde_json::json!(dyads));
+            let keys: Vec<&ContentHash> = deps.iter().map(|(_, i)| &jobs[*i].key).collect();
+            let key = key_of(Stage::Calibrate, &params, &keys);
+            jobs.push(PlannedJob {
+                name: "calibrate".into(),
+                stage: Stage::Calibrate,
+                params,
+                deps: deps.clone(),
+                raw_input: None,
+                key,
+            });
+            deps.push(("calibrate".into(), jobs.len() - 1));
+        }
         if let Some(sim) = source {
             deps.push(("truth".into(), sim));
         }
@@ -338,20 +359,22 @@ pub fn plan(e: &Experiment) -> std::io::Result<Vec<PlannedJob>> {
                 })?;
             let evaluate = jobs.len() - 1;
             let params = serde_json::to_value(p).expect("package params serialise");
-            let key = key_of(
-                Stage::Package,
-                &params,
-                &[&jobs[model].key, &jobs[windows].key, &jobs[evaluate].key],
-            );
+            let mut deps = vec![
+                ("model".into(), model),
+                ("windows".into(), windows),
+                ("evaluate".into(), evaluate),
+            ];
+            // The per-patient calibrations, when the experiment fits them.
+            if let Some(c) = jobs.iter().position(|j| j.stage == Stage::Calibrate) {
+                deps.push(("calibrate".into(), c));
+            }
+            let keys: Vec<&ContentHash> = deps.iter().map(|(_, i)| &jobs[*i].key).collect();
+            let key = key_of(Stage::Package, &params, &keys);
             jobs.push(PlannedJob {
                 name: "package".into(),
                 stage: Stage::Package,
                 params,
-                deps: vec![
-                    ("model".into(), model),
-                    ("windows".into(), windows),
-                    ("evaluate".into(), evaluate),
-                ],
+                deps,
                 raw_input: None,
                 key,
             });

@@ -82,6 +82,11 @@ pub fn run(spec_path: &Path) -> anyhow::Result<()> {
             dyad_windows::windows_stage,
         ),
         Stage::Lstm => call(&spec, dyad_lstm::LstmJob::validate, dyad_lstm::lstm_stage),
+        Stage::Calibrate => call(
+            &spec,
+            dyad_calibrate::CalibrateJob::validate,
+            dyad_calibrate::calibrate_stage,
+        ),
         Stage::Evaluate => call(
             &spec,
             dyad_evaluate::EvaluateParams::validate,

@@ -13,8 +13,9 @@ impl RobotSide for Node {
     }
 
     fn open(&self, bundle: &Path) -> Result<Opened, String> {
-        let b =
+        let mut b =
             dyad_node::Bundle::open(&dyad_node::Source::Bundle(bundle.into())).map_err(|e| e.to_string())?;
+        b.check_calibrations().map_err(|e| e.to_string())?;
         Ok(Opened {
             module_max_abs_diff: b.golden_max_abs_diff,
             native: b

@@ -54,6 +54,25 @@ impl RowBand {
     }
 }
 
+/// The held-out patients' rMSE after calibrating on their first `seconds` with `method`
+/// (`none`: the fold's model as trained), on test windows after the longest span.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CalibratedTable {
+    pub seconds: String,
+    pub method: String,
+    /// One per leave-one-out fold.
+    pub rows: Vec<TableRow>,
+    pub loo_position: Option<(f64, f64)>,
+    pub loo_velocity: Option<(f64, f64)>,
+}
+
+/// The all-dyads model with one correction per known patient (`method`), or without (`none`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct IdentityRow {
+    pub method: String,
+    pub row: TableRow,
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct StTable {
     pub rows: Vec<TableRow>,
@@ -65,6 +84,12 @@ pub struct StTable {
     pub baselines: Vec<BaselineTable>,
     /// In fold order, then by first and last row.
     pub row_bands: Vec<RowBand>,
+    /// Per-patient calibration of the leave-one-out folds, by span then method (none first).
+    pub calibrated: Vec<CalibratedTable>,
+    /// The baselines on the calibration's test windows.
+    pub calibrated_baselines: Vec<BaselineTable>,
+    /// The all-dyads model without and with identity.
+    pub identity: Vec<IdentityRow>,
 }
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -120,7 +145,21 @@ fn across_folds(rows: &[TableRow]) -> (MeanStd, MeanStd) {
 
 /// The metric keys the table reads; other rows are skipped, so a reader may fetch only these
 /// (the HTTP API does, for speed) and still get the same table.
-pub const TABLE_KEYS: [&str; 4] = ["st_rmse", "st_baseline_rmse", "noise_floor", "st_rmse_rows"];
+pub const TABLE_KEYS: [&str; 7] = [
+    "st_rmse",
+    "st_baseline_rmse",
+    "noise_floor",
+    "st_rmse_rows",
+    "st_calibrated_rmse",
+    "st_calibrated_baseline_rmse",
+    "st_identity_rmse",
+];
+
+/// How calibration rows sort: spans by their seconds, then `none` before the methods.
+fn calibration_order(seconds: &str, method: &str) -> (u64, bool, String) {
+    let s = seconds.parse::<f64>().map_or(u64::MAX, |s| (s * 1000.0) as u64);
+    (s, method != "none", method.to_string())
+}
 
 /// The table from `(key, value, labels JSON)` metric rows (`st_rmse`, `st_baseline_rmse`,
 /// `noise_floor`, `st_rmse_rows`); `None` when the run has no `st_rmse` metrics.
@@ -130,6 +169,10 @@ pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) 
     let mut floor = [[f64::NAN; 4]; 2];
     // (fold, rows) → (horizon, [position, velocity]).
     let mut bands: BTreeMap<(String, String), (Option<i64>, [f64; 2])> = BTreeMap::new();
+    // (seconds, method) → per fold; baseline → per fold; method → the all-dyads row.
+    let mut calibrated: BTreeMap<(String, String), PerFold> = BTreeMap::new();
+    let mut calibrated_baselines: BTreeMap<String, PerFold> = BTreeMap::new();
+    let mut identity: BTreeMap<String, PerFold> = BTreeMap::new();
     for (key, value, labels) in metrics {
         if !TABLE_KEYS.contains(&key) {
             continue;
@@ -157,6 +200,33 @@ pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) 
                 band.0 = l.get("horizon").and_then(|h| h.parse().ok());
                 band.1[q] = value;
             }
+            ("st_calibrated_rmse", Some(j)) => {
+                let at = (
+                    l.get("seconds").cloned().unwrap_or_default(),
+                    l.get("method").cloned().unwrap_or_default(),
+                );
+                calibrated
+                    .entry(at)
+                    .or_default()
+                    .entry(fold())
+                    .or_insert([[f64::NAN; 4]; 2])[q][j - 1] = value
+            }
+            ("st_calibrated_baseline_rmse", Some(j)) => {
+                let name = l.get("baseline").cloned().unwrap_or_default();
+                calibrated_baselines
+                    .entry(name)
+                    .or_default()
+                    .entry(fold())
+                    .or_insert([[f64::NAN; 4]; 2])[q][j - 1] = value
+            }
+            ("st_identity_rmse", Some(j)) => {
+                let method = l.get("method").cloned().unwrap_or_default();
+                identity
+                    .entry(method)
+                    .or_default()
+                    .entry(fold())
+                    .or_insert([[f64::NAN; 4]; 2])[q][j - 1] = value
+            }
             ("noise_floor", Some(j)) => {
                 let q = (l.get("unit").map(String::as_str) == Some("rad/s")) as usize;
                 floor[q][j - 1] = value.to_degrees();
@@ -176,19 +246,49 @@ pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) 
     let (fp, fv) = (floor_mean(0), floor_mean(1));
     let rows = fold_rows(rmse, fp, fv);
     let (loo_position, loo_velocity) = across_folds(&rows);
-    let baselines = baselines
+    let baseline_tables = |b: BTreeMap<String, PerFold>| -> Vec<BaselineTable> {
+        b.into_iter()
+            .map(|(baseline, per_fold)| {
+                let rows = fold_rows(per_fold, fp, fv);
+                let (loo_position, loo_velocity) = across_folds(&rows);
+                BaselineTable {
+                    baseline,
+                    rows,
+                    loo_position,
+                    loo_velocity,
+                }
+            })
+            .collect()
+    };
+    let baselines = baseline_tables(baselines);
+    let calibrated_baselines = baseline_tables(calibrated_baselines);
+    let mut calibrated: Vec<CalibratedTable> = calibrated
         .into_iter()
-        .map(|(baseline, per_fold)| {
+        .map(|((seconds, method), per_fold)| {
             let rows = fold_rows(per_fold, fp, fv);
             let (loo_position, loo_velocity) = across_folds(&rows);
-            BaselineTable {
-                baseline,
+            CalibratedTable {
+                seconds,
+                method,
                 rows,
                 loo_position,
                 loo_velocity,
             }
         })
         .collect();
+    calibrated.sort_by_key(|c| calibration_order(&c.seconds, &c.method));
+    let mut identity: Vec<IdentityRow> = identity
+        .into_iter()
+        .flat_map(|(method, per_fold)| {
+            fold_rows(per_fold, fp, fv)
+                .into_iter()
+                .map(move |row| IdentityRow {
+                    method: method.clone(),
+                    row,
+                })
+        })
+        .collect();
+    identity.sort_by_key(|r| calibration_order("0", &r.method));
     let mut row_bands: Vec<RowBand> = bands
         .into_iter()
         .map(|((fold, rows), (horizon, [p, v]))| RowBand {
@@ -208,6 +308,9 @@ pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) 
         noise_floor_velocity_deg_s: fv,
         baselines,
         row_bands,
+        calibrated,
+        calibrated_baselines,
+        identity,
     })
 }
 
@@ -284,6 +387,78 @@ impl StTable {
             s += &format!("\nnoise floor of the simulated therapist: {p:.2} deg, {v:.2} deg/s (mean of the four joints)\n");
         }
         s += &self.row_bands_markdown("all");
+        s += &self.calibration_markdown();
+        s
+    }
+
+    /// The per-patient rows: novel patients per span and method, then known patients.
+    fn calibration_markdown(&self) -> String {
+        let mut s = String::new();
+        let ratio = |v: f64, f: Option<f64>| f.map_or("–".to_string(), |f| format!("{:.2}×", v / f));
+        let pm = |m: Option<(f64, f64)>| m.map_or("–".to_string(), |(m, s)| format!("{m:.2} ± {s:.2}"));
+        if let Some(first) = self.calibrated.first() {
+            let folds: Vec<&str> = first.rows.iter().map(|r| r.fold.as_str()).collect();
+            let longest = self
+                .calibrated
+                .iter()
+                .map(|c| c.seconds.as_str())
+                .max_by(|a, b| calibration_order(a, "").cmp(&calibration_order(b, "")))
+                .unwrap_or("0");
+            s += &format!(
+                "\nCalibrated to the held-out patient on its first seconds with the therapist (test windows: those after its first {longest} s, the same for every span; 0 s is the fold's model as trained), position per fold:\n\n\
+                 | span | method | position (deg) | velocity (deg/s) | pos / floor | vel / floor | {} |\n|---|---|---|---|---|---|{}\n",
+                folds.join(" | "),
+                "---|".repeat(folds.len())
+            );
+            let line =
+                |span: &str, label: &str, p: Option<(f64, f64)>, v: Option<(f64, f64)>, rows: &[TableRow]| {
+                    let per_fold: Vec<String> = folds
+                        .iter()
+                        .map(|f| {
+                            rows.iter()
+                                .find(|r| r.fold == *f)
+                                .map_or("–".to_string(), |r| format!("{:.2}", r.position_mean))
+                        })
+                        .collect();
+                    format!(
+                        "| {span} | {label} | {} | {} | {} | {} | {} |\n",
+                        pm(p),
+                        pm(v),
+                        p.map_or("–".into(), |p| ratio(p.0, self.noise_floor_position_deg)),
+                        v.map_or("–".into(), |v| ratio(v.0, self.noise_floor_velocity_deg_s)),
+                        per_fold.join(" | ")
+                    )
+                };
+            for c in &self.calibrated {
+                s += &line(
+                    &format!("{} s", c.seconds),
+                    &c.method,
+                    c.loo_position,
+                    c.loo_velocity,
+                    &c.rows,
+                );
+            }
+            for b in &self.calibrated_baselines {
+                let label = format!("baseline: {}", baseline_label(&b.baseline));
+                s += &line("–", &label, b.loo_position, b.loo_velocity, &b.rows);
+            }
+        }
+        if !self.identity.is_empty() {
+            s += "\nKnown patients: the all-dyads model with a correction per patient, fitted on that patient's training windows (`none`: without):\n\n\
+                  | method | position (deg) | velocity (deg/s) | pos / floor | vel / floor |\n|---|---|---|---|---|\n";
+            for r in &self.identity {
+                s += &format!(
+                    "| {} | {:.2} ± {:.2} | {:.2} ± {:.2} | {} | {} |\n",
+                    r.method,
+                    r.row.position_mean,
+                    r.row.position_std,
+                    r.row.velocity_mean,
+                    r.row.velocity_std,
+                    ratio(r.row.position_mean, self.noise_floor_position_deg),
+                    ratio(r.row.velocity_mean, self.noise_floor_velocity_deg_s),
+                );
+            }
+        }
         s
     }
 
@@ -315,7 +490,10 @@ impl StTable {
         s
     }
 
-    /// One line per model and fold; `model` is `lstm` or the baseline's name.
+    /// One line per model and fold; `model` is `lstm`, the baseline's name,
+    /// `calibrated_<span>s_<method>` (the held-out patients after calibration),
+    /// `calibrated_test_<baseline>` (a baseline on the calibration's test windows) or
+    /// `identity_<method>` (the all-dyads model per known patient).
     pub fn csv(&self) -> String {
         let mut s = String::from(
             "model,fold,position_mean_deg,position_std_deg,velocity_mean_deg_s,velocity_std_deg_s,\
@@ -324,8 +502,25 @@ impl StTable {
              position_floor_ratio,velocity_floor_ratio\n",
         );
         let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.6}"));
+        let calibrated: Vec<(String, &Vec<TableRow>)> = self
+            .calibrated
+            .iter()
+            .map(|c| (format!("calibrated_{}s_{}", c.seconds, c.method), &c.rows))
+            .chain(
+                self.calibrated_baselines
+                    .iter()
+                    .map(|b| (format!("calibrated_test_{}", b.baseline), &b.rows)),
+            )
+            .collect();
+        let identity: Vec<(String, Vec<TableRow>)> = self
+            .identity
+            .iter()
+            .map(|r| (format!("identity_{}", r.method), vec![r.row.clone()]))
+            .collect();
         let models = std::iter::once(("lstm", &self.rows))
-            .chain(self.baselines.iter().map(|b| (b.baseline.as_str(), &b.rows)));
+            .chain(self.baselines.iter().map(|b| (b.baseline.as_str(), &b.rows)))
+            .chain(calibrated.iter().map(|(m, rows)| (m.as_str(), *rows)))
+            .chain(identity.iter().map(|(m, rows)| (m.as_str(), rows)));
         for (model, rows) in models {
             for r in rows {
                 let vals: Vec<String> = [r.position_mean, r.position_std, r.velocity_mean, r.velocity_std]
@@ -493,6 +688,108 @@ mod tests {
         assert_eq!(csv.lines().count(), 1 + 3 * 3, "{csv}");
         assert!(
             csv.lines().any(|l| l.starts_with("phase_mean,PT2,11.000000")),
+            "{csv}"
+        );
+    }
+
+    #[test]
+    fn calibration_rows_sort_by_span_and_method_and_average_over_the_folds() {
+        let mut rows = vec![(
+            "st_rmse".to_string(),
+            3.0,
+            r#"{"fold":"all","joint":"1","quantity":"position"}"#.to_string(),
+        )];
+        let mut add = |key: &str, extra: &str, fold: &str, v: f64| {
+            for j in 1..=4 {
+                for (q, scale) in [("position", 1.0), ("velocity", 10.0)] {
+                    rows.push((
+                        key.to_string(),
+                        v * scale,
+                        format!(r#"{{"fold":"{fold}","joint":"{j}","quantity":"{q}"{extra}}}"#),
+                    ));
+                }
+            }
+        };
+        for (seconds, method, base) in [
+            ("60", "offset", 3.0),
+            ("0", "none", 5.0),
+            ("60", "affine", 3.5),
+            ("7.5", "offset", 4.0),
+        ] {
+            let extra = format!(r#","seconds":"{seconds}","method":"{method}""#);
+            add("st_calibrated_rmse", &extra, "PT1", base);
+            add("st_calibrated_rmse", &extra, "PT2", base + 2.0);
+        }
+        add(
+            "st_calibrated_baseline_rmse",
+            r#","baseline":"phase_mean""#,
+            "PT1",
+            9.0,
+        );
+        add(
+            "st_calibrated_baseline_rmse",
+            r#","baseline":"phase_mean""#,
+            "PT2",
+            11.0,
+        );
+        add("st_identity_rmse", r#","method":"offset""#, "all", 2.0);
+        add("st_identity_rmse", r#","method":"none""#, "all", 3.0);
+        for j in 1..=4 {
+            for (unit, v) in [("rad", 1.0f64), ("rad/s", 10.0)] {
+                rows.push((
+                    "noise_floor".into(),
+                    v.to_radians(),
+                    format!(r#"{{"joint":"{j}","unit":"{unit}"}}"#),
+                ));
+            }
+        }
+        let t = st_table(rows.iter().map(|(k, v, l)| (k.as_str(), *v, l.as_str()))).unwrap();
+        let order: Vec<(&str, &str)> = t
+            .calibrated
+            .iter()
+            .map(|c| (c.seconds.as_str(), c.method.as_str()))
+            .collect();
+        assert_eq!(
+            order,
+            [
+                ("0", "none"),
+                ("7.5", "offset"),
+                ("60", "affine"),
+                ("60", "offset")
+            ]
+        );
+        assert_eq!(t.calibrated[3].loo_position, Some((4.0, 1.0)));
+        assert_eq!(t.calibrated[3].rows.len(), 2);
+        assert_eq!(t.calibrated_baselines[0].loo_position, Some((10.0, 1.0)));
+        let methods: Vec<&str> = t.identity.iter().map(|r| r.method.as_str()).collect();
+        assert_eq!(methods, ["none", "offset"]);
+        let md = t.markdown();
+        assert!(md.contains("those after its first 60 s"), "{md}");
+        assert!(
+            md.contains("| 60 s | offset | 4.00 ± 1.00 | 40.00 ± 10.00 | 4.00× | 4.00× | 3.00 | 5.00 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| – | baseline: per-phase mean | 10.00 ± 1.00 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| offset | 2.00 ± 0.00 | 20.00 ± 0.00 | 2.00× | 2.00× |"),
+            "{md}"
+        );
+        let csv = t.csv();
+        assert!(
+            csv.lines()
+                .any(|l| l.starts_with("calibrated_60s_offset,PT2,5.000000")),
+            "{csv}"
+        );
+        assert!(
+            csv.lines().any(|l| l.starts_with("identity_offset,all,2.000000")),
+            "{csv}"
+        );
+        assert!(
+            csv.lines()
+                .any(|l| l.starts_with("calibrated_test_phase_mean,PT1,9.000000")),
             "{csv}"
         );
     }

@@ -97,6 +97,13 @@ pub struct NativeLstm {
     h: Vec<Lanes>,
     /// Per model the cell state, (G, UNIT_BLOCKS) × LANES.
     c: Vec<Lanes>,
+    /// The raw window the state belongs to, the steps run on it and the last step's outputs:
+    /// a later call on the same window carries on from there (see [`NativeLstm::run`]).
+    seen: Vec<f32>,
+    ran: usize,
+    y: [f32; GROUPS],
+    /// Steps of the recurrence run since start, every model counted once per step.
+    steps_run: u64,
 }
 
 impl NativeLstm {
@@ -119,11 +126,21 @@ impl NativeLstm {
             gates: vec![Lanes::default(); GATE_LANES],
             h: vec![Lanes::default(); 2 * GROUPS * UNIT_BLOCKS],
             c: vec![Lanes::default(); GROUPS * UNIT_BLOCKS],
+            seen: vec![0.0; STEPS * INPUTS],
+            ran: 0,
+            y: [0.0; GROUPS],
+            steps_run: 0,
         })
     }
 
     pub fn isa(&self) -> Isa {
         self.isa
+    }
+
+    /// Steps of the recurrence run since start: what a call that carries on from the last one
+    /// saves shows here.
+    pub fn steps_run(&self) -> u64 {
+        self.steps_run
     }
 
     /// Windows (B, 50, 8), row-major and oldest sample first, in raw units → predictions
@@ -132,7 +149,7 @@ impl NativeLstm {
         let per = check_windows(windows)?;
         let mut out = vec![0.0; windows.len()];
         for (w, o) in windows.chunks_exact(per).zip(out.chunks_exact_mut(per)) {
-            self.run(w, STEPS, |t, y| {
+            self.run(w, 0, STEPS, |t, y| {
                 o[t * GROUPS..(t + 1) * GROUPS].copy_from_slice(y)
             });
         }
@@ -147,7 +164,7 @@ impl NativeLstm {
         }
         let mut out = vec![0.0; windows.len() / per * GROUPS];
         for (w, o) in windows.chunks_exact(per).zip(out.chunks_exact_mut(GROUPS)) {
-            self.run(w, row + 1, |t, y| {
+            self.run(w, row, row + 1, |t, y| {
                 if t == row {
                     o.copy_from_slice(y)
                 }
@@ -170,7 +187,7 @@ impl NativeLstm {
         if row >= STEPS {
             return Err(KernelError::Row { row });
         }
-        self.run(window, row + 1, |t, y| {
+        self.run(window, row, row + 1, |t, y| {
             if t == row {
                 out.copy_from_slice(y)
             }
@@ -180,7 +197,9 @@ impl NativeLstm {
 
     /// One window (exactly 50 × 8 values) → its rows `first..first + out.len() / 8` into `out`,
     /// row after row, allocating nothing: the predicted trajectory from a horizon on. The steps
-    /// after the last row asked for are not run.
+    /// after the last row asked for are not run, and right after [`NativeLstm::row_into`] of
+    /// the same window for row `first` (the node's prediction, then its trajectory) neither
+    /// are the steps before it.
     pub fn rows_into(&mut self, window: &[f32], first: usize, out: &mut [f32]) -> Result<(), KernelError> {
         if window.len() != STEPS * INPUTS {
             return Err(KernelError::Window { got: window.len() });
@@ -191,7 +210,7 @@ impl NativeLstm {
                 row: first + rows.max(1) - 1,
             });
         }
-        self.run(window, first + rows, |t, y| {
+        self.run(window, first, first + rows, |t, y| {
             if t >= first {
                 out[(t - first) * GROUPS..(t - first + 1) * GROUPS].copy_from_slice(y)
             }
@@ -199,39 +218,42 @@ impl NativeLstm {
         Ok(())
     }
 
-    /// Steps 0..steps on one window, calling `emit(t, outputs)` after every step, in raw units.
-    fn run(&mut self, window: &[f32], steps: usize, mut emit: impl FnMut(usize, &[f32; GROUPS])) {
-        let (p, n) = (&self.packed, &self.packed.src);
-        for (t, (x, w)) in self.x.iter_mut().zip(window).enumerate() {
-            let i = t % INPUTS;
-            *x = (w - n.input_mean[i]) / n.input_std[i];
-        }
-        let stride = GROUPS * ROW_BLOCKS;
-        for g in 0..GROUPS {
-            for b in 0..ROW_BLOCKS {
-                let (w_x, bias) = p.w_x(g, b);
-                let out = &mut self.xp[g * ROW_BLOCKS + b..];
-                match self.isa {
-                    #[cfg(target_arch = "x86_64")]
-                    // SAFETY: Avx2Fma is only ever chosen after `available()` said yes.
-                    Isa::Avx2Fma => unsafe { crate::x86::project(w_x, bias, &self.x, steps, out, stride) },
-                    _ => scalar::project(w_x, bias, &self.x, steps, out, stride),
-                }
+    /// Steps 0..steps on one window, calling `emit(t, outputs)` for every step from `first` on,
+    /// in raw units. When the last call was on the same window (bit for bit) and stopped no
+    /// later than row `first`, its state carries on instead of the steps being run again: the
+    /// recurrence is deterministic, so the outputs are the same to the last bit.
+    fn run(
+        &mut self,
+        window: &[f32],
+        first: usize,
+        steps: usize,
+        mut emit: impl FnMut(usize, &[f32; GROUPS]),
+    ) {
+        let from = if self.resumes(window, first) {
+            if self.ran == first + 1 {
+                emit(first, &self.y);
             }
-        }
-        self.c.fill(Lanes::default());
-        self.h.fill(Lanes::default());
+            self.ran
+        } else {
+            self.start(window);
+            0
+        };
+        self.project(from, steps);
+        let (p, n) = (&self.packed, &self.packed.src);
         let (mut cur, mut next) = self.h.split_at_mut(GROUPS * UNIT_BLOCKS);
-        let mut y = [0.0f32; GROUPS];
-        for t in 0..steps {
-            for (g, y) in y.iter_mut().enumerate() {
+        if from % 2 == 1 {
+            // Step t reads the half step t − 1 wrote.
+            std::mem::swap(&mut cur, &mut next);
+        }
+        for t in from..steps {
+            for (g, y) in self.y.iter_mut().enumerate() {
                 let units = g * UNIT_BLOCKS..(g + 1) * UNIT_BLOCKS;
                 let xp = &self.xp[(t * GROUPS + g) * ROW_BLOCKS..(t * GROUPS + g + 1) * ROW_BLOCKS];
                 let (h, h_next, c) = (&cur[units.clone()], &mut next[units.clone()], &mut self.c[units]);
                 let gates = &mut self.gates;
                 match self.isa {
                     #[cfg(target_arch = "x86_64")]
-                    // SAFETY: as above.
+                    // SAFETY: Avx2Fma is only ever chosen after `available()` said yes.
                     Isa::Avx2Fma => unsafe {
                         crate::x86::preact(p.w_h(g), h, xp, gates);
                         crate::x86::cell(gates, c, h_next);
@@ -248,8 +270,59 @@ impl NativeLstm {
                     .sum();
                 *y = (dot + n.head_b[g]) * n.output_std[g] + n.output_mean[g];
             }
-            emit(t, &y);
+            if t >= first {
+                emit(t, &self.y);
+            }
             std::mem::swap(&mut cur, &mut next);
+        }
+        self.steps_run += (steps - from) as u64;
+        self.ran = steps;
+    }
+
+    /// Whether the state holds the steps before row `first` (and at most row `first` itself)
+    /// of this very window.
+    fn resumes(&self, window: &[f32], first: usize) -> bool {
+        self.ran > 0
+            && self.ran <= first + 1
+            && self
+                .seen
+                .iter()
+                .zip(window)
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+    }
+
+    /// A new window: normalised, its copy kept, the state zeroed.
+    fn start(&mut self, window: &[f32]) {
+        let n = &self.packed.src;
+        for (t, (x, w)) in self.x.iter_mut().zip(window).enumerate() {
+            let i = t % INPUTS;
+            *x = (w - n.input_mean[i]) / n.input_std[i];
+        }
+        self.seen.copy_from_slice(window);
+        self.ran = 0;
+        self.c.fill(Lanes::default());
+        self.h.fill(Lanes::default());
+    }
+
+    /// The input projections of steps `from..to`.
+    fn project(&mut self, from: usize, to: usize) {
+        if from >= to {
+            return;
+        }
+        let p = &self.packed;
+        let stride = GROUPS * ROW_BLOCKS;
+        let (x, steps) = (&self.x[from * INPUTS..], to - from);
+        for g in 0..GROUPS {
+            for b in 0..ROW_BLOCKS {
+                let (w_x, bias) = p.w_x(g, b);
+                let out = &mut self.xp[from * stride + g * ROW_BLOCKS + b..];
+                match self.isa {
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: as in `run`.
+                    Isa::Avx2Fma => unsafe { crate::x86::project(w_x, bias, x, steps, out, stride) },
+                    _ => scalar::project(w_x, bias, x, steps, out, stride),
+                }
+            }
         }
     }
 }

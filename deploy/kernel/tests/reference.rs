@@ -165,6 +165,60 @@ per_isa!(a_row_is_the_same_row_of_the_whole_window, |isa: Isa| {
     }
 });
 
+per_isa!(
+    the_trajectory_after_the_prediction_carries_on_from_its_state,
+    |isa: Isa| {
+        let w = weights(9);
+        let x = windows(10, 2);
+        let (a, b) = (&x[..STEPS * INPUTS], &x[STEPS * INPUTS..]);
+        let fresh = |first: usize, rows: usize, win: &[f32]| {
+            let mut out = vec![0.0; rows * GROUPS];
+            NativeLstm::with_isa(&w, isa)
+                .unwrap()
+                .rows_into(win, first, &mut out)
+                .unwrap();
+            out
+        };
+        let mut k = NativeLstm::with_isa(&w, isa).unwrap();
+        let mut one = [0.0; GROUPS];
+        for (row, first) in [(24usize, 24usize), (24, 27), (0, 0), (49, 49), (10, 11)] {
+            k.row_into(a, row, &mut one).unwrap();
+            let before = k.steps_run();
+            let rows = STEPS - first;
+            let mut out = vec![0.0; rows * GROUPS];
+            k.rows_into(a, first, &mut out).unwrap();
+            assert_eq!(
+                out,
+                fresh(first, rows, a),
+                "{} row {row} then rows {first}..",
+                isa.name()
+            );
+            assert_eq!(
+                k.steps_run() - before,
+                (STEPS - row - 1) as u64,
+                "{} steps after row {row}",
+                isa.name()
+            );
+        }
+        // Another window, or a first row before the steps already run, starts again from step 0.
+        k.row_into(a, 24, &mut one).unwrap();
+        let mut out = vec![0.0; 26 * GROUPS];
+        k.rows_into(b, 24, &mut out).unwrap();
+        assert_eq!(out, fresh(24, 26, b), "{}: another window", isa.name());
+        k.row_into(a, 30, &mut one).unwrap();
+        let before = k.steps_run();
+        k.rows_into(a, 24, &mut out).unwrap();
+        assert_eq!(out, fresh(24, 26, a), "{}: an earlier first row", isa.name());
+        assert_eq!(k.steps_run() - before, STEPS as u64);
+        // A window that differs in one bit only is another window.
+        let mut c = a.to_vec();
+        c[7] = f32::from_bits(c[7].to_bits() ^ 1);
+        k.row_into(a, 24, &mut one).unwrap();
+        k.rows_into(&c, 24, &mut out).unwrap();
+        assert_eq!(out, fresh(24, 26, &c), "{}: one bit", isa.name());
+    }
+);
+
 per_isa!(a_non_finite_input_gives_a_non_finite_output, |isa: Isa| {
     let w = weights(7);
     let mut x = windows(8, 1);

@@ -90,15 +90,35 @@ pub struct Bundle {
     pub manifest_path: Option<PathBuf>,
     pub sha256: String,
     pub golden_max_abs_diff: f32,
+    /// The calibrations the bundle holds, by patient id: file (absolute) and sha256.
+    pub calibrations: BTreeMap<String, (PathBuf, String)>,
+    /// The patient chosen with [`Bundle::select_patient`].
+    pub patient: Option<Patient>,
+}
+
+/// One patient's calibration, checked: its file's sha256 is the manifest's, and the window
+/// module's outputs on the golden input, corrected, reproduce its golden vectors.
+#[derive(Clone, Debug)]
+pub struct Patient {
+    pub id: String,
+    pub correction: dyad_bundle::Correction,
+    pub path: PathBuf,
+    pub max_abs_diff: f32,
 }
 
 impl Bundle {
     pub fn open(source: &Source) -> Result<Bundle, NodeError> {
+        let mut calibrations = BTreeMap::new();
         let (model_path, golden_path, manifest_path, layout, row_files, weights) = match source {
             Source::Bundle(dir) => {
                 let manifest_path = dir.join(MANIFEST_FILE);
                 let m = read_manifest(&manifest_path)?;
                 let rows = m.rows.iter().map(|(r, f)| (*r, dir.join(f))).collect();
+                calibrations = m
+                    .calibrations
+                    .into_iter()
+                    .map(|(id, c)| (id, (dir.join(c.file), c.sha256)))
+                    .collect();
                 (
                     dir.join(&m.module),
                     dir.join(&m.golden),
@@ -191,7 +211,95 @@ impl Bundle {
             manifest_path,
             sha256: v.sha256,
             golden_max_abs_diff: v.max_abs_diff,
+            calibrations,
+            patient: None,
         })
+    }
+
+    /// Every calibration the bundle holds, each checked as [`Bundle::select_patient`] checks
+    /// one (the package stage and `dyad calibrate` run this); the choice is left as it was.
+    pub fn check_calibrations(&mut self) -> Result<Vec<Patient>, NodeError> {
+        let chosen = self.patient.take();
+        let ids: Vec<String> = self.calibrations.keys().cloned().collect();
+        let mut checked = Vec::new();
+        for id in ids {
+            let r = self.select_patient(&id);
+            if let Err(e) = r {
+                self.patient = chosen;
+                return Err(e);
+            }
+            checked.extend(self.patient.take());
+        }
+        self.patient = chosen;
+        Ok(checked)
+    }
+
+    /// Chooses the patient `id` (empty: none): its calibration is read, its sha256 checked
+    /// against the manifest and its golden vectors against the window module's outputs
+    /// corrected. An id the bundle holds no calibration for is refused, naming the ones it has.
+    pub fn select_patient(&mut self, id: &str) -> Result<(), NodeError> {
+        if id.is_empty() {
+            self.patient = None;
+            return Ok(());
+        }
+        let Some((path, sha256)) = self.calibrations.get(id).cloned() else {
+            let known: Vec<&str> = self.calibrations.keys().map(String::as_str).collect();
+            let has = if known.is_empty() {
+                "this bundle holds no calibration".to_string()
+            } else {
+                format!("this bundle calibrates {}", known.join(", "))
+            };
+            return Err(NodeError::param(
+                "patient",
+                id,
+                format!("{has}; calibrate {id} with `dyad calibrate BUNDLE --session FILE --seconds 60 --patient {id}`, or set patient = \"\""),
+            ));
+        };
+        let bad = |message: String| NodeError::Bundle {
+            path: path.clone(),
+            message,
+        };
+        let file_sha256 = dyad_torchscript::sha256_file(&path)?;
+        if file_sha256 != sha256 {
+            return Err(bad(format!(
+                "sha256 {file_sha256}, but the manifest lists {sha256}: the file was changed after it was added; add it again with `dyad calibrate`"
+            )));
+        }
+        let calibration = dyad_bundle::PatientCalibration::read(&path).map_err(NodeError::Manifest)?;
+        if calibration.patient != id {
+            return Err(bad(format!(
+                "it calibrates patient {:?}, not {id:?}",
+                calibration.patient
+            )));
+        }
+        let golden = GoldenFile::read(&self.golden_path)?;
+        let entry = dyad_bundle::calibration_file(id);
+        let want = golden.models.get(&entry).ok_or_else(|| {
+            bad(format!(
+                "{} has no golden vectors for {entry}; add the calibration again with `dyad calibrate`",
+                self.golden_path.display()
+            ))
+        })?;
+        let mut got = self.model.forward(&golden.input)?.values;
+        calibration.correction.apply_f32(&mut got);
+        let max_abs_diff = dyad_torchscript::max_abs_diff(&got, &want.output.values);
+        if !(max_abs_diff <= LSTM_OUTPUT) {
+            return Err(NodeError::Golden {
+                model: path,
+                golden: self.golden_path.clone(),
+                max_abs_diff,
+                tolerance: LSTM_OUTPUT,
+                sha256,
+                expected_sha256: None,
+            });
+        }
+        self.patient = Some(Patient {
+            id: id.into(),
+            correction: calibration.correction,
+            path,
+            max_abs_diff,
+        });
+        Ok(())
     }
 }
 
@@ -230,7 +338,9 @@ impl Bundle {
             rows,
             native,
         };
-        Ok(crate::engine::Engine::new(modules, self.layout, valid))
+        let mut engine = crate::engine::Engine::new(modules, self.layout, valid);
+        engine.set_correction(self.patient.map(|p| p.correction));
+        Ok(engine)
     }
 
     /// Runs `runs` forwards on a zero window through what `kernel` resolves to: TorchScript's
@@ -281,6 +391,7 @@ struct Contents {
     rows: BTreeMap<usize, String>,
     /// The native kernel's weights file, relative to the bundle.
     native_weights: Option<String>,
+    calibrations: BTreeMap<String, dyad_bundle::CalibrationRef>,
 }
 
 /// The manifest as the bundle format reads and checks it, then what this node needs of it:
@@ -325,6 +436,7 @@ fn read_manifest(path: &Path) -> Result<Contents, NodeError> {
     Ok(Contents {
         rows: m.row_modules.map(|r| r.files).unwrap_or_default(),
         native_weights: m.native.map(|n| n.weights),
+        calibrations: m.calibrations,
         module: m.module,
         golden: m.golden,
         layout: Layout {

@@ -103,6 +103,9 @@ pub struct ParamArgs {
     /// Lock all memory at start (mlockall).
     #[arg(long)]
     pub lock_memory: bool,
+    /// The patient walking with the node: its calibration in the bundle corrects every output.
+    #[arg(long)]
+    pub patient: Option<String>,
     /// What computes a prediction (overrides `kernel` in the parameter file).
     #[arg(long, value_enum)]
     pub kernel: Option<crate::params::Kernel>,
@@ -187,6 +190,7 @@ impl ParamArgs {
         if let Some(k) = self.kernel {
             p.kernel = k;
         }
+        set(&mut p.patient, &self.patient);
         if let Some(r) = self.realtime_priority {
             p.realtime_priority = r;
         }

@@ -233,6 +233,9 @@ pub struct Engine<P> {
     rows_out: Vec<f32>,
     trajectory_rows: Vec<f64>,
     rows: Rows,
+    /// The patient's calibration, applied to every row the model gives (prediction and
+    /// trajectory alike) before the guard.
+    correction: Option<dyad_bundle::Correction>,
 }
 
 /// The trajectory rows of the last answer.
@@ -266,7 +269,13 @@ impl<P: Predictor> Engine<P> {
             rows_out: Vec::with_capacity(WINDOW * FEATURES),
             trajectory_rows: Vec::with_capacity(WINDOW * FEATURES),
             rows: Rows::None,
+            correction: None,
         }
+    }
+
+    /// Corrects every output for the patient (`None`: as the model gives them).
+    pub fn set_correction(&mut self, correction: Option<dyad_bundle::Correction>) {
+        self.correction = correction;
     }
 
     pub fn trajectory_enabled(&self) -> bool {
@@ -485,10 +494,17 @@ impl<P: Predictor> Engine<P> {
             .predict_row_into(&self.window, row, &mut self.row_out)
         {
             out.map_err(|_| Fault::ModelError)?;
-            return Ok(std::array::from_fn(|i| self.row_out[i] as f64));
+            return Ok(self.corrected(std::array::from_fn(|i| self.row_out[i] as f64)));
         }
         let values = self.window_rows(row, row)?;
-        Ok(std::array::from_fn(|i| values[i] as f64))
+        Ok(self.corrected(std::array::from_fn(|i| values[i] as f64)))
+    }
+
+    fn corrected(&self, mut row: State8) -> State8 {
+        if let Some(c) = &self.correction {
+            c.apply(&mut row);
+        }
+        row
     }
 
     /// Rows `first..=last` of the window module's output for the current window (it allocates:
@@ -529,6 +545,12 @@ impl<P: Predictor> Engine<P> {
         self.trajectory_rows.clear();
         self.trajectory_rows
             .extend(self.rows_out.iter().map(|v| *v as f64));
+        if let Some(c) = &self.correction {
+            for row in self.trajectory_rows.chunks_exact_mut(FEATURES) {
+                let row: &mut State8 = row.try_into().expect("rows of FEATURES values");
+                c.apply(row);
+            }
+        }
         crate::trajectory::limit_rows(&mut self.trajectory_rows, self.guard.limits());
         Ok(())
     }

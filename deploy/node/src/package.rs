@@ -195,7 +195,8 @@ pub fn package(bundle_dir: &Path, node_binary: &Path, out: &Path) -> Result<Pack
             "no dyad-node binary here; build it with `cargo build --release -p dyad-node` or pass --node-binary",
         ));
     }
-    let bundle = Bundle::open(&Source::Bundle(bundle_dir.into()))?;
+    let mut bundle = Bundle::open(&Source::Bundle(bundle_dir.into()))?;
+    bundle.check_calibrations()?;
     let model_sha256 = bundle.sha256.clone();
     drop(bundle);
     let name = out

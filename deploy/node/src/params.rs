@@ -44,6 +44,10 @@ pub struct Params {
     pub torch_threads: usize,
     /// What runs the LSTMs: the native kernel or the TorchScript modules.
     pub kernel: Kernel,
+    /// The patient walking with the node: its calibration in the bundle
+    /// (`calibration/<patient>.json`) corrects every output; empty = none. An id the bundle
+    /// does not hold is refused at start.
+    pub patient: String,
     /// SCHED_FIFO priority (1..=99) for the input and engine threads; 0 = normal scheduling.
     pub realtime_priority: u8,
     /// mlockall at start, so no page fault lands in a sample period.
@@ -119,6 +123,7 @@ impl Default for Params {
             best_effort_input: false,
             torch_threads: 1,
             kernel: Kernel::Auto,
+            patient: String::new(),
             realtime_priority: 0,
             lock_memory: false,
             limits: LimitParams::default(),
@@ -182,6 +187,10 @@ torch_threads = 1
 # golden outputs at start), "torchscript" (the bundle's TorchScript modules), or "auto" (native
 # when the bundle carries its weights, else TorchScript).
 kernel = "auto"
+# The patient walking with the node: its calibration in the bundle (calibration/<patient>.json,
+# e.g. "PT3") corrects every output for that patient; "" = none. An id the bundle does not hold
+# is refused at start; add one with `dyad calibrate BUNDLE --session FILE --patient ID`.
+patient = ""
 # Real-time scheduling of the input and engine threads: SCHED_FIFO priority 1..=99 (0 = off),
 # and all memory locked at start. Both need root or capabilities (CAP_SYS_NICE, CAP_IPC_LOCK);
 # on a dedicated core they keep the rest of the PC from delaying a sample.
@@ -245,6 +254,10 @@ impl Params {
 
     /// Checks every value against the bundle; returns what the node runs with.
     pub fn validate(&self, layout: &Layout) -> Result<Valid, NodeError> {
+        if !self.patient.is_empty() {
+            dyad_bundle::check_patient(&self.patient)
+                .map_err(|_| NodeError::param("patient", &self.patient, "use the id of a calibration in the bundle (letters, digits, '_' or '-', e.g. PT3), or \"\" for none"))?;
+        }
         for (key, topic) in self.topics() {
             split_topic(topic).ok_or_else(|| {
                 NodeError::param(

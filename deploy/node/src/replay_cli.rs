@@ -44,8 +44,9 @@ pub fn replay(args: &ReplayArgs, progress: &dyn Fn(&str)) -> Result<String, Node
             "use >= 0 (1 = real time, 0 = as fast as possible)",
         ));
     }
-    let bundle = Bundle::open(&args.model.source()?)?;
+    let mut bundle = Bundle::open(&args.model.source()?)?;
     let valid = args.params.params()?.validate(&bundle.layout)?;
+    bundle.select_patient(&valid.params.patient)?;
     let layout = bundle.layout.clone();
     let rec = replay::read(
         &args.input,

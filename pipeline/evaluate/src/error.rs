@@ -13,6 +13,8 @@ pub enum EvaluateError {
     )]
     NoFold,
     #[error(transparent)]
+    Calibrate(#[from] dyad_calibrate::CalibrateError),
+    #[error(transparent)]
     Lstm(#[from] dyad_lstm::LstmError),
     #[error(transparent)]
     Windows(#[from] dyad_windows::WindowError),

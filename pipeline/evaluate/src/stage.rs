@@ -41,7 +41,8 @@ fn row(m: &Metric) -> Row {
 }
 
 /// Inputs: `fold_<name>` (an lstm job's output) per fold, and optionally `windows` (for the
-/// baselines and the by-row rMSE) and `truth` (the simulator's noise floor).
+/// baselines and the by-row rMSE), `calibrate` (the per-patient rows) and `truth` (the
+/// simulator's noise floor).
 pub fn evaluate_stage(
     params: &EvaluateParams,
     io: &Folders,
@@ -51,6 +52,9 @@ pub fn evaluate_stage(
     std::fs::create_dir_all(&io.output).map_err(|e| EvaluateError::io(&io.output, e))?;
     if let Some(dir) = io.optional("windows") {
         rows.extend(window_rows(params, io, dir, sink)?);
+    }
+    if let Some(dir) = io.optional("calibrate") {
+        rows.extend(dyad_calibrate::Calibrations::read(dir)?.metrics.iter().map(row));
     }
     if let Some(truth) = io.optional("truth") {
         rows.extend(noise_floor_rows(&truth.join(dyad_sim::TRUTH_FILE))?);

@@ -14,6 +14,17 @@ pub enum PackageError {
     Torch(#[from] tch::TchError),
     #[error("{path}: {message}")]
     Io { path: PathBuf, message: String },
+    #[error(transparent)]
+    Calibrate(#[from] dyad_calibrate::CalibrateError),
+    #[error(
+        "the calibrate stage fitted no {method} calibration for fold {fold}{}; set `package.calibration_method` to one of `calibrate.methods` and, for a leave-one-out fold, `package.calibration_seconds` to one of `calibrate.seconds` above 0",
+        if fold == "all" { String::new() } else { format!(" at {seconds} s") }
+    )]
+    NoCalibration {
+        fold: String,
+        method: String,
+        seconds: f64,
+    },
     #[error("fold {fold} has no test windows to take golden vectors from")]
     NoWindows { fold: String },
     /// The robot side refused the finished bundle: a file does not reproduce golden.json.

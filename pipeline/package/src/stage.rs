@@ -4,7 +4,7 @@
 
 use crate::{PackageError, RobotSide};
 use dyad_bundle::{text, FormatVersion, Golden, GoldenEntry, Horizon, Manifest, Metrics, Native, RowModules};
-use dyad_bundle::{Training, Units, Windows};
+use dyad_bundle::{PatientCalibration, Training, Units, Windows};
 use dyad_formats::ros2::JOINT_NAMES;
 use dyad_lstm::{FoldEvaluation, TrainedLstm};
 use dyad_params::{package::PackageParams, Valid};
@@ -47,8 +47,18 @@ pub fn package_stage(
     golden(&model, &set, &params.get().fold, &module_sha256)?.write(&out.join(GOLDEN))?;
     let row_modules = row_modules(&model, &set.params, out)?;
     let native = native_weights(&model, out, robot)?;
-    let manifest = manifest(params, io, &model, &set, module_sha256, row_modules, native)?;
+    let mut manifest = manifest(params, io, &model, &set, module_sha256, row_modules, native)?;
     manifest.write(&out.join(dyad_bundle::MANIFEST_FILE))?;
+    if let Some(dir) = io.optional("calibrate") {
+        for calibration in calibrations(params, dir)? {
+            let entry = dyad_bundle::add_calibration(out, &calibration)?;
+            manifest.calibrations.insert(calibration.patient.clone(), entry);
+        }
+        sink.metric(Metric::new(
+            "package_calibrations",
+            manifest.calibrations.len() as f64,
+        ));
+    }
     let opened = robot.open(out).map_err(|message| PackageError::Refused {
         dir: out.clone(),
         message,
@@ -65,6 +75,41 @@ pub fn package_stage(
         .len();
     sink.metric(Metric::new("package_bytes", bytes as f64));
     Ok(manifest)
+}
+
+/// The calibrations the bundle carries, from the calibrate stage's output: for the all-dyads
+/// model one per known patient, for a leave-one-out fold the held-out patient's at
+/// `package.calibration_seconds`; all of `package.calibration_method`.
+fn calibrations(params: &Valid<PackageParams>, dir: &Path) -> Result<Vec<PatientCalibration>, PackageError> {
+    let p = params.get();
+    let all = dyad_calibrate::Calibrations::read(dir)?;
+    let picked: Vec<PatientCalibration> = all
+        .entries
+        .into_iter()
+        .filter(|e| e.fold == p.fold && e.correction.method == p.calibration_method)
+        .filter(|e| p.fold == "all" || e.seconds == Some(p.calibration_seconds))
+        .map(|e| {
+            let source = match e.seconds {
+                Some(s) => format!(
+                    "the held-out patient's first {s} s ({} windows) with the therapist, fold {}",
+                    e.windows, e.fold
+                ),
+                None => format!(
+                    "the patient's {} training windows of the all-dyads model",
+                    e.windows
+                ),
+            };
+            PatientCalibration::new(&e.patient, e.correction, source, e.seconds, e.windows)
+        })
+        .collect();
+    if picked.is_empty() {
+        return Err(PackageError::NoCalibration {
+            fold: p.fold.clone(),
+            method: p.calibration_method.name().into(),
+            seconds: p.calibration_seconds,
+        });
+    }
+    Ok(picked)
 }
 
 /// Golden vectors: four held-out windows (the all-dyads test split) through our own
@@ -192,6 +237,7 @@ fn manifest(
         golden: GOLDEN.into(),
         row_modules: Some(row_modules),
         native: Some(native),
+        calibrations: Default::default(),
     })
 }
 

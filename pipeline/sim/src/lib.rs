@@ -74,7 +74,8 @@ mod run;
 mod stage;
 
 pub use error::SimError;
-pub use params::{OutputFormat, SimParams, ValidSimParams, PAPER_DYAD_IDS};
+pub use params::{OutputFormat, SimParams, TherapistMode, ValidSimParams, PAPER_DYAD_IDS};
+pub use profile::Therapist;
 pub use run::{simulate, Progress, Summary};
 pub use stage::simulate_stage;
 pub use truth::TRUTH_FILE;

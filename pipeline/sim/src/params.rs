@@ -35,7 +35,11 @@ pub struct SimParams {
     pub minutes: f64,
     pub seed: u64,
     pub format: OutputFormat,
+    /// One therapist for every dyad (the default, as in the paper) or one per dyad.
+    pub therapist: TherapistMode,
 }
+
+pub use dyad_params::simulate::TherapistMode;
 
 impl Default for SimParams {
     /// The paper's dataset size: 8 dyads × 3 sessions × 10 minutes.
@@ -46,6 +50,7 @@ impl Default for SimParams {
             minutes: 10.0,
             seed: 7,
             format: OutputFormat::Csv,
+            therapist: TherapistMode::Shared,
         }
     }
 }
@@ -58,6 +63,7 @@ pub struct ValidSimParams {
     pub minutes: f64,
     pub seed: u64,
     pub format: OutputFormat,
+    pub therapist: TherapistMode,
 }
 
 pub use dyad_formats::PAPER_DYAD_IDS;
@@ -78,6 +84,7 @@ impl SimParams {
             minutes: self.minutes,
             seed: self.seed,
             format: self.format,
+            therapist: self.therapist,
         })
     }
 }

@@ -152,10 +152,55 @@ pub fn stance_fraction(b: f64) -> f64 {
     0.5 * (lo + hi)
 }
 
+/// What makes a therapist the same person whoever the patient: per therapist joint the
+/// reaction delay and the motor noise (its size and corner frequency), and the foot-contact
+/// delay (joint impedance is the same for every therapist already). The paper's eight dyads
+/// share one therapist.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Therapist {
+    pub delay_s: [f64; 4],
+    pub noise_sd_rad: [f64; 4],
+    pub noise_omega_rad_s: [f64; 4],
+    pub foot_delay_s: f64,
+}
+
+impl Therapist {
+    /// The one therapist of a cohort, from its own random stream, in the ranges a dyad's
+    /// therapist is drawn from.
+    pub fn draw(seed: u64) -> Therapist {
+        let mut r = Rng::new(seed, &[stream::THERAPIST]);
+        let mut joint = |_| {
+            let delay = (r.uniform(0.05, 0.11) * 1000.0).round() / 1000.0;
+            (delay, r.uniform(0.017, 0.022), r.uniform(3.5, 4.5))
+        };
+        let joints: [(f64, f64, f64); 4] = std::array::from_fn(&mut joint);
+        Therapist {
+            delay_s: joints.map(|j| j.0),
+            noise_sd_rad: joints.map(|j| j.1),
+            noise_omega_rad_s: joints.map(|j| j.2),
+            foot_delay_s: (r.uniform(0.04, 0.08) * 1000.0).round() / 1000.0,
+        }
+    }
+
+    /// This therapist's traits in place of the ones `policy` drew for itself.
+    fn replace(&self, policy: &mut Policy) {
+        for (j, p) in policy.joints.iter_mut().enumerate() {
+            p.delay_s = self.delay_s[j];
+            p.noise_sd_rad = self.noise_sd_rad[j];
+            p.noise_omega_rad_s = self.noise_omega_rad_s[j];
+            p.noise_sd_rad_s = self.noise_sd_rad[j] * self.noise_omega_rad_s[j];
+        }
+        policy.foot_delay_s = self.foot_delay_s;
+    }
+}
+
 impl DyadProfile {
     /// Draws dyad `dyad`. `stratum` ∈ [0, 1) places the patient's severity within the cohort
-    /// (see [`severity_strata`]), so that a cohort always spans mild to severe patients.
-    pub fn draw(seed: u64, dyad: u32, stratum: f64) -> DyadProfile {
+    /// (see [`severity_strata`]), so that a cohort always spans mild to severe patients. With
+    /// `therapist`, the dyad's therapist is that one: every draw of the dyad's own stream is
+    /// made as without it (so the patient and the per-patient policy are the same), then the
+    /// therapist's own traits replace the dyad's.
+    pub fn draw(seed: u64, dyad: u32, stratum: f64, therapist: Option<&Therapist>) -> DyadProfile {
         let mut r = Rng::new(seed, &[stream::DYAD, dyad as u64]);
         let severity = (0.1 + 0.9 * (stratum + r.uniform(-0.05, 0.05))).clamp(0.1, 1.0);
         let paretic = if r.chance(0.5) { LEFT } else { RIGHT };
@@ -245,13 +290,16 @@ impl DyadProfile {
                 curve,
             });
         }
-        let policy = Policy {
+        let mut policy = Policy {
             formula: POLICY_FORMULA,
             standing_rad: [0.05, -0.05],
             foot_delay_s: (r.uniform(0.04, 0.08) * 1000.0).round() / 1000.0,
             velocity_sensor_noise_rad_s: 0.015,
             joints,
         };
+        if let Some(t) = therapist {
+            t.replace(&mut policy);
+        }
         DyadProfile {
             dyad,
             impairment,
@@ -267,7 +315,7 @@ mod tests {
     #[test]
     fn paretic_knee_flexes_less() {
         for dyad in 1..20 {
-            let p = DyadProfile::draw(7, dyad, (dyad % 5) as f64 / 5.0);
+            let p = DyadProfile::draw(7, dyad, (dyad % 5) as f64 / 5.0, None);
             let paretic = if p.impairment.paretic_side == "left" {
                 LEFT
             } else {
@@ -285,5 +333,35 @@ mod tests {
         assert!((stance_fraction(0.0) - TEMPLATE_TOE_OFF).abs() < 1e-9);
         assert!(stance_fraction(0.5) < TEMPLATE_TOE_OFF);
         assert!(stance_fraction(-0.5) > TEMPLATE_TOE_OFF);
+    }
+
+    #[test]
+    fn a_shared_therapist_keeps_every_patient_and_per_patient_draw() {
+        let t = Therapist::draw(7);
+        assert_eq!(t, Therapist::draw(7), "seeded");
+        assert_ne!(t, Therapist::draw(8));
+        for dyad in [1, 5, 9] {
+            let own = DyadProfile::draw(7, dyad, 0.3, None);
+            let shared = DyadProfile::draw(7, dyad, 0.3, Some(&t));
+            assert_eq!(
+                serde_json::to_string(&own.impairment).unwrap(),
+                serde_json::to_string(&shared.impairment).unwrap()
+            );
+            assert_eq!(shared.policy.foot_delay_s, t.foot_delay_s);
+            for (j, (a, b)) in own.policy.joints.iter().zip(&shared.policy.joints).enumerate() {
+                // Per patient: the same.
+                assert_eq!(
+                    (a.follow_gain, a.cross_gain, a.overcompensation, a.offset_rad),
+                    (b.follow_gain, b.cross_gain, b.overcompensation, b.offset_rad)
+                );
+                assert_eq!(a.impedance_nm_per_rad, b.impedance_nm_per_rad);
+                // The therapist's own: the shared one's.
+                assert_eq!(
+                    (b.delay_s, b.noise_sd_rad, b.noise_omega_rad_s),
+                    (t.delay_s[j], t.noise_sd_rad[j], t.noise_omega_rad_s[j])
+                );
+                assert_eq!(b.noise_sd_rad_s, t.noise_sd_rad[j] * t.noise_omega_rad_s[j]);
+            }
+        }
     }
 }

@@ -33,6 +33,7 @@ pub mod stream {
     pub const SAMPLING_A: u64 = 4;
     pub const SAMPLING_B: u64 = 5;
     pub const FOOT: u64 = 6;
+    pub const THERAPIST: u64 = 7;
 }
 
 impl Rng {

@@ -3,9 +3,10 @@
 use crate::csv_out::write_csv;
 use crate::error::SimError;
 use crate::mcap_out::{write_mcap, McapSession};
+use crate::params::TherapistMode;
 use crate::params::ValidSimParams;
 use crate::physics::simulate_grid;
-use crate::profile::{leg_name, severity_strata, DyadProfile, LEFT, RIGHT};
+use crate::profile::{leg_name, severity_strata, DyadProfile, Therapist, LEFT, RIGHT};
 use crate::record::{make_ticks, record, FloorSums, Simulated, PATIENT, THERAPIST};
 use crate::session::SessionPlan;
 use crate::truth::*;
@@ -307,11 +308,16 @@ pub fn simulate(
 ) -> Result<Summary, SimError> {
     prepare_out_dir(out, overwrite)?;
     let ids = params.dyad_ids();
+    let therapist = match params.therapist {
+        TherapistMode::Shared => Some(Therapist::draw(params.seed)),
+        TherapistMode::PerDyad => None,
+    };
     let profiles: Vec<DyadProfile> = ids
         .iter()
         .zip(severity_strata(params.seed, ids.len()))
-        .map(|(&d, stratum)| DyadProfile::draw(params.seed, d, stratum))
+        .map(|(&d, stratum)| DyadProfile::draw(params.seed, d, stratum, therapist.as_ref()))
         .collect();
+    let therapist = TherapistTruth::new(params.therapist, therapist);
     let jobs: Vec<(usize, u32)> = (0..profiles.len())
         .flat_map(|i| (1..=params.sessions).map(move |s| (i, s)))
         .collect();
@@ -376,6 +382,7 @@ pub fn simulate(
         format_version: 1,
         params: params.clone(),
         conventions: CONVENTIONS,
+        therapist,
         noise_floor: summary.noise_floor.clone(),
         dyads,
     };

@@ -440,7 +440,7 @@ mod tests {
 
     #[test]
     fn phase_hits_each_event_and_is_monotone() {
-        let profile = DyadProfile::draw(7, 1, 0.5);
+        let profile = DyadProfile::draw(7, 1, 0.5, None);
         let plan = SessionPlan::draw(7, &profile, 0, 1, 2.0);
         let leg = &plan.bouts[0].legs[0];
         for (k, &e) in leg.events.iter().enumerate() {

@@ -18,6 +18,7 @@ pub fn simulate_stage(
         minutes: d.minutes,
         seed: d.seed,
         format: OutputFormat::Csv,
+        therapist: d.therapist,
     }
     .validate()?;
     let summary = {

@@ -16,9 +16,40 @@ pub struct Truth {
     pub format_version: u32,
     pub params: ValidSimParams,
     pub conventions: Conventions,
+    /// Who the therapists are (`params.therapist`), in words, and the shared one's traits.
+    pub therapist: TherapistTruth,
     /// Pooled over all dyads.
     pub noise_floor: NoiseFloor,
     pub dyads: Vec<DyadTruth>,
+}
+
+#[derive(Serialize)]
+pub struct TherapistTruth {
+    pub mode: &'static str,
+    pub meaning: &'static str,
+    /// In `shared` mode: the one therapist's traits, which every dyad's policy holds.
+    pub shared: Option<crate::profile::Therapist>,
+}
+
+impl TherapistTruth {
+    pub fn new(
+        mode: crate::params::TherapistMode,
+        shared: Option<crate::profile::Therapist>,
+    ) -> TherapistTruth {
+        use crate::params::TherapistMode;
+        TherapistTruth {
+            mode: mode.name(),
+            meaning: match mode {
+                TherapistMode::Shared => {
+                    "one therapist walks with every patient, as in the paper: per therapist joint the same reaction \
+                     delay, motor noise and joint impedance, and the same foot delay, in every dyad; the therapist's \
+                     offsets, gains and overcompensation depend on the patient and are drawn per dyad"
+                }
+                TherapistMode::PerDyad => "each dyad has its own therapist: every trait of the policy is drawn per dyad",
+            },
+            shared,
+        }
+    }
 }
 
 #[derive(Serialize)]

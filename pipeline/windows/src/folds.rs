@@ -93,6 +93,79 @@ pub fn fold_split(set: &WindowSet, fold: Fold) -> FoldSplit {
     s
 }
 
+/// A held-out patient's windows for per-patient calibration (issue 21): per calibration span
+/// the windows lying wholly within the patient's first `seconds` of data, and the test windows,
+/// which start after the longest span ends. The test windows are the same whatever the span,
+/// so the rows of a table compare; every calibration window ends before every test window
+/// starts, and none shares a sample with one.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CalibrationSplit {
+    /// (seconds, windows), in the order asked for.
+    pub spans: Vec<(f64, Vec<usize>)>,
+    pub test: Vec<usize>,
+}
+
+/// Where each of `dyad`'s rows lies in its data: samples recorded before it, across the
+/// dyad's sessions and episodes in order (gaps between episodes do not count).
+struct Elapsed {
+    /// (first row, rows, samples before the segment) per segment of the dyad.
+    segments: Vec<(usize, usize, usize)>,
+}
+
+impl Elapsed {
+    fn of(set: &WindowSet, dyad: u32) -> Elapsed {
+        let mut before = 0;
+        let mut segments: Vec<(usize, usize, usize)> = Vec::new();
+        for seg in set.segments.iter().filter(|s| s.dyad == dyad) {
+            segments.push((seg.first_row, seg.rows, before));
+            before += seg.rows;
+        }
+        segments.sort();
+        Elapsed { segments }
+    }
+
+    /// Samples of the dyad recorded before `row` (a row of one of its segments).
+    fn at(&self, row: usize) -> usize {
+        let i = self.segments.partition_point(|(first, _, _)| *first <= row);
+        let (first, _, before) = self.segments[i.saturating_sub(1)];
+        before + row.saturating_sub(first)
+    }
+}
+
+/// The first and last row window `i` reads, inputs and targets together.
+fn window_rows(set: &WindowSet, i: usize) -> (usize, usize) {
+    let w = set.params.window;
+    let (end, target) = (set.window_end_row[i], set.target_start(i));
+    ((end + 1 - w).min(target), end.max(target + w - 1))
+}
+
+/// The calibration and test windows of `dyad` for calibration spans of `seconds` each (see
+/// [`CalibrationSplit`]); spans are counted in samples at the set's rate, from the dyad's
+/// first sample.
+pub fn calibration_split(set: &WindowSet, dyad: u32, seconds: &[f64]) -> CalibrationSplit {
+    let samples = |s: f64| (s.max(0.0) * set.rate_hz).round() as usize;
+    let longest = seconds.iter().copied().map(samples).max().unwrap_or(0);
+    let elapsed = Elapsed::of(set, dyad);
+    let mine: Vec<(usize, usize, usize)> = (0..set.len())
+        .filter(|&i| set.window_dyad[i] == dyad)
+        .map(|i| {
+            let (first, last) = window_rows(set, i);
+            (i, elapsed.at(first), elapsed.at(last))
+        })
+        .collect();
+    CalibrationSplit {
+        spans: seconds
+            .iter()
+            .map(|&s| {
+                let span = samples(s);
+                let windows = mine.iter().filter(|w| w.2 < span).map(|w| w.0).collect();
+                (s, windows)
+            })
+            .collect(),
+        test: mine.iter().filter(|w| w.1 >= longest).map(|w| w.0).collect(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -107,5 +180,83 @@ mod tests {
         for bad in ["PT0", "PT4", "PTx", "All", ""] {
             assert_eq!(Fold::from_name(bad, &dyads), None, "{bad}");
         }
+    }
+
+    fn set(rows: usize, rate_hz: f64) -> WindowSet {
+        let params = crate::WindowParams {
+            window: 50,
+            shift: 3,
+            target_offset: -24,
+        };
+        WindowSet::single_segment(params, rate_hz, vec![0.0; rows * crate::build::COLUMNS])
+    }
+
+    #[test]
+    fn calibration_windows_come_before_the_test_windows_and_share_no_sample() {
+        let mut s = set(3000, 100.0);
+        // Three episodes of the held-out dyad (rows 0..1000 are one, 1000..3000 two more, split
+        // where no window crosses) and none of another dyad.
+        s.segments = vec![
+            crate::Segment {
+                dyad: 1,
+                session: 1,
+                episode: 1,
+                first_row: 0,
+                rows: 1000,
+            },
+            crate::Segment {
+                dyad: 1,
+                session: 1,
+                episode: 2,
+                first_row: 1000,
+                rows: 1000,
+            },
+            crate::Segment {
+                dyad: 1,
+                session: 2,
+                episode: 1,
+                first_row: 2000,
+                rows: 1000,
+            },
+        ];
+        let keep: Vec<usize> = (0..s.len())
+            .filter(|&i| {
+                let (a, b) = window_rows(&s, i);
+                a / 1000 == b / 1000
+            })
+            .collect();
+        s.window_end_row = keep.iter().map(|&i| s.window_end_row[i]).collect();
+        s.window_dyad = vec![1; keep.len()];
+        let seconds = [0.0, 3.0, 12.0, 5.0];
+        let split = calibration_split(&s, 1, &seconds);
+        assert_eq!(split.spans.iter().map(|x| x.0).collect::<Vec<_>>(), seconds);
+        assert!(split.spans[0].1.is_empty(), "0 s calibrates on nothing");
+        let test_first = split.test.iter().map(|&i| window_rows(&s, i).0).min().unwrap();
+        // 12 s = 1,200 samples: the test windows start in the second episode, 200 rows in.
+        assert_eq!(test_first, 1200);
+        for (sec, windows) in &split.spans {
+            let last = windows.iter().map(|&i| window_rows(&s, i).1).max();
+            if let Some(last) = last {
+                assert!(
+                    last < test_first,
+                    "{sec} s: row {last} is not before {test_first}"
+                );
+                assert!(last < (sec * 100.0) as usize, "{sec} s: row {last}");
+            }
+            assert!(windows.iter().all(|i| !split.test.contains(i)), "{sec} s");
+            assert!(windows.windows(2).all(|w| w[0] < w[1]), "in time order");
+        }
+        // Longer spans hold more windows, and each holds the shorter ones'.
+        let n = |k: usize| split.spans[k].1.len();
+        assert!(n(1) < n(3) && n(3) < n(2), "{} {} {}", n(1), n(3), n(2));
+        assert!(split.spans[1].1.iter().all(|i| split.spans[2].1.contains(i)));
+        // The last 3 s window ends at row 299 at the latest.
+        assert!(split.spans[1].1.iter().all(|&i| window_rows(&s, i).1 < 300));
+        // The same test windows whatever spans are asked for, as long as the longest is the same.
+        assert_eq!(calibration_split(&s, 1, &[12.0]).test, split.test);
+        assert!(
+            calibration_split(&s, 2, &seconds).test.is_empty(),
+            "another dyad has none here"
+        );
     }
 }

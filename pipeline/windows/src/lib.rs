@@ -21,5 +21,5 @@ pub use build::{
     build_windows, read_windows, Segment, WindowError, WindowParams, WindowSet, INPUTS, SERIES_FILE, TARGETS,
     WINDOWS_FILE,
 };
-pub use folds::{fold_split, Fold, FoldSplit, Split};
+pub use folds::{calibration_split, fold_split, CalibrationSplit, Fold, FoldSplit, Split};
 pub use stage::windows_stage;

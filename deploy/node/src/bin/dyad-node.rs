@@ -51,9 +51,19 @@ extern "C" fn on_signal(_: libc::c_int) {
 
 fn run(cli: RunArgs) -> anyhow::Result<()> {
     let source = cli.model.source()?;
-    let bundle = Bundle::open(&source)?;
+    let mut bundle = Bundle::open(&source)?;
     let params = cli.params.params()?;
     let valid = params.validate(&bundle.layout)?;
+    bundle.select_patient(&valid.params.patient)?;
+    if let Some(p) = &bundle.patient {
+        eprintln!(
+            "dyad-node: patient {}: {} ({}) corrects every output; its golden vectors reproduce to {:.1e}",
+            p.id,
+            p.path.display(),
+            p.correction.method.name(),
+            p.max_abs_diff
+        );
+    }
     let l = &bundle.layout;
     eprintln!(
         "dyad-node: {} (sha256 {}) reproduces {} to {:.1e}; joints {:?}; horizon {} of 0..={} samples at {} Hz",
