@@ -57,6 +57,9 @@ enum Command {
     Model(model::Command),
     /// Stream a recorded session through the robot node's logic at real time (latency, rMSE, MCAP).
     Replay(Box<replay::Args>),
+    /// Calibrate a bundle to a new patient from a recording with the therapist (adds
+    /// calibration/<patient>.json; the node's `patient` parameter loads it).
+    Calibrate(Box<dyad_node::calibrate_cli::CalibrateArgs>),
     /// The robot side: build the package for the robot PC.
     #[command(subcommand)]
     Deploy(deploy::Command),
@@ -74,6 +77,9 @@ fn main() -> ExitCode {
         Command::Model(command) => model::run(command),
         Command::Replay(args) => replay::run(*args),
         Command::Deploy(command) => deploy::run(command),
+        Command::Calibrate(args) => dyad_node::calibrate_cli::calibrate(&args)
+            .map(|report| print!("{report}"))
+            .map_err(anyhow::Error::from),
         Command::Ingest(args) => ingest::run(args),
         Command::Sync(args) => sync::run(args),
         Command::Run(args) => run::run(args),

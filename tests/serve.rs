@@ -17,7 +17,8 @@ fn experiments(dir: &Path) {
     std::fs::write(
         dir.join("experiments/st.toml"),
         "name = \"st\"\n[dataset.simulate]\ndyads = 3\nsessions = 1\nminutes = 1.5\n[ingest]\n[sync]\n\
-         [windows]\nshift = 25\n[lstm]\nepochs = 2\nlearning_rate = 0.003\nnormalise = true\nschedule = \"cosine\"\n[package]\n",
+         [windows]\nshift = 25\n[lstm]\nepochs = 2\nlearning_rate = 0.003\nnormalise = true\nschedule = \"cosine\"\n\
+         [calibrate]\nseconds = [0, 20]\n[package]\n",
     )
     .unwrap();
     std::fs::write(
@@ -72,6 +73,10 @@ fn queue_run_table_register_promote_and_download_over_http() {
         md.contains("| all dyads |") && md.contains("| across leave-one-out folds |"),
         "{md}"
     );
+    // The per-patient rows (issue 21): novel patients per span and method, known patients.
+    for want in ["| 0 s | none |", "| 20 s | offset |", "| 20 s | affine |", "Known patients", "| offset |"] {
+        assert!(md.contains(want), "{want:?} not in {md}");
+    }
     let rmse = server
         .get(&format!("/api/v1/runs/{run}/metrics?key=st_rmse&fold=all"))
         .json();
@@ -165,6 +170,7 @@ fn queue_run_table_register_promote_and_download_over_http() {
     }
     assert_eq!(model, std::fs::read(bundle_dir.join("model.pt")).unwrap());
     robot_package_checks_itself(&bundle.body);
+    the_node_reproduces_the_offline_calibration(&tmp.path().join("artifacts/objects"), &bundle_dir);
     let log = server.get("/api/v1/models/st/deployments").json();
     assert_eq!(log["deployments"].as_array().unwrap().len(), 1, "{log}");
     assert_eq!(log["deployments"][0]["actor"], "DYAD_API_TOKEN");
@@ -198,9 +204,10 @@ fn robot_package_checks_itself(tarball: &[u8]) {
     tar::Archive::new(tarball).unpack(robot.path()).unwrap();
     let script = robot.path().join("st-v1/run-dyad-node.sh");
     let libtorch = Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/libtorch");
-    let check = |libtorch: &Path| {
+    let check_with = |libtorch: &Path, args: &[&str]| {
         std::process::Command::new(&script)
             .arg("--check")
+            .args(args)
             .env_clear()
             .env("PATH", "/usr/bin:/bin")
             .env("DYAD_LIBTORCH", libtorch)
@@ -208,6 +215,7 @@ fn robot_package_checks_itself(tarball: &[u8]) {
             .output()
             .unwrap()
     };
+    let check = |libtorch: &Path| check_with(libtorch, &[]);
     let ok = check(&libtorch);
     let text = format!("{}{}", stdout(&ok), stderr(&ok));
     assert!(ok.status.success(), "the package's --check failed:\n{text}");
@@ -226,6 +234,128 @@ fn robot_package_checks_itself(tarball: &[u8]) {
     let missing = check(Path::new("/nonexistent/torch"));
     assert_eq!(missing.status.code(), Some(2), "{}", stderr(&missing));
     assert!(stderr(&missing).contains("DYAD_LIBTORCH=/nonexistent/torch has no lib/libtorch_cpu.so"));
+
+    // Issue 21: the bundle carries one calibration per known patient; the node loads the one
+    // its `patient` names and refuses an id it does not hold.
+    assert!(text.contains("3 patient calibrations (PT1, PT2, PT3) reproduce their golden vectors"), "{text}");
+    let pt2 = check_with(&libtorch, &["--patient", "PT2"]);
+    assert!(pt2.status.success(), "{}", stderr(&pt2));
+    assert!(stderr(&pt2).contains("patient PT2"), "{}", stderr(&pt2));
+    let unknown = check_with(&libtorch, &["--patient", "PT9"]);
+    assert!(!unknown.status.success());
+    assert!(
+        stderr(&unknown).contains("`patient` = PT9: this bundle calibrates PT1, PT2, PT3; calibrate PT9 with `dyad calibrate"),
+        "{}",
+        stderr(&unknown)
+    );
+
+    // A new patient on the day: `dyad calibrate` on a recording the bundle has never seen (another
+    // seed's dyad), added to the robot's bundle; the package's own check accepts it and the node
+    // loads it.
+    let recording = robot.path().join("new-patient");
+    let sim = simulate(&recording, "--dyads 1 --sessions 1 --minutes 1 --seed 99 --format mcap");
+    assert!(sim.status.success(), "{}", stderr(&sim));
+    let mcap = std::fs::read_dir(&recording)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .unwrap();
+    let bundle = robot.path().join("st-v1/bundle");
+    let cal = dyad(&[
+        "calibrate",
+        bundle.to_str().unwrap(),
+        "--session",
+        mcap.to_str().unwrap(),
+        "--seconds",
+        "30",
+        "--patient",
+        "NEW1",
+    ]);
+    assert!(cal.status.success(), "{}", stderr(&cal));
+    let report = stdout(&cal);
+    for want in ["calibrated NEW1 on the first 30 s", "on the", "calibration/NEW1.json", "4 calibrations reproduce"] {
+        assert!(report.contains(want), "{want:?} not in {report}");
+    }
+    let new = check_with(&libtorch, &["--patient", "NEW1"]);
+    assert!(new.status.success(), "{}", stderr(&new));
+    assert!(stderr(&new).contains("patient NEW1"), "{}", stderr(&new));
+}
+
+/// The node's own logic (the engine a replay runs) with `patient = PT2` gives, on every window of
+/// PT2's recording, the offline model's row for the horizon corrected by PT2's calibration from
+/// the calibrate stage, to the bound between two LSTM implementations (issue 21).
+fn the_node_reproduces_the_offline_calibration(objects: &Path, bundle_dir: &Path) {
+    use tch::Tensor;
+    let object_with = |file: &str, pick: &dyn Fn(&Value) -> bool| {
+        std::fs::read_dir(objects)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .find(|p| {
+                std::fs::read(p.join(file))
+                    .ok()
+                    .and_then(|b| serde_json::from_slice::<Value>(&b).ok())
+                    .is_some_and(|v| pick(&v))
+            })
+            .unwrap_or_else(|| panic!("no object with {file}"))
+    };
+    let calibrations = object_with("calibrations.json", &|_| true);
+    let entries: Value = serde_json::from_slice(&std::fs::read(calibrations.join("calibrations.json")).unwrap()).unwrap();
+    let entry = entries["entries"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["fold"] == "all" && e["patient"] == "PT2" && e["correction"]["method"] == "offset")
+        .unwrap()
+        .clone();
+    let offset: Vec<f64> = serde_json::from_value(entry["correction"]["offset"].clone()).unwrap();
+    let model = dyad_lstm::TrainedLstm::load(&object_with("evaluation.json", &|v| v["fold"] == "all")).unwrap();
+    let raw = object_with("truth.json", &|_| true);
+    let csv = std::fs::read_dir(&raw)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.file_name().unwrap().to_string_lossy().starts_with("Patient2_"))
+        .unwrap();
+
+    let mut bundle = dyad_node::Bundle::open(&dyad_node::Source::Bundle(bundle_dir.into())).unwrap();
+    bundle.select_patient("PT2").unwrap();
+    let layout = bundle.layout.clone();
+    let valid = dyad_node::Params::default().validate(&layout).unwrap();
+    let rec = dyad_node::replay::read(&csv, &valid.params.input_topic, "/X2_SRA_B/joint_states", &layout.joints).unwrap();
+    let mut engine = bundle.into_engine(&valid).unwrap();
+    let features: Vec<[f32; 8]> = rec
+        .input
+        .iter()
+        .map(|(_, m)| {
+            let at = |v: &[f64], j: &str| v[m.name.iter().position(|n| n == j).unwrap()] as f32;
+            std::array::from_fn(|f| {
+                let j = &layout.joints[f % 4];
+                if f < 4 { at(&m.position, j) } else { at(&m.velocity, j) }
+            })
+        })
+        .collect();
+    let t0 = rec.input[0].0;
+    let mut node = Vec::new();
+    for (i, (t, m)) in rec.input.iter().enumerate().take(1500) {
+        let step = engine.on_message(Duration::from_secs_f64(t - t0), m);
+        if let Some(raw) = step.raw {
+            node.push((i, raw));
+        }
+    }
+    assert!(node.len() > 1000, "{} predictions", node.len());
+    let windows: Vec<f32> = node.iter().flat_map(|(i, _)| features[i + 1 - 50..=*i].iter().flatten().copied()).collect();
+    let x = Tensor::from_slice(&windows).view([node.len() as i64, 50, 8]);
+    let y: Vec<f32> = Vec::try_from(model.predict_raw(&x).flatten(0, -1)).unwrap();
+    let row = layout.row(valid.params.future_distance);
+    let mut worst = 0.0f64;
+    for (b, (_, raw)) in node.iter().enumerate() {
+        for f in 0..8 {
+            let offline = f64::from(y[(b * 50 + row) * 8 + f]) + offset[f];
+            worst = worst.max((offline - raw[f]).abs());
+        }
+    }
+    assert!(worst <= f64::from(dyad_tolerance::LSTM_OUTPUT), "max |node - offline| {worst:e}");
+    // And the correction is not nothing: without it the node would be off by the offsets.
+    assert!(offset.iter().any(|o| o.abs() > f64::from(dyad_tolerance::LSTM_OUTPUT) * 100.0), "{offset:?}");
 }
 
 #[test]

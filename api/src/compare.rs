@@ -1,7 +1,10 @@
 //! `GET /api/v1/compare?a=RUN&b=RUN`: the per-fold rMSE of two runs side by side, b - a, and a
 //! Wilcoxon signed-rank test over the folds — what a lab asks after changing one parameter.
 //! The test pairs the leave-one-out folds both runs have: each is one held-out dyad, so they
-//! are the replicates; the all-dyads model is shown but not a pair of the test.
+//! are the replicates; the all-dyads model is shown but not a pair of the test. `a_rows` and
+//! `b_rows` pick which rows of each run's table: `folds` (the default, the folds' own test
+//! windows) or `calibrated:<seconds>:<method>` (the held-out patients after calibration, issue
+//! 21), so a run's calibrated rows can be tested against its own folds or another run's.
 
 use crate::error::ApiError;
 use crate::extract::{run_id, Query};
@@ -19,6 +22,29 @@ use serde_json::{json, Value};
 pub struct CompareQuery {
     a: Option<String>,
     b: Option<String>,
+    a_rows: Option<String>,
+    b_rows: Option<String>,
+}
+
+/// The rows of `t` that `pick` names (see the module docs); a name the table lacks is a 400
+/// listing the ones it has.
+fn rows<'t>(t: &'t dyad_runner::StTable, pick: &str, param: &str) -> Result<&'t [TableRow], ApiError> {
+    if pick == "folds" {
+        return Ok(&t.rows);
+    }
+    let found = pick
+        .strip_prefix("calibrated:")
+        .and_then(|rest| rest.split_once(':'))
+        .and_then(|(seconds, method)| t.calibrated.iter().find(|c| c.seconds == seconds && c.method == method));
+    found.map(|c| c.rows.as_slice()).ok_or_else(|| {
+        let has: Vec<String> = std::iter::once("folds".to_string())
+            .chain(t.calibrated.iter().map(|c| format!("calibrated:{}:{}", c.seconds, c.method)))
+            .collect();
+        ApiError::bad(
+            "invalid_query",
+            format!("`{param}` = {pick:?}: this run's table has {}", has.join(", ")),
+        )
+    })
 }
 
 fn quantity(a: &[&TableRow], b: &[&TableRow], f: fn(&TableRow) -> f64) -> Value {
@@ -49,10 +75,15 @@ pub async fn get(State(s): State<AppState>, Query(q): Query<CompareQuery>) -> Re
     let a = run_id(&q.a.ok_or_else(|| missing("a"))?)?;
     let b = run_id(&q.b.ok_or_else(|| missing("b"))?)?;
     let (ta, tb) = (table_of(&s, a).await?, table_of(&s, b).await?);
+    let (pick_a, pick_b) = (
+        q.a_rows.as_deref().unwrap_or("folds"),
+        q.b_rows.as_deref().unwrap_or("folds"),
+    );
+    let (rows_a, rows_b) = (rows(&ta, pick_a, "a_rows")?, rows(&tb, pick_b, "b_rows")?);
     let (mut ra, mut rb) = (Vec::new(), Vec::new());
     let mut folds = Vec::new();
-    for x in &ta.rows {
-        let Some(y) = tb.rows.iter().find(|y| y.fold == x.fold) else {
+    for x in rows_a {
+        let Some(y) = rows_b.iter().find(|y| y.fold == x.fold) else {
             continue;
         };
         folds.push(json!({
@@ -63,19 +94,20 @@ pub async fn get(State(s): State<AppState>, Query(q): Query<CompareQuery>) -> Re
         ra.push(x);
         rb.push(y);
     }
-    let only = |t: &dyad_runner::StTable, other: &dyad_runner::StTable| -> Vec<String> {
-        t.rows
-            .iter()
-            .filter(|r| !other.rows.iter().any(|o| o.fold == r.fold))
+    let only = |t: &[TableRow], other: &[TableRow]| -> Vec<String> {
+        t.iter()
+            .filter(|r| !other.iter().any(|o| o.fold == r.fold))
             .map(|r| r.fold.clone())
             .collect()
     };
     Ok(Json(json!({
         "a": a,
         "b": b,
+        "a_rows": pick_a,
+        "b_rows": pick_b,
         "folds": folds,
-        "only_in_a": only(&ta, &tb),
-        "only_in_b": only(&tb, &ta),
+        "only_in_a": only(rows_a, rows_b),
+        "only_in_b": only(rows_b, rows_a),
         "test": {
             "method": "Wilcoxon signed-rank, two-sided, on b - a of the joint-averaged rMSE over the leave-one-out folds both runs have (zero differences dropped; exact p-value for small samples, as scipy.stats.wilcoxon)",
             "position_deg": quantity(&ra, &rb, |r| r.position_mean),

@@ -58,7 +58,12 @@ pub const ROUTES: &[Route] = &[
         method: "get",
         path: "/api/v1/compare",
         summary: "Per-fold rMSE of two runs, b - a, and a Wilcoxon signed-rank test over the leave-one-out folds",
-        query: &[("a", "integer", "run id"), ("b", "integer", "run id")],
+        query: &[
+            ("a", "integer", "run id"),
+            ("b", "integer", "run id"),
+            ("a_rows", "string", "which rows of a's table: folds (default) or calibrated:<seconds>:<method>, e.g. calibrated:60:offset"),
+            ("b_rows", "string", "which rows of b's table, as a_rows"),
+        ],
         body: None,
     },
     Route { method: "get", path: "/api/v1/artifacts/{hash}", summary: "An artifact folder as a tar", query: &[], body: None },

@@ -79,12 +79,24 @@ fn st_metrics(base: f64) -> Vec<MetricRow> {
     for (i, fold) in ["all", "PT1", "PT2", "PT3"].iter().enumerate() {
         for j in 1..=4 {
             for (q, unit, scale) in [("position", "deg", 1.0), ("velocity", "deg/s", 10.0)] {
+                let value = scale * (base + i as f64 * 0.5 + j as f64 * 0.1);
                 rows.push(MetricRow {
                     key: "st_rmse".into(),
-                    value: scale * (base + i as f64 * 0.5 + j as f64 * 0.1),
+                    value,
                     step: None,
                     labels: format!(r#"{{"fold":"{fold}","joint":"{j}","quantity":"{q}","unit":"{unit}"}}"#),
                 });
+                // The held-out patients calibrated on their first 60 s: 1 deg (10 deg/s) better.
+                if i > 0 {
+                    rows.push(MetricRow {
+                        key: "st_calibrated_rmse".into(),
+                        value: value - scale,
+                        step: None,
+                        labels: format!(
+                            r#"{{"fold":"{fold}","joint":"{j}","method":"offset","quantity":"{q}","seconds":"60","unit":"{unit}"}}"#
+                        ),
+                    });
+                }
             }
         }
     }
@@ -618,6 +630,23 @@ fn compare_pairs_the_folds_and_tests_them(b: &Backend) {
             same["test"]["position_deg"]["wilcoxon"].is_null(),
             "no non-zero difference, no test"
         );
+        // A run's calibrated rows against its own folds (issue 21): the same Wilcoxon test.
+        let cal = get(
+            &f.app,
+            &format!("/api/v1/compare?a={0}&b={0}&b_rows=calibrated:60:offset", f.run_a),
+        )
+        .await;
+        assert_eq!(cal.status, StatusCode::OK, "{}", cal.text());
+        let cal = cal.json();
+        assert_eq!((cal["a_rows"].as_str(), cal["b_rows"].as_str()), (Some("folds"), Some("calibrated:60:offset")));
+        let w = &cal["test"]["position_deg"];
+        assert_eq!(w["folds"], 3, "{cal}");
+        // Not two implementations: every calibrated fold is 1 deg better, by construction.
+        assert!((w["mean_difference"].as_f64().unwrap() + 1.0).abs() < 1e-9, "{cal}");
+        assert_eq!(cal["only_in_a"], json!(["all"]), "{cal}");
+        let bad = get(&f.app, &format!("/api/v1/compare?a={0}&b={0}&b_rows=calibrated:30:offset", f.run_a)).await;
+        assert_eq!(bad.status, StatusCode::BAD_REQUEST);
+        assert!(bad.text().contains("b_rows") && bad.text().contains("calibrated:60:offset"), "{}", bad.text());
         assert_eq!(
             get(&f.app, "/api/v1/compare?a=1")
                 .await

@@ -668,6 +668,38 @@ mod tests {
         assert!(e.trajectory_rows().is_none());
     }
 
+    #[test]
+    fn a_patient_s_correction_moves_the_prediction_and_every_trajectory_row() {
+        let run = |correction: Option<dyad_bundle::Correction>| {
+            let mut e = engine(Fake {
+                rows: true,
+                ..Fake::default()
+            });
+            e.set_future_distance(20).unwrap();
+            e.set_correction(correction);
+            let mut raw = None;
+            for i in 0..WINDOW {
+                raw = e.on_sample(at(i), &sample(i)).raw;
+            }
+            (raw.unwrap(), e.trajectory_rows().unwrap().to_vec())
+        };
+        let (plain, plain_rows) = run(None);
+        let mut c = dyad_bundle::Correction::identity(dyad_bundle::CalibrationMethod::Affine);
+        c.offset = [0.01, -0.02, 0.03, -0.04, 0.1, -0.2, 0.3, -0.4];
+        c.scale[1] = 0.5;
+        let (got, rows) = run(Some(c.clone()));
+        let mut want = plain;
+        c.apply(&mut want);
+        assert_eq!(got, want);
+        assert_ne!(got, plain);
+        for (row, plain) in rows.chunks_exact(FEATURES).zip(plain_rows.chunks_exact(FEATURES)) {
+            let mut want: State8 = plain.try_into().unwrap();
+            c.apply(&mut want);
+            // The fake's rows are within the limits before and after the correction.
+            assert_eq!(row, &want[..]);
+        }
+    }
+
     fn engine(fake: Fake) -> Engine<Fake> {
         let layout = Layout::authors(-24).unwrap();
         let mut p = Params::default();

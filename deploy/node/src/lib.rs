@@ -9,6 +9,8 @@
 //! only this binary). The DDS part is the `dds` feature; the main `dyad` binary uses the rest.
 
 mod bundle;
+pub mod calibrate;
+pub mod calibrate_cli;
 pub mod cli;
 pub mod clock;
 mod decode;
@@ -37,7 +39,7 @@ pub mod status;
 mod torque;
 pub mod trajectory;
 
-pub use bundle::{Bundle, Layout, Native, Source, MAX_FUTURE_DISTANCE};
+pub use bundle::{Bundle, Layout, Native, Patient, Source, MAX_FUTURE_DISTANCE};
 pub use decode::Features64;
 pub use engine::{Engine, Modules, Predictor, Step};
 pub use error::NodeError;

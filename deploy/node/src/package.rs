@@ -148,6 +148,15 @@ package again (`GET /api/v1/models/st/aliases/robot/bundle`), unpack it beside t
 `--check`, stop this node and start the other. The `model_sha256` on `/diagnostics` says which
 model is live.
 
+## Patients
+The bundle may carry per-patient calibrations (`bundle/calibration/<patient>.json`, listed in
+its manifest): a correction of every output for that patient. `./run-dyad-node.sh --patient
+PT3` (or `patient = "PT3"` in `dyad-node.toml`, or `-p patient:=PT3`) applies PT3's; `--check`
+verifies every calibration's golden vectors and says which patients the bundle holds, and an id
+it does not hold is refused. A new patient: record a session with the therapist, then
+`bin/dyad-node calibrate bundle --session SESSION.mcap --seconds 60 --patient PT9` adds PT9's
+calibration (fitted on the first 60 s, scored on the rest) and checks it.
+
 ## Replaying a session to the node (simulated time)
 `bin/dyad-node play SESSION.mcap --speed 0.25` publishes a recorded session's joint states with
 `/clock` (like `ros2 bag play --clock`); a node started with `-p use_sim_time:=true` (after
@@ -254,11 +263,16 @@ pub fn package(bundle_dir: &Path, node_binary: &Path, out: &Path) -> Result<Pack
 /// The bundle's files and folders (`rows/` holds the per-horizon row modules); symlinks and
 /// other special files are left out.
 fn copy_tree(from: &Path, to: &Path) -> Result<(), NodeError> {
+    copy_tree_except(from, to, &[])
+}
+
+/// [`copy_tree`] without the top-level files named in `skip`.
+pub(crate) fn copy_tree_except(from: &Path, to: &Path, skip: &[&str]) -> Result<(), NodeError> {
     std::fs::create_dir_all(to).map_err(NodeError::io(to))?;
     for entry in std::fs::read_dir(from).map_err(NodeError::io(from))? {
         let entry = entry.map_err(NodeError::io(from))?;
         let kind = entry.file_type().map_err(NodeError::io(entry.path()))?;
-        if kind.is_file() {
+        if kind.is_file() && !skip.iter().any(|s| entry.file_name() == *s) {
             copy(&entry.path(), &to.join(entry.file_name()))?;
         } else if kind.is_dir() {
             copy_tree(&entry.path(), &to.join(entry.file_name()))?;

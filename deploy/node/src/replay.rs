@@ -88,8 +88,7 @@ impl Score {
 
 /// The truth for the prediction made at input `i` with horizon `k`.
 fn target(rec: &Recording, period_s: f64, i: usize, k: usize) -> Option<[f64; 8]> {
-    let t = rec.input.get(i + k)?.0;
-    rec.truth.as_ref()?.at(t, 1.5 * period_s)
+    truth_at(rec, period_s, i + k)
 }
 
 pub fn run(mut bundle: Bundle, valid: &Valid, rec: &Recording, opts: &Options) -> Result<Report, NodeError> {
@@ -259,6 +258,82 @@ fn sleep_until(due: Instant) {
     }
 }
 
+/// The windows the live node predicts from: every 50 consecutive usable samples (finite, with
+/// no gap longer than the stale timeout), by the index of their newest sample.
+pub(crate) struct Windows {
+    features: Vec<Option<[f32; FEATURES]>>,
+    pub ends: Vec<usize>,
+}
+
+impl Windows {
+    pub fn of(rec: &Recording, layout: &Layout, stale_timeout: Duration) -> Windows {
+        let map = crate::decode::JointMap::new(layout.joints.clone());
+        let features: Vec<Option<[f32; FEATURES]>> = rec
+            .input
+            .iter()
+            .map(|(_, m)| {
+                map.features(m)
+                    .ok()
+                    .filter(|f| f.iter().all(|v| v.is_finite()))
+                    .map(|f| f.map(|v| v as f32))
+            })
+            .collect();
+        // Length of the run of usable, gap-free samples ending at each index.
+        let mut run = vec![0usize; features.len()];
+        for i in 0..features.len() {
+            let joined = i > 0 && rec.input[i].0 - rec.input[i - 1].0 <= stale_timeout.as_secs_f64();
+            run[i] = match features[i] {
+                None => 0,
+                Some(_) if joined => run[i - 1] + 1,
+                Some(_) => 1,
+            };
+        }
+        let ends = (0..features.len()).filter(|&i| run[i] >= WINDOW).collect();
+        Windows { features, ends }
+    }
+
+    /// The model's whole output windows `(B, 50, 8)` for the windows ending at `ends`.
+    pub fn predict(&self, model: &mut dyn Predictor, rec: &Recording, ends: &[usize]) -> Result<Vec<f32>, NodeError> {
+        let values: Vec<f32> = ends
+            .iter()
+            .flat_map(|&end| {
+                self.features[end + 1 - WINDOW..=end]
+                    .iter()
+                    .flatten()
+                    .flatten()
+                    .copied()
+            })
+            .collect();
+        model.predict(&values).map_err(|e| NodeError::Replay {
+            path: rec.path.clone(),
+            message: format!("offline evaluation: {e}"),
+        })
+    }
+}
+
+/// A predictor whose every output row is corrected for a patient: the offline check of a
+/// replay with `patient` set.
+pub struct Corrected<P> {
+    pub model: P,
+    pub correction: Option<dyad_bundle::Correction>,
+}
+
+impl<P: Predictor> Predictor for Corrected<P> {
+    fn predict(&mut self, window: &[f32]) -> Result<Vec<f32>, String> {
+        let mut out = self.model.predict(window)?;
+        if let Some(c) = &self.correction {
+            c.apply_f32(&mut out);
+        }
+        Ok(out)
+    }
+}
+
+/// The therapist's recorded state at input sample `index` (the truth of an output row).
+pub(crate) fn truth_at(rec: &Recording, period_s: f64, index: usize) -> Option<[f64; 8]> {
+    let t = rec.input.get(index)?.0;
+    rec.truth.as_ref()?.at(t, 1.5 * period_s)
+}
+
 /// The model's rMSE over the windows the live node predicts from — every 50 consecutive usable
 /// samples with no gap longer than `stale_timeout` — computed in batches like an offline
 /// evaluation.
@@ -270,46 +345,12 @@ pub fn offline_rmse(
     stale_timeout: Duration,
     batch: usize,
 ) -> Result<Option<Rmse>, NodeError> {
-    let map = crate::decode::JointMap::new(layout.joints.clone());
     let period_s = 1.0 / layout.rate_hz;
-    let features: Vec<Option<[f32; FEATURES]>> = rec
-        .input
-        .iter()
-        .map(|(_, m)| {
-            map.features(m)
-                .ok()
-                .filter(|f| f.iter().all(|v| v.is_finite()))
-                .map(|f| f.map(|v| v as f32))
-        })
-        .collect();
-    // Length of the run of usable, gap-free samples ending at each index.
-    let mut run = vec![0usize; features.len()];
-    for i in 0..features.len() {
-        let joined = i > 0 && rec.input[i].0 - rec.input[i - 1].0 <= stale_timeout.as_secs_f64();
-        run[i] = match features[i] {
-            None => 0,
-            Some(_) if joined => run[i - 1] + 1,
-            Some(_) => 1,
-        };
-    }
-    let ends: Vec<usize> = (0..features.len()).filter(|&i| run[i] >= WINDOW).collect();
+    let windows = Windows::of(rec, layout, stale_timeout);
     let row = layout.row(future_distance);
     let mut score = Score::default();
-    for chunk in ends.chunks(batch.max(1)) {
-        let values: Vec<f32> = chunk
-            .iter()
-            .flat_map(|&end| {
-                features[end + 1 - WINDOW..=end]
-                    .iter()
-                    .flatten()
-                    .flatten()
-                    .copied()
-            })
-            .collect();
-        let out = model.predict(&values).map_err(|e| NodeError::Replay {
-            path: rec.path.clone(),
-            message: format!("offline evaluation: {e}"),
-        })?;
+    for chunk in windows.ends.chunks(batch.max(1)) {
+        let out = windows.predict(model, rec, chunk)?;
         for (b, &end) in chunk.iter().enumerate() {
             let at = (b * WINDOW + row) * FEATURES;
             let pred: State8 = std::array::from_fn(|f| out[at + f] as f64);

@@ -55,7 +55,11 @@ pub fn replay(args: &ReplayArgs, progress: &dyn Fn(&str)) -> Result<String, Node
         &layout.joints,
     )?;
     let offline = if args.offline_check {
-        let mut model = dyad_torchscript::Model::load(&bundle.model_path)?;
+        let model = dyad_torchscript::Model::load(&bundle.model_path)?;
+        let mut model = replay::Corrected {
+            model,
+            correction: bundle.patient.as_ref().map(|p| p.correction.clone()),
+        };
         replay::offline_rmse(
             &mut model,
             &layout,

@@ -105,6 +105,8 @@ fn the_package_holds_everything_and_its_node_checks_out() {
         "## Wiring to ros2_control",
         "## Reading /diagnostics",
         "## Rolling back",
+        "## Patients",
+        "dyad-node calibrate",
     ] {
         assert!(
             readme.contains(section),

@@ -30,6 +30,9 @@ enum Command {
     /// Publish a recorded session over DDS with /clock, as `ros2 bag play --clock` does, for a
     /// node run with --use-sim-time (or `-p use_sim_time:=true`) at any --speed.
     Play(dyad_node::play::PlayArgs),
+    /// Calibrate the bundle to a new patient from a recording with the therapist: a
+    /// correction fitted on its first seconds, added as calibration/<patient>.json.
+    Calibrate(Box<dyad_node::calibrate_cli::CalibrateArgs>),
 }
 
 #[derive(clap::Args)]
@@ -54,6 +57,15 @@ fn run(cli: RunArgs) -> anyhow::Result<()> {
     let mut bundle = Bundle::open(&source)?;
     let params = cli.params.params()?;
     let valid = params.validate(&bundle.layout)?;
+    let calibrations = bundle.check_calibrations()?;
+    if !calibrations.is_empty() {
+        let ids: Vec<&str> = calibrations.iter().map(|p| p.id.as_str()).collect();
+        eprintln!(
+            "dyad-node: {} patient calibrations ({}) reproduce their golden vectors",
+            ids.len(),
+            ids.join(", ")
+        );
+    }
     bundle.select_patient(&valid.params.patient)?;
     if let Some(p) = &bundle.patient {
         eprintln!(
@@ -183,6 +195,9 @@ fn main() -> ExitCode {
                     r.samples, r.recording_s, r.wall_s
                 )
             })
+            .map_err(anyhow::Error::from),
+        Some(Command::Calibrate(args)) => dyad_node::calibrate_cli::calibrate(&args)
+            .map(|report| print!("{report}"))
             .map_err(anyhow::Error::from),
         None => run(cli.run),
     };

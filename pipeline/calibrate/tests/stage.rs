@@ -1,0 +1,165 @@
+//! The calibrate stage on three small dyads whose "therapist" is the patient 5 samples later
+//! plus an offset of its own: a leave-one-out fold cannot know the held-out dyad's offset, a
+//! calibration on its first seconds can.
+
+use dyad_calibrate::{calibrate_stage, CalibrateJob, Calibrations, CALIBRATED_KEY, IDENTITY_KEY};
+use dyad_lstm::{train, LstmParams, Schedule, TrainedLstm};
+use dyad_stage::{Collected, Folders};
+use dyad_windows::{fold_split, Fold, Segment, WindowParams, WindowSet, SERIES_FILE, WINDOWS_FILE};
+use std::path::Path;
+
+const ROWS: usize = 2400;
+const OFFSETS: [f32; 3] = [0.3, -0.2, 0.1];
+
+fn windows() -> WindowSet {
+    let f = |c: usize, r: i64| ((r as f64) * (0.02 + 0.004 * c as f64)).sin() as f32;
+    let mut series = Vec::new();
+    let (mut segments, mut dyad, mut end) = (Vec::new(), Vec::new(), Vec::new());
+    let params = WindowParams {
+        shift: 5,
+        ..WindowParams::default()
+    };
+    for (d, offset) in OFFSETS.iter().enumerate() {
+        let first = d * ROWS;
+        for r in 0..ROWS as i64 {
+            let r = r + 700 * d as i64;
+            series.extend((0..8).map(|c| f(c, r)));
+            series.extend((0..8).map(|c| f(c, r - 5) + offset));
+        }
+        segments.push(Segment {
+            dyad: d as u32 + 1,
+            session: 1,
+            episode: 1,
+            first_row: first,
+            rows: ROWS,
+        });
+        for t in (49..ROWS - 25).step_by(params.shift) {
+            dyad.push(d as u32 + 1);
+            end.push(first + t);
+        }
+    }
+    let mut set = WindowSet::single_segment(params, 333.0, series);
+    set.segments = segments;
+    set.window_dyad = dyad;
+    set.window_end_row = end;
+    set
+}
+
+fn write_windows(set: &WindowSet, dir: &Path) {
+    std::fs::create_dir_all(dir).unwrap();
+    std::fs::write(dir.join(WINDOWS_FILE), serde_json::to_vec(set).unwrap()).unwrap();
+    let bytes: Vec<u8> = set.series.iter().flat_map(|v| v.to_le_bytes()).collect();
+    std::fs::write(dir.join(SERIES_FILE), bytes).unwrap();
+}
+
+fn fold(set: &WindowSet, fold: Fold, dir: &Path) -> TrainedLstm {
+    let split = fold_split(set, fold);
+    let params = LstmParams {
+        epochs: 3,
+        batch_size: 64,
+        learning_rate: 3e-3,
+        seed: 3,
+        patience: 0,
+        schedule: Schedule::Cosine,
+        normalise: true,
+        device: "cpu".into(),
+    }
+    .validate()
+    .unwrap();
+    let m = train(set, &split.train, &split.validation, &params, None, &mut |_| {}).unwrap();
+    std::fs::create_dir_all(dir).unwrap();
+    m.save(dir).unwrap();
+    m
+}
+
+/// Mean position rMSE (rad) of the metrics `key` with labels `pick`.
+fn position(sink: &Collected, key: &str, pick: &[(&str, &str)]) -> f64 {
+    let v: Vec<f64> = sink
+        .metrics
+        .iter()
+        .filter(|m| m.key == key && m.labels["quantity"] == "position")
+        .filter(|m| pick.iter().all(|(k, v)| m.labels.get(*k).map(String::as_str) == Some(*v)))
+        .map(|m| m.value)
+        .collect();
+    assert_eq!(v.len(), 4, "{key} {pick:?}");
+    v.iter().sum::<f64>() / 4.0
+}
+
+#[test]
+fn a_held_out_patient_s_first_seconds_correct_what_the_fold_cannot_know() {
+    let tmp = tempfile::tempdir().unwrap();
+    let set = windows();
+    write_windows(&set, &tmp.path().join("windows"));
+    let pt1 = fold(&set, Fold::LeaveOut(1), &tmp.path().join("fold_PT1"));
+    fold(&set, Fold::AllDyads, &tmp.path().join("fold_all"));
+    let io = |out: &str| Folders {
+        job: "calibrate".into(),
+        inputs: ["windows", "fold_PT1", "fold_all"]
+            .iter()
+            .map(|n| (n.to_string(), tmp.path().join(n)))
+            .collect(),
+        output: tmp.path().join(out),
+        scratch: None,
+    };
+    let job = |seconds: serde_json::Value| {
+        CalibrateJob::validate(serde_json::json!({"dyads": [1, 2, 3], "seconds": seconds})).unwrap()
+    };
+
+    let mut sink = Collected::default();
+    let out = calibrate_stage(&job(serde_json::json!([0, 2])), &io("out"), &mut sink).unwrap();
+    let none = position(&sink, CALIBRATED_KEY, &[("fold", "PT1"), ("seconds", "0"), ("method", "none")]);
+    let offset = position(&sink, CALIBRATED_KEY, &[("fold", "PT1"), ("seconds", "2"), ("method", "offset")]);
+    let affine = position(&sink, CALIBRATED_KEY, &[("fold", "PT1"), ("seconds", "2"), ("method", "affine")]);
+    // PT1's offset (+0.3 rad) lies outside the others' (−0.2, +0.1): the fold misses it.
+    assert!(offset < 0.5 * none && affine < 0.5 * none, "none {none}, offset {offset}, affine {affine}");
+    let entry = out
+        .entries
+        .iter()
+        .find(|e| e.fold == "PT1" && e.correction.method == dyad_calibration::Method::Offset)
+        .unwrap();
+    assert_eq!((entry.patient.as_str(), entry.dyad, entry.seconds), ("PT1", 1, Some(2.0)));
+    assert!(entry.correction.offset[0] > 0.1, "{entry:?}");
+    // Known patients: one correction per dyad on the all-dyads model, never worse than none.
+    let known = position(&sink, IDENTITY_KEY, &[("fold", "all"), ("method", "offset")]);
+    let without = position(&sink, IDENTITY_KEY, &[("fold", "all"), ("method", "none")]);
+    assert!(known <= without * 1.01, "{known} vs {without}");
+    assert_eq!(out.entries.iter().filter(|e| e.fold == "all").count(), 3 * 3, "3 dyads × (none, offset, affine)");
+    assert_eq!(Calibrations::read(&tmp.path().join("out")).unwrap(), out);
+
+    // With 0 s as the only span the test windows are all of the patient's: the row is the
+    // fold's own test rMSE.
+    let mut only_zero = Collected::default();
+    calibrate_stage(&job(serde_json::json!([0])), &io("zero"), &mut only_zero).unwrap();
+    let rmse = pt1.rmse(&set, &fold_split(&set, Fold::LeaveOut(1)).test);
+    for (f, want) in rmse.iter().enumerate().take(4) {
+        let got = only_zero
+            .metrics
+            .iter()
+            .find(|m| m.key == CALIBRATED_KEY && m.labels["fold"] == "PT1" && m.labels["joint"] == (f + 1).to_string() && m.labels["quantity"] == "position")
+            .unwrap()
+            .value;
+        // Not two implementations: the same model and windows, summed in another order.
+        assert!((got - want.to_degrees()).abs() <= 1e-9 * want.to_degrees(), "joint {}: {got} vs {}", f + 1, want.to_degrees());
+    }
+}
+
+#[test]
+fn a_span_that_leaves_no_test_window_is_refused_naming_the_key() {
+    let tmp = tempfile::tempdir().unwrap();
+    let set = windows();
+    write_windows(&set, &tmp.path().join("windows"));
+    fold(&set, Fold::LeaveOut(2), &tmp.path().join("fold_PT2"));
+    let io = Folders {
+        job: "calibrate".into(),
+        inputs: ["windows", "fold_PT2"]
+            .iter()
+            .map(|n| (n.to_string(), tmp.path().join(n)))
+            .collect(),
+        output: tmp.path().join("out"),
+        scratch: None,
+    };
+    let job = CalibrateJob::validate(serde_json::json!({"dyads": [1, 2, 3], "seconds": [0, 60]})).unwrap();
+    let e = calibrate_stage(&job, &io, &mut Collected::default()).unwrap_err().to_string();
+    assert!(e.contains("fold PT2") && e.contains("calibrate.seconds") && e.contains("7.2 s"), "{e}");
+    assert!(!tmp.path().join("out").exists(), "nothing written");
+}
