@@ -57,8 +57,7 @@ enum Command {
     Model(model::Command),
     /// Stream a recorded session through the robot node's logic at real time (latency, rMSE, MCAP).
     Replay(Box<replay::Args>),
-    /// Calibrate a bundle to a new patient from a recording with the therapist (adds
-    /// calibration/<patient>.json; the node's `patient` parameter loads it).
+    /// Calibrate a bundle to a new patient from a recording with the therapist.
     Calibrate(Box<dyad_node::calibrate_cli::CalibrateArgs>),
     /// The robot side: build the package for the robot PC.
     #[command(subcommand)]

@@ -26,20 +26,14 @@ pub struct Args {
     format: Format,
     /// shared (one therapist for every dyad, as in the paper: the same reaction delays, motor
     /// noise and joint impedance) or per-dyad (each dyad its own therapist).
-    #[arg(long, value_enum, default_value_t = Therapist::Shared)]
-    therapist: Therapist,
+    #[arg(long, default_value = "shared")]
+    therapist: dyad_sim::TherapistMode,
     /// Replace the files of an earlier `dyad simulate` in --out (anything else there is refused).
     #[arg(long)]
     overwrite: bool,
     /// Print nothing but errors.
     #[arg(long, short)]
     quiet: bool,
-}
-
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum Therapist {
-    Shared,
-    PerDyad,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -61,10 +55,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         minutes: args.minutes,
         seed: args.seed,
         format,
-        therapist: match args.therapist {
-            Therapist::Shared => dyad_sim::TherapistMode::Shared,
-            Therapist::PerDyad => dyad_sim::TherapistMode::PerDyad,
-        },
+        therapist: args.therapist,
     }
     .validate()?;
     let started = Instant::now();

@@ -74,7 +74,13 @@ fn queue_run_table_register_promote_and_download_over_http() {
         "{md}"
     );
     // The per-patient rows (issue 21): novel patients per span and method, known patients.
-    for want in ["| 0 s | none |", "| 20 s | offset |", "| 20 s | affine |", "Known patients", "| offset |"] {
+    for want in [
+        "| 0 s | none |",
+        "| 20 s | offset |",
+        "| 20 s | affine |",
+        "Known patients",
+        "| offset |",
+    ] {
         assert!(md.contains(want), "{want:?} not in {md}");
     }
     let rmse = server
@@ -237,14 +243,19 @@ fn robot_package_checks_itself(tarball: &[u8]) {
 
     // Issue 21: the bundle carries one calibration per known patient; the node loads the one
     // its `patient` names and refuses an id it does not hold.
-    assert!(text.contains("3 patient calibrations (PT1, PT2, PT3) reproduce their golden vectors"), "{text}");
+    assert!(
+        text.contains("3 patient calibrations (PT1, PT2, PT3) reproduce their golden vectors"),
+        "{text}"
+    );
     let pt2 = check_with(&libtorch, &["--patient", "PT2"]);
     assert!(pt2.status.success(), "{}", stderr(&pt2));
     assert!(stderr(&pt2).contains("patient PT2"), "{}", stderr(&pt2));
     let unknown = check_with(&libtorch, &["--patient", "PT9"]);
     assert!(!unknown.status.success());
     assert!(
-        stderr(&unknown).contains("`patient` = PT9: this bundle calibrates PT1, PT2, PT3; calibrate PT9 with `dyad calibrate"),
+        stderr(&unknown).contains(
+            "`patient` = PT9: this bundle calibrates PT1, PT2, PT3; calibrate PT9 with `dyad calibrate"
+        ),
         "{}",
         stderr(&unknown)
     );
@@ -253,7 +264,10 @@ fn robot_package_checks_itself(tarball: &[u8]) {
     // seed's dyad), added to the robot's bundle; the package's own check accepts it and the node
     // loads it.
     let recording = robot.path().join("new-patient");
-    let sim = simulate(&recording, "--dyads 1 --sessions 1 --minutes 1 --seed 99 --format mcap");
+    let sim = simulate(
+        &recording,
+        "--dyads 1 --sessions 1 --minutes 1 --seed 99 --format mcap",
+    );
     assert!(sim.status.success(), "{}", stderr(&sim));
     let mcap = std::fs::read_dir(&recording)
         .unwrap()
@@ -273,7 +287,12 @@ fn robot_package_checks_itself(tarball: &[u8]) {
     ]);
     assert!(cal.status.success(), "{}", stderr(&cal));
     let report = stdout(&cal);
-    for want in ["calibrated NEW1 on the first 30 s", "on the", "calibration/NEW1.json", "4 calibrations reproduce"] {
+    for want in [
+        "calibrated NEW1 on the first 30 s",
+        "on the",
+        "calibration/NEW1.json",
+        "4 calibrations reproduce",
+    ] {
         assert!(report.contains(want), "{want:?} not in {report}");
     }
     let new = check_with(&libtorch, &["--patient", "NEW1"]);
@@ -299,7 +318,8 @@ fn the_node_reproduces_the_offline_calibration(objects: &Path, bundle_dir: &Path
             .unwrap_or_else(|| panic!("no object with {file}"))
     };
     let calibrations = object_with("calibrations.json", &|_| true);
-    let entries: Value = serde_json::from_slice(&std::fs::read(calibrations.join("calibrations.json")).unwrap()).unwrap();
+    let entries: Value =
+        serde_json::from_slice(&std::fs::read(calibrations.join("calibrations.json")).unwrap()).unwrap();
     let entry = entries["entries"]
         .as_array()
         .unwrap()
@@ -308,7 +328,8 @@ fn the_node_reproduces_the_offline_calibration(objects: &Path, bundle_dir: &Path
         .unwrap()
         .clone();
     let offset: Vec<f64> = serde_json::from_value(entry["correction"]["offset"].clone()).unwrap();
-    let model = dyad_lstm::TrainedLstm::load(&object_with("evaluation.json", &|v| v["fold"] == "all")).unwrap();
+    let model =
+        dyad_lstm::TrainedLstm::load(&object_with("evaluation.json", &|v| v["fold"] == "all")).unwrap();
     let raw = object_with("truth.json", &|_| true);
     let csv = std::fs::read_dir(&raw)
         .unwrap()
@@ -320,7 +341,13 @@ fn the_node_reproduces_the_offline_calibration(objects: &Path, bundle_dir: &Path
     bundle.select_patient("PT2").unwrap();
     let layout = bundle.layout.clone();
     let valid = dyad_node::Params::default().validate(&layout).unwrap();
-    let rec = dyad_node::replay::read(&csv, &valid.params.input_topic, "/X2_SRA_B/joint_states", &layout.joints).unwrap();
+    let rec = dyad_node::replay::read(
+        &csv,
+        &valid.params.input_topic,
+        "/X2_SRA_B/joint_states",
+        &layout.joints,
+    )
+    .unwrap();
     let mut engine = bundle.into_engine(&valid).unwrap();
     let features: Vec<[f32; 8]> = rec
         .input
@@ -329,7 +356,11 @@ fn the_node_reproduces_the_offline_calibration(objects: &Path, bundle_dir: &Path
             let at = |v: &[f64], j: &str| v[m.name.iter().position(|n| n == j).unwrap()] as f32;
             std::array::from_fn(|f| {
                 let j = &layout.joints[f % 4];
-                if f < 4 { at(&m.position, j) } else { at(&m.velocity, j) }
+                if f < 4 {
+                    at(&m.position, j)
+                } else {
+                    at(&m.velocity, j)
+                }
             })
         })
         .collect();
@@ -342,7 +373,10 @@ fn the_node_reproduces_the_offline_calibration(objects: &Path, bundle_dir: &Path
         }
     }
     assert!(node.len() > 1000, "{} predictions", node.len());
-    let windows: Vec<f32> = node.iter().flat_map(|(i, _)| features[i + 1 - 50..=*i].iter().flatten().copied()).collect();
+    let windows: Vec<f32> = node
+        .iter()
+        .flat_map(|(i, _)| features[i + 1 - 50..=*i].iter().flatten().copied())
+        .collect();
     let x = Tensor::from_slice(&windows).view([node.len() as i64, 50, 8]);
     let y: Vec<f32> = Vec::try_from(model.predict_raw(&x).flatten(0, -1)).unwrap();
     let row = layout.row(valid.params.future_distance);
@@ -353,9 +387,17 @@ fn the_node_reproduces_the_offline_calibration(objects: &Path, bundle_dir: &Path
             worst = worst.max((offline - raw[f]).abs());
         }
     }
-    assert!(worst <= f64::from(dyad_tolerance::LSTM_OUTPUT), "max |node - offline| {worst:e}");
+    assert!(
+        worst <= f64::from(dyad_tolerance::LSTM_OUTPUT),
+        "max |node - offline| {worst:e}"
+    );
     // And the correction is not nothing: without it the node would be off by the offsets.
-    assert!(offset.iter().any(|o| o.abs() > f64::from(dyad_tolerance::LSTM_OUTPUT) * 100.0), "{offset:?}");
+    assert!(
+        offset
+            .iter()
+            .any(|o| o.abs() > f64::from(dyad_tolerance::LSTM_OUTPUT) * 100.0),
+        "{offset:?}"
+    );
 }
 
 #[test]

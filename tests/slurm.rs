@@ -168,5 +168,17 @@ fn quick_on_slurm_equals_local_and_survives_a_runner_restart() {
 
     let (a, b) = (table_csv(&local), table_csv(&slurm));
     assert!(a.lines().count() > DYADS + 2, "{a}");
+    // quick.toml's per-patient rows (issue 21): each span and method, and the known patients.
+    for model in [
+        "calibrated_0s_none",
+        "calibrated_10s_offset",
+        "calibrated_30s_affine",
+        "identity_offset",
+    ] {
+        assert!(
+            a.lines().any(|l| l.starts_with(&format!("{model},"))),
+            "{model} not in {a}"
+        );
+    }
     assert_eq!(a, b, "local and Slurm tables differ");
 }

@@ -35,10 +35,18 @@ fn rows<'t>(t: &'t dyad_runner::StTable, pick: &str, param: &str) -> Result<&'t 
     let found = pick
         .strip_prefix("calibrated:")
         .and_then(|rest| rest.split_once(':'))
-        .and_then(|(seconds, method)| t.calibrated.iter().find(|c| c.seconds == seconds && c.method == method));
+        .and_then(|(seconds, method)| {
+            t.calibrated
+                .iter()
+                .find(|c| c.seconds == seconds && c.method == method)
+        });
     found.map(|c| c.rows.as_slice()).ok_or_else(|| {
         let has: Vec<String> = std::iter::once("folds".to_string())
-            .chain(t.calibrated.iter().map(|c| format!("calibrated:{}:{}", c.seconds, c.method)))
+            .chain(
+                t.calibrated
+                    .iter()
+                    .map(|c| format!("calibrated:{}:{}", c.seconds, c.method)),
+            )
             .collect();
         ApiError::bad(
             "invalid_query",

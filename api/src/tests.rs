@@ -535,7 +535,8 @@ fn metrics_filter_by_key_fold_step_and_job(b: &Backend) {
     block(async {
         let uri = |q: &str| format!("/api/v1/runs/{}/metrics{q}", f.run_a);
         let all = get(&f.app, &uri("")).await.json();
-        assert_eq!(all["total"], 3 + 32);
+        // The loss curve, st_rmse (4 folds × 8) and the calibrated rows (3 folds × 8).
+        assert_eq!(all["total"], 3 + 32 + 24);
         let loss = get(&f.app, &uri("?key=train_loss&limit=2")).await.json();
         assert_eq!(
             (loss["total"].as_i64(), loss["next_offset"].as_i64()),
@@ -638,15 +639,29 @@ fn compare_pairs_the_folds_and_tests_them(b: &Backend) {
         .await;
         assert_eq!(cal.status, StatusCode::OK, "{}", cal.text());
         let cal = cal.json();
-        assert_eq!((cal["a_rows"].as_str(), cal["b_rows"].as_str()), (Some("folds"), Some("calibrated:60:offset")));
+        assert_eq!(
+            (cal["a_rows"].as_str(), cal["b_rows"].as_str()),
+            (Some("folds"), Some("calibrated:60:offset"))
+        );
         let w = &cal["test"]["position_deg"];
         assert_eq!(w["folds"], 3, "{cal}");
         // Not two implementations: every calibrated fold is 1 deg better, by construction.
-        assert!((w["mean_difference"].as_f64().unwrap() + 1.0).abs() < 1e-9, "{cal}");
+        assert!(
+            (w["mean_difference"].as_f64().unwrap() + 1.0).abs() < 1e-9,
+            "{cal}"
+        );
         assert_eq!(cal["only_in_a"], json!(["all"]), "{cal}");
-        let bad = get(&f.app, &format!("/api/v1/compare?a={0}&b={0}&b_rows=calibrated:30:offset", f.run_a)).await;
+        let bad = get(
+            &f.app,
+            &format!("/api/v1/compare?a={0}&b={0}&b_rows=calibrated:30:offset", f.run_a),
+        )
+        .await;
         assert_eq!(bad.status, StatusCode::BAD_REQUEST);
-        assert!(bad.text().contains("b_rows") && bad.text().contains("calibrated:60:offset"), "{}", bad.text());
+        assert!(
+            bad.text().contains("b_rows") && bad.text().contains("calibrated:60:offset"),
+            "{}",
+            bad.text()
+        );
         assert_eq!(
             get(&f.app, "/api/v1/compare?a=1")
                 .await

@@ -21,6 +21,19 @@ pub enum TherapistMode {
     PerDyad,
 }
 
+impl std::str::FromStr for TherapistMode {
+    type Err = String;
+
+    /// `shared`, or `per_dyad` (also `per-dyad`, as a command-line flag spells it).
+    fn from_str(s: &str) -> Result<TherapistMode, String> {
+        match s {
+            "shared" => Ok(TherapistMode::Shared),
+            "per_dyad" | "per-dyad" => Ok(TherapistMode::PerDyad),
+            other => Err(format!("{other:?}: use shared or per-dyad")),
+        }
+    }
+}
+
 impl TherapistMode {
     pub fn name(self) -> &'static str {
         match self {

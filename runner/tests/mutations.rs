@@ -21,7 +21,7 @@ fn valid() -> String {
 }
 
 /// The top-level keys and tables of an experiment file.
-const TOP_LEVEL: [&str; 13] = [
+const TOP_LEVEL: [&str; 14] = [
     "name",
     "dataset",
     "ingest",
@@ -33,6 +33,7 @@ const TOP_LEVEL: [&str; 13] = [
     "forcefield",
     "windows",
     "lstm",
+    "calibrate",
     "package",
     "executor",
 ];

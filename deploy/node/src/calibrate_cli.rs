@@ -10,8 +10,8 @@ use dyad_bundle::{CalibrationMethod, PatientCalibration};
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
 
-/// A run's artifact record: a folder holding it belongs to the artifact store, whose objects
-/// never change.
+/// A run's artifact record: a folder under an artifact store's `objects/` holding it is an
+/// object, which never changes.
 const ARTIFACT_RECORD: &str = "complete.json";
 
 #[derive(Clone, Debug, clap::Args)]
@@ -47,22 +47,45 @@ fn method(text: &str) -> Result<CalibrationMethod, String> {
 
 /// Fits, adds and checks the calibration; returns the report.
 pub fn calibrate(args: &CalibrateArgs) -> Result<String, NodeError> {
-    dyad_bundle::check_patient(&args.patient).map_err(|e| NodeError::param("--patient", &args.patient, e.to_string()))?;
+    dyad_bundle::check_patient(&args.patient)
+        .map_err(|e| NodeError::param("--patient", &args.patient, e.to_string()))?;
     if !(args.seconds.is_finite() && args.seconds > 0.0) {
-        return Err(NodeError::param("--seconds", args.seconds, "use a span above 0 s, e.g. 60"));
+        return Err(NodeError::param(
+            "--seconds",
+            args.seconds,
+            "use a span above 0 s, e.g. 60",
+        ));
     }
     // Fitted before anything is written, so a recording that cannot calibrate changes nothing.
     let bundle = Bundle::open(&Source::Bundle(args.bundle.clone()))?;
     let layout = bundle.layout.clone();
-    let rec = crate::replay::read(&args.session, &args.input_topic, &args.truth_topic, &layout.joints)?;
+    let rec = crate::replay::read(
+        &args.session,
+        &args.input_topic,
+        &args.truth_topic,
+        &layout.joints,
+    )?;
     let stale_timeout = Params::default().validate(&layout)?.stale_timeout;
     let mut model = bundle.model;
-    let fitted = fit_recording(&mut model, &layout, &rec, args.seconds, stale_timeout, args.method)?;
-    let name = args.session.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    let fitted = fit_recording(
+        &mut model,
+        &layout,
+        &rec,
+        args.seconds,
+        stale_timeout,
+        args.method,
+    )?;
+    let name = args
+        .session
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
     let calibration = PatientCalibration::new(
         &args.patient,
         fitted.correction.clone(),
-        format!("the first {} s of {name} ({} windows)", args.seconds, fitted.windows),
+        format!(
+            "the first {} s of {name} ({} windows)",
+            args.seconds, fitted.windows
+        ),
         Some(args.seconds),
         fitted.windows,
     );
@@ -89,13 +112,19 @@ pub fn calibrate(args: &CalibrateArgs) -> Result<String, NodeError> {
     let _ = writeln!(
         s,
         "  offsets (deg, joints 1-4): {}",
-        (0..4).map(|j| format!("{:+.2}", deg(c.offset[j]))).collect::<Vec<_>>().join(" ")
+        (0..4)
+            .map(|j| format!("{:+.2}", deg(c.offset[j])))
+            .collect::<Vec<_>>()
+            .join(" ")
     );
     if args.method == CalibrationMethod::Affine {
         let _ = writeln!(
             s,
             "  scales (joints 1-4): {}",
-            (0..4).map(|j| format!("{:.3}", c.scale[j])).collect::<Vec<_>>().join(" ")
+            (0..4)
+                .map(|j| format!("{:.3}", c.scale[j]))
+                .collect::<Vec<_>>()
+                .join(" ")
         );
     }
     match fitted.after {
@@ -118,13 +147,20 @@ pub fn calibrate(args: &CalibrateArgs) -> Result<String, NodeError> {
         dir.display(),
         &entry.sha256[..12],
     );
-    let _ = writeln!(s, "  run the node with patient = \"{}\" (or --patient {})", args.patient, args.patient);
+    let _ = writeln!(
+        s,
+        "  run the node with patient = \"{}\" (or --patient {})",
+        args.patient, args.patient
+    );
     Ok(s)
 }
 
 /// Adds the calibration to the bundle in `dir`, then checks it as the package stage and the
 /// node do: the file, its hash and its golden vectors, and the patient loads.
-fn add_and_check(dir: &Path, calibration: &PatientCalibration) -> Result<(dyad_bundle::CalibrationRef, usize), NodeError> {
+fn add_and_check(
+    dir: &Path,
+    calibration: &PatientCalibration,
+) -> Result<(dyad_bundle::CalibrationRef, usize), NodeError> {
     let entry = dyad_bundle::add_calibration(dir, calibration).map_err(NodeError::Manifest)?;
     let mut reopened = Bundle::open(&Source::Bundle(dir.into()))?;
     let checked = reopened.check_calibrations()?.len();
@@ -136,7 +172,12 @@ fn add_and_check(dir: &Path, calibration: &PatientCalibration) -> Result<(dyad_b
 /// run's artifact.
 fn target(args: &CalibrateArgs) -> Result<PathBuf, NodeError> {
     let Some(out) = &args.out else {
-        if args.bundle.join(ARTIFACT_RECORD).exists() {
+        let in_store = args
+            .bundle
+            .parent()
+            .and_then(Path::file_name)
+            .is_some_and(|n| n == "objects");
+        if in_store && args.bundle.join(ARTIFACT_RECORD).exists() {
             return Err(NodeError::param(
                 "BUNDLE",
                 args.bundle.display(),
@@ -158,7 +199,9 @@ fn target(args: &CalibrateArgs) -> Result<PathBuf, NodeError> {
 
 /// The bundle's files into a new folder, built beside it and renamed into place whole.
 fn copy_bundle(from: &Path, to: &Path) -> Result<(), NodeError> {
-    let name = to.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    let name = to
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
     let tmp = to.with_file_name(format!(".{name}.partial"));
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).map_err(NodeError::io(&tmp))?;

@@ -293,7 +293,12 @@ impl Windows {
     }
 
     /// The model's whole output windows `(B, 50, 8)` for the windows ending at `ends`.
-    pub fn predict(&self, model: &mut dyn Predictor, rec: &Recording, ends: &[usize]) -> Result<Vec<f32>, NodeError> {
+    pub fn predict(
+        &self,
+        model: &mut dyn Predictor,
+        rec: &Recording,
+        ends: &[usize],
+    ) -> Result<Vec<f32>, NodeError> {
         let values: Vec<f32> = ends
             .iter()
             .flat_map(|&end| {
