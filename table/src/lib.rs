@@ -184,49 +184,28 @@ pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) 
             .filter(|j| (1..=4).contains(j));
         let q = (l.get("quantity").map(String::as_str) == Some("velocity")) as usize;
         let fold = || l.get("fold").cloned().unwrap_or_default();
+        let label = |k: &str| l.get(k).cloned().unwrap_or_default();
+        // One joint's value of one fold, in a table of folds.
+        let put = |per_fold: &mut PerFold, j: usize| {
+            per_fold.entry(fold()).or_insert([[f64::NAN; 4]; 2])[q][j - 1] = value
+        };
         match (key, joint) {
-            ("st_rmse", Some(j)) => rmse.entry(fold()).or_insert([[f64::NAN; 4]; 2])[q][j - 1] = value,
-            ("st_baseline_rmse", Some(j)) => {
-                let name = l.get("baseline").cloned().unwrap_or_default();
-                baselines
-                    .entry(name)
-                    .or_default()
-                    .entry(fold())
-                    .or_insert([[f64::NAN; 4]; 2])[q][j - 1] = value
-            }
+            ("st_rmse", Some(j)) => put(&mut rmse, j),
+            ("st_baseline_rmse", Some(j)) => put(baselines.entry(label("baseline")).or_default(), j),
             ("st_rmse_rows", None) => {
                 let rows = l.get("rows").cloned().unwrap_or_default();
                 let band = bands.entry((fold(), rows)).or_insert((None, [f64::NAN; 2]));
                 band.0 = l.get("horizon").and_then(|h| h.parse().ok());
                 band.1[q] = value;
             }
-            ("st_calibrated_rmse", Some(j)) => {
-                let at = (
-                    l.get("seconds").cloned().unwrap_or_default(),
-                    l.get("method").cloned().unwrap_or_default(),
-                );
-                calibrated
-                    .entry(at)
-                    .or_default()
-                    .entry(fold())
-                    .or_insert([[f64::NAN; 4]; 2])[q][j - 1] = value
-            }
+            ("st_calibrated_rmse", Some(j)) => put(
+                calibrated.entry((label("seconds"), label("method"))).or_default(),
+                j,
+            ),
             ("st_calibrated_baseline_rmse", Some(j)) => {
-                let name = l.get("baseline").cloned().unwrap_or_default();
-                calibrated_baselines
-                    .entry(name)
-                    .or_default()
-                    .entry(fold())
-                    .or_insert([[f64::NAN; 4]; 2])[q][j - 1] = value
+                put(calibrated_baselines.entry(label("baseline")).or_default(), j)
             }
-            ("st_identity_rmse", Some(j)) => {
-                let method = l.get("method").cloned().unwrap_or_default();
-                identity
-                    .entry(method)
-                    .or_default()
-                    .entry(fold())
-                    .or_insert([[f64::NAN; 4]; 2])[q][j - 1] = value
-            }
+            ("st_identity_rmse", Some(j)) => put(identity.entry(label("method")).or_default(), j),
             ("noise_floor", Some(j)) => {
                 let q = (l.get("unit").map(String::as_str) == Some("rad/s")) as usize;
                 floor[q][j - 1] = value.to_degrees();

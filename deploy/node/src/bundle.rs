@@ -283,7 +283,7 @@ impl Bundle {
         let mut got = self.model.forward(&golden.input)?.values;
         calibration.correction.apply_f32(&mut got);
         let max_abs_diff = dyad_torchscript::max_abs_diff(&got, &want.output.values);
-        if !(max_abs_diff <= LSTM_OUTPUT) {
+        if max_abs_diff.is_nan() || max_abs_diff > LSTM_OUTPUT {
             return Err(NodeError::Golden {
                 model: path,
                 golden: self.golden_path.clone(),
