@@ -298,6 +298,13 @@ fn robot_package_checks_itself(tarball: &[u8]) {
     let new = check_with(&libtorch, &["--patient", "NEW1"]);
     assert!(new.status.success(), "{}", stderr(&new));
     assert!(stderr(&new).contains("patient NEW1"), "{}", stderr(&new));
+    // A calibration changed after it was added no longer matches the manifest: refused.
+    let file = bundle.join("calibration/NEW1.json");
+    let text = std::fs::read_to_string(&file).unwrap();
+    std::fs::write(&file, text.replacen("\"windows\": ", "\"windows\": 1", 1)).unwrap();
+    let tampered = check_with(&libtorch, &["--patient", "NEW1"]);
+    assert!(!tampered.status.success());
+    assert!(stderr(&tampered).contains("but the manifest lists"), "{}", stderr(&tampered));
 }
 
 /// The node's own logic (the engine a replay runs) with `patient = PT2` gives, on every window of
