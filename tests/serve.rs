@@ -304,11 +304,15 @@ fn robot_package_checks_itself(tarball: &[u8]) {
     std::fs::write(&file, text.replacen("\"windows\": ", "\"windows\": 1", 1)).unwrap();
     let tampered = check_with(&libtorch, &["--patient", "NEW1"]);
     assert!(!tampered.status.success());
-    assert!(stderr(&tampered).contains("but the manifest lists"), "{}", stderr(&tampered));
+    assert!(
+        stderr(&tampered).contains("but the manifest lists"),
+        "{}",
+        stderr(&tampered)
+    );
 }
 
-/// The node's own logic (the engine a replay runs) with `patient = PT2` gives, on every window of
-/// PT2's recording, the offline model's row for the horizon corrected by PT2's calibration from
+/// The node's own logic (the engine a replay runs) with `patient = PT3` gives, on every window of
+/// PT3's recording, the offline model's row for the horizon corrected by PT3's calibration from
 /// the calibrate stage, to the bound between two LSTM implementations (issue 21).
 fn the_node_reproduces_the_offline_calibration(objects: &Path, bundle_dir: &Path) {
     use tch::Tensor;
@@ -331,21 +335,22 @@ fn the_node_reproduces_the_offline_calibration(objects: &Path, bundle_dir: &Path
         .as_array()
         .unwrap()
         .iter()
-        .find(|e| e["fold"] == "all" && e["patient"] == "PT2" && e["correction"]["method"] == "offset")
+        .find(|e| e["fold"] == "all" && e["patient"] == "PT3" && e["correction"]["method"] == "affine")
         .unwrap()
         .clone();
     let offset: Vec<f64> = serde_json::from_value(entry["correction"]["offset"].clone()).unwrap();
+    let scale: Vec<f64> = serde_json::from_value(entry["correction"]["scale"].clone()).unwrap();
     let model =
         dyad_lstm::TrainedLstm::load(&object_with("evaluation.json", &|v| v["fold"] == "all")).unwrap();
     let raw = object_with("truth.json", &|_| true);
     let csv = std::fs::read_dir(&raw)
         .unwrap()
         .map(|e| e.unwrap().path())
-        .find(|p| p.file_name().unwrap().to_string_lossy().starts_with("Patient2_"))
+        .find(|p| p.file_name().unwrap().to_string_lossy().starts_with("Patient3_"))
         .unwrap();
 
     let mut bundle = dyad_node::Bundle::open(&dyad_node::Source::Bundle(bundle_dir.into())).unwrap();
-    bundle.select_patient("PT2").unwrap();
+    bundle.select_patient("PT3").unwrap();
     let layout = bundle.layout.clone();
     let valid = dyad_node::Params::default().validate(&layout).unwrap();
     let rec = dyad_node::replay::read(
@@ -371,11 +376,22 @@ fn the_node_reproduces_the_offline_calibration(objects: &Path, bundle_dir: &Path
             })
         })
         .collect();
+    // The engine skips a sample whose stamp does not move forward (the simulator repeats a few):
+    // only windows of 50 samples in a row that it took are the recording's 50 in a row.
+    let stamp = |i: usize| {
+        (
+            rec.input[i].1.header.stamp.sec,
+            rec.input[i].1.header.stamp.nanosec,
+        )
+    };
+    let taken: Vec<bool> = (0..rec.input.len())
+        .map(|i| i == 0 || stamp(i) > stamp(i - 1))
+        .collect();
     let t0 = rec.input[0].0;
     let mut node = Vec::new();
     for (i, (t, m)) in rec.input.iter().enumerate().take(1500) {
         let step = engine.on_message(Duration::from_secs_f64(t - t0), m);
-        if let Some(raw) = step.raw {
+        if let Some(raw) = step.raw.filter(|_| taken[i + 1 - 50..=i].iter().all(|t| *t)) {
             node.push((i, raw));
         }
     }
@@ -390,7 +406,7 @@ fn the_node_reproduces_the_offline_calibration(objects: &Path, bundle_dir: &Path
     let mut worst = 0.0f64;
     for (b, (_, raw)) in node.iter().enumerate() {
         for f in 0..8 {
-            let offline = f64::from(y[(b * 50 + row) * 8 + f]) + offset[f];
+            let offline = offset[f] + scale[f] * f64::from(y[(b * 50 + row) * 8 + f]);
             worst = worst.max((offline - raw[f]).abs());
         }
     }
@@ -399,12 +415,11 @@ fn the_node_reproduces_the_offline_calibration(objects: &Path, bundle_dir: &Path
         "max |node - offline| {worst:e}"
     );
     // And the correction is not nothing: without it the node would be off by the offsets.
-    assert!(
-        offset
-            .iter()
-            .any(|o| o.abs() > f64::from(dyad_tolerance::LSTM_OUTPUT) * 100.0),
-        "{offset:?}"
-    );
+    let big = |v: &[f64], from: f64| {
+        v.iter()
+            .any(|x| (x - from).abs() > f64::from(dyad_tolerance::LSTM_OUTPUT) * 100.0)
+    };
+    assert!(big(&offset, 0.0) && big(&scale, 1.0), "{offset:?} {scale:?}");
 }
 
 #[test]

@@ -25,8 +25,10 @@ fn default_fold() -> String {
     "all".into()
 }
 
+/// At paper scale the affine fit beats the offset in every fold and at every span
+/// (BENCHMARKS.md, "Per-patient calibration").
 fn default_method() -> CalibrationMethod {
-    CalibrationMethod::Offset
+    CalibrationMethod::Affine
 }
 
 fn default_seconds() -> f64 {

@@ -28,8 +28,8 @@ pub struct CalibrateArgs {
     /// The patient's id, as the node's `patient` parameter will name it (e.g. PT9).
     #[arg(long)]
     pub patient: String,
-    /// offset (per output feature) or affine (offset and scale per feature).
-    #[arg(long, default_value = "offset", value_parser = method)]
+    /// affine (offset and scale per output feature; the better at paper scale) or offset.
+    #[arg(long, default_value = "affine", value_parser = method)]
     pub method: CalibrationMethod,
     /// Write a calibrated copy of the bundle here (a new folder) instead of adding to it; needed
     /// for a run's artifact, which never changes.
