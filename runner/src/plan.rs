@@ -321,32 +321,14 @@ pub fn plan(e: &Experiment) -> std::io::Result<Vec<PlannedJob>> {
                 .as_object_mut()
                 .expect("an object")
                 .insert("dyads".into(), serde_json::json!(dyads));
-            let keys: Vec<&ContentHash> = deps.iter().map(|(_, i)| &jobs[*i].key).collect();
-            let key = key_of(Stage::Calibrate, &params, &keys);
-            jobs.push(PlannedJob {
-                name: "calibrate".into(),
-                stage: Stage::Calibrate,
-                params,
-                deps: deps.clone(),
-                raw_input: None,
-                key,
-            });
-            deps.push(("calibrate".into(), jobs.len() - 1));
+            let calibrate = push_job(&mut jobs, Stage::Calibrate, params, deps.clone());
+            deps.push(("calibrate".into(), calibrate));
         }
         if let Some(sim) = source {
             deps.push(("truth".into(), sim));
         }
         let params = serde_json::json!({"dyads": dyads});
-        let keys: Vec<&ContentHash> = deps.iter().map(|(_, i)| &jobs[*i].key).collect();
-        let key = key_of(Stage::Evaluate, &params, &keys);
-        jobs.push(PlannedJob {
-            name: "evaluate".into(),
-            stage: Stage::Evaluate,
-            params,
-            deps,
-            raw_input: None,
-            key,
-        });
+        let evaluate = push_job(&mut jobs, Stage::Evaluate, params, deps);
         if let Some(p) = &e.package {
             let model = jobs
                 .iter()
@@ -357,7 +339,6 @@ pub fn plan(e: &Experiment) -> std::io::Result<Vec<PlannedJob>> {
                         p.fold
                     ))
                 })?;
-            let evaluate = jobs.len() - 1;
             let params = serde_json::to_value(p).expect("package params serialise");
             let mut deps = vec![
                 ("model".into(), model),
@@ -368,17 +349,30 @@ pub fn plan(e: &Experiment) -> std::io::Result<Vec<PlannedJob>> {
             if let Some(c) = jobs.iter().position(|j| j.stage == Stage::Calibrate) {
                 deps.push(("calibrate".into(), c));
             }
-            let keys: Vec<&ContentHash> = deps.iter().map(|(_, i)| &jobs[*i].key).collect();
-            let key = key_of(Stage::Package, &params, &keys);
-            jobs.push(PlannedJob {
-                name: "package".into(),
-                stage: Stage::Package,
-                params,
-                deps,
-                raw_input: None,
-                key,
-            });
+            push_job(&mut jobs, Stage::Package, params, deps);
         }
     }
     Ok(jobs)
+}
+
+/// Plans a job named after its stage that reads the jobs `deps` (input name, job index): its
+/// key is [`key_of`] the stage, the parameters and the dependencies' keys in `deps`'s order.
+/// Returns its index.
+fn push_job(
+    jobs: &mut Vec<PlannedJob>,
+    stage: Stage,
+    params: serde_json::Value,
+    deps: Vec<(String, usize)>,
+) -> usize {
+    let keys: Vec<&ContentHash> = deps.iter().map(|(_, i)| &jobs[*i].key).collect();
+    let key = key_of(stage, &params, &keys);
+    jobs.push(PlannedJob {
+        name: stage.name().into(),
+        stage,
+        params,
+        deps,
+        raw_input: None,
+        key,
+    });
+    jobs.len() - 1
 }
