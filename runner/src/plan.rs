@@ -241,16 +241,7 @@ pub fn plan(e: &Experiment) -> std::io::Result<Vec<PlannedJob>> {
                     (name.to_string(), i)
                 })
                 .collect();
-            let keys: Vec<&ContentHash> = deps.iter().map(|(_, i)| &jobs[*i].key).collect();
-            let key = key_of(stage, &params, &keys);
-            jobs.push(PlannedJob {
-                name: stage.name().into(),
-                stage,
-                params,
-                deps,
-                raw_input: None,
-                key,
-            });
+            push_job(jobs, stage, params, deps);
         };
     if let Some(v) = &e.vae {
         let params = serde_json::to_value(v).expect("vae params serialise");
