@@ -52,8 +52,9 @@ pub fn fit_recording(
     let t0 = rec.input.first().map_or(0.0, |s| s.0);
     let newest = layout.newest_output_row;
     let time = |i: usize| rec.input.get(i).map(|s| s.0 - t0);
-    // A window reads inputs end-49..=end and rows predict end-newest..=end+49-newest.
-    let first = |end: usize| (end + 1 - WINDOW).min(end.saturating_sub(newest));
+    // A window reads inputs end-49..=end and rows predict end-newest..=end+49-newest; newest is
+    // a row of the window, so the inputs start it and the last row (or the newest input) ends it.
+    let first = |end: usize| end + 1 - WINDOW;
     let last = |end: usize| end.max(end + WINDOW - 1 - newest);
     let inside: Vec<usize> = windows
         .ends
