@@ -26,7 +26,7 @@ fn authors_weights_in_the_grouped_recurrence_reproduce_their_golden_outputs() {
     for name in ["stacked_model.pt", "stacked_future_model.pt"] {
         let weights = authors_weights(&Model::load(&authors().join(name)).unwrap()).unwrap();
         let (lstm, _identity) = dyad_lstm::from_native_weights(&weights).unwrap();
-        let y: Vec<f32> = Vec::try_from(tch::no_grad(|| lstm.forward(&x)).flatten(0, -1)).unwrap();
+        let y: Vec<f32> = Vec::try_from(tch::no_grad(|| lstm.forward(&x, None)).flatten(0, -1)).unwrap();
         let want: Vec<f64> = golden["models"][name]["output"]
             .as_array()
             .unwrap()

@@ -81,6 +81,7 @@ fn stage_accepts(section: &str, line: &str) -> bool {
                 schedule: t.schedule,
                 normalise: t.normalise,
                 device: t.device,
+                identity: t.identity,
             }
             .validate()
             .is_ok()

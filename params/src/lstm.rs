@@ -38,6 +38,11 @@ pub struct LstmStage {
     /// Train the leave-one-dyad-out folds as well as the all-dyads model.
     #[serde(default = "default_true")]
     pub leave_one_out: bool,
+    /// Train one more model on the all-dyads split that also takes the patient's identity (a
+    /// learnt per-patient bias of every gate and output), for the patients the lab treats again:
+    /// fold `identity`.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub identity: bool,
 }
 
 /// The paper's recipe: 150 epochs, batch 256, lr 1e-5, constant.

@@ -284,11 +284,19 @@ pub fn plan(e: &Experiment) -> std::io::Result<Vec<PlannedJob>> {
                     .map(|(i, d)| (format!("PT{}", i + 1), serde_json::Value::from(*d))),
             );
         }
+        // The all-dyads model with the patient's identity, last: the other folds' parameters
+        // (and keys) are the same with or without it.
+        if l.identity {
+            folds.push(("identity".to_string(), serde_json::Value::from("identity")));
+        }
         let mut fold_jobs = Vec::new();
         for (name, fold) in folds {
             let mut params = serde_json::to_value(l).expect("lstm params serialise");
             let o = params.as_object_mut().expect("an object");
             o.remove("leave_one_out");
+            if name != "identity" {
+                o.remove("identity");
+            }
             o.insert("fold".into(), fold);
             o.insert("fold_name".into(), serde_json::Value::from(name.clone()));
             let key = key_of(Stage::Lstm, &params, &[&jobs[windows].key]);
@@ -366,4 +374,46 @@ fn push_job(
         key,
     });
     jobs.len() - 1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn planned(lstm: &str) -> Vec<PlannedJob> {
+        let text = format!(
+            "name = \"t\"\n[dataset.simulate]\ndyads = 2\nsessions = 1\nminutes = 1.0\nseed = 1\n[ingest]\n[sync]\n[windows]\n\
+             [lstm]\nepochs = 2\n{lstm}\n[calibrate]\n"
+        );
+        plan(&Experiment::parse(Path::new("t.toml"), &text).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn identity_adds_one_fold_and_leaves_the_other_jobs_keys_alone() {
+        let without = planned("");
+        let with = planned("identity = true");
+        let lstm = |jobs: &[PlannedJob]| -> Vec<(String, ContentHash)> {
+            jobs.iter()
+                .filter(|j| j.stage == Stage::Lstm)
+                .map(|j| (j.name.clone(), j.key.clone()))
+                .collect()
+        };
+        let (a, b) = (lstm(&without), lstm(&with));
+        assert_eq!(b.len(), a.len() + 1);
+        assert_eq!(b[..a.len()], a[..], "all, PT1, PT2 unchanged");
+        let identity = with.iter().find(|j| j.name == "lstm_identity").unwrap();
+        assert_eq!(
+            (&identity.params["fold"], &identity.params["identity"]),
+            (&serde_json::json!("identity"), &serde_json::json!(true))
+        );
+        assert!(with
+            .iter()
+            .filter(|j| j.stage == Stage::Lstm && j.name != "lstm_identity")
+            .all(|j| j.params.get("identity").is_none()));
+        // The calibrate and evaluate stages read it too.
+        for stage in [Stage::Calibrate, Stage::Evaluate] {
+            let job = with.iter().find(|j| j.stage == stage).unwrap();
+            assert!(job.deps.iter().any(|(n, _)| n == "fold_identity"), "{stage:?}");
+        }
+    }
 }

@@ -98,10 +98,11 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
     (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt())
 }
 
+/// all, identity, PT1, PT2, ...
 fn fold_order(f: &str) -> (u8, u32) {
     match f.strip_prefix("PT").and_then(|n| n.parse().ok()) {
         Some(n) => (1, n),
-        None => (0, 0),
+        None => (0, (f == "identity") as u32),
     }
 }
 
@@ -267,7 +268,7 @@ pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) 
                 })
         })
         .collect();
-    identity.sort_by_key(|r| calibration_order("0", &r.method));
+    identity.sort_by_key(|r| (fold_order(&r.row.fold), calibration_order("0", &r.method)));
     let mut row_bands: Vec<RowBand> = bands
         .into_iter()
         .map(|((fold, rows), (horizon, [p, v]))| RowBand {
@@ -302,10 +303,10 @@ fn baseline_label(b: &str) -> &str {
 }
 
 fn fold_label(f: &str) -> String {
-    if f == "all" {
-        "all dyads".into()
-    } else {
-        f.to_string()
+    match f {
+        "all" => "all dyads".into(),
+        "identity" => "all dyads, with identity".into(),
+        other => other.to_string(),
     }
 }
 
@@ -423,11 +424,12 @@ impl StTable {
             }
         }
         if !self.identity.is_empty() {
-            s += "\nKnown patients: the all-dyads model with a correction per patient, fitted on that patient's training windows (`none`: without):\n\n\
-                  | method | position (deg) | velocity (deg/s) | pos / floor | vel / floor |\n|---|---|---|---|---|\n";
+            s += "\nKnown patients: the all-dyads model (with identity, when trained) and a correction per patient, fitted on that patient's training windows (`none`: without):\n\n\
+                  | model | correction | position (deg) | velocity (deg/s) | pos / floor | vel / floor |\n|---|---|---|---|---|---|\n";
             for r in &self.identity {
                 s += &format!(
-                    "| {} | {:.2} ± {:.2} | {:.2} ± {:.2} | {} | {} |\n",
+                    "| {} | {} | {:.2} ± {:.2} | {:.2} ± {:.2} | {} | {} |\n",
+                    fold_label(&r.row.fold),
                     r.method,
                     r.row.position_mean,
                     r.row.position_std,
@@ -532,7 +534,13 @@ mod tests {
     #[test]
     fn the_table_orders_folds_and_averages_joints() {
         let mut rows = Vec::new();
-        for (fold, base) in [("PT2", 6.0), ("all", 4.0), ("PT1", 5.0), ("PT10", 7.0)] {
+        for (fold, base) in [
+            ("PT2", 6.0),
+            ("identity", 3.0),
+            ("all", 4.0),
+            ("PT1", 5.0),
+            ("PT10", 7.0),
+        ] {
             for j in 1..=4 {
                 rows.push((
                     "st_rmse".to_string(),
@@ -560,7 +568,7 @@ mod tests {
         }
         let t = st_table(rows.iter().map(|(k, v, l)| (k.as_str(), *v, l.as_str()))).unwrap();
         let folds: Vec<&str> = t.rows.iter().map(|r| r.fold.as_str()).collect();
-        assert_eq!(folds, ["all", "PT1", "PT2", "PT10"]);
+        assert_eq!(folds, ["all", "identity", "PT1", "PT2", "PT10"]);
         assert!((t.rows[0].position_mean - 4.25).abs() < 1e-12);
         assert!((t.rows[0].position_floor_ratio.unwrap() - 4.25 / 2.0).abs() < 1e-9);
         let (m, s) = t.loo_position.unwrap();
@@ -568,7 +576,10 @@ mod tests {
         assert!(t
             .markdown()
             .contains("| all dyads | 4.25 ± 0.11 | 40.00 ± 0.00 |"));
-        assert_eq!(t.csv().lines().count(), 5);
+        assert!(t
+            .markdown()
+            .contains("| all dyads, with identity | 3.25 ± 0.11 | 30.00 ± 0.00 |"));
+        assert_eq!(t.csv().lines().count(), 6);
         assert!(t.csv().lines().nth(1).unwrap().starts_with("lstm,all,4.25"));
         assert!(t.baselines.is_empty());
         assert!(t.row_bands.is_empty() && !t.markdown().contains("by output row"));
@@ -713,6 +724,7 @@ mod tests {
         );
         add("st_identity_rmse", r#","method":"offset""#, "all", 2.0);
         add("st_identity_rmse", r#","method":"none""#, "all", 3.0);
+        add("st_identity_rmse", r#","method":"none""#, "identity", 1.5);
         for j in 1..=4 {
             for (unit, v) in [("rad", 1.0f64), ("rad/s", 10.0)] {
                 rows.push((
@@ -740,8 +752,15 @@ mod tests {
         assert_eq!(t.calibrated[3].loo_position, Some((4.0, 1.0)));
         assert_eq!(t.calibrated[3].rows.len(), 2);
         assert_eq!(t.calibrated_baselines[0].loo_position, Some((10.0, 1.0)));
-        let methods: Vec<&str> = t.identity.iter().map(|r| r.method.as_str()).collect();
-        assert_eq!(methods, ["none", "offset"]);
+        let methods: Vec<(&str, &str)> = t
+            .identity
+            .iter()
+            .map(|r| (r.row.fold.as_str(), r.method.as_str()))
+            .collect();
+        assert_eq!(
+            methods,
+            [("all", "none"), ("all", "offset"), ("identity", "none")]
+        );
         let md = t.markdown();
         assert!(md.contains("those after its first 60 s"), "{md}");
         assert!(
@@ -753,7 +772,11 @@ mod tests {
             "{md}"
         );
         assert!(
-            md.contains("| offset | 2.00 ± 0.00 | 20.00 ± 0.00 | 2.00× | 2.00× |"),
+            md.contains("| all dyads | offset | 2.00 ± 0.00 | 20.00 ± 0.00 | 2.00× | 2.00× |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| all dyads, with identity | none | 1.50 ± 0.00 | 15.00 ± 0.00 | 1.50× | 1.50× |"),
             "{md}"
         );
         let csv = t.csv();

@@ -1,7 +1,7 @@
 //! The model over a list of windows, and the rMSE of corrected predictions, in raw units.
 
 use dyad_calibration::{Correction, FEATURES};
-use dyad_lstm::{raw_batch, TrainedLstm};
+use dyad_lstm::TrainedLstm;
 use dyad_windows::WindowSet;
 
 /// Windows per forward pass: the evaluation's batch.
@@ -17,8 +17,8 @@ pub fn each_window(
 ) {
     let per = set.params.window * FEATURES;
     for chunk in windows.chunks(BATCH) {
-        let (x, y) = raw_batch(set, chunk);
-        let p: Vec<f32> = Vec::try_from(model.predict_raw(&x).flatten(0, -1)).expect("f32 predictions");
+        let (p, y) = model.predict_windows(set, chunk);
+        let p: Vec<f32> = Vec::try_from(p.flatten(0, -1)).expect("f32 predictions");
         let y: Vec<f32> = Vec::try_from(y.flatten(0, -1)).expect("f32 targets");
         for ((&i, p), y) in chunk.iter().zip(p.chunks_exact(per)).zip(y.chunks_exact(per)) {
             each(i, p, y);

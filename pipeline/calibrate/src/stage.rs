@@ -90,7 +90,7 @@ pub fn calibrate_stage(
                     }
                 }
             }
-            Fold::AllDyads => known(job, &set, &model, &mut emit, &mut out),
+            Fold::AllDyads | Fold::Identity => known(job, (&set, &model, name), &mut emit, &mut out),
         }
         for m in metrics {
             sink.metric(m.clone());
@@ -202,12 +202,12 @@ fn novel(
     Ok(split.test)
 }
 
-/// Known patients: per dyad and method a correction fitted on the all-dyads model's own
-/// training windows of that dyad, scored on the test windows (each with its dyad's).
+/// Known patients: per dyad and method a correction fitted on the all-dyads model's (fold
+/// `all` or `identity`) own training windows of that dyad, scored on the test windows (each
+/// with its dyad's).
 fn known(
     job: &CalibrateJob,
-    set: &WindowSet,
-    model: &TrainedLstm,
+    (set, model, fold): (&WindowSet, &TrainedLstm, &str),
     emit: &mut dyn FnMut(Metric),
     out: &mut Calibrations,
 ) {
@@ -239,7 +239,7 @@ fn known(
         for (dyad, correction) in per_dyad {
             let test_windows = split.test.iter().filter(|&&i| set.window_dyad[i] == dyad).count();
             out.entries.push(Entry {
-                fold: "all".into(),
+                fold: fold.into(),
                 dyad,
                 patient: Fold::LeaveOut(dyad).name(&job.dyads),
                 seconds: None,

@@ -63,6 +63,7 @@ fn fold(set: &WindowSet, fold: Fold, dir: &Path) -> TrainedLstm {
         schedule: Schedule::Cosine,
         normalise: true,
         device: "cpu".into(),
+        identity: fold == Fold::Identity,
     }
     .validate()
     .unwrap();
@@ -221,4 +222,36 @@ fn a_span_that_leaves_no_test_window_is_refused_naming_the_key() {
         "{e}"
     );
     assert!(!tmp.path().join("out").exists(), "nothing written");
+}
+
+#[test]
+fn the_calibrate_stage_scores_the_identity_fold_per_known_patient() {
+    tch::set_num_threads(1);
+    let tmp = tempfile::tempdir().unwrap();
+    let set = windows();
+    write_windows(&set, &tmp.path().join("windows"));
+    fold(&set, Fold::AllDyads, &tmp.path().join("fold_all"));
+    let identity = fold(&set, Fold::Identity, &tmp.path().join("fold_identity"));
+    assert_eq!(identity.meta.patients, [1, 2, 3]);
+    let io = Folders {
+        job: "calibrate".into(),
+        inputs: ["windows", "fold_all", "fold_identity"]
+            .iter()
+            .map(|n| (n.to_string(), tmp.path().join(n)))
+            .collect(),
+        output: tmp.path().join("out"),
+        scratch: None,
+    };
+    let job = CalibrateJob::validate(serde_json::json!({"dyads": [1, 2, 3], "seconds": [0]})).unwrap();
+    let mut sink = Collected::default();
+    let out = calibrate_stage(&job, &io, &mut sink).unwrap();
+    // `none` is the model itself, each test window scored with its own patient's identity.
+    let none = position(&sink, IDENTITY_KEY, &[("fold", "identity"), ("method", "none")]);
+    let rmse = identity.rmse(&set, &fold_split(&set, Fold::Identity).test);
+    let want = (rmse[..4].iter().sum::<f64>() / 4.0).to_degrees();
+    assert!((none - want).abs() < 1e-6 * want, "{none} vs {want} deg");
+    let offset = position(&sink, IDENTITY_KEY, &[("fold", "identity"), ("method", "offset")]);
+    assert!(offset <= none * 1.01, "{offset} vs {none}");
+    assert_eq!(out.entries.iter().filter(|e| e.fold == "identity").count(), 3 * 2);
+    assert_eq!(out.entries.iter().filter(|e| e.fold == "all").count(), 3 * 2);
 }

@@ -24,10 +24,10 @@ fn main() {
     let x = Tensor::randn([256, 50, 8], (Kind::Float, Device::Cpu));
     let y = Tensor::randn([256, 50, 8], (Kind::Float, Device::Cpu));
     let vs = nn::VarStore::new(Device::Cpu);
-    let g = dyad_lstm::GroupedLstm::new(&vs.root());
+    let g = dyad_lstm::GroupedLstm::new(&vs.root(), 0);
     let mut opt = nn::Adam::default().build(&vs, 1e-3).unwrap();
     time("grouped", 10, || {
-        let loss = g.forward(&x).mse_loss(&y, tch::Reduction::Mean);
+        let loss = g.forward(&x, None).mse_loss(&y, tch::Reduction::Mean);
         opt.backward_step(&loss);
     });
     let vs2 = nn::VarStore::new(Device::Cpu);

@@ -29,6 +29,7 @@ fn main() {
         schedule: Schedule::Constant,
         normalise: true,
         device: "cpu".into(),
+        identity: false,
     }
     .validate()
     .expect("valid parameters");

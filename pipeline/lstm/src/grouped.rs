@@ -19,11 +19,35 @@ pub struct GroupedLstm {
     /// (G, H) and (G): each model's Linear(50 → 1).
     pub head_w: Tensor,
     pub head_b: Tensor,
+    /// The patient's identity, when the model takes it.
+    pub identity: Option<IdentityWeights>,
+}
+
+/// A learnt bias per patient: (G, 4H, P) on every gate (as if a one-hot of the patient were P
+/// more inputs of PyTorch's LSTM) and (G, P) on every output. For one patient they fold into
+/// `b_ih` and `head_b` ([`GroupedLstm::for_patient`]): the paper's architecture again.
+pub struct IdentityWeights {
+    pub gates: Tensor,
+    pub outputs: Tensor,
+}
+
+/// (B, P) one-hot rows of the patients of a batch; a row of zeros for a patient the model
+/// does not know (the model without identity).
+pub fn one_hot(patients: &[Option<usize>], known: usize) -> Tensor {
+    let mut v = vec![0f32; patients.len() * known];
+    for (b, p) in patients.iter().enumerate() {
+        if let Some(k) = p {
+            v[b * known + k] = 1.0;
+        }
+    }
+    Tensor::from_slice(&v).view([patients.len() as i64, known as i64])
 }
 
 impl GroupedLstm {
-    /// New trainable weights, initialised as PyTorch does (uniform ±1/√H).
-    pub fn new(vs: &nn::Path) -> GroupedLstm {
+    /// New trainable weights, initialised as PyTorch does (uniform ±1/√H); with `patients` > 0
+    /// a bias per patient too, the gates' initialised as PyTorch would its inputs' weights and
+    /// the outputs' at zero.
+    pub fn new(vs: &nn::Path, patients: usize) -> GroupedLstm {
         let k = 1.0 / (HIDDEN as f64).sqrt();
         let u = |name: &str, dims: &[i64]| vs.var(name, dims, nn::Init::Uniform { lo: -k, up: k });
         GroupedLstm {
@@ -33,6 +57,35 @@ impl GroupedLstm {
             b_hh: u("b_hh", &[GROUPS, 4 * HIDDEN]),
             head_w: u("head_w", &[GROUPS, HIDDEN]),
             head_b: u("head_b", &[GROUPS]),
+            // After the others, so they draw the same values with or without it.
+            identity: (patients > 0).then(|| IdentityWeights {
+                gates: u("id_gates", &[GROUPS, 4 * HIDDEN, patients as i64]),
+                outputs: vs.var("id_outputs", &[GROUPS, patients as i64], nn::Init::Const(0.0)),
+            }),
+        }
+    }
+
+    /// Patients the model knows (0 without identity).
+    pub fn patients(&self) -> usize {
+        self.identity.as_ref().map_or(0, |i| i.gates.size()[2] as usize)
+    }
+
+    /// The model for patient `k` (None: one it does not know) without identity: its biases
+    /// folded into `b_ih` and `head_b`. Plain tensors, not variables.
+    pub fn for_patient(&self, k: Option<usize>) -> GroupedLstm {
+        let (mut b_ih, mut head_b) = (self.b_ih.detach().copy(), self.head_b.detach().copy());
+        if let (Some(id), Some(k)) = (&self.identity, k) {
+            b_ih += id.gates.detach().select(2, k as i64);
+            head_b += id.outputs.detach().select(1, k as i64);
+        }
+        GroupedLstm {
+            w_ih: self.w_ih.detach().copy(),
+            w_hh: self.w_hh.detach().copy(),
+            b_ih,
+            b_hh: self.b_hh.detach().copy(),
+            head_w: self.head_w.detach().copy(),
+            head_b,
+            identity: None,
         }
     }
 
@@ -41,7 +94,21 @@ impl GroupedLstm {
     /// backward, than a hand-written grouped step loop, `examples/step_bench.rs`). For training
     /// and batched evaluation; at batch 1 its eight kernel calls cost ~70 µs each whatever the
     /// length, so the robot module is traced from `UnrolledLstm` instead (`inference.rs`).
-    pub fn forward(&self, x: &Tensor) -> Tensor {
+    ///
+    /// `patients`: a (B, P) one-hot ([`one_hot`]) for a model with identity, ignored without.
+    pub fn forward(&self, x: &Tensor, patients: Option<&Tensor>) -> Tensor {
+        let id = match (&self.identity, patients) {
+            (Some(id), Some(p)) => Some((id, p.to_device(x.device()))),
+            _ => None,
+        };
+        // The one-hot as P more inputs at every step.
+        let x = match &id {
+            Some((_, p)) => {
+                let (b, t) = (x.size()[0], x.size()[1]);
+                Tensor::cat(&[x.shallow_clone(), p.unsqueeze(1).expand([b, t, -1], false)], 2)
+            }
+            None => x.shallow_clone(),
+        };
         let h0 = x.narrow(2, 0, 1).narrow(1, 0, 1).squeeze_dim(2).squeeze_dim(1);
         let zeros = h0
             .unsqueeze(0)
@@ -50,16 +117,20 @@ impl GroupedLstm {
             .zeros_like();
         let outs: Vec<Tensor> = (0..GROUPS)
             .map(|g| {
-                let params = [
-                    self.w_ih.get(g),
-                    self.w_hh.get(g),
-                    self.b_ih.get(g),
-                    self.b_hh.get(g),
-                ];
+                let w_ih = match &id {
+                    Some((i, _)) => Tensor::cat(&[self.w_ih.get(g), i.gates.get(g)], 1),
+                    None => self.w_ih.get(g),
+                };
+                let params = [w_ih, self.w_hh.get(g), self.b_ih.get(g), self.b_hh.get(g)];
                 let hx = [zeros.shallow_clone(), zeros.shallow_clone()];
                 let (seq, _, _) = x.lstm(&hx, &params, true, 1, 0.0, false, false, true);
                 // (B, T, H) · (H) + b → (B, T, 1)
-                seq.matmul(&self.head_w.get(g).unsqueeze(1)) + self.head_b.get(g)
+                let out = seq.matmul(&self.head_w.get(g).unsqueeze(1)) + self.head_b.get(g);
+                match &id {
+                    // (B, P) · (P) → (B, 1, 1), the same at every step.
+                    Some((i, p)) => out + p.matmul(&i.outputs.get(g).unsqueeze(1)).unsqueeze(1),
+                    None => out,
+                }
             })
             .collect();
         Tensor::cat(&outs, -1)

@@ -190,6 +190,7 @@ pub fn from_native_weights(
         b_hh: tensor(3),
         head_w: tensor(4),
         head_b: tensor(5),
+        identity: None,
     };
     let normalisation = Normalisation {
         input_mean: vector(6),
@@ -271,7 +272,7 @@ mod tests {
     fn random_lstm() -> (nn::VarStore, GroupedLstm) {
         tch::manual_seed(3);
         let vs = nn::VarStore::new(Device::Cpu);
-        let lstm = GroupedLstm::new(&vs.root());
+        let lstm = GroupedLstm::new(&vs.root(), 0);
         (vs, lstm)
     }
 
@@ -280,7 +281,7 @@ mod tests {
         let (_vs, lstm) = random_lstm();
         let x = Tensor::randn([3, 50, INPUTS], (Kind::Float, Device::Cpu)) * 2.0;
         tch::no_grad(|| {
-            let want = lstm.forward(&x);
+            let want = lstm.forward(&x, None);
             let unrolled = UnrolledLstm::new(&lstm);
             let got = unrolled.forward(&x);
             assert_eq!(got.size(), [3, 50, GROUPS]);
@@ -310,8 +311,8 @@ mod tests {
         // Bit-identical weights; libtorch may pick another kernel path for tensors that need
         // no gradient, so the outputs agree within the bound between two implementations.
         let d = max_diff(
-            &tch::no_grad(|| back.forward(&x)),
-            &tch::no_grad(|| lstm.forward(&x)),
+            &tch::no_grad(|| back.forward(&x, None)),
+            &tch::no_grad(|| lstm.forward(&x, None)),
         );
         assert!(d < LSTM_OUTPUT, "max |diff| {d}");
 
@@ -345,7 +346,7 @@ mod tests {
         trace(&lstm, &n, Output::Window, &full).unwrap();
         trace(&lstm, &n, Output::Row(30), &row).unwrap();
         let x = Tensor::randn([4, 50, INPUTS], (Kind::Float, Device::Cpu));
-        let want = tch::no_grad(|| lstm.forward(&((&x - 0.25) / 2.0)) * 3.0 - 0.5);
+        let want = tch::no_grad(|| lstm.forward(&((&x - 0.25) / 2.0), None) * 3.0 - 0.5);
         let full = tch::CModule::load(&full).unwrap();
         let row = tch::CModule::load(&row).unwrap();
         // Several calls: the executor profiles the first runs and then optimises the graph,

@@ -19,6 +19,11 @@ pub struct LstmParams {
     pub normalise: bool,
     /// "cpu" or "cuda".
     pub device: String,
+    /// The patient's identity as an input (fold `identity`): a learnt bias per patient on every
+    /// gate of every model and on every output. Absent from the job's parameters when off, so
+    /// the other folds' cache keys do not change.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub identity: bool,
 }
 
 impl Default for LstmParams {
@@ -33,6 +38,7 @@ impl Default for LstmParams {
             schedule: table::default_schedule(),
             normalise: false,
             device: table::default_device(),
+            identity: false,
         }
     }
 }

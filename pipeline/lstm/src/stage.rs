@@ -101,14 +101,28 @@ impl FoldJob {
         };
         let fold = match o.remove("fold") {
             Some(serde_json::Value::String(s)) if s == "all" => Fold::AllDyads,
+            Some(serde_json::Value::String(s)) if s == "identity" => Fold::Identity,
             Some(v) => Fold::LeaveOut(
                 serde_json::from_value(v.clone())
-                    .map_err(|_| bad("fold", v.to_string(), "\"all\" or a dyad id"))?,
+                    .map_err(|_| bad("fold", v.to_string(), "\"all\", \"identity\" or a dyad id"))?,
             ),
-            None => return Err(bad("fold", "missing".into(), "\"all\" or a dyad id")),
+            None => {
+                return Err(bad(
+                    "fold",
+                    "missing".into(),
+                    "\"all\", \"identity\" or a dyad id",
+                ))
+            }
         };
-        let params =
+        let params: LstmParams =
             serde_json::from_value(p).map_err(|e| LstmError::Data(format!("lstm parameters: {e}")))?;
+        if params.identity != (fold == Fold::Identity) {
+            return Err(bad(
+                "identity",
+                params.identity.to_string(),
+                "the patient's identity is an input of fold \"identity\" only",
+            ));
+        }
         Ok((FoldJob { fold, name }, params))
     }
 }
@@ -221,6 +235,25 @@ mod tests {
         v["fold"] = serde_json::json!("PT3");
         let e = FoldJob::from_params(&v).unwrap_err().to_string();
         assert!(e.contains("`fold` = \"PT3\""), "{e}");
+    }
+
+    #[test]
+    fn the_identity_is_an_input_of_the_identity_fold_and_no_other() {
+        let mut v = serde_json::to_value(LstmParams::default()).unwrap();
+        assert!(v.get("identity").is_none(), "absent when off: the keys stay");
+        v["fold"] = serde_json::json!("identity");
+        v["fold_name"] = serde_json::json!("identity");
+        let e = FoldJob::from_params(&v).unwrap_err().to_string();
+        assert!(
+            e.contains("`identity` = false") && e.contains("fold \"identity\""),
+            "{e}"
+        );
+        v["identity"] = serde_json::json!(true);
+        let (job, params) = FoldJob::from_params(&v).unwrap();
+        assert_eq!((job.fold, params.identity), (Fold::Identity, true));
+        v["fold"] = serde_json::json!("all");
+        let e = FoldJob::from_params(&v).unwrap_err().to_string();
+        assert!(e.contains("`identity` = true"), "{e}");
     }
 
     #[test]

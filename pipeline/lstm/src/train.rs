@@ -7,7 +7,7 @@
 
 use crate::adam::Adam;
 use crate::checkpoint::{self, State};
-use crate::grouped::{GroupedLstm, GROUPS};
+use crate::grouped::{one_hot, GroupedLstm, GROUPS};
 use crate::params::{LstmError, LstmParams, Schedule, ValidLstmParams};
 use dyad_windows::WindowSet;
 use rand_chacha::ChaCha8Rng;
@@ -48,6 +48,9 @@ pub struct LstmMeta {
     pub validation_windows: usize,
     /// Epoch the run resumed after (0 when it started fresh).
     pub resumed_after: usize,
+    /// With identity: the dyads the model knows, in the order of its per-patient biases.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub patients: Vec<u32>,
 }
 
 pub struct TrainedLstm {
@@ -115,6 +118,18 @@ pub fn raw_batch(set: &WindowSet, idx: &[usize]) -> (Tensor, Tensor) {
     )
 }
 
+/// The (B, P) one-hot of the dyads of windows `idx` among `known` (None without identity).
+fn patients_of(set: &WindowSet, idx: &[usize], known: &[u32]) -> Option<Tensor> {
+    if known.is_empty() {
+        return None;
+    }
+    let rows: Vec<Option<usize>> = idx
+        .iter()
+        .map(|&i| known.iter().position(|d| *d == set.window_dyad[i]))
+        .collect();
+    Some(one_hot(&rows, known.len()))
+}
+
 fn vector(v: &[f64], device: Device) -> Tensor {
     Tensor::from_slice(&v.iter().map(|x| *x as f32).collect::<Vec<_>>()).to_device(device)
 }
@@ -147,13 +162,20 @@ fn order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
 }
 
 /// Mean squared error on normalised targets over `idx`, in batches without gradients.
-fn loss_on(lstm: &GroupedLstm, set: &WindowSet, idx: &[usize], s: &Scales, device: Device) -> f64 {
+fn loss_on(
+    lstm: &GroupedLstm,
+    set: &WindowSet,
+    idx: &[usize],
+    (s, known): (&Scales, &[u32]),
+    device: Device,
+) -> f64 {
     let (mut sum, mut n) = (0.0, 0usize);
     tch::no_grad(|| {
         for chunk in idx.chunks(1024) {
             let (x, y) = raw_batch(set, chunk);
             let (x, y) = (x.to_device(device), y.to_device(device));
-            let p = lstm.forward(&((x - &s.in_mean) / &s.in_std));
+            let who = patients_of(set, chunk, known);
+            let p = lstm.forward(&((x - &s.in_mean) / &s.in_std), who.as_ref());
             let e = (p - (y - &s.out_mean) / &s.out_std)
                 .pow_tensor_scalar(2)
                 .sum(Kind::Double)
@@ -184,6 +206,14 @@ pub enum Progress<'a> {
     Epoch(&'a EpochReport),
     /// The checkpoint after `epoch` is on disk.
     Checkpointed { epoch: usize },
+}
+
+/// The dyads of windows `idx`, in order.
+fn dyads_of(set: &WindowSet, idx: &[usize]) -> Vec<u32> {
+    let mut d: Vec<u32> = idx.iter().map(|&i| set.window_dyad[i]).collect();
+    d.sort_unstable();
+    d.dedup();
+    d
 }
 
 /// Early stopping: `patience` epochs without a better validation loss.
@@ -217,8 +247,9 @@ pub fn train(
     tch::manual_seed(p.seed as i64);
     let norm = normalisation(set, train, p.normalise);
     let scales = Scales::new(&norm, device);
+    let known = if p.identity { dyads_of(set, train) } else { vec![] };
     let mut vs = nn::VarStore::new(device);
-    let lstm = GroupedLstm::new(&vs.root());
+    let lstm = GroupedLstm::new(&vs.root(), known.len());
     // By name, so the checkpoint and Adam see one order.
     let vars: Vec<(String, Tensor)> = vs
         .variables()
@@ -287,7 +318,8 @@ pub fn train(
             let idx: Vec<usize> = chunk.iter().map(|&k| train[k]).collect();
             let (x, y) = raw_batch(set, &idx);
             let (x, y) = (x.to_device(device), y.to_device(device));
-            let pred = lstm.forward(&((x - &scales.in_mean) / &scales.in_std));
+            let who = patients_of(set, &idx, &known);
+            let pred = lstm.forward(&((x - &scales.in_mean) / &scales.in_std), who.as_ref());
             let loss = pred.mse_loss(&((y - &scales.out_mean) / &scales.out_std), tch::Reduction::Mean);
             adam.backward_step(&loss);
             sum += loss.double_value(&[]);
@@ -297,7 +329,7 @@ pub fn train(
                 batches,
             });
         }
-        let validation_loss = loss_on(&lstm, set, validation, &scales, device);
+        let validation_loss = loss_on(&lstm, set, validation, (&scales, &known), device);
         if !validation_loss.is_finite() {
             return Err(LstmError::Data(format!(
                 "validation loss is {validation_loss} at epoch {epoch}: lower learning_rate"
@@ -342,19 +374,61 @@ pub fn train(
             train_windows: train.len(),
             validation_windows: validation.len(),
             resumed_after,
+            patients: known,
         },
     })
 }
 
 impl TrainedLstm {
-    /// Predictions in raw units (rad, rad/s) for raw (B, 50, 8) inputs.
+    /// Predictions in raw units (rad, rad/s) for raw (B, 50, 8) inputs; a model with identity
+    /// predicts as for a patient it does not know.
     pub fn predict_raw(&self, x: &Tensor) -> Tensor {
+        self.predict(x, None)
+    }
+
+    /// Predictions and targets in raw units for windows `idx` of `set`, each window predicted
+    /// for its own patient when the model takes identity.
+    pub fn predict_windows(&self, set: &WindowSet, idx: &[usize]) -> (Tensor, Tensor) {
+        let (x, y) = raw_batch(set, idx);
+        (
+            self.predict(&x, patients_of(set, idx, &self.meta.patients).as_ref()),
+            y,
+        )
+    }
+
+    fn predict(&self, x: &Tensor, patients: Option<&Tensor>) -> Tensor {
         let s = Scales::new(&self.meta.normalisation, self.vs.device());
         tch::no_grad(|| {
             let x = x.to_device(self.vs.device());
-            (self.lstm.forward(&((x - &s.in_mean) / &s.in_std)) * &s.out_std + &s.out_mean)
+            (self.lstm.forward(&((x - &s.in_mean) / &s.in_std), patients) * &s.out_std + &s.out_mean)
                 .to_device(Device::Cpu)
         })
+    }
+
+    /// The model for `dyad` without identity (its per-patient biases folded in; an unknown
+    /// dyad gets none): what a bundle for that patient carries.
+    pub fn for_patient(&self, dyad: u32) -> TrainedLstm {
+        let k = self.meta.patients.iter().position(|d| *d == dyad);
+        let mut vs = nn::VarStore::new(Device::Cpu);
+        let lstm = GroupedLstm::new(&vs.root(), 0);
+        let folded = self.lstm.for_patient(k);
+        tch::no_grad(|| {
+            for (to, from) in [
+                (&lstm.w_ih, &folded.w_ih),
+                (&lstm.w_hh, &folded.w_hh),
+                (&lstm.b_ih, &folded.b_ih),
+                (&lstm.b_hh, &folded.b_hh),
+                (&lstm.head_w, &folded.head_w),
+                (&lstm.head_b, &folded.head_b),
+            ] {
+                to.shallow_clone().copy_(from);
+            }
+        });
+        vs.freeze();
+        let mut meta = self.meta.clone();
+        meta.patients.clear();
+        meta.params.identity = false;
+        TrainedLstm { vs, lstm, meta }
     }
 
     /// rMSE per feature over whole target windows, raw units.
@@ -384,12 +458,10 @@ impl TrainedLstm {
     fn squared_error_by_row(&self, set: &WindowSet, idx: &[usize]) -> Vec<[f64; GROUPS as usize]> {
         let mut sq = vec![[0f64; GROUPS as usize]; set.params.window];
         for chunk in idx.chunks(1024) {
-            let (x, y) = raw_batch(set, chunk);
-            let e = (self.predict_raw(&x) - y).pow_tensor_scalar(2).sum_dim_intlist(
-                [0i64].as_slice(),
-                false,
-                Kind::Double,
-            );
+            let (p, y) = self.predict_windows(set, chunk);
+            let e = (p - y)
+                .pow_tensor_scalar(2)
+                .sum_dim_intlist([0i64].as_slice(), false, Kind::Double);
             let v: Vec<f64> = Vec::try_from(e.flatten(0, -1)).expect("f64 vector");
             for (row, sums) in sq.iter_mut().zip(v.chunks(GROUPS as usize)) {
                 for (s, x) in row.iter_mut().zip(sums) {
@@ -423,7 +495,7 @@ impl TrainedLstm {
         let meta: LstmMeta =
             serde_json::from_slice(&std::fs::read(&path).map_err(|e| io(&e))?).map_err(|e| io(&e))?;
         let mut vs = nn::VarStore::new(Device::Cpu);
-        let lstm = GroupedLstm::new(&vs.root());
+        let lstm = GroupedLstm::new(&vs.root(), meta.patients.len());
         vs.load(dir.join("model.safetensors"))?;
         vs.freeze();
         Ok(TrainedLstm { vs, lstm, meta })

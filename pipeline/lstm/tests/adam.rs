@@ -11,7 +11,7 @@ fn our_adam_steps_the_grouped_lstm_exactly_as_libtorchs_adam_does() {
     let make = || {
         tch::manual_seed(7);
         let vs = nn::VarStore::new(Device::Cpu);
-        let lstm = GroupedLstm::new(&vs.root());
+        let lstm = GroupedLstm::new(&vs.root(), 0);
         (vs, lstm)
     };
     let (vs_torch, lstm_torch) = make();
@@ -28,8 +28,8 @@ fn our_adam_steps_the_grouped_lstm_exactly_as_libtorchs_adam_does() {
         let lr = 3e-3 * 0.5 * (1.0 + (step as f64 * 0.1).cos());
         torch.set_lr(lr);
         ours.set_lr(lr);
-        torch.backward_step(&lstm_torch.forward(&x).mse_loss(&y, tch::Reduction::Mean));
-        ours.backward_step(&lstm_ours.forward(&x).mse_loss(&y, tch::Reduction::Mean));
+        torch.backward_step(&lstm_torch.forward(&x, None).mse_loss(&y, tch::Reduction::Mean));
+        ours.backward_step(&lstm_ours.forward(&x, None).mse_loss(&y, tch::Reduction::Mean));
     }
     assert_eq!(ours.steps, 40);
     let theirs = vs_torch.variables();

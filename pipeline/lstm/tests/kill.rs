@@ -77,6 +77,7 @@ fn params() -> dyad_lstm::ValidLstmParams {
         schedule: Schedule::Cosine,
         normalise: true,
         device: "cpu".into(),
+        identity: false,
     }
     .validate()
     .unwrap()

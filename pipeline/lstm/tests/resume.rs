@@ -35,6 +35,7 @@ fn params(epochs: usize) -> dyad_lstm::ValidLstmParams {
         schedule: Schedule::Cosine,
         normalise: true,
         device: "cpu".into(),
+        identity: false,
     }
     .validate()
     .unwrap()

@@ -10,13 +10,16 @@ pub enum Fold {
     AllDyads,
     /// Train and validate on the other dyads, test on this one.
     LeaveOut(u32),
+    /// The all-dyads split, for the model that also takes the patient's identity.
+    Identity,
 }
 
 impl Fold {
-    /// `all`, or PTk for the k-th of `dyads` (the experiment's dyads in order).
+    /// `all`, `identity`, or PTk for the k-th of `dyads` (the experiment's dyads in order).
     pub fn name(self, dyads: &[u32]) -> String {
         match self {
             Fold::AllDyads => "all".into(),
+            Fold::Identity => "identity".into(),
             Fold::LeaveOut(d) => format!("PT{}", dyads.iter().position(|x| *x == d).map_or(0, |i| i + 1)),
         }
     }
@@ -25,6 +28,7 @@ impl Fold {
     pub fn from_name(name: &str, dyads: &[u32]) -> Option<Fold> {
         match name.strip_prefix("PT").map(str::parse::<usize>) {
             None if name == "all" => Some(Fold::AllDyads),
+            None if name == "identity" => Some(Fold::Identity),
             Some(Ok(k)) if (1..=dyads.len()).contains(&k) => Some(Fold::LeaveOut(dyads[k - 1])),
             _ => None,
         }
@@ -77,7 +81,7 @@ pub fn fold_split(set: &WindowSet, fold: Fold) -> FoldSplit {
     let mut s = FoldSplit::default();
     for (i, (&d, &c)) in set.window_dyad.iter().zip(&chrono).enumerate() {
         match fold {
-            Fold::AllDyads => match c {
+            Fold::AllDyads | Fold::Identity => match c {
                 Split::Train => s.train.push(i),
                 Split::Validation => s.validation.push(i),
                 Split::Test => s.test.push(i),
