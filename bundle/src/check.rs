@@ -44,6 +44,23 @@ impl Manifest {
             JOINTS,
             "joint names in feature order",
         )?;
+        match (self.fold.as_str(), &self.patient) {
+            ("identity", None) => {
+                return Err(BundleError::invalid(
+                    "patient",
+                    "missing",
+                    "fold identity holds one known patient's identity: package it with package.patient",
+                ))
+            }
+            (fold, Some(p)) if fold != "identity" => {
+                return Err(BundleError::invalid(
+                    "patient",
+                    format!("{p:?}"),
+                    format!("fold {fold} holds no patient's identity: remove `patient`"),
+                ))
+            }
+            _ => {}
+        }
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
             return Err(BundleError::invalid(
                 "rate_hz",

@@ -36,8 +36,12 @@ pub struct Manifest {
     pub joints: Vec<String>,
     /// The libtorch the modules were traced with.
     pub libtorch: String,
-    /// The training fold: "all", or the dyad left out.
+    /// The training fold: "all", "identity", or the dyad left out.
     pub fold: String,
+    /// Fold "identity": the known patient whose identity the weights hold; the node runs the
+    /// bundle for that patient only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub patient: Option<String>,
     pub training: Training,
     pub metrics: Metrics,
     /// The golden file, relative to the bundle.

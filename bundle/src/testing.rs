@@ -33,6 +33,7 @@ pub fn manifest() -> Manifest {
         joints: JOINT_NAMES.map(String::from).to_vec(),
         libtorch: "2.13.0".into(),
         fold: "all".into(),
+        patient: None,
         training: Training {
             params: json!({"epochs": 2, "learning_rate": 0.003}),
             epochs_run: 2,

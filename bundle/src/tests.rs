@@ -200,6 +200,21 @@ fn a_manifest_that_fails_its_check_is_not_written() {
     );
 }
 
+#[test]
+fn an_identity_bundle_names_its_patient_and_no_other_bundle_does() {
+    let mut m = manifest();
+    m.fold = "identity".into();
+    let e = m.check().unwrap_err().to_string();
+    assert!(e.contains("field `patient`") && e.contains("package.patient"), "{e}");
+    m.patient = Some("PT3".into());
+    m.check().unwrap();
+    assert_eq!(as_json(&m)["patient"], "PT3");
+    m.fold = "all".into();
+    let e = m.check().unwrap_err().to_string();
+    assert!(e.contains("fold all holds no patient's identity"), "{e}");
+    assert!(as_json(&manifest()).get("patient").is_none(), "absent from other bundles");
+}
+
 fn golden(batch: usize) -> Golden {
     let values = |shift: f32| -> Vec<f32> {
         (0..batch * 400)

@@ -94,6 +94,8 @@ pub struct Bundle {
     pub calibrations: BTreeMap<String, (PathBuf, String)>,
     /// The patient chosen with [`Bundle::select_patient`].
     pub patient: Option<Patient>,
+    /// A bundle of fold identity: the one patient whose identity its weights hold.
+    pub own_patient: Option<String>,
 }
 
 /// One patient's calibration, checked: its file's sha256 is the manifest's, and the window
@@ -108,7 +110,7 @@ pub struct Patient {
 
 impl Bundle {
     pub fn open(source: &Source) -> Result<Bundle, NodeError> {
-        let mut calibrations = BTreeMap::new();
+        let (mut calibrations, mut own_patient) = (BTreeMap::new(), None);
         let (model_path, golden_path, manifest_path, layout, row_files, weights) = match source {
             Source::Bundle(dir) => {
                 let manifest_path = dir.join(MANIFEST_FILE);
@@ -119,6 +121,7 @@ impl Bundle {
                     .into_iter()
                     .map(|(id, c)| (id, (dir.join(c.file), c.sha256)))
                     .collect();
+                own_patient = m.own_patient;
                 (
                     dir.join(&m.module),
                     dir.join(&m.golden),
@@ -213,6 +216,7 @@ impl Bundle {
             golden_max_abs_diff: v.max_abs_diff,
             calibrations,
             patient: None,
+            own_patient,
         })
     }
 
@@ -237,8 +241,16 @@ impl Bundle {
     /// Chooses the patient `id` (empty: none): its calibration is read, its sha256 checked
     /// against the manifest and its golden vectors against the window module's outputs
     /// corrected. An id the bundle holds no calibration for is refused, naming the ones it has.
+    /// A bundle of fold identity runs for its own patient only, with or without a calibration.
     pub fn select_patient(&mut self, id: &str) -> Result<(), NodeError> {
-        if id.is_empty() {
+        if let Some(own) = self.own_patient.as_deref().filter(|own| *own != id) {
+            return Err(NodeError::param(
+                "patient",
+                id,
+                format!("this bundle's model holds {own}'s identity (fold identity): set patient = \"{own}\", or deploy the bundle packaged for {}", if id.is_empty() { "this patient" } else { id }),
+            ));
+        }
+        if id.is_empty() || (self.own_patient.is_some() && !self.calibrations.contains_key(id)) {
             self.patient = None;
             return Ok(());
         }
@@ -392,6 +404,7 @@ struct Contents {
     /// The native kernel's weights file, relative to the bundle.
     native_weights: Option<String>,
     calibrations: BTreeMap<String, dyad_bundle::CalibrationRef>,
+    own_patient: Option<String>,
 }
 
 /// The manifest as the bundle format reads and checks it, then what this node needs of it:
@@ -437,6 +450,7 @@ fn read_manifest(path: &Path) -> Result<Contents, NodeError> {
         rows: m.row_modules.map(|r| r.files).unwrap_or_default(),
         native_weights: m.native.map(|n| n.weights),
         calibrations: m.calibrations,
+        own_patient: m.patient,
         module: m.module,
         golden: m.golden,
         layout: Layout {

@@ -57,7 +57,11 @@ pub fn calibrate(args: &CalibrateArgs) -> Result<String, NodeError> {
         ));
     }
     // Fitted before anything is written, so a recording that cannot calibrate changes nothing.
-    let bundle = Bundle::open(&Source::Bundle(args.bundle.clone()))?;
+    let mut bundle = Bundle::open(&Source::Bundle(args.bundle.clone()))?;
+    if bundle.own_patient.is_some() {
+        // A model that holds one patient's identity calibrates that patient only.
+        bundle.select_patient(&args.patient)?;
+    }
     let layout = bundle.layout.clone();
     let rec = crate::replay::read(
         &args.session,

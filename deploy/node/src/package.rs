@@ -180,6 +180,18 @@ skipped. If the node falls behind, it answers only the newest sample (`skipped`,
     )
 }
 
+/// The parameters file: the defaults, with the bundle's own patient for a bundle of fold
+/// identity (which runs for no other).
+fn params_for(own_patient: Option<&str>) -> String {
+    match own_patient {
+        Some(own) => TEMPLATE.replace(
+            "\npatient = \"\"\n",
+            &format!("\n# This bundle's model holds {own}'s identity (fold identity): it runs for {own} only.\npatient = \"{own}\"\n"),
+        ),
+        None => TEMPLATE.to_string(),
+    }
+}
+
 fn pkg_err(path: &Path, message: impl Into<String>) -> NodeError {
     NodeError::Package {
         path: path.into(),
@@ -207,6 +219,7 @@ pub fn package(bundle_dir: &Path, node_binary: &Path, out: &Path) -> Result<Pack
     let mut bundle = Bundle::open(&Source::Bundle(bundle_dir.into()))?;
     bundle.check_calibrations()?;
     let model_sha256 = bundle.sha256.clone();
+    let params = params_for(bundle.own_patient.as_deref());
     drop(bundle);
     let name = out
         .file_name()
@@ -222,7 +235,7 @@ pub fn package(bundle_dir: &Path, node_binary: &Path, out: &Path) -> Result<Pack
     copy_tree(bundle_dir, &tmp.join("bundle"))?;
     let bin = tmp.join("bin/dyad-node");
     copy(node_binary, &bin)?;
-    std::fs::write(tmp.join("dyad-node.toml"), TEMPLATE)
+    std::fs::write(tmp.join("dyad-node.toml"), params)
         .map_err(NodeError::io(tmp.join("dyad-node.toml")))?;
     let launch = tmp.join("run-dyad-node.sh");
     std::fs::write(&launch, LAUNCH).map_err(NodeError::io(&launch))?;

@@ -61,6 +61,27 @@ fn a_bundle_folder_opens_and_reads_its_manifest() {
     assert_eq!(bundle.manifest_path, Some(dir.join("manifest.json")));
 }
 
+#[test]
+fn a_bundle_that_holds_one_patient_s_identity_runs_for_that_patient_only() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut m = manifest();
+    m.fold = "identity".into();
+    m.patient = Some("PT3".into());
+    let dir = bundle_from_authors(&tmp.path().join("b"), &m);
+    let mut bundle = Bundle::open(&Source::Bundle(dir)).unwrap();
+    assert_eq!(bundle.own_patient.as_deref(), Some("PT3"));
+    for other in ["PT2", ""] {
+        let e = bundle.select_patient(other).unwrap_err().to_string();
+        assert!(
+            e.contains("holds PT3's identity") && e.contains("patient = \"PT3\""),
+            "{other:?}: {e}"
+        );
+    }
+    // Its own patient needs no calibration: the identity is in the weights.
+    bundle.select_patient("PT3").unwrap();
+    assert!(bundle.patient.is_none());
+}
+
 fn refusal(source: &Source) -> String {
     match Bundle::open(source) {
         Ok(_) => panic!("{source:?} must be refused"),

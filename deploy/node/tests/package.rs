@@ -144,6 +144,27 @@ fn the_package_holds_everything_and_its_node_checks_out() {
 }
 
 #[test]
+fn the_package_of_a_bundle_that_holds_one_patient_s_identity_runs_for_that_patient() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut m = manifest();
+    m.fold = "identity".into();
+    m.patient = Some("PT3".into());
+    let bundle = bundle_from_authors(&tmp.path().join("bundle"), &m);
+    let out = tmp.path().join("robot");
+    dyad_node::package(&bundle, &node_binary(), &out).unwrap();
+    let params: dyad_node::Params =
+        toml::from_str(&std::fs::read_to_string(out.join("dyad-node.toml")).unwrap()).unwrap();
+    assert_eq!(params.patient, "PT3");
+    let other = Command::new(out.join("run-dyad-node.sh"))
+        .args(["--check", "--patient", "PT2"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&other.stderr);
+    assert!(!other.status.success(), "{err}");
+    assert!(err.contains("holds PT3's identity"), "{err}");
+}
+
+#[test]
 fn a_bundle_that_fails_its_golden_vectors_is_not_packaged() {
     let tmp = tempfile::tempdir().unwrap();
     let bundle = bundle_from_authors(&tmp.path().join("bundle"), &manifest());

@@ -18,13 +18,15 @@ pub enum PackageError {
     Calibrate(#[from] dyad_calibrate::CalibrateError),
     #[error(
         "the calibrate stage fitted no {method} calibration for fold {fold}{}; set `package.calibration_method` to one of `calibrate.methods` and, for a leave-one-out fold, `package.calibration_seconds` to one of `calibrate.seconds` above 0",
-        if fold == "all" { String::new() } else { format!(" at {seconds} s") }
+        if fold == "all" || fold == "identity" { String::new() } else { format!(" at {seconds} s") }
     )]
     NoCalibration {
         fold: String,
         method: String,
         seconds: f64,
     },
+    #[error("package.patient = {patient:?}: the identity model knows {known}; name one of them")]
+    UnknownPatient { patient: String, known: String },
     #[error("fold {fold} has no test windows to take golden vectors from")]
     NoWindows { fold: String },
     /// The robot side refused the finished bundle: a file does not reproduce golden.json.

@@ -37,8 +37,11 @@ pub fn package_stage(
     sink: &mut dyn Sink,
 ) -> Result<Manifest, PackageError> {
     let model_dir = io.input("model")?;
-    let model = TrainedLstm::load(model_dir)?;
     let set = dyad_windows::read_windows(io.input("windows")?)?;
+    let model = match &params.get().patient {
+        Some(patient) => own_model(&TrainedLstm::load(model_dir)?, &set, patient)?,
+        None => TrainedLstm::load(model_dir)?,
+    };
     let out = &io.output;
     std::fs::create_dir_all(out).map_err(|e| PackageError::io(out, e))?;
     let module_path = out.join(MODULE);
@@ -77,6 +80,31 @@ pub fn package_stage(
     Ok(manifest)
 }
 
+/// Fold identity for one known patient, PTk (the k-th dyad of the windows): its biases folded
+/// into the weights, a model like any other.
+fn own_model(model: &TrainedLstm, set: &WindowSet, patient: &str) -> Result<TrainedLstm, PackageError> {
+    let mut dyads = set.window_dyad.clone();
+    dyads.sort_unstable();
+    dyads.dedup();
+    let known: Vec<String> = model
+        .meta
+        .patients
+        .iter()
+        .map(|d| Fold::LeaveOut(*d).name(&dyads))
+        .collect();
+    match Fold::from_name(patient, &dyads) {
+        Some(Fold::LeaveOut(dyad)) if model.meta.patients.contains(&dyad) => Ok(model.for_patient(dyad)),
+        _ => Err(PackageError::UnknownPatient {
+            patient: patient.into(),
+            known: if known.is_empty() {
+                "no patient (it was trained without identity)".into()
+            } else {
+                known.join(", ")
+            },
+        }),
+    }
+}
+
 /// The calibrations the bundle carries, from the calibrate stage's output: for the all-dyads
 /// model one per known patient, for a leave-one-out fold the held-out patient's at
 /// `package.calibration_seconds`; all of `package.calibration_method`.
@@ -87,7 +115,8 @@ fn calibrations(params: &Valid<PackageParams>, dir: &Path) -> Result<Vec<Patient
         .entries
         .into_iter()
         .filter(|e| e.fold == p.fold && e.correction.method == p.calibration_method)
-        .filter(|e| p.fold == "all" || e.seconds == Some(p.calibration_seconds))
+        .filter(|e| e.seconds.is_none() || e.seconds == Some(p.calibration_seconds))
+        .filter(|e| p.patient.as_ref().is_none_or(|own| *own == e.patient))
         .map(|e| {
             let source = match e.seconds {
                 Some(s) => format!(
@@ -95,8 +124,8 @@ fn calibrations(params: &Valid<PackageParams>, dir: &Path) -> Result<Vec<Patient
                     e.windows, e.fold
                 ),
                 None => format!(
-                    "the patient's {} training windows of the all-dyads model",
-                    e.windows
+                    "the patient's {} training windows of the all-dyads model (fold {})",
+                    e.windows, e.fold
                 ),
             };
             PatientCalibration::new(&e.patient, e.correction, source, e.seconds, e.windows)
@@ -223,6 +252,7 @@ fn manifest(
         joints: JOINT_NAMES.map(String::from).to_vec(),
         libtorch: LIBTORCH_VERSION.into(),
         fold: params.get().fold.clone(),
+        patient: params.get().patient.clone(),
         training: Training {
             params: serde_json::to_value(&model.meta.params).map_err(|e| PackageError::io(model_dir, e))?,
             epochs_run: model.meta.epochs_run,
