@@ -146,3 +146,71 @@ fn folds_table_and_a_bundle_pytorch_reproduces() {
     assert!(!refused.status.success());
     assert!(stderr(&refused).contains("row_30.pt"), "{}", stderr(&refused));
 }
+
+#[test]
+fn the_identity_model_is_scored_beside_the_all_dyads_one_and_ships_for_one_patient() {
+    let tmp = tempfile::tempdir().unwrap();
+    let exp = Experiment::write(
+        tmp.path(),
+        "id",
+        "name = \"id\"\n[dataset.simulate]\ndyads = 3\nsessions = 1\nminutes = 1.5\n[ingest]\n[sync]\n\
+         [windows]\nshift = 25\n[lstm]\nepochs = 2\nlearning_rate = 0.003\nnormalise = true\n\
+         leave_one_out = false\nidentity = true\n[calibrate]\nseconds = [0]\n\
+         [package]\nfold = \"identity\"\npatient = \"PT2\"\n",
+    );
+    let out = exp.run_ok();
+    assert!(out.contains("| all dyads, with identity |"), "{out}");
+    assert!(out.contains("| all dyads, with identity | affine |"), "{out}");
+    let bundle = std::path::PathBuf::from(
+        out.lines()
+            .find_map(|l| l.strip_prefix("robot bundle: "))
+            .expect("bundle path printed"),
+    );
+    let manifest = dyad_bundle::Manifest::read(&bundle.join("manifest.json")).unwrap();
+    assert_eq!(
+        (manifest.fold.as_str(), manifest.patient.as_deref()),
+        ("identity", Some("PT2"))
+    );
+    assert_eq!(manifest.calibrations.keys().collect::<Vec<_>>(), ["PT2"]);
+
+    // The bundle's model is PT2's: the identity model's predictions for dyad 2, folded.
+    let identity = dyad_lstm::TrainedLstm::load(&artifact_of(&exp.artifacts, &out, "lstm_identity")).unwrap();
+    let golden = dyad_bundle::Golden::read(&bundle.join("golden.json")).unwrap();
+    let x = tch::Tensor::from_slice(&golden.input.values()).view([-1, 50, 8]);
+    let want: Vec<f32> = Vec::try_from(identity.for_patient(2).predict_raw(&x).flatten(0, -1)).unwrap();
+    let other: Vec<f32> = Vec::try_from(identity.for_patient(1).predict_raw(&x).flatten(0, -1)).unwrap();
+    let diff = |a: &[f32]| {
+        a.iter()
+            .zip(golden.models["model.pt"].output.values())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0f32, f32::max)
+    };
+    assert!(diff(&want) <= dyad_tolerance::LSTM_OUTPUT, "{}", diff(&want));
+    assert!(
+        diff(&other) > 100.0 * dyad_tolerance::LSTM_OUTPUT,
+        "PT1's is another model"
+    );
+
+    let node = std::path::Path::new(env!("CARGO_BIN_EXE_dyad")).with_file_name("dyad-node");
+    let check = |patient: &str| {
+        std::process::Command::new(&node)
+            .args([
+                "--bundle",
+                bundle.to_str().unwrap(),
+                "--check",
+                "--patient",
+                patient,
+            ])
+            .output()
+            .expect("dyad-node runs (built with the workspace)")
+    };
+    let ok = check("PT2");
+    assert!(ok.status.success(), "{}{}", stdout(&ok), stderr(&ok));
+    let refused = check("PT1");
+    assert!(!refused.status.success());
+    assert!(
+        stderr(&refused).contains("holds PT2's identity"),
+        "{}",
+        stderr(&refused)
+    );
+}

@@ -205,14 +205,20 @@ fn an_identity_bundle_names_its_patient_and_no_other_bundle_does() {
     let mut m = manifest();
     m.fold = "identity".into();
     let e = m.check().unwrap_err().to_string();
-    assert!(e.contains("field `patient`") && e.contains("package.patient"), "{e}");
+    assert!(
+        e.contains("field `patient`") && e.contains("package.patient"),
+        "{e}"
+    );
     m.patient = Some("PT3".into());
     m.check().unwrap();
     assert_eq!(as_json(&m)["patient"], "PT3");
     m.fold = "all".into();
     let e = m.check().unwrap_err().to_string();
     assert!(e.contains("fold all holds no patient's identity"), "{e}");
-    assert!(as_json(&manifest()).get("patient").is_none(), "absent from other bundles");
+    assert!(
+        as_json(&manifest()).get("patient").is_none(),
+        "absent from other bundles"
+    );
 }
 
 fn golden(batch: usize) -> Golden {

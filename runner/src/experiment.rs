@@ -225,6 +225,31 @@ impl Experiment {
                 in_section(path, section, r)?;
             }
         }
+        if let (Some(p), Some(l)) = (&self.package, &self.lstm) {
+            if p.fold == "identity" && !l.identity {
+                return bad(
+                    "package.fold",
+                    "\"identity\"".into(),
+                    "set lstm.identity = true: it trains fold identity",
+                );
+            }
+            let dyads = self.dataset.simulate.as_ref().map(|s| s.dyads as usize);
+            let index = |id: &str| id.strip_prefix("PT").and_then(|n| n.parse::<usize>().ok());
+            for (key, id) in [
+                ("package.fold", Some(&p.fold)),
+                ("package.patient", p.patient.as_ref()),
+            ] {
+                if let (Some(k), Some(n)) = (id.and_then(|id| index(id)), dyads) {
+                    if k > n {
+                        return bad(
+                            key,
+                            format!("{:?}", id.map_or("", |s| s.as_str())),
+                            &format!("the experiment simulates {n} dyads: use PT1..PT{n}"),
+                        );
+                    }
+                }
+            }
+        }
         if let (Some(p), Some(c)) = (&self.package, &self.calibrate) {
             if !c.methods.contains(&p.calibration_method) {
                 return bad(
@@ -233,7 +258,7 @@ impl Experiment {
                     "use one of calibrate.methods: the bundle carries calibrations the calibrate stage fitted",
                 );
             }
-            if p.fold != "all" && !c.seconds.contains(&p.calibration_seconds) {
+            if p.fold.starts_with("PT") && !c.seconds.contains(&p.calibration_seconds) {
                 return bad(
                     "package.calibration_seconds",
                     p.calibration_seconds.to_string(),
@@ -350,5 +375,28 @@ mod tests {
         );
         let missing = err("name = \"x\"\n");
         assert!(missing.contains("dataset"), "{missing}");
+    }
+
+    #[test]
+    fn an_identity_package_needs_the_identity_fold_and_a_patient_of_the_experiment() {
+        let st = "name = \"x\"\n[dataset.simulate]\ndyads = 2\nsessions = 1\nminutes = 2.0\n\
+                  [ingest]\n[sync]\n[windows]\n[calibrate]\n";
+        let no_fold = err(&format!(
+            "{st}[lstm]\n[package]\nfold = \"identity\"\npatient = \"PT1\"\n"
+        ));
+        assert!(
+            no_fold.contains("`package.fold`") && no_fold.contains("lstm.identity = true"),
+            "{no_fold}"
+        );
+        let far = err(&format!(
+            "{st}[lstm]\nidentity = true\n[package]\nfold = \"identity\"\npatient = \"PT3\"\n"
+        ));
+        assert!(
+            far.contains("`package.patient`") && far.contains("PT1..PT2"),
+            "{far}"
+        );
+        let text =
+            format!("{st}[lstm]\nidentity = true\n[package]\nfold = \"identity\"\npatient = \"PT2\"\n");
+        Experiment::parse(Path::new("exp.toml"), &text).unwrap();
     }
 }

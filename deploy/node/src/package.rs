@@ -235,8 +235,7 @@ pub fn package(bundle_dir: &Path, node_binary: &Path, out: &Path) -> Result<Pack
     copy_tree(bundle_dir, &tmp.join("bundle"))?;
     let bin = tmp.join("bin/dyad-node");
     copy(node_binary, &bin)?;
-    std::fs::write(tmp.join("dyad-node.toml"), params)
-        .map_err(NodeError::io(tmp.join("dyad-node.toml")))?;
+    std::fs::write(tmp.join("dyad-node.toml"), params).map_err(NodeError::io(tmp.join("dyad-node.toml")))?;
     let launch = tmp.join("run-dyad-node.sh");
     std::fs::write(&launch, LAUNCH).map_err(NodeError::io(&launch))?;
     std::fs::write(tmp.join("README.md"), readme(&model_sha256))
