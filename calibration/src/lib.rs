@@ -6,6 +6,9 @@
 
 use serde::{Deserialize, Serialize};
 
+mod heads;
+pub use heads::{Heads, HeadsFit, RIDGE_PER_ROW};
+
 /// Features per output row: joint positions 1..4 (rad) then velocities 1..4 (rad/s).
 pub const FEATURES: usize = 8;
 

@@ -20,6 +20,12 @@ pub struct CalibrateParams {
     /// `affine` (offset and scale per feature).
     #[serde(default = "default_methods")]
     pub methods: Vec<CalibrationMethod>,
+    /// Also measure the richer option for the held-out patients: every output's linear head
+    /// refit on the span from the LSTM's hidden state (ridge toward the trained head, its
+    /// strength chosen on the span's last fifth), method `heads` in the table. Scored, not
+    /// carried by the bundle.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub heads: bool,
 }
 
 fn default_seconds() -> Vec<f64> {
@@ -35,6 +41,7 @@ impl Default for CalibrateParams {
         CalibrateParams {
             seconds: default_seconds(),
             methods: default_methods(),
+            heads: false,
         }
     }
 }

@@ -6,6 +6,7 @@
 //! The corrections are `dyad_calibration`'s, the formula the robot node applies.
 
 mod error;
+mod heads;
 mod job;
 mod score;
 mod stage;

@@ -39,12 +39,17 @@ impl SquaredErrors {
         for (p, t) in predicted.chunks_exact(FEATURES).zip(truth.chunks_exact(FEATURES)) {
             let mut row: [f64; FEATURES] = std::array::from_fn(|f| f64::from(p[f]));
             c.apply(&mut row);
-            for f in 0..FEATURES {
-                let e = row[f] - f64::from(t[f]);
-                self.sum[f] += e * e;
-            }
-            self.rows += 1;
+            self.add_row(&row, t);
         }
+    }
+
+    /// One predicted row against its truth.
+    pub fn add_row(&mut self, row: &[f64; FEATURES], truth: &[f32]) {
+        for f in 0..FEATURES {
+            let e = row[f] - f64::from(truth[f]);
+            self.sum[f] += e * e;
+        }
+        self.rows += 1;
     }
 
     /// rMSE per feature, raw units.

@@ -199,6 +199,16 @@ fn novel(
             });
         }
     }
+    if job.params.heads {
+        for (seconds, e, _) in crate::heads::refit_heads(model, set, &spans, &split.test) {
+            for m in feature_metrics(CALIBRATED_KEY, e.rmse()) {
+                emit(
+                    m.label("seconds", seconds_label(seconds))
+                        .label("method", "heads"),
+                );
+            }
+        }
+    }
     Ok(split.test)
 }
 

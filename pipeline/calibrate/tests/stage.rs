@@ -111,7 +111,10 @@ fn a_held_out_patient_s_first_seconds_correct_what_the_fold_cannot_know() {
     };
 
     let mut sink = Collected::default();
-    let out = calibrate_stage(&job(serde_json::json!([0, 2])), &io("out"), &mut sink).unwrap();
+    let with_heads =
+        CalibrateJob::validate(serde_json::json!({"dyads": [1, 2, 3], "seconds": [0, 2], "heads": true}))
+            .unwrap();
+    let out = calibrate_stage(&with_heads, &io("out"), &mut sink).unwrap();
     let none = position(
         &sink,
         CALIBRATED_KEY,
@@ -138,6 +141,20 @@ fn a_held_out_patient_s_first_seconds_correct_what_the_fold_cannot_know() {
         none * none - offset * offset > 0.5 * bias_deg * bias_deg,
         "none {none}, offset {offset}"
     );
+    // The richer option, the heads refit on the same span: scored, never an entry to ship.
+    let heads = position(
+        &sink,
+        CALIBRATED_KEY,
+        &[("fold", "PT1"), ("seconds", "2"), ("method", "heads")],
+    );
+    assert!(heads < 0.8 * none, "none {none}, heads {heads}");
+    let methods: Vec<&str> = out
+        .entries
+        .iter()
+        .filter(|e| e.fold == "PT1")
+        .map(|e| e.correction.method.name())
+        .collect();
+    assert_eq!(methods, ["offset", "affine"], "what a bundle may carry, at 2 s");
     let entry = out
         .entries
         .iter()

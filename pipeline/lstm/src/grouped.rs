@@ -97,6 +97,35 @@ impl GroupedLstm {
     ///
     /// `patients`: a (B, P) one-hot ([`one_hot`]) for a model with identity, ignored without.
     pub fn forward(&self, x: &Tensor, patients: Option<&Tensor>) -> Tensor {
+        let (states, id) = self.states(x, patients);
+        let outs: Vec<Tensor> = states
+            .iter()
+            .enumerate()
+            .map(|(g, seq)| {
+                let g = g as i64;
+                // (B, T, H) · (H) + b → (B, T, 1)
+                let out = seq.matmul(&self.head_w.get(g).unsqueeze(1)) + self.head_b.get(g);
+                match &id {
+                    // (B, P) · (P) → (B, 1, 1), the same at every step.
+                    Some((i, p)) => out + p.matmul(&i.outputs.get(g).unsqueeze(1)).unsqueeze(1),
+                    None => out,
+                }
+            })
+            .collect();
+        Tensor::cat(&outs, -1)
+    }
+
+    /// (B, T, I) → (B, T, G, H): every model's hidden state at every step, what its head reads.
+    pub fn hidden(&self, x: &Tensor, patients: Option<&Tensor>) -> Tensor {
+        Tensor::stack(&self.states(x, patients).0, 2)
+    }
+
+    /// Each model's (B, T, H) states, and the identity in use.
+    fn states(
+        &self,
+        x: &Tensor,
+        patients: Option<&Tensor>,
+    ) -> (Vec<Tensor>, Option<(&IdentityWeights, Tensor)>) {
         let id = match (&self.identity, patients) {
             (Some(id), Some(p)) => Some((id, p.to_device(x.device()))),
             _ => None,
@@ -115,7 +144,7 @@ impl GroupedLstm {
             .unsqueeze(2)
             .expand([1, -1, HIDDEN], false)
             .zeros_like();
-        let outs: Vec<Tensor> = (0..GROUPS)
+        let states = (0..GROUPS)
             .map(|g| {
                 let w_ih = match &id {
                     Some((i, _)) => Tensor::cat(&[self.w_ih.get(g), i.gates.get(g)], 1),
@@ -123,16 +152,9 @@ impl GroupedLstm {
                 };
                 let params = [w_ih, self.w_hh.get(g), self.b_ih.get(g), self.b_hh.get(g)];
                 let hx = [zeros.shallow_clone(), zeros.shallow_clone()];
-                let (seq, _, _) = x.lstm(&hx, &params, true, 1, 0.0, false, false, true);
-                // (B, T, H) · (H) + b → (B, T, 1)
-                let out = seq.matmul(&self.head_w.get(g).unsqueeze(1)) + self.head_b.get(g);
-                match &id {
-                    // (B, P) · (P) → (B, 1, 1), the same at every step.
-                    Some((i, p)) => out + p.matmul(&i.outputs.get(g).unsqueeze(1)).unsqueeze(1),
-                    None => out,
-                }
+                x.lstm(&hx, &params, true, 1, 0.0, false, false, true).0
             })
             .collect();
-        Tensor::cat(&outs, -1)
+        (states, id)
     }
 }
