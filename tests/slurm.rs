@@ -174,6 +174,7 @@ fn quick_on_slurm_equals_local_and_survives_a_runner_restart() {
         "calibrated_10s_offset",
         "calibrated_30s_affine",
         "identity_offset",
+        "lstm,identity",
     ] {
         assert!(
             a.lines().any(|l| l.starts_with(&format!("{model},"))),
