@@ -176,7 +176,7 @@ fn the_identity_model_is_scored_beside_the_all_dyads_one_and_ships_for_one_patie
     // The bundle's model is PT2's: the identity model's predictions for dyad 2, folded.
     let identity = dyad_lstm::TrainedLstm::load(&artifact_of(&exp.artifacts, &out, "lstm_identity")).unwrap();
     let golden = dyad_bundle::Golden::read(&bundle.join("golden.json")).unwrap();
-    let x = tch::Tensor::from_slice(&golden.input.values()).view([-1, 50, 8]);
+    let x = tch::Tensor::from_slice(golden.input.values()).view([-1, 50, 8]);
     let want: Vec<f32> = Vec::try_from(identity.for_patient(2).predict_raw(&x).flatten(0, -1)).unwrap();
     let other: Vec<f32> = Vec::try_from(identity.for_patient(1).predict_raw(&x).flatten(0, -1)).unwrap();
     let diff = |a: &[f32]| {

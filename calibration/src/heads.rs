@@ -86,7 +86,8 @@ fn cholesky_solve(a: &mut [f64], mut b: Vec<f64>, d: usize) -> Option<Vec<f64>> 
         for k in 0..j {
             s -= a[j * d + k] * a[j * d + k];
         }
-        if !(s > 0.0) {
+        // Not positive (or NaN): not a positive definite system.
+        if s.is_nan() || s <= 0.0 {
             return None;
         }
         let l = s.sqrt();
@@ -157,20 +158,20 @@ impl HeadsFit {
             weights: prior.to_vec(),
             ridge_per_row: vec![0.0; FEATURES],
         };
-        for f in 0..FEATURES {
-            let all = self.fit[f].plus(&self.held[f]);
+        for (f, ((fit, held), prior)) in self.fit.iter().zip(&self.held).zip(prior).enumerate() {
+            let all = fit.plus(held);
             if all.n == 0.0 {
                 continue;
             }
-            let score = |per_row: f64| match self.fit[f].solve(&prior[f], per_row * self.fit[f].n.max(1.0)) {
-                Some(w) => self.held[f].squared_error(&w),
+            let score = |per_row: f64| match fit.solve(prior, per_row * fit.n.max(1.0)) {
+                Some(w) => held.squared_error(&w),
                 None => f64::INFINITY,
             };
             let best = RIDGE_PER_ROW
                 .into_iter()
                 .min_by(|a, b| score(*a).total_cmp(&score(*b)))
                 .expect("strengths to try");
-            if let Some(w) = all.solve(&prior[f], best * all.n) {
+            if let Some(w) = all.solve(prior, best * all.n) {
                 out.weights[f] = w;
                 out.ridge_per_row[f] = best;
             }
