@@ -155,8 +155,8 @@ fn quick_on_slurm_equals_local_and_survives_a_runner_restart() {
         .sum();
     assert_eq!(
         lstm_tasks,
-        DYADS + 1,
-        "the all-dyads model and the {DYADS} folds go out as one array:\n{log}"
+        DYADS + 2,
+        "the all-dyads model, its identity twin and the {DYADS} folds go out as one array:\n{log}"
     );
     assert_eq!(log.lines().filter(|l| l.contains(" lstm ")).count(), 1, "{log}");
     // Nothing left behind: every staging folder was committed or removed.
