@@ -9,6 +9,7 @@ mod inference;
 mod params;
 mod stage;
 mod train;
+mod trained;
 
 pub use adam::Adam;
 pub use checkpoint::FILE as CHECKPOINT_FILE;
