@@ -5,7 +5,7 @@
 use dyad_calibrate::{calibrate_stage, CalibrateJob, Calibrations, CALIBRATED_KEY, IDENTITY_KEY};
 use dyad_lstm::{train, LstmParams, Schedule, TrainedLstm};
 use dyad_stage::{Collected, Folders};
-use dyad_windows::{fold_split, Fold, Segment, WindowParams, WindowSet, SERIES_FILE, WINDOWS_FILE};
+use dyad_windows::{fold_split, Fold, WindowParams, WindowSet, SERIES_FILE, WINDOWS_FILE};
 use std::path::Path;
 
 const ROWS: usize = 2400;
@@ -13,36 +13,26 @@ const OFFSETS: [f32; 3] = [0.3, -0.2, 0.1];
 
 fn windows() -> WindowSet {
     let f = |c: usize, r: i64| ((r as f64) * (0.02 + 0.004 * c as f64)).sin() as f32;
-    let mut series = Vec::new();
-    let (mut segments, mut dyad, mut end) = (Vec::new(), Vec::new(), Vec::new());
     let params = WindowParams {
         shift: 10,
         ..WindowParams::default()
     };
-    for (d, offset) in OFFSETS.iter().enumerate() {
-        let first = d * ROWS;
-        for r in 0..ROWS as i64 {
-            let r = r + 700 * d as i64;
-            series.extend((0..8).map(|c| f(c, r)));
-            series.extend((0..8).map(|c| f(c, r - 5) + offset));
-        }
-        segments.push(Segment {
-            dyad: d as u32 + 1,
-            session: 1,
-            episode: 1,
-            first_row: first,
-            rows: ROWS,
-        });
-        for t in (49..ROWS - 25).step_by(params.shift) {
-            dyad.push(d as u32 + 1);
-            end.push(first + t);
-        }
-    }
-    let mut set = WindowSet::single_segment(params, 333.0, series);
-    set.segments = segments;
-    set.window_dyad = dyad;
-    set.window_end_row = end;
-    set
+    let dyads = OFFSETS
+        .iter()
+        .enumerate()
+        .map(|(d, offset)| {
+            let series = (0..ROWS as i64)
+                .map(|r| r + 700 * d as i64)
+                .flat_map(|r| {
+                    (0..8)
+                        .map(move |c| f(c, r))
+                        .chain((0..8).map(move |c| f(c, r - 5) + offset))
+                })
+                .collect();
+            (d as u32 + 1, series)
+        })
+        .collect();
+    WindowSet::of_dyads(params, 333.0, dyads)
 }
 
 fn write_windows(set: &WindowSet, dir: &Path) {

@@ -2,7 +2,7 @@
 //! differ by an offset, which no model of the patient's kinematics alone can tell apart.
 
 use dyad_lstm::{train, LstmParams, Schedule, TrainedLstm};
-use dyad_windows::{fold_split, Fold, Segment, WindowParams, WindowSet};
+use dyad_windows::{fold_split, Fold, WindowParams, WindowSet};
 
 const ROWS: usize = 1500;
 /// Each dyad's therapist: a tenth of the patient 5 samples later plus this offset (rad).
@@ -14,30 +14,21 @@ fn windows() -> WindowSet {
         shift: 5,
         ..WindowParams::default()
     };
-    let (mut series, mut segments, mut dyad, mut end) = (vec![], vec![], vec![], vec![]);
-    for (d, offset) in OFFSETS.iter().enumerate() {
-        for r in 0..ROWS as i64 {
-            series.extend((0..8).map(|c| f(c, r)));
-            series.extend((0..8).map(|c| 0.1 * f(c, r - 5) + offset));
-        }
-        let first = d * ROWS;
-        segments.push(Segment {
-            dyad: d as u32 + 1,
-            session: 1,
-            episode: 1,
-            first_row: first,
-            rows: ROWS,
-        });
-        for t in (49..ROWS - 25).step_by(params.shift) {
-            dyad.push(d as u32 + 1);
-            end.push(first + t);
-        }
-    }
-    let mut set = WindowSet::single_segment(params, 333.0, series);
-    set.segments = segments;
-    set.window_dyad = dyad;
-    set.window_end_row = end;
-    set
+    let dyads = OFFSETS
+        .iter()
+        .enumerate()
+        .map(|(d, offset)| {
+            let series = (0..ROWS as i64)
+                .flat_map(|r| {
+                    (0..8)
+                        .map(move |c| f(c, r))
+                        .chain((0..8).map(move |c| 0.1 * f(c, r - 5) + offset))
+                })
+                .collect();
+            (d as u32 + 1, series)
+        })
+        .collect();
+    WindowSet::of_dyads(params, 333.0, dyads)
 }
 
 fn trained(set: &WindowSet, fold: Fold) -> TrainedLstm {

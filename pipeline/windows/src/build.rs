@@ -79,27 +79,39 @@ impl WindowSet {
     /// An in-memory set of one gap-free segment (dyad 1, session 1, episode 1) of `series`
     /// (16 f32 per row: the 8 inputs then the 8 targets), windowed as [`build_windows`] would.
     pub fn single_segment(params: WindowParams, rate_hz: f64, series: Vec<f32>) -> WindowSet {
-        let rows = series.len() / COLUMNS;
+        WindowSet::of_dyads(params, rate_hz, vec![(1, series)])
+    }
+
+    /// An in-memory set of one gap-free segment per dyad (session 1, episode 1), in the order
+    /// given, each of its series (16 f32 per row) windowed as [`build_windows`] would.
+    pub fn of_dyads(params: WindowParams, rate_hz: f64, dyads: Vec<(u32, Vec<f32>)>) -> WindowSet {
         let (before, after) = (params.window as i64 - 1, params.lookahead().max(0));
-        let ends: Vec<usize> = (before..rows as i64 - after)
-            .step_by(params.shift)
-            .map(|t| t as usize)
-            .collect();
+        let (mut series, mut segments) = (Vec::new(), Vec::new());
+        let (mut window_dyad, mut window_end_row) = (Vec::new(), Vec::new());
+        for (dyad, rows_of) in dyads {
+            let (first_row, rows) = (series.len() / COLUMNS, rows_of.len() / COLUMNS);
+            for t in (before..rows as i64 - after).step_by(params.shift) {
+                window_dyad.push(dyad);
+                window_end_row.push(first_row + t as usize);
+            }
+            segments.push(Segment {
+                dyad,
+                session: 1,
+                episode: 1,
+                first_row,
+                rows,
+            });
+            series.extend(rows_of);
+        }
         let bytes: Vec<u8> = series.iter().flat_map(|v| v.to_le_bytes()).collect();
         WindowSet {
             params,
             rate_hz,
             inputs: INPUTS.iter().map(|s| s.to_string()).collect(),
             targets: TARGETS.iter().map(|s| s.to_string()).collect(),
-            segments: vec![Segment {
-                dyad: 1,
-                session: 1,
-                episode: 1,
-                first_row: 0,
-                rows,
-            }],
-            window_dyad: vec![1; ends.len()],
-            window_end_row: ends,
+            segments,
+            window_dyad,
+            window_end_row,
             series_sha256: dyad_files::sha256_hex(&bytes),
             series,
         }

@@ -196,6 +196,31 @@ mod tests {
     }
 
     #[test]
+    fn a_set_of_dyads_windows_each_dyad_as_its_own_segment() {
+        let params = crate::WindowParams::default();
+        let rows = |n: usize, v: f32| vec![v; n * crate::build::COLUMNS];
+        let one = WindowSet::single_segment(params.clone(), 333.0, rows(400, 0.0));
+        let two = WindowSet::of_dyads(params, 333.0, vec![(4, rows(400, 0.0)), (9, rows(300, 1.0))]);
+        let count = |d: u32| two.window_dyad.iter().filter(|x| **x == d).count();
+        assert_eq!(count(4), one.len());
+        assert_eq!(two.segments[1].first_row, 400);
+        for (i, d) in two.window_dyad.iter().enumerate() {
+            let seg = two.segments.iter().find(|s| s.dyad == *d).unwrap();
+            let (end, target) = (two.window_end_row[i], two.target_start(i));
+            assert!(
+                end + 1 >= seg.first_row + 50 && target + 50 <= seg.first_row + seg.rows,
+                "window {i}"
+            );
+            assert_eq!(two.at(end, 0), if *d == 9 { 1.0 } else { 0.0 });
+        }
+        // Every split of the all-dyads fold takes windows of both.
+        let split = fold_split(&two, Fold::AllDyads);
+        assert!([4, 9]
+            .iter()
+            .all(|d| split.test.iter().any(|&i| two.window_dyad[i] == *d)));
+    }
+
+    #[test]
     fn calibration_windows_come_before_the_test_windows_and_share_no_sample() {
         let mut s = set(3000, 100.0);
         // Three episodes of the held-out dyad (rows 0..1000 are one, 1000..3000 two more, split
