@@ -65,26 +65,25 @@ impl GroupedLstm {
         }
     }
 
-    /// Patients the model knows (0 without identity).
-    pub fn patients(&self) -> usize {
-        self.identity.as_ref().map_or(0, |i| i.gates.size()[2] as usize)
-    }
-
-    /// The model for patient `k` (None: one it does not know) without identity: its biases
-    /// folded into `b_ih` and `head_b`. Plain tensors, not variables.
-    pub fn for_patient(&self, k: Option<usize>) -> GroupedLstm {
-        let (mut b_ih, mut head_b) = (self.b_ih.detach().copy(), self.head_b.detach().copy());
-        if let (Some(id), Some(k)) = (&self.identity, k) {
-            b_ih += id.gates.detach().select(2, k as i64);
-            head_b += id.outputs.detach().select(1, k as i64);
-        }
+    /// The model for patient `k` (None: one it does not know) without identity, its biases
+    /// folded into `b_ih` and `head_b`: variables of `vs` under the names [`GroupedLstm::new`]
+    /// gives them, so it saves and loads as any model.
+    pub fn for_patient(&self, vs: &nn::Path, k: Option<usize>) -> GroupedLstm {
+        // New tensors: a detached view shares the trained biases' storage.
+        let (b_ih, head_b) = match (&self.identity, k) {
+            (Some(id), Some(k)) => (
+                self.b_ih.detach() + id.gates.detach().select(2, k as i64),
+                self.head_b.detach() + id.outputs.detach().select(1, k as i64),
+            ),
+            _ => (self.b_ih.detach(), self.head_b.detach()),
+        };
         GroupedLstm {
-            w_ih: self.w_ih.detach().copy(),
-            w_hh: self.w_hh.detach().copy(),
-            b_ih,
-            b_hh: self.b_hh.detach().copy(),
-            head_w: self.head_w.detach().copy(),
-            head_b,
+            w_ih: vs.var_copy("w_ih", &self.w_ih.detach()),
+            w_hh: vs.var_copy("w_hh", &self.w_hh.detach()),
+            b_ih: vs.var_copy("b_ih", &b_ih),
+            b_hh: vs.var_copy("b_hh", &self.b_hh.detach()),
+            head_w: vs.var_copy("head_w", &self.head_w.detach()),
+            head_b: vs.var_copy("head_b", &head_b),
             identity: None,
         }
     }

@@ -73,20 +73,7 @@ impl TrainedLstm {
     pub fn for_patient(&self, dyad: u32) -> TrainedLstm {
         let k = self.meta.patients.iter().position(|d| *d == dyad);
         let mut vs = nn::VarStore::new(Device::Cpu);
-        let lstm = GroupedLstm::new(&vs.root(), 0);
-        let folded = self.lstm.for_patient(k);
-        tch::no_grad(|| {
-            for (to, from) in [
-                (&lstm.w_ih, &folded.w_ih),
-                (&lstm.w_hh, &folded.w_hh),
-                (&lstm.b_ih, &folded.b_ih),
-                (&lstm.b_hh, &folded.b_hh),
-                (&lstm.head_w, &folded.head_w),
-                (&lstm.head_b, &folded.head_b),
-            ] {
-                to.shallow_clone().copy_(from);
-            }
-        });
+        let lstm = self.lstm.for_patient(&vs.root(), k);
         vs.freeze();
         let mut meta = self.meta.clone();
         meta.patients.clear();
