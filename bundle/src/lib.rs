@@ -26,8 +26,8 @@ pub use format::{FormatVersion, FORMAT_NAME};
 pub use golden::{Golden, GoldenEntry, Windows};
 pub use manifest::{feature_names, Horizon, Manifest, Metrics, Native, RowModules, Training, Units};
 pub use patient::{
-    add_calibration, calibration_file, check_patient, CalibrationMethod, CalibrationRef, Correction,
-    PatientCalibration, CALIBRATION_DIR, CALIBRATION_FORMAT,
+    add_calibration, calibration_file, check_patient, CalibrationMethod, CalibrationRef, Correction, Heads,
+    HeadsOutput, PatientCalibration, CALIBRATION_DIR, CALIBRATION_FORMAT, HEADS_CALIBRATION_FORMAT,
 };
 
 /// Samples per window (150 ms at 333 Hz): every module in a bundle takes `[B][WINDOW][FEATURES]`.

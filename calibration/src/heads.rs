@@ -1,9 +1,27 @@
 //! The richer calibration (issue 21): each output feature's linear head refit on the patient's
 //! calibration rows, from the LSTM's hidden state, in closed form. Ridge regression toward the
 //! trained head, its strength chosen on the last part of the span held back, then refit on the
-//! whole span. Measured beside `offset` and `affine`; the bundle does not carry it.
+//! whole span. The bundle carries the heads in raw units; the robot's kernel runs them in place
+//! of the model's ([`Heads::patch`]).
 
 use crate::FEATURES;
+use dyad_lstm_weights::{LstmWeights, HIDDEN};
+use serde::{Deserialize, Serialize};
+
+/// Heads that cannot replace a model's.
+#[derive(Debug, PartialEq, thiserror::Error)]
+pub enum HeadsError {
+    #[error("{got} heads, expected one per output feature ({FEATURES}); refit them")]
+    Count { got: usize },
+    #[error("head {feature} has {got} weights, expected {expected} (one per hidden unit of the model, then the intercept); refit them on this model")]
+    Length {
+        feature: usize,
+        got: usize,
+        expected: usize,
+    },
+    #[error("head {feature} holds a non-finite weight at index {index}; refit it")]
+    NonFinite { feature: usize, index: usize },
+}
 
 /// Ridge strengths tried, per calibration row (the hidden state's entries lie in [-1, 1]).
 pub const RIDGE_PER_ROW: [f64; 5] = [1e-4, 1e-3, 1e-2, 1e-1, 1.0];
@@ -121,7 +139,7 @@ pub struct HeadsFit {
 
 /// Refit heads: per feature, the weights on its model's hidden state, then the intercept, in
 /// raw units (rad, rad/s), and the ridge strength per row chosen.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Heads {
     pub weights: Vec<Vec<f64>>,
     pub ridge_per_row: Vec<f64>,
@@ -181,6 +199,63 @@ impl HeadsFit {
 }
 
 impl Heads {
+    /// The heads `weights` hold, in raw units: `std · w` on the hidden state and
+    /// `std · b + mean` (what a refit starts from and is pulled toward).
+    pub fn of_weights(weights: &LstmWeights) -> Vec<Vec<f64>> {
+        (0..FEATURES)
+            .map(|g| {
+                let (mean, std) = (
+                    f64::from(weights.output_mean[g]),
+                    f64::from(weights.output_std[g]),
+                );
+                let w = &weights.head_w[g * HIDDEN..(g + 1) * HIDDEN];
+                let mut raw: Vec<f64> = w.iter().map(|w| f64::from(*w) * std).collect();
+                raw.push(f64::from(weights.head_b[g]) * std + mean);
+                raw
+            })
+            .collect()
+    }
+
+    /// One per feature, each with a weight per hidden unit of the model and the intercept,
+    /// every one finite.
+    pub fn check(&self) -> Result<(), HeadsError> {
+        if self.weights.len() != FEATURES {
+            return Err(HeadsError::Count {
+                got: self.weights.len(),
+            });
+        }
+        for (feature, w) in self.weights.iter().enumerate() {
+            if w.len() != HIDDEN + 1 {
+                return Err(HeadsError::Length {
+                    feature,
+                    got: w.len(),
+                    expected: HIDDEN + 1,
+                });
+            }
+            if let Some(index) = w.iter().position(|v| !v.is_finite()) {
+                return Err(HeadsError::NonFinite { feature, index });
+            }
+        }
+        Ok(())
+    }
+
+    /// `weights` with these heads in place of theirs, in the normalised units the module and
+    /// the kernel compute in (`w / std`, `(b − mean) / std`), the normalisation kept.
+    pub fn patch(&self, weights: &mut LstmWeights) -> Result<(), HeadsError> {
+        self.check()?;
+        for (g, w) in self.weights.iter().enumerate() {
+            let (mean, std) = (
+                f64::from(weights.output_mean[g]),
+                f64::from(weights.output_std[g]),
+            );
+            for (k, w) in w[..HIDDEN].iter().enumerate() {
+                weights.head_w[g * HIDDEN + k] = (w / std) as f32;
+            }
+            weights.head_b[g] = ((w[HIDDEN] - mean) / std) as f32;
+        }
+        Ok(())
+    }
+
     /// One output row from its hidden states (FEATURES × hidden).
     pub fn predict(&self, hidden: &[f32], row: &mut [f64; FEATURES]) {
         for (f, (w, y)) in self.weights.iter().zip(row.iter_mut()).enumerate() {
@@ -236,6 +311,46 @@ mod tests {
         }
         let empty = HeadsFit::new(hidden).heads(&want);
         assert_eq!(empty.weights, want);
+    }
+
+    #[test]
+    fn heads_read_from_weights_patch_them_back_and_bad_ones_are_refused() {
+        let mut w = LstmWeights {
+            head_w: (0..FEATURES * HIDDEN).map(|i| (i % 17) as f32 * 0.01 - 0.08).collect(),
+            head_b: (0..FEATURES).map(|g| g as f32 * 0.1).collect(),
+            output_mean: (0..FEATURES).map(|g| g as f32 * 0.5 - 1.0).collect(),
+            output_std: (0..FEATURES).map(|g| 0.25 + g as f32).collect(),
+            ..Default::default()
+        };
+        let raw = Heads::of_weights(&w);
+        // Raw unit: y = std · (w·h + b) + mean, so h = e_0 gives std·w_0 + std·b + mean.
+        assert!((raw[3][0] - f64::from(w.output_std[3] * w.head_w[3 * HIDDEN])).abs() < 1e-6);
+        let original = w.clone();
+        let mut heads = Heads {
+            weights: raw,
+            ridge_per_row: vec![0.0; FEATURES],
+        };
+        heads.patch(&mut w).unwrap();
+        for (a, b) in w.head_w.iter().chain(&w.head_b).zip(original.head_w.iter().chain(&original.head_b)) {
+            assert!((a - b).abs() < 1e-6, "{a} {b}");
+        }
+        heads.weights[5][HIDDEN] += 2.0;
+        heads.patch(&mut w).unwrap();
+        let moved = f64::from(w.head_b[5] - original.head_b[5]) * f64::from(w.output_std[5]);
+        assert!((moved - 2.0).abs() < 1e-5, "{moved}");
+        heads.weights[2].pop();
+        assert_eq!(
+            heads.check(),
+            Err(HeadsError::Length {
+                feature: 2,
+                got: HIDDEN,
+                expected: HIDDEN + 1
+            })
+        );
+        heads.weights[2].push(f64::NAN);
+        assert!(heads.patch(&mut w).unwrap_err().to_string().contains("head 2"));
+        heads.weights.pop();
+        assert_eq!(heads.check(), Err(HeadsError::Count { got: FEATURES - 1 }));
     }
 
     #[test]

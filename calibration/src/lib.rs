@@ -1,13 +1,14 @@
 //! Per-patient calibration of the Synthetic Therapist's outputs (issue 21): a correction per
 //! output feature, fitted in closed form on a patient's first seconds with the therapist, and
-//! applied to every row the model predicts for that patient. A leaf crate (serde only): the
-//! experiment file names its methods, the training side fits it, the bundle carries it and the
-//! robot applies it, all with this one formula.
+//! applied to every row the model predicts for that patient, or the model's eight linear heads
+//! refit on the patient's rows (`heads`). A light crate (serde and the weights' layout): the
+//! experiment file names its methods, the training side fits them, the bundle carries them and
+//! the robot applies them, all with these formulas.
 
 use serde::{Deserialize, Serialize};
 
 mod heads;
-pub use heads::{Heads, HeadsFit, RIDGE_PER_ROW};
+pub use heads::{Heads, HeadsError, HeadsFit, RIDGE_PER_ROW};
 
 /// Features per output row: joint positions 1..4 (rad) then velocities 1..4 (rad/s).
 pub const FEATURES: usize = 8;
@@ -20,16 +21,26 @@ pub enum Method {
     Offset,
     /// `offset[f] + scale[f] · y`: the least-squares line of the therapist on the model.
     Affine,
+    /// Each feature's linear head refit on its LSTM's hidden state ([`Heads`]); its
+    /// [`Correction`] is the identity, the heads carry it.
+    Heads,
 }
 
 impl Method {
-    pub const ALL: [Method; 2] = [Method::Offset, Method::Affine];
+    pub const ALL: [Method; 3] = [Method::Offset, Method::Affine, Method::Heads];
 
     pub fn name(self) -> &'static str {
         match self {
             Method::Offset => "offset",
             Method::Affine => "affine",
+            Method::Heads => "heads",
         }
+    }
+
+    /// Whether it corrects the model's outputs (a [`Correction`] fitted by [`Fit`]) rather than
+    /// refitting its heads from the hidden state.
+    pub fn is_output_correction(self) -> bool {
+        self != Method::Heads
     }
 
     /// The inverse of [`Method::name`].
@@ -104,12 +115,13 @@ impl Fit {
         self.n as usize
     }
 
-    /// The correction that `method` fits; the identity when no row was added. An affine fit
+    /// The correction that `method` fits; the identity when no row was added, or for
+    /// [`Method::Heads`], which [`HeadsFit`] fits from hidden states. An affine fit
     /// whose predictions barely vary (a feature's spread under 1e-9 of its scale) keeps scale 1
     /// and fits the offset alone.
     pub fn correction(&self, method: Method) -> Correction {
         let mut c = Correction::identity(method);
-        if self.n == 0.0 {
+        if self.n == 0.0 || !method.is_output_correction() {
             return c;
         }
         for f in 0..FEATURES {
@@ -198,5 +210,13 @@ mod tests {
         assert!(row.iter().all(|y| (y - 4.5).abs() < 1e-12));
         assert_eq!(Method::from_name("affine"), Some(Method::Affine));
         assert_eq!(Method::from_name("scale"), None);
+        assert_eq!(Method::from_name("heads"), Some(Method::Heads));
+        let mut fit = Fit::default();
+        fit.add(&pred, &truth);
+        assert_eq!(
+            fit.correction(Method::Heads),
+            Correction::identity(Method::Heads),
+            "the heads are fitted from hidden states"
+        );
     }
 }

@@ -16,16 +16,12 @@ pub struct CalibrateParams {
     /// trained. The test windows start after the longest.
     #[serde(default = "default_seconds")]
     pub seconds: Vec<f64>,
-    /// Corrections fitted on each span, each reported: `offset` (per output feature) and
-    /// `affine` (offset and scale per feature).
+    /// Calibrations fitted on each span (and per known patient), each reported: `offset` (per
+    /// output feature), `affine` (offset and scale per feature) and `heads` (every output's
+    /// linear head refit from the LSTM's hidden state, ridge toward the trained head, its
+    /// strength chosen on the span's last fifth).
     #[serde(default = "default_methods")]
     pub methods: Vec<CalibrationMethod>,
-    /// Also measure the richer option for the held-out patients: every output's linear head
-    /// refit on the span from the LSTM's hidden state (ridge toward the trained head, its
-    /// strength chosen on the span's last fifth), method `heads` in the table. Scored, not
-    /// carried by the bundle.
-    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
-    pub heads: bool,
 }
 
 fn default_seconds() -> Vec<f64> {
@@ -41,7 +37,6 @@ impl Default for CalibrateParams {
         CalibrateParams {
             seconds: default_seconds(),
             methods: default_methods(),
-            heads: false,
         }
     }
 }
@@ -76,7 +71,16 @@ impl CalibrateParams {
             return Err(ParamError::new(
                 "methods",
                 "[]",
-                "list at least one of \"offset\", \"affine\"",
+                "list at least one of \"offset\", \"affine\", \"heads\"",
+            ));
+        }
+        let mut methods = self.methods.clone();
+        methods.sort();
+        if methods.windows(2).any(|w| w[0] == w[1]) {
+            return Err(ParamError::new(
+                "methods",
+                format!("{:?}", self.methods.iter().map(|m| m.name()).collect::<Vec<_>>()),
+                "list each method once",
             ));
         }
         Ok(())

@@ -30,10 +30,10 @@ fn default_fold() -> String {
     "all".into()
 }
 
-/// At paper scale the affine fit beats the offset in every fold and at every span
-/// (BENCHMARKS.md, "Per-patient calibration").
+/// At paper scale the heads refit beats the affine and offset corrections in every fold and at
+/// every span (BENCHMARKS.md, "Novel patients: the heads refit").
 fn default_method() -> CalibrationMethod {
-    CalibrationMethod::Affine
+    CalibrationMethod::Heads
 }
 
 fn default_seconds() -> f64 {

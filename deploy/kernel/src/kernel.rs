@@ -149,8 +149,27 @@ impl NativeLstm {
         let per = check_windows(windows)?;
         let mut out = vec![0.0; windows.len()];
         for (w, o) in windows.chunks_exact(per).zip(out.chunks_exact_mut(per)) {
-            self.run(w, 0, STEPS, |t, y| {
+            self.run(w, 0, STEPS, |t, y, _| {
                 o[t * GROUPS..(t + 1) * GROUPS].copy_from_slice(y)
+            });
+        }
+        Ok(out)
+    }
+
+    /// Windows (B, 50, 8) in raw units → every model's hidden state after every step,
+    /// (B, 50, 8, HIDDEN): what a patient's heads are refit on and applied to.
+    pub fn hidden(&mut self, windows: &[f32]) -> Result<Vec<f32>, KernelError> {
+        let per = check_windows(windows)?;
+        let per_out = STEPS * GROUPS * HIDDEN;
+        let mut out = vec![0.0; windows.len() / per * per_out];
+        for (w, o) in windows.chunks_exact(per).zip(out.chunks_exact_mut(per_out)) {
+            // From step 0 always: a resumed state would not hand over the earlier steps.
+            self.ran = 0;
+            self.run(w, 0, STEPS, |t, _, h| {
+                for g in 0..GROUPS {
+                    let at = (t * GROUPS + g) * HIDDEN;
+                    o[at..at + HIDDEN].copy_from_slice(&flat(&h[g * UNIT_BLOCKS..(g + 1) * UNIT_BLOCKS])[..HIDDEN]);
+                }
             });
         }
         Ok(out)
@@ -164,7 +183,7 @@ impl NativeLstm {
         }
         let mut out = vec![0.0; windows.len() / per * GROUPS];
         for (w, o) in windows.chunks_exact(per).zip(out.chunks_exact_mut(GROUPS)) {
-            self.run(w, row, row + 1, |t, y| {
+            self.run(w, row, row + 1, |t, y, _| {
                 if t == row {
                     o.copy_from_slice(y)
                 }
@@ -187,7 +206,7 @@ impl NativeLstm {
         if row >= STEPS {
             return Err(KernelError::Row { row });
         }
-        self.run(window, row, row + 1, |t, y| {
+        self.run(window, row, row + 1, |t, y, _| {
             if t == row {
                 out.copy_from_slice(y)
             }
@@ -210,7 +229,7 @@ impl NativeLstm {
                 row: first + rows.max(1) - 1,
             });
         }
-        self.run(window, first, first + rows, |t, y| {
+        self.run(window, first, first + rows, |t, y, _| {
             if t >= first {
                 out[(t - first) * GROUPS..(t - first + 1) * GROUPS].copy_from_slice(y)
             }
@@ -218,8 +237,9 @@ impl NativeLstm {
         Ok(())
     }
 
-    /// Steps 0..steps on one window, calling `emit(t, outputs)` for every step from `first` on,
-    /// in raw units. When the last call was on the same window (bit for bit) and stopped no
+    /// Steps 0..steps on one window, calling `emit(t, outputs, hidden)` for every step from
+    /// `first` on, outputs in raw units, hidden every model's state after the step (G ×
+    /// UNIT_BLOCKS lanes). When the last call was on the same window (bit for bit) and stopped no
     /// later than row `first`, its state carries on instead of the steps being run again: the
     /// recurrence is deterministic, so the outputs are the same to the last bit.
     fn run(
@@ -227,11 +247,14 @@ impl NativeLstm {
         window: &[f32],
         first: usize,
         steps: usize,
-        mut emit: impl FnMut(usize, &[f32; GROUPS]),
+        mut emit: impl FnMut(usize, &[f32; GROUPS], &[Lanes]),
     ) {
+        let half = GROUPS * UNIT_BLOCKS;
         let from = if self.resumes(window, first) {
             if self.ran == first + 1 {
-                emit(first, &self.y);
+                // Step t wrote the half (t + 1) % 2 of the state buffers.
+                let written = self.ran % 2;
+                emit(first, &self.y, &self.h[written * half..(written + 1) * half]);
             }
             self.ran
         } else {
@@ -240,7 +263,7 @@ impl NativeLstm {
         };
         self.project(from, steps);
         let (p, n) = (&self.packed, &self.packed.src);
-        let (mut cur, mut next) = self.h.split_at_mut(GROUPS * UNIT_BLOCKS);
+        let (mut cur, mut next) = self.h.split_at_mut(half);
         if from % 2 == 1 {
             // Step t reads the half step t − 1 wrote.
             std::mem::swap(&mut cur, &mut next);
@@ -271,7 +294,7 @@ impl NativeLstm {
                 *y = (dot + n.head_b[g]) * n.output_std[g] + n.output_mean[g];
             }
             if t >= first {
-                emit(t, &self.y);
+                emit(t, &self.y, next);
             }
             std::mem::swap(&mut cur, &mut next);
         }

@@ -341,3 +341,27 @@ fn identity_normalisation_passes_inputs_through() {
     let got = NativeLstm::new(&w).unwrap().forward(&x).unwrap();
     assert!(max_diff(&got, &reference(&w, &x)) < f64::from(LSTM_OUTPUT));
 }
+
+// The hidden states the kernel hands out are the ones its heads read: each step's outputs
+// are the heads on them, even right after a call that left a resumable state.
+per_isa!(hidden_states_through_the_heads_give_every_output, |isa: Isa| {
+    let w = weights(5);
+    let x = windows(6, 2);
+    let mut k = NativeLstm::with_isa(&w, isa).unwrap();
+    let y = k.forward(&x).unwrap();
+    k.row(&x[..STEPS * INPUTS], 3).unwrap();
+    let h = k.hidden(&x).unwrap();
+    assert_eq!(h.len(), 2 * STEPS * GROUPS * HIDDEN);
+    let mut worst = 0.0f64;
+    for (r, (h, y)) in h.chunks_exact(GROUPS * HIDDEN).zip(y.chunks_exact(GROUPS)).enumerate() {
+        for g in 0..GROUPS {
+            let dot: f64 = (0..HIDDEN)
+                .map(|j| f64::from(h[g * HIDDEN + j]) * f64::from(w.head_w[g * HIDDEN + j]))
+                .sum();
+            let want = (dot + f64::from(w.head_b[g])) * f64::from(w.output_std[g]) + f64::from(w.output_mean[g]);
+            worst = worst.max((want - f64::from(y[g])).abs());
+            assert!(h[g * HIDDEN..(g + 1) * HIDDEN].iter().all(|v| v.abs() < 1.0), "row {r}");
+        }
+    }
+    assert!(worst <= f64::from(LSTM_OUTPUT), "{worst:e}");
+});

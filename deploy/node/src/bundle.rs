@@ -4,9 +4,9 @@
 
 use crate::error::NodeError;
 use crate::params::Kernel;
-use dyad_bundle::{feature_names, BundleError, Manifest, MANIFEST_FILE};
+use dyad_bundle::{feature_names, BundleError, Heads, Manifest, MANIFEST_FILE};
 use dyad_formats::ros2::JOINT_NAMES;
-use dyad_kernel::NativeLstm;
+use dyad_kernel::{LstmWeights, NativeLstm};
 use dyad_tolerance::LSTM_OUTPUT;
 use dyad_torchscript::{GoldenFile, Model, WINDOW};
 use std::collections::BTreeMap;
@@ -68,12 +68,32 @@ pub enum Source {
 }
 
 /// The native kernel on the model's weights, after it reproduced the window module's golden
-/// outputs (every row) to [`LSTM_OUTPUT`], the bound between two f32 implementations.
+/// outputs (every row) to [`LSTM_OUTPUT`], the bound between two f32 implementations. With a
+/// patient whose calibration refits the heads, `kernel` runs that patient's heads.
 pub struct Native {
     pub kernel: NativeLstm,
     /// The weights file, or the authors' TorchScript file the weights were read from.
     pub source: PathBuf,
     pub max_abs_diff: f32,
+    /// The model's own weights, as the file holds them.
+    pub weights: LstmWeights,
+    /// The patient whose heads `kernel` runs, when not the model's own.
+    pub heads_of: Option<String>,
+}
+
+impl Native {
+    /// A kernel of its own on the model's weights, with `heads` in place of the model's.
+    pub fn kernel_with(&self, heads: Option<&Heads>) -> Result<NativeLstm, NodeError> {
+        let bad = |message: String| NodeError::Bundle {
+            path: self.source.clone(),
+            message,
+        };
+        let mut w = self.weights.clone();
+        if let Some(heads) = heads {
+            heads.patch(&mut w).map_err(|e| bad(format!("a patient's heads: {e}")))?;
+        }
+        NativeLstm::with_isa(&w, self.kernel.isa()).map_err(|e| bad(e.to_string()))
+    }
 }
 
 pub struct Bundle {
@@ -103,7 +123,10 @@ pub struct Bundle {
 #[derive(Clone, Debug)]
 pub struct Patient {
     pub id: String,
+    /// The identity for a calibration of method `heads`.
     pub correction: dyad_bundle::Correction,
+    /// Method `heads`: the heads the native kernel runs for this patient.
+    pub heads: Option<Heads>,
     pub path: PathBuf,
     pub max_abs_diff: f32,
 }
@@ -201,6 +224,8 @@ impl Bundle {
                     kernel,
                     source,
                     max_abs_diff: v.max_abs_diff,
+                    weights: w,
+                    heads_of: None,
                 })
             }
         };
@@ -226,16 +251,33 @@ impl Bundle {
         let chosen = self.patient.take();
         let ids: Vec<String> = self.calibrations.keys().cloned().collect();
         let mut checked = Vec::new();
+        let mut result = Ok(());
         for id in ids {
-            let r = self.select_patient(&id);
-            if let Err(e) = r {
-                self.patient = chosen;
-                return Err(e);
+            result = self.select_patient(&id);
+            if result.is_err() {
+                break;
             }
             checked.extend(self.patient.take());
         }
+        // The kernel back to the chosen patient's heads (it was built for them once already).
+        let heads = chosen.as_ref().and_then(|p| Some((p.id.clone(), p.heads.clone()?)));
+        self.run_heads(heads.as_ref().map(|(id, h)| (id.as_str(), h)))?;
         self.patient = chosen;
-        Ok(checked)
+        result.map(|()| checked)
+    }
+
+    /// The native kernel on the model's heads, or on `heads` of a patient; rebuilt only when
+    /// that changes.
+    fn run_heads(&mut self, heads: Option<(&str, &Heads)>) -> Result<(), NodeError> {
+        let Some(native) = &mut self.native else {
+            return Ok(());
+        };
+        let want = heads.map(|(id, _)| id.to_string());
+        if native.heads_of != want {
+            native.kernel = native.kernel_with(heads.map(|(_, h)| h))?;
+            native.heads_of = want;
+        }
+        Ok(())
     }
 
     /// Chooses the patient `id` (empty: none): its calibration is read, its sha256 checked
@@ -252,7 +294,7 @@ impl Bundle {
         }
         if id.is_empty() || (self.own_patient.is_some() && !self.calibrations.contains_key(id)) {
             self.patient = None;
-            return Ok(());
+            return self.run_heads(None);
         }
         let Some((path, sha256)) = self.calibrations.get(id).cloned() else {
             let known: Vec<&str> = self.calibrations.keys().map(String::as_str).collect();
@@ -292,8 +334,25 @@ impl Bundle {
                 self.golden_path.display()
             ))
         })?;
-        let mut got = self.model.forward(&golden.input)?.values;
-        calibration.correction.apply_f32(&mut got);
+        let got = match &calibration.heads {
+            None => {
+                let mut got = self.model.forward(&golden.input)?.values;
+                calibration.correction.apply_f32(&mut got);
+                got
+            }
+            Some(heads) => {
+                let Some(native) = &self.native else {
+                    return Err(bad(format!(
+                        "it refits the model's heads, which only the native kernel runs, and {} has no weights for it; re-package the bundle, or calibrate {id} again with `dyad calibrate --method affine`",
+                        self.model_path.display()
+                    )));
+                };
+                native
+                    .kernel_with(Some(heads))?
+                    .forward(&golden.input.values)
+                    .map_err(|e| bad(e.to_string()))?
+            }
+        };
         let max_abs_diff = dyad_torchscript::max_abs_diff(&got, &want.output.values);
         if max_abs_diff.is_nan() || max_abs_diff > LSTM_OUTPUT {
             return Err(NodeError::Golden {
@@ -305,9 +364,11 @@ impl Bundle {
                 expected_sha256: None,
             });
         }
+        self.run_heads(calibration.heads.as_ref().map(|h| (id, h)))?;
         self.patient = Some(Patient {
             id: id.into(),
             correction: calibration.correction,
+            heads: calibration.heads,
             path,
             max_abs_diff,
         });
@@ -318,6 +379,17 @@ impl Bundle {
 impl Bundle {
     /// What `want` runs on this bundle: the native kernel or TorchScript.
     pub fn resolve_kernel(&self, want: Kernel) -> Result<Kernel, NodeError> {
+        if let (Kernel::Torchscript, Some(p)) = (want, self.patient.as_ref().filter(|p| p.heads.is_some())) {
+            return Err(NodeError::param(
+                "kernel",
+                "torchscript",
+                format!(
+                    "patient {}'s calibration ({}) refits the model's heads, which only the native kernel runs; use kernel = \"auto\" or \"native\"",
+                    p.id,
+                    p.path.display()
+                ),
+            ));
+        }
         match (want, &self.native) {
             (Kernel::Torchscript, _) | (Kernel::Auto, None) => Ok(Kernel::Torchscript),
             (Kernel::Native | Kernel::Auto, Some(_)) => Ok(Kernel::Native),
@@ -351,7 +423,8 @@ impl Bundle {
             native,
         };
         let mut engine = crate::engine::Engine::new(modules, self.layout, valid);
-        engine.set_correction(self.patient.map(|p| p.correction));
+        // A heads calibration is in the kernel's weights; its correction is the identity.
+        engine.set_correction(self.patient.filter(|p| p.heads.is_none()).map(|p| p.correction));
         Ok(engine)
     }
 

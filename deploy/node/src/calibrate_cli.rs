@@ -28,8 +28,9 @@ pub struct CalibrateArgs {
     /// The patient's id, as the node's `patient` parameter will name it (e.g. PT9).
     #[arg(long)]
     pub patient: String,
-    /// affine (offset and scale per output feature; the better at paper scale) or offset.
-    #[arg(long, default_value = "affine", value_parser = method)]
+    /// heads (each output's head refit on the model's hidden state, run by the native kernel;
+    /// the best at paper scale), affine (offset and scale per output feature) or offset.
+    #[arg(long, default_value = "heads", value_parser = method)]
     pub method: CalibrationMethod,
     /// Write a calibrated copy of the bundle here (a new folder) instead of adding to it; needed
     /// for a run's artifact, which never changes.
@@ -42,7 +43,7 @@ pub struct CalibrateArgs {
 }
 
 fn method(text: &str) -> Result<CalibrationMethod, String> {
-    CalibrationMethod::from_name(text).ok_or_else(|| format!("{text:?}: use offset or affine"))
+    CalibrationMethod::from_name(text).ok_or_else(|| format!("{text:?}: use heads, affine or offset"))
 }
 
 /// Fits, adds and checks the calibration; returns the report.
@@ -70,22 +71,14 @@ pub fn calibrate(args: &CalibrateArgs) -> Result<String, NodeError> {
         &layout.joints,
     )?;
     let stale_timeout = Params::default().validate(&layout)?.stale_timeout;
-    let mut model = bundle.model;
-    let fitted = fit_recording(
-        &mut model,
-        &layout,
-        &rec,
-        args.seconds,
-        stale_timeout,
-        args.method,
-    )?;
+    let fitted = fit_recording(&mut bundle, &rec, args.seconds, stale_timeout, args.method)?;
     let name = args
         .session
         .file_name()
         .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
     let calibration = PatientCalibration::new(
         &args.patient,
-        fitted.correction.clone(),
+        (fitted.correction.clone(), fitted.heads.clone()),
         format!(
             "the first {} s of {name} ({} windows)",
             args.seconds, fitted.windows
@@ -94,7 +87,7 @@ pub fn calibrate(args: &CalibrateArgs) -> Result<String, NodeError> {
         fitted.windows,
     );
     let dir = target(args)?;
-    let added = add_and_check(&dir, &calibration);
+    let added = add_and_check(&dir, &calibration, &bundle);
     if let (Err(_), Some(out)) = (&added, &args.out) {
         // Nothing half-made is left behind: the copy goes.
         let _ = std::fs::remove_dir_all(out);
@@ -113,14 +106,23 @@ pub fn calibrate(args: &CalibrateArgs) -> Result<String, NodeError> {
     );
     let deg = |v: f64| v.to_degrees();
     let c = &fitted.correction;
-    let _ = writeln!(
-        s,
-        "  offsets (deg, joints 1-4): {}",
-        (0..4)
-            .map(|j| format!("{:+.2}", deg(c.offset[j])))
-            .collect::<Vec<_>>()
-            .join(" ")
-    );
+    if let Some(heads) = &fitted.heads {
+        let ridge: Vec<String> = heads.ridge_per_row.iter().map(|r| format!("{r:.0e}")).collect();
+        let _ = writeln!(
+            s,
+            "  each output's head refit on the model's hidden state (ridge per row, outputs 1-8: {}); the native kernel runs them",
+            ridge.join(" ")
+        );
+    } else {
+        let _ = writeln!(
+            s,
+            "  offsets (deg, joints 1-4): {}",
+            (0..4)
+                .map(|j| format!("{:+.2}", deg(c.offset[j])))
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
+    }
     if args.method == CalibrationMethod::Affine {
         let _ = writeln!(
             s,
@@ -159,13 +161,21 @@ pub fn calibrate(args: &CalibrateArgs) -> Result<String, NodeError> {
     Ok(s)
 }
 
-/// Adds the calibration to the bundle in `dir`, then checks it as the package stage and the
-/// node do: the file, its hash and its golden vectors, and the patient loads.
+/// Adds the calibration to the bundle in `dir` (whose model is `bundle`'s), then checks it as
+/// the package stage and the node do: the file, its hash and its golden vectors, and the
+/// patient loads. A heads calibration's golden vectors are the native kernel's with its heads.
 fn add_and_check(
     dir: &Path,
     calibration: &PatientCalibration,
+    bundle: &Bundle,
 ) -> Result<(dyad_bundle::CalibrationRef, usize), NodeError> {
-    let entry = dyad_bundle::add_calibration(dir, calibration).map_err(NodeError::Manifest)?;
+    let mut heads_output = |heads: &dyad_bundle::Heads, input: &dyad_bundle::Windows| {
+        let native = bundle.native.as_ref().ok_or("the bundle has no native kernel weights")?;
+        let mut kernel = native.kernel_with(Some(heads)).map_err(|e| e.to_string())?;
+        kernel.forward(input.values()).map_err(|e| e.to_string())
+    };
+    let entry =
+        dyad_bundle::add_calibration(dir, calibration, Some(&mut heads_output)).map_err(NodeError::Manifest)?;
     let mut reopened = Bundle::open(&Source::Bundle(dir.into()))?;
     let checked = reopened.check_calibrations()?.len();
     reopened.select_patient(&calibration.patient)?;

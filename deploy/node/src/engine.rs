@@ -78,6 +78,17 @@ pub struct Modules {
     pub native: Option<dyad_kernel::NativeLstm>,
 }
 
+/// The native kernel alone, whole windows: what a calibration from a recording runs.
+impl Predictor for dyad_kernel::NativeLstm {
+    fn predict(&mut self, window: &[f32]) -> Result<Vec<f32>, String> {
+        self.forward(window).map_err(|e| e.to_string())
+    }
+
+    fn kernel(&self) -> String {
+        format!("native ({})", self.isa().name())
+    }
+}
+
 impl Predictor for Modules {
     fn predict(&mut self, window: &[f32]) -> Result<Vec<f32>, String> {
         match &mut self.native {

@@ -292,15 +292,9 @@ impl Windows {
         Windows { features, ends }
     }
 
-    /// The model's whole output windows `(B, 50, 8)` for the windows ending at `ends`.
-    pub fn predict(
-        &self,
-        model: &mut dyn Predictor,
-        rec: &Recording,
-        ends: &[usize],
-    ) -> Result<Vec<f32>, NodeError> {
-        let values: Vec<f32> = ends
-            .iter()
+    /// The input windows `(B, 50, 8)` ending at `ends`.
+    pub fn values(&self, ends: &[usize]) -> Vec<f32> {
+        ends.iter()
             .flat_map(|&end| {
                 self.features[end + 1 - WINDOW..=end]
                     .iter()
@@ -308,8 +302,17 @@ impl Windows {
                     .flatten()
                     .copied()
             })
-            .collect();
-        model.predict(&values).map_err(|e| NodeError::Replay {
+            .collect()
+    }
+
+    /// The model's whole output windows `(B, 50, 8)` for the windows ending at `ends`.
+    pub fn predict(
+        &self,
+        model: &mut dyn Predictor,
+        rec: &Recording,
+        ends: &[usize],
+    ) -> Result<Vec<f32>, NodeError> {
+        model.predict(&self.values(ends)).map_err(|e| NodeError::Replay {
             path: rec.path.clone(),
             message: format!("offline evaluation: {e}"),
         })

@@ -55,7 +55,17 @@ pub fn replay(args: &ReplayArgs, progress: &dyn Fn(&str)) -> Result<String, Node
         &layout.joints,
     )?;
     let offline = if args.offline_check {
-        let model = dyad_torchscript::Model::load(&bundle.model_path)?;
+        let heads = bundle.patient.as_ref().and_then(|p| p.heads.as_ref());
+        // A patient's heads run in the native kernel only: the offline check runs its own.
+        let native = match (heads, &bundle.native) {
+            (Some(heads), Some(n)) => Some(n.kernel_with(Some(heads))?),
+            _ => None,
+        };
+        let model = crate::engine::Modules {
+            window: dyad_torchscript::Model::load(&bundle.model_path)?,
+            rows: Default::default(),
+            native,
+        };
         let mut model = replay::Corrected {
             model,
             correction: bundle.patient.as_ref().map(|p| p.correction.clone()),

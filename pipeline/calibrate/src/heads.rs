@@ -1,8 +1,9 @@
-//! The richer calibration measured beside the corrections: a held-out patient's heads refit
-//! on each span from the fold's hidden states (`dyad_calibration::HeadsFit`), scored on the
-//! same test windows.
+//! The richer calibration (method `heads`): a patient's eight output heads refit on its windows
+//! from the model's hidden states (`dyad_calibration::HeadsFit`), ridge toward the model's own
+//! heads, and scored on the test windows.
 
 use crate::score::SquaredErrors;
+use crate::CalibrateError;
 use dyad_calibration::{Heads, HeadsFit, FEATURES};
 use dyad_lstm::{TrainedLstm, HIDDEN};
 use dyad_windows::WindowSet;
@@ -10,12 +11,12 @@ use std::collections::BTreeSet;
 
 /// Windows per forward pass.
 const BATCH: usize = 256;
-/// The share of a span's windows, its last, held back to choose the ridge strength.
+/// The share of a group's windows, its last, held back to choose the ridge strength.
 const HELD_BACK: f64 = 0.2;
 
 /// Runs `model` over `windows` and hands `each` every window's index, hidden states (window ×
 /// FEATURES × HIDDEN) and targets (window × FEATURES), row-major.
-fn each_hidden(
+pub fn each_hidden(
     model: &TrainedLstm,
     set: &WindowSet,
     windows: &[usize],
@@ -35,57 +36,60 @@ fn each_hidden(
     }
 }
 
-/// Per span of `spans` with seconds above 0: (seconds, errors on `test`, windows fitted on).
-pub fn refit_heads(
+/// The heads of `model` in raw units, for the patient `dyad` when the model holds identities
+/// (its per-patient output biases in them): what a refit is pulled toward.
+pub fn prior(model: &TrainedLstm, dyad: u32) -> Result<Vec<Vec<f64>>, CalibrateError> {
+    let weights = if model.meta.patients.contains(&dyad) {
+        model.for_patient(dyad).native_weights()?
+    } else {
+        model.native_weights()?
+    };
+    Ok(Heads::of_weights(&weights))
+}
+
+/// Heads per group of windows (each a patient's, in time order: indices are chronological
+/// within a dyad), each fitted on its group with its last fifth held back to choose the ridge,
+/// toward `priors` (one per group).
+pub fn fit_heads(
     model: &TrainedLstm,
     set: &WindowSet,
-    spans: &[(f64, BTreeSet<usize>)],
-    test: &[usize],
-) -> Vec<(f64, SquaredErrors, usize)> {
-    let spans: Vec<&(f64, BTreeSet<usize>)> = spans.iter().filter(|(s, _)| *s > 0.0).collect();
-    // A span's windows in time order (indices are chronological within a dyad): its last
-    // fifth is held back.
-    let held_from: Vec<usize> = spans
+    groups: &[&BTreeSet<usize>],
+    priors: &[Vec<Vec<f64>>],
+) -> Vec<Heads> {
+    let held_from: Vec<usize> = groups
         .iter()
-        .map(|(_, w)| {
+        .map(|w| {
             w.iter()
                 .copied()
                 .nth(((1.0 - HELD_BACK) * w.len() as f64) as usize)
                 .unwrap_or(usize::MAX)
         })
         .collect();
-    let mut fits = vec![HeadsFit::new(HIDDEN as usize); spans.len()];
-    let all: Vec<usize> = spans
+    let mut fits = vec![HeadsFit::new(HIDDEN as usize); groups.len()];
+    let all: Vec<usize> = groups
         .iter()
-        .flat_map(|(_, w)| w.iter().copied())
+        .flat_map(|w| w.iter().copied())
         .collect::<BTreeSet<usize>>()
         .into_iter()
         .collect();
-    let per_row = FEATURES * HIDDEN as usize;
     each_hidden(model, set, &all, |i, h, y| {
-        for (((_, windows), fit), &from) in spans.iter().zip(fits.iter_mut()).zip(&held_from) {
+        for ((windows, fit), &from) in groups.iter().zip(fits.iter_mut()).zip(&held_from) {
             if windows.contains(&i) {
-                for (h, y) in h.chunks_exact(per_row).zip(y.chunks_exact(FEATURES)) {
+                for (h, y) in h.chunks_exact(FEATURES * HIDDEN as usize).zip(y.chunks_exact(FEATURES)) {
                     fit.add(h, y, i >= from);
                 }
             }
         }
     });
-    let prior = model.raw_heads();
-    let heads: Vec<Heads> = fits.iter().map(|f| f.heads(&prior)).collect();
-    let mut errors = vec![SquaredErrors::default(); heads.len()];
-    each_hidden(model, set, test, |_, h, y| {
-        for (heads, e) in heads.iter().zip(errors.iter_mut()) {
-            for (h, y) in h.chunks_exact(per_row).zip(y.chunks_exact(FEATURES)) {
-                let mut row = [0f64; FEATURES];
-                heads.predict(h, &mut row);
-                e.add_row(&row, y);
-            }
-        }
-    });
-    spans
-        .iter()
-        .zip(errors)
-        .map(|((s, w), e)| (*s, e, w.len()))
-        .collect()
+    fits.iter().zip(priors).map(|(f, p)| f.heads(p)).collect()
+}
+
+/// One window's rows (its hidden states and targets, as [`each_hidden`] hands them) predicted
+/// by `heads` into `errors`.
+pub fn add_window(heads: &Heads, hidden: &[f32], truth: &[f32], errors: &mut SquaredErrors) {
+    for (h, y) in hidden.chunks_exact(FEATURES * HIDDEN as usize).zip(truth.chunks_exact(FEATURES)) {
+        let mut row = [0f64; FEATURES];
+        heads.predict(h, &mut row);
+        errors.add_row(&row, y);
+    }
 }

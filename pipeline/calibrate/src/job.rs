@@ -47,11 +47,16 @@ mod tests {
         let j = CalibrateJob::validate(serde_json::json!({"dyads": [1, 2], "seconds": [0, 60, 30]})).unwrap();
         assert_eq!(j.dyads, [1, 2]);
         assert_eq!(j.longest_s(), 60.0);
-        assert_eq!(j.params.methods.len(), 2, "both methods by default");
+        assert_eq!(j.params.methods.len(), 3, "every method by default");
         let e = CalibrateJob::validate(serde_json::json!({"dyads": [1], "seconds": [-1]})).unwrap_err();
         assert!(e.to_string().contains("`seconds` = -1"), "{e}");
         let e = CalibrateJob::validate(serde_json::json!({"dyads": [1], "methods": ["scale"]})).unwrap_err();
         assert!(e.to_string().contains("scale"), "{e}");
+        let e = CalibrateJob::validate(serde_json::json!({"dyads": [1], "methods": ["heads", "offset", "heads"]}))
+            .unwrap_err();
+        assert!(e.to_string().contains("list each method once"), "{e}");
+        let e = CalibrateJob::validate(serde_json::json!({"dyads": [1], "heads": true})).unwrap_err();
+        assert!(e.to_string().contains("heads"), "{e}");
         let e = CalibrateJob::validate(serde_json::json!({"seconds": [0]})).unwrap_err();
         assert!(e.to_string().contains("`dyads` is missing"), "{e}");
     }

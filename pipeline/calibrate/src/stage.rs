@@ -3,7 +3,7 @@
 
 use crate::score::{each_window, SquaredErrors};
 use crate::{CalibrateError, CalibrateJob};
-use dyad_calibration::{Correction, Fit as CalibrationFit, Method};
+use dyad_calibration::{Correction, Fit as CalibrationFit, Heads, Method};
 use dyad_lstm::{feature_metrics, TrainedLstm};
 use dyad_stage::{Folders, Metric, Sink};
 use dyad_windows::{Fold, WindowSet};
@@ -32,7 +32,11 @@ pub struct Entry {
     pub seconds: Option<f64>,
     pub windows: usize,
     pub test_windows: usize,
+    /// Method `heads`: the identity, the heads carry the calibration.
     pub correction: Correction,
+    /// Method `heads`: the patient's refit heads, in raw units.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heads: Option<Heads>,
 }
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -90,7 +94,7 @@ pub fn calibrate_stage(
                     }
                 }
             }
-            Fold::AllDyads | Fold::Identity => known(job, (&set, &model, name), &mut emit, &mut out),
+            Fold::AllDyads | Fold::Identity => known(job, (&set, &model, name), &mut emit, &mut out)?,
         }
         for m in metrics {
             sink.metric(m.clone());
@@ -173,8 +177,8 @@ fn novel(
             corrections.push((0.0, "none", Correction::identity(Method::Offset), 0));
             continue;
         }
-        for &m in &job.params.methods {
-            corrections.push((*seconds, m.name(), fit.correction(m), windows.len()));
+        for m in job.params.methods.iter().filter(|m| m.is_output_correction()) {
+            corrections.push((*seconds, m.name(), fit.correction(*m), windows.len()));
         }
     }
     let mut errors = vec![SquaredErrors::default(); corrections.len()];
@@ -196,20 +200,51 @@ fn novel(
                 windows,
                 test_windows: split.test.len(),
                 correction,
+                heads: None,
             });
         }
     }
-    if job.params.heads {
-        for (seconds, e, _) in crate::heads::refit_heads(model, set, &spans, &split.test) {
-            for m in feature_metrics(CALIBRATED_KEY, e.rmse()) {
-                emit(
-                    m.label("seconds", seconds_label(seconds))
-                        .label("method", "heads"),
-                );
-            }
-        }
+    if job.params.methods.contains(&Method::Heads) {
+        novel_heads(set, (model, fold, dyad), &spans, &split.test, emit, out)?;
     }
     Ok(split.test)
+}
+
+/// A novel patient's heads refit on each span above 0 s, scored on the test windows.
+fn novel_heads(
+    set: &WindowSet,
+    (model, fold, dyad): (&TrainedLstm, &str, u32),
+    spans: &[(f64, std::collections::BTreeSet<usize>)],
+    test: &[usize],
+    emit: &mut dyn FnMut(Metric),
+    out: &mut Calibrations,
+) -> Result<(), CalibrateError> {
+    let spans: Vec<&(f64, std::collections::BTreeSet<usize>)> = spans.iter().filter(|(s, _)| *s > 0.0).collect();
+    let groups: Vec<&std::collections::BTreeSet<usize>> = spans.iter().map(|(_, w)| w).collect();
+    let prior = crate::heads::prior(model, dyad)?;
+    let heads = crate::heads::fit_heads(model, set, &groups, &vec![prior; groups.len()]);
+    let mut errors = vec![SquaredErrors::default(); heads.len()];
+    crate::heads::each_hidden(model, set, test, |_, h, y| {
+        for (heads, e) in heads.iter().zip(errors.iter_mut()) {
+            crate::heads::add_window(heads, h, y, e);
+        }
+    });
+    for (((seconds, windows), heads), e) in spans.into_iter().zip(heads).zip(&errors) {
+        for m in feature_metrics(CALIBRATED_KEY, e.rmse()) {
+            emit(m.label("seconds", seconds_label(*seconds)).label("method", Method::Heads.name()));
+        }
+        out.entries.push(Entry {
+            fold: fold.into(),
+            dyad,
+            patient: fold.into(),
+            seconds: Some(*seconds),
+            windows: windows.len(),
+            test_windows: test.len(),
+            correction: Correction::identity(Method::Heads),
+            heads: Some(heads),
+        });
+    }
+    Ok(())
 }
 
 /// Known patients: per dyad and method a correction fitted on the all-dyads model's (fold
@@ -220,7 +255,7 @@ fn known(
     (set, model, fold): (&WindowSet, &TrainedLstm, &str),
     emit: &mut dyn FnMut(Metric),
     out: &mut Calibrations,
-) {
+) -> Result<(), CalibrateError> {
     let split = dyad_windows::fold_split(set, Fold::AllDyads);
     let mut fits: BTreeMap<u32, (CalibrationFit, usize)> = BTreeMap::new();
     each_window(model, set, &split.train, |i, p, y| {
@@ -229,8 +264,9 @@ fn known(
         fit.1 += 1;
     });
     let none = Correction::identity(Method::Offset);
+    let corrections = job.params.methods.iter().filter(|m| m.is_output_correction());
     let methods: Vec<(&str, BTreeMap<u32, Correction>)> = std::iter::once(("none", BTreeMap::new()))
-        .chain(job.params.methods.iter().map(|&m| {
+        .chain(corrections.map(|&m| {
             let per_dyad = fits.iter().map(|(d, (fit, _))| (*d, fit.correction(m))).collect();
             (m.name(), per_dyad)
         }))
@@ -256,7 +292,59 @@ fn known(
                 windows: fits[&dyad].1,
                 test_windows,
                 correction,
+                heads: None,
             });
         }
     }
+    if job.params.methods.contains(&Method::Heads) {
+        known_heads(job, (set, model, fold), &split, emit, out)?;
+    }
+    Ok(())
+}
+
+/// Known patients' heads, each refit on its own training windows, scored on the test windows
+/// (each with its dyad's heads).
+fn known_heads(
+    job: &CalibrateJob,
+    (set, model, fold): (&WindowSet, &TrainedLstm, &str),
+    split: &dyad_windows::FoldSplit,
+    emit: &mut dyn FnMut(Metric),
+    out: &mut Calibrations,
+) -> Result<(), CalibrateError> {
+    let mut by_dyad: BTreeMap<u32, std::collections::BTreeSet<usize>> = BTreeMap::new();
+    for &i in &split.train {
+        by_dyad.entry(set.window_dyad[i]).or_default().insert(i);
+    }
+    let priors = by_dyad
+        .keys()
+        .map(|d| crate::heads::prior(model, *d))
+        .collect::<Result<Vec<_>, _>>()?;
+    let groups: Vec<&std::collections::BTreeSet<usize>> = by_dyad.values().collect();
+    let heads: BTreeMap<u32, Heads> = by_dyad
+        .keys()
+        .copied()
+        .zip(crate::heads::fit_heads(model, set, &groups, &priors))
+        .collect();
+    let mut errors = SquaredErrors::default();
+    crate::heads::each_hidden(model, set, &split.test, |i, h, y| {
+        if let Some(heads) = heads.get(&set.window_dyad[i]) {
+            crate::heads::add_window(heads, h, y, &mut errors);
+        }
+    });
+    for m in feature_metrics(IDENTITY_KEY, errors.rmse()) {
+        emit(m.label("method", Method::Heads.name()));
+    }
+    for (dyad, heads) in heads {
+        out.entries.push(Entry {
+            fold: fold.into(),
+            dyad,
+            patient: Fold::LeaveOut(dyad).name(&job.dyads),
+            seconds: None,
+            windows: by_dyad[&dyad].len(),
+            test_windows: split.test.iter().filter(|&&i| set.window_dyad[i] == dyad).count(),
+            correction: Correction::identity(Method::Heads),
+            heads: Some(heads),
+        });
+    }
+    Ok(())
 }

@@ -3,6 +3,7 @@
 //! calibration on its first seconds can.
 
 use dyad_calibrate::{calibrate_stage, CalibrateJob, Calibrations, CALIBRATED_KEY, IDENTITY_KEY};
+use dyad_calibration::{Correction, Heads, Method};
 use dyad_lstm::{train, LstmParams, Schedule, TrainedLstm};
 use dyad_stage::{Collected, Folders};
 use dyad_windows::{fold_split, Fold, WindowParams, WindowSet, SERIES_FILE, WINDOWS_FILE};
@@ -101,10 +102,7 @@ fn a_held_out_patient_s_first_seconds_correct_what_the_fold_cannot_know() {
     };
 
     let mut sink = Collected::default();
-    let with_heads =
-        CalibrateJob::validate(serde_json::json!({"dyads": [1, 2, 3], "seconds": [0, 2], "heads": true}))
-            .unwrap();
-    let out = calibrate_stage(&with_heads, &io("out"), &mut sink).unwrap();
+    let out = calibrate_stage(&job(serde_json::json!([0, 2])), &io("out"), &mut sink).unwrap();
     let none = position(
         &sink,
         CALIBRATED_KEY,
@@ -131,7 +129,7 @@ fn a_held_out_patient_s_first_seconds_correct_what_the_fold_cannot_know() {
         none * none - offset * offset > 0.5 * bias_deg * bias_deg,
         "none {none}, offset {offset}"
     );
-    // The richer option, the heads refit on the same span: scored, never an entry to ship.
+    // The richer option, the heads refit on the same span, an entry a bundle may carry too.
     let heads = position(
         &sink,
         CALIBRATED_KEY,
@@ -144,7 +142,16 @@ fn a_held_out_patient_s_first_seconds_correct_what_the_fold_cannot_know() {
         .filter(|e| e.fold == "PT1")
         .map(|e| e.correction.method.name())
         .collect();
-    assert_eq!(methods, ["offset", "affine"], "what a bundle may carry, at 2 s");
+    assert_eq!(methods, ["offset", "affine", "heads"], "what a bundle may carry, at 2 s");
+    let refit = out
+        .entries
+        .iter()
+        .find(|e| e.fold == "PT1" && e.heads.is_some())
+        .unwrap();
+    assert_eq!(refit.correction, Correction::identity(Method::Heads));
+    let h = refit.heads.as_ref().unwrap();
+    h.check().unwrap();
+    assert_ne!(h.weights, Heads::of_weights(&pt1.native_weights().unwrap()), "refit");
     let entry = out
         .entries
         .iter()
@@ -159,10 +166,12 @@ fn a_held_out_patient_s_first_seconds_correct_what_the_fold_cannot_know() {
     let known = position(&sink, IDENTITY_KEY, &[("fold", "all"), ("method", "offset")]);
     let without = position(&sink, IDENTITY_KEY, &[("fold", "all"), ("method", "none")]);
     assert!(known <= without * 1.01, "{known} vs {without}");
+    let known_heads = position(&sink, IDENTITY_KEY, &[("fold", "all"), ("method", "heads")]);
+    assert!(known_heads <= without * 1.01, "{known_heads} vs {without}");
     assert_eq!(
         out.entries.iter().filter(|e| e.fold == "all").count(),
-        3 * 2,
-        "3 dyads × (offset, affine)"
+        3 * 3,
+        "3 dyads × (offset, affine, heads)"
     );
     // The file holds what the stage returned (JSON keeps f64 to its printed digits).
     let read = Calibrations::read(&tmp.path().join("out")).unwrap();
@@ -259,6 +268,9 @@ fn the_calibrate_stage_scores_the_identity_fold_per_known_patient() {
     assert!((none - want).abs() < 1e-6 * want, "{none} vs {want} deg");
     let offset = position(&sink, IDENTITY_KEY, &[("fold", "identity"), ("method", "offset")]);
     assert!(offset <= none * 1.01, "{offset} vs {none}");
-    assert_eq!(out.entries.iter().filter(|e| e.fold == "identity").count(), 3 * 2);
-    assert_eq!(out.entries.iter().filter(|e| e.fold == "all").count(), 3 * 2);
+    // The heads refit toward each patient's own heads (its identity's output bias in them).
+    let heads = position(&sink, IDENTITY_KEY, &[("fold", "identity"), ("method", "heads")]);
+    assert!(heads <= none * 1.01, "{heads} vs {none}");
+    assert_eq!(out.entries.iter().filter(|e| e.fold == "identity").count(), 3 * 3);
+    assert_eq!(out.entries.iter().filter(|e| e.fold == "all").count(), 3 * 3);
 }

@@ -30,33 +30,24 @@ impl TrainedLstm {
     /// what a per-patient refit of the heads reads (`dyad_calibration::HeadsFit`).
     pub fn hidden_windows(&self, set: &WindowSet, idx: &[usize]) -> (Tensor, Tensor) {
         let (x, y) = raw_batch(set, idx);
-        let s = Scales::new(&self.meta.normalisation, self.vs.device());
         let who = patients_of(set, idx, &self.meta.patients);
-        let h = tch::no_grad(|| {
-            let x = x.to_device(self.vs.device());
-            self.lstm
-                .hidden(&((x - &s.in_mean) / &s.in_std), who.as_ref())
-                .to_device(Device::Cpu)
-        });
-        (h, y)
+        (self.hidden(&x, who.as_ref()), y)
     }
 
-    /// Per model its head in raw units: the weights on its hidden state, then the intercept
-    /// (without a patient's identity).
-    pub fn raw_heads(&self) -> Vec<Vec<f64>> {
-        let n = &self.meta.normalisation;
-        let w: Vec<f32> = Vec::try_from(self.lstm.head_w.detach().flatten(0, -1)).expect("f32 heads");
-        let b: Vec<f32> = Vec::try_from(self.lstm.head_b.detach()).expect("f32 biases");
-        w.chunks(crate::grouped::HIDDEN as usize)
-            .zip(&b)
-            .enumerate()
-            .map(|(g, (w, b))| {
-                let (mean, std) = (n.target_mean[g], n.target_std[g]);
-                let mut raw: Vec<f64> = w.iter().map(|w| f64::from(*w) * std).collect();
-                raw.push(f64::from(*b) * std + mean);
-                raw
-            })
-            .collect()
+    /// Every model's hidden state (B, T, G, H) on raw windows (B, T, 8) of an unknown patient:
+    /// what the bundle's heads read.
+    pub fn hidden_raw(&self, x: &Tensor) -> Tensor {
+        self.hidden(x, None)
+    }
+
+    fn hidden(&self, x: &Tensor, patients: Option<&Tensor>) -> Tensor {
+        let s = Scales::new(&self.meta.normalisation, self.vs.device());
+        tch::no_grad(|| {
+            let x = x.to_device(self.vs.device());
+            self.lstm
+                .hidden(&((x - &s.in_mean) / &s.in_std), patients)
+                .to_device(Device::Cpu)
+        })
     }
 
     fn predict(&self, x: &Tensor, patients: Option<&Tensor>) -> Tensor {

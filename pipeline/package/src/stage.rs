@@ -4,7 +4,7 @@
 
 use crate::{PackageError, RobotSide};
 use dyad_bundle::{text, FormatVersion, Golden, GoldenEntry, Horizon, Manifest, Metrics, Native, RowModules};
-use dyad_bundle::{PatientCalibration, Training, Units, Windows};
+use dyad_bundle::{Heads, PatientCalibration, Training, Units, Windows, FEATURES, WINDOW};
 use dyad_formats::ros2::JOINT_NAMES;
 use dyad_lstm::{FoldEvaluation, TrainedLstm};
 use dyad_params::{package::PackageParams, Valid};
@@ -54,7 +54,7 @@ pub fn package_stage(
     manifest.write(&out.join(dyad_bundle::MANIFEST_FILE))?;
     if let Some(dir) = io.optional("calibrate") {
         for calibration in calibrations(params, dir)? {
-            let entry = dyad_bundle::add_calibration(out, &calibration)?;
+            let entry = dyad_bundle::add_calibration(out, &calibration, Some(&mut |heads, input| heads_output(&model, heads, input)))?;
             manifest.calibrations.insert(calibration.patient.clone(), entry);
         }
         sink.metric(Metric::new(
@@ -128,7 +128,7 @@ fn calibrations(params: &Valid<PackageParams>, dir: &Path) -> Result<Vec<Patient
                     e.windows, e.fold
                 ),
             };
-            PatientCalibration::new(&e.patient, e.correction, source, e.seconds, e.windows)
+            PatientCalibration::new(&e.patient, (e.correction, e.heads), source, e.seconds, e.windows)
         })
         .collect();
     if picked.is_empty() {
@@ -139,6 +139,22 @@ fn calibrations(params: &Valid<PackageParams>, dir: &Path) -> Result<Vec<Patient
         });
     }
     Ok(picked)
+}
+
+/// A heads calibration's golden vectors: the trained model's hidden states on the golden input
+/// through the patient's heads, the formula the calibrate stage scored (the node checks them
+/// with its kernel on the patched weights).
+fn heads_output(model: &TrainedLstm, heads: &Heads, input: &Windows) -> Result<Vec<f32>, String> {
+    let v = input.values();
+    let x = tch::Tensor::from_slice(v).view([(v.len() / (WINDOW * FEATURES)) as i64, WINDOW as i64, FEATURES as i64]);
+    let h: Vec<f32> = Vec::try_from(model.hidden_raw(&x).flatten(0, -1)).map_err(|e: tch::TchError| e.to_string())?;
+    let mut out = Vec::with_capacity(v.len());
+    for h in h.chunks_exact(FEATURES * dyad_lstm::HIDDEN as usize) {
+        let mut row = [0f64; FEATURES];
+        heads.predict(h, &mut row);
+        out.extend(row.map(|y| y as f32));
+    }
+    Ok(out)
 }
 
 /// Golden vectors: four held-out windows (the all-dyads test split) through our own

@@ -69,10 +69,15 @@ fn run(cli: RunArgs) -> anyhow::Result<()> {
     bundle.select_patient(&valid.params.patient)?;
     if let Some(p) = &bundle.patient {
         eprintln!(
-            "dyad-node: patient {}: {} ({}) corrects every output; its golden vectors reproduce to {:.1e}",
+            "dyad-node: patient {}: {} ({}) {}; its golden vectors reproduce to {:.1e}",
             p.id,
             p.path.display(),
             p.correction.method.name(),
+            if p.heads.is_some() {
+                "refits the model's heads, which the native kernel runs"
+            } else {
+                "corrects every output"
+            },
             p.max_abs_diff
         );
     }
