@@ -312,8 +312,8 @@ fn robot_package_checks_itself(tarball: &[u8]) {
 }
 
 /// The node's own logic (the engine a replay runs) with `patient = PT3` gives, on every window of
-/// PT3's recording, the offline model's row for the horizon corrected by PT3's calibration from
-/// the calibrate stage, to the bound between two LSTM implementations (issue 21).
+/// PT3's recording, the offline model's row for the horizon through PT3's heads from the
+/// calibrate stage, to the bound between two LSTM implementations (issue 21).
 fn the_node_reproduces_the_offline_calibration(objects: &Path, bundle_dir: &Path) {
     use tch::Tensor;
     let object_with = |file: &str, pick: &dyn Fn(&Value) -> bool| {
@@ -331,15 +331,15 @@ fn the_node_reproduces_the_offline_calibration(objects: &Path, bundle_dir: &Path
     let calibrations = object_with("calibrations.json", &|_| true);
     let entries: Value =
         serde_json::from_slice(&std::fs::read(calibrations.join("calibrations.json")).unwrap()).unwrap();
+    // The bundle carries the package's default method, the heads refit per known patient.
     let entry = entries["entries"]
         .as_array()
         .unwrap()
         .iter()
-        .find(|e| e["fold"] == "all" && e["patient"] == "PT3" && e["correction"]["method"] == "affine")
+        .find(|e| e["fold"] == "all" && e["patient"] == "PT3" && e["correction"]["method"] == "heads")
         .unwrap()
         .clone();
-    let offset: Vec<f64> = serde_json::from_value(entry["correction"]["offset"].clone()).unwrap();
-    let scale: Vec<f64> = serde_json::from_value(entry["correction"]["scale"].clone()).unwrap();
+    let heads: dyad_bundle::Heads = serde_json::from_value(entry["heads"].clone()).unwrap();
     let model =
         dyad_lstm::TrainedLstm::load(&object_with("evaluation.json", &|v| v["fold"] == "all")).unwrap();
     let raw = object_with("truth.json", &|_| true);
@@ -400,26 +400,29 @@ fn the_node_reproduces_the_offline_calibration(objects: &Path, bundle_dir: &Path
         .iter()
         .flat_map(|(i, _)| features[i + 1 - 50..=*i].iter().flatten().copied())
         .collect();
+    // Offline: the trained model's hidden states through PT3's heads, and through its own.
     let x = Tensor::from_slice(&windows).view([node.len() as i64, 50, 8]);
+    let h: Vec<f32> = Vec::try_from(model.hidden_raw(&x).flatten(0, -1)).unwrap();
     let y: Vec<f32> = Vec::try_from(model.predict_raw(&x).flatten(0, -1)).unwrap();
     let row = layout.row(valid.params.future_distance);
-    let mut worst = 0.0f64;
+    let (mut worst, mut moved) = (0.0f64, 0.0f64);
     for (b, (_, raw)) in node.iter().enumerate() {
+        let mut offline = [0f64; 8];
+        heads.predict(&h[(b * 50 + row) * 400..(b * 50 + row + 1) * 400], &mut offline);
         for f in 0..8 {
-            let offline = offset[f] + scale[f] * f64::from(y[(b * 50 + row) * 8 + f]);
-            worst = worst.max((offline - raw[f]).abs());
+            worst = worst.max((offline[f] - raw[f]).abs());
+            moved = moved.max((f64::from(y[(b * 50 + row) * 8 + f]) - raw[f]).abs());
         }
     }
     assert!(
         worst <= f64::from(dyad_tolerance::LSTM_OUTPUT),
         "max |node - offline| {worst:e}"
     );
-    // And the correction is not nothing: without it the node would be off by the offsets.
-    let big = |v: &[f64], from: f64| {
-        v.iter()
-            .any(|x| (x - from).abs() > f64::from(dyad_tolerance::LSTM_OUTPUT) * 100.0)
-    };
-    assert!(big(&offset, 0.0) && big(&scale, 1.0), "{offset:?} {scale:?}");
+    // And the calibration is not nothing: the model's own heads would give other numbers.
+    assert!(
+        moved > f64::from(dyad_tolerance::LSTM_OUTPUT) * 100.0,
+        "the heads move the outputs by at most {moved:e}"
+    );
 }
 
 #[test]

@@ -122,7 +122,7 @@ impl PatientCalibration {
         let method = self.correction.method;
         match (&self.heads, method) {
             (Some(heads), CalibrationMethod::Heads) => heads
-                .check()
+                .check(dyad_lstm_weights::HIDDEN)
                 .map_err(|e| BundleError::invalid("heads", "not this model's", e.to_string()))?,
             (None, CalibrationMethod::Heads) => {
                 return Err(BundleError::invalid(

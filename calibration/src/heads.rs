@@ -2,10 +2,9 @@
 //! calibration rows, from the LSTM's hidden state, in closed form. Ridge regression toward the
 //! trained head, its strength chosen on the last part of the span held back, then refit on the
 //! whole span. The bundle carries the heads in raw units; the robot's kernel runs them in place
-//! of the model's ([`Heads::patch`]).
+//! of the model's (`dyad_lstm_weights::LstmWeights::set_raw_heads`).
 
 use crate::FEATURES;
-use dyad_lstm_weights::{LstmWeights, HIDDEN};
 use serde::{Deserialize, Serialize};
 
 /// Heads that cannot replace a model's.
@@ -199,59 +198,25 @@ impl HeadsFit {
 }
 
 impl Heads {
-    /// The heads `weights` hold, in raw units: `std · w` on the hidden state and
-    /// `std · b + mean` (what a refit starts from and is pulled toward).
-    pub fn of_weights(weights: &LstmWeights) -> Vec<Vec<f64>> {
-        (0..FEATURES)
-            .map(|g| {
-                let (mean, std) = (
-                    f64::from(weights.output_mean[g]),
-                    f64::from(weights.output_std[g]),
-                );
-                let w = &weights.head_w[g * HIDDEN..(g + 1) * HIDDEN];
-                let mut raw: Vec<f64> = w.iter().map(|w| f64::from(*w) * std).collect();
-                raw.push(f64::from(weights.head_b[g]) * std + mean);
-                raw
-            })
-            .collect()
-    }
-
-    /// One per feature, each with a weight per hidden unit of the model and the intercept,
-    /// every one finite.
-    pub fn check(&self) -> Result<(), HeadsError> {
+    /// One per feature, each with a weight per unit of the model's `hidden` state and the
+    /// intercept, every one finite.
+    pub fn check(&self, hidden: usize) -> Result<(), HeadsError> {
         if self.weights.len() != FEATURES {
             return Err(HeadsError::Count {
                 got: self.weights.len(),
             });
         }
         for (feature, w) in self.weights.iter().enumerate() {
-            if w.len() != HIDDEN + 1 {
+            if w.len() != hidden + 1 {
                 return Err(HeadsError::Length {
                     feature,
                     got: w.len(),
-                    expected: HIDDEN + 1,
+                    expected: hidden + 1,
                 });
             }
             if let Some(index) = w.iter().position(|v| !v.is_finite()) {
                 return Err(HeadsError::NonFinite { feature, index });
             }
-        }
-        Ok(())
-    }
-
-    /// `weights` with these heads in place of theirs, in the normalised units the module and
-    /// the kernel compute in (`w / std`, `(b − mean) / std`), the normalisation kept.
-    pub fn patch(&self, weights: &mut LstmWeights) -> Result<(), HeadsError> {
-        self.check()?;
-        for (g, w) in self.weights.iter().enumerate() {
-            let (mean, std) = (
-                f64::from(weights.output_mean[g]),
-                f64::from(weights.output_std[g]),
-            );
-            for (k, w) in w[..HIDDEN].iter().enumerate() {
-                weights.head_w[g * HIDDEN + k] = (w / std) as f32;
-            }
-            weights.head_b[g] = ((w[HIDDEN] - mean) / std) as f32;
         }
         Ok(())
     }
@@ -314,43 +279,25 @@ mod tests {
     }
 
     #[test]
-    fn heads_read_from_weights_patch_them_back_and_bad_ones_are_refused() {
-        let mut w = LstmWeights {
-            head_w: (0..FEATURES * HIDDEN).map(|i| (i % 17) as f32 * 0.01 - 0.08).collect(),
-            head_b: (0..FEATURES).map(|g| g as f32 * 0.1).collect(),
-            output_mean: (0..FEATURES).map(|g| g as f32 * 0.5 - 1.0).collect(),
-            output_std: (0..FEATURES).map(|g| 0.25 + g as f32).collect(),
-            ..Default::default()
-        };
-        let raw = Heads::of_weights(&w);
-        // Raw unit: y = std · (w·h + b) + mean, so h = e_0 gives std·w_0 + std·b + mean.
-        assert!((raw[3][0] - f64::from(w.output_std[3] * w.head_w[3 * HIDDEN])).abs() < 1e-6);
-        let original = w.clone();
+    fn heads_of_the_wrong_shape_or_not_finite_are_refused_naming_the_head() {
         let mut heads = Heads {
-            weights: raw,
+            weights: vec![vec![0.5; 4]; FEATURES],
             ridge_per_row: vec![0.0; FEATURES],
         };
-        heads.patch(&mut w).unwrap();
-        for (a, b) in w.head_w.iter().chain(&w.head_b).zip(original.head_w.iter().chain(&original.head_b)) {
-            assert!((a - b).abs() < 1e-6, "{a} {b}");
-        }
-        heads.weights[5][HIDDEN] += 2.0;
-        heads.patch(&mut w).unwrap();
-        let moved = f64::from(w.head_b[5] - original.head_b[5]) * f64::from(w.output_std[5]);
-        assert!((moved - 2.0).abs() < 1e-5, "{moved}");
+        heads.check(3).unwrap();
         heads.weights[2].pop();
         assert_eq!(
-            heads.check(),
+            heads.check(3),
             Err(HeadsError::Length {
                 feature: 2,
-                got: HIDDEN,
-                expected: HIDDEN + 1
+                got: 3,
+                expected: 4
             })
         );
         heads.weights[2].push(f64::NAN);
-        assert!(heads.patch(&mut w).unwrap_err().to_string().contains("head 2"));
+        assert!(heads.check(3).unwrap_err().to_string().contains("head 2"));
         heads.weights.pop();
-        assert_eq!(heads.check(), Err(HeadsError::Count { got: FEATURES - 1 }));
+        assert_eq!(heads.check(3), Err(HeadsError::Count { got: FEATURES - 1 }));
     }
 
     #[test]

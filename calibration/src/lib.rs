@@ -1,7 +1,7 @@
 //! Per-patient calibration of the Synthetic Therapist's outputs (issue 21): a correction per
 //! output feature, fitted in closed form on a patient's first seconds with the therapist, and
 //! applied to every row the model predicts for that patient, or the model's eight linear heads
-//! refit on the patient's rows (`heads`). A light crate (serde and the weights' layout): the
+//! refit on the patient's rows (`heads`). A leaf crate (serde and thiserror): the
 //! experiment file names its methods, the training side fits them, the bundle carries them and
 //! the robot applies them, all with these formulas.
 

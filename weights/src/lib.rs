@@ -16,6 +16,9 @@ pub enum WeightsError {
     #[error("LSTM weight `{field}` holds a non-finite value at index {index}; the weights file is damaged or the training diverged")]
     NonFinite { field: &'static str, index: usize },
 
+    #[error("raw heads: {got} heads of lengths {lengths:?}, expected {GROUPS} of {} (a weight per hidden unit, then the intercept), all finite; refit them on this model", HIDDEN + 1)]
+    RawHeads { got: usize, lengths: Vec<usize> },
+
     #[error("normalisation `{field}` has {value} at index {index}; a standard deviation must be positive and finite")]
     BadStd {
         field: &'static str,
@@ -143,5 +146,79 @@ impl LstmWeights {
             }
         }
         Ok(())
+    }
+}
+
+impl LstmWeights {
+    /// Each model's head in raw units, what a per-patient refit works in: the weights on its
+    /// hidden state, `std · w`, then the intercept, `std · b + mean`.
+    pub fn raw_heads(&self) -> Vec<Vec<f64>> {
+        (0..GROUPS)
+            .map(|g| {
+                let (mean, std) = (f64::from(self.output_mean[g]), f64::from(self.output_std[g]));
+                let mut raw: Vec<f64> = self.head_w[g * HIDDEN..(g + 1) * HIDDEN]
+                    .iter()
+                    .map(|w| f64::from(*w) * std)
+                    .collect();
+                raw.push(f64::from(self.head_b[g]) * std + mean);
+                raw
+            })
+            .collect()
+    }
+
+    /// Heads in raw units (as [`LstmWeights::raw_heads`] gives them) in place of these, in the
+    /// normalised units the module and the kernel compute in: `w / std`, `(b − mean) / std`.
+    pub fn set_raw_heads(&mut self, raw: &[Vec<f64>]) -> Result<(), WeightsError> {
+        let fits = raw.len() == GROUPS
+            && raw.iter().all(|w| w.len() == HIDDEN + 1 && w.iter().all(|v| v.is_finite()));
+        if !fits {
+            return Err(WeightsError::RawHeads {
+                got: raw.len(),
+                lengths: raw.iter().map(Vec::len).collect(),
+            });
+        }
+        for (g, w) in raw.iter().enumerate() {
+            let (mean, std) = (f64::from(self.output_mean[g]), f64::from(self.output_std[g]));
+            for (k, w) in w[..HIDDEN].iter().enumerate() {
+                self.head_w[g * HIDDEN + k] = (w / std) as f32;
+            }
+            self.head_b[g] = ((w[HIDDEN] - mean) / std) as f32;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn raw_heads_read_back_into_the_weights_and_bad_ones_are_refused() {
+        let mut w = LstmWeights {
+            head_w: (0..GROUPS * HIDDEN).map(|i| (i % 17) as f32 * 0.01 - 0.08).collect(),
+            head_b: (0..GROUPS).map(|g| g as f32 * 0.1).collect(),
+            output_mean: (0..GROUPS).map(|g| g as f32 * 0.5 - 1.0).collect(),
+            output_std: (0..GROUPS).map(|g| 0.25 + g as f32).collect(),
+            ..Default::default()
+        };
+        let mut raw = w.raw_heads();
+        // Raw units: y = std · (w·h + b) + mean.
+        assert!((raw[3][0] - f64::from(w.output_std[3] * w.head_w[3 * HIDDEN])).abs() < 1e-6);
+        let original = w.clone();
+        w.set_raw_heads(&raw).unwrap();
+        for (a, b) in w.head_w.iter().chain(&w.head_b).zip(original.head_w.iter().chain(&original.head_b)) {
+            assert!((a - b).abs() < 1e-6, "{a} {b}");
+        }
+        raw[5][HIDDEN] += 2.0;
+        w.set_raw_heads(&raw).unwrap();
+        let moved = f64::from(w.head_b[5] - original.head_b[5]) * f64::from(w.output_std[5]);
+        assert!((moved - 2.0).abs() < 1e-5, "{moved}");
+        let before = w.clone();
+        raw[2].pop();
+        let e = w.set_raw_heads(&raw).unwrap_err().to_string();
+        assert!(e.contains("raw heads") && e.contains("51"), "{e}");
+        raw[2].push(f64::INFINITY);
+        assert!(w.set_raw_heads(&raw).is_err());
+        assert_eq!(w, before, "nothing written on a refusal");
     }
 }

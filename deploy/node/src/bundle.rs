@@ -90,7 +90,7 @@ impl Native {
         };
         let mut w = self.weights.clone();
         if let Some(heads) = heads {
-            heads.patch(&mut w).map_err(|e| bad(format!("a patient's heads: {e}")))?;
+            w.set_raw_heads(&heads.weights).map_err(|e| bad(format!("a patient's heads: {e}")))?;
         }
         NativeLstm::with_isa(&w, self.kernel.isa()).map_err(|e| bad(e.to_string()))
     }

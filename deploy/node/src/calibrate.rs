@@ -208,7 +208,7 @@ fn fit_heads(bundle: &Bundle, spans: &Spans, seconds: f64) -> Result<Fitted, Nod
     if rows == 0 {
         return Err(spans.no_rows(seconds));
     }
-    let heads = fit.heads(&Heads::of_weights(&native.weights));
+    let heads = fit.heads(&native.weights.raw_heads());
     let identity = Correction::identity(CalibrationMethod::Heads);
     let before = spans.rmse(&mut kernel, &spans.after, &identity)?;
     let with = spans.rmse(&mut native.kernel_with(Some(&heads))?, &spans.after, &identity)?;

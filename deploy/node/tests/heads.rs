@@ -38,7 +38,7 @@ fn heads_of(dir: &Path) -> Heads {
     let model = dyad_torchscript::Model::load(&dir.join("model.pt")).unwrap();
     let mut weights = dyad_torchscript::authors_weights(&model).unwrap();
     weights.identity_normalisation();
-    let mut raw = Heads::of_weights(&weights);
+    let mut raw = weights.raw_heads();
     for (f, w) in raw.iter_mut().enumerate() {
         w.iter_mut().for_each(|v| *v *= SCALE[f]);
         *w.last_mut().unwrap() += SHIFT[f];

@@ -44,7 +44,7 @@ pub fn prior(model: &TrainedLstm, dyad: u32) -> Result<Vec<Vec<f64>>, CalibrateE
     } else {
         model.native_weights()?
     };
-    Ok(Heads::of_weights(&weights))
+    Ok(weights.raw_heads())
 }
 
 /// Heads per group of windows (each a patient's, in time order: indices are chronological

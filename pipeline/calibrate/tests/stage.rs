@@ -3,7 +3,7 @@
 //! calibration on its first seconds can.
 
 use dyad_calibrate::{calibrate_stage, CalibrateJob, Calibrations, CALIBRATED_KEY, IDENTITY_KEY};
-use dyad_calibration::{Correction, Heads, Method};
+use dyad_calibration::{Correction, Method};
 use dyad_lstm::{train, LstmParams, Schedule, TrainedLstm};
 use dyad_stage::{Collected, Folders};
 use dyad_windows::{fold_split, Fold, WindowParams, WindowSet, SERIES_FILE, WINDOWS_FILE};
@@ -150,8 +150,8 @@ fn a_held_out_patient_s_first_seconds_correct_what_the_fold_cannot_know() {
         .unwrap();
     assert_eq!(refit.correction, Correction::identity(Method::Heads));
     let h = refit.heads.as_ref().unwrap();
-    h.check().unwrap();
-    assert_ne!(h.weights, Heads::of_weights(&pt1.native_weights().unwrap()), "refit");
+    h.check(dyad_lstm::HIDDEN as usize).unwrap();
+    assert_ne!(h.weights, pt1.native_weights().unwrap().raw_heads(), "refit");
     let entry = out
         .entries
         .iter()
