@@ -115,7 +115,14 @@ impl PatientCalibration {
             return Err(BundleError::invalid(
                 "format",
                 format!("{:?}", self.format),
-                format!("a calibration file {} says \"format\": \"{want}\"", if self.heads.is_some() { "with heads" } else { "without heads" }),
+                format!(
+                    "a calibration file {} says \"format\": \"{want}\"",
+                    if self.heads.is_some() {
+                        "with heads"
+                    } else {
+                        "without heads"
+                    }
+                ),
             ));
         }
         check_patient(&self.patient)?;
@@ -239,7 +246,13 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let mut c = Correction::identity(CalibrationMethod::Offset);
         c.offset[2] = 0.25;
-        let cal = PatientCalibration::new("PT3", (c, None), "the first 60 s of a recording".into(), Some(60.0), 120);
+        let cal = PatientCalibration::new(
+            "PT3",
+            (c, None),
+            "the first 60 s of a recording".into(),
+            Some(60.0),
+            120,
+        );
         let path = cal.write(tmp.path()).unwrap();
         assert!(path.ends_with("calibration/PT3.json"));
         assert_eq!(PatientCalibration::read(&path).unwrap(), cal);
@@ -263,7 +276,13 @@ mod tests {
             ridge_per_row: vec![1e-3; crate::FEATURES],
         };
         let identity = Correction::identity(CalibrationMethod::Heads);
-        let cal = PatientCalibration::new("PT9", (identity.clone(), Some(heads.clone())), "test".into(), Some(30.0), 40);
+        let cal = PatientCalibration::new(
+            "PT9",
+            (identity.clone(), Some(heads.clone())),
+            "test".into(),
+            Some(30.0),
+            40,
+        );
         assert_eq!(cal.format, HEADS_CALIBRATION_FORMAT);
         let path = cal.write(tmp.path()).unwrap();
         assert_eq!(PatientCalibration::read(&path).unwrap(), cal);

@@ -170,7 +170,9 @@ impl LstmWeights {
     /// normalised units the module and the kernel compute in: `w / std`, `(b − mean) / std`.
     pub fn set_raw_heads(&mut self, raw: &[Vec<f64>]) -> Result<(), WeightsError> {
         let fits = raw.len() == GROUPS
-            && raw.iter().all(|w| w.len() == HIDDEN + 1 && w.iter().all(|v| v.is_finite()));
+            && raw
+                .iter()
+                .all(|w| w.len() == HIDDEN + 1 && w.iter().all(|v| v.is_finite()));
         if !fits {
             return Err(WeightsError::RawHeads {
                 got: raw.len(),
@@ -195,7 +197,9 @@ mod tests {
     #[test]
     fn raw_heads_read_back_into_the_weights_and_bad_ones_are_refused() {
         let mut w = LstmWeights {
-            head_w: (0..GROUPS * HIDDEN).map(|i| (i % 17) as f32 * 0.01 - 0.08).collect(),
+            head_w: (0..GROUPS * HIDDEN)
+                .map(|i| (i % 17) as f32 * 0.01 - 0.08)
+                .collect(),
             head_b: (0..GROUPS).map(|g| g as f32 * 0.1).collect(),
             output_mean: (0..GROUPS).map(|g| g as f32 * 0.5 - 1.0).collect(),
             output_std: (0..GROUPS).map(|g| 0.25 + g as f32).collect(),
@@ -206,7 +210,12 @@ mod tests {
         assert!((raw[3][0] - f64::from(w.output_std[3] * w.head_w[3 * HIDDEN])).abs() < 1e-6);
         let original = w.clone();
         w.set_raw_heads(&raw).unwrap();
-        for (a, b) in w.head_w.iter().chain(&w.head_b).zip(original.head_w.iter().chain(&original.head_b)) {
+        for (a, b) in w
+            .head_w
+            .iter()
+            .chain(&w.head_b)
+            .zip(original.head_w.iter().chain(&original.head_b))
+        {
             assert!((a - b).abs() < 1e-6, "{a} {b}");
         }
         raw[5][HIDDEN] += 2.0;

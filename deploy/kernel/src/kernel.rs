@@ -168,7 +168,8 @@ impl NativeLstm {
             self.run(w, 0, STEPS, |t, _, h| {
                 for g in 0..GROUPS {
                     let at = (t * GROUPS + g) * HIDDEN;
-                    o[at..at + HIDDEN].copy_from_slice(&flat(&h[g * UNIT_BLOCKS..(g + 1) * UNIT_BLOCKS])[..HIDDEN]);
+                    o[at..at + HIDDEN]
+                        .copy_from_slice(&flat(&h[g * UNIT_BLOCKS..(g + 1) * UNIT_BLOCKS])[..HIDDEN]);
                 }
             });
         }

@@ -353,14 +353,22 @@ per_isa!(hidden_states_through_the_heads_give_every_output, |isa: Isa| {
     let h = k.hidden(&x).unwrap();
     assert_eq!(h.len(), 2 * STEPS * GROUPS * HIDDEN);
     let mut worst = 0.0f64;
-    for (r, (h, y)) in h.chunks_exact(GROUPS * HIDDEN).zip(y.chunks_exact(GROUPS)).enumerate() {
+    for (r, (h, y)) in h
+        .chunks_exact(GROUPS * HIDDEN)
+        .zip(y.chunks_exact(GROUPS))
+        .enumerate()
+    {
         for g in 0..GROUPS {
             let dot: f64 = (0..HIDDEN)
                 .map(|j| f64::from(h[g * HIDDEN + j]) * f64::from(w.head_w[g * HIDDEN + j]))
                 .sum();
-            let want = (dot + f64::from(w.head_b[g])) * f64::from(w.output_std[g]) + f64::from(w.output_mean[g]);
+            let want =
+                (dot + f64::from(w.head_b[g])) * f64::from(w.output_std[g]) + f64::from(w.output_mean[g]);
             worst = worst.max((want - f64::from(y[g])).abs());
-            assert!(h[g * HIDDEN..(g + 1) * HIDDEN].iter().all(|v| v.abs() < 1.0), "row {r}");
+            assert!(
+                h[g * HIDDEN..(g + 1) * HIDDEN].iter().all(|v| v.abs() < 1.0),
+                "row {r}"
+            );
         }
     }
     assert!(worst <= f64::from(LSTM_OUTPUT), "{worst:e}");

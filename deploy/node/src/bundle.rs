@@ -90,7 +90,8 @@ impl Native {
         };
         let mut w = self.weights.clone();
         if let Some(heads) = heads {
-            w.set_raw_heads(&heads.weights).map_err(|e| bad(format!("a patient's heads: {e}")))?;
+            w.set_raw_heads(&heads.weights)
+                .map_err(|e| bad(format!("a patient's heads: {e}")))?;
         }
         NativeLstm::with_isa(&w, self.kernel.isa()).map_err(|e| bad(e.to_string()))
     }
@@ -260,7 +261,9 @@ impl Bundle {
             checked.extend(self.patient.take());
         }
         // The kernel back to the chosen patient's heads (it was built for them once already).
-        let heads = chosen.as_ref().and_then(|p| Some((p.id.clone(), p.heads.clone()?)));
+        let heads = chosen
+            .as_ref()
+            .and_then(|p| Some((p.id.clone(), p.heads.clone()?)));
         self.run_heads(heads.as_ref().map(|(id, h)| (id.as_str(), h)))?;
         self.patient = chosen;
         result.map(|()| checked)

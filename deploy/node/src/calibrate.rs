@@ -83,7 +83,8 @@ impl<'a> Spans<'a> {
     /// for the rows that have one (the newest input is row `newest`, so row r is input sample
     /// end + r − newest; end ≥ 49 ≥ newest).
     fn truths(&self, end: usize) -> impl Iterator<Item = (usize, [f64; FEATURES])> + '_ {
-        (0..WINDOW).filter_map(move |r| truth_at(self.rec, self.period_s, end + r - self.newest).map(|t| (r, t)))
+        (0..WINDOW)
+            .filter_map(move |r| truth_at(self.rec, self.period_s, end + r - self.newest).map(|t| (r, t)))
     }
 
     /// `each(window's position among ends, end, outputs)` for the windows `ends`, in batches.
@@ -103,7 +104,12 @@ impl<'a> Spans<'a> {
     }
 
     /// Position rMSE (rad) of `model`'s rows, corrected by `c`, over the windows `ends`.
-    fn rmse(&self, model: &mut dyn Predictor, ends: &[usize], c: &Correction) -> Result<Option<f64>, NodeError> {
+    fn rmse(
+        &self,
+        model: &mut dyn Predictor,
+        ends: &[usize],
+        c: &Correction,
+    ) -> Result<Option<f64>, NodeError> {
         let (mut sum, mut n) = (0.0, 0usize);
         self.each_output(model, ends, |_, end, out| {
             for (r, truth) in self.truths(end) {
@@ -197,10 +203,18 @@ fn fit_heads(bundle: &Bundle, spans: &Spans, seconds: f64) -> Result<Fitted, Nod
                 message: format!("the native kernel's hidden states: {e}"),
             })?;
         let per_row = FEATURES * HIDDEN;
-        for (b, (&end, h)) in chunk.iter().zip(hidden.chunks_exact(WINDOW * per_row)).enumerate() {
+        for (b, (&end, h)) in chunk
+            .iter()
+            .zip(hidden.chunks_exact(WINDOW * per_row))
+            .enumerate()
+        {
             for (r, truth) in spans.truths(end) {
                 let truth: [f32; FEATURES] = truth.map(|v| v as f32);
-                fit.add(&h[r * per_row..(r + 1) * per_row], &truth, c * BATCH + b >= held_from);
+                fit.add(
+                    &h[r * per_row..(r + 1) * per_row],
+                    &truth,
+                    c * BATCH + b >= held_from,
+                );
                 rows += 1;
             }
         }

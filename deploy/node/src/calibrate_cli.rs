@@ -170,12 +170,15 @@ fn add_and_check(
     bundle: &Bundle,
 ) -> Result<(dyad_bundle::CalibrationRef, usize), NodeError> {
     let mut heads_output = |heads: &dyad_bundle::Heads, input: &dyad_bundle::Windows| {
-        let native = bundle.native.as_ref().ok_or("the bundle has no native kernel weights")?;
+        let native = bundle
+            .native
+            .as_ref()
+            .ok_or("the bundle has no native kernel weights")?;
         let mut kernel = native.kernel_with(Some(heads)).map_err(|e| e.to_string())?;
         kernel.forward(input.values()).map_err(|e| e.to_string())
     };
-    let entry =
-        dyad_bundle::add_calibration(dir, calibration, Some(&mut heads_output)).map_err(NodeError::Manifest)?;
+    let entry = dyad_bundle::add_calibration(dir, calibration, Some(&mut heads_output))
+        .map_err(NodeError::Manifest)?;
     let mut reopened = Bundle::open(&Source::Bundle(dir.into()))?;
     let checked = reopened.check_calibrations()?.len();
     reopened.select_patient(&calibration.patient)?;

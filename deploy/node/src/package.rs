@@ -150,12 +150,14 @@ model is live.
 
 ## Patients
 The bundle may carry per-patient calibrations (`bundle/calibration/<patient>.json`, listed in
-its manifest): a correction of every output for that patient. `./run-dyad-node.sh --patient
-PT3` (or `patient = "PT3"` in `dyad-node.toml`, or `-p patient:=PT3`) applies PT3's; `--check`
-verifies every calibration's golden vectors and says which patients the bundle holds, and an id
-it does not hold is refused. A new patient: record a session with the therapist, then
-`bin/dyad-node calibrate bundle --session SESSION.mcap --seconds 60 --patient PT9` adds PT9's
-calibration (fitted on the first 60 s, scored on the rest) and checks it.
+its manifest): the model's output heads refit for that patient (method `heads`, run by the
+native kernel, so keep `kernel` at `auto` or `native`), or a correction of every output
+(`affine`, `offset`). `./run-dyad-node.sh --patient PT3` (or `patient = "PT3"` in
+`dyad-node.toml`, or `-p patient:=PT3`) applies PT3's; `--check` verifies every calibration's
+golden vectors and says which patients the bundle holds, and an id it does not hold is refused.
+A new patient: record a session with the therapist, then `bin/dyad-node calibrate bundle
+--session SESSION.mcap --seconds 60 --patient PT9` adds PT9's calibration (fitted on the first
+60 s, scored on the rest) and checks it.
 
 ## Replaying a session to the node (simulated time)
 `bin/dyad-node play SESSION.mcap --speed 0.25` publishes a recorded session's joint states with

@@ -61,7 +61,10 @@ fn moved(y: &[f32]) -> Vec<f32> {
 fn add_heads(dir: &Path) -> Vec<f32> {
     let calibration = PatientCalibration::new(
         "PT7",
-        (Correction::identity(CalibrationMethod::Heads), Some(heads_of(dir))),
+        (
+            Correction::identity(CalibrationMethod::Heads),
+            Some(heads_of(dir)),
+        ),
         "a test".into(),
         Some(60.0),
         100,
@@ -85,15 +88,25 @@ fn a_patient_s_heads_run_in_the_native_kernel_and_reproduce_their_golden_vectors
     assert_eq!(bundle.check_calibrations().unwrap().len(), 1);
     bundle.select_patient("PT7").unwrap();
     let p = bundle.patient.as_ref().unwrap();
-    assert!(p.heads.is_some() && p.max_abs_diff <= LSTM_OUTPUT, "{}", p.max_abs_diff);
+    assert!(
+        p.heads.is_some() && p.max_abs_diff <= LSTM_OUTPUT,
+        "{}",
+        p.max_abs_diff
+    );
     assert_eq!(bundle.native.as_ref().unwrap().heads_of.as_deref(), Some("PT7"));
     // Checking every calibration again leaves the chosen patient's heads in the kernel.
     bundle.check_calibrations().unwrap();
     assert_eq!(bundle.native.as_ref().unwrap().heads_of.as_deref(), Some("PT7"));
 
     // TorchScript's modules hold the model's own heads: refused, naming the fix.
-    let err = bundle.resolve_kernel(Kernel::Torchscript).unwrap_err().to_string();
-    assert!(err.contains("PT7") && err.contains("native kernel") && err.contains("kernel = \"auto\""), "{err}");
+    let err = bundle
+        .resolve_kernel(Kernel::Torchscript)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("PT7") && err.contains("native kernel") && err.contains("kernel = \"auto\""),
+        "{err}"
+    );
     assert_eq!(bundle.resolve_kernel(Kernel::Auto).unwrap(), Kernel::Native);
 
     // The engine, sample by sample, gives the golden window's rows as the heads move them.
@@ -110,7 +123,11 @@ fn a_patient_s_heads_run_in_the_native_kernel_and_reproduce_their_golden_vectors
     let out = last.unwrap();
     for f in 0..8 {
         let want = f64::from(expected[row * 8 + f]);
-        assert!((out.state[f] - want).abs() <= f64::from(LSTM_OUTPUT), "feature {f}: {} vs {want}", out.state[f]);
+        assert!(
+            (out.state[f] - want).abs() <= f64::from(LSTM_OUTPUT),
+            "feature {f}: {} vs {want}",
+            out.state[f]
+        );
     }
 
     // Back to no patient: the model's own heads.
@@ -133,7 +150,10 @@ fn heads_that_do_not_reproduce_or_cannot_run_refuse_to_start() {
     std::fs::write(&path, g.to_string()).unwrap();
     let mut bundle = Bundle::open(&Source::Bundle(dir.clone())).unwrap();
     let err = bundle.select_patient("PT7").unwrap_err().to_string();
-    assert!(err.contains("PT7.json") && err.contains("does not reproduce"), "{err}");
+    assert!(
+        err.contains("PT7.json") && err.contains("does not reproduce"),
+        "{err}"
+    );
 
     // A bundle without weights for the native kernel cannot run a patient's heads.
     let old = bundle_from_authors(&tmp.path().join("old"), &manifest());
@@ -141,7 +161,9 @@ fn heads_that_do_not_reproduce_or_cannot_run_refuse_to_start() {
     let copied = |f: &str| std::fs::copy(dir.join(f), old.join(f)).unwrap();
     copied("calibration/PT7.json");
     let mut m = dyad_bundle::Manifest::read(&old.join("manifest.json")).unwrap();
-    let sha256 = dyad_files::sha256_file(&old.join("calibration/PT7.json")).unwrap().0;
+    let sha256 = dyad_files::sha256_file(&old.join("calibration/PT7.json"))
+        .unwrap()
+        .0;
     m.calibrations.insert(
         "PT7".into(),
         dyad_bundle::CalibrationRef {
@@ -152,9 +174,15 @@ fn heads_that_do_not_reproduce_or_cannot_run_refuse_to_start() {
     m.write(&old.join("manifest.json")).unwrap();
     let mut g = dyad_bundle::Golden::read(&old.join("golden.json")).unwrap();
     let pinned = dyad_bundle::Golden::read(&dir.join("golden.json")).unwrap();
-    g.models.insert("calibration/PT7.json".into(), pinned.models["calibration/PT7.json"].clone());
+    g.models.insert(
+        "calibration/PT7.json".into(),
+        pinned.models["calibration/PT7.json"].clone(),
+    );
     g.write(&old.join("golden.json")).unwrap();
     let mut bundle = Bundle::open(&Source::Bundle(old)).unwrap();
     let err = bundle.select_patient("PT7").unwrap_err().to_string();
-    assert!(err.contains("only the native kernel runs") && err.contains("--method affine"), "{err}");
+    assert!(
+        err.contains("only the native kernel runs") && err.contains("--method affine"),
+        "{err}"
+    );
 }

@@ -75,7 +75,10 @@ pub fn fit_heads(
     each_hidden(model, set, &all, |i, h, y| {
         for ((windows, fit), &from) in groups.iter().zip(fits.iter_mut()).zip(&held_from) {
             if windows.contains(&i) {
-                for (h, y) in h.chunks_exact(FEATURES * HIDDEN as usize).zip(y.chunks_exact(FEATURES)) {
+                for (h, y) in h
+                    .chunks_exact(FEATURES * HIDDEN as usize)
+                    .zip(y.chunks_exact(FEATURES))
+                {
                     fit.add(h, y, i >= from);
                 }
             }
@@ -87,7 +90,10 @@ pub fn fit_heads(
 /// One window's rows (its hidden states and targets, as [`each_hidden`] hands them) predicted
 /// by `heads` into `errors`.
 pub fn add_window(heads: &Heads, hidden: &[f32], truth: &[f32], errors: &mut SquaredErrors) {
-    for (h, y) in hidden.chunks_exact(FEATURES * HIDDEN as usize).zip(truth.chunks_exact(FEATURES)) {
+    for (h, y) in hidden
+        .chunks_exact(FEATURES * HIDDEN as usize)
+        .zip(truth.chunks_exact(FEATURES))
+    {
         let mut row = [0f64; FEATURES];
         heads.predict(h, &mut row);
         errors.add_row(&row, y);

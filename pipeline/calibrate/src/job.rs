@@ -52,8 +52,10 @@ mod tests {
         assert!(e.to_string().contains("`seconds` = -1"), "{e}");
         let e = CalibrateJob::validate(serde_json::json!({"dyads": [1], "methods": ["scale"]})).unwrap_err();
         assert!(e.to_string().contains("scale"), "{e}");
-        let e = CalibrateJob::validate(serde_json::json!({"dyads": [1], "methods": ["heads", "offset", "heads"]}))
-            .unwrap_err();
+        let e = CalibrateJob::validate(
+            serde_json::json!({"dyads": [1], "methods": ["heads", "offset", "heads"]}),
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("list each method once"), "{e}");
         let e = CalibrateJob::validate(serde_json::json!({"dyads": [1], "heads": true})).unwrap_err();
         assert!(e.to_string().contains("heads"), "{e}");

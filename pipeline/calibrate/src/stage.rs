@@ -219,7 +219,8 @@ fn novel_heads(
     emit: &mut dyn FnMut(Metric),
     out: &mut Calibrations,
 ) -> Result<(), CalibrateError> {
-    let spans: Vec<&(f64, std::collections::BTreeSet<usize>)> = spans.iter().filter(|(s, _)| *s > 0.0).collect();
+    let spans: Vec<&(f64, std::collections::BTreeSet<usize>)> =
+        spans.iter().filter(|(s, _)| *s > 0.0).collect();
     let groups: Vec<&std::collections::BTreeSet<usize>> = spans.iter().map(|(_, w)| w).collect();
     let prior = crate::heads::prior(model, dyad)?;
     let heads = crate::heads::fit_heads(model, set, &groups, &vec![prior; groups.len()]);
@@ -231,7 +232,10 @@ fn novel_heads(
     });
     for (((seconds, windows), heads), e) in spans.into_iter().zip(heads).zip(&errors) {
         for m in feature_metrics(CALIBRATED_KEY, e.rmse()) {
-            emit(m.label("seconds", seconds_label(*seconds)).label("method", Method::Heads.name()));
+            emit(
+                m.label("seconds", seconds_label(*seconds))
+                    .label("method", Method::Heads.name()),
+            );
         }
         out.entries.push(Entry {
             fold: fold.into(),

@@ -142,7 +142,11 @@ fn a_held_out_patient_s_first_seconds_correct_what_the_fold_cannot_know() {
         .filter(|e| e.fold == "PT1")
         .map(|e| e.correction.method.name())
         .collect();
-    assert_eq!(methods, ["offset", "affine", "heads"], "what a bundle may carry, at 2 s");
+    assert_eq!(
+        methods,
+        ["offset", "affine", "heads"],
+        "what a bundle may carry, at 2 s"
+    );
     let refit = out
         .entries
         .iter()

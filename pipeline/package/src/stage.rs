@@ -54,7 +54,11 @@ pub fn package_stage(
     manifest.write(&out.join(dyad_bundle::MANIFEST_FILE))?;
     if let Some(dir) = io.optional("calibrate") {
         for calibration in calibrations(params, dir)? {
-            let entry = dyad_bundle::add_calibration(out, &calibration, Some(&mut |heads, input| heads_output(&model, heads, input)))?;
+            let entry = dyad_bundle::add_calibration(
+                out,
+                &calibration,
+                Some(&mut |heads, input| heads_output(&model, heads, input)),
+            )?;
             manifest.calibrations.insert(calibration.patient.clone(), entry);
         }
         sink.metric(Metric::new(
@@ -146,8 +150,13 @@ fn calibrations(params: &Valid<PackageParams>, dir: &Path) -> Result<Vec<Patient
 /// with its kernel on the patched weights).
 fn heads_output(model: &TrainedLstm, heads: &Heads, input: &Windows) -> Result<Vec<f32>, String> {
     let v = input.values();
-    let x = tch::Tensor::from_slice(v).view([(v.len() / (WINDOW * FEATURES)) as i64, WINDOW as i64, FEATURES as i64]);
-    let h: Vec<f32> = Vec::try_from(model.hidden_raw(&x).flatten(0, -1)).map_err(|e: tch::TchError| e.to_string())?;
+    let x = tch::Tensor::from_slice(v).view([
+        (v.len() / (WINDOW * FEATURES)) as i64,
+        WINDOW as i64,
+        FEATURES as i64,
+    ]);
+    let h: Vec<f32> =
+        Vec::try_from(model.hidden_raw(&x).flatten(0, -1)).map_err(|e: tch::TchError| e.to_string())?;
     let mut out = Vec::with_capacity(v.len());
     for h in h.chunks_exact(FEATURES * dyad_lstm::HIDDEN as usize) {
         let mut row = [0f64; FEATURES];
