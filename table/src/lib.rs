@@ -424,8 +424,8 @@ impl StTable {
             }
         }
         if !self.identity.is_empty() {
-            s += "\nKnown patients: the all-dyads model (with identity, when trained) and a correction per patient, fitted on that patient's training windows (`none`: without):\n\n\
-                  | model | correction | position (deg) | velocity (deg/s) | pos / floor | vel / floor |\n|---|---|---|---|---|---|\n";
+            s += "\nKnown patients: the all-dyads model (with identity, when trained) and a calibration per patient (output corrections, or its heads refit), fitted on that patient's training windows (`none`: without):\n\n\
+                  | model | calibration | position (deg) | velocity (deg/s) | pos / floor | vel / floor |\n|---|---|---|---|---|---|\n";
             for r in &self.identity {
                 s += &format!(
                     "| {} | {} | {:.2} ± {:.2} | {:.2} ± {:.2} | {} | {} |\n",
