@@ -14,11 +14,10 @@ use std::time::{Duration, Instant};
 
 fn experiments(dir: &Path) {
     std::fs::create_dir_all(dir.join("experiments")).unwrap();
-    std::fs::write(
-        dir.join("experiments/st.toml"),
-        "name = \"st\"\n[dataset.simulate]\ndyads = 3\nsessions = 1\nminutes = 1.5\n[ingest]\n[sync]\n\
-         [windows]\nshift = 25\n[lstm]\nepochs = 2\nlearning_rate = 0.003\nnormalise = true\nschedule = \"cosine\"\n\
-         [calibrate]\nseconds = [0, 20]\n[package]\n",
+    // The demo's own experiment, as `./scripts/demo` runs it (issue 20.1: the demo ships).
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/quick.toml"),
+        dir.join("experiments/quick.toml"),
     )
     .unwrap();
     std::fs::write(
@@ -36,10 +35,10 @@ fn queue_run_table_register_promote_and_download_over_http() {
     let health = server.get("/healthz");
     assert_eq!((health.status, health.json()["runs"].as_i64()), (200, Some(0)));
 
-    let queued = server.write("POST", "/api/v1/runs", &json!({"experiment": "st"}));
+    let queued = server.write("POST", "/api/v1/runs", &json!({"experiment": "quick"}));
     assert_eq!(queued.status, 201, "{}", queued.text());
     let run = queued.json()["id"].as_i64().unwrap();
-    let done = server.wait_for(run, Duration::from_secs(600));
+    let done = server.wait_for(run, Duration::from_secs(1500));
     assert_eq!(done["state"], "succeeded", "{done}");
     let jobs = done["job_list"].as_array().unwrap();
     assert!(
@@ -76,8 +75,9 @@ fn queue_run_table_register_promote_and_download_over_http() {
     // The per-patient rows (issue 21): novel patients per span and method, known patients.
     for want in [
         "| 0 s | none |",
-        "| 20 s | offset |",
-        "| 20 s | affine |",
+        "| 30 s | offset |",
+        "| 30 s | affine |",
+        "| 30 s | heads |",
         "Known patients",
         "| offset |",
     ] {
@@ -94,7 +94,7 @@ fn queue_run_table_register_promote_and_download_over_http() {
     let id = run.to_string();
     let mlflow = python_check(
         "mlflow_client.py",
-        &[Path::new(&url), Path::new(&id), Path::new("st")],
+        &[Path::new(&url), Path::new(&id), Path::new("quick"), Path::new("5")],
     );
     assert!(mlflow.starts_with("ok"), "{mlflow}");
 
@@ -244,7 +244,7 @@ fn robot_package_checks_itself(tarball: &[u8]) {
     // Issue 21: the bundle carries one calibration per known patient; the node loads the one
     // its `patient` names and refuses an id it does not hold.
     assert!(
-        text.contains("3 patient calibrations (PT1, PT2, PT3) reproduce their golden vectors"),
+        text.contains("8 patient calibrations (PT1, PT2, PT3, PT4, PT5, PT6, PT7, PT8) reproduce their golden vectors"),
         "{text}"
     );
     let pt2 = check_with(&libtorch, &["--patient", "PT2"]);
@@ -254,7 +254,7 @@ fn robot_package_checks_itself(tarball: &[u8]) {
     assert!(!unknown.status.success());
     assert!(
         stderr(&unknown).contains(
-            "`patient` = PT9: this bundle calibrates PT1, PT2, PT3; calibrate PT9 with `dyad calibrate"
+            "`patient` = PT9: this bundle calibrates PT1, PT2, PT3, PT4, PT5, PT6, PT7, PT8; calibrate PT9 with `dyad calibrate"
         ),
         "{}",
         stderr(&unknown)
@@ -291,7 +291,7 @@ fn robot_package_checks_itself(tarball: &[u8]) {
         "calibrated NEW1 on the first 30 s",
         "on the",
         "calibration/NEW1.json",
-        "4 calibrations reproduce",
+        "9 calibrations reproduce",
     ] {
         assert!(report.contains(want), "{want:?} not in {report}");
     }
@@ -430,7 +430,7 @@ fn bad_requests_are_clear_4xx_and_the_server_keeps_serving() {
     let tmp = tempfile::tempdir().unwrap();
     experiments(tmp.path());
     let closed = serve(tmp.path(), None, &["--workers", "0"]);
-    let refused = closed.write("POST", "/api/v1/runs", &json!({"experiment": "st"}));
+    let refused = closed.write("POST", "/api/v1/runs", &json!({"experiment": "quick"}));
     assert_eq!(refused.error(), (403, "writes_disabled".to_string()));
     drop(closed);
 
@@ -514,7 +514,7 @@ fn bad_requests_are_clear_4xx_and_the_server_keeps_serving() {
         "POST",
         "/api/v1/runs",
         &json_headers,
-        br#"{"experiment": "st"}"#,
+        br#"{"experiment": "quick"}"#,
     )
     .json()["id"]
         .as_i64()
