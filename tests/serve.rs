@@ -94,7 +94,12 @@ fn queue_run_table_register_promote_and_download_over_http() {
     let id = run.to_string();
     let mlflow = python_check(
         "mlflow_client.py",
-        &[Path::new(&url), Path::new(&id), Path::new("quick"), Path::new("5")],
+        &[
+            Path::new(&url),
+            Path::new(&id),
+            Path::new("quick"),
+            Path::new("5"),
+        ],
     );
     assert!(mlflow.starts_with("ok"), "{mlflow}");
 
@@ -244,7 +249,9 @@ fn robot_package_checks_itself(tarball: &[u8]) {
     // Issue 21: the bundle carries one calibration per known patient; the node loads the one
     // its `patient` names and refuses an id it does not hold.
     assert!(
-        text.contains("8 patient calibrations (PT1, PT2, PT3, PT4, PT5, PT6, PT7, PT8) reproduce their golden vectors"),
+        text.contains(
+            "8 patient calibrations (PT1, PT2, PT3, PT4, PT5, PT6, PT7, PT8) reproduce their golden vectors"
+        ),
         "{text}"
     );
     let pt2 = check_with(&libtorch, &["--patient", "PT2"]);

@@ -8,6 +8,7 @@
 //! without linking libtorch or polars.
 
 pub mod calibrate;
+pub mod closedloop;
 mod error;
 pub mod forcefield;
 pub mod gmm;
@@ -76,5 +77,6 @@ validate_by_check!(
     gmm::GmmStage,
     lstm::LstmStage,
     simulate::SimulateDataset,
-    calibrate::CalibrateParams
+    calibrate::CalibrateParams,
+    closedloop::ClosedLoopParams
 );

@@ -78,10 +78,38 @@ pub struct Modules {
     pub native: Option<dyad_kernel::NativeLstm>,
 }
 
-/// The native kernel alone, whole windows: what a calibration from a recording runs.
+/// The native kernel alone: any row, allocating nothing per sample (what `Modules` runs when
+/// the bundle has its weights, a calibration from a recording, a closed-loop trial).
 impl Predictor for dyad_kernel::NativeLstm {
     fn predict(&mut self, window: &[f32]) -> Result<Vec<f32>, String> {
         self.forward(window).map_err(|e| e.to_string())
+    }
+
+    fn predict_row(&mut self, window: &[f32], row: usize) -> Option<Result<Vec<f32>, String>> {
+        let mut out = [0.0f32; FEATURES];
+        Some(
+            self.row_into(window, row, &mut out)
+                .map(|()| out.to_vec())
+                .map_err(|e| e.to_string()),
+        )
+    }
+
+    fn predict_row_into(
+        &mut self,
+        window: &[f32],
+        row: usize,
+        out: &mut [f32; FEATURES],
+    ) -> Option<Result<(), String>> {
+        Some(self.row_into(window, row, out).map_err(|e| e.to_string()))
+    }
+
+    fn predict_rows_into(
+        &mut self,
+        window: &[f32],
+        first: usize,
+        out: &mut [f32],
+    ) -> Option<Result<(), String>> {
+        Some(self.rows_into(window, first, out).map_err(|e| e.to_string()))
     }
 
     fn kernel(&self) -> String {
@@ -92,19 +120,14 @@ impl Predictor for dyad_kernel::NativeLstm {
 impl Predictor for Modules {
     fn predict(&mut self, window: &[f32]) -> Result<Vec<f32>, String> {
         match &mut self.native {
-            Some(k) => k.forward(window).map_err(|e| e.to_string()),
+            Some(k) => k.predict(window),
             None => self.window.predict(window),
         }
     }
 
     fn predict_row(&mut self, window: &[f32], row: usize) -> Option<Result<Vec<f32>, String>> {
         if let Some(k) = &mut self.native {
-            let mut out = [0.0f32; FEATURES];
-            return Some(
-                k.row_into(window, row, &mut out)
-                    .map(|()| out.to_vec())
-                    .map_err(|e| e.to_string()),
-            );
+            return k.predict_row(window, row);
         }
         let model = self.rows.get(&row)?;
         Some(
@@ -123,7 +146,7 @@ impl Predictor for Modules {
     ) -> Option<Result<(), String>> {
         match &mut self.native {
             // No allocation per sample (dyad_kernel::NativeLstm::row_into).
-            Some(k) => Some(k.row_into(window, row, out).map_err(|e| e.to_string())),
+            Some(k) => k.predict_row_into(window, row, out),
             None => {
                 let values = self.predict_row(window, row)?;
                 Some(values.and_then(|v| {
@@ -142,13 +165,12 @@ impl Predictor for Modules {
         first: usize,
         out: &mut [f32],
     ) -> Option<Result<(), String>> {
-        let k = self.native.as_mut()?;
-        Some(k.rows_into(window, first, out).map_err(|e| e.to_string()))
+        self.native.as_mut()?.predict_rows_into(window, first, out)
     }
 
     fn kernel(&self) -> String {
         match &self.native {
-            Some(k) => format!("native ({})", k.isa().name()),
+            Some(k) => k.kernel(),
             None if self.rows.is_empty() => "torchscript".into(),
             None => "torchscript (row modules)".into(),
         }

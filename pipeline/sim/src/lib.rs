@@ -56,13 +56,20 @@
 //! coupled patient motion of d ms ago; each log samples it at its own ticks ([`record`]).
 //! Everything is seeded per (dyad, session, purpose), so output is byte-identical for the same
 //! arguments, whatever the number of threads.
+//!
+//! **Closed loop** ([`closed_loop`], issue 22). The same session with the therapist replaced by
+//! a robot controller that sees the patient exoskeleton's samples (with the recording's
+//! jitter and latency) and sets the anchor the patient's spring pulls toward; [`trial`] scores
+//! what that did to the patient's gait against the human therapist's trial.
 
+pub mod closed_loop;
 pub mod dual;
 pub mod normative;
 pub mod physics;
 pub mod profile;
 pub mod record;
 pub mod session;
+pub mod trial;
 pub mod truth;
 
 mod csv_out;
@@ -76,6 +83,6 @@ mod stage;
 pub use error::SimError;
 pub use params::{OutputFormat, SimParams, TherapistMode, ValidSimParams, PAPER_DYAD_IDS};
 pub use profile::Therapist;
-pub use run::{simulate, Progress, Summary};
+pub use run::{draw_profiles, simulate, Progress, Summary};
 pub use stage::simulate_stage;
 pub use truth::TRUTH_FILE;

@@ -39,23 +39,29 @@ impl Grid {
 
     /// Cubic Hermite interpolation of one signal at true time τ.
     pub fn sample(&self, tau: f64, pick: impl Fn(&GridPoint) -> Dual) -> Dual {
-        let h = Self::h();
-        let x = (tau * GRID_HZ).max(0.0);
-        let j = (x as usize).min(self.points.len() - 2);
-        let u = (x - j as f64).min(1.0);
-        let (a, b) = (pick(&self.points[j]), pick(&self.points[j + 1]));
-        let (u2, u3) = (u * u, u * u * u);
-        let v = a.v * (2.0 * u3 - 3.0 * u2 + 1.0)
-            + h * a.d * (u3 - 2.0 * u2 + u)
-            + b.v * (-2.0 * u3 + 3.0 * u2)
-            + h * b.d * (u3 - u2);
-        let d = (a.v * (6.0 * u2 - 6.0 * u)
-            + h * a.d * (3.0 * u2 - 4.0 * u + 1.0)
-            + b.v * (-6.0 * u2 + 6.0 * u)
-            + h * b.d * (3.0 * u2 - 2.0 * u))
-            / h;
-        Dual::new(v, d)
+        sample_points(&self.points, tau, pick)
     }
+}
+
+/// [`Grid::sample`] over the first points of a grid (at least two), as a closed loop sees the
+/// grid it is building.
+pub fn sample_points(points: &[GridPoint], tau: f64, pick: impl Fn(&GridPoint) -> Dual) -> Dual {
+    let h = Grid::h();
+    let x = (tau * GRID_HZ).max(0.0);
+    let j = (x as usize).min(points.len() - 2);
+    let u = (x - j as f64).min(1.0);
+    let (a, b) = (pick(&points[j]), pick(&points[j + 1]));
+    let (u2, u3) = (u * u, u * u * u);
+    let v = a.v * (2.0 * u3 - 3.0 * u2 + 1.0)
+        + h * a.d * (u3 - 2.0 * u2 + u)
+        + b.v * (-2.0 * u3 + 3.0 * u2)
+        + h * b.d * (u3 - u2);
+    let d = (a.v * (6.0 * u2 - 6.0 * u)
+        + h * a.d * (3.0 * u2 - 4.0 * u + 1.0)
+        + b.v * (-6.0 * u2 + 6.0 * u)
+        + h * b.d * (3.0 * u2 - 2.0 * u))
+        / h;
+    Dual::new(v, d)
 }
 
 /// Critically damped second-order low-pass of white noise: smooth, with a stationary standard
@@ -152,7 +158,85 @@ fn usual(curve: &Curve, standing: f64, s: &LegState) -> Dual {
     standing + s.envelope * (t - standing)
 }
 
+/// One patient joint at one grid step: what the two sides of its spring are made of.
+pub struct JointStep {
+    /// Patient joint (CORC order) and the therapist joint coupled to it (mirrored).
+    pub p: usize,
+    pub q: usize,
+    pub tau: f64,
+    /// The patient's intent: where the joint goes with no spring.
+    pub intent: Dual,
+    /// The human therapist's policy for joint q, from the patient's actual motion d ago.
+    pub policy: Dual,
+    /// α = K_p/(K_h + K_p) (the patient side) and β (the therapist side), settling after a
+    /// stiffness change.
+    pub a: Dual,
+    pub b: Dual,
+    /// The therapist's reaction delay for joint q, s.
+    pub delay_s: f64,
+    parts: PolicyParts,
+}
+
+/// The policy P_q apart from the patient's motion at t − d: target, gains, offset and the
+/// patient's usual positions at t − d of the coupled joint and the other joint of its leg.
+#[derive(Clone, Copy)]
+struct PolicyParts {
+    target: Dual,
+    follow: f64,
+    cross: f64,
+    offset: f64,
+    usual_p: Dual,
+    usual_other: Dual,
+}
+
+impl JointStep {
+    /// The policy P_q as the therapist would set it from the patient's positions `then_p` (the
+    /// coupled joint) and `then_other` (the other joint of the leg) at t − d.
+    pub fn policy_from(&self, then_p: Dual, then_other: Dual) -> Dual {
+        let k = &self.parts;
+        k.target + k.follow * (then_p - k.usual_p) + k.cross * (then_other - k.usual_other) + k.offset
+    }
+
+    /// The other patient joint of the same leg.
+    pub fn other(&self) -> usize {
+        2 * (self.p / 2) + (1 - self.p % 2)
+    }
+}
+
+/// What is on the other side of the patient's springs.
+pub trait OtherSide {
+    /// Once per grid step, before its joints, with every point before it.
+    fn begin_step(&mut self, _tau: f64, _points: &[GridPoint]) {}
+
+    /// The patient joint's position, and the motion of the other side's joint q that its
+    /// spring pulls toward (the therapist's, or the robot's anchor).
+    fn couple(&mut self, step: &JointStep) -> (Dual, Dual);
+}
+
+/// The simulated human therapist: a body with its own impedance, pulled by the spring too, so
+/// the two settle together (the open-loop simulator).
+pub struct Human;
+
+impl OtherSide for Human {
+    fn couple(&mut self, s: &JointStep) -> (Dual, Dual) {
+        let (a, b) = (s.a, s.b);
+        let patient = ((1.0 - a) * s.intent + a * (1.0 - b) * s.policy) / (1.0 - a * b);
+        (patient, (1.0 - b) * s.policy + b * patient)
+    }
+}
+
 pub fn simulate_grid(seed: u64, profile: &DyadProfile, plan: &SessionPlan) -> Grid {
+    simulate_coupled(seed, profile, plan, &mut Human)
+}
+
+/// The session on the grid with `side` on the other side of the patient's springs; with
+/// [`Human`] the open-loop simulator.
+pub fn simulate_coupled(
+    seed: u64,
+    profile: &DyadProfile,
+    plan: &SessionPlan,
+    side: &mut dyn OtherSide,
+) -> Grid {
     let mut r = Rng::new(seed, &[stream::PHYSICS, plan.dyad as u64, plan.session as u64]);
     let imp = &profile.impairment;
     let pol = &profile.policy;
@@ -202,6 +286,7 @@ pub fn simulate_grid(seed: u64, profile: &DyadProfile, plan: &SessionPlan) -> Gr
 
     for j in 0..n {
         let tau = j as f64 * h;
+        side.begin_step(tau, &points);
         let legs = [
             leg_state(plan, profile, LEFT, tau),
             leg_state(plan, profile, RIGHT, tau),
@@ -237,24 +322,40 @@ pub fn simulate_grid(seed: u64, profile: &DyadProfile, plan: &SessionPlan) -> Gr
                 pol.standing_rad[joint] + sd.envelope * (jp.curve.at(wrap(sd.psi)) - pol.standing_rad[joint]);
             // The patient's deviation from their usual stride at t − d, for the coupled joint
             // and for the other joint of the same leg.
-            let deviation = |pj: usize| {
-                let then = if j >= delay_steps[q] {
+            let usual_of = |pj: usize| usual(&imp.legs[leg].curves[pj % 2], imp.standing_rad[pj % 2], &sd);
+            let then = |pj: usize| {
+                if j >= delay_steps[q] {
                     points[j - delay_steps[q]].patient[pj]
                 } else {
-                    usual(&imp.legs[leg].curves[pj % 2], imp.standing_rad[pj % 2], &sd)
-                };
-                then - usual(&imp.legs[leg].curves[pj % 2], imp.standing_rad[pj % 2], &sd)
+                    usual_of(pj)
+                }
             };
             let other = 2 * leg + (1 - joint);
-            let policy =
-                target + jp.follow_gain * deviation(p) + jp.cross_gain * deviation(other) + jp.offset_rad;
+            let parts = PolicyParts {
+                target,
+                follow: jp.follow_gain,
+                cross: jp.cross_gain,
+                offset: jp.offset_rad,
+                usual_p: usual_of(p),
+                usual_other: usual_of(other),
+            };
+            let mut step = JointStep {
+                p,
+                q,
+                tau,
+                intent,
+                policy: Dual::default(),
+                a: Dual::new(alpha[p], (at[p] - alpha[p]) / COUPLING_SETTLE_S),
+                b: Dual::new(beta[q], (bt[q] - beta[q]) / COUPLING_SETTLE_S),
+                delay_s: jp.delay_s,
+                parts,
+            };
+            step.policy = step.policy_from(then(p), then(other));
 
             // Springs: each side is pulled toward the other's mirrored joint.
-            let a = Dual::new(alpha[p], (at[p] - alpha[p]) / COUPLING_SETTLE_S);
-            let b = Dual::new(beta[q], (bt[q] - beta[q]) / COUPLING_SETTLE_S);
-            let patient = ((1.0 - a) * intent + a * (1.0 - b) * policy) / (1.0 - a * b);
+            let (patient, anchor) = side.couple(&step);
             point.patient[p] = patient;
-            point.therapist[q] = (1.0 - b) * policy + b * patient;
+            point.therapist[q] = anchor;
             point.noise[q] = motor[q].value();
         }
         let cyc = legs[LEFT].cycle;

@@ -34,6 +34,7 @@ pub mod stream {
     pub const SAMPLING_B: u64 = 5;
     pub const FOOT: u64 = 6;
     pub const THERAPIST: u64 = 7;
+    pub const CLOSED_LOOP: u64 = 8;
 }
 
 impl Rng {

@@ -297,6 +297,22 @@ fn run_session(
     Ok(SessionOutput { truth, floor, files })
 }
 
+/// The shared therapist (when there is one) and every dyad's profile, in dyad order: what
+/// `params` simulates, and what a closed-loop trial of its patients starts from.
+pub fn draw_profiles(params: &ValidSimParams) -> (Option<Therapist>, Vec<DyadProfile>) {
+    let ids = params.dyad_ids();
+    let therapist = match params.therapist {
+        TherapistMode::Shared => Some(Therapist::draw(params.seed)),
+        TherapistMode::PerDyad => None,
+    };
+    let profiles = ids
+        .iter()
+        .zip(severity_strata(params.seed, ids.len()))
+        .map(|(&d, stratum)| DyadProfile::draw(params.seed, d, stratum, therapist.as_ref()))
+        .collect();
+    (therapist, profiles)
+}
+
 /// Simulates `params` into `out` (see the crate docs for the model). With `overwrite`, a
 /// folder holding a previous simulation is emptied first; any other non-empty folder is
 /// refused before anything is written.
@@ -307,16 +323,7 @@ pub fn simulate(
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Summary, SimError> {
     prepare_out_dir(out, overwrite)?;
-    let ids = params.dyad_ids();
-    let therapist = match params.therapist {
-        TherapistMode::Shared => Some(Therapist::draw(params.seed)),
-        TherapistMode::PerDyad => None,
-    };
-    let profiles: Vec<DyadProfile> = ids
-        .iter()
-        .zip(severity_strata(params.seed, ids.len()))
-        .map(|(&d, stratum)| DyadProfile::draw(params.seed, d, stratum, therapist.as_ref()))
-        .collect();
+    let (therapist, profiles) = draw_profiles(params);
     let therapist = TherapistTruth::new(params.therapist, therapist);
     let jobs: Vec<(usize, u32)> = (0..profiles.len())
         .flat_map(|i| (1..=params.sessions).map(move |s| (i, s)))

@@ -1,0 +1,101 @@
+//! The Synthetic Therapist as a closed-loop controller: each patient sample that reaches the
+//! robot goes into the node's own engine (input checks, window, native kernel, guard,
+//! horizon) as a `JointState`, and the engine's latest guarded output is the anchor of every
+//! spring until the next one.
+
+use dyad_formats::ros2::JOINT_NAMES;
+use dyad_kernel::NativeLstm;
+use dyad_node::msg::{Header, JointState, Time};
+use dyad_node::{Engine, Layout, NodeError, Params};
+use dyad_sim::closed_loop::{Controller, Sample, Stream};
+use dyad_sim::dual::Dual;
+use dyad_sim::physics::JointStep;
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+pub struct SyntheticTherapist {
+    engine: Engine<NativeLstm>,
+    /// The latest guarded therapist state: positions then velocities, therapist joint order.
+    anchor: Option<[f64; 8]>,
+    msg: JointState,
+}
+
+impl SyntheticTherapist {
+    /// The node's engine on `kernel` with its default parameters at `horizon`, for a model
+    /// whose output row `newest_row` predicts the newest input's time, at `rate_hz`.
+    pub fn new(
+        kernel: NativeLstm,
+        newest_row: usize,
+        rate_hz: f64,
+        horizon: usize,
+    ) -> Result<SyntheticTherapist, NodeError> {
+        let layout = Layout {
+            joints: JOINT_NAMES.map(String::from),
+            rate_hz,
+            newest_output_row: newest_row,
+            max_future_distance: (dyad_kernel::STEPS - 1 - newest_row).min(dyad_node::MAX_FUTURE_DISTANCE),
+        };
+        let params = Params {
+            future_distance: horizon,
+            ..Params::default()
+        };
+        let valid = params.validate(&layout)?;
+        Ok(SyntheticTherapist {
+            engine: Engine::new(kernel, layout, &valid),
+            anchor: None,
+            msg: JointState {
+                header: Header::default(),
+                name: JOINT_NAMES.map(String::from).to_vec(),
+                position: vec![0.0; 4],
+                velocity: vec![0.0; 4],
+                effort: Vec::new(),
+            },
+        })
+    }
+}
+
+impl SyntheticTherapist {
+    /// A patient's output correction (`affine`, `offset`), applied as the node applies it.
+    pub fn set_correction(&mut self, c: dyad_calibration::Correction) {
+        self.engine.set_correction(Some(c));
+    }
+}
+
+impl Controller for SyntheticTherapist {
+    fn on_sample(&mut self, s: &Sample, _: &Stream) {
+        self.msg.header.stamp = Time::from_nanos((s.stamp_s * 1e9).round() as i64);
+        self.msg.position.copy_from_slice(&s.position);
+        self.msg.velocity.copy_from_slice(&s.velocity);
+        let step = self
+            .engine
+            .on_message(Duration::from_secs_f64(s.arrived_s.max(0.0)), &self.msg);
+        if let Some(out) = step.output {
+            self.anchor = Some(out.state);
+        }
+    }
+
+    fn anchor(&mut self, s: &JointStep, stream: &Stream) -> Dual {
+        match (self.anchor, stream.latest()) {
+            (Some(a), _) => Dual::new(a[s.q], a[4 + s.q]),
+            // Before its first output the exoskeleton holds the spring at the patient's own
+            // last sample: no pull.
+            (None, Some(l)) => Dual::new(l.position[s.p], l.velocity[s.p]),
+            (None, None) => s.intent,
+        }
+    }
+
+    fn events(&self) -> BTreeMap<String, u64> {
+        let c = self.engine.counters();
+        BTreeMap::from([
+            ("predictions".into(), c.predictions),
+            ("held".into(), c.held),
+            ("clamped_limit".into(), c.clamped_limit),
+            ("clamped_step".into(), c.clamped_step),
+            ("stale_events".into(), c.stale_events),
+            ("fault_events".into(), c.fault_events),
+            ("nonfinite_input".into(), c.nonfinite_input),
+            ("rate_refused".into(), c.rate_refused),
+            ("stamp_errors".into(), c.stamp_errors),
+        ])
+    }
+}

@@ -1,0 +1,226 @@
+//! The closedloop stage: per patient, a new session (one no model trained on: session
+//! `sessions + 1` of the simulated dataset) walked with each controller, scored against the
+//! human therapist's trial of that session. The Synthetic Therapist runs twice per patient:
+//! the all-dyads model, which trained on the patient (`st_known`), and the leave-one-out fold
+//! that never saw them (`st_novel`), each with the patient's calibration where the calibrate
+//! stage fitted one of the bundle's method.
+
+use crate::st::SyntheticTherapist;
+use crate::{ClosedLoopError, ClosedLoopJob};
+use dyad_calibrate::Calibrations;
+use dyad_kernel::{LstmWeights, NativeLstm};
+use dyad_params::calibrate::CalibrationMethod;
+use dyad_params::closedloop::ControllerKind;
+use dyad_sim::closed_loop::{closed_loop, Controller, Latency, Oracle, Transparent};
+use dyad_sim::physics::{simulate_grid, Grid};
+use dyad_sim::profile::DyadProfile;
+use dyad_sim::session::SessionPlan;
+use dyad_sim::trial::{trial_metrics, TrialMetrics};
+use dyad_stage::{Folders, Metric, Sink};
+use dyad_windows::WindowSet;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Every trial's metrics, in the stage's output folder.
+pub const TRIALS_FILE: &str = "closedloop.json";
+/// Metric keys, each labelled `patient` and `controller` (and `joint` or `leg`).
+pub const GAIT_KEY: &str = "closedloop_gait_rmse_deg";
+pub const TORQUE_KEY: &str = "closedloop_torque_rms_nm";
+
+/// One patient's trial with one controller.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Trial {
+    /// PTk, the k-th dyad of the experiment.
+    pub patient: String,
+    pub dyad: u32,
+    /// human, oracle, st_known, st_novel or transparent.
+    pub controller: String,
+    /// For st: the fold whose model ran, and the calibration it carried.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fold: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<String>,
+    pub metrics: TrialMetrics,
+    /// The node's guard events (st only).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub events: BTreeMap<String, u64>,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Trials {
+    pub minutes: f64,
+    pub session: u32,
+    /// The simulated therapist's motor noise, mean over joints, deg: the floor against which
+    /// `gait_rmse_deg` reads (what separates two human trials of the same session).
+    pub noise_floor_deg: f64,
+    pub trials: Vec<Trial>,
+}
+
+impl Trials {
+    pub fn read(dir: &Path) -> Result<Trials, ClosedLoopError> {
+        let path = dir.join(TRIALS_FILE);
+        let bytes = std::fs::read(&path).map_err(|e| ClosedLoopError::io(&path, e))?;
+        serde_json::from_slice(&bytes).map_err(|e| {
+            ClosedLoopError::io(&path, format!("not the closedloop stage's file: {e}; re-run it"))
+        })
+    }
+}
+
+/// Inputs: `windows`, `fold_all` and `fold_PTk` (the lstm jobs), `calibrate` when planned.
+pub fn closedloop_stage(
+    job: &ClosedLoopJob,
+    io: &Folders,
+    sink: &mut dyn Sink,
+) -> Result<Trials, ClosedLoopError> {
+    let set = dyad_windows::read_windows(io.input("windows")?)?;
+    let d = job.simulate.get();
+    let sim = dyad_sim::SimParams {
+        dyads: d.dyads,
+        sessions: d.sessions,
+        minutes: job.params.minutes,
+        seed: d.seed,
+        format: dyad_sim::OutputFormat::Csv,
+        therapist: d.therapist,
+    }
+    .validate()?;
+    let (_, profiles) = dyad_sim::draw_profiles(&sim);
+    let calibrations = io.optional("calibrate").map(Calibrations::read).transpose()?;
+    let session = sim.sessions + 1;
+    let mut out = Trials {
+        minutes: job.params.minutes,
+        session,
+        noise_floor_deg: noise_floor_deg(&profiles),
+        trials: Vec::new(),
+    };
+    for (k, profile) in profiles.iter().enumerate() {
+        sink.progress(k, profiles.len(), "patients");
+        let plan = SessionPlan::draw(sim.seed, profile, k as u32, session, sim.minutes);
+        let human = simulate_grid(sim.seed, profile, &plan);
+        let patient = format!("PT{}", k + 1);
+        let trial = |controller: &str, grid: &Grid| Trial {
+            patient: patient.clone(),
+            dyad: profile.dyad,
+            controller: controller.into(),
+            fold: None,
+            calibration: None,
+            metrics: trial_metrics(profile, &plan, grid, &human),
+            events: BTreeMap::new(),
+        };
+        let latency = Latency {
+            compute_s: job.params.compute_latency_ms * 1e-3,
+        };
+        let run = |c: &mut dyn Controller| closed_loop(sim.seed, profile, &plan, latency, c);
+        for kind in &job.params.controllers {
+            match kind {
+                ControllerKind::Human => out.trials.push(trial("human", &human)),
+                ControllerKind::Oracle => out.trials.push(trial("oracle", &run(&mut Oracle))),
+                ControllerKind::Transparent => out.trials.push(trial("transparent", &run(&mut Transparent))),
+                ControllerKind::St => {
+                    for (label, fold) in [("st_known", "all".to_string()), ("st_novel", patient.clone())] {
+                        let Some(dir) = io.optional(&format!("fold_{fold}")) else {
+                            continue;
+                        };
+                        let (mut st, calibration) =
+                            synthetic_therapist(job, &set, dir, (&fold, &patient), calibrations.as_ref())?;
+                        let grid = run(&mut st);
+                        let mut t = trial(label, &grid);
+                        t.fold = Some(fold);
+                        t.calibration = calibration;
+                        t.events = st.events();
+                        out.trials.push(t);
+                    }
+                }
+            }
+        }
+    }
+    sink.progress(profiles.len(), profiles.len(), "patients");
+    if job.params.controllers.contains(&ControllerKind::St) && io.optional("fold_all").is_none() {
+        return Err(ClosedLoopError::MissingFold {
+            fold: "all".into(),
+            why: "the Synthetic Therapist's known-patient trials run the all-dyads model",
+        });
+    }
+    for t in &out.trials {
+        for m in metrics(t) {
+            sink.metric(m);
+        }
+    }
+    std::fs::create_dir_all(&io.output).map_err(|e| ClosedLoopError::io(&io.output, e))?;
+    let path = io.output.join(TRIALS_FILE);
+    let bytes = serde_json::to_vec_pretty(&out).map_err(|e| ClosedLoopError::io(&path, e))?;
+    dyad_files::write(&path, &bytes).map_err(|e| ClosedLoopError::io(&path, e))?;
+    Ok(out)
+}
+
+/// The fold's model in the node's engine, with the patient's calibration of the bundle's
+/// method where the calibrate stage fitted one (heads in the kernel's weights, an output
+/// correction in the engine).
+fn synthetic_therapist(
+    job: &ClosedLoopJob,
+    set: &WindowSet,
+    dir: &Path,
+    (fold, patient): (&str, &str),
+    calibrations: Option<&Calibrations>,
+) -> Result<(SyntheticTherapist, Option<String>), ClosedLoopError> {
+    let mut weights: LstmWeights = dyad_lstm::TrainedLstm::load(dir)?.native_weights()?;
+    let entry = calibrations.filter(|_| job.params.calibrated).and_then(|c| {
+        c.entries.iter().find(|e| {
+            e.fold == fold
+                && e.patient == patient
+                && e.correction.method == job.calibration_method
+                && e.seconds.is_none_or(|s| s == job.calibration_seconds)
+        })
+    });
+    if let Some(heads) = entry.and_then(|e| e.heads.as_ref()) {
+        weights.set_raw_heads(&heads.weights)?;
+    }
+    let newest = usize::try_from(-set.params.target_offset)
+        .map_err(|_| ClosedLoopError::Job("windows.target_offset above 0".into()))?;
+    let mut st = SyntheticTherapist::new(
+        NativeLstm::new(&weights)?,
+        newest,
+        set.rate_hz,
+        job.params.horizon,
+    )?;
+    if let Some(e) = entry.filter(|e| e.correction.method != CalibrationMethod::Heads) {
+        st.set_correction(e.correction.clone());
+    }
+    Ok((st, entry.map(|e| e.correction.method.name().to_string())))
+}
+
+/// The simulated therapist's motor noise, mean over joints and dyads, deg.
+fn noise_floor_deg(profiles: &[DyadProfile]) -> f64 {
+    let sd: Vec<f64> = profiles
+        .iter()
+        .flat_map(|p| p.policy.joints.iter().map(|j| j.noise_sd_rad.to_degrees()))
+        .collect();
+    sd.iter().sum::<f64>() / sd.len().max(1) as f64
+}
+
+/// A trial as metrics: labels patient, controller, and joint (1..4) or leg (left, right).
+fn metrics(t: &Trial) -> Vec<Metric> {
+    let m = &t.metrics;
+    let at = |key: &str, v: f64| {
+        Metric::new(key, v)
+            .label("patient", &t.patient)
+            .label("controller", &t.controller)
+    };
+    let mut out = Vec::new();
+    for j in 0..4 {
+        out.push(at(GAIT_KEY, m.gait_rmse_deg[j]).label("joint", j + 1));
+        out.push(at(TORQUE_KEY, m.torque_rms_nm[j]).label("joint", j + 1));
+        out.push(at("closedloop_torque_peak_nm", m.torque_peak_nm[j]).label("joint", j + 1));
+    }
+    for (leg, name) in ["left", "right"].iter().enumerate() {
+        out.push(at("closedloop_peak_knee_flexion_deg", m.peak_knee_flexion_deg[leg]).label("leg", name));
+        out.push(at("closedloop_hip_rom_deg", m.hip_rom_deg[leg]).label("leg", name));
+    }
+    out.push(at("closedloop_step_symmetry", m.step_symmetry));
+    out.push(at("closedloop_bounded", if m.bounded { 1.0 } else { 0.0 }));
+    out.push(at("closedloop_settling_s", m.settling_s));
+    for (event, n) in &t.events {
+        out.push(at("closedloop_events", *n as f64).label("event", event));
+    }
+    out
+}

@@ -1,0 +1,231 @@
+//! The session with the human therapist replaced by a robot controller (issue 22): the loop
+//! the Synthetic Therapist closes on the robot.
+//!
+//! The patient's side is the open-loop simulator's, unchanged: the same intent (gait, impairment,
+//! abnormal strides, stride-to-stride variation, posture drift), the same springs (the block's
+//! K_p against the patient's joint impedance, α = K_p/(K_h + K_p)). The other side is no longer
+//! a body: the patient's exoskeleton renders its spring toward an *anchor*, the controller's
+//! output, so the patient's joint settles at `(1 − α)·intent + α·anchor`. The controller sees
+//! only what the robot sees: the patient exoskeleton's samples on its own jittery clock (the
+//! recording's ticks, drops and duplicates, sensor noise), each arriving after the network's
+//! latency and the node's compute latency; it holds its last anchor between outputs.
+//!
+//! The coupling stays quasi-static, as in the open-loop simulator: within a 1 ms grid step the
+//! joint reaches the impedance-weighted balance of intent and anchor (the damper B acts on the
+//! interaction torque, `K·(anchor − q) + B·(anchor' − q')`, not on the motion). What makes the
+//! loop a loop is time: the anchor is computed from samples milliseconds to 150 ms old, and the
+//! patient's next samples depend on it. A controller that feeds its own errors back therefore
+//! shows up as growing deviation and torque, which the trial's metrics measure.
+
+use crate::dual::Dual;
+use crate::physics::{sample_points, simulate_coupled, Grid, GridPoint, JointStep, OtherSide};
+use crate::profile::DyadProfile;
+use crate::record::{make_ticks, Ticks, PATIENT};
+use crate::rng::{stream, Rng};
+use crate::session::SessionPlan;
+use std::collections::{BTreeMap, VecDeque};
+
+/// One sample of the patient's exoskeleton as the robot receives it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample {
+    /// True time the sample was taken, and the exoskeleton's clock stamp of it, s.
+    pub taken_s: f64,
+    pub stamp_s: f64,
+    /// True time it reached the controller, s.
+    pub arrived_s: f64,
+    /// Joint positions (rad) and velocities (rad/s), patient CORC order.
+    pub position: [f64; 4],
+    pub velocity: [f64; 4],
+}
+
+/// The samples that have reached the controller, oldest first.
+#[derive(Clone, Debug, Default)]
+pub struct Stream {
+    samples: Vec<Sample>,
+}
+
+impl Stream {
+    pub fn latest(&self) -> Option<&Sample> {
+        self.samples.last()
+    }
+
+    /// Patient joint `p` at true time τ, cubic Hermite between the two samples around it
+    /// (the latest one after it); `None` before the first.
+    pub fn at(&self, tau: f64, p: usize) -> Option<Dual> {
+        let i = self.samples.partition_point(|s| s.taken_s <= tau);
+        let a = self.samples.get(i.checked_sub(1)?)?;
+        let Some(b) = self.samples.get(i).filter(|b| b.taken_s > a.taken_s) else {
+            return Some(Dual::new(a.position[p], a.velocity[p]));
+        };
+        let h = b.taken_s - a.taken_s;
+        let u = (tau - a.taken_s) / h;
+        let (u2, u3) = (u * u, u * u * u);
+        let (pa, va, pb, vb) = (a.position[p], a.velocity[p], b.position[p], b.velocity[p]);
+        let v = pa * (2.0 * u3 - 3.0 * u2 + 1.0)
+            + h * va * (u3 - 2.0 * u2 + u)
+            + pb * (-2.0 * u3 + 3.0 * u2)
+            + h * vb * (u3 - u2);
+        let d = (pa * (6.0 * u2 - 6.0 * u)
+            + h * va * (3.0 * u2 - 4.0 * u + 1.0)
+            + pb * (-6.0 * u2 + 6.0 * u)
+            + h * vb * (3.0 * u2 - 2.0 * u))
+            / h;
+        Some(Dual::new(v, d))
+    }
+
+    pub fn len(&self) -> usize {
+        self.samples.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+}
+
+/// A robot controller on the therapist's side of the patient's springs.
+pub trait Controller {
+    /// A sample reached the controller (`stream` already holds it).
+    fn on_sample(&mut self, sample: &Sample, stream: &Stream);
+
+    /// The anchor of therapist joint `step.q`, the spring of patient joint `step.p`, at
+    /// `step.tau`: position and velocity.
+    fn anchor(&mut self, step: &JointStep, stream: &Stream) -> Dual;
+
+    /// Whether the exoskeleton renders the spring at all (`transparent`: no).
+    fn assists(&self) -> bool {
+        true
+    }
+
+    /// What the controller counted (the node's guard events), by name.
+    fn events(&self) -> BTreeMap<String, u64> {
+        BTreeMap::new()
+    }
+}
+
+/// The simulator's own noiseless therapist policy, computed from the robot's samples: the
+/// policy from the patient at t − d as the stream has it, and the therapist body's pull toward
+/// the patient (β) from the latest sample. It validates the loop: it should walk the patient
+/// as the human therapist did.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Oracle;
+
+impl Controller for Oracle {
+    fn on_sample(&mut self, _: &Sample, _: &Stream) {}
+
+    fn anchor(&mut self, s: &JointStep, stream: &Stream) -> Dual {
+        let then = |p: usize| stream.at(s.tau - s.delay_s, p);
+        let (Some(tp), Some(to), Some(now)) = (then(s.p), then(s.other()), stream.at(s.tau, s.p)) else {
+            return s.intent;
+        };
+        (1.0 - s.b) * s.policy_from(tp, to) + s.b * now
+    }
+}
+
+/// No assistance: the exoskeleton renders no spring (K = 0), the floor of help.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Transparent;
+
+impl Controller for Transparent {
+    fn on_sample(&mut self, _: &Sample, _: &Stream) {}
+
+    fn anchor(&mut self, s: &JointStep, _: &Stream) -> Dual {
+        s.intent
+    }
+
+    fn assists(&self) -> bool {
+        false
+    }
+}
+
+/// How samples reach the controller: the session's network latency (mean + exponential, as
+/// the recording's partner messages) plus the node's compute latency.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Latency {
+    pub compute_s: f64,
+}
+
+/// The patient's exoskeleton and the robot's controller, on the other side of the springs.
+struct Robot<'c> {
+    controller: &'c mut dyn Controller,
+    ticks: Ticks,
+    next_tick: usize,
+    rng: Rng,
+    velocity_noise_rad_s: f64,
+    network_s: (f64, f64),
+    compute_s: f64,
+    last_arrival_s: f64,
+    pending: VecDeque<Sample>,
+    stream: Stream,
+}
+
+impl OtherSide for Robot<'_> {
+    fn begin_step(&mut self, tau: f64, points: &[GridPoint]) {
+        // A tick is sampled once the grid holds the points around it.
+        let known_s = points.len() as f64 * Grid::h() - 2.0 * Grid::h();
+        while self.next_tick < self.ticks.tau.len() && self.ticks.tau[self.next_tick] <= known_s {
+            let i = self.next_tick;
+            self.next_tick += 1;
+            let taken_s = self.ticks.tau[i];
+            let mut position = [0.0; 4];
+            let mut velocity = [0.0; 4];
+            for p in 0..4 {
+                let s = sample_points(points, taken_s, |g| g.patient[p]);
+                position[p] = s.v + 1e-4 * self.rng.normal();
+                velocity[p] = s.d + self.velocity_noise_rad_s * self.rng.normal();
+            }
+            let network = self.network_s.0 + self.rng.exponential(self.network_s.1);
+            self.last_arrival_s = self.last_arrival_s.max(taken_s + network + self.compute_s);
+            let sample = Sample {
+                taken_s,
+                stamp_s: self.ticks.clock_us[i] as f64 * 1e-6,
+                arrived_s: self.last_arrival_s,
+                position,
+                velocity,
+            };
+            for _ in 0..self.ticks.copies[i] {
+                self.pending.push_back(sample);
+            }
+        }
+        while self.pending.front().is_some_and(|s| s.arrived_s <= tau) {
+            let s = self.pending.pop_front().expect("a pending sample");
+            self.stream.samples.push(s);
+            self.controller.on_sample(&s, &self.stream);
+        }
+    }
+
+    fn couple(&mut self, s: &JointStep) -> (Dual, Dual) {
+        if !self.controller.assists() {
+            return (s.intent, s.intent);
+        }
+        let anchor = self.controller.anchor(s, &self.stream);
+        ((1.0 - s.a) * s.intent + s.a * anchor, anchor)
+    }
+}
+
+/// A closed-loop trial: the session `plan` of `profile` with `controller` on the other side
+/// of the springs. The grid's `therapist` holds the anchor of each therapist joint (the
+/// patient's own position where the controller renders no spring).
+pub fn closed_loop(
+    seed: u64,
+    profile: &DyadProfile,
+    plan: &SessionPlan,
+    latency: Latency,
+    controller: &mut dyn Controller,
+) -> Grid {
+    let mut robot = Robot {
+        controller,
+        ticks: make_ticks(seed, plan, PATIENT),
+        next_tick: 0,
+        rng: Rng::new(
+            seed,
+            &[stream::CLOSED_LOOP, plan.dyad as u64, plan.session as u64],
+        ),
+        velocity_noise_rad_s: profile.policy.velocity_sensor_noise_rad_s,
+        network_s: plan.latency_s,
+        compute_s: latency.compute_s,
+        last_arrival_s: f64::MIN,
+        pending: VecDeque::new(),
+        stream: Stream::default(),
+    };
+    simulate_coupled(seed, profile, plan, &mut robot)
+}

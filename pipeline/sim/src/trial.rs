@@ -1,0 +1,221 @@
+//! What a closed-loop trial did to the patient (issue 22): the patient's gait against the
+//! reference trial's (the human therapist's, same session and intent), by gait phase; the
+//! knee's peak flexion in swing and the hip's range per stride; step-time symmetry from the
+//! kinematics; the interaction torque; and whether the trial stayed bounded and how fast it
+//! settled after each stiffness change.
+
+use crate::physics::{leg_state, Grid, GRID_HZ};
+use crate::profile::{mirrored, DyadProfile, HIP, KNEE, TEMPLATE_TOE_OFF};
+use crate::session::SessionPlan;
+use serde::{Deserialize, Serialize};
+
+/// Gait-phase bins of the by-phase rMSE.
+pub const PHASE_BINS: usize = 10;
+/// A joint beyond this many degrees from standing means the trial diverged.
+pub const BOUND_DEG: f64 = 120.0;
+/// The window of the torque's moving RMS that the settling time reads, s.
+const SETTLE_WINDOW_S: f64 = 0.5;
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrialMetrics {
+    /// Patient joints (CORC order: left hip, left knee, right hip, right knee) against the
+    /// reference trial, over walking time, deg.
+    pub gait_rmse_deg: [f64; 4],
+    /// The same per gait-phase bin of each joint's leg (heel strike at 0), deg.
+    pub gait_rmse_by_phase_deg: Vec<[f64; 4]>,
+    /// Per leg (left, right), mean over strides: the knee's peak flexion in swing (positive
+    /// degrees of flexion) and the hip's range of motion, deg.
+    pub peak_knee_flexion_deg: [f64; 2],
+    pub hip_rom_deg: [f64; 2],
+    /// Shorter over longer of the mean left→right and right→left step times, from each hip's
+    /// flexion peaks (1 is symmetric).
+    pub step_symmetry: f64,
+    /// Interaction torque K·(anchor − q) + B·(anchor' − q') per patient joint, over the
+    /// trial: RMS and largest magnitude, N·m.
+    pub torque_rms_nm: [f64; 4],
+    pub torque_peak_nm: [f64; 4],
+    /// Every joint stayed finite and within [`BOUND_DEG`] of standing.
+    pub bounded: bool,
+    pub max_abs_deg: f64,
+    /// Mean over stiffness changes of the time the torque's 0.5 s RMS takes to come within
+    /// 10 % of its level over the block's second half, s.
+    pub settling_s: f64,
+}
+
+/// The metrics of trial `grid` against `reference`, both of `plan`.
+pub fn trial_metrics(
+    profile: &DyadProfile,
+    plan: &SessionPlan,
+    grid: &Grid,
+    reference: &Grid,
+) -> TrialMetrics {
+    let n = grid.points.len().min(reference.points.len());
+    let deg = f64::to_degrees;
+    let mut sq = [0.0; 4];
+    let mut count = 0usize;
+    let mut by_phase = vec![([0.0; 4], 0usize); PHASE_BINS];
+    let mut strides: [Vec<(f64, f64, f64, f64)>; 2] = [Vec::new(), Vec::new()];
+    let mut current: [Option<(i64, f64, f64, f64, f64, f64)>; 2] = [None, None];
+    let mut hip_peaks: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+    let (mut torque_sq, mut torque_peak) = ([0.0; 4], [0.0f64; 4]);
+    let mut max_abs = 0.0f64;
+    let mut finite = true;
+    let mut torque_total = Vec::with_capacity(n);
+    for j in 0..n {
+        let tau = j as f64 / GRID_HZ;
+        let (g, r) = (&grid.points[j], &reference.points[j]);
+        let block = plan.block_at(tau);
+        let mut total = 0.0;
+        for p in 0..4 {
+            let q = mirrored(p);
+            let t = block.stiffness_patient_nm_per_rad[p] * (g.therapist[q].v - g.patient[p].v)
+                + block.damping_patient_nms_per_rad[p] * (g.therapist[q].d - g.patient[p].d);
+            torque_sq[p] += t * t;
+            torque_peak[p] = torque_peak[p].max(t.abs());
+            total += t * t;
+            let standing = profile.impairment.standing_rad[p % 2];
+            finite &= g.patient[p].v.is_finite() && t.is_finite();
+            max_abs = max_abs.max(deg((g.patient[p].v - standing).abs()));
+        }
+        torque_total.push(total / 4.0);
+        for leg in 0..2 {
+            let s = leg_state(plan, profile, leg, tau);
+            if !s.walking || s.envelope.v < 0.99 {
+                current[leg] = None;
+                continue;
+            }
+            let psi = s.psi.v.rem_euclid(1.0);
+            let bin = ((psi * PHASE_BINS as f64) as usize).min(PHASE_BINS - 1);
+            for p in [2 * leg, 2 * leg + 1] {
+                let e = deg(g.patient[p].v - r.patient[p].v);
+                sq[p] += e * e;
+                by_phase[bin].0[p] += e * e;
+            }
+            by_phase[bin].1 += 1;
+            if leg == 0 {
+                count += 1;
+            }
+            let (hip, knee) = (deg(g.patient[2 * leg + HIP].v), deg(g.patient[2 * leg + KNEE].v));
+            let k = s.cycle.v.floor() as i64;
+            let swing = psi >= TEMPLATE_TOE_OFF;
+            match &mut current[leg] {
+                Some(c) if c.0 == k => {
+                    if swing {
+                        // Knee flexion is negative in the X2 convention.
+                        c.1 = c.1.max(-knee);
+                    }
+                    c.2 = c.2.max(hip);
+                    c.3 = c.3.min(hip);
+                    if hip > c.4 {
+                        c.4 = hip;
+                        c.5 = tau;
+                    }
+                }
+                c => {
+                    if let Some((_, knee_peak, hip_max, hip_min, _, peak_at)) = c.take() {
+                        strides[leg].push((knee_peak, hip_max - hip_min, peak_at, 0.0));
+                        hip_peaks[leg].push(peak_at);
+                    }
+                    *c = Some((k, if swing { -knee } else { f64::MIN }, hip, hip, hip, tau));
+                }
+            }
+        }
+    }
+    let rmse = |s: f64, n: usize| if n == 0 { 0.0 } else { (s / n as f64).sqrt() };
+    let mean = |v: &[f64]| {
+        if v.is_empty() {
+            0.0
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
+    };
+    let knee: Vec<Vec<f64>> = strides
+        .iter()
+        .map(|s| s.iter().map(|x| x.0).filter(|k| *k > f64::MIN).collect())
+        .collect();
+    let hip: Vec<Vec<f64>> = strides.iter().map(|s| s.iter().map(|x| x.1).collect()).collect();
+    TrialMetrics {
+        gait_rmse_deg: sq.map(|s| rmse(s, count)),
+        gait_rmse_by_phase_deg: by_phase.iter().map(|(s, n)| s.map(|s| rmse(s, *n))).collect(),
+        peak_knee_flexion_deg: [mean(&knee[0]), mean(&knee[1])],
+        hip_rom_deg: [mean(&hip[0]), mean(&hip[1])],
+        step_symmetry: step_symmetry(&hip_peaks),
+        torque_rms_nm: torque_sq.map(|s| rmse(s, n)),
+        torque_peak_nm: torque_peak,
+        bounded: finite && max_abs <= BOUND_DEG,
+        max_abs_deg: max_abs,
+        settling_s: settling_s(plan, &torque_total),
+    }
+}
+
+/// Shorter over longer mean step time, left→right against right→left hip-flexion peaks.
+fn step_symmetry(peaks: &[Vec<f64>; 2]) -> f64 {
+    let mut steps = [Vec::new(), Vec::new()];
+    for (from, to) in [(0usize, 1usize), (1, 0)] {
+        for &t in &peaks[from] {
+            let next = peaks[to].partition_point(|&u| u <= t);
+            if let Some(&u) = peaks[to].get(next) {
+                // A step is under one stride; longer gaps span a pause in walking.
+                if u - t < 2.0 {
+                    steps[from].push(u - t);
+                }
+            }
+        }
+    }
+    let m: Vec<f64> = steps
+        .iter()
+        .map(|s| {
+            if s.is_empty() {
+                f64::NAN
+            } else {
+                s.iter().sum::<f64>() / s.len() as f64
+            }
+        })
+        .collect();
+    let s = m[0].min(m[1]) / m[0].max(m[1]);
+    if s.is_finite() {
+        s
+    } else {
+        0.0
+    }
+}
+
+/// Mean settling time of the torque's moving RMS after each stiffness change; 0 with none.
+fn settling_s(plan: &SessionPlan, torque_sq: &[f64]) -> f64 {
+    let w = (SETTLE_WINDOW_S * GRID_HZ) as usize;
+    let mut moving = vec![0.0; torque_sq.len()];
+    let mut acc = 0.0;
+    for (i, v) in torque_sq.iter().enumerate() {
+        acc += v;
+        if i >= w {
+            acc -= torque_sq[i - w];
+        }
+        moving[i] = (acc.max(0.0) / w.min(i + 1) as f64).sqrt();
+    }
+    let mut times = Vec::new();
+    for (k, block) in plan.blocks.iter().enumerate().skip(1) {
+        let start = (block.start * GRID_HZ) as usize;
+        let end = plan
+            .blocks
+            .get(k + 1)
+            .map_or(moving.len(), |b| (b.start * GRID_HZ) as usize)
+            .min(moving.len());
+        if end <= start + 2 * w {
+            continue;
+        }
+        let mut late: Vec<f64> = moving[(start + end) / 2..end].to_vec();
+        late.sort_by(f64::total_cmp);
+        let level = late[late.len() / 2];
+        // The last time the moving RMS was outside ±10 % of the level, in the block's first half.
+        let settled = (start + w..(start + end) / 2)
+            .rev()
+            .find(|&i| (moving[i] - level).abs() > 0.1 * level.max(1e-9))
+            .map_or(start + w, |i| i + 1);
+        times.push((settled - start) as f64 / GRID_HZ);
+    }
+    if times.is_empty() {
+        0.0
+    } else {
+        times.iter().sum::<f64>() / times.len() as f64
+    }
+}
