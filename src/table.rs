@@ -15,6 +15,10 @@ pub struct Args {
     run: String,
     #[arg(long, value_enum, default_value = "md")]
     format: Format,
+    /// The closed-loop trials instead (the experiment's [closedloop]): per patient and
+    /// controller, gait against the human therapist's trial, torque, stability, guard events.
+    #[arg(long)]
+    closed_loop: bool,
     /// Database of runs: a SQLite file (PATH or sqlite://PATH) or postgres://USER@HOST:PORT/DB.
     #[arg(long, default_value = ".dyad/dyad.sqlite")]
     db: DbLocation,
@@ -32,6 +36,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let store = Store::open_at(&args.db)?;
     let runs = store.runs()?;
+    if args.closed_loop {
+        return closed_loop(&store, &runs, &args);
+    }
     let (id, table) = if args.run == "latest" {
         let mut found = None;
         for r in runs.iter().rev() {
@@ -65,6 +72,43 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             println!("Synthetic Therapist rMSE of run {id} (test windows, whole target windows)\n");
             print!("{}", table.markdown());
         }
+        Format::Csv => print!("{}", table.csv()),
+        Format::Json => println!("{}", table.json()),
+    }
+    Ok(())
+}
+
+/// `dyad table RUN --closed-loop`.
+fn closed_loop(store: &Store, runs: &[dyad_store::RunRow], args: &Args) -> anyhow::Result<()> {
+    let id = match args.run.as_str() {
+        "latest" => runs.iter().rev().find_map(|r| {
+            matches!(dyad_runner::run_closed_loop(store, r.id), Ok(Some(Some(_)))).then_some(r.id)
+        }),
+        run => Some(
+            run.parse()
+                .map_err(|_| anyhow::anyhow!("RUN must be a run id or `latest`, not {run:?}"))?,
+        ),
+    }
+    .ok_or_else(|| {
+        anyhow::anyhow!(
+            "no run in {} has closed-loop trials: add [closedloop] to the experiment",
+            args.db.display()
+        )
+    })?;
+    let table = dyad_runner::run_closed_loop(store, id)?
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "run {id} not found in {} (dyad status lists the runs)",
+                args.db.display()
+            )
+        })?
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "run {id} has no closed-loop trials (the experiment needs [closedloop], after [lstm])"
+            )
+        })?;
+    match args.format {
+        Format::Md => print!("{}", table.markdown()),
         Format::Csv => print!("{}", table.csv()),
         Format::Json => println!("{}", table.json()),
     }

@@ -83,6 +83,25 @@ fn queue_run_table_register_promote_and_download_over_http() {
     ] {
         assert!(md.contains(want), "{want:?} not in {md}");
     }
+    // The closed-loop trials (issue 22): every controller for every patient, as the CLI prints.
+    let closed = server.get(&format!("/api/v1/runs/{run}/closed-loop?format=md"));
+    assert_eq!(closed.status, 200, "{}", closed.text());
+    let closed = closed.text();
+    for patient in (1..=8).map(|k| format!("PT{k}")).chain(["mean".into()]) {
+        for controller in ["human", "oracle", "st_known", "st_novel", "transparent"] {
+            let row = format!("| {patient} | {controller} |");
+            assert!(closed.contains(&row), "{row:?} not in {closed}");
+        }
+    }
+    assert!(!closed.contains("**no**"), "a trial left its bounds: {closed}");
+    let cli_closed = stdout(&dyad(&[
+        "table",
+        &run.to_string(),
+        "--closed-loop",
+        "--db",
+        db.to_str().unwrap(),
+    ]));
+    assert_eq!(cli_closed, closed);
     let rmse = server
         .get(&format!("/api/v1/runs/{run}/metrics?key=st_rmse&fold=all"))
         .json();

@@ -115,6 +115,7 @@ pub fn router(state: AppState) -> Router {
         .route("/api/v1/runs/{id}/cancel", post(runs::cancel))
         .route("/api/v1/runs/{id}/metrics", get(metrics::list))
         .route("/api/v1/runs/{id}/table", get(table::get))
+        .route("/api/v1/runs/{id}/closed-loop", get(table::closed_loop))
         .route("/api/v1/runs/{id}/artifacts", get(artifacts::list))
         .route("/api/v1/compare", get(compare::get))
         .route("/api/v1/artifacts/{hash}", get(artifacts::tar))

@@ -53,6 +53,13 @@ pub const ROUTES: &[Route] = &[
         query: &[("format", "string", "json (default), csv or md")],
         body: None,
     },
+    Route {
+        method: "get",
+        path: "/api/v1/runs/{id}/closed-loop",
+        summary: "The closed-loop trials of a run: per patient and controller, gait against the human therapist's trial, torque, stability, guard events (the numbers of `dyad table --closed-loop`)",
+        query: &[("format", "string", "json (default), csv or md")],
+        body: None,
+    },
     Route { method: "get", path: "/api/v1/runs/{id}/artifacts", summary: "A run's artifacts and their files, with content types and URLs", query: &[], body: None },
     Route {
         method: "get",

@@ -46,12 +46,8 @@ pub struct TableQuery {
     format: Option<String>,
 }
 
-pub async fn get(
-    State(s): State<AppState>,
-    Path(id): Path<String>,
-    Query(q): Query<TableQuery>,
-) -> Result<Response, ApiError> {
-    let id = run_id(&id)?;
+/// `json` (default), `csv` or `md`: the format and its content type.
+fn format_of(q: TableQuery) -> Result<(String, &'static str), ApiError> {
     let format = q.format.unwrap_or_else(|| "json".into());
     let content_type = match format.as_str() {
         "json" => "application/json",
@@ -64,11 +60,48 @@ pub async fn get(
             ))
         }
     };
+    Ok((format, content_type))
+}
+
+pub async fn get(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    Query(q): Query<TableQuery>,
+) -> Result<Response, ApiError> {
+    let id = run_id(&id)?;
+    let (format, content_type) = format_of(q)?;
     let table = table_of(&s, id).await?;
     let body = match format.as_str() {
         "json" => table.json(),
         "csv" => table.csv(),
         _ => table.markdown(),
+    };
+    Ok(([(header::CONTENT_TYPE, content_type)], body).into_response())
+}
+
+/// `GET /api/v1/runs/{id}/closed-loop?format=json|csv|md` (issue 22): the closed-loop trials'
+/// table, built by the runner's own code (`dyad table --closed-loop`).
+pub async fn closed_loop(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    Query(q): Query<TableQuery>,
+) -> Result<Response, ApiError> {
+    let id = run_id(&id)?;
+    let (format, content_type) = format_of(q)?;
+    let t = s
+        .db(move |c| dyad_runner::run_closed_loop(&c.store, id).map_err(ApiError::from))
+        .await?
+        .ok_or_else(|| crate::runs::not_found(id))?
+        .ok_or_else(|| {
+            ApiError::not_found(
+                "no_closed_loop",
+                format!("run {id} has no closed-loop trials yet (the experiment needs [closedloop], and they run after [package])"),
+            )
+        })?;
+    let body = match format.as_str() {
+        "json" => t.json(),
+        "csv" => t.csv(),
+        _ => t.markdown(),
     };
     Ok(([(header::CONTENT_TYPE, content_type)], body).into_response())
 }

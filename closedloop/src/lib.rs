@@ -14,5 +14,5 @@ mod stage;
 
 pub use error::ClosedLoopError;
 pub use job::ClosedLoopJob;
-pub use st::SyntheticTherapist;
-pub use stage::{closedloop_stage, Trial, Trials, GAIT_KEY, TORQUE_KEY, TRIALS_FILE};
+pub use st::{Kernel, SyntheticTherapist};
+pub use stage::{closedloop_stage, Scenario, Trial, Trials, GAIT_KEY, TORQUE_KEY, TRIALS_FILE};

@@ -6,25 +6,75 @@
 use dyad_formats::ros2::JOINT_NAMES;
 use dyad_kernel::NativeLstm;
 use dyad_node::msg::{Header, JointState, Time};
-use dyad_node::{Engine, Layout, NodeError, Params};
+use dyad_node::{Engine, Layout, NodeError, Params, Predictor};
 use dyad_sim::closed_loop::{Controller, Sample, Stream};
 use dyad_sim::dual::Dual;
 use dyad_sim::physics::JointStep;
 use std::collections::BTreeMap;
 use std::time::Duration;
 
+/// The fold's kernel, or the same kernel with every output's sign flipped: a deliberately
+/// wrong model, for the guard to contain.
+pub struct Kernel {
+    pub native: NativeLstm,
+    pub flipped: bool,
+}
+
+impl Predictor for Kernel {
+    fn predict(&mut self, window: &[f32]) -> Result<Vec<f32>, String> {
+        let mut y = self.native.predict(window)?;
+        self.flip(&mut y);
+        Ok(y)
+    }
+
+    fn predict_row_into(
+        &mut self,
+        window: &[f32],
+        row: usize,
+        out: &mut [f32; 8],
+    ) -> Option<Result<(), String>> {
+        let r = self.native.predict_row_into(window, row, out)?;
+        self.flip(out);
+        Some(r)
+    }
+
+    fn predict_rows_into(
+        &mut self,
+        window: &[f32],
+        first: usize,
+        out: &mut [f32],
+    ) -> Option<Result<(), String>> {
+        let r = self.native.predict_rows_into(window, first, out)?;
+        self.flip(out);
+        Some(r)
+    }
+
+    fn kernel(&self) -> String {
+        self.native.kernel()
+    }
+}
+
+impl Kernel {
+    fn flip(&self, y: &mut [f32]) {
+        if self.flipped {
+            y.iter_mut().for_each(|v| *v = -*v);
+        }
+    }
+}
+
 pub struct SyntheticTherapist {
-    engine: Engine<NativeLstm>,
+    engine: Engine<Kernel>,
     /// The latest guarded therapist state: positions then velocities, therapist joint order.
     anchor: Option<[f64; 8]>,
     msg: JointState,
+    limits: dyad_node::Limits,
 }
 
 impl SyntheticTherapist {
     /// The node's engine on `kernel` with its default parameters at `horizon`, for a model
     /// whose output row `newest_row` predicts the newest input's time, at `rate_hz`.
     pub fn new(
-        kernel: NativeLstm,
+        kernel: Kernel,
         newest_row: usize,
         rate_hz: f64,
         horizon: usize,
@@ -41,6 +91,7 @@ impl SyntheticTherapist {
         };
         let valid = params.validate(&layout)?;
         Ok(SyntheticTherapist {
+            limits: valid.limits.clone(),
             engine: Engine::new(kernel, layout, &valid),
             anchor: None,
             msg: JointState {
@@ -55,6 +106,11 @@ impl SyntheticTherapist {
 }
 
 impl SyntheticTherapist {
+    /// The guard's limits: every anchor stays within their position range.
+    pub fn limits(&self) -> &dyad_node::Limits {
+        &self.limits
+    }
+
     /// A patient's output correction (`affine`, `offset`), applied as the node applies it.
     pub fn set_correction(&mut self, c: dyad_calibration::Correction) {
         self.engine.set_correction(Some(c));

@@ -5,13 +5,15 @@
 //! that never saw them (`st_novel`), each with the patient's calibration where the calibrate
 //! stage fitted one of the bundle's method.
 
-use crate::st::SyntheticTherapist;
+use crate::st::{Kernel, SyntheticTherapist};
 use crate::{ClosedLoopError, ClosedLoopJob};
 use dyad_calibrate::Calibrations;
 use dyad_kernel::{LstmWeights, NativeLstm};
 use dyad_params::calibrate::CalibrationMethod;
 use dyad_params::closedloop::ControllerKind;
-use dyad_sim::closed_loop::{closed_loop, Controller, Latency, Oracle, Transparent};
+use dyad_sim::closed_loop::{
+    closed_loop, closed_loop_with, Controller, FaultWindows, InputFault, Latency, Oracle, Transparent,
+};
 use dyad_sim::physics::{simulate_grid, Grid};
 use dyad_sim::profile::DyadProfile;
 use dyad_sim::session::SessionPlan;
@@ -45,6 +47,61 @@ pub struct Trial {
     /// The node's guard events (st only).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub events: BTreeMap<String, u64>,
+    /// St only: every anchor stayed within the guard's position limits.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub within_limits: Option<bool>,
+}
+
+/// A fault scenario of the Synthetic Therapist's trials.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Scenario {
+    Input(InputFault),
+    /// Every output's sign flipped.
+    WrongModel,
+}
+
+const SCENARIOS: [Option<Scenario>; 5] = [
+    None,
+    Some(Scenario::Input(InputFault::NanBurst)),
+    Some(Scenario::Input(InputFault::Stall)),
+    Some(Scenario::Input(InputFault::LatencySpike)),
+    Some(Scenario::WrongModel),
+];
+
+impl Scenario {
+    pub fn name(self) -> &'static str {
+        match self {
+            Scenario::Input(f) => f.name(),
+            Scenario::WrongModel => "wrong_model",
+        }
+    }
+
+    /// The input fault's windows: 10 s into the trial and every 10 s after, 0.1 s of NaNs, a
+    /// 0.3 s stall (past the node's stale timeout), 1 s of late samples.
+    fn input(self) -> Option<FaultWindows> {
+        let Scenario::Input(fault) = self else {
+            return None;
+        };
+        let length_s = match fault {
+            InputFault::NanBurst => 0.1,
+            InputFault::Stall => 0.3,
+            InputFault::LatencySpike => 1.0,
+        };
+        Some(FaultWindows {
+            fault,
+            from_s: 10.0,
+            to_s: 10.0 + length_s,
+            every_s: 10.0,
+        })
+    }
+}
+
+/// Every anchor position within the guard's limits (a hair of slack for the f32 outputs).
+fn within(m: &TrialMetrics, limits: &dyad_node::Limits) -> bool {
+    (0..4).all(|q| {
+        m.anchor_min_rad[q] >= limits.position_min_rad[q] - 1e-6
+            && m.anchor_max_rad[q] <= limits.position_max_rad[q] + 1e-6
+    })
 }
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -106,6 +163,7 @@ pub fn closedloop_stage(
             calibration: None,
             metrics: trial_metrics(profile, &plan, grid, &human),
             events: BTreeMap::new(),
+            within_limits: None,
         };
         let latency = Latency {
             compute_s: job.params.compute_latency_ms * 1e-3,
@@ -121,14 +179,34 @@ pub fn closedloop_stage(
                         let Some(dir) = io.optional(&format!("fold_{fold}")) else {
                             continue;
                         };
-                        let (mut st, calibration) =
-                            synthetic_therapist(job, &set, dir, (&fold, &patient), calibrations.as_ref())?;
-                        let grid = run(&mut st);
-                        let mut t = trial(label, &grid);
-                        t.fold = Some(fold);
-                        t.calibration = calibration;
-                        t.events = st.events();
-                        out.trials.push(t);
+                        let faults: &[Option<Scenario>] = if job.params.faults && label == "st_known" {
+                            &SCENARIOS
+                        } else {
+                            &[None]
+                        };
+                        for scenario in faults {
+                            let wrong = *scenario == Some(Scenario::WrongModel);
+                            let (mut st, calibration) = synthetic_therapist(
+                                job,
+                                &set,
+                                dir,
+                                (&fold, &patient),
+                                calibrations.as_ref(),
+                                wrong,
+                            )?;
+                            let input = scenario.and_then(Scenario::input);
+                            let grid = closed_loop_with(sim.seed, (profile, &plan), latency, input, &mut st);
+                            let name = match scenario {
+                                Some(s) => format!("{label}+{}", s.name()),
+                                None => label.to_string(),
+                            };
+                            let mut t = trial(&name, &grid);
+                            t.fold = Some(fold.clone());
+                            t.calibration = calibration;
+                            t.events = st.events();
+                            t.within_limits = Some(within(&t.metrics, st.limits()));
+                            out.trials.push(t);
+                        }
                     }
                 }
             }
@@ -141,6 +219,7 @@ pub fn closedloop_stage(
             why: "the Synthetic Therapist's known-patient trials run the all-dyads model",
         });
     }
+    sink.metric(Metric::new("closedloop_noise_floor_deg", out.noise_floor_deg));
     for t in &out.trials {
         for m in metrics(t) {
             sink.metric(m);
@@ -162,6 +241,7 @@ fn synthetic_therapist(
     dir: &Path,
     (fold, patient): (&str, &str),
     calibrations: Option<&Calibrations>,
+    flipped: bool,
 ) -> Result<(SyntheticTherapist, Option<String>), ClosedLoopError> {
     let mut weights: LstmWeights = dyad_lstm::TrainedLstm::load(dir)?.native_weights()?;
     let entry = calibrations.filter(|_| job.params.calibrated).and_then(|c| {
@@ -177,12 +257,11 @@ fn synthetic_therapist(
     }
     let newest = usize::try_from(-set.params.target_offset)
         .map_err(|_| ClosedLoopError::Job("windows.target_offset above 0".into()))?;
-    let mut st = SyntheticTherapist::new(
-        NativeLstm::new(&weights)?,
-        newest,
-        set.rate_hz,
-        job.params.horizon,
-    )?;
+    let kernel = Kernel {
+        native: NativeLstm::new(&weights)?,
+        flipped,
+    };
+    let mut st = SyntheticTherapist::new(kernel, newest, set.rate_hz, job.params.horizon)?;
     if let Some(e) = entry.filter(|e| e.correction.method != CalibrationMethod::Heads) {
         st.set_correction(e.correction.clone());
     }
@@ -219,6 +298,9 @@ fn metrics(t: &Trial) -> Vec<Metric> {
     out.push(at("closedloop_step_symmetry", m.step_symmetry));
     out.push(at("closedloop_bounded", if m.bounded { 1.0 } else { 0.0 }));
     out.push(at("closedloop_settling_s", m.settling_s));
+    if let Some(w) = t.within_limits {
+        out.push(at("closedloop_within_limits", if w { 1.0 } else { 0.0 }));
+    }
     for (event, n) in &t.events {
         out.push(at("closedloop_events", *n as f64).label("event", event));
     }

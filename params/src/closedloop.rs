@@ -59,6 +59,11 @@ pub struct ClosedLoopParams {
     /// calibrate stage fitted one.
     #[serde(default = "default_calibrated")]
     pub calibrated: bool,
+    /// Also run the all-dyads Synthetic Therapist on every patient under each fault: NaN
+    /// bursts, a stalled input, a 20 ms latency spike (each 10 s into the trial and every 10 s
+    /// after), and a deliberately wrong model (every output's sign flipped).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub faults: bool,
 }
 
 fn default_minutes() -> f64 {
@@ -89,6 +94,7 @@ impl Default for ClosedLoopParams {
             horizon: default_horizon(),
             compute_latency_ms: default_latency_ms(),
             calibrated: default_calibrated(),
+            faults: false,
         }
     }
 }

@@ -5,6 +5,7 @@
 //! Both happen before anything runs.
 
 use dyad_params::calibrate::CalibrateParams;
+use dyad_params::closedloop::ClosedLoopParams;
 use dyad_params::forcefield::ForcefieldParams;
 use dyad_params::gmm::GmmStage;
 use dyad_params::ingest::IngestParams;
@@ -66,6 +67,8 @@ pub struct Experiment {
     /// Per-patient calibration of the folds (issue 21).
     pub calibrate: Option<CalibrateParams>,
     pub package: Option<PackageParams>,
+    /// Closed-loop trials on the simulated patients (issue 22).
+    pub closedloop: Option<ClosedLoopParams>,
     /// Where the jobs run (default: child processes of the runner).
     #[serde(default)]
     pub executor: crate::executor::ExecutorConfig,
@@ -140,7 +143,7 @@ impl Experiment {
             }
         }
         // Each table needs the one it reads from.
-        let needs: [(&str, bool, bool, &str); 9] = [
+        let needs: [(&str, bool, bool, &str); 10] = [
             (
                 "segment",
                 self.segment.is_some(),
@@ -195,6 +198,12 @@ impl Experiment {
                 self.lstm.is_some(),
                 "add an [lstm] table: the package ships one of its folds",
             ),
+            (
+                "closedloop",
+                self.closedloop.is_some(),
+                self.lstm.is_some() && self.dataset.simulate.is_some(),
+                "add an [lstm] table and a [dataset.simulate] dataset: the trials walk the simulated patients with the folds' models",
+            ),
         ];
         for (table, given, has_input, fix) in needs {
             if given && !has_input {
@@ -219,6 +228,7 @@ impl Experiment {
             ("lstm", self.lstm.as_ref().map(|t| t.check())),
             ("calibrate", self.calibrate.as_ref().map(|t| t.check())),
             ("package", self.package.as_ref().map(|t| t.check())),
+            ("closedloop", self.closedloop.as_ref().map(|t| t.check())),
         ];
         for (section, checked) in checks {
             if let Some(r) = checked {

@@ -22,7 +22,7 @@ mod slurm;
 mod slurm_exec;
 mod spec;
 
-pub use dyad_table::{st_table, BaselineTable, RowBand, StTable, TableRow};
+pub use dyad_table::{st_table, BaselineTable, ClosedLoopTable, RowBand, StTable, TableRow};
 pub use exec::{run_plan, JobOutcome, JobState, RunError, RunEvent, RunOptions, RunSummary};
 pub use executor::{Executor, ExecutorConfig, ExecutorKind, Resources, SlurmConfig, SlurmResources};
 pub use experiment::{Dataset, Experiment, ExperimentError};
@@ -30,6 +30,6 @@ pub use lease::{keep_lease_while, watch_cancel, Watched};
 pub use plan::{hash_folder, plan, ContentHash, PlannedJob, Stage};
 pub use provenance::{provenance, BuildInfo};
 pub use record::Recorder;
-pub use run_table::{run_table, RunTable};
+pub use run_table::{run_closed_loop, run_table, RunTable};
 pub use slurm::cluster_is_up as slurm_cluster_is_up;
 pub use spec::{JobSpec, Metric, Progress};

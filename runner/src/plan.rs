@@ -26,10 +26,11 @@ pub enum Stage {
     Calibrate,
     Evaluate,
     Package,
+    ClosedLoop,
 }
 
 impl Stage {
-    pub const ALL: [Stage; 13] = [
+    pub const ALL: [Stage; 14] = [
         Stage::Simulate,
         Stage::Ingest,
         Stage::Sync,
@@ -43,6 +44,7 @@ impl Stage {
         Stage::Calibrate,
         Stage::Evaluate,
         Stage::Package,
+        Stage::ClosedLoop,
     ];
 
     pub fn name(self) -> &'static str {
@@ -60,6 +62,7 @@ impl Stage {
             Stage::Calibrate => "calibrate",
             Stage::Evaluate => "evaluate",
             Stage::Package => "package",
+            Stage::ClosedLoop => "closedloop",
         }
     }
 
@@ -349,6 +352,39 @@ pub fn plan(e: &Experiment) -> std::io::Result<Vec<PlannedJob>> {
                 deps.push(("calibrate".into(), c));
             }
             push_job(&mut jobs, Stage::Package, params, deps);
+        }
+        if let (Some(c), Some(sim)) = (&e.closedloop, &e.dataset.simulate) {
+            let package = e.package.clone().unwrap_or_default();
+            let mut params = serde_json::to_value(c).expect("closedloop params serialise");
+            let o = params.as_object_mut().expect("an object");
+            o.insert(
+                "simulate".into(),
+                serde_json::to_value(sim).expect("simulate params serialise"),
+            );
+            o.insert("dyads".into(), serde_json::json!(dyads));
+            o.insert(
+                "calibration_method".into(),
+                serde_json::json!(package.calibration_method),
+            );
+            o.insert(
+                "calibration_seconds".into(),
+                serde_json::json!(package.calibration_seconds),
+            );
+            // Every fold but identity (its model is for one patient's bundle), the windows
+            // (the model's rate and rows), the calibrations; after the package stage, which
+            // checks what the robot would run.
+            let mut deps: Vec<(String, usize)> = fold_jobs
+                .iter()
+                .filter(|(n, _)| n != "identity")
+                .map(|(n, i)| (format!("fold_{n}"), *i))
+                .collect();
+            deps.push(("windows".into(), windows));
+            for (name, stage) in [("calibrate", Stage::Calibrate), ("package", Stage::Package)] {
+                if let Some(i) = jobs.iter().position(|j| j.stage == stage) {
+                    deps.push((name.into(), i));
+                }
+            }
+            push_job(&mut jobs, Stage::ClosedLoop, params, deps);
         }
     }
     Ok(jobs)

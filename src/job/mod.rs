@@ -95,5 +95,10 @@ pub fn run(spec_path: &Path) -> anyhow::Result<()> {
         Stage::Package => call(&spec, PackageParams::validate, |p, io, sink| {
             dyad_package::package_stage(p, io, &robot::Node, sink)
         }),
+        Stage::ClosedLoop => call(
+            &spec,
+            dyad_closedloop::ClosedLoopJob::validate,
+            dyad_closedloop::closedloop_stage,
+        ),
     }
 }

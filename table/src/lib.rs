@@ -7,6 +7,9 @@
 use serde::Serialize;
 use std::collections::BTreeMap;
 
+mod closed_loop;
+pub use closed_loop::{closed_loop_table, ClosedLoopRow, ClosedLoopTable, CLOSED_LOOP_KEYS};
+
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TableRow {
     pub fold: String,

@@ -144,6 +144,47 @@ pub struct Latency {
     pub compute_s: f64,
 }
 
+/// What can go wrong between the patient's exoskeleton and the controller, for a while.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum InputFault {
+    /// Every sample taken in the window carries NaN positions and velocities.
+    NanBurst,
+    /// No sample taken in the window ever arrives (the stream stalls, then resumes).
+    Stall,
+    /// Samples taken in the window arrive [`LATENCY_SPIKE_S`] late.
+    LatencySpike,
+}
+
+/// The extra delay of [`InputFault::LatencySpike`], s.
+pub const LATENCY_SPIKE_S: f64 = 0.020;
+
+impl InputFault {
+    pub const ALL: [InputFault; 3] = [InputFault::NanBurst, InputFault::Stall, InputFault::LatencySpike];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            InputFault::NanBurst => "nan_burst",
+            InputFault::Stall => "stall",
+            InputFault::LatencySpike => "latency_spike",
+        }
+    }
+}
+
+/// A fault over true times `from_s..to_s`, repeated every `every_s` seconds of the trial.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FaultWindows {
+    pub fault: InputFault,
+    pub from_s: f64,
+    pub to_s: f64,
+    pub every_s: f64,
+}
+
+impl FaultWindows {
+    fn covers(&self, tau: f64) -> bool {
+        tau >= self.from_s && (tau - self.from_s).rem_euclid(self.every_s) < self.to_s - self.from_s
+    }
+}
+
 /// The patient's exoskeleton and the robot's controller, on the other side of the springs.
 struct Robot<'c> {
     controller: &'c mut dyn Controller,
@@ -156,6 +197,7 @@ struct Robot<'c> {
     last_arrival_s: f64,
     pending: VecDeque<Sample>,
     stream: Stream,
+    fault: Option<FaultWindows>,
 }
 
 impl OtherSide for Robot<'_> {
@@ -173,7 +215,17 @@ impl OtherSide for Robot<'_> {
                 position[p] = s.v + 1e-4 * self.rng.normal();
                 velocity[p] = s.d + self.velocity_noise_rad_s * self.rng.normal();
             }
-            let network = self.network_s.0 + self.rng.exponential(self.network_s.1);
+            let mut network = self.network_s.0 + self.rng.exponential(self.network_s.1);
+            let fault = self.fault.filter(|f| f.covers(taken_s)).map(|f| f.fault);
+            match fault {
+                Some(InputFault::Stall) => continue,
+                Some(InputFault::NanBurst) => {
+                    position = [f64::NAN; 4];
+                    velocity = [f64::NAN; 4];
+                }
+                Some(InputFault::LatencySpike) => network += LATENCY_SPIKE_S,
+                None => {}
+            }
             self.last_arrival_s = self.last_arrival_s.max(taken_s + network + self.compute_s);
             let sample = Sample {
                 taken_s,
@@ -212,6 +264,17 @@ pub fn closed_loop(
     latency: Latency,
     controller: &mut dyn Controller,
 ) -> Grid {
+    closed_loop_with(seed, (profile, plan), latency, None, controller)
+}
+
+/// [`closed_loop`] with `fault` on the controller's input.
+pub fn closed_loop_with(
+    seed: u64,
+    (profile, plan): (&DyadProfile, &SessionPlan),
+    latency: Latency,
+    fault: Option<FaultWindows>,
+    controller: &mut dyn Controller,
+) -> Grid {
     let mut robot = Robot {
         controller,
         ticks: make_ticks(seed, plan, PATIENT),
@@ -226,6 +289,7 @@ pub fn closed_loop(
         last_arrival_s: f64::MIN,
         pending: VecDeque::new(),
         stream: Stream::default(),
+        fault,
     };
     simulate_coupled(seed, profile, plan, &mut robot)
 }

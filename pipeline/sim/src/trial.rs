@@ -34,6 +34,10 @@ pub struct TrialMetrics {
     /// trial: RMS and largest magnitude, N·m.
     pub torque_rms_nm: [f64; 4],
     pub torque_peak_nm: [f64; 4],
+    /// The anchor's range per therapist joint over the trial, rad (what the other side
+    /// commanded; the patient's own position where no spring is rendered).
+    pub anchor_min_rad: [f64; 4],
+    pub anchor_max_rad: [f64; 4],
     /// Every joint stayed finite and within [`BOUND_DEG`] of standing.
     pub bounded: bool,
     pub max_abs_deg: f64,
@@ -61,6 +65,7 @@ pub fn trial_metrics(
     let mut max_abs = 0.0f64;
     let mut finite = true;
     let mut torque_total = Vec::with_capacity(n);
+    let (mut anchor_min, mut anchor_max) = ([f64::INFINITY; 4], [f64::NEG_INFINITY; 4]);
     for j in 0..n {
         let tau = j as f64 / GRID_HZ;
         let (g, r) = (&grid.points[j], &reference.points[j]);
@@ -70,6 +75,8 @@ pub fn trial_metrics(
             let q = mirrored(p);
             let t = block.stiffness_patient_nm_per_rad[p] * (g.therapist[q].v - g.patient[p].v)
                 + block.damping_patient_nms_per_rad[p] * (g.therapist[q].d - g.patient[p].d);
+            anchor_min[q] = anchor_min[q].min(g.therapist[q].v);
+            anchor_max[q] = anchor_max[q].max(g.therapist[q].v);
             torque_sq[p] += t * t;
             torque_peak[p] = torque_peak[p].max(t.abs());
             total += t * t;
@@ -142,6 +149,8 @@ pub fn trial_metrics(
         step_symmetry: step_symmetry(&hip_peaks),
         torque_rms_nm: torque_sq.map(|s| rmse(s, n)),
         torque_peak_nm: torque_peak,
+        anchor_min_rad: anchor_min,
+        anchor_max_rad: anchor_max,
         bounded: finite && max_abs <= BOUND_DEG,
         max_abs_deg: max_abs,
         settling_s: settling_s(plan, &torque_total),
