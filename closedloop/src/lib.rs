@@ -15,4 +15,4 @@ mod stage;
 pub use error::ClosedLoopError;
 pub use job::ClosedLoopJob;
 pub use st::{Kernel, SyntheticTherapist};
-pub use stage::{closedloop_stage, Scenario, Trial, Trials, GAIT_KEY, TORQUE_KEY, TRIALS_FILE};
+pub use stage::{closedloop_stage, Scenario, Trial, Trials, GAIT_KEY, SCENARIOS, TORQUE_KEY, TRIALS_FILE};

@@ -23,6 +23,7 @@ use dyad_windows::WindowSet;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
+use std::time::Instant;
 
 /// Every trial's metrics, in the stage's output folder.
 pub const TRIALS_FILE: &str = "closedloop.json";
@@ -50,6 +51,9 @@ pub struct Trial {
     /// St only: every anchor stayed within the guard's position limits.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub within_limits: Option<bool>,
+    /// Wall-clock seconds the trial took on one core (not a metric: tables stay reproducible).
+    #[serde(default)]
+    pub wall_s: f64,
 }
 
 /// A fault scenario of the Synthetic Therapist's trials.
@@ -60,7 +64,7 @@ pub enum Scenario {
     WrongModel,
 }
 
-const SCENARIOS: [Option<Scenario>; 5] = [
+pub const SCENARIOS: [Option<Scenario>; 5] = [
     None,
     Some(Scenario::Input(InputFault::NanBurst)),
     Some(Scenario::Input(InputFault::Stall)),
@@ -78,7 +82,7 @@ impl Scenario {
 
     /// The input fault's windows: 10 s into the trial and every 10 s after, 0.1 s of NaNs, a
     /// 0.3 s stall (past the node's stale timeout), 1 s of late samples.
-    fn input(self) -> Option<FaultWindows> {
+    pub fn input(self) -> Option<FaultWindows> {
         let Scenario::Input(fault) = self else {
             return None;
         };
@@ -164,12 +168,14 @@ pub fn closedloop_stage(
             metrics: trial_metrics(profile, &plan, grid, &human),
             events: BTreeMap::new(),
             within_limits: None,
+            wall_s: 0.0,
         };
         let latency = Latency {
             compute_s: job.params.compute_latency_ms * 1e-3,
         };
         let run = |c: &mut dyn Controller| closed_loop(sim.seed, profile, &plan, latency, c);
         for kind in &job.params.controllers {
+            let started = Instant::now();
             match kind {
                 ControllerKind::Human => out.trials.push(trial("human", &human)),
                 ControllerKind::Oracle => out.trials.push(trial("oracle", &run(&mut Oracle))),
@@ -185,6 +191,7 @@ pub fn closedloop_stage(
                             &[None]
                         };
                         for scenario in faults {
+                            let started = Instant::now();
                             let wrong = *scenario == Some(Scenario::WrongModel);
                             let (mut st, calibration) = synthetic_therapist(
                                 job,
@@ -205,10 +212,14 @@ pub fn closedloop_stage(
                             t.calibration = calibration;
                             t.events = st.events();
                             t.within_limits = Some(within(&t.metrics, st.limits()));
+                            t.wall_s = started.elapsed().as_secs_f64();
                             out.trials.push(t);
                         }
                     }
                 }
+            }
+            if let Some(t) = out.trials.last_mut().filter(|t| t.wall_s == 0.0) {
+                t.wall_s = started.elapsed().as_secs_f64();
             }
         }
     }
