@@ -16,8 +16,13 @@ use std::path::PathBuf;
 const SEED: u64 = 11;
 
 fn authors_weights() -> dyad_kernel::LstmWeights {
-    let file = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/models/authors/stacked_future_model.pt");
-    assert!(file.exists(), "{} is missing (shared/ must sit beside the repository)", file.display());
+    let file =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/models/authors/stacked_future_model.pt");
+    assert!(
+        file.exists(),
+        "{} is missing (shared/ must sit beside the repository)",
+        file.display()
+    );
     dyad_torchscript::authors_weights(&dyad_torchscript::Model::load(&file).unwrap()).unwrap()
 }
 
@@ -29,8 +34,16 @@ fn every_fault_ends_within_limits_and_the_guard_says_what_it_did() {
     // 25 s: every input fault strikes twice (10 s in, then every 10 s).
     let plan = SessionPlan::draw(SEED, &profile, 0, 4, 25.0 / 60.0 + 0.6);
     let human = simulate_grid(SEED, &profile, &plan);
-    let k_max = plan.blocks.iter().flat_map(|b| b.stiffness_patient_nm_per_rad).fold(0.0, f64::max);
-    let b_max = plan.blocks.iter().flat_map(|b| b.damping_patient_nms_per_rad).fold(0.0, f64::max);
+    let k_max = plan
+        .blocks
+        .iter()
+        .flat_map(|b| b.stiffness_patient_nm_per_rad)
+        .fold(0.0, f64::max);
+    let b_max = plan
+        .blocks
+        .iter()
+        .flat_map(|b| b.damping_patient_nms_per_rad)
+        .fold(0.0, f64::max);
     for scenario in SCENARIOS {
         let kernel = Kernel {
             native: NativeLstm::new(&weights).unwrap(),
@@ -51,7 +64,8 @@ fn every_fault_ends_within_limits_and_the_guard_says_what_it_did() {
         assert!(m.bounded, "{name}: {m:?}");
         for q in 0..4 {
             assert!(
-                m.anchor_min_rad[q] >= limits.position_min_rad[q] - 1e-6 && m.anchor_max_rad[q] <= limits.position_max_rad[q] + 1e-6,
+                m.anchor_min_rad[q] >= limits.position_min_rad[q] - 1e-6
+                    && m.anchor_max_rad[q] <= limits.position_max_rad[q] + 1e-6,
                 "{name}: joint {q} anchors {}..{} outside {}..{}",
                 m.anchor_min_rad[q],
                 m.anchor_max_rad[q],
@@ -61,7 +75,9 @@ fn every_fault_ends_within_limits_and_the_guard_says_what_it_did() {
         }
         // What the limits allow: the spring across the whole range, the damper at the
         // velocity clamp and at the patient's fastest.
-        let span = (0..4).map(|q| limits.position_max_rad[q] - limits.position_min_rad[q]).fold(0.0, f64::max);
+        let span = (0..4)
+            .map(|q| limits.position_max_rad[q] - limits.position_min_rad[q])
+            .fold(0.0, f64::max);
         let speed = limits.velocity_max_rad_s.iter().fold(0.0f64, |a, v| a.max(*v));
         let allowed = k_max * span + b_max * 2.0 * speed;
         assert!(
@@ -78,6 +94,10 @@ fn every_fault_ends_within_limits_and_the_guard_says_what_it_did() {
             "wrong_model" => assert!(count("clamped_limit") > 0, "{events:?}"),
             _ => {}
         }
-        println!("{name}: gait {:.2} deg, torque peak {:.1} N·m (allowed {allowed:.1}), {events:?}", m.gait_rmse_deg.iter().sum::<f64>() / 4.0, m.torque_peak_nm.iter().fold(0.0f64, |a, b| a.max(*b)));
+        println!(
+            "{name}: gait {:.2} deg, torque peak {:.1} N·m (allowed {allowed:.1}), {events:?}",
+            m.gait_rmse_deg.iter().sum::<f64>() / 4.0,
+            m.torque_peak_nm.iter().fold(0.0f64, |a, b| a.max(*b))
+        );
     }
 }

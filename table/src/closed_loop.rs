@@ -53,14 +53,19 @@ pub struct ClosedLoopTable {
     pub summary: Vec<ClosedLoopRow>,
 }
 
-fn order(controller: &str) -> (usize, String) {
+type PatientKey = (u64, String);
+/// A row being read, with its per-joint gait and torque.
+type Partial = (ClosedLoopRow, [f64; 4], [f64; 4]);
+type ControllerKey = (usize, String);
+
+fn order(controller: &str) -> ControllerKey {
     (
         ORDER.iter().position(|c| *c == controller).unwrap_or(ORDER.len()),
         controller.into(),
     )
 }
 
-fn patient_order(p: &str) -> (u64, String) {
+fn patient_order(p: &str) -> PatientKey {
     (
         p.strip_prefix("PT")
             .and_then(|n| n.parse().ok())
@@ -74,8 +79,8 @@ pub fn closed_loop_table<'a>(
     metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>,
 ) -> Option<ClosedLoopTable> {
     let mut floor = None;
-    let mut by: BTreeMap<((u64, String), (usize, String)), (ClosedLoopRow, [f64; 4], [f64; 4])> =
-        BTreeMap::new();
+    // (patient, controller) in table order → the row, and its per-joint gait and torque.
+    let mut by: BTreeMap<(PatientKey, ControllerKey), Partial> = BTreeMap::new();
     for (key, value, labels) in metrics {
         if !CLOSED_LOOP_KEYS.contains(&key) {
             continue;

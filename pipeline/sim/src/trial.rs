@@ -58,9 +58,8 @@ pub fn trial_metrics(
     let mut sq = [0.0; 4];
     let mut count = 0usize;
     let mut by_phase = vec![([0.0; 4], 0usize); PHASE_BINS];
-    let mut strides: [Vec<(f64, f64, f64, f64)>; 2] = [Vec::new(), Vec::new()];
-    let mut current: [Option<(i64, f64, f64, f64, f64, f64)>; 2] = [None, None];
-    let mut hip_peaks: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+    let mut strides: [Vec<Stride>; 2] = [Vec::new(), Vec::new()];
+    let mut current: [Option<Stride>; 2] = [None, None];
     let (mut torque_sq, mut torque_peak) = ([0.0; 4], [0.0f64; 4]);
     let mut max_abs = 0.0f64;
     let mut finite = true;
@@ -104,28 +103,14 @@ pub fn trial_metrics(
             }
             let (hip, knee) = (deg(g.patient[2 * leg + HIP].v), deg(g.patient[2 * leg + KNEE].v));
             let k = s.cycle.v.floor() as i64;
-            let swing = psi >= TEMPLATE_TOE_OFF;
-            match &mut current[leg] {
-                Some(c) if c.0 == k => {
-                    if swing {
-                        // Knee flexion is negative in the X2 convention.
-                        c.1 = c.1.max(-knee);
-                    }
-                    c.2 = c.2.max(hip);
-                    c.3 = c.3.min(hip);
-                    if hip > c.4 {
-                        c.4 = hip;
-                        c.5 = tau;
-                    }
-                }
+            let c = match &mut current[leg] {
+                Some(c) if c.index == k => c,
                 c => {
-                    if let Some((_, knee_peak, hip_max, hip_min, _, peak_at)) = c.take() {
-                        strides[leg].push((knee_peak, hip_max - hip_min, peak_at, 0.0));
-                        hip_peaks[leg].push(peak_at);
-                    }
-                    *c = Some((k, if swing { -knee } else { f64::MIN }, hip, hip, hip, tau));
+                    strides[leg].extend(c.take());
+                    c.insert(Stride::new(k, hip, tau))
                 }
-            }
+            };
+            c.add(hip, knee, tau, psi >= TEMPLATE_TOE_OFF);
         }
     }
     let rmse = |s: f64, n: usize| if n == 0 { 0.0 } else { (s / n as f64).sqrt() };
@@ -138,9 +123,18 @@ pub fn trial_metrics(
     };
     let knee: Vec<Vec<f64>> = strides
         .iter()
-        .map(|s| s.iter().map(|x| x.0).filter(|k| *k > f64::MIN).collect())
+        .map(|s| {
+            s.iter()
+                .map(|x| x.knee_flexion)
+                .filter(|k| *k > f64::MIN)
+                .collect()
+        })
         .collect();
-    let hip: Vec<Vec<f64>> = strides.iter().map(|s| s.iter().map(|x| x.1).collect()).collect();
+    let hip: Vec<Vec<f64>> = strides
+        .iter()
+        .map(|s| s.iter().map(|x| x.hip_max - x.hip_min).collect())
+        .collect();
+    let hip_peaks = [0, 1].map(|leg| strides[leg].iter().map(|x| x.hip_peak_at).collect::<Vec<f64>>());
     TrialMetrics {
         gait_rmse_deg: sq.map(|s| rmse(s, count)),
         gait_rmse_by_phase_deg: by_phase.iter().map(|(s, n)| s.map(|s| rmse(s, *n))).collect(),
@@ -154,6 +148,40 @@ pub fn trial_metrics(
         bounded: finite && max_abs <= BOUND_DEG,
         max_abs_deg: max_abs,
         settling_s: settling_s(plan, &torque_total),
+    }
+}
+
+/// One stride of one leg, as walked: its index (the leg's heel strikes count them), the knee's
+/// peak flexion in swing, the hip's extremes and when it flexed most.
+struct Stride {
+    index: i64,
+    knee_flexion: f64,
+    hip_max: f64,
+    hip_min: f64,
+    hip_peak_at: f64,
+}
+
+impl Stride {
+    fn new(index: i64, hip: f64, tau: f64) -> Stride {
+        Stride {
+            index,
+            knee_flexion: f64::MIN,
+            hip_max: hip,
+            hip_min: hip,
+            hip_peak_at: tau,
+        }
+    }
+
+    fn add(&mut self, hip: f64, knee: f64, tau: f64, swing: bool) {
+        if swing {
+            // Knee flexion is negative in the X2 convention.
+            self.knee_flexion = self.knee_flexion.max(-knee);
+        }
+        if hip > self.hip_max {
+            self.hip_max = hip;
+            self.hip_peak_at = tau;
+        }
+        self.hip_min = self.hip_min.min(hip);
     }
 }
 
