@@ -21,7 +21,7 @@ fn valid() -> String {
 }
 
 /// The top-level keys and tables of an experiment file.
-const TOP_LEVEL: [&str; 14] = [
+const TOP_LEVEL: [&str; 15] = [
     "name",
     "dataset",
     "ingest",
@@ -35,6 +35,7 @@ const TOP_LEVEL: [&str; 14] = [
     "lstm",
     "calibrate",
     "package",
+    "closedloop",
     "executor",
 ];
 
