@@ -71,12 +71,47 @@ pub async fn get(
     let id = run_id(&id)?;
     let (format, content_type) = format_of(q)?;
     let table = table_of(&s, id).await?;
-    let body = match format.as_str() {
-        "json" => table.json(),
-        "csv" => table.csv(),
-        _ => table.markdown(),
+    Ok(respond(&*table, &format, content_type))
+}
+
+/// A table the API serves in three formats.
+trait Rendered {
+    fn json(&self) -> String;
+    fn csv(&self) -> String;
+    fn markdown(&self) -> String;
+}
+
+impl Rendered for StTable {
+    fn json(&self) -> String {
+        StTable::json(self)
+    }
+    fn csv(&self) -> String {
+        StTable::csv(self)
+    }
+    fn markdown(&self) -> String {
+        StTable::markdown(self)
+    }
+}
+
+impl Rendered for dyad_runner::ClosedLoopTable {
+    fn json(&self) -> String {
+        dyad_runner::ClosedLoopTable::json(self)
+    }
+    fn csv(&self) -> String {
+        dyad_runner::ClosedLoopTable::csv(self)
+    }
+    fn markdown(&self) -> String {
+        dyad_runner::ClosedLoopTable::markdown(self)
+    }
+}
+
+fn respond(t: &dyn Rendered, format: &str, content_type: &'static str) -> Response {
+    let body = match format {
+        "json" => t.json(),
+        "csv" => t.csv(),
+        _ => t.markdown(),
     };
-    Ok(([(header::CONTENT_TYPE, content_type)], body).into_response())
+    ([(header::CONTENT_TYPE, content_type)], body).into_response()
 }
 
 /// `GET /api/v1/runs/{id}/closed-loop?format=json|csv|md` (issue 22): the closed-loop trials'
@@ -98,10 +133,5 @@ pub async fn closed_loop(
                 format!("run {id} has no closed-loop trials yet (the experiment needs [closedloop], and they run after [package])"),
             )
         })?;
-    let body = match format.as_str() {
-        "json" => t.json(),
-        "csv" => t.csv(),
-        _ => t.markdown(),
-    };
-    Ok(([(header::CONTENT_TYPE, content_type)], body).into_response())
+    Ok(respond(&t, &format, content_type))
 }

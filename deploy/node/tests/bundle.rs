@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{authors, bundle_from_authors, golden_rows, manifest};
+use common::{authors, bundle_from_authors, golden_rows, manifest, native_bundle};
 use dyad_bundle::{FormatVersion, Manifest};
 use dyad_node::{Bundle, Engine, Kernel, NodeError, Source};
 use dyad_tolerance::LSTM_OUTPUT;
@@ -379,23 +379,6 @@ fn the_kernel_parameter_picks_what_runs_and_refuses_native_without_weights() {
         24 + 3,
         "bundle horizon 3, auto",
     );
-}
-
-/// `bundle_from_authors` plus `lstm.safetensors` (the authors' weights, identity
-/// normalisation) listed under `native.weights`.
-fn native_bundle(dir: &std::path::Path) -> std::path::PathBuf {
-    let mut m = manifest();
-    m.native = Some(dyad_bundle::Native {
-        weights: "lstm.safetensors".into(),
-        weights_sha256: String::new(),
-        layout: dyad_bundle::text::NATIVE_LAYOUT.into(),
-        r#use: dyad_bundle::text::native_use(LSTM_OUTPUT),
-    });
-    let dir = bundle_from_authors(dir, &m);
-    let model = dyad_torchscript::Model::load(&dir.join("model.pt")).unwrap();
-    let weights = dyad_torchscript::authors_weights(&model).unwrap();
-    dyad_torchscript::write_weights(&weights, &dir.join("lstm.safetensors")).unwrap();
-    dir
 }
 
 #[test]

@@ -6,33 +6,16 @@
 
 mod common;
 
-use common::{bundle_from_authors, golden_rows, manifest};
+use common::{bundle_from_authors, golden_rows, manifest, native_bundle};
 use dyad_bundle::{CalibrationMethod, Correction, Heads, PatientCalibration, Windows};
 use dyad_node::{Bundle, Kernel, Source};
 use dyad_tolerance::LSTM_OUTPUT;
 use dyad_torchscript::GoldenFile;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Duration;
 
 const SCALE: [f64; 8] = [1.1, 0.9, 1.0, 1.2, 0.8, 1.0, 1.05, 0.95];
 const SHIFT: [f64; 8] = [0.05, -0.03, 0.02, 0.0, 0.1, -0.1, 0.0, 0.04];
-
-/// The authors' model as a bundle with its native weights (identity normalisation, so the
-/// output mean m is 0).
-fn native_bundle(dir: &Path) -> PathBuf {
-    let mut m = manifest();
-    m.native = Some(dyad_bundle::Native {
-        weights: "lstm.safetensors".into(),
-        weights_sha256: String::new(),
-        layout: dyad_bundle::text::NATIVE_LAYOUT.into(),
-        r#use: dyad_bundle::text::native_use(LSTM_OUTPUT),
-    });
-    let dir = bundle_from_authors(dir, &m);
-    let model = dyad_torchscript::Model::load(&dir.join("model.pt")).unwrap();
-    let weights = dyad_torchscript::authors_weights(&model).unwrap();
-    dyad_torchscript::write_weights(&weights, &dir.join("lstm.safetensors")).unwrap();
-    dir
-}
 
 fn heads_of(dir: &Path) -> Heads {
     let model = dyad_torchscript::Model::load(&dir.join("model.pt")).unwrap();

@@ -99,3 +99,20 @@ pub fn venv_python() -> std::path::PathBuf {
     );
     python
 }
+
+/// `bundle_from_authors` plus `lstm.safetensors` (the authors' weights, identity
+/// normalisation) listed under `native.weights`.
+pub fn native_bundle(dir: &std::path::Path) -> std::path::PathBuf {
+    let mut m = manifest();
+    m.native = Some(dyad_bundle::Native {
+        weights: "lstm.safetensors".into(),
+        weights_sha256: String::new(),
+        layout: dyad_bundle::text::NATIVE_LAYOUT.into(),
+        r#use: dyad_bundle::text::native_use(dyad_tolerance::LSTM_OUTPUT),
+    });
+    let dir = bundle_from_authors(dir, &m);
+    let model = dyad_torchscript::Model::load(&dir.join("model.pt")).unwrap();
+    let weights = dyad_torchscript::authors_weights(&model).unwrap();
+    dyad_torchscript::write_weights(&weights, &dir.join("lstm.safetensors")).unwrap();
+    dir
+}
