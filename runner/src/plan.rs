@@ -80,6 +80,8 @@ impl Stage {
             // 5: manifest.json's `libtorch` is the linked library's version ("2.13.0"), read
             //    from its header, not the typed-in "2.13.0 (tch 0.26)".
             Stage::Package => 5,
+            // 2: the settling time reads the gait deviation, not the torque.
+            Stage::ClosedLoop => 2,
             _ => 1,
         }
     }

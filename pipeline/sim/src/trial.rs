@@ -13,8 +13,13 @@ use serde::{Deserialize, Serialize};
 pub const PHASE_BINS: usize = 10;
 /// A joint beyond this many degrees from standing means the trial diverged.
 pub const BOUND_DEG: f64 = 120.0;
-/// The window of the torque's moving RMS that the settling time reads, s.
-const SETTLE_WINDOW_S: f64 = 0.5;
+/// The window of the torque's moving RMS that the settling time reads, s: two strides or so,
+/// so the gait's own rise and fall within a stride averages out.
+const SETTLE_WINDOW_S: f64 = 2.5;
+/// How close to its steady level the moving RMS must stay to count as settled.
+const SETTLE_BAND: f64 = 0.25;
+/// A gait deviation this small (deg RMS) is settled at any level: two human trials agree to it.
+const SETTLED_DEG: f64 = 0.1;
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrialMetrics {
@@ -41,8 +46,9 @@ pub struct TrialMetrics {
     /// Every joint stayed finite and within [`BOUND_DEG`] of standing.
     pub bounded: bool,
     pub max_abs_deg: f64,
-    /// Mean over stiffness changes of the time the torque's 0.5 s RMS takes to come within
-    /// 10 % of its level over the block's second half, s.
+    /// Stability after a stiffness change: mean over the changes of the time the gait
+    /// deviation's 2.5 s moving RMS takes to come, and stay, within 25 % of its median over the
+    /// block's second half (or under 0.1 deg), s.
     pub settling_s: f64,
 }
 
@@ -63,13 +69,14 @@ pub fn trial_metrics(
     let (mut torque_sq, mut torque_peak) = ([0.0; 4], [0.0f64; 4]);
     let mut max_abs = 0.0f64;
     let mut finite = true;
-    let mut torque_total = Vec::with_capacity(n);
+    // Per grid step the squared gait deviation from the reference, mean over joints, deg².
+    let mut deviation_sq = Vec::with_capacity(n);
     let (mut anchor_min, mut anchor_max) = ([f64::INFINITY; 4], [f64::NEG_INFINITY; 4]);
     for j in 0..n {
         let tau = j as f64 / GRID_HZ;
         let (g, r) = (&grid.points[j], &reference.points[j]);
         let block = plan.block_at(tau);
-        let mut total = 0.0;
+        let mut dev = 0.0;
         for p in 0..4 {
             let q = mirrored(p);
             let t = block.stiffness_patient_nm_per_rad[p] * (g.therapist[q].v - g.patient[p].v)
@@ -78,12 +85,12 @@ pub fn trial_metrics(
             anchor_max[q] = anchor_max[q].max(g.therapist[q].v);
             torque_sq[p] += t * t;
             torque_peak[p] = torque_peak[p].max(t.abs());
-            total += t * t;
+            dev += deg(g.patient[p].v - r.patient[p].v).powi(2);
             let standing = profile.impairment.standing_rad[p % 2];
             finite &= g.patient[p].v.is_finite() && t.is_finite();
             max_abs = max_abs.max(deg((g.patient[p].v - standing).abs()));
         }
-        torque_total.push(total / 4.0);
+        deviation_sq.push(dev / 4.0);
         for leg in 0..2 {
             let s = leg_state(plan, profile, leg, tau);
             if !s.walking || s.envelope.v < 0.99 {
@@ -147,7 +154,7 @@ pub fn trial_metrics(
         anchor_max_rad: anchor_max,
         bounded: finite && max_abs <= BOUND_DEG,
         max_abs_deg: max_abs,
-        settling_s: settling_s(plan, &torque_total),
+        settling_s: settling_s(plan, &deviation_sq),
     }
 }
 
@@ -217,7 +224,8 @@ fn step_symmetry(peaks: &[Vec<f64>; 2]) -> f64 {
     }
 }
 
-/// Mean settling time of the torque's moving RMS after each stiffness change; 0 with none.
+/// Mean settling time of the gait deviation's moving RMS after each stiffness change; 0 with
+/// none. A deviation under [`SETTLED_DEG`] counts as settled whatever its level.
 fn settling_s(plan: &SessionPlan, torque_sq: &[f64]) -> f64 {
     let w = (SETTLE_WINDOW_S * GRID_HZ) as usize;
     let mut moving = vec![0.0; torque_sq.len()];
@@ -243,11 +251,11 @@ fn settling_s(plan: &SessionPlan, torque_sq: &[f64]) -> f64 {
         let mut late: Vec<f64> = moving[(start + end) / 2..end].to_vec();
         late.sort_by(f64::total_cmp);
         let level = late[late.len() / 2];
-        // The last time the moving RMS was outside ±10 % of the level, in the block's first half.
+        // The last time the moving RMS was outside the band, in the block's first half.
         let settled = (start + w..(start + end) / 2)
             .rev()
-            .find(|&i| (moving[i] - level).abs() > 0.1 * level.max(1e-9))
-            .map_or(start + w, |i| i + 1);
+            .find(|&i| moving[i] > SETTLED_DEG && (moving[i] - level).abs() > SETTLE_BAND * level)
+            .map_or(start, |i| i + 1);
         times.push((settled - start) as f64 / GRID_HZ);
     }
     if times.is_empty() {
