@@ -36,23 +36,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let store = Store::open_at(&args.db)?;
     let runs = store.runs()?;
-    if args.closed_loop {
-        return closed_loop(&store, &runs, &args);
-    }
-    let (id, table) = if args.run == "latest" {
+    let [what, fix, missing] = dyad_runner::missing_table(args.closed_loop);
+    let rendered = |id: i64| dyad_runner::rendered_table(&store, id, args.closed_loop);
+    let [md, csv, json] = if args.run == "latest" {
         let mut found = None;
         for r in runs.iter().rev() {
-            if let Some(t) = table_of(&store, r.id)? {
-                found = Some((r.id, t));
+            found = rendered(r.id)?;
+            if found.is_some() {
                 break;
             }
         }
-        found.ok_or_else(|| {
-            anyhow::anyhow!(
-                "no run in {} has an rMSE table: add [windows] and [lstm] to the experiment",
-                args.db.display()
-            )
-        })?
+        found.ok_or_else(|| anyhow::anyhow!("no run in {} has {what}: {fix}", args.db.display()))?
     } else {
         let id: i64 = args
             .run
@@ -63,54 +57,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "run {id} not found in {} (dyad status lists the runs)",
             args.db.display()
         );
-        let t = table_of(&store, id)?
-            .ok_or_else(|| anyhow::anyhow!("run {id} has no rMSE table (no lstm fold finished)"))?;
-        (id, t)
+        rendered(id)?.ok_or_else(|| anyhow::anyhow!("run {id} {missing}"))?
     };
     match args.format {
-        Format::Md => {
-            println!("Synthetic Therapist rMSE of run {id} (test windows, whole target windows)\n");
-            print!("{}", table.markdown());
-        }
-        Format::Csv => print!("{}", table.csv()),
-        Format::Json => println!("{}", table.json()),
-    }
-    Ok(())
-}
-
-/// `dyad table RUN --closed-loop`.
-fn closed_loop(store: &Store, runs: &[dyad_store::RunRow], args: &Args) -> anyhow::Result<()> {
-    let id = match args.run.as_str() {
-        "latest" => runs.iter().rev().find_map(|r| {
-            matches!(dyad_runner::run_closed_loop(store, r.id), Ok(Some(Some(_)))).then_some(r.id)
-        }),
-        run => Some(
-            run.parse()
-                .map_err(|_| anyhow::anyhow!("RUN must be a run id or `latest`, not {run:?}"))?,
-        ),
-    }
-    .ok_or_else(|| {
-        anyhow::anyhow!(
-            "no run in {} has closed-loop trials: add [closedloop] to the experiment",
-            args.db.display()
-        )
-    })?;
-    let table = dyad_runner::run_closed_loop(store, id)?
-        .ok_or_else(|| {
-            anyhow::anyhow!(
-                "run {id} not found in {} (dyad status lists the runs)",
-                args.db.display()
-            )
-        })?
-        .ok_or_else(|| {
-            anyhow::anyhow!(
-                "run {id} has no closed-loop trials (the experiment needs [closedloop], after [lstm])"
-            )
-        })?;
-    match args.format {
-        Format::Md => print!("{}", table.markdown()),
-        Format::Csv => print!("{}", table.csv()),
-        Format::Json => println!("{}", table.json()),
+        Format::Md => print!("{md}"),
+        Format::Csv => print!("{csv}"),
+        Format::Json => println!("{json}"),
     }
     Ok(())
 }

@@ -240,6 +240,8 @@ pub fn closedloop_stage(
     let path = io.output.join(TRIALS_FILE);
     let bytes = serde_json::to_vec_pretty(&out).map_err(|e| ClosedLoopError::io(&path, e))?;
     dyad_files::write(&path, &bytes).map_err(|e| ClosedLoopError::io(&path, e))?;
+    crate::plot::plot_patients(&io.output, &out.trials)
+        .map_err(|e| ClosedLoopError::io(&e.path, e.message))?;
     Ok(out)
 }
 

@@ -30,6 +30,6 @@ pub use lease::{keep_lease_while, watch_cancel, Watched};
 pub use plan::{hash_folder, plan, ContentHash, PlannedJob, Stage};
 pub use provenance::{provenance, BuildInfo};
 pub use record::Recorder;
-pub use run_table::{run_closed_loop, run_table, RunTable};
+pub use run_table::{missing_table, rendered_table, run_closed_loop, run_table, RunTable};
 pub use slurm::cluster_is_up as slurm_cluster_is_up;
 pub use spec::{JobSpec, Metric, Progress};

@@ -81,7 +81,8 @@ impl Stage {
             //    from its header, not the typed-in "2.13.0 (tch 0.26)".
             Stage::Package => 5,
             // 2: the settling time reads the gait deviation, not the torque.
-            Stage::ClosedLoop => 2,
+            // 3: plus the figures (closedloop_PTk.png/.svg) and the gait-cycle curves.
+            Stage::ClosedLoop => 3,
             _ => 1,
         }
     }

@@ -30,3 +30,35 @@ pub fn run_closed_loop(store: &Store, run: i64) -> Result<Option<Option<ClosedLo
             closed_loop_table(rows.iter().map(|m| (m.key.as_str(), m.value, m.labels.as_str())))
         }))
 }
+
+/// A run's table in the three formats (markdown, CSV, JSON) as `dyad table` prints them: the
+/// rMSE table under a line naming the run, or the closed-loop trials; `None` when the run has
+/// none (or does not exist).
+pub fn rendered_table(store: &Store, run: i64, closed_loop: bool) -> Result<Option<[String; 3]>, StoreError> {
+    if closed_loop {
+        let t = run_closed_loop(store, run)?.flatten();
+        return Ok(t.map(|t| [t.markdown(), t.csv(), t.json()]));
+    }
+    Ok(run_table(store, run)?.and_then(|t| t.table).map(|t| {
+        let head = format!("Synthetic Therapist rMSE of run {run} (test windows, whole target windows)\n\n");
+        [head + &t.markdown(), t.csv(), t.json()]
+    }))
+}
+
+/// What `dyad table` says when no run, or this run, has the table: what is missing, how to
+/// get it, and why one run lacks it.
+pub fn missing_table(closed_loop: bool) -> [&'static str; 3] {
+    if closed_loop {
+        [
+            "closed-loop trials",
+            "add [closedloop] to the experiment",
+            "has no closed-loop trials (the experiment needs [closedloop], after [lstm])",
+        ]
+    } else {
+        [
+            "an rMSE table",
+            "add [windows] and [lstm] to the experiment",
+            "has no rMSE table (no lstm fold finished)",
+        ]
+    }
+}

@@ -8,5 +8,8 @@ mod stage;
 
 pub use error::ForcefieldError;
 pub use grid::{bounds, FieldGrid};
-pub use plot::{ellipse, plot_fields, plot_latents, FieldPanel, Glyph, Group, LatentPoint, PlotError};
+pub use plot::{
+    both as write_figure, ellipse, plot_fields, plot_latents, DrawPng, DrawSvg, FieldPanel, Glyph, Group,
+    LatentPoint, PlotError,
+};
 pub use stage::{forcefield_stage, FIELDS_FILE};

@@ -294,11 +294,12 @@ fn draw_fields<DB: DrawingBackend>(
 }
 
 /// Draws a figure on one backend; errors as text.
-type DrawPng<'f> = dyn for<'b> Fn(&DrawingArea<BitMapBackend<'b>, Shift>) -> Result<(), String> + 'f;
-type DrawSvg<'f> = dyn for<'b> Fn(&DrawingArea<SVGBackend<'b>, Shift>) -> Result<(), String> + 'f;
+pub type DrawPng<'f> = dyn for<'b> Fn(&DrawingArea<BitMapBackend<'b>, Shift>) -> Result<(), String> + 'f;
+pub type DrawSvg<'f> = dyn for<'b> Fn(&DrawingArea<SVGBackend<'b>, Shift>) -> Result<(), String> + 'f;
 
-/// Writes `dir/{stem}.png` and `dir/{stem}.svg`.
-fn both(
+/// Writes `dir/{stem}.png` and `dir/{stem}.svg`, each atomically, with the bundled font
+/// registered as "sans-serif": every figure of the project goes through here.
+pub fn both(
     dir: &Path,
     stem: &str,
     size: (u32, u32),

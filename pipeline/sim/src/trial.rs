@@ -11,6 +11,8 @@ use serde::{Deserialize, Serialize};
 
 /// Gait-phase bins of the by-phase rMSE.
 pub const PHASE_BINS: usize = 10;
+/// Gait-cycle bins of the joint-angle curves (2 % of the cycle each).
+pub const CYCLE_BINS: usize = 50;
 /// A joint beyond this many degrees from standing means the trial diverged.
 pub const BOUND_DEG: f64 = 120.0;
 /// The window of the torque's moving RMS that the settling time reads, s: two strides or so,
@@ -28,6 +30,10 @@ pub struct TrialMetrics {
     pub gait_rmse_deg: [f64; 4],
     /// The same per gait-phase bin of each joint's leg (heel strike at 0), deg.
     pub gait_rmse_by_phase_deg: Vec<[f64; 4]>,
+    /// Each joint's angle over its leg's gait cycle ([`CYCLE_BINS`] bins from heel strike):
+    /// mean and standard deviation over the walking strides, deg.
+    pub cycle_mean_deg: Vec<[f64; 4]>,
+    pub cycle_sd_deg: Vec<[f64; 4]>,
     /// Per leg (left, right), mean over strides: the knee's peak flexion in swing (positive
     /// degrees of flexion) and the hip's range of motion, deg.
     pub peak_knee_flexion_deg: [f64; 2],
@@ -64,6 +70,8 @@ pub fn trial_metrics(
     let mut sq = [0.0; 4];
     let mut count = 0usize;
     let mut by_phase = vec![([0.0; 4], 0usize); PHASE_BINS];
+    // Per cycle bin and joint: count, sum, sum of squares of the angle (deg).
+    let mut cycle = vec![[(0.0f64, 0.0f64, 0.0f64); 4]; CYCLE_BINS];
     let mut strides: [Vec<Stride>; 2] = [Vec::new(), Vec::new()];
     let mut current: [Option<Stride>; 2] = [None, None];
     let (mut torque_sq, mut torque_peak) = ([0.0; 4], [0.0f64; 4]);
@@ -99,7 +107,11 @@ pub fn trial_metrics(
             }
             let psi = s.psi.v.rem_euclid(1.0);
             let bin = ((psi * PHASE_BINS as f64) as usize).min(PHASE_BINS - 1);
+            let cbin = ((psi * CYCLE_BINS as f64) as usize).min(CYCLE_BINS - 1);
             for p in [2 * leg, 2 * leg + 1] {
+                let angle = deg(g.patient[p].v);
+                let c = &mut cycle[cbin][p];
+                *c = (c.0 + 1.0, c.1 + angle, c.2 + angle * angle);
                 let e = deg(g.patient[p].v - r.patient[p].v);
                 sq[p] += e * e;
                 by_phase[bin].0[p] += e * e;
@@ -145,6 +157,22 @@ pub fn trial_metrics(
     TrialMetrics {
         gait_rmse_deg: sq.map(|s| rmse(s, count)),
         gait_rmse_by_phase_deg: by_phase.iter().map(|(s, n)| s.map(|s| rmse(s, *n))).collect(),
+        cycle_mean_deg: cycle
+            .iter()
+            .map(|b| b.map(|(n, s, _)| if n > 0.0 { s / n } else { f64::NAN }))
+            .collect(),
+        cycle_sd_deg: cycle
+            .iter()
+            .map(|b| {
+                b.map(|(n, s, q)| {
+                    if n > 1.0 {
+                        ((q - s * s / n) / (n - 1.0)).max(0.0).sqrt()
+                    } else {
+                        f64::NAN
+                    }
+                })
+            })
+            .collect(),
         peak_knee_flexion_deg: [mean(&knee[0]), mean(&knee[1])],
         hip_rom_deg: [mean(&hip[0]), mean(&hip[1])],
         step_symmetry: step_symmetry(&hip_peaks),
