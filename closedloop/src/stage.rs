@@ -148,6 +148,7 @@ pub fn closedloop_stage(
     let (_, profiles) = dyad_sim::draw_profiles(&sim);
     let calibrations = io.optional("calibrate").map(Calibrations::read).transpose()?;
     let session = sim.sessions + 1;
+    let mut weights: BTreeMap<String, LstmWeights> = BTreeMap::new();
     let mut out = Trials {
         minutes: job.params.minutes,
         session,
@@ -185,6 +186,11 @@ pub fn closedloop_stage(
                         let Some(dir) = io.optional(&format!("fold_{fold}")) else {
                             continue;
                         };
+                        // Each fold's weights read once: fold all serves every patient.
+                        if !weights.contains_key(&fold) {
+                            weights
+                                .insert(fold.clone(), dyad_lstm::TrainedLstm::load(dir)?.native_weights()?);
+                        }
                         let faults: &[Option<Scenario>] = if job.params.faults && label == "st_known" {
                             &SCENARIOS
                         } else {
@@ -196,7 +202,7 @@ pub fn closedloop_stage(
                             let (mut st, calibration) = synthetic_therapist(
                                 job,
                                 &set,
-                                dir,
+                                weights[&fold].clone(),
                                 (&fold, &patient),
                                 calibrations.as_ref(),
                                 wrong,
@@ -245,18 +251,17 @@ pub fn closedloop_stage(
     Ok(out)
 }
 
-/// The fold's model in the node's engine, with the patient's calibration of the bundle's
+/// The fold's model (its `weights`) in the node's engine, with the patient's calibration of the bundle's
 /// method where the calibrate stage fitted one (heads in the kernel's weights, an output
 /// correction in the engine).
 fn synthetic_therapist(
     job: &ClosedLoopJob,
     set: &WindowSet,
-    dir: &Path,
+    mut weights: LstmWeights,
     (fold, patient): (&str, &str),
     calibrations: Option<&Calibrations>,
     flipped: bool,
 ) -> Result<(SyntheticTherapist, Option<String>), ClosedLoopError> {
-    let mut weights: LstmWeights = dyad_lstm::TrainedLstm::load(dir)?.native_weights()?;
     let entry = calibrations.filter(|_| job.params.calibrated).and_then(|c| {
         c.entries.iter().find(|e| {
             e.fold == fold

@@ -103,23 +103,26 @@ impl<'a> Spans<'a> {
         Ok(())
     }
 
-    /// Position rMSE (rad) of `model`'s rows, corrected by `c`, over the windows `ends`.
+    /// Position rMSE (rad) of `model`'s rows over the windows `ends`, once per correction in
+    /// `cs`, in one pass of the model; `None` without a row to score.
     fn rmse(
         &self,
         model: &mut dyn Predictor,
         ends: &[usize],
-        c: &Correction,
-    ) -> Result<Option<f64>, NodeError> {
-        let (mut sum, mut n) = (0.0, 0usize);
+        cs: &[&Correction],
+    ) -> Result<Option<Vec<f64>>, NodeError> {
+        let (mut sums, mut n) = (vec![0.0; cs.len()], 0usize);
         self.each_output(model, ends, |_, end, out| {
             for (r, truth) in self.truths(end) {
-                let mut row: [f64; FEATURES] = std::array::from_fn(|f| f64::from(out[r * FEATURES + f]));
-                c.apply(&mut row);
-                sum += (0..4).map(|j| (row[j] - truth[j]).powi(2)).sum::<f64>();
+                for (c, sum) in cs.iter().zip(sums.iter_mut()) {
+                    let mut row: [f64; FEATURES] = std::array::from_fn(|f| f64::from(out[r * FEATURES + f]));
+                    c.apply(&mut row);
+                    *sum += (0..4).map(|j| (row[j] - truth[j]).powi(2)).sum::<f64>();
+                }
                 n += 4;
             }
         })?;
-        Ok((n > 0).then(|| (sum / n as f64).sqrt()))
+        Ok((n > 0).then(|| sums.iter().map(|s| (s / n as f64).sqrt()).collect()))
     }
 
     fn no_rows(&self, seconds: f64) -> NodeError {
@@ -168,14 +171,13 @@ pub fn fit_recording(
         return Err(spans.no_rows(seconds));
     }
     let correction = fit.correction(method);
-    let before = spans.rmse(model, &spans.after, &Correction::identity(method))?;
-    let with = spans.rmse(model, &spans.after, &correction)?;
+    let scores = spans.rmse(model, &spans.after, &[&Correction::identity(method), &correction])?;
     Ok(Fitted {
+        after: scores.map(|s| (spans.after.len(), s[0], s[1])),
         correction,
         heads: None,
         windows: spans.inside.len(),
         rows: fit.rows(),
-        after: before.zip(with).map(|(b, w)| (spans.after.len(), b, w)),
     })
 }
 
@@ -224,8 +226,11 @@ fn fit_heads(bundle: &Bundle, spans: &Spans, seconds: f64) -> Result<Fitted, Nod
     }
     let heads = fit.heads(&native.weights.raw_heads());
     let identity = Correction::identity(CalibrationMethod::Heads);
-    let before = spans.rmse(&mut kernel, &spans.after, &identity)?;
-    let with = spans.rmse(&mut native.kernel_with(Some(&heads))?, &spans.after, &identity)?;
+    // Two models (the model's heads, the patient's): one pass each.
+    let before = spans.rmse(&mut kernel, &spans.after, &[&identity])?.map(|s| s[0]);
+    let with = spans
+        .rmse(&mut native.kernel_with(Some(&heads))?, &spans.after, &[&identity])?
+        .map(|s| s[0]);
     Ok(Fitted {
         correction: identity,
         heads: Some(heads),

@@ -18,7 +18,7 @@
 //! shows up as growing deviation and torque, which the trial's metrics measure.
 
 use crate::dual::Dual;
-use crate::physics::{sample_points, simulate_coupled, Grid, GridPoint, JointStep, OtherSide};
+use crate::physics::{hermite, sample_points, simulate_coupled, Grid, GridPoint, JointStep, OtherSide};
 use crate::profile::DyadProfile;
 use crate::record::{make_ticks, Ticks, PATIENT};
 use crate::rng::{stream, Rng};
@@ -58,19 +58,8 @@ impl Stream {
             return Some(Dual::new(a.position[p], a.velocity[p]));
         };
         let h = b.taken_s - a.taken_s;
-        let u = (tau - a.taken_s) / h;
-        let (u2, u3) = (u * u, u * u * u);
-        let (pa, va, pb, vb) = (a.position[p], a.velocity[p], b.position[p], b.velocity[p]);
-        let v = pa * (2.0 * u3 - 3.0 * u2 + 1.0)
-            + h * va * (u3 - 2.0 * u2 + u)
-            + pb * (-2.0 * u3 + 3.0 * u2)
-            + h * vb * (u3 - u2);
-        let d = (pa * (6.0 * u2 - 6.0 * u)
-            + h * va * (3.0 * u2 - 4.0 * u + 1.0)
-            + pb * (-6.0 * u2 + 6.0 * u)
-            + h * vb * (3.0 * u2 - 2.0 * u))
-            / h;
-        Some(Dual::new(v, d))
+        let at = |s: &Sample| Dual::new(s.position[p], s.velocity[p]);
+        Some(hermite(at(a), at(b), h, (tau - a.taken_s) / h))
     }
 
     pub fn len(&self) -> usize {

@@ -50,7 +50,12 @@ pub fn sample_points(points: &[GridPoint], tau: f64, pick: impl Fn(&GridPoint) -
     let x = (tau * GRID_HZ).max(0.0);
     let j = (x as usize).min(points.len() - 2);
     let u = (x - j as f64).min(1.0);
-    let (a, b) = (pick(&points[j]), pick(&points[j + 1]));
+    hermite(pick(&points[j]), pick(&points[j + 1]), h, u)
+}
+
+/// Cubic Hermite interpolation between `a` and `b`, `h` seconds apart, at the fraction `u` of
+/// the way: the value and its exact derivative.
+pub fn hermite(a: Dual, b: Dual, h: f64, u: f64) -> Dual {
     let (u2, u3) = (u * u, u * u * u);
     let v = a.v * (2.0 * u3 - 3.0 * u2 + 1.0)
         + h * a.d * (u3 - 2.0 * u2 + u)
