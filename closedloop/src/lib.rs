@@ -16,5 +16,7 @@ mod stage;
 
 pub use error::ClosedLoopError;
 pub use job::ClosedLoopJob;
-pub use st::{Kernel, SyntheticTherapist};
-pub use stage::{closedloop_stage, Scenario, Trial, Trials, GAIT_KEY, SCENARIOS, TORQUE_KEY, TRIALS_FILE};
+pub use st::{anchor_of, Kernel, SyntheticTherapist};
+pub use stage::{
+    closedloop_stage, trial_patients, Scenario, Trial, Trials, GAIT_KEY, SCENARIOS, TORQUE_KEY, TRIALS_FILE,
+};

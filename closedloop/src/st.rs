@@ -10,7 +10,7 @@ use dyad_node::{Engine, Layout, NodeError, Params, Predictor};
 use dyad_sim::closed_loop::{Controller, Sample, Stream};
 use dyad_sim::dual::Dual;
 use dyad_sim::physics::JointStep;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::time::Duration;
 
 /// The fold's kernel, or the same kernel with every output's sign flipped: a deliberately
@@ -62,12 +62,16 @@ impl Kernel {
     }
 }
 
-pub struct SyntheticTherapist {
-    engine: Engine<Kernel>,
+/// The node's engine as a controller: on a fold's [`Kernel`], or on whatever a bundle's
+/// engine runs (`dyad_node::Bundle::into_engine`, as the software-in-the-loop trial replays).
+pub struct SyntheticTherapist<P = Kernel> {
+    engine: Engine<P>,
     /// The latest guarded therapist state: positions then velocities, therapist joint order.
     anchor: Option<[f64; 8]>,
     msg: JointState,
     limits: dyad_node::Limits,
+    /// Stamps (µs) to answer; any other sample only enters the window ([`Self::answer_only`]).
+    answer_only: Option<BTreeSet<i64>>,
 }
 
 impl SyntheticTherapist {
@@ -90,10 +94,21 @@ impl SyntheticTherapist {
             ..Params::default()
         };
         let valid = params.validate(&layout)?;
-        Ok(SyntheticTherapist {
-            limits: valid.limits.clone(),
-            engine: Engine::new(kernel, layout, &valid),
+        Ok(SyntheticTherapist::from_engine(
+            Engine::new(kernel, layout, &valid),
+            valid.limits.clone(),
+        ))
+    }
+}
+
+impl<P: Predictor> SyntheticTherapist<P> {
+    /// `engine` made under parameters whose guard holds `limits`.
+    pub fn from_engine(engine: Engine<P>, limits: dyad_node::Limits) -> SyntheticTherapist<P> {
+        SyntheticTherapist {
+            limits,
+            engine,
             anchor: None,
+            answer_only: None,
             msg: JointState {
                 header: Header::default(),
                 name: JOINT_NAMES.map(String::from).to_vec(),
@@ -101,14 +116,20 @@ impl SyntheticTherapist {
                 velocity: vec![0.0; 4],
                 effort: Vec::new(),
             },
-        })
+        }
     }
-}
 
-impl SyntheticTherapist {
     /// The guard's limits: every anchor stays within their position range.
     pub fn limits(&self) -> &dyad_node::Limits {
         &self.limits
+    }
+
+    /// As the node's driver does when a newer sample is already waiting: once the first
+    /// output is out, a sample whose stamp (µs) is not among `stamps` enters the window but is
+    /// not answered. The software-in-the-loop replay answers what the node answered.
+    pub fn answer_only(mut self, stamps: BTreeSet<i64>) -> Self {
+        self.answer_only = Some(stamps);
+        self
     }
 
     /// A patient's output correction (`affine`, `offset`), applied as the node applies it.
@@ -117,27 +138,29 @@ impl SyntheticTherapist {
     }
 }
 
-impl Controller for SyntheticTherapist {
+impl<P: Predictor> Controller for SyntheticTherapist<P> {
     fn on_sample(&mut self, s: &Sample, _: &Stream) {
         self.msg.header.stamp = Time::from_nanos((s.stamp_s * 1e9).round() as i64);
         self.msg.position.copy_from_slice(&s.position);
         self.msg.velocity.copy_from_slice(&s.velocity);
-        let step = self
-            .engine
-            .on_message(Duration::from_secs_f64(s.arrived_s.max(0.0)), &self.msg);
+        let now = Duration::from_secs_f64(s.arrived_s.max(0.0));
+        let stamp_us = (s.stamp_s * 1e6).round() as i64;
+        let superseded = self
+            .answer_only
+            .as_ref()
+            .is_some_and(|only| self.anchor.is_some() && !only.contains(&stamp_us));
+        if superseded {
+            self.engine.enter(now, &self.msg);
+            return;
+        }
+        let step = self.engine.on_message(now, &self.msg);
         if let Some(out) = step.output {
             self.anchor = Some(out.state);
         }
     }
 
     fn anchor(&mut self, s: &JointStep, stream: &Stream) -> Dual {
-        match (self.anchor, stream.latest()) {
-            (Some(a), _) => Dual::new(a[s.q], a[4 + s.q]),
-            // Before its first output the exoskeleton holds the spring at the patient's own
-            // last sample: no pull.
-            (None, Some(l)) => Dual::new(l.position[s.p], l.velocity[s.p]),
-            (None, None) => s.intent,
-        }
+        anchor_of(self.anchor.as_ref(), s, stream)
     }
 
     fn events(&self) -> BTreeMap<String, u64> {
@@ -153,5 +176,16 @@ impl Controller for SyntheticTherapist {
             ("rate_refused".into(), c.rate_refused),
             ("stamp_errors".into(), c.stamp_errors),
         ])
+    }
+}
+
+/// The anchor of `s`'s spring given the node's latest guarded output (positions then
+/// velocities, therapist joint order). Before its first output the exoskeleton holds the
+/// spring at the patient's own last sample: no pull.
+pub fn anchor_of(latest: Option<&[f64; 8]>, s: &JointStep, stream: &Stream) -> Dual {
+    match (latest, stream.latest()) {
+        (Some(a), _) => Dual::new(a[s.q], a[4 + s.q]),
+        (None, Some(l)) => Dual::new(l.position[s.p], l.velocity[s.p]),
+        (None, None) => s.intent,
     }
 }

@@ -128,6 +128,24 @@ impl Trials {
     }
 }
 
+/// The experiment's simulated patients as the simulate stage drew them (PTk is the k-th),
+/// and the dataset's parameters; a trial walks session `sessions + 1`, which no model saw.
+pub fn trial_patients(
+    d: &dyad_params::simulate::SimulateDataset,
+) -> Result<(dyad_sim::ValidSimParams, Vec<DyadProfile>), ClosedLoopError> {
+    let sim = dyad_sim::SimParams {
+        dyads: d.dyads,
+        sessions: d.sessions,
+        minutes: d.minutes,
+        seed: d.seed,
+        format: dyad_sim::OutputFormat::Csv,
+        therapist: d.therapist,
+    }
+    .validate()?;
+    let (_, profiles) = dyad_sim::draw_profiles(&sim);
+    Ok((sim, profiles))
+}
+
 /// Inputs: `windows`, `fold_all` and `fold_PTk` (the lstm jobs), `calibrate` when planned.
 pub fn closedloop_stage(
     job: &ClosedLoopJob,
@@ -135,17 +153,7 @@ pub fn closedloop_stage(
     sink: &mut dyn Sink,
 ) -> Result<Trials, ClosedLoopError> {
     let set = dyad_windows::read_windows(io.input("windows")?)?;
-    let d = job.simulate.get();
-    let sim = dyad_sim::SimParams {
-        dyads: d.dyads,
-        sessions: d.sessions,
-        minutes: job.params.minutes,
-        seed: d.seed,
-        format: dyad_sim::OutputFormat::Csv,
-        therapist: d.therapist,
-    }
-    .validate()?;
-    let (_, profiles) = dyad_sim::draw_profiles(&sim);
+    let (sim, profiles) = trial_patients(job.simulate.get())?;
     let calibrations = io.optional("calibrate").map(Calibrations::read).transpose()?;
     let session = sim.sessions + 1;
     let mut weights: BTreeMap<String, LstmWeights> = BTreeMap::new();
@@ -157,7 +165,7 @@ pub fn closedloop_stage(
     };
     for (k, profile) in profiles.iter().enumerate() {
         sink.progress(k, profiles.len(), "patients");
-        let plan = SessionPlan::draw(sim.seed, profile, k as u32, session, sim.minutes);
+        let plan = SessionPlan::draw(sim.seed, profile, k as u32, session, job.params.minutes);
         let human = simulate_grid(sim.seed, profile, &plan);
         let patient = format!("PT{}", k + 1);
         let trial = |controller: &str, grid: &Grid| Trial {
@@ -171,7 +179,7 @@ pub fn closedloop_stage(
             within_limits: None,
             wall_s: 0.0,
         };
-        let latency = Latency {
+        let latency = Latency::Modelled {
             compute_s: job.params.compute_latency_ms * 1e-3,
         };
         let run = |c: &mut dyn Controller| closed_loop(sim.seed, profile, &plan, latency, c);

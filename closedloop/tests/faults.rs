@@ -54,7 +54,7 @@ fn every_fault_ends_within_limits_and_the_guard_says_what_it_did() {
         let grid = closed_loop_with(
             SEED,
             (&profile, &plan),
-            Latency { compute_s: 0.3e-3 },
+            Latency::Modelled { compute_s: 0.3e-3 },
             scenario.and_then(Scenario::input),
             &mut st,
         );

@@ -48,5 +48,6 @@ pub use latency::{histogram, summarize, Latencies, Summary};
 pub use package::{package, PackageReport};
 pub use params::{Kernel, Params, Valid, TEMPLATE as PARAMS_TEMPLATE};
 pub use realtime::Realtime;
+pub use recorder::Recorder;
 pub use status::Identity;
 pub use torque::SpringDamper;

@@ -73,6 +73,11 @@ impl Stream {
 
 /// A robot controller on the therapist's side of the patient's springs.
 pub trait Controller {
+    /// Once per grid step, before the samples that reached the controller by `tau`: a
+    /// controller on the wall clock (software in the loop) waits for `tau` here and takes
+    /// what its peer answered meanwhile.
+    fn advance(&mut self, _tau: f64) {}
+
     /// A sample reached the controller (`stream` already holds it).
     fn on_sample(&mut self, sample: &Sample, stream: &Stream);
 
@@ -126,11 +131,15 @@ impl Controller for Transparent {
     }
 }
 
-/// How samples reach the controller: the session's network latency (mean + exponential, as
-/// the recording's partner messages) plus the node's compute latency.
+/// How samples reach the controller.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Latency {
-    pub compute_s: f64,
+pub enum Latency {
+    /// The session's network latency (mean + exponential, as the recording's partner
+    /// messages) plus the node's compute latency: the in-process trial.
+    Modelled { compute_s: f64 },
+    /// As soon as the grid holds the sample: the transport and the computation are outside
+    /// the simulator (software in the loop), or the controller delays them itself.
+    Immediate,
 }
 
 /// What can go wrong between the patient's exoskeleton and the controller, for a while.
@@ -182,7 +191,7 @@ struct Robot<'c> {
     rng: Rng,
     velocity_noise_rad_s: f64,
     network_s: (f64, f64),
-    compute_s: f64,
+    latency: Latency,
     last_arrival_s: f64,
     pending: VecDeque<Sample>,
     stream: Stream,
@@ -191,6 +200,7 @@ struct Robot<'c> {
 
 impl OtherSide for Robot<'_> {
     fn begin_step(&mut self, tau: f64, points: &[GridPoint]) {
+        self.controller.advance(tau);
         // A tick is sampled once the grid holds the points around it.
         let known_s = points.len() as f64 * Grid::h() - 2.0 * Grid::h();
         while self.next_tick < self.ticks.tau.len() && self.ticks.tau[self.next_tick] <= known_s {
@@ -204,7 +214,9 @@ impl OtherSide for Robot<'_> {
                 position[p] = s.v + 1e-4 * self.rng.normal();
                 velocity[p] = s.d + self.velocity_noise_rad_s * self.rng.normal();
             }
-            let mut network = self.network_s.0 + self.rng.exponential(self.network_s.1);
+            // Drawn whatever the latency model, so every model sees the same sensor noise.
+            let network = self.network_s.0 + self.rng.exponential(self.network_s.1);
+            let mut spike = 0.0;
             let fault = self.fault.filter(|f| f.covers(taken_s)).map(|f| f.fault);
             match fault {
                 Some(InputFault::Stall) => continue,
@@ -212,13 +224,18 @@ impl OtherSide for Robot<'_> {
                     position = [f64::NAN; 4];
                     velocity = [f64::NAN; 4];
                 }
-                Some(InputFault::LatencySpike) => network += LATENCY_SPIKE_S,
+                Some(InputFault::LatencySpike) => spike = LATENCY_SPIKE_S,
                 None => {}
             }
-            self.last_arrival_s = self.last_arrival_s.max(taken_s + network + self.compute_s);
+            let stamp_us = self.ticks.clock_us[i];
+            let arrival_s = match &self.latency {
+                Latency::Modelled { compute_s } => taken_s + network + compute_s + spike,
+                Latency::Immediate => taken_s + spike,
+            };
+            self.last_arrival_s = self.last_arrival_s.max(arrival_s);
             let sample = Sample {
                 taken_s,
-                stamp_s: self.ticks.clock_us[i] as f64 * 1e-6,
+                stamp_s: stamp_us as f64 * 1e-6,
                 arrived_s: self.last_arrival_s,
                 position,
                 velocity,
@@ -274,7 +291,7 @@ pub fn closed_loop_with(
         ),
         velocity_noise_rad_s: profile.policy.velocity_sensor_noise_rad_s,
         network_s: plan.latency_s,
-        compute_s: latency.compute_s,
+        latency,
         last_arrival_s: f64::MIN,
         pending: VecDeque::new(),
         stream: Stream::default(),

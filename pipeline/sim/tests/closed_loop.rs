@@ -39,7 +39,7 @@ fn the_oracle_walks_the_patient_as_the_human_did_and_no_assistance_does_not() {
         .zip(&again.points)
         .all(|(a, b)| a.patient == b.patient));
 
-    let latency = Latency { compute_s: 0.3e-3 };
+    let latency = Latency::Modelled { compute_s: 0.3e-3 };
     let run = |c: &mut dyn Controller| {
         let grid = closed_loop(SEED, &profile, &plan, latency, c);
         trial_metrics(&profile, &plan, &grid, &human)
