@@ -12,7 +12,7 @@ use dyad_kernel::{LstmWeights, NativeLstm};
 use dyad_params::calibrate::CalibrationMethod;
 use dyad_params::closedloop::ControllerKind;
 use dyad_sim::closed_loop::{
-    closed_loop, closed_loop_with, Controller, FaultWindows, InputFault, Latency, Oracle, Transparent,
+    closed_loop, Controller, Exoskeleton, FaultWindows, InputFault, Latency, Oracle, Transparent,
 };
 use dyad_sim::physics::{simulate_grid, Grid};
 use dyad_sim::profile::DyadProfile;
@@ -179,10 +179,13 @@ pub fn closedloop_stage(
             within_limits: None,
             wall_s: 0.0,
         };
-        let latency = Latency::Modelled {
-            compute_s: job.params.compute_latency_ms * 1e-3,
-        };
-        let run = |c: &mut dyn Controller| closed_loop(sim.seed, profile, &plan, latency, c);
+        let exo = Exoskeleton::new(
+            Latency::Modelled {
+                compute_s: job.params.compute_latency_ms * 1e-3,
+            },
+            job.params.actuator_bandwidth_hz,
+        );
+        let run = |c: &mut dyn Controller| closed_loop(sim.seed, (profile, &plan), exo, c);
         for kind in &job.params.controllers {
             let started = Instant::now();
             match kind {
@@ -216,7 +219,8 @@ pub fn closedloop_stage(
                                 wrong,
                             )?;
                             let input = scenario.and_then(Scenario::input);
-                            let grid = closed_loop_with(sim.seed, (profile, &plan), latency, input, &mut st);
+                            let grid =
+                                closed_loop(sim.seed, (profile, &plan), exo.with_fault(input), &mut st);
                             let name = match scenario {
                                 Some(s) => format!("{label}+{}", s.name()),
                                 None => label.to_string(),

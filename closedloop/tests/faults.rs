@@ -6,7 +6,7 @@
 
 use dyad_closedloop::{Kernel, Scenario, SyntheticTherapist, SCENARIOS};
 use dyad_kernel::NativeLstm;
-use dyad_sim::closed_loop::{closed_loop_with, Controller, Latency};
+use dyad_sim::closed_loop::{closed_loop, Controller, Exoskeleton, Latency};
 use dyad_sim::physics::simulate_grid;
 use dyad_sim::profile::{DyadProfile, Therapist};
 use dyad_sim::session::SessionPlan;
@@ -51,13 +51,10 @@ fn every_fault_ends_within_limits_and_the_guard_says_what_it_did() {
         };
         // The authors' future model: rows t-24..t+25 at 333 Hz.
         let mut st = SyntheticTherapist::new(kernel, 24, 333.0, 1).unwrap();
-        let grid = closed_loop_with(
-            SEED,
-            (&profile, &plan),
-            Latency::Modelled { compute_s: 0.3e-3 },
-            scenario.and_then(Scenario::input),
-            &mut st,
-        );
+        let bandwidth_hz = dyad_params::closedloop::ClosedLoopParams::default().actuator_bandwidth_hz;
+        let exo = Exoskeleton::new(Latency::Modelled { compute_s: 0.3e-3 }, bandwidth_hz)
+            .with_fault(scenario.and_then(Scenario::input));
+        let grid = closed_loop(SEED, (&profile, &plan), exo, &mut st);
         let m = trial_metrics(&profile, &plan, &grid, &human);
         let name = scenario.map_or("none", Scenario::name);
         let limits = st.limits();

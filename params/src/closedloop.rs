@@ -55,6 +55,11 @@ pub struct ClosedLoopParams {
     /// The node's compute latency added to the network's, ms (the native kernel's p99 here).
     #[serde(default = "default_latency_ms")]
     pub compute_latency_ms: f64,
+    /// The exoskeleton actuators' torque-control bandwidth, Hz: the commanded anchor is
+    /// rendered through a first-order low-pass of this cutoff (0 = at once, the ideal
+    /// actuator, whose massless joint takes the commanded velocity as its own).
+    #[serde(default = "default_bandwidth_hz")]
+    pub actuator_bandwidth_hz: f64,
     /// With the bundle's calibration per patient (`package.calibration_method`), where the
     /// calibrate stage fitted one.
     #[serde(default = "default_calibrated")]
@@ -82,6 +87,10 @@ fn default_latency_ms() -> f64 {
     0.3
 }
 
+fn default_bandwidth_hz() -> f64 {
+    20.0
+}
+
 fn default_calibrated() -> bool {
     true
 }
@@ -93,6 +102,7 @@ impl Default for ClosedLoopParams {
             controllers: default_controllers(),
             horizon: default_horizon(),
             compute_latency_ms: default_latency_ms(),
+            actuator_bandwidth_hz: default_bandwidth_hz(),
             calibrated: default_calibrated(),
             faults: false,
         }
@@ -112,6 +122,12 @@ impl ClosedLoopParams {
             self.compute_latency_ms,
             (0.0..=100.0).contains(&self.compute_latency_ms),
             "use 0 to 100 ms, e.g. 0.3 (the native kernel's p99)",
+        )?;
+        finite(
+            "actuator_bandwidth_hz",
+            self.actuator_bandwidth_hz,
+            self.actuator_bandwidth_hz == 0.0 || (1.0..=500.0).contains(&self.actuator_bandwidth_hz),
+            "use 1 to 500 Hz (exoskeleton joints render torque at 10 to 50 Hz), e.g. 20, or 0 for an ideal actuator",
         )?;
         if self.horizon > 25 {
             return Err(ParamError::new(

@@ -82,7 +82,8 @@ impl Stage {
             Stage::Package => 5,
             // 2: the settling time reads the gait deviation, not the torque.
             // 3: plus the figures (closedloop_PTk.png/.svg) and the gait-cycle curves.
-            Stage::ClosedLoop => 3,
+            // 4: the exoskeleton renders the anchor through its actuators (actuator_bandwidth_hz).
+            Stage::ClosedLoop => 4,
             _ => 1,
         }
     }

@@ -44,6 +44,10 @@ pub struct SilReport {
     pub session: u32,
     pub seed: u64,
     pub seconds: f64,
+    /// The exoskeleton actuators' bandwidth (0: ideal), and the in-process latency model's
+    /// compute latency.
+    pub actuator_bandwidth_hz: f64,
+    pub compute_latency_ms: f64,
     /// The node's flags, as passed to `dyad-node` and to the in-process engine.
     pub node_args: Vec<String>,
     pub samples_sent: usize,
@@ -52,13 +56,15 @@ pub struct SilReport {
     /// a newer one waiting and answered that (or the trial ended first).
     pub unanswered: usize,
     /// Sample taken → its answer read by the simulator, on the trial's clock (what the
-    /// patient's spring waited for).
+    /// patient's spring waited for: the grid's next two points, which sampling needs, DDS both
+    /// ways and the node, and the next grid step).
     pub loop_latency: Spread,
     /// Sample published → its answer taken off DDS, on the wall clock (DDS both ways and the
     /// node's computation).
     pub transport: Spread,
-    /// The in-process trial's latency model (the session's network plus the closedloop
-    /// stage's compute latency), per sample.
+    /// Sample taken → reaching the engine in the in-process trial of the stage's latency model
+    /// (the session's network plus the compute latency, at the earliest the grid's next two
+    /// points), on the trial's clock.
     pub modelled_latency: Spread,
     pub late_steps: u64,
     pub max_behind_ms: f64,
@@ -67,14 +73,18 @@ pub struct SilReport {
     pub node_status: BTreeMap<String, String>,
     /// The in-process engine's counters in the replay.
     pub replay_events: BTreeMap<String, u64>,
-    /// Against the human therapist's trial of the same session.
+    /// Against the human therapist's trial of the same session: the DDS trial; its replay in
+    /// process (the node's engine fed each sample when its answer was read, answering what the
+    /// node answered); the engine fed every sample the median transport latency after it was
+    /// published; and the in-process trial of the closedloop stage's latency model.
     pub sil: TrialMetrics,
     pub replay: TrialMetrics,
+    pub at_median_latency: TrialMetrics,
     pub in_process: TrialMetrics,
     /// RMS over the trial and the four joints of the difference between the patient's
-    /// trajectories, deg: the DDS trial against its in-process replay (the measured latencies),
-    /// and against the in-process trial of the stage's latency model.
+    /// trajectories in the DDS trial and in each in-process one, deg.
     pub sil_vs_replay_deg: f64,
+    pub sil_vs_median_latency_deg: f64,
     pub sil_vs_in_process_deg: f64,
     /// Until when the DDS trial and its replay rendered the very same anchors, s of the trial.
     pub same_anchor_until_s: f64,

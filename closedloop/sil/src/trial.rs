@@ -18,6 +18,8 @@ pub struct SilTrial {
     pub seed: u64,
     pub session: u32,
     pub seconds: f64,
+    /// The exoskeleton actuators' bandwidth, Hz (0: ideal); the closedloop stage's default.
+    pub actuator_bandwidth_hz: f64,
     pub profile: DyadProfile,
     pub plan: SessionPlan,
     pub human: Grid,
@@ -69,6 +71,7 @@ impl SilTrial {
             seed: sim.seed,
             session,
             seconds,
+            actuator_bandwidth_hz: dyad_params::closedloop::ClosedLoopParams::default().actuator_bandwidth_hz,
             profile,
             plan,
             human,

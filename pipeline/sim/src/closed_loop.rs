@@ -16,6 +16,15 @@
 //! loop a loop is time: the anchor is computed from samples milliseconds to 150 ms old, and the
 //! patient's next samples depend on it. A controller that feeds its own errors back therefore
 //! shows up as growing deviation and torque, which the trial's metrics measure.
+//!
+//! The exoskeleton's actuators render the commanded anchor through their torque-control
+//! bandwidth ([`Exoskeleton::bandwidth_hz`], a first-order low-pass; the closedloop stage's
+//! default is 20 Hz), so the rendered anchor moves, and has the velocity of its own motion.
+//! Rendered at once, a massless quasi-static joint would take the controller's commanded
+//! *velocity* as its own within the grid step: an algebraic loop from the controller's velocity
+//! output to its velocity input that no joint with inertia has, which made a trial's outcome
+//! hinge on whether an answer arrived one sample sooner or later (the software-in-the-loop
+//! trial found it; BENCHMARKS.md, "Software in the loop").
 
 use crate::dual::Dual;
 use crate::physics::{hermite, sample_points, simulate_coupled, Grid, GridPoint, JointStep, OtherSide};
@@ -196,6 +205,7 @@ struct Robot<'c> {
     pending: VecDeque<Sample>,
     stream: Stream,
     fault: Option<FaultWindows>,
+    actuator: Option<Actuator>,
 }
 
 impl OtherSide for Robot<'_> {
@@ -255,30 +265,51 @@ impl OtherSide for Robot<'_> {
         if !self.controller.assists() {
             return (s.intent, s.intent);
         }
-        let anchor = self.controller.anchor(s, &self.stream);
+        let command = self.controller.anchor(s, &self.stream);
+        let anchor = match &mut self.actuator {
+            Some(a) => a.render(s.q, command.v),
+            None => command,
+        };
         ((1.0 - s.a) * s.intent + s.a * anchor, anchor)
     }
 }
 
-/// A closed-loop trial: the session `plan` of `profile` with `controller` on the other side
-/// of the springs. The grid's `therapist` holds the anchor of each therapist joint (the
-/// patient's own position where the controller renders no spring).
-pub fn closed_loop(
-    seed: u64,
-    profile: &DyadProfile,
-    plan: &SessionPlan,
-    latency: Latency,
-    controller: &mut dyn Controller,
-) -> Grid {
-    closed_loop_with(seed, (profile, plan), latency, None, controller)
+/// The patient's exoskeleton on the robot's side of the springs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Exoskeleton {
+    /// How samples reach the controller.
+    pub latency: Latency,
+    /// The actuators' torque-control bandwidth, Hz: the anchor the controller commands is
+    /// rendered through a first-order low-pass of this cutoff, so the rendered anchor's
+    /// velocity is its own motion's. `None`: rendered at once, with the controller's velocity
+    /// (the ideal actuator).
+    pub bandwidth_hz: Option<f64>,
+    /// What goes wrong on the way to the controller.
+    pub fault: Option<FaultWindows>,
 }
 
-/// [`closed_loop`] with `fault` on the controller's input.
-pub fn closed_loop_with(
+impl Exoskeleton {
+    /// `latency`, the actuators' `bandwidth_hz` (0 = ideal), no fault.
+    pub fn new(latency: Latency, bandwidth_hz: f64) -> Exoskeleton {
+        Exoskeleton {
+            latency,
+            bandwidth_hz: (bandwidth_hz > 0.0).then_some(bandwidth_hz),
+            fault: None,
+        }
+    }
+
+    pub fn with_fault(self, fault: Option<FaultWindows>) -> Exoskeleton {
+        Exoskeleton { fault, ..self }
+    }
+}
+
+/// A closed-loop trial: the session `plan` of `profile` with `controller` on the other side
+/// of the springs, rendered by `exo`. The grid's `therapist` holds the anchor each therapist
+/// joint rendered (the patient's own position where the controller renders no spring).
+pub fn closed_loop(
     seed: u64,
     (profile, plan): (&DyadProfile, &SessionPlan),
-    latency: Latency,
-    fault: Option<FaultWindows>,
+    exo: Exoskeleton,
     controller: &mut dyn Controller,
 ) -> Grid {
     let mut robot = Robot {
@@ -291,11 +322,42 @@ pub fn closed_loop_with(
         ),
         velocity_noise_rad_s: profile.policy.velocity_sensor_noise_rad_s,
         network_s: plan.latency_s,
-        latency,
+        latency: exo.latency,
         last_arrival_s: f64::MIN,
         pending: VecDeque::new(),
         stream: Stream::default(),
-        fault,
+        fault: exo.fault,
+        actuator: exo.bandwidth_hz.map(Actuator::new),
     };
     simulate_coupled(seed, profile, plan, &mut robot)
+}
+
+/// The actuators of the four joints: each rendered anchor follows the commanded one through a
+/// first-order low-pass, discretised exactly on the grid.
+#[derive(Clone, Copy, Debug)]
+struct Actuator {
+    tau_s: f64,
+    gain: f64,
+    rendered: [Option<f64>; 4],
+}
+
+impl Actuator {
+    fn new(bandwidth_hz: f64) -> Actuator {
+        let tau_s = 1.0 / (std::f64::consts::TAU * bandwidth_hz);
+        Actuator {
+            tau_s,
+            gain: 1.0 - (-Grid::h() / tau_s).exp(),
+            rendered: [None; 4],
+        }
+    }
+
+    /// The anchor joint `q` renders at this grid step for the commanded `command`: its
+    /// position, and its velocity (toward the command).
+    fn render(&mut self, q: usize, command: f64) -> Dual {
+        let y = self.rendered[q].get_or_insert(command);
+        let velocity = (command - *y) / self.tau_s;
+        let now = Dual::new(*y, velocity);
+        *y += self.gain * (command - *y);
+        now
+    }
 }

@@ -2,8 +2,8 @@
 //! therapist policy, computed from the robot's samples, walks the patient as the human
 //! therapist did (within the noise floor), and no assistance does not (the test has power).
 
-use dyad_sim::closed_loop::{closed_loop, Controller, Latency, Oracle, Transparent};
-use dyad_sim::physics::{simulate_coupled, simulate_grid, Human};
+use dyad_sim::closed_loop::{closed_loop, Controller, Exoskeleton, Latency, Oracle, Transparent};
+use dyad_sim::physics::{simulate_coupled, simulate_grid, Grid, Human};
 use dyad_sim::profile::{DyadProfile, Therapist};
 use dyad_sim::session::SessionPlan;
 use dyad_sim::trial::trial_metrics;
@@ -39,26 +39,41 @@ fn the_oracle_walks_the_patient_as_the_human_did_and_no_assistance_does_not() {
         .zip(&again.points)
         .all(|(a, b)| a.patient == b.patient));
 
-    let latency = Latency::Modelled { compute_s: 0.3e-3 };
+    // The ideal actuator (the harness alone), then the closedloop stage's default bandwidth.
+    let default_hz = dyad_params::closedloop::ClosedLoopParams::default().actuator_bandwidth_hz;
+    for bandwidth_hz in [0.0, default_hz] {
+        let exo = Exoskeleton::new(Latency::Modelled { compute_s: 0.3e-3 }, bandwidth_hz);
+        walks_as_the_human_did(&profile, &plan, &human, exo);
+    }
+}
+
+fn walks_as_the_human_did(profile: &DyadProfile, plan: &SessionPlan, human: &Grid, exo: Exoskeleton) {
     let run = |c: &mut dyn Controller| {
-        let grid = closed_loop(SEED, &profile, &plan, latency, c);
-        trial_metrics(&profile, &plan, &grid, &human)
+        let grid = closed_loop(SEED, (profile, plan), exo, c);
+        trial_metrics(profile, plan, &grid, human)
     };
-    let reference = trial_metrics(&profile, &plan, &human, &human);
+    let reference = trial_metrics(profile, plan, human, human);
     assert_eq!(reference.gait_rmse_deg, [0.0; 4]);
     let oracle = run(&mut Oracle);
     let transparent = run(&mut Transparent);
-    let floor = floor_deg(&profile);
+    let floor = floor_deg(profile);
     let (o, t) = (mean(&oracle.gait_rmse_deg), mean(&transparent.gait_rmse_deg));
-    assert!(o < floor, "oracle {o:.3} deg against a floor of {floor:.3} deg");
+    assert!(
+        o < floor,
+        "{exo:?}: oracle {o:.3} deg against a floor of {floor:.3} deg"
+    );
     // How far no assistance is from the human's gait follows the session's springs: this
     // session's blocks (42, 31.5, 14 N·m/rad) give 2.8× the floor; blocks of 7 N·m/rad barely
-    // pull (BENCHMARKS.md, "Closed-loop trials"). Either way the harness resolves it: the oracle
-    // is two orders of magnitude closer.
+    // pull (BENCHMARKS.md, "Closed-loop trials").
     assert!(
-        t >= 2.0 * floor && t >= 100.0 * o,
-        "transparent {t:.3} deg, oracle {o:.3} deg, floor {floor:.3} deg"
+        t >= 2.0 * floor,
+        "{exo:?}: transparent {t:.3} deg, floor {floor:.3} deg"
     );
+    // With the ideal actuator the harness alone is measured: the oracle is two orders of
+    // magnitude closer. Through the actuator's low-pass it lags the human a little.
+    if exo.bandwidth_hz.is_none() {
+        assert!(t >= 100.0 * o, "transparent {t:.3} deg, oracle {o:.3} deg");
+    }
     for m in [&oracle, &transparent, &reference] {
         assert!(m.bounded, "{m:?}");
         assert!(
@@ -75,8 +90,8 @@ fn the_oracle_walks_the_patient_as_the_human_did_and_no_assistance_does_not() {
         let (h, o) = (reference.torque_rms_nm[p], oracle.torque_rms_nm[p]);
         assert!(
             h > 0.1 && (o - h).abs() < 0.2 * h,
-            "joint {p}: human {h} N·m, oracle {o} N·m"
+            "{exo:?}: joint {p}: human {h} N·m, oracle {o} N·m"
         );
     }
-    println!("floor {floor:.3} deg; oracle {o:.3} deg; transparent {t:.3} deg; human {reference:?}");
+    println!("{exo:?}: floor {floor:.3} deg; oracle {o:.3} deg; transparent {t:.3} deg; human {reference:?}");
 }

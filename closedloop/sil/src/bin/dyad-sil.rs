@@ -44,6 +44,9 @@ struct Cli {
     /// The compute latency of the in-process trial beside it, ms.
     #[arg(long, default_value_t = dyad_params::closedloop::ClosedLoopParams::default().compute_latency_ms)]
     compute_latency_ms: f64,
+    /// The exoskeleton actuators' torque-control bandwidth, Hz (0 = ideal).
+    #[arg(long, default_value_t = dyad_params::closedloop::ClosedLoopParams::default().actuator_bandwidth_hz)]
+    actuator_bandwidth_hz: f64,
     /// The node's flags: `--bundle DIR` (or `--model FILE --target-offset N`) and any of its
     /// parameters; the in-process engine is built from the same.
     #[arg(last = true, required = true)]
@@ -108,7 +111,16 @@ fn start_node(cli: &Cli, log: &Path) -> anyhow::Result<NodeProcess> {
 }
 
 fn run(cli: Cli) -> anyhow::Result<SilReport> {
-    let trial = SilTrial::from_experiment(&cli.experiment, &cli.patient, cli.seconds)?;
+    // The bounds the closedloop stage checks its table against.
+    dyad_params::closedloop::ClosedLoopParams {
+        actuator_bandwidth_hz: cli.actuator_bandwidth_hz,
+        compute_latency_ms: cli.compute_latency_ms,
+        ..Default::default()
+    }
+    .check()
+    .context("--actuator-bandwidth-hz / --compute-latency-ms")?;
+    let mut trial = SilTrial::from_experiment(&cli.experiment, &cli.patient, cli.seconds)?;
+    trial.actuator_bandwidth_hz = cli.actuator_bandwidth_hz;
     let node = NodeArgs::parse_args(&cli.node_args)?;
     // The engine is built once here so a bad bundle or flag fails before anything starts.
     let (_, valid) = node_engine(&node)?;
@@ -171,7 +183,7 @@ fn print(r: &SilReport) {
         r.patient, r.session, r.seconds, r.samples_sent, r.samples_answered, r.unanswered
     );
     println!(
-        "latency: sample → answer at the spring {:.2} ms median, {:.2} p95, {:.2} max; over DDS and the node {:.2} ms median, {:.2} p95; the in-process model {:.2} ms median",
+        "latency: sample → answer at the spring {:.2} ms median, {:.2} p95, {:.2} max; over DDS and the node {:.2} ms median, {:.2} p95; the in-process model {:.2} ms median (sample taken → engine)",
         r.loop_latency.median_ms,
         r.loop_latency.p95_ms,
         r.loop_latency.max_ms,
@@ -186,6 +198,7 @@ fn print(r: &SilReport) {
     for (name, m) in [
         ("over DDS (dyad-node)", &r.sil),
         ("replay in process", &r.replay),
+        ("at median latency", &r.at_median_latency),
         ("in process (model)", &r.in_process),
     ] {
         println!(
@@ -200,8 +213,13 @@ fn print(r: &SilReport) {
         );
     }
     println!(
-        "patient trajectory, RMS: DDS vs replay {:.4} deg (the same anchors until {:.3} s), DDS vs in-process model {:.4} deg; {} grid steps late (most {:.2} ms behind)",
-        r.sil_vs_replay_deg, r.same_anchor_until_s, r.sil_vs_in_process_deg, r.late_steps, r.max_behind_ms
+        "patient trajectory against the DDS trial, RMS: replay {:.4} deg (the same anchors until {:.3} s), at median latency {:.4} deg, in-process model {:.4} deg; {} grid steps late (most {:.2} ms behind)",
+        r.sil_vs_replay_deg,
+        r.same_anchor_until_s,
+        r.sil_vs_median_latency_deg,
+        r.sil_vs_in_process_deg,
+        r.late_steps,
+        r.max_behind_ms
     );
 }
 
