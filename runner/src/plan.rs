@@ -82,7 +82,9 @@ impl Stage {
             Stage::Package => 5,
             // 2: the settling time reads the gait deviation, not the torque.
             // 3: plus the figures (closedloop_PTk.png/.svg) and the gait-cycle curves.
-            // 4: the exoskeleton renders the anchor through its actuators (actuator_bandwidth_hz).
+            // 4: the exoskeleton renders the anchor through its actuators (actuator_bandwidth_hz);
+            //    the settling time reads the transient after a change (the next 2.5 s against the
+            //    block's steady level), not the last excursion of the strides.
             Stage::ClosedLoop => 4,
             _ => 1,
         }

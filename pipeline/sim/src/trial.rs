@@ -15,7 +15,7 @@ pub const PHASE_BINS: usize = 10;
 pub const CYCLE_BINS: usize = 50;
 /// A joint beyond this many degrees from standing means the trial diverged.
 pub const BOUND_DEG: f64 = 120.0;
-/// The window of the torque's moving RMS that the settling time reads, s: two strides or so,
+/// The window of the gait deviation's RMS that the settling time reads, s: two strides or so,
 /// so the gait's own rise and fall within a stride averages out.
 const SETTLE_WINDOW_S: f64 = 2.5;
 /// How close to its steady level the moving RMS must stay to count as settled.
@@ -52,9 +52,9 @@ pub struct TrialMetrics {
     /// Every joint stayed finite and within [`BOUND_DEG`] of standing.
     pub bounded: bool,
     pub max_abs_deg: f64,
-    /// Stability after a stiffness change: mean over the changes of the time the gait
-    /// deviation's 2.5 s moving RMS takes to come, and stay, within 25 % of its median over the
-    /// block's second half (or under 0.1 deg), s.
+    /// Stability after a stiffness change: mean over the changes of the time until the gait
+    /// deviation's RMS over the next 2.5 s is within 25 % above the block's steady level (its
+    /// median over the block's second half), or under 0.1 deg, s.
     pub settling_s: f64,
 }
 
@@ -182,7 +182,10 @@ pub fn trial_metrics(
         anchor_max_rad: anchor_max,
         bounded: finite && max_abs <= BOUND_DEG,
         max_abs_deg: max_abs,
-        settling_s: settling_s(plan, &deviation_sq),
+        settling_s: settling_s(
+            &plan.blocks.iter().map(|b| b.start).collect::<Vec<_>>(),
+            &deviation_sq,
+        ),
     }
 }
 
@@ -252,43 +255,85 @@ fn step_symmetry(peaks: &[Vec<f64>; 2]) -> f64 {
     }
 }
 
-/// Mean settling time of the gait deviation's moving RMS after each stiffness change; 0 with
-/// none. A deviation under [`SETTLED_DEG`] counts as settled whatever its level.
-fn settling_s(plan: &SessionPlan, torque_sq: &[f64]) -> f64 {
+/// Mean settling time after each stiffness change; 0 with none: how long from the change until
+/// the gait deviation over the next [`SETTLE_WINDOW_S`] is down to the block's steady level
+/// (its median over the block's second half) within [`SETTLE_BAND`], or under [`SETTLED_DEG`].
+/// A transient measure: a deviation that is at its steady level right after the change
+/// settles at 0 s however much it fluctuates with the strides later.
+fn settling_s(block_starts_s: &[f64], deviation_sq: &[f64]) -> f64 {
     let w = (SETTLE_WINDOW_S * GRID_HZ) as usize;
-    let mut moving = vec![0.0; torque_sq.len()];
-    let mut acc = 0.0;
-    for (i, v) in torque_sq.iter().enumerate() {
-        acc += v;
-        if i >= w {
-            acc -= torque_sq[i - w];
-        }
-        moving[i] = (acc.max(0.0) / w.min(i + 1) as f64).sqrt();
+    let mut prefix = Vec::with_capacity(deviation_sq.len() + 1);
+    prefix.push(0.0);
+    for v in deviation_sq {
+        prefix.push(prefix.last().copied().unwrap_or(0.0) + v);
     }
+    // RMS over the window starting at grid step i.
+    let ahead = |i: usize| ((prefix[i + w] - prefix[i]).max(0.0) / w as f64).sqrt();
     let mut times = Vec::new();
-    for (k, block) in plan.blocks.iter().enumerate().skip(1) {
-        let start = (block.start * GRID_HZ) as usize;
-        let end = plan
-            .blocks
+    for (k, block_s) in block_starts_s.iter().enumerate().skip(1) {
+        let start = (block_s * GRID_HZ) as usize;
+        let end = block_starts_s
             .get(k + 1)
-            .map_or(moving.len(), |b| (b.start * GRID_HZ) as usize)
-            .min(moving.len());
+            .map_or(deviation_sq.len(), |b| (b * GRID_HZ) as usize)
+            .min(deviation_sq.len());
         if end <= start + 2 * w {
             continue;
         }
-        let mut late: Vec<f64> = moving[(start + end) / 2..end].to_vec();
+        let mut late: Vec<f64> = ((start + end) / 2..end - w).map(ahead).collect();
         late.sort_by(f64::total_cmp);
         let level = late[late.len() / 2];
-        // The last time the moving RMS was outside the band, in the block's first half.
-        let settled = (start + w..(start + end) / 2)
-            .rev()
-            .find(|&i| moving[i] > SETTLED_DEG && (moving[i] - level).abs() > SETTLE_BAND * level)
-            .map_or(start, |i| i + 1);
+        let settled = (start..(start + end) / 2)
+            .find(|&i| {
+                let d = ahead(i);
+                d <= SETTLED_DEG || d <= (1.0 + SETTLE_BAND) * level
+            })
+            .unwrap_or((start + end) / 2);
         times.push((settled - start) as f64 / GRID_HZ);
     }
     if times.is_empty() {
         0.0
     } else {
         times.iter().sum::<f64>() / times.len() as f64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A deviation (deg) that fluctuates with 1.1 s strides around `level` after each change,
+    /// plus `transient` deg decaying with time constant `tau_s` from the change.
+    fn deviation(starts: &[f64], end_s: f64, level: f64, transient: f64, tau_s: f64) -> Vec<f64> {
+        (0..(end_s * GRID_HZ) as usize)
+            .map(|i| {
+                let t = i as f64 / GRID_HZ;
+                let since = t - starts.iter().rev().find(|s| **s <= t).copied().unwrap_or(0.0);
+                let stride = 1.0 + 0.5 * (t * std::f64::consts::TAU / 1.1).sin();
+                let d = level * stride + transient * (-since / tau_s).exp();
+                d * d
+            })
+            .collect()
+    }
+
+    #[test]
+    fn settling_reads_the_transient_not_the_strides() {
+        let starts = [0.0, 40.0, 80.0];
+        // No transient: settled at once, however the strides make it fluctuate.
+        assert_eq!(
+            settling_s(&starts, &deviation(&starts, 120.0, 1.0, 0.0, 1.0)),
+            0.0
+        );
+        // A 3 deg excess decaying over 2 s: above 1.25x the level until the excess over the
+        // next 2.5 s is small, a few seconds after each change.
+        let t = settling_s(&starts, &deviation(&starts, 120.0, 1.0, 3.0, 2.0));
+        assert!((2.0..8.0).contains(&t), "{t} s");
+        // Longer transients settle later.
+        let slower = settling_s(&starts, &deviation(&starts, 120.0, 1.0, 3.0, 4.0));
+        assert!(slower > t + 2.0, "{slower} s against {t} s");
+        // Tiny deviations are settled whatever their shape.
+        assert_eq!(
+            settling_s(&starts, &deviation(&starts, 120.0, 0.01, 0.05, 2.0)),
+            0.0
+        );
     }
 }
