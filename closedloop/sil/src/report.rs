@@ -116,6 +116,10 @@ impl SilReport {
             .position(|(us, ..)| timing.answered.contains_key(us));
         let mut unanswered = 0;
         for (i, (us, taken_s, sent_s)) in timing.sent.iter().enumerate() {
+            // A duplicate (the exoskeleton sent the sample twice) has no answer of its own.
+            if i > 0 && timing.sent[i - 1].0 == *us {
+                continue;
+            }
             match timing.answered.get(us) {
                 Some((tau, at)) => {
                     loop_s.push(tau - taken_s);
