@@ -206,15 +206,20 @@ pub fn parse(
         }
     };
     let content = if overrides.is_empty() {
-        text
+        text.clone()
     } else {
         apply_overrides(&text, &file, &overrides)?
     };
     if let Some(raw) = raw_of(&content) {
         roots.check(&file, &raw)?;
     }
-    let experiment =
-        Experiment::parse(&file, &content).map_err(|e| ApiError::bad("invalid_experiment", e.to_string()))?;
+    let experiment = Experiment::parse(&file, &content).map_err(|e| {
+        if overrides.is_empty() {
+            ApiError::bad("invalid_experiment", e.to_string())
+        } else {
+            blame(&text, &file, &overrides, e)
+        }
+    })?;
     Ok(Submitted {
         experiment,
         content,
@@ -262,7 +267,7 @@ fn to_toml(key: &str, v: &serde_json::Value) -> Result<toml::Value, ApiError> {
     let bad = |what: &str| {
         ApiError::bad(
             "invalid_override",
-            format!("overrides.{key}: {what}; give a string, number, boolean, array or table"),
+            format!("overrides.\"{key}\": {what}; give a string, number, boolean, array or table"),
         )
     };
     Ok(match v {
@@ -282,6 +287,67 @@ fn to_toml(key: &str, v: &serde_json::Value) -> Result<toml::Value, ApiError> {
     })
 }
 
+/// An experiment that the overrides made invalid, blamed on the first override that alone makes
+/// the file invalid (`overrides."lstm.epochs" = "two": use a whole number …`), else on them all.
+fn blame(
+    text: &str,
+    file: &Path,
+    overrides: &BTreeMap<String, serde_json::Value>,
+    all: dyad_runner::ExperimentError,
+) -> ApiError {
+    if Experiment::parse(file, text).is_err() {
+        return ApiError::bad("invalid_experiment", all.to_string());
+    }
+    for (key, value) in overrides {
+        let one = BTreeMap::from([(key.clone(), value.clone())]);
+        let Ok(content) = apply_overrides(text, file, &one) else {
+            continue;
+        };
+        if let Err(e) = Experiment::parse(file, &content) {
+            return ApiError::bad("invalid_override", override_message(text, key, value, &e));
+        }
+    }
+    let keys: Vec<String> = overrides.keys().map(|k| format!("{k:?}")).collect();
+    ApiError::bad(
+        "invalid_override",
+        format!("overrides {} together: {}", keys.join(", "), reason(&all)),
+    )
+}
+
+/// What the experiment's check said, without the file's name or line (the override's text is
+/// not the file's).
+fn reason(e: &dyad_runner::ExperimentError) -> String {
+    match e {
+        dyad_runner::ExperimentError::Parse { reason, .. } => reason.clone(),
+        dyad_runner::ExperimentError::Invalid { key, value, fix, .. } => format!("`{key}` = {value}: {fix}"),
+        other => other.to_string(),
+    }
+}
+
+fn override_message(text: &str, key: &str, value: &serde_json::Value, e: &dyad_runner::ExperimentError) -> String {
+    let shown = value.to_string();
+    let why = match e {
+        dyad_runner::ExperimentError::Invalid { fix, .. } => fix.clone(),
+        other => {
+            let r = reason(other);
+            r.strip_prefix(&format!("{shown}: ")).map(String::from).unwrap_or(r)
+        }
+    };
+    let had = file_value(text, key).map_or(String::new(), |v| format!(" (the file has {v})"));
+    format!("overrides.\"{key}\" = {shown}: {why}{had}")
+}
+
+/// The file's own value at dotted `key`, if it has one.
+fn file_value(text: &str, key: &str) -> Option<String> {
+    let doc: toml::Table = toml::from_str(text).ok()?;
+    let mut parts = key.split('.');
+    let mut v = doc.get(parts.next()?)?;
+    for p in parts {
+        v = v.as_table()?.get(p)?;
+    }
+    Some(v.to_string())
+}
+
 /// Sets each dotted key (`sync.rate_hz`) in the file's tables, creating missing tables.
 fn apply_overrides(
     text: &str,
@@ -296,7 +362,7 @@ fn apply_overrides(
             return Err(ApiError::bad(
                 "invalid_override",
                 format!(
-                    "overrides key {key:?}: use dotted keys of the experiment file, e.g. \"lstm.epochs\""
+                    "overrides.{key:?}: use dotted keys of the experiment file, e.g. \"lstm.epochs\""
                 ),
             ));
         }
@@ -310,7 +376,7 @@ fn apply_overrides(
                 ApiError::bad(
                     "invalid_override",
                     format!(
-                        "overrides key {key:?}: `{}` is a value, not a table",
+                        "overrides.{key:?}: `{}` is a value, not a table",
                         parts[..=i].join(".")
                     ),
                 )
@@ -486,5 +552,61 @@ mod tests {
             .err()
             .unwrap();
         assert_eq!(missing.code(), "invalid_experiment", "{missing}");
+    }
+
+    /// Every leaf key of `table` as a dotted key, with its value.
+    fn leaves(prefix: &str, table: &toml::Table, out: &mut Vec<(String, toml::Value)>) {
+        for (k, v) in table {
+            let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+            match v {
+                toml::Value::Table(t) => leaves(&key, t, out),
+                other => out.push((key, other.clone())),
+            }
+        }
+    }
+
+    /// Issue 26.1–2: every key of the demo's experiment, sent a wrong type and a value out of
+    /// its range as an override, is refused with a message that names the override and says
+    /// what to send, in words (no Rust type names, no line of a file the user never wrote).
+    #[test]
+    fn every_override_of_the_quick_experiment_is_blamed_on_itself() {
+        let experiments = Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments");
+        let text = std::fs::read_to_string(experiments.join("quick.toml")).unwrap();
+        let mut keys = Vec::new();
+        leaves("", &toml::from_str(&text).unwrap(), &mut keys);
+        assert!(keys.len() > 40, "{} keys", keys.len());
+        let mut wrong = Vec::new();
+        for (key, value) in &keys {
+            let bad_type = match value {
+                toml::Value::String(_) => serde_json::json!(5),
+                toml::Value::Boolean(_) => serde_json::json!("yes"),
+                toml::Value::Array(_) => serde_json::json!(5),
+                _ => serde_json::json!("two"),
+            };
+            let out_of_range = match value {
+                toml::Value::Integer(_) => Some(serde_json::json!(-1_000_000_000)),
+                toml::Value::Float(_) => Some(serde_json::json!(-1e9)),
+                toml::Value::String(_) => Some(serde_json::json!("no such value!")),
+                toml::Value::Array(_) => Some(serde_json::json!(["no such value!"])),
+                _ => None,
+            };
+            for v in std::iter::once(bad_type).chain(out_of_range) {
+                let body = serde_json::json!({"experiment": "quick", "overrides": {key.as_str(): v}});
+                let got = parse("application/json", body.to_string().as_bytes(), &experiments, &DataRoots::default());
+                let message = match got {
+                    Ok(_) => format!("accepted"),
+                    Err(e) => e.to_string(),
+                };
+                let names = message.contains(&format!("overrides.\"{key}\""));
+                let says = message.contains("use ") || message.contains("give ");
+                let internal = ["usize", "u64", "i64", "f64", "Number(", "Text(", "TOML parse error", "quick.toml"]
+                    .iter()
+                    .any(|w| message.contains(w));
+                if !names || !says || internal {
+                    wrong.push(format!("{key} = {v}: {message}"));
+                }
+            }
+        }
+        assert!(wrong.is_empty(), "{} of {} overrides:\n{}", wrong.len(), 2 * keys.len(), wrong.join("\n"));
     }
 }

@@ -29,9 +29,14 @@ pub enum ExperimentError {
         #[source]
         source: std::io::Error,
     },
-    /// Syntax, unknown key or wrong type; `message` carries toml's line/column and key.
+    /// Syntax, unknown key or wrong type; `message` carries toml's line/column and key,
+    /// `reason` the plain description alone.
     #[error("{path}: {message}")]
-    Parse { path: PathBuf, message: String },
+    Parse {
+        path: PathBuf,
+        message: String,
+        reason: String,
+    },
     #[error("{path}: `{key}` = {value}: {fix}")]
     Invalid {
         path: PathBuf,
@@ -81,17 +86,25 @@ impl Experiment {
             path: path.into(),
             source,
         })?;
-        let text = String::from_utf8(bytes).map_err(|e| ExperimentError::Parse {
-            path: path.into(),
-            message: not_utf8(e.as_bytes(), e.utf8_error().valid_up_to()),
+        let text = String::from_utf8(bytes).map_err(|e| {
+            let message = not_utf8(e.as_bytes(), e.utf8_error().valid_up_to());
+            ExperimentError::Parse {
+                path: path.into(),
+                reason: message.clone(),
+                message,
+            }
         })?;
         Self::parse(path, &text)
     }
 
     pub fn parse(path: &Path, text: &str) -> Result<Experiment, ExperimentError> {
-        let mut e: Experiment = toml::from_str(text).map_err(|err| ExperimentError::Parse {
-            path: path.into(),
-            message: err.to_string(),
+        let mut e: Experiment = toml::from_str(text).map_err(|err| {
+            let reason = crate::wording::plain(err.message());
+            ExperimentError::Parse {
+                path: path.into(),
+                message: err.to_string().replace(err.message(), &reason),
+                reason,
+            }
         })?;
         if let Some(raw) = &e.dataset.raw {
             if raw.is_relative() {

@@ -21,6 +21,7 @@ mod run_table;
 mod slurm;
 mod slurm_exec;
 mod spec;
+mod wording;
 
 pub use dyad_table::{st_table, BaselineTable, ClosedLoopTable, RowBand, StTable, TableRow};
 pub use exec::{run_plan, JobOutcome, JobState, RunError, RunEvent, RunOptions, RunSummary};
@@ -33,3 +34,4 @@ pub use record::Recorder;
 pub use run_table::{missing_table, rendered_table, run_closed_loop, run_table, RunTable};
 pub use slurm::cluster_is_up as slurm_cluster_is_up;
 pub use spec::{JobSpec, Metric, Progress};
+pub use wording::plain as plain_wording;
