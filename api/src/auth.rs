@@ -40,8 +40,10 @@ fn authenticate(state: &AppState, req: &Request, read: bool) -> Result<Caller, A
         .headers()
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "))
-        .map(str::trim);
+        .and_then(|v| v.trim().split_once(' '))
+        // The scheme's name is case-insensitive (RFC 9110, 11.1): `bearer` is `Bearer`.
+        .filter(|(scheme, _)| scheme.eq_ignore_ascii_case("bearer"))
+        .map(|(_, token)| token.trim());
     let Some(presented) = presented else {
         return Err(ApiError::Unauthorized(
             "this request needs `Authorization: Bearer <token>` (the server's DYAD_API_TOKEN)".into(),

@@ -146,9 +146,11 @@ pub fn router(state: AppState) -> Router {
         )
         .route("/api/2.0/mlflow/runs/get", get(mlflow::get_run))
         .route("/api/2.0/mlflow/metrics/get-history", get(mlflow::metric_history))
+        // Only on the routes: a path that does not exist answers 404 with or without a token,
+        // and so says nothing a token would be needed to learn.
+        .route_layer(middleware::from_fn_with_state(state.clone(), auth::layer))
         .fallback(no_route)
         .method_not_allowed_fallback(wrong_method)
-        .layer(middleware::from_fn_with_state(state.clone(), auth::layer))
         .layer(middleware::from_fn_with_state(state.clone(), declared_size))
         .layer(DefaultBodyLimit::max(limit))
         .layer(tower_http::catch_panic::CatchPanicLayer::custom(panicked))

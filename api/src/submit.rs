@@ -181,7 +181,7 @@ pub fn parse(
             .map_err(|e| ApiError::bad("invalid_body", format!("the body is not UTF-8 text: {e}")))
     };
     let (text, file, overrides) = match mime.as_str() {
-        "application/toml" | "text/toml" | "text/plain" => (text()?.to_string(), PathBuf::from(BODY), BTreeMap::new()),
+        "application/toml" | "text/toml" => (text()?.to_string(), PathBuf::from(BODY), BTreeMap::new()),
         "application/json" => {
             let s: Submission = serde_json::from_slice(body)
                 .map_err(|e| ApiError::bad("invalid_json", format!("the JSON body: {e}")))?;
@@ -324,13 +324,20 @@ fn reason(e: &dyad_runner::ExperimentError) -> String {
     }
 }
 
-fn override_message(text: &str, key: &str, value: &serde_json::Value, e: &dyad_runner::ExperimentError) -> String {
+fn override_message(
+    text: &str,
+    key: &str,
+    value: &serde_json::Value,
+    e: &dyad_runner::ExperimentError,
+) -> String {
     let shown = value.to_string();
     let why = match e {
         dyad_runner::ExperimentError::Invalid { fix, .. } => fix.clone(),
         other => {
             let r = reason(other);
-            r.strip_prefix(&format!("{shown}: ")).map(String::from).unwrap_or(r)
+            r.strip_prefix(&format!("{shown}: "))
+                .map(String::from)
+                .unwrap_or(r)
         }
     };
     let had = file_value(text, key).map_or(String::new(), |v| format!(" (the file has {v})"));
@@ -361,9 +368,7 @@ fn apply_overrides(
         if parts.iter().any(|p| p.is_empty()) {
             return Err(ApiError::bad(
                 "invalid_override",
-                format!(
-                    "overrides.{key:?}: use dotted keys of the experiment file, e.g. \"lstm.epochs\""
-                ),
+                format!("overrides.{key:?}: use dotted keys of the experiment file, e.g. \"lstm.epochs\""),
             ));
         }
         let (last, tables) = parts.split_last().expect("split yields one part at least");
@@ -443,8 +448,12 @@ mod tests {
             "application/json",
             r#"{"experiment": "tiny", "overrides": {"sync.rate_hz": 5}}"#,
         );
-        assert_eq!(range.code(), "invalid_experiment");
-        assert!(range.to_string().contains("sync.rate_hz"), "{range}");
+        // The override is what is wrong, and it is named as sent.
+        assert_eq!(range.code(), "invalid_override");
+        assert!(
+            range.to_string().contains("overrides.\"sync.rate_hz\" = 5"),
+            "{range}"
+        );
         let unknown = err("application/toml", &format!("{TINY}rate = 3\n"));
         assert!(
             unknown.to_string().contains("rate") && unknown.to_string().contains(BODY),
@@ -557,7 +566,11 @@ mod tests {
     /// Every leaf key of `table` as a dotted key, with its value.
     fn leaves(prefix: &str, table: &toml::Table, out: &mut Vec<(String, toml::Value)>) {
         for (k, v) in table {
-            let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+            let key = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
             match v {
                 toml::Value::Table(t) => leaves(&key, t, out),
                 other => out.push((key, other.clone())),
@@ -592,21 +605,41 @@ mod tests {
             };
             for v in std::iter::once(bad_type).chain(out_of_range) {
                 let body = serde_json::json!({"experiment": "quick", "overrides": {key.as_str(): v}});
-                let got = parse("application/json", body.to_string().as_bytes(), &experiments, &DataRoots::default());
+                let got = parse(
+                    "application/json",
+                    body.to_string().as_bytes(),
+                    &experiments,
+                    &DataRoots::default(),
+                );
                 let message = match got {
-                    Ok(_) => format!("accepted"),
+                    Ok(_) => "accepted".to_string(),
                     Err(e) => e.to_string(),
                 };
                 let names = message.contains(&format!("overrides.\"{key}\""));
                 let says = message.contains("use ") || message.contains("give ");
-                let internal = ["usize", "u64", "i64", "f64", "Number(", "Text(", "TOML parse error", "quick.toml"]
-                    .iter()
-                    .any(|w| message.contains(w));
+                let internal = [
+                    "usize",
+                    "u64",
+                    "i64",
+                    "f64",
+                    "Number(",
+                    "Text(",
+                    "TOML parse error",
+                    "quick.toml",
+                ]
+                .iter()
+                .any(|w| message.contains(w));
                 if !names || !says || internal {
                     wrong.push(format!("{key} = {v}: {message}"));
                 }
             }
         }
-        assert!(wrong.is_empty(), "{} of {} overrides:\n{}", wrong.len(), 2 * keys.len(), wrong.join("\n"));
+        assert!(
+            wrong.is_empty(),
+            "{} of {} overrides:\n{}",
+            wrong.len(),
+            2 * keys.len(),
+            wrong.join("\n")
+        );
     }
 }

@@ -1375,6 +1375,46 @@ fn tables_of_finished_runs_are_cached_and_running_ones_read_fresh(b: &Backend) {
     );
 }
 
+/// Issue 26.3: a route that does not exist is a 404 with or without a token; the bearer
+/// scheme is case-insensitive; a body that is not JSON or TOML is a 415, not parsed as TOML.
+fn status_codes_say_what_a_client_got_wrong(b: &Backend) {
+    let f = fixture(b);
+    block(async {
+        for token in [None, Some(TOKEN)] {
+            let r = call(
+                &f.app,
+                "POST",
+                "/api/v1/no-such-route",
+                token,
+                json_body(json!({})),
+            )
+            .await;
+            assert_eq!(
+                r.error(StatusCode::NOT_FOUND),
+                "route_not_found",
+                "token {token:?}"
+            );
+        }
+        for scheme in ["bearer", "BEARER", "Bearer"] {
+            let req = Request::builder()
+                .method("POST")
+                .uri("/api/v1/runs")
+                .header("authorization", format!("{scheme} {TOKEN}"))
+                .header("content-type", "application/json")
+                .body(Body::from(json!({"experiment": "tiny"}).to_string()))
+                .unwrap();
+            let res = f.app.clone().oneshot(req).await.unwrap();
+            assert_eq!(res.status(), StatusCode::CREATED, "scheme {scheme}");
+        }
+        let text = Some(("text/plain", b"name = \"tiny\"".to_vec()));
+        let r = call(&f.app, "POST", "/api/v1/runs", Some(TOKEN), text).await;
+        assert_eq!(
+            r.error(StatusCode::UNSUPPORTED_MEDIA_TYPE),
+            "unsupported_media_type"
+        );
+    });
+}
+
 mod campaign;
 use campaign::mutated_json_bodies_never_get_a_500_and_refusals_say_where;
 
@@ -1411,4 +1451,5 @@ on_every_backend!(
     mlflow_search_in_sql_answers_as_the_search_in_memory,
     tables_of_finished_runs_are_cached_and_running_ones_read_fresh,
     mutated_json_bodies_never_get_a_500_and_refusals_say_where,
+    status_codes_say_what_a_client_got_wrong,
 );

@@ -21,7 +21,9 @@ fn main() {
         eprintln!("usage: trial_speed FOLD_DIR [MINUTES]");
         std::process::exit(2);
     };
-    let minutes: f64 = args.get(2).map_or(10.0, |m| m.parse().expect("MINUTES: a number"));
+    let minutes: f64 = args
+        .get(2)
+        .map_or(10.0, |m| m.parse().expect("MINUTES: a number"));
     let weights = dyad_lstm::TrainedLstm::load(&fold)
         .and_then(|t| t.native_weights())
         .unwrap_or_else(|e| panic!("{}: {e}", fold.display()));

@@ -72,15 +72,30 @@ mod tests {
 
     #[test]
     fn says_what_was_sent_and_what_to_send() {
-        assert_eq!(plain("invalid type: string \"two\", expected usize"), "\"two\": use a whole number (0 or more)");
-        assert_eq!(plain("invalid value: integer `-1`, expected usize"), "-1: use a whole number (0 or more)");
-        assert_eq!(plain("invalid type: integer `5`, expected a string"), "5: use text in quotes");
-        assert_eq!(plain("invalid type: floating point `1.5`, expected i64"), "1.5: use a whole number");
+        assert_eq!(
+            plain("invalid type: string \"two\", expected usize"),
+            "\"two\": use a whole number (0 or more)"
+        );
+        assert_eq!(
+            plain("invalid value: integer `-1`, expected usize"),
+            "-1: use a whole number (0 or more)"
+        );
+        assert_eq!(
+            plain("invalid type: integer `5`, expected a string"),
+            "5: use text in quotes"
+        );
+        assert_eq!(
+            plain("invalid type: floating point `1.5`, expected i64"),
+            "1.5: use a whole number"
+        );
         assert_eq!(
             plain("unknown field `lsmt`, expected one of `name`, `dataset`"),
             "lsmt is not a key here; use one of name, dataset"
         );
-        assert_eq!(plain("unknown variant `x`, expected `cpu` or `cuda`"), "x: use cpu or cuda");
+        assert_eq!(
+            plain("unknown variant `x`, expected `cpu` or `cuda`"),
+            "x: use cpu or cuda"
+        );
         assert_eq!(plain("missing field `dyads`"), "dyads is missing: add it");
         assert_eq!(plain("wanted string or table"), "use one of its names, in quotes");
         assert_eq!(plain("use 1 or more epochs"), "use 1 or more epochs");
