@@ -64,13 +64,29 @@ fn quantity(a: &[&TableRow], b: &[&TableRow], f: fn(&TableRow) -> f64) -> Value 
         .collect();
     let diffs: Vec<f64> = pairs.iter().map(|(x, y)| y - x).collect();
     let mean = |v: &mut dyn Iterator<Item = f64>, n: usize| (n > 0).then(|| v.sum::<f64>() / n as f64);
-    json!({
+    let test = signed_rank(&diffs);
+    let mut out = json!({
         "folds": pairs.len(),
         "mean_a": mean(&mut pairs.iter().map(|p| p.0), pairs.len()),
         "mean_b": mean(&mut pairs.iter().map(|p| p.1), pairs.len()),
         "mean_difference": mean(&mut diffs.iter().copied(), diffs.len()),
-        "wilcoxon": signed_rank(&diffs),
-    })
+        "wilcoxon": test,
+    });
+    if test.is_none() {
+        out["why_no_test"] = json!(why_no_test(&diffs));
+    }
+    out
+}
+
+/// Why the signed-rank test has nothing to say about `diffs` (it answered `None`).
+fn why_no_test(diffs: &[f64]) -> &'static str {
+    if diffs.is_empty() {
+        "the two runs have no leave-one-out fold in common"
+    } else if diffs.iter().any(|d| !d.is_finite()) {
+        "a fold's rMSE is not a finite number"
+    } else {
+        "every difference is zero: the runs agree on every fold, so there is nothing to test"
+    }
 }
 
 pub async fn get(State(s): State<AppState>, Query(q): Query<CompareQuery>) -> Result<Json<Value>, ApiError> {

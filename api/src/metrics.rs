@@ -38,6 +38,9 @@ pub async fn list(
     s.db(move |c| {
         existing(c, id)?;
         let m = c.store.metrics_page(id, &filter, p)?;
+        if m.total == 0 {
+            unknown_filter(c, id, &filter)?;
+        }
         let rows: Vec<Value> = m
             .rows
             .iter()
@@ -62,4 +65,36 @@ pub async fn list(
         })))
     })
     .await
+}
+
+/// A `fold` or `job` filter that names nothing the run has is a 400 listing what it has (an
+/// empty page would read as "no metrics yet").
+fn unknown_filter(c: &crate::state::ApiConfig, id: i64, filter: &MetricFilter) -> Result<(), ApiError> {
+    if filter.fold.is_none() && filter.job.is_none() {
+        return Ok(());
+    }
+    let jobs: Vec<String> = c.store.jobs(id)?.into_iter().map(|j| j.name).collect();
+    let folds: Vec<String> = jobs
+        .iter()
+        .filter_map(|j| j.strip_prefix("lstm_").map(String::from))
+        .collect();
+    if let Some(fold) = filter.fold.as_deref().filter(|f| !folds.iter().any(|x| x == f)) {
+        return Err(ApiError::bad(
+            "invalid_query",
+            format!(
+                "fold = {fold:?}: run {id} has no such fold; its folds: {}",
+                crate::runs::list_or_none(&folds)
+            ),
+        ));
+    }
+    if let Some(job) = filter.job.as_deref().filter(|j| !jobs.iter().any(|x| x == j)) {
+        return Err(ApiError::bad(
+            "invalid_query",
+            format!(
+                "job = {job:?}: run {id} has no such job; its jobs: {}",
+                crate::runs::list_or_none(&jobs)
+            ),
+        ));
+    }
+    Ok(())
 }

@@ -142,6 +142,18 @@ pub async fn list(State(s): State<AppState>, Query(q): Query<ListQuery>) -> Resu
     };
     s.db(move |c| {
         let (rows, total) = c.store.runs_page(&filter, p)?;
+        if let Some(name) = filter.experiment.as_deref().filter(|_| total == 0) {
+            let known: Vec<String> = c.store.experiment_names()?.into_iter().map(|e| e.name).collect();
+            if !known.iter().any(|k| k == name) {
+                return Err(ApiError::bad(
+                    "invalid_query",
+                    format!(
+                        "experiment = {name:?}: no experiment of that name; known: {}",
+                        list_or_none(&known)
+                    ),
+                ));
+            }
+        }
         Ok(Json(json!({
             "runs": rows.iter().map(run_summary).collect::<Vec<_>>(),
             "total": total,
@@ -151,6 +163,15 @@ pub async fn list(State(s): State<AppState>, Query(q): Query<ListQuery>) -> Resu
         })))
     })
     .await
+}
+
+/// `a, b, c`, or `none yet`.
+pub(crate) fn list_or_none(names: &[String]) -> String {
+    if names.is_empty() {
+        "none yet".into()
+    } else {
+        names.join(", ")
+    }
 }
 
 pub async fn get(State(s): State<AppState>, Path(id): Path<String>) -> Result<Json<Value>, ApiError> {

@@ -28,16 +28,32 @@ pub async fn table_of(s: &AppState, id: i64) -> Result<Arc<StTable>, ApiError> {
     };
     // One query read the state and the metrics together: a run seen finished has all its rows.
     let state = t.state;
-    let table = Arc::new(t.table.ok_or_else(|| {
-        ApiError::not_found(
-            "no_table",
-            format!("run {id} has no rMSE table yet: no lstm fold has finished (the experiment needs [windows] and [lstm])"),
-        )
-    })?);
+    let table = Arc::new(
+        t.table
+            .ok_or_else(|| ApiError::not_found("no_table", no_table(id, &state)))?,
+    );
     if is_final(&state) {
         s.table_cache.put(id, table.clone());
     }
     Ok(table)
+}
+
+/// Why run `id` (in `state`) has no rMSE table, and whether it ever will.
+fn no_table(id: i64, state: &str) -> String {
+    match state {
+        "cancelled" => format!(
+            "run {id} was cancelled before any lstm fold finished: it has no rMSE table and never will; queue the experiment again"
+        ),
+        "failed" => format!(
+            "run {id} failed before any lstm fold finished, so it has no rMSE table: GET /api/v1/runs/{id} shows the failed job and its stderr"
+        ),
+        "succeeded" => format!(
+            "run {id} finished without an rMSE table: its experiment has no [windows] and [lstm]"
+        ),
+        _ => format!(
+            "run {id} has no rMSE table yet ({state}): no lstm fold has finished (the experiment needs [windows] and [lstm])"
+        ),
+    }
 }
 
 #[derive(Deserialize)]

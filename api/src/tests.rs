@@ -490,9 +490,12 @@ fn runs_list_filters_and_paginates_and_bad_parameters_are_400(b: &Backend) {
                 .json()["total"],
             2
         );
+        // An experiment the server has never seen is a 400 naming the known ones (issue 26.4).
         assert_eq!(
-            get(&f.app, "/api/v1/runs?experiment=nope").await.json()["total"],
-            0
+            get(&f.app, "/api/v1/runs?experiment=nope")
+                .await
+                .error(StatusCode::BAD_REQUEST),
+            "invalid_query"
         );
         for (uri, code) in [
             ("/api/v1/runs?limit=0", "invalid_pagination"),
@@ -1415,6 +1418,83 @@ fn status_codes_say_what_a_client_got_wrong(b: &Backend) {
     });
 }
 
+/// Issue 26.4: an answer without a number says why: a compare with nothing to test, a table
+/// that a cancelled run will never have, a filter naming what the server does not have.
+fn empty_answers_say_why(b: &Backend) {
+    let f = fixture(b);
+    block(async {
+        let same = get(&f.app, &format!("/api/v1/compare?a={0}&b={0}", f.run_a)).await;
+        assert_eq!(same.status, StatusCode::OK, "{}", same.text());
+        let test = &same.json()["test"]["position_deg"];
+        assert!(test["wilcoxon"].is_null(), "{test}");
+        assert!(
+            test["why_no_test"]
+                .as_str()
+                .unwrap()
+                .contains("every difference is zero"),
+            "{test}"
+        );
+
+        let queued = call(
+            &f.app,
+            "POST",
+            "/api/v1/runs",
+            Some(TOKEN),
+            json_body(json!({"experiment": "tiny"})),
+        )
+        .await;
+        let id = queued.json()["id"].as_i64().unwrap();
+        let cancel = call(
+            &f.app,
+            "POST",
+            &format!("/api/v1/runs/{id}/cancel"),
+            Some(TOKEN),
+            None,
+        )
+        .await;
+        assert_eq!(cancel.status, StatusCode::OK, "{}", cancel.text());
+        let table = get(&f.app, &format!("/api/v1/runs/{id}/table")).await;
+        assert_eq!(table.error(StatusCode::NOT_FOUND), "no_table");
+        let said = table.json()["message"].as_str().unwrap().to_string();
+        assert!(said.contains("cancelled") && said.contains("never"), "{said}");
+        let with = get(&f.app, &format!("/api/v1/compare?a={}&b={id}", f.run_a)).await;
+        assert!(
+            with.json()["message"].as_str().unwrap().contains("cancelled"),
+            "{}",
+            with.text()
+        );
+
+        let nosuch = get(&f.app, "/api/v1/runs?experiment=nosuch").await;
+        assert_eq!(nosuch.error(StatusCode::BAD_REQUEST), "invalid_query");
+        let said = nosuch.json()["message"].as_str().unwrap().to_string();
+        assert!(said.contains("nosuch") && said.contains("st"), "{said}");
+        // A known experiment with no run in that state is an empty page, not an error.
+        let none = get(&f.app, "/api/v1/runs?experiment=st&state=running").await;
+        assert_eq!(none.status, StatusCode::OK, "{}", none.text());
+
+        let fold = get(&f.app, &format!("/api/v1/runs/{}/metrics?fold=PT99", f.run_a)).await;
+        assert_eq!(fold.error(StatusCode::BAD_REQUEST), "invalid_query");
+        assert!(
+            fold.json()["message"].as_str().unwrap().contains("PT1"),
+            "{}",
+            fold.text()
+        );
+        let job = get(&f.app, &format!("/api/v1/runs/{}/metrics?job=lstm_PT99", f.run_a)).await;
+        assert_eq!(job.error(StatusCode::BAD_REQUEST), "invalid_query");
+        assert!(
+            job.json()["message"].as_str().unwrap().contains("lstm_PT1"),
+            "{}",
+            job.text()
+        );
+        let known = get(
+            &f.app,
+            &format!("/api/v1/runs/{}/metrics?fold=PT1&key=nokey", f.run_a),
+        )
+        .await;
+        assert_eq!(known.status, StatusCode::OK, "{}", known.text());
+    });
+}
+
 mod campaign;
 use campaign::mutated_json_bodies_never_get_a_500_and_refusals_say_where;
 
@@ -1452,4 +1532,5 @@ on_every_backend!(
     tables_of_finished_runs_are_cached_and_running_ones_read_fresh,
     mutated_json_bodies_never_get_a_500_and_refusals_say_where,
     status_codes_say_what_a_client_got_wrong,
+    empty_answers_say_why,
 );

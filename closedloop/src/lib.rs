@@ -16,7 +16,7 @@ mod stage;
 
 pub use error::ClosedLoopError;
 pub use job::ClosedLoopJob;
-pub use st::{anchor_of, Kernel, SyntheticTherapist};
+pub use st::{anchor_of, patient_msg, Kernel, SyntheticTherapist};
 pub use stage::{
     closedloop_stage, trial_patients, Scenario, Trial, Trials, GAIT_KEY, SCENARIOS, TORQUE_KEY, TRIALS_FILE,
 };

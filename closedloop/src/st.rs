@@ -109,13 +109,7 @@ impl<P: Predictor> SyntheticTherapist<P> {
             engine,
             anchor: None,
             answer_only: None,
-            msg: JointState {
-                header: Header::default(),
-                name: JOINT_NAMES.map(String::from).to_vec(),
-                position: vec![0.0; 4],
-                velocity: vec![0.0; 4],
-                effort: Vec::new(),
-            },
+            msg: patient_msg(),
         }
     }
 
@@ -187,5 +181,17 @@ pub fn anchor_of(latest: Option<&[f64; 8]>, s: &JointStep, stream: &Stream) -> D
         (Some(a), _) => Dual::new(a[s.q], a[4 + s.q]),
         (None, Some(l)) => Dual::new(l.position[s.p], l.velocity[s.p]),
         (None, None) => s.intent,
+    }
+}
+
+/// A patient sample's JointState in the exoskeleton's joint order, zeroed, to be filled in
+/// place per sample.
+pub fn patient_msg() -> JointState {
+    JointState {
+        header: Header::default(),
+        name: JOINT_NAMES.map(String::from).to_vec(),
+        position: vec![0.0; 4],
+        velocity: vec![0.0; 4],
+        effort: Vec::new(),
     }
 }

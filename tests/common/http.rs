@@ -43,7 +43,10 @@ impl Reply {
 /// unless a header already declares it.
 pub fn request(addr: &str, method: &str, path: &str, headers: &[(&str, &str)], body: &[u8]) -> Reply {
     let mut s = TcpStream::connect(addr).unwrap_or_else(|e| panic!("connecting to {addr}: {e}"));
-    s.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+    // A guard against a server that never answers, not a bound on how fast it answers: setting
+    // the robot alias builds the robot package (`dyad deploy package`: every row module's and
+    // calibration's golden check), 6 s alone here and over 60 s once beside the Slurm test.
+    s.set_read_timeout(Some(Duration::from_secs(300))).unwrap();
     let mut head = format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n");
     for (k, v) in headers {
         head += &format!("{k}: {v}\r\n");

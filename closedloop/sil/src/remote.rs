@@ -1,8 +1,7 @@
 //! The node on the other side of the springs, over DDS and on the wall clock.
 
 use crate::Link;
-use dyad_formats::ros2::JOINT_NAMES;
-use dyad_node::msg::{DiagnosticStatus, Header, JointState, Time};
+use dyad_node::msg::{DiagnosticStatus, JointState, Time};
 use dyad_node::Recorder;
 use dyad_sim::closed_loop::{Controller, Sample, Stream};
 use dyad_sim::dual::Dual;
@@ -63,13 +62,7 @@ impl<'a> Remote<'a> {
             progress,
             start: None,
             next_progress_s: 5.0,
-            msg: JointState {
-                header: Header::default(),
-                name: JOINT_NAMES.map(String::from).to_vec(),
-                position: vec![0.0; 4],
-                velocity: vec![0.0; 4],
-                effort: Vec::new(),
-            },
+            msg: dyad_closedloop::patient_msg(),
             anchor: None,
             timing: Timing::default(),
             record_error: None,
