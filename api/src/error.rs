@@ -36,6 +36,10 @@ pub enum ApiError {
     },
     #[error("{0}")]
     Internal(String),
+    /// The server could not do what was asked for a reason of its own (a tool it runs failed),
+    /// not the request's: a 500 that says which and why.
+    #[error("{message}")]
+    ServerFailed { code: &'static str, message: String },
 }
 
 impl ApiError {
@@ -70,9 +74,10 @@ impl ApiError {
             ApiError::Conflict { .. } => StatusCode::CONFLICT,
             ApiError::PayloadTooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
             ApiError::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            ApiError::Store(_) | ApiError::Internal(_) | ApiError::Listen { .. } => {
-                StatusCode::INTERNAL_SERVER_ERROR
-            }
+            ApiError::Store(_)
+            | ApiError::Internal(_)
+            | ApiError::Listen { .. }
+            | ApiError::ServerFailed { .. } => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
 
@@ -80,7 +85,8 @@ impl ApiError {
         match self {
             ApiError::BadRequest { code, .. }
             | ApiError::NotFound { code, .. }
-            | ApiError::Conflict { code, .. } => code,
+            | ApiError::Conflict { code, .. }
+            | ApiError::ServerFailed { code, .. } => code,
             ApiError::Unauthorized(_) => "unauthorized",
             ApiError::WritesDisabled(_) => "writes_disabled",
             ApiError::MethodNotAllowed(_) => "method_not_allowed",

@@ -275,10 +275,12 @@ fn robot_package(
     match c.verifier.package(bundle, &dir) {
         Ok(()) => Ok(dir),
         Err(_) if dir.is_dir() => Ok(dir),
-        Err(e) => Err(ApiError::conflict(
-            "package_failed",
-            format!("the robot package for bundle {hash} could not be built: {e}"),
-        )),
+        // The version passed its golden check when it was registered: a package that cannot be
+        // built now is the server's failure (its dyad-node, its disk), not the request's.
+        Err(e) => Err(ApiError::ServerFailed {
+            code: "package_failed",
+            message: format!("the server could not build the robot package for bundle {hash}: {e}"),
+        }),
     }
 }
 

@@ -41,6 +41,11 @@ impl BundleTools for MarkerVerifier {
         if !self.verify(bundle)?.passed {
             return Err("the bundle does not reproduce its golden vectors".into());
         }
+        if bundle.join("no-node-binary").exists() {
+            return Err(
+                "no dyad-node beside the server's dyad: build it (cargo build --release -p dyad-node)".into(),
+            );
+        }
         std::fs::create_dir_all(out.join("bundle")).map_err(|e| e.to_string())?;
         for entry in std::fs::read_dir(bundle).map_err(|e| e.to_string())? {
             let entry = entry.map_err(|e| e.to_string())?;
@@ -1415,6 +1420,24 @@ fn status_codes_say_what_a_client_got_wrong(b: &Backend) {
             r.error(StatusCode::UNSUPPORTED_MEDIA_TYPE),
             "unsupported_media_type"
         );
+
+        // A robot package the server cannot build is its failure: a 500 with the reason.
+        let bundle = f.dir.path().join("artifacts/objects").join(&f.bundle_hash);
+        std::fs::write(bundle.join("no-node-binary"), "").unwrap();
+        let body = json_body(json!({"name": "st", "run": f.run_a}));
+        let v = call(&f.app, "POST", "/api/v1/models", Some(TOKEN), body).await;
+        assert_eq!(v.status, StatusCode::CREATED, "{}", v.text());
+        let body = json_body(json!({"version": 1}));
+        let promote = call(
+            &f.app,
+            "PUT",
+            "/api/v1/models/st/aliases/robot",
+            Some(TOKEN),
+            body,
+        )
+        .await;
+        assert_eq!(promote.error(StatusCode::INTERNAL_SERVER_ERROR), "package_failed");
+        assert!(promote.text().contains("dyad-node"), "{}", promote.text());
     });
 }
 
