@@ -116,6 +116,22 @@ impl IntoResponse for ApiError {
 }
 
 /// A rejection of axum's body extractors, keeping its status (413 for a body over the limit).
+/// What is wrong with a JSON body, in one wording for every route: `the JSON body: ` and
+/// serde's words said plainly (`dyad_runner::plain_wording`), the position last.
+pub fn json_wording(detail: &str) -> String {
+    let d = detail
+        .trim_start_matches("Failed to deserialize the JSON body into the target type: ")
+        .trim_start_matches("Failed to parse the request body as JSON: ");
+    match d.rsplit_once(" at line ") {
+        Some((what, at)) => format!(
+            "the JSON body: {} (at line {})",
+            dyad_runner::plain_wording(what),
+            at.replace(" column ", ", column ")
+        ),
+        None => format!("the JSON body: {}", dyad_runner::plain_wording(d)),
+    }
+}
+
 pub fn from_body_rejection(status: StatusCode, text: String) -> ApiError {
     match status {
         StatusCode::PAYLOAD_TOO_LARGE => ApiError::PayloadTooLarge(format!(

@@ -1,7 +1,7 @@
 //! Request parsing that answers with the API's JSON errors instead of axum's plain-text
 //! rejections: JSON bodies, query strings, ids in the path, pagination.
 
-use crate::error::{from_body_rejection, ApiError};
+use crate::error::{from_body_rejection, json_wording, ApiError};
 use axum::extract::rejection::{JsonRejection, QueryRejection};
 use axum::extract::{FromRequest, FromRequestParts, Request};
 use axum::http::request::Parts;
@@ -17,8 +17,12 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for Json<T> {
     async fn from_request(req: Request, state: &S) -> Result<Self, ApiError> {
         match axum::Json::<T>::from_request(req, state).await {
             Ok(axum::Json(v)) => Ok(Json(v)),
-            Err(JsonRejection::JsonDataError(e)) => Err(ApiError::bad("invalid_json", e.body_text())),
-            Err(JsonRejection::JsonSyntaxError(e)) => Err(ApiError::bad("invalid_json", e.body_text())),
+            Err(JsonRejection::JsonDataError(e)) => {
+                Err(ApiError::bad("invalid_json", json_wording(&e.body_text())))
+            }
+            Err(JsonRejection::JsonSyntaxError(e)) => {
+                Err(ApiError::bad("invalid_json", json_wording(&e.body_text())))
+            }
             Err(e) => Err(from_body_rejection(e.status(), e.body_text())),
         }
     }
@@ -34,7 +38,14 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequestParts<S> for Query<T> {
         axum::extract::Query::<T>::from_request_parts(parts, state)
             .await
             .map(|q| Query(q.0))
-            .map_err(|e: QueryRejection| ApiError::bad("invalid_query", e.body_text()))
+            .map_err(|e: QueryRejection| {
+                let text = e.body_text();
+                let detail = text.trim_start_matches("Failed to deserialize query string: ");
+                ApiError::bad(
+                    "invalid_query",
+                    format!("the query: {}", dyad_runner::plain_wording(detail)),
+                )
+            })
     }
 }
 

@@ -316,7 +316,7 @@ fn request<T: serde::de::DeserializeOwned>(
     body: &Bytes,
 ) -> Result<T, ApiError> {
     if method == Method::POST && !body.is_empty() {
-        serde_json::from_slice(body).map_err(|e| invalid(format!("the JSON body: {e}")))
+        serde_json::from_slice(body).map_err(|e| invalid(crate::error::json_wording(&e.to_string())))
     } else {
         // Repeated keys (experiment_ids=1&experiment_ids=2) become a list.
         let mut map: BTreeMap<String, Vec<String>> = BTreeMap::new();

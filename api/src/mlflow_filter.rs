@@ -49,6 +49,33 @@ enum Token {
     Comma,
 }
 
+/// A token as the filter had it, or the filter's end.
+fn shown(t: &Option<Token>) -> String {
+    match t {
+        None => "the end of the filter".into(),
+        Some(Token::Word(w) | Token::Op(w)) => format!("`{w}`"),
+        Some(Token::Quoted(q)) => format!("'{q}'"),
+        Some(Token::Backticked(b)) => format!("`{b}`"),
+        Some(Token::Open) => "`(`".into(),
+        Some(Token::Close) => "`)`".into(),
+        Some(Token::Comma) => "`,`".into(),
+    }
+}
+
+impl std::fmt::Display for Value {
+    /// As the filter writes it: a number, or a quoted string.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Value::Number(n) => write!(f, "{n}"),
+            Value::Text(t) => write!(f, "'{t}'"),
+            Value::List(items) => {
+                let quoted: Vec<String> = items.iter().map(|i| format!("'{i}'")).collect();
+                write!(f, "({})", quoted.join(", "))
+            }
+        }
+    }
+}
+
 fn tokens(s: &str) -> Result<Vec<Token>, String> {
     let mut out = Vec::new();
     let chars: Vec<char> = s.chars().collect();
@@ -168,7 +195,7 @@ pub fn parse_for(filter: &str, vocabulary: &Vocabulary) -> Result<Vec<Clause>, S
                 }
                 None => return Err(format!("`{w}` is not entity.key (e.g. metrics.rmse)")),
             },
-            other => return Err(format!("expected entity.key, found {other:?}")),
+            other => return Err(format!("expected entity.key, found {}", shown(&other))),
         };
         let op = match next(&mut i) {
             Some(Token::Op(o)) => o,
@@ -179,7 +206,12 @@ pub fn parse_for(filter: &str, vocabulary: &Vocabulary) -> Result<Vec<Clause>, S
                 Some(Token::Word(x)) if x.eq_ignore_ascii_case("in") => "NOT IN".into(),
                 _ => return Err("NOT must be followed by IN".into()),
             },
-            other => return Err(format!("expected a comparison after {key}, found {other:?}")),
+            other => {
+                return Err(format!(
+                    "expected a comparison after {key}, found {}",
+                    shown(&other)
+                ))
+            }
         };
         let value = match next(&mut i) {
             Some(Token::Quoted(s)) => Value::Text(s),
@@ -192,17 +224,29 @@ pub fn parse_for(filter: &str, vocabulary: &Vocabulary) -> Result<Vec<Clause>, S
                 loop {
                     match next(&mut i) {
                         Some(Token::Quoted(s)) => items.push(s),
-                        other => return Err(format!("an IN list holds quoted strings, found {other:?}")),
+                        other => {
+                            return Err(format!(
+                                "an IN list holds quoted strings, found {}",
+                                shown(&other)
+                            ))
+                        }
                     }
                     match next(&mut i) {
                         Some(Token::Comma) => continue,
                         Some(Token::Close) => break,
-                        other => return Err(format!("expected , or ) in the IN list, found {other:?}")),
+                        other => {
+                            return Err(format!("expected , or ) in the IN list, found {}", shown(&other)))
+                        }
                     }
                 }
                 Value::List(items)
             }
-            other => return Err(format!("expected a value after {key} {op}, found {other:?}")),
+            other => {
+                return Err(format!(
+                    "expected a value after {key} {op}, found {}",
+                    shown(&other)
+                ))
+            }
         };
         check(vocabulary, &entity, &key, &op, &value)?;
         clauses.push(Clause {
@@ -217,7 +261,7 @@ pub fn parse_for(filter: &str, vocabulary: &Vocabulary) -> Result<Vec<Clause>, S
             Some(Token::Word(w)) if w.eq_ignore_ascii_case("or") => {
                 return Err("OR is not supported by MLflow search: join clauses with AND".into())
             }
-            other => return Err(format!("expected AND between clauses, found {other:?}")),
+            other => return Err(format!("expected AND between clauses, found {}", shown(&other))),
         }
     }
     Ok(clauses)
@@ -247,7 +291,7 @@ fn check(vocabulary: &Vocabulary, entity: &Entity, key: &str, op: &str, value: &
     if ok {
         Ok(())
     } else {
-        Err(format!("{key} {op} {value:?}: metrics and times compare with = != < <= > >= and a number; params, tags and text attributes with = != LIKE ILIKE and a quoted string (IN for attribute lists)"))
+        Err(format!("{key} {op} {value}: metrics and times compare with = != < <= > >= and a number; params, tags and text attributes with = != LIKE ILIKE and a quoted string (IN for attribute lists)"))
     }
 }
 

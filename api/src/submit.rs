@@ -184,7 +184,7 @@ pub fn parse(
         "application/toml" | "text/toml" => (text()?.to_string(), PathBuf::from(BODY), BTreeMap::new()),
         "application/json" => {
             let s: Submission = serde_json::from_slice(body)
-                .map_err(|e| ApiError::bad("invalid_json", format!("the JSON body: {e}")))?;
+                .map_err(|e| ApiError::bad("invalid_json", crate::error::json_wording(&e.to_string())))?;
             match (s.experiment, s.toml) {
                 (Some(name), None) => {
                     let (text, file) = named(&name, experiments)?;

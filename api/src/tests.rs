@@ -1518,6 +1518,51 @@ fn empty_answers_say_why(b: &Backend) {
     });
 }
 
+/// Issue 26.2: one wording for what was sent wrong, with no Rust type names: JSON bodies of
+/// every route start `the JSON body: `, query strings `the query: `, MLflow filters quote the
+/// value as it was written.
+fn messages_say_what_was_sent_in_words(b: &Backend) {
+    let f = fixture(b);
+    let internal = ["i64", "u64", "usize", "f64", "Number(", "Text(", "Failed to"];
+    let plain = |m: &str| !internal.iter().any(|w| m.contains(w));
+    block(async {
+        for (method, uri, body) in [
+            ("POST", "/api/v1/runs", r#"{"experiment": 5}"#),
+            ("POST", "/api/v1/runs", r#"{"experiment": "tiny""#),
+            ("POST", "/api/v1/models", r#"{"name": "st", "run": "one"}"#),
+            ("PUT", "/api/v1/models/st/aliases/robot", r#"{"version": "1"}"#),
+        ] {
+            let r = call(
+                &f.app,
+                method,
+                uri,
+                Some(TOKEN),
+                Some(("application/json", body.as_bytes().to_vec())),
+            )
+            .await;
+            let m = r.json()["message"].as_str().unwrap_or_default().to_string();
+            assert!(
+                m.starts_with("the JSON body: ") && plain(&m),
+                "{method} {uri} {body}: {m}"
+            );
+        }
+        let q = get(&f.app, "/api/v1/runs?limit=abc").await;
+        let m = q.json()["message"].as_str().unwrap().to_string();
+        assert!(m.starts_with("the query: ") && plain(&m), "{m}");
+        let search = json!({"experiment_ids": ["1"], "filter": "params.lr = 5.0"});
+        let r = call(
+            &f.app,
+            "POST",
+            "/api/2.0/mlflow/runs/search",
+            None,
+            json_body(search),
+        )
+        .await;
+        let m = r.json()["message"].as_str().unwrap().to_string();
+        assert!(m.contains("lr = 5:") && plain(&m), "{m}");
+    });
+}
+
 mod campaign;
 use campaign::mutated_json_bodies_never_get_a_500_and_refusals_say_where;
 
@@ -1556,4 +1601,5 @@ on_every_backend!(
     mutated_json_bodies_never_get_a_500_and_refusals_say_where,
     status_codes_say_what_a_client_got_wrong,
     empty_answers_say_why,
+    messages_say_what_was_sent_in_words,
 );

@@ -5,6 +5,17 @@
 /// of serde's forms.
 pub fn plain(message: &str) -> String {
     let m = message.trim();
+    // A field path before serde's words (`overrides: invalid type: …`) stays as it is.
+    let forms = [
+        "invalid type: ",
+        "invalid value: ",
+        "unknown field ",
+        "unknown variant ",
+        "missing field ",
+    ];
+    if let Some(at) = forms.iter().filter_map(|f| m.find(f)).filter(|&i| i > 0).min() {
+        return format!("{}{}", &m[..at], plain(&m[at..]));
+    }
     for prefix in ["invalid type: ", "invalid value: "] {
         if let Some((got, expected)) = m.strip_prefix(prefix).and_then(|r| r.split_once(", expected ")) {
             return format!("{}: use {}", sent(got), wanted(expected));
@@ -99,5 +110,9 @@ mod tests {
         assert_eq!(plain("missing field `dyads`"), "dyads is missing: add it");
         assert_eq!(plain("wanted string or table"), "use one of its names, in quotes");
         assert_eq!(plain("use 1 or more epochs"), "use 1 or more epochs");
+        assert_eq!(
+            plain("overrides: invalid type: integer `5`, expected a map"),
+            "overrides: 5: use a table"
+        );
     }
 }
