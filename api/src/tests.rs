@@ -280,6 +280,20 @@ async fn get(app: &Router, uri: &str) -> Reply {
     call(app, "GET", uri, None, None).await
 }
 
+/// Queues the fixture's tiny experiment with the token; its run id.
+async fn queue_tiny(app: &Router) -> i64 {
+    let queued = call(
+        app,
+        "POST",
+        "/api/v1/runs",
+        Some(TOKEN),
+        json_body(json!({"experiment": "tiny"})),
+    )
+    .await;
+    assert_eq!(queued.status, StatusCode::CREATED, "{}", queued.text());
+    queued.json()["id"].as_i64().unwrap()
+}
+
 fn json_body(v: Value) -> Option<(&'static str, Vec<u8>)> {
     Some(("application/json", v.to_string().into_bytes()))
 }
@@ -1048,16 +1062,7 @@ fn registration_reads_the_manifest_and_refuses_a_bad_one_naming_the_field(b: &Ba
 fn cancel_queued_runs_and_refuse_finished_ones(b: &Backend) {
     let f = fixture(b);
     block(async {
-        let queued = call(
-            &f.app,
-            "POST",
-            "/api/v1/runs",
-            Some(TOKEN),
-            json_body(json!({"experiment": "tiny"})),
-        )
-        .await
-        .json();
-        let id = queued["id"].as_i64().unwrap();
+        let id = queue_tiny(&f.app).await;
         let cancel = |id: i64| {
             let app = f.app.clone();
             async move {
@@ -1458,15 +1463,7 @@ fn empty_answers_say_why(b: &Backend) {
             "{test}"
         );
 
-        let queued = call(
-            &f.app,
-            "POST",
-            "/api/v1/runs",
-            Some(TOKEN),
-            json_body(json!({"experiment": "tiny"})),
-        )
-        .await;
-        let id = queued.json()["id"].as_i64().unwrap();
+        let id = queue_tiny(&f.app).await;
         let cancel = call(
             &f.app,
             "POST",
