@@ -1,6 +1,8 @@
 //! A folder as a tar, streamed while it is written (a bundle or a synced dataset can be large):
 //! a blocking thread writes the tar into one end of a pipe, the response body reads the other.
-//! Entries are sorted with fixed metadata, so the same folder always gives the same bytes.
+//! Entries are sorted, with fixed owners and modes and each file's own modification time, so
+//! an unpacked artifact says when it was made and the same folder gives the same bytes while
+//! its files are unchanged (artifacts never change once written).
 
 use axum::body::Body;
 use axum::http::{header, HeaderValue};
@@ -37,9 +39,19 @@ pub fn files(dir: &Path) -> std::io::Result<Vec<(PathBuf, u64)>> {
 
 fn write_tar(dir: &Path, prefix: &str, out: impl Write) -> std::io::Result<()> {
     let mut b = tar::Builder::new(out);
-    b.mode(tar::HeaderMode::Deterministic);
     for (rel, _) in files(dir)? {
-        b.append_path_with_name(dir.join(&rel), Path::new(prefix).join(&rel))?;
+        let path = dir.join(&rel);
+        let file = std::fs::File::open(&path)?;
+        let meta = file.metadata()?;
+        let mut h = tar::Header::new_gnu();
+        h.set_metadata_in_mode(&meta, tar::HeaderMode::Deterministic);
+        let mtime = meta
+            .modified()
+            .ok()
+            .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+            .map_or(0, |d| d.as_secs());
+        h.set_mtime(mtime);
+        b.append_data(&mut h, Path::new(prefix).join(&rel), file)?;
     }
     b.into_inner()?.flush()
 }
@@ -94,5 +106,25 @@ mod tests {
             .map(|e| e.unwrap().path().unwrap().display().to_string())
             .collect();
         assert_eq!(names, ["bundle/a.txt", "bundle/b.json", "bundle/plots/a.png"]);
+    }
+
+    /// Issue 26.15: every entry carries its file's modification time.
+    #[test]
+    fn entries_carry_the_files_own_times() {
+        let d = tempfile::tempdir().unwrap();
+        let made = std::time::UNIX_EPOCH + std::time::Duration::from_secs(1_766_000_000);
+        std::fs::write(d.path().join("model.pt"), "x").unwrap();
+        std::fs::File::options()
+            .write(true)
+            .open(d.path().join("model.pt"))
+            .unwrap()
+            .set_modified(made)
+            .unwrap();
+        let mut tar_bytes = Vec::new();
+        write_tar(d.path(), "bundle", &mut tar_bytes).unwrap();
+        let mut archive = tar::Archive::new(tar_bytes.as_slice());
+        let entry = archive.entries().unwrap().next().unwrap().unwrap();
+        assert_eq!(entry.header().mtime().unwrap(), 1_766_000_000);
+        assert_eq!(entry.header().mode().unwrap() & 0o777, 0o644);
     }
 }
