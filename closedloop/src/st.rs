@@ -138,7 +138,7 @@ impl<P: Predictor> Controller for SyntheticTherapist<P> {
         self.msg.position.copy_from_slice(&s.position);
         self.msg.velocity.copy_from_slice(&s.velocity);
         let now = Duration::from_secs_f64(s.arrived_s.max(0.0));
-        let stamp_us = (s.stamp_s * 1e6).round() as i64;
+        let stamp_us = s.stamp_us();
         let superseded = self
             .answer_only
             .as_ref()

@@ -3,9 +3,9 @@
 
 use crate::SilError;
 use dyad_node::msg::{self, DiagnosticStatus, JointState};
-use dyad_node::node::{context, reliable_qos};
+use dyad_node::node::{context, reliable_qos, topic_name};
 use dyad_node::Valid;
-use ros2_client::{MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, Subscription};
+use ros2_client::{MessageTypeName, Node, NodeName, NodeOptions, Publisher, Subscription};
 use std::time::{Duration, Instant};
 
 pub struct Link {
@@ -16,20 +16,11 @@ pub struct Link {
     pub domain: u16,
     pub input_topic: String,
     pub output_topic: String,
-    pub status_topic: String,
     spin: Option<std::thread::JoinHandle<()>>,
 }
 
 fn dds<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> SilError {
     move |e| SilError::Dds(format!("{what}: {e:?}"))
-}
-
-fn name(topic: &str) -> Result<Name, SilError> {
-    let (ns, base) = topic
-        .rsplit_once('/')
-        .map(|(ns, base)| (if ns.is_empty() { "/" } else { ns }, base))
-        .ok_or_else(|| SilError::Dds(format!("{topic}: not an absolute topic name")))?;
-    Name::new(ns, base).map_err(dds("topic name"))
 }
 
 impl Link {
@@ -46,18 +37,18 @@ impl Link {
         let qos = reliable_qos();
         let joint_state = || MessageTypeName::new(msg::JOINT_STATE_TYPE.0, msg::JOINT_STATE_TYPE.1);
         let t = node
-            .create_topic(&name(&p.input_topic)?, joint_state(), &qos)
+            .create_topic(&topic_name(&p.input_topic)?, joint_state(), &qos)
             .map_err(dds("input topic"))?;
         let input = node.create_publisher(&t, None).map_err(dds("input publisher"))?;
         let t = node
-            .create_topic(&name(&p.output_topic)?, joint_state(), &qos)
+            .create_topic(&topic_name(&p.output_topic)?, joint_state(), &qos)
             .map_err(dds("output topic"))?;
         let output = node
             .create_subscription(&t, None)
             .map_err(dds("output subscription"))?;
         let t = node
             .create_topic(
-                &name(&p.status_topic)?,
+                &topic_name(&p.status_topic)?,
                 MessageTypeName::new(msg::DIAGNOSTIC_STATUS_TYPE.0, msg::DIAGNOSTIC_STATUS_TYPE.1),
                 &qos,
             )
@@ -77,7 +68,6 @@ impl Link {
             domain: p.domain_id,
             input_topic: p.input_topic.clone(),
             output_topic: p.output_topic.clone(),
-            status_topic: p.status_topic.clone(),
             spin: Some(spin),
         })
     }

@@ -29,6 +29,16 @@ pub struct Timing {
     pub node_status: BTreeMap<String, String>,
 }
 
+impl Timing {
+    /// The index in `sent` of the first sample the node answered (its window was the first
+    /// full one); `None` when it answered none.
+    pub fn first_answered(&self) -> Option<usize> {
+        self.sent
+            .iter()
+            .position(|(us, ..)| self.answered.contains_key(us))
+    }
+}
+
 /// A [`Controller`] that is the node: samples go out on DDS, answers come back.
 pub struct Remote<'a> {
     link: &'a Link,
@@ -141,7 +151,7 @@ impl Controller for Remote<'_> {
     }
 
     fn on_sample(&mut self, s: &Sample, _: &Stream) {
-        let us = (s.stamp_s * 1e6).round() as i64;
+        let us = s.stamp_us();
         self.msg.header.stamp = Time::from_nanos(us * 1000);
         self.msg.position.copy_from_slice(&s.position);
         self.msg.velocity.copy_from_slice(&s.velocity);

@@ -110,10 +110,7 @@ impl SilReport {
     pub(crate) fn latencies(timing: &Timing) -> (Spread, Spread, usize) {
         let mut loop_s = Vec::new();
         let mut transport_s = Vec::new();
-        let first = timing
-            .sent
-            .iter()
-            .position(|(us, ..)| timing.answered.contains_key(us));
+        let first = timing.first_answered();
         let mut unanswered = 0;
         for (i, (us, taken_s, sent_s)) in timing.sent.iter().enumerate() {
             // A duplicate (the exoskeleton sent the sample twice) has no answer of its own.

@@ -100,10 +100,7 @@ impl<C: Controller> Controller for Delayed<C> {
 
     fn on_sample(&mut self, s: &Sample, _: &Stream) {
         let due = match &self.due {
-            Due::Recorded(at) => at
-                .get(&((s.stamp_s * 1e6).round() as i64))
-                .copied()
-                .unwrap_or(self.tau),
+            Due::Recorded(at) => at.get(&s.stamp_us()).copied().unwrap_or(self.tau),
             Due::After(delay_s) => self.tau + delay_s,
         };
         self.queue.push_back((due.max(self.tau), *s));
@@ -131,7 +128,7 @@ pub fn compare(
         let (engine, valid) = node_engine(node.0)?;
         Ok(SyntheticTherapist::from_engine(engine, valid.limits.clone()))
     };
-    let walk = |latency: Latency, c: &mut dyn Controller| {
+    let in_process_trial = |latency: Latency, c: &mut dyn Controller| {
         let exo = Exoskeleton::new(latency, trial.actuator_bandwidth_hz);
         closed_loop(trial.seed, (&trial.profile, &trial.plan), exo, c)
     };
@@ -140,10 +137,10 @@ pub fn compare(
         st()?.answer_only(answered),
         Due::Recorded(replay_arrivals(timing)),
     );
-    let replay = walk(Latency::Immediate, &mut replayed);
+    let replay = in_process_trial(Latency::Immediate, &mut replayed);
     let (loop_latency, transport, unanswered) = SilReport::latencies(timing);
     let mut at_median = Delayed::new(st()?, Due::After(transport.median_ms * 1e-3));
-    let median = walk(Latency::Immediate, &mut at_median);
+    let median = in_process_trial(Latency::Immediate, &mut at_median);
     let mut in_process_st = st()?;
     let mut timed = Timed {
         inner: &mut in_process_st,
@@ -153,7 +150,7 @@ pub fn compare(
     let modelled = Latency::Modelled {
         compute_s: compute_latency_ms * 1e-3,
     };
-    let in_process = walk(modelled, &mut timed);
+    let in_process = in_process_trial(modelled, &mut timed);
     let modelled_latency = Spread::of(timed.latency_s);
     let metrics = |g: &Grid| trial_metrics(&trial.profile, &trial.plan, g, &trial.human);
     Ok(SilReport {

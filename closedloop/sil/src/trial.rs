@@ -112,10 +112,7 @@ pub fn node_engine(args: &NodeArgs) -> Result<(Engine<Modules>, Valid), SilError
 /// answered one; one before the window first filled as soon as taken (as the DDS trial
 /// delivered it); one after the last answer never.
 pub fn replay_arrivals(timing: &Timing) -> BTreeMap<i64, f64> {
-    let first = timing
-        .sent
-        .iter()
-        .position(|(us, ..)| timing.answered.contains_key(us));
+    let first = timing.first_answered();
     let mut out = BTreeMap::new();
     let mut next = f64::INFINITY;
     for (i, &(us, taken_s, _)) in timing.sent.iter().enumerate().rev() {

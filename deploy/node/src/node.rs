@@ -45,7 +45,8 @@ pub(crate) fn dds<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> NodeError
     move |e| NodeError::Dds(format!("{what}: {e:?}"))
 }
 
-fn topic_name(topic: &str) -> Result<Name, NodeError> {
+/// A resolved (absolute) topic as ros2-client names it.
+pub fn topic_name(topic: &str) -> Result<Name, NodeError> {
     let (ns, base) = split_topic(topic).ok_or_else(|| NodeError::Dds(format!("bad topic name {topic}")))?;
     Name::new(&ns, &base).map_err(dds("topic name"))
 }

@@ -53,6 +53,14 @@ pub struct Stream {
     samples: Vec<Sample>,
 }
 
+impl Sample {
+    /// The exoskeleton's stamp in whole microseconds, as its clock wrote it (and as a
+    /// JointState carries it).
+    pub fn stamp_us(&self) -> i64 {
+        (self.stamp_s * 1e6).round() as i64
+    }
+}
+
 impl Stream {
     pub fn latest(&self) -> Option<&Sample> {
         self.samples.last()
