@@ -43,6 +43,10 @@ fn params(epochs: usize) -> dyad_lstm::ValidLstmParams {
 
 #[test]
 fn a_killed_fold_resumes_from_its_last_epoch_learns_and_scores_by_row() {
+    // One thread: beside other tests on two cores, libtorch's spinning OpenMP pool made this
+    // test 20x slower than alone (4 copies at once: 235 s each at 2 threads, 21 s at 1) and
+    // pushed it past CI's 10-minute limit.
+    tch::set_num_threads(1);
     let set = windows();
     let n = set.len();
     let (tr, va): (Vec<usize>, Vec<usize>) = (0..n).partition(|i| i % 5 != 0);
