@@ -65,8 +65,10 @@ for r in range(runs):
             for q, unit, scale in [("position", "deg", 1.0), ("velocity", "deg/s", 10.0)]:
                 labels = labels_json({"fold": fold, "joint": str(j), "quantity": q, "unit": unit})
                 metrics.append((evaluate, "st_rmse", scale * (base + rng.random()), None, labels))
+    # Each value with the time it was recorded, as the runner records them (migration 0005).
     cur.executemany(
-        "INSERT INTO metrics (run_id, job_id, key, value, step, labels) VALUES (?, ?, ?, ?, ?, ?)",
+        "INSERT INTO metrics (run_id, job_id, key, value, step, labels, recorded_at) "
+        "VALUES (?, ?, ?, ?, ?, ?, strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))",
         [(run, *m) for m in metrics],
     )
     rows += len(metrics)

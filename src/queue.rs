@@ -37,7 +37,7 @@ pub fn queue(args: QueueArgs) -> anyhow::Result<()> {
         .with_context(|| format!("reading {}", args.experiment.display()))?;
     let store = Store::open_at(&args.store.db)?;
     let id = store.experiment(&experiment.name, &content, &ContentHash::of(content.as_bytes()).0)?;
-    let run = store.queue_run(id, &provenance(&args.experiment, &experiment))?;
+    let run = store.queue_run(id, &provenance(&args.experiment, &experiment, &content))?;
     println!(
         "queued run {run} of {} in {}; `dyad worker --db {}` runs it",
         experiment.name,

@@ -82,8 +82,8 @@ pub fn build_info() -> BuildInfo {
     }
 }
 
-pub fn provenance(experiment_file: &Path, experiment: &Experiment) -> Provenance {
-    dyad_runner::provenance(experiment_file, experiment, &build_info(), &[])
+pub fn provenance(experiment_file: &Path, experiment: &Experiment, content: &str) -> Provenance {
+    dyad_runner::provenance(experiment_file, experiment, content, &build_info(), &[])
 }
 
 /// Runs the plan of a run this process owns, records every event, marks the run finished and
@@ -237,7 +237,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &experiment.name,
         &content,
         &plan,
-        &provenance(&args.experiment, &experiment),
+        &provenance(&args.experiment, &experiment, &content),
     )?;
     let summary = execute(&store, &recorder, &experiment, &plan, &args.exec, &args.store)?;
     anyhow::ensure!(

@@ -68,7 +68,7 @@ pub async fn list(State(s): State<AppState>, Path(id): Path<String>) -> Result<J
     s.db(move |c| {
         existing(c, id)?;
         let mut out = Vec::new();
-        for a in c.store.run_artifacts(id)? {
+        for a in c.store.run_artifacts_by_job(id)? {
             let files = match folder(c, &a.hash) {
                 Ok(dir) => tarball::files(&dir)
                     .map_err(|e| ApiError::Internal(format!("listing artifact {}: {e}", a.hash)))?
@@ -85,8 +85,16 @@ pub async fn list(State(s): State<AppState>, Path(id): Path<String>) -> Result<J
                     .collect(),
                 Err(_) => vec![],
             };
+            // The fold as a name: `PT3`, `all` (a fold recorded as a number names nothing).
+            let fold = a
+                .fold
+                .as_deref()
+                .and_then(|f| serde_json::from_str::<Value>(f).ok())
+                .and_then(|f| f.as_str().map(str::to_string));
             out.push(json!({
                 "hash": a.hash,
+                "job": a.job,
+                "fold": fold,
                 "kind": a.kind,
                 "bytes": a.bytes,
                 "tar_url": format!("/api/v1/artifacts/{}", a.hash),
@@ -111,6 +119,17 @@ pub async fn tar(State(s): State<AppState>, Path(hash): Path<String>) -> Result<
 pub async fn file(
     State(s): State<AppState>,
     Path((hash, rel)): Path<(String, String)>,
+    req: Request,
+) -> Result<Response, ApiError> {
+    serve_file(&s, hash, rel, req).await
+}
+
+/// File `rel` of artifact `hash` (never outside it), with its content type, conditional and
+/// range requests, as `req` asks.
+pub(crate) async fn serve_file(
+    s: &AppState,
+    hash: String,
+    rel: String,
     req: Request,
 ) -> Result<Response, ApiError> {
     let rel_path = PathBuf::from(&rel);

@@ -16,8 +16,10 @@ mod extract;
 mod manifest;
 mod metrics;
 mod mlflow;
+mod mlflow_artifacts;
 mod mlflow_filter;
 mod mlflow_latest;
+mod mlflow_registry;
 mod models;
 mod openapi;
 mod runs;
@@ -63,8 +65,15 @@ async fn health(State(s): State<AppState>) -> Result<Json<serde_json::Value>, Ap
 }
 
 async fn no_route(uri: axum::http::Uri) -> ApiError {
+    // MLflow's clients read MLflow's code for an endpoint a server lacks.
+    let path = uri.path();
+    let code = if path.starts_with("/api/2.0/mlflow") || path.starts_with("/api/3.0/mlflow") {
+        "ENDPOINT_NOT_FOUND"
+    } else {
+        "route_not_found"
+    };
     ApiError::not_found(
-        "route_not_found",
+        code,
         format!("no endpoint {}: /api/v1/openapi.json lists them", uri.path()),
     )
 }
@@ -146,6 +155,31 @@ pub fn router(state: AppState) -> Router {
         )
         .route("/api/2.0/mlflow/runs/get", get(mlflow::get_run))
         .route("/api/2.0/mlflow/metrics/get-history", get(mlflow::metric_history))
+        .route(
+            "/api/2.0/mlflow/registered-models/get",
+            get(mlflow_registry::get_registered_model),
+        )
+        .route(
+            "/api/2.0/mlflow/registered-models/alias",
+            get(mlflow_registry::get_model_version_by_alias),
+        )
+        .route(
+            "/api/2.0/mlflow/model-versions/get",
+            get(mlflow_registry::get_model_version),
+        )
+        .route(
+            "/api/2.0/mlflow/logged-models/search",
+            post(mlflow_registry::search_logged_models),
+        )
+        .route(
+            "/api/2.0/mlflow/model-versions/search",
+            get(mlflow_registry::search_model_versions),
+        )
+        .route("/api/2.0/mlflow-artifacts/artifacts", get(mlflow_artifacts::list))
+        .route(
+            "/api/2.0/mlflow-artifacts/artifacts/{*path}",
+            get(mlflow_artifacts::download),
+        )
         // Only on the routes: a path that does not exist answers 404 with or without a token,
         // and so says nothing a token would be needed to learn.
         .route_layer(middleware::from_fn_with_state(state.clone(), auth::layer))

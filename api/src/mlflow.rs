@@ -7,7 +7,8 @@
 //! (`st_rmse/fold=all/joint=1/quantity=position/unit=deg`); a run with an rMSE table also has
 //! `position_rmse_deg` / `velocity_rmse_deg_s` (the all-dyads model, mean of the four joints)
 //! and `loo_position_rmse_deg` / `loo_velocity_rmse_deg_s` (mean over the leave-one-out folds).
-//! A job parameter is `<job>.<key>`. Errors use MLflow's codes.
+//! A run's parameters are its experiment's keys as written (`lstm.epochs`, overrides applied,
+//! from the moment it is queued) and each job's as `<job>.<key>`. Errors use MLflow's codes.
 //!
 //! runs/search is SQL ([`dyad_store::search`]) for the experiments, the clauses on attributes,
 //! tags and parameters, the order and the page; clauses and orders on metrics are decided on the
@@ -15,7 +16,6 @@
 //! in-memory search it replaced (`tests::mlflow_search_in_sql_answers_as_the_search_in_memory`).
 
 use crate::error::ApiError;
-use crate::extract::Query;
 use crate::mlflow_filter::{self, RunView};
 use crate::state::{ApiConfig, AppState};
 use crate::table_cache::is_final;
@@ -43,7 +43,7 @@ fn missing(message: impl Into<String>) -> ApiError {
 }
 
 /// Milliseconds since the epoch of the store's `YYYY-MM-DDTHH:MM:SS.fffZ` times.
-fn millis(t: &str) -> Option<i64> {
+pub(crate) fn millis(t: &str) -> Option<i64> {
     let (date, time) = t.trim_end_matches('Z').split_once('T')?;
     let mut d = date.split('-').map(|x| x.parse::<i64>().ok());
     let (y, m, day) = (d.next()??, d.next()??, d.next()??);
@@ -157,15 +157,23 @@ fn view(row: SearchRow, experiment_id: String, data: RunViewData) -> MlflowRun {
             metrics.insert("loo_velocity_rmse_deg_s".into(), (v.0, 0));
         }
     }
-    let params = data
-        .params
+    // The run's own parameters (no job) by their keys, a job's as `job.key`; the run's own win
+    // a shared name, as in the SQL search (`dyad_store::search`).
+    let (own, by_job): (Vec<_>, Vec<_>) = data.params.into_iter().partition(|(job, _, _)| job.is_empty());
+    let params = by_job
         .into_iter()
+        .chain(own)
         .map(|(job, key, value)| {
             let value = match serde_json::from_str::<Value>(&value) {
                 Ok(Value::String(s)) => s,
                 _ => value,
             };
-            (format!("{job}.{key}"), value)
+            let name = if job.is_empty() {
+                key
+            } else {
+                format!("{job}.{key}")
+            };
+            (name, value)
         })
         .collect();
     let provenance: Value = data
@@ -274,7 +282,7 @@ impl MlflowRun {
             "user_id": self.user,
             "status": status(&self.row.state),
             "start_time": self.start(),
-            "artifact_uri": format!("/api/v1/runs/{id}/artifacts"),
+            "artifact_uri": crate::mlflow_artifacts::artifact_uri(self.row.id),
             "lifecycle_stage": "active",
         });
         if let Some(end) = self.end() {
@@ -310,7 +318,7 @@ impl MlflowRun {
 }
 
 /// Reads the request as MLflow's client sends it: a JSON body for POST, the query for GET.
-fn request<T: serde::de::DeserializeOwned>(
+pub(crate) fn request<T: serde::de::DeserializeOwned>(
     method: &Method,
     query: &str,
     body: &Bytes,
@@ -341,12 +349,23 @@ fn request<T: serde::de::DeserializeOwned>(
                 (k, v)
             })
             .collect();
-        serde_json::from_value(Value::Object(obj)).map_err(|e| invalid(format!("the query: {e}")))
+        serde_json::from_value(Value::Object(obj)).map_err(|e| {
+            invalid(format!(
+                "the query: {}",
+                dyad_runner::plain_wording(&e.to_string())
+            ))
+        })
     }
 }
 
 const LIST_FIELDS: [&str; 2] = ["experiment_ids", "order_by"];
 const NUMBER_FIELDS: [&str; 1] = ["max_results"];
+
+/// The `max_results` of each search: (default, most), MLflow's own (the OpenAPI document
+/// states them).
+pub(crate) const EXPERIMENTS_MAX_RESULTS: (i64, i64) = (1000, 50_000);
+pub(crate) const RUNS_MAX_RESULTS: (i64, i64) = (1000, 50_000);
+pub(crate) const HISTORY_MAX_RESULTS: (i64, i64) = (25_000, 1_000_000);
 
 fn percent_decode(s: &str) -> String {
     let b = s.as_bytes();
@@ -372,7 +391,7 @@ fn percent_decode(s: &str) -> String {
     String::from_utf8_lossy(&out).into_owned()
 }
 
-fn offset_of(token: Option<&str>) -> Result<usize, ApiError> {
+pub(crate) fn offset_of(token: Option<&str>) -> Result<usize, ApiError> {
     match token.filter(|t| !t.is_empty()) {
         None => Ok(0),
         Some(t) => t
@@ -381,7 +400,7 @@ fn offset_of(token: Option<&str>) -> Result<usize, ApiError> {
     }
 }
 
-fn max_results(n: Option<i64>, default: i64, max: i64) -> Result<usize, ApiError> {
+pub(crate) fn max_results(n: Option<i64>, (default, max): (i64, i64)) -> Result<usize, ApiError> {
     let n = n.unwrap_or(default);
     if (1..=max).contains(&n) {
         Ok(n as usize)
@@ -390,11 +409,12 @@ fn max_results(n: Option<i64>, default: i64, max: i64) -> Result<usize, ApiError
     }
 }
 
-fn next_token(offset: usize, returned: usize, total: usize) -> Option<String> {
+pub(crate) fn next_token(offset: usize, returned: usize, total: usize) -> Option<String> {
     (offset + returned < total).then(|| (offset + returned).to_string())
 }
 
 #[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SearchExperiments {
     max_results: Option<i64>,
     page_token: Option<String>,
@@ -414,7 +434,7 @@ pub async fn search_experiments(
     let q: SearchExperiments = request(&method, uri.query().unwrap_or(""), &body)?;
     let clauses = mlflow_filter::parse_for(q.filter.as_deref().unwrap_or(""), &mlflow_filter::EXPERIMENTS)
         .map_err(|e| invalid(format!("filter: {e}")))?;
-    let limit = max_results(q.max_results, 1000, 50_000)?;
+    let limit = max_results(q.max_results, EXPERIMENTS_MAX_RESULTS)?;
     let offset = offset_of(q.page_token.as_deref())?;
     let deleted_only = q.view_type.as_deref() == Some("DELETED_ONLY");
     s.db(move |c| {
@@ -438,6 +458,7 @@ pub async fn search_experiments(
 }
 
 #[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ExperimentQuery {
     experiment_id: Option<String>,
     experiment_name: Option<String>,
@@ -445,8 +466,11 @@ pub struct ExperimentQuery {
 
 pub async fn get_experiment(
     State(s): State<AppState>,
-    Query(q): Query<ExperimentQuery>,
+    method: Method,
+    uri: axum::http::Uri,
+    body: Bytes,
 ) -> Result<Json<Value>, ApiError> {
+    let q: ExperimentQuery = request(&method, uri.query().unwrap_or(""), &body)?;
     s.db(move |c| {
         let all = c.store.experiment_names()?;
         let found = match (&q.experiment_id, &q.experiment_name) {
@@ -461,6 +485,7 @@ pub async fn get_experiment(
 }
 
 #[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SearchRuns {
     #[serde(default)]
     experiment_ids: Vec<String>,
@@ -673,6 +698,12 @@ pub(crate) fn sorted(runs: Vec<Arc<MlflowRun>>, order: &[(String, bool)]) -> Vec
     keyed.sort_by(|(ka, sa, a), (kb, sb, b)| {
         for (i, (_, desc)) in order.iter().enumerate() {
             let (x, y) = (&ka[i], &kb[i]);
+            // As MLflow: runs without the key last, whichever the direction.
+            let missing = |k: &SortKey| k.0.is_none() && k.1.is_none();
+            let o = missing(x).cmp(&missing(y));
+            if o != std::cmp::Ordering::Equal {
+                return o;
+            }
             let o =
                 x.0.partial_cmp(&y.0)
                     .unwrap_or(std::cmp::Ordering::Equal)
@@ -691,7 +722,7 @@ pub(crate) fn parse_search(method: &Method, query: &str, body: &Bytes) -> Result
     let q: SearchRuns = request(method, query, body)?;
     let clauses = mlflow_filter::parse(q.filter.as_deref().unwrap_or(""))
         .map_err(|e| invalid(format!("filter: {e}")))?;
-    let limit = max_results(q.max_results, 1000, 50_000)?;
+    let limit = max_results(q.max_results, RUNS_MAX_RESULTS)?;
     let offset = offset_of(q.page_token.as_deref())?;
     let mut order = Vec::new();
     for o in &q.order_by {
@@ -804,6 +835,7 @@ impl RunViews {
 }
 
 #[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RunQuery {
     run_id: Option<String>,
     run_uuid: Option<String>,
@@ -830,7 +862,13 @@ fn run_of(c: &ApiConfig, run_id: Option<&str>) -> Result<Arc<MlflowRun>, ApiErro
         .ok_or_else(|| missing(format!("run {id} does not exist")))
 }
 
-pub async fn get_run(State(s): State<AppState>, Query(q): Query<RunQuery>) -> Result<Json<Value>, ApiError> {
+pub async fn get_run(
+    State(s): State<AppState>,
+    method: Method,
+    uri: axum::http::Uri,
+    body: Bytes,
+) -> Result<Json<Value>, ApiError> {
+    let q: RunQuery = request(&method, uri.query().unwrap_or(""), &body)?;
     s.db(move |c| {
         let run = run_of(c, q.run_id.as_deref().or(q.run_uuid.as_deref()))?;
         let run: Value =
@@ -841,40 +879,39 @@ pub async fn get_run(State(s): State<AppState>, Query(q): Query<RunQuery>) -> Re
 }
 
 #[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct HistoryQuery {
     run_id: Option<String>,
     run_uuid: Option<String>,
     metric_key: Option<String>,
-    max_results: Option<String>,
+    max_results: Option<i64>,
     page_token: Option<String>,
 }
 
 pub async fn metric_history(
     State(s): State<AppState>,
-    Query(q): Query<HistoryQuery>,
+    method: Method,
+    uri: axum::http::Uri,
+    body: Bytes,
 ) -> Result<Json<Value>, ApiError> {
+    let q: HistoryQuery = request(&method, uri.query().unwrap_or(""), &body)?;
     let key = q.metric_key.clone().ok_or_else(|| invalid("give metric_key"))?;
-    let limit = match q.max_results.as_deref() {
-        None => 25_000,
-        Some(n) => max_results(
-            Some(
-                n.parse()
-                    .map_err(|_| invalid(format!("max_results = {n:?}: use a number")))?,
-            ),
-            25_000,
-            1_000_000,
-        )?,
-    };
+    let limit = max_results(q.max_results, HISTORY_MAX_RESULTS)?;
     let offset = offset_of(q.page_token.as_deref())?;
     s.db(move |c| {
         let run = run_of(c, q.run_id.as_deref().or(q.run_uuid.as_deref()))?;
         let start = run.start();
+        // A stored key has no '/': what follows the first is the labels.
+        let stored_key = key.split('/').next().unwrap_or_default();
         let mut points: Vec<Value> = c
             .store
-            .metrics(run.row.id)?
+            .metric_points(run.row.id, stored_key)?
             .iter()
-            .filter(|m| metric_key(&m.key, &m.labels) == key)
-            .map(|m| json!({"key": key, "value": m.value, "timestamp": start, "step": m.step.unwrap_or(0)}))
+            .filter(|m| metric_key(stored_key, &m.labels) == key)
+            .map(|m| {
+                let at = m.recorded_at.as_deref().and_then(millis).unwrap_or(start);
+                json!({"key": key, "value": m.value, "timestamp": at, "step": m.step.unwrap_or(0)})
+            })
             .collect();
         if points.is_empty() {
             if let Some((v, step)) = run.metrics.get(&key) {

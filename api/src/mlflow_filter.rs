@@ -164,6 +164,12 @@ pub const EXPERIMENTS: Vocabulary = Vocabulary {
     bare: true,
 };
 
+pub const MODEL_VERSIONS: Vocabulary = Vocabulary {
+    numeric: &["version_number", "creation_timestamp", "last_updated_timestamp"],
+    text: &["name", "run_id", "source", "status"],
+    bare: true,
+};
+
 /// Parses a runs/search filter; the empty filter has no clauses.
 pub fn parse(filter: &str) -> Result<Vec<Clause>, String> {
     parse_for(filter, &RUNS)

@@ -47,11 +47,17 @@ pub fn existing(c: &ApiConfig, id: i64) -> Result<RunRow, ApiError> {
 
 fn detail(c: &ApiConfig, id: i64) -> Result<Value, ApiError> {
     let r = existing(c, id)?;
-    let provenance: Value = c
-        .store
-        .provenance(id)?
-        .and_then(|p| serde_json::from_str(&p).ok())
-        .unwrap_or(Value::Null);
+    let provenance = match c.store.origin(id)? {
+        Some(o) => {
+            let mut p: Value = serde_json::from_str(&o.details).unwrap_or_else(|_| json!({}));
+            p["experiment_content"] = json!(o.experiment_content);
+            p["experiment_hash"] = json!(o.experiment_hash);
+            p["host"] = json!(o.host);
+            p["git_commit"] = json!(o.git_commit);
+            p
+        }
+        None => Value::Null,
+    };
     let jobs: Vec<Value> = c
         .store
         .jobs(id)?
@@ -103,6 +109,7 @@ pub async fn create(
             let provenance = dyad_runner::provenance(
                 &sub.file,
                 &sub.experiment,
+                &sub.content,
                 &c.build,
                 &[
                     ("submitted_by", json!(caller.0)),

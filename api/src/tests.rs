@@ -76,6 +76,7 @@ fn provenance() -> Provenance {
         git_commit: "abc".into(),
         host: "test".into(),
         details: "{}".into(),
+        params: vec![],
     }
 }
 
@@ -109,10 +110,13 @@ fn st_metrics(base: f64) -> Vec<MetricRow> {
 }
 
 fn seeded_run(s: &Store, dir: &Path, base: f64, tag: &str) -> (i64, String, String) {
-    let e = s
-        .experiment("st", &format!("name = \"st\" # {tag}"), tag)
-        .unwrap();
-    let run = s.create_run(e, &provenance()).unwrap();
+    let content = format!("name = \"st\" # {tag}\n[lstm]\nepochs = 3\nschedule = \"cosine\"\n");
+    let e = s.experiment("st", &content, tag).unwrap();
+    let p = Provenance {
+        params: dyad_runner::experiment_params(&content),
+        ..provenance()
+    };
+    let run = s.create_run(e, &p).unwrap();
     let hash = |name: &str| dyad_runner::ContentHash::of(format!("{tag}{name}").as_bytes()).0;
     let (eval_key, bundle_key, plot_key) = (hash("e"), hash("b"), hash("p"));
     let curve: Vec<MetricRow> = (0..3)
@@ -124,6 +128,11 @@ fn seeded_run(s: &Store, dir: &Path, base: f64, tag: &str) -> (i64, String, Stri
         })
         .collect();
     let lstm = s.job(run, "lstm_PT1", "lstm", &hash("l"), &[]).unwrap();
+    // Each epoch's loss as the runner records it, the moment the job prints it.
+    for point in &curve {
+        s.metrics_seen(run, lstm, std::slice::from_ref(point)).unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(3));
+    }
     s.job_finished(run, lstm, "succeeded", 2.0, None, &curve).unwrap();
     let eval = s.job(run, "evaluate", "evaluate", &eval_key, &[]).unwrap();
     s.job_finished(run, eval, "succeeded", 1.0, None, &st_metrics(base))
@@ -321,7 +330,7 @@ fn every_documented_route_is_routed(b: &Backend) {
             if !reply.status.is_success() {
                 let code = reply.json()["error_code"].as_str().unwrap().to_string();
                 assert!(
-                    code != "route_not_found" && code != "method_not_allowed",
+                    !["route_not_found", "method_not_allowed", "ENDPOINT_NOT_FOUND"].contains(&code.as_str()),
                     "{} {uri}: {code}",
                     r.method
                 );
@@ -1195,6 +1204,7 @@ fn mlflow_search_in_sql_answers_as_the_search_in_memory(b: &Backend) {
         git_commit: "def".into(),
         host: "test".into(),
         details: format!(r#"{{"submitted_by": "{who}"}}"#),
+        params: vec![],
     };
     for (i, (state, who, epochs)) in [
         ("succeeded", "bob", Some("5")),
@@ -1562,6 +1572,11 @@ fn messages_say_what_was_sent_in_words(b: &Backend) {
 
 mod campaign;
 use campaign::mutated_json_bodies_never_get_a_500_and_refusals_say_where;
+mod parity;
+use parity::{
+    mlflow_clients_read_params_times_artifacts_and_the_registry, mlflow_details_clients_rely_on,
+    runs_say_where_they_came_from_and_artifacts_name_their_jobs,
+};
 
 /// The `#[test]`s: each test above once per backend under test.
 macro_rules! on_every_backend {
@@ -1599,4 +1614,7 @@ on_every_backend!(
     status_codes_say_what_a_client_got_wrong,
     empty_answers_say_why,
     messages_say_what_was_sent_in_words,
+    mlflow_clients_read_params_times_artifacts_and_the_registry,
+    mlflow_details_clients_rely_on,
+    runs_say_where_they_came_from_and_artifacts_name_their_jobs,
 );

@@ -87,6 +87,7 @@ mod tests {
             git_commit: "unknown".into(),
             host: "test".into(),
             details: "{}".into(),
+            params: vec![],
         }
     }
 

@@ -13,11 +13,13 @@ pub struct BuildInfo {
     pub dyad_version: String,
 }
 
-/// The provenance of a run of `experiment`, read from `experiment_file`; `extra` keys (e.g.
-/// who submitted it over HTTP, parameter overrides) are added to the details.
+/// The provenance of a run of `experiment`, read from `experiment_file` and run as `content`
+/// (the file's text, with any overrides applied); `extra` keys (e.g. who submitted it over
+/// HTTP, parameter overrides) are added to the details.
 pub fn provenance(
     experiment_file: &Path,
     experiment: &Experiment,
+    content: &str,
     build: &BuildInfo,
     extra: &[(&str, serde_json::Value)],
 ) -> Provenance {
@@ -38,5 +40,72 @@ pub fn provenance(
         git_commit: build.git_commit.clone(),
         host,
         details: details.to_string(),
+        params: experiment_params(content),
+    }
+}
+
+/// Every key the experiment's text sets, by its dotted path (`lstm.epochs`,
+/// `dataset.simulate.dyads`), with its value as JSON; tables are walked, arrays are values.
+/// Keys in the order of their paths; a text that does not parse has none (it never runs).
+pub fn experiment_params(content: &str) -> Vec<(String, String)> {
+    fn walk(prefix: &str, table: &toml::Table, out: &mut Vec<(String, String)>) {
+        for (key, value) in table {
+            let path = if prefix.is_empty() {
+                key.clone()
+            } else {
+                format!("{prefix}.{key}")
+            };
+            match value {
+                toml::Value::Table(t) => walk(&path, t, out),
+                v => out.push((path, json_of(v).to_string())),
+            }
+        }
+    }
+    let mut out = Vec::new();
+    if let Ok(table) = content.parse::<toml::Table>() {
+        walk("", &table, &mut out);
+    }
+    out.sort();
+    out
+}
+
+fn json_of(v: &toml::Value) -> serde_json::Value {
+    use serde_json::Value as J;
+    match v {
+        toml::Value::String(s) => J::from(s.as_str()),
+        toml::Value::Integer(i) => J::from(*i),
+        toml::Value::Float(f) => {
+            serde_json::Number::from_f64(*f).map_or_else(|| J::from(f.to_string()), J::Number)
+        }
+        toml::Value::Boolean(b) => J::from(*b),
+        toml::Value::Datetime(d) => J::from(d.to_string()),
+        toml::Value::Array(a) => J::Array(a.iter().map(json_of).collect()),
+        toml::Value::Table(t) => J::Object(t.iter().map(|(k, v)| (k.clone(), json_of(v))).collect()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::experiment_params;
+
+    #[test]
+    fn the_experiments_own_keys_become_dotted_params() {
+        let p = experiment_params(
+            "name = \"q\"\n[dataset.simulate]\ndyads = 2\n[lstm]\nepochs = 5\nlearning_rate = 3e-3\n\
+             schedule = \"cosine\"\n[calibrate]\nseconds = [0.0, 10.0]\n",
+        );
+        let p: Vec<(&str, &str)> = p.iter().map(|(k, v)| (k.as_str(), v.as_str())).collect();
+        assert_eq!(
+            p,
+            [
+                ("calibrate.seconds", "[0.0,10.0]"),
+                ("dataset.simulate.dyads", "2"),
+                ("lstm.epochs", "5"),
+                ("lstm.learning_rate", "0.003"),
+                ("lstm.schedule", "\"cosine\""),
+                ("name", "\"q\""),
+            ]
+        );
+        assert!(experiment_params("[lstm\nepochs = ").is_empty());
     }
 }

@@ -100,6 +100,16 @@ pub struct MetricRow {
     pub labels: String,
 }
 
+/// One recorded value of a metric, with its labels and when it was recorded.
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
+pub struct MetricPoint {
+    pub labels: String,
+    pub value: f64,
+    pub step: Option<i64>,
+    /// `YYYY-MM-DDTHH:MM:SS.fffZ`, as every time in the store.
+    pub recorded_at: Option<String>,
+}
+
 /// A run taken from the queue, with what a worker needs to execute it.
 #[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct QueuedRun {
@@ -111,6 +121,30 @@ pub struct QueuedRun {
 
 #[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct ArtifactRow {
+    pub hash: String,
+    pub path: String,
+    pub bytes: i64,
+    pub kind: String,
+}
+
+/// Where a run came from ([`Store::origin`]).
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
+pub struct RunOrigin {
+    /// JSON: the experiment file's path, seed, dataset hashes, who submitted it, overrides.
+    pub details: String,
+    /// The experiment's text as it was run (overrides applied) and its content hash.
+    pub experiment_content: String,
+    pub experiment_hash: String,
+    pub host: String,
+    pub git_commit: String,
+}
+
+/// An artifact of a run with the job that made it ([`Store::run_artifacts_by_job`]).
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
+pub struct JobArtifact {
+    pub job: String,
+    /// The job's fold parameter as JSON text (`"PT3"`, `"all"`), `None` for a job of no fold.
+    pub fold: Option<String>,
     pub hash: String,
     pub path: String,
     pub bytes: i64,
@@ -146,15 +180,34 @@ macro_rules! holds_lease {
     };
 }
 
-/// A metric already recorded (same run, job, key, step and labels) is left as it is.
-const INSERT_METRIC: &str = "INSERT INTO metrics (run_id, job_id, key, value, step, labels) \
-     VALUES ($1, $2, $3, $4, $5, $6) ON CONFLICT DO NOTHING";
+/// The run's own parameters (no job: `job_name` is empty), inside a transaction.
+macro_rules! insert_run_params {
+    ($tx:ident, $run:expr, $params:expr) => {
+        for (k, v) in $params {
+            sqlx::query("INSERT INTO params (run_id, job_name, key, value) VALUES ($1, '', $2, $3)")
+                .bind($run)
+                .bind(k)
+                .bind(v)
+                .execute(&mut *$tx)
+                .await?;
+        }
+    };
+}
+
+/// A metric already recorded (same run, job, key, step and labels) is left as it is, with the
+/// time it was first recorded.
+const INSERT_METRIC: &str = "INSERT INTO metrics (run_id, job_id, key, value, step, labels, recorded_at) \
+     VALUES ($1, $2, $3, $4, $5, $6, {now}) ON CONFLICT DO NOTHING";
 
 pub struct Provenance {
     pub git_commit: String,
     pub host: String,
     /// JSON: seeds, dataset hashes, experiment file path.
     pub details: String,
+    /// The experiment's own keys as it was written (the file with any overrides applied), each
+    /// `lstm.epochs` with its value as JSON: the run's parameters without a job, recorded with
+    /// the run itself, so a queued run has them too.
+    pub params: Vec<(String, String)>,
 }
 
 /// How a job ended, for [`Store::record_metrics`].
@@ -301,22 +354,28 @@ impl Store {
         Ok(taken == 1)
     }
 
-    /// A new running run, leased to this store.
+    /// A new running run, leased to this store, with its experiment's parameters.
     pub fn create_run(&self, experiment_id: i64, p: &Provenance) -> Result<i64, StoreError> {
         let sql = self.sql(
             "INSERT INTO runs (experiment_id, state, git_commit, host, provenance, runner_pid, \
              owner_token, heartbeat_at, lease_s) \
              VALUES ($1, 'running', $2, $3, $4, $5, $6, {now}, $7) RETURNING id",
         );
-        on_pool!(self, |pool| sqlx::query_scalar(&sql)
-            .bind(experiment_id)
-            .bind(&p.git_commit)
-            .bind(&p.host)
-            .bind(&p.details)
-            .bind(pid())
-            .bind(&self.token)
-            .bind(self.lease_interval.as_secs_f64())
-            .fetch_one(pool))
+        on_pool!(self, |pool| async {
+            let mut tx = pool.begin_with(self.begin_write()).await?;
+            let id: i64 = sqlx::query_scalar(&sql)
+                .bind(experiment_id)
+                .bind(&p.git_commit)
+                .bind(&p.host)
+                .bind(&p.details)
+                .bind(pid())
+                .bind(&self.token)
+                .bind(self.lease_interval.as_secs_f64())
+                .fetch_one(&mut *tx)
+                .await?;
+            insert_run_params!(tx, id, &p.params);
+            tx.commit().await.map(|_| id)
+        })
     }
 
     /// Ends a run this store holds the lease of, or a queued one ([`StoreError::LeaseLost`]
@@ -435,6 +494,7 @@ impl Store {
             "UPDATE jobs SET state = $1, seconds = $2, stderr_tail = $3, finished_at = {now} WHERE id = $4",
         );
         let holds = self.sql(HOLDS_LEASE);
+        let insert = self.sql(INSERT_METRIC);
         let held = on_pool!(self, |pool| async {
             let mut tx = pool.begin_with(self.begin_write()).await?;
             if !holds_lease!(tx, &holds, run, &self.token) {
@@ -450,7 +510,7 @@ impl Store {
                     .await?;
             }
             for m in metrics {
-                sqlx::query(INSERT_METRIC)
+                sqlx::query(&insert)
                     .bind(run)
                     .bind(job)
                     .bind(&m.key)
@@ -465,17 +525,24 @@ impl Store {
         self.held(run, held)
     }
 
-    /// Adds a run to the queue; a worker claims it later ([`Store::claim_queued_run`]).
+    /// Adds a run to the queue, with its experiment's parameters; a worker claims it later
+    /// ([`Store::claim_queued_run`]).
     pub fn queue_run(&self, experiment_id: i64, p: &Provenance) -> Result<i64, StoreError> {
-        on_pool!(self, |pool| sqlx::query_scalar(
-            "INSERT INTO runs (experiment_id, state, git_commit, host, provenance) \
-             VALUES ($1, 'queued', $2, $3, $4) RETURNING id"
-        )
-        .bind(experiment_id)
-        .bind(&p.git_commit)
-        .bind(&p.host)
-        .bind(&p.details)
-        .fetch_one(pool))
+        on_pool!(self, |pool| async {
+            let mut tx = pool.begin_with(self.begin_write()).await?;
+            let id: i64 = sqlx::query_scalar(
+                "INSERT INTO runs (experiment_id, state, git_commit, host, provenance) \
+                 VALUES ($1, 'queued', $2, $3, $4) RETURNING id",
+            )
+            .bind(experiment_id)
+            .bind(&p.git_commit)
+            .bind(&p.host)
+            .bind(&p.details)
+            .fetch_one(&mut *tx)
+            .await?;
+            insert_run_params!(tx, id, &p.params);
+            tx.commit().await.map(|_| id)
+        })
     }
 
     fn queued_run(&self, id: i64) -> Result<Option<QueuedRun>, StoreError> {
@@ -567,6 +634,18 @@ impl Store {
         .fetch_optional(pool))
     }
 
+    /// Where run `run` came from: its provenance details with the experiment's text and hash,
+    /// the host and the git commit it was recorded with.
+    pub fn origin(&self, run: i64) -> Result<Option<RunOrigin>, StoreError> {
+        on_pool!(self, |pool| sqlx::query_as::<_, RunOrigin>(
+            "SELECT r.provenance AS details, e.content AS experiment_content, \
+             e.content_hash AS experiment_hash, r.host, r.git_commit \
+             FROM runs r JOIN experiments e ON e.id = r.experiment_id WHERE r.id = $1"
+        )
+        .bind(run)
+        .fetch_optional(pool))
+    }
+
     /// Records an artifact of the content-addressed store (once per hash).
     pub fn artifact(&self, a: &ArtifactRow) -> Result<(), StoreError> {
         on_pool!(self, |pool| async {
@@ -588,6 +667,20 @@ impl Store {
     pub fn run_artifacts(&self, run: i64) -> Result<Vec<ArtifactRow>, StoreError> {
         on_pool!(self, |pool| sqlx::query_as::<_, ArtifactRow>(
             "SELECT a.hash, a.path, a.bytes, a.kind FROM artifacts a \
+             JOIN jobs j ON j.cache_key = a.hash WHERE j.run_id = $1 ORDER BY j.id",
+        )
+        .bind(run)
+        .fetch_all(pool))
+    }
+
+    /// A run's artifacts in job order, each with the job that made it and that job's fold
+    /// parameter (`fold_name`, else `fold`) as recorded: JSON text, `None` for a job of no fold.
+    pub fn run_artifacts_by_job(&self, run: i64) -> Result<Vec<JobArtifact>, StoreError> {
+        on_pool!(self, |pool| sqlx::query_as::<_, JobArtifact>(
+            "SELECT j.name AS job, \
+             (SELECT p.value FROM params p WHERE p.run_id = j.run_id AND p.job_name = j.name \
+              AND p.key IN ('fold_name', 'fold') ORDER BY p.key DESC LIMIT 1) AS fold, \
+             a.hash, a.path, a.bytes, a.kind FROM artifacts a \
              JOIN jobs j ON j.cache_key = a.hash WHERE j.run_id = $1 ORDER BY j.id",
         )
         .bind(run)
@@ -673,6 +766,17 @@ impl Store {
             .collect()
     }
 
+    /// The points of run `run`'s metric `key` (every label set), in recording order, each with
+    /// the time it was recorded (`None` for rows from before times were kept).
+    pub fn metric_points(&self, run: i64, key: &str) -> Result<Vec<MetricPoint>, StoreError> {
+        on_pool!(self, |pool| sqlx::query_as::<_, MetricPoint>(
+            "SELECT labels, value, step, recorded_at FROM metrics WHERE run_id = $1 AND key = $2 ORDER BY id",
+        )
+        .bind(run)
+        .bind(key)
+        .fetch_all(pool))
+    }
+
     pub fn metrics(&self, run: i64) -> Result<Vec<MetricRow>, StoreError> {
         on_pool!(self, |pool| sqlx::query_as::<_, MetricRow>(
             "SELECT key, value, step, labels FROM metrics WHERE run_id = $1 ORDER BY id",
@@ -693,6 +797,7 @@ pub(crate) mod tests {
             git_commit: "unknown".into(),
             host: "test".into(),
             details: "{}".into(),
+            params: vec![],
         }
     }
 

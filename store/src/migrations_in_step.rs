@@ -110,6 +110,7 @@ fn applied_sqlite_migrations_are_unchanged() {
         "0e336fde7fbc5c78023ed6ea9f26eab490ce3b8e0389d98fb03c8468fe30bd033879eea3243da511bc0af8108fb31720",
         "ff354a4ac2bae6e790d478fe357457f2f75bd5c9ac57a03b823bae2ea94660998c0cdb1b129d980877b2f4fed1c7860f",
         "ebe6ad31ae01c257403b4af43ec4dd73624574d8198cc4ac2b440bbca30bcd1885f036b51370d1c54f8b01018824ca74",
+        "fbd85770c64cb2014e9f8f1c1651e20847c5442126c21bac54fc85792a921b87173efd734a272dfd1511849ed68f54e1",
     ];
     assert_eq!(
         SQLITE_MIGRATIONS.iter().count(),

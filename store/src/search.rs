@@ -122,8 +122,8 @@ pub struct RunSearch {
     pub experiments: Vec<String>,
     /// All must hold.
     pub clauses: Vec<SearchClause>,
-    /// Sort keys (`true`: descending), a missing value before every other ascending; then the
-    /// newest run first, then the highest id.
+    /// Sort keys (`true`: descending), a run without the value after every other in either
+    /// direction (as MLflow); then the newest run first, then the highest id.
     pub order: Vec<(SearchField, bool)>,
     /// `None`: every matching run, unordered.
     pub page: Option<Page>,
@@ -243,11 +243,13 @@ impl Store {
                         "CASE WHEN p.value LIKE '\"%' THEN CAST(p.value AS JSON) #>> '{}' ELSE p.value END"
                     }
                 };
-                // Of two parameters with one MLflow name, the last in job and key order wins,
-                // as it does in the run's view.
+                // The MLflow name of a run's own parameter is its key, of a job's `job.key`. Of
+                // two parameters with one name, the run's own wins, else the last in job and key
+                // order, as in the run's view.
                 format!(
-                    "(SELECT {value} FROM params p WHERE p.run_id = r.id AND p.job_name || '.' || p.key = {key} \
-                     ORDER BY p.job_name DESC, p.key DESC LIMIT 1)"
+                    "(SELECT {value} FROM params p WHERE p.run_id = r.id AND \
+                     (CASE WHEN p.job_name = '' THEN p.key ELSE p.job_name || '.' || p.key END) = {key} \
+                     ORDER BY p.job_name = '' DESC, p.job_name DESC, p.key DESC LIMIT 1)"
                 )
             }
             SearchField::Missing => "NULL".into(),
@@ -421,7 +423,8 @@ impl Store {
             let dir = if *desc { "DESC" } else { "ASC" };
             let present = matches!(field, SearchField::Metric(m) if clause_metrics.contains(&m));
             if !present {
-                order.push(format!("({x} IS NOT NULL) {dir}"));
+                // As MLflow: runs without the key last, whichever the direction.
+                order.push(format!("({x} IS NULL) ASC"));
             }
             let c = if Self::is_text(field) { collate } else { "" };
             order.push(format!("{x}{c} {dir}"));
@@ -761,7 +764,8 @@ mod tests {
                 )]),
                 Vec::<i64>::new()
             );
-            // Order: a missing parameter first ascending, last descending; then the default.
+            // Order: a missing parameter (r3's) last in either direction, as MLflow; then the
+            // default.
             let by = |field: SearchField, desc: bool| {
                 ids(RunSearch {
                     order: vec![(field, desc)],
@@ -769,10 +773,14 @@ mod tests {
                 })
             };
             let epochs = || SearchField::Param("lstm_all.epochs".into());
-            assert_eq!(by(epochs(), false), [r3, r4, r1], "'20' < '5' as text");
+            assert_eq!(by(epochs(), false), [r4, r1, r3], "'20' < '5' as text");
             assert_eq!(by(epochs(), true), [r1, r4, r3]);
-            assert_eq!(by(SearchField::EndMs, false)[0], r3);
-            assert_eq!(by(SearchField::EndText, false)[0], r3);
+            // r3 is queued: no end, so last both ways.
+            for field in [SearchField::EndMs, SearchField::EndText] {
+                for desc in [false, true] {
+                    assert_eq!(by(field.clone(), desc).last(), Some(&r3), "{field:?} {desc}");
+                }
+            }
             assert_eq!(by(SearchField::StartText, true), [r4, r3, r1]);
             assert_eq!(by(SearchField::Status, false), [r4, r1, r3]);
             assert_eq!(by(SearchField::Missing, true), [r4, r3, r1]);

@@ -34,6 +34,7 @@ fn time_table(s: &Store) {
         git_commit: "unknown".into(),
         host: "bench".into(),
         details: "{}".into(),
+        params: vec![],
     };
     let mut ids = Vec::new();
     for r in 0..RUNS {

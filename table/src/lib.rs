@@ -32,7 +32,9 @@ pub struct BaselineTable {
     /// `mirrored_copy` or `phase_mean`.
     pub baseline: String,
     pub rows: Vec<TableRow>,
+    #[serde(serialize_with = "labelled")]
     pub loo_position: Option<(f64, f64)>,
+    #[serde(serialize_with = "labelled")]
     pub loo_velocity: Option<(f64, f64)>,
 }
 
@@ -65,7 +67,9 @@ pub struct CalibratedTable {
     pub method: String,
     /// One per leave-one-out fold.
     pub rows: Vec<TableRow>,
+    #[serde(serialize_with = "labelled")]
     pub loo_position: Option<(f64, f64)>,
+    #[serde(serialize_with = "labelled")]
     pub loo_velocity: Option<(f64, f64)>,
 }
 
@@ -80,7 +84,9 @@ pub struct IdentityRow {
 pub struct StTable {
     pub rows: Vec<TableRow>,
     /// Mean ± std over the leave-one-out folds of their joint averages.
+    #[serde(serialize_with = "labelled")]
     pub loo_position: Option<(f64, f64)>,
+    #[serde(serialize_with = "labelled")]
     pub loo_velocity: Option<(f64, f64)>,
     pub noise_floor_position_deg: Option<f64>,
     pub noise_floor_velocity_deg_s: Option<f64>,
@@ -93,6 +99,19 @@ pub struct StTable {
     pub calibrated_baselines: Vec<BaselineTable>,
     /// The all-dyads model without and with identity.
     pub identity: Vec<IdentityRow>,
+}
+
+/// A model's position and velocity mean ± std over the leave-one-out folds, when it has both.
+type AcrossFolds = Option<((f64, f64), (f64, f64))>;
+
+/// A mean ± std written in JSON with its labels (`{"mean": …, "std": …}`), `null` when absent.
+fn labelled<S: serde::Serializer>(v: &Option<(f64, f64)>, s: S) -> Result<S::Ok, S::Error> {
+    #[derive(Serialize)]
+    struct MeanAndStd {
+        mean: f64,
+        std: f64,
+    }
+    v.map(|(mean, std)| MeanAndStd { mean, std }).serialize(s)
 }
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -474,53 +493,93 @@ impl StTable {
         s
     }
 
-    /// One line per model and fold; `model` is `lstm`, the baseline's name,
+    /// One line per model and fold, as the Markdown: `model` is `lstm`, the baseline's name,
     /// `calibrated_<span>s_<method>` (the held-out patients after calibration),
     /// `calibrated_test_<baseline>` (a baseline on the calibration's test windows) or
-    /// `identity_<method>` (the all-dyads model per known patient).
+    /// `identity_<method>` (the all-dyads model per known patient); fold `across_folds` is a
+    /// model's mean ± std over the leave-one-out folds (no per-joint values). Then model
+    /// `lstm_rows`: each fold's rMSE over a band of output rows (`rows`, with the `horizon` of a
+    /// single row at or after the newest input; joint averages, no std).
     pub fn csv(&self) -> String {
         let mut s = String::from(
             "model,fold,position_mean_deg,position_std_deg,velocity_mean_deg_s,velocity_std_deg_s,\
              position_j1_deg,position_j2_deg,position_j3_deg,position_j4_deg,\
              velocity_j1_deg_s,velocity_j2_deg_s,velocity_j3_deg_s,velocity_j4_deg_s,\
-             position_floor_ratio,velocity_floor_ratio\n",
+             position_floor_ratio,velocity_floor_ratio,rows,horizon\n",
         );
-        let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.6}"));
-        let calibrated: Vec<(String, &Vec<TableRow>)> = self
+        let num = |v: f64| format!("{v:.6}");
+        let opt = |v: Option<f64>| v.map_or(String::new(), num);
+        let across = |p: Option<(f64, f64)>, v: Option<(f64, f64)>| p.zip(v);
+        let calibrated = self
             .calibrated
             .iter()
-            .map(|c| (format!("calibrated_{}s_{}", c.seconds, c.method), &c.rows))
-            .chain(
-                self.calibrated_baselines
-                    .iter()
-                    .map(|b| (format!("calibrated_test_{}", b.baseline), &b.rows)),
-            )
-            .collect();
+            .map(|c| {
+                let model = format!("calibrated_{}s_{}", c.seconds, c.method);
+                (model, &c.rows, across(c.loo_position, c.loo_velocity))
+            })
+            .chain(self.calibrated_baselines.iter().map(|b| {
+                let model = format!("calibrated_test_{}", b.baseline);
+                (model, &b.rows, across(b.loo_position, b.loo_velocity))
+            }));
         let identity: Vec<(String, Vec<TableRow>)> = self
             .identity
             .iter()
             .map(|r| (format!("identity_{}", r.method), vec![r.row.clone()]))
             .collect();
-        let models = std::iter::once(("lstm", &self.rows))
-            .chain(self.baselines.iter().map(|b| (b.baseline.as_str(), &b.rows)))
-            .chain(calibrated.iter().map(|(m, rows)| (m.as_str(), *rows)))
-            .chain(identity.iter().map(|(m, rows)| (m.as_str(), rows)));
-        for (model, rows) in models {
+        let models: Vec<(String, &Vec<TableRow>, AcrossFolds)> = std::iter::once((
+            "lstm".to_string(),
+            &self.rows,
+            across(self.loo_position, self.loo_velocity),
+        ))
+        .chain(self.baselines.iter().map(|b| {
+            (
+                b.baseline.clone(),
+                &b.rows,
+                across(b.loo_position, b.loo_velocity),
+            )
+        }))
+        .chain(calibrated)
+        .chain(identity.iter().map(|(m, rows)| (m.clone(), rows, None)))
+        .collect();
+        for (model, rows, loo) in models {
             for r in rows {
                 let vals: Vec<String> = [r.position_mean, r.position_std, r.velocity_mean, r.velocity_std]
                     .iter()
                     .chain(&r.position_deg)
                     .chain(&r.velocity_deg_s)
-                    .map(|v| format!("{v:.6}"))
+                    .map(|v| num(*v))
                     .collect();
                 s += &format!(
-                    "{model},{},{},{},{}\n",
+                    "{model},{},{},{},{},,\n",
                     r.fold,
                     vals.join(","),
                     opt(r.position_floor_ratio),
                     opt(r.velocity_floor_ratio)
                 );
             }
+            if let Some(((pm, ps), (vm, vs))) = loo {
+                s += &format!(
+                    "{model},across_folds,{},{},{},{},,,,,,,,,{},{},,\n",
+                    num(pm),
+                    num(ps),
+                    num(vm),
+                    num(vs),
+                    opt(self.noise_floor_position_deg.map(|f| pm / f)),
+                    opt(self.noise_floor_velocity_deg_s.map(|f| vm / f)),
+                );
+            }
+        }
+        for b in &self.row_bands {
+            s += &format!(
+                "lstm_rows,{},{},,{},,,,,,,,,,{},{},{},{}\n",
+                b.fold,
+                num(b.position_deg),
+                num(b.velocity_deg_s),
+                opt(self.noise_floor_position_deg.map(|f| b.position_deg / f)),
+                opt(self.noise_floor_velocity_deg_s.map(|f| b.velocity_deg_s / f)),
+                b.rows,
+                b.horizon.map_or(String::new(), |h| h.to_string()),
+            );
         }
         s
     }
@@ -582,7 +641,12 @@ mod tests {
         assert!(t
             .markdown()
             .contains("| all dyads, with identity | 3.25 ± 0.11 | 30.00 ± 0.00 |"));
-        assert_eq!(t.csv().lines().count(), 6);
+        // Five folds and the across-folds row of PT1, PT2, PT10.
+        assert_eq!(t.csv().lines().count(), 7);
+        assert!(t
+            .csv()
+            .lines()
+            .any(|l| l.starts_with("lstm,across_folds,6.250000,0.816497,")));
         assert!(t.csv().lines().nth(1).unwrap().starts_with("lstm,all,4.25"));
         assert!(t.baselines.is_empty());
         assert!(t.row_bands.is_empty() && !t.markdown().contains("by output row"));
@@ -638,6 +702,17 @@ mod tests {
             "only the all-dyads model's bands: {md}"
         );
         assert!(t.json().contains("\"row_bands\""));
+        // The CSV has every fold's bands, each with its rows and horizon.
+        let csv = t.csv();
+        assert!(
+            csv.lines()
+                .any(|l| l == "lstm_rows,all,3.500000,,35.000000,,,,,,,,,,,,24,0"),
+            "{csv}"
+        );
+        assert_eq!(
+            csv.lines().filter(|l| l.starts_with("lstm_rows,")).count(),
+            t.row_bands.len()
+        );
     }
 
     #[test]
@@ -678,9 +753,15 @@ mod tests {
             "{md}"
         );
         let csv = t.csv();
-        assert_eq!(csv.lines().count(), 1 + 3 * 3, "{csv}");
+        // Three models of three folds, each with its across-folds row.
+        assert_eq!(csv.lines().count(), 1 + 3 * (3 + 1), "{csv}");
         assert!(
             csv.lines().any(|l| l.starts_with("phase_mean,PT2,11.000000")),
+            "{csv}"
+        );
+        assert!(
+            csv.lines()
+                .any(|l| l.starts_with("mirrored_copy,across_folds,22.000000,1.000000,")),
             "{csv}"
         );
     }
