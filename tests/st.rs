@@ -39,8 +39,11 @@ fn folds_table_and_a_bundle_pytorch_reproduces() {
     let md = stdout(&dyad(&["table", "latest", "--db", db_s]));
     assert!(md.contains("| all dyads |"), "{md}");
     let csv = stdout(&dyad(&["table", "1", "--format", "csv", "--db", db_s]));
-    // The model's four folds, then both baselines on the same four folds.
-    assert_eq!(csv.lines().count(), 1 + 4 + 2 * 4, "{csv}");
+    // The model's four folds, then both baselines on the same four folds, each with its
+    // across-folds row; then the model's bands by output row.
+    let bands = csv.lines().filter(|l| l.starts_with("lstm_rows,")).count();
+    assert_eq!(csv.lines().count(), 1 + 3 * (4 + 1) + bands, "{csv}");
+    assert!(bands > 0, "{csv}");
     assert!(
         md.contains("| baseline: mirrored patient copy, all dyads |"),
         "{md}"
