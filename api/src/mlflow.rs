@@ -63,6 +63,15 @@ pub(crate) fn millis(t: &str) -> Option<i64> {
     Some(((days * 86_400 + h * 3600 + min * 60) as f64 * 1000.0 + secs * 1000.0).round() as i64)
 }
 
+/// The labels of an MLflow metric name (`st_rmse/fold=all/joint=1`) as the runner stores them,
+/// each value text (`{"fold":"all","joint":"1"}`, keys sorted); `None` when a part is not
+/// `name=value`. Its [`metric_key`] is the name again.
+fn labels_text(name: &str) -> Option<String> {
+    let labels: Option<BTreeMap<&str, &str>> =
+        name.split('/').skip(1).map(|part| part.split_once('=')).collect();
+    serde_json::to_string(&labels?).ok()
+}
+
 /// A metric row's MLflow key: the key, then each label as `/name=value` in label order.
 pub fn metric_key(key: &str, labels: &str) -> String {
     let l: BTreeMap<String, Value> = serde_json::from_str(labels).unwrap_or_default();
@@ -841,11 +850,15 @@ pub struct RunQuery {
     run_uuid: Option<String>,
 }
 
-fn run_of(c: &ApiConfig, run_id: Option<&str>) -> Result<Arc<MlflowRun>, ApiError> {
+/// The id of a `run_id` as MLflow's client sends it.
+fn id_of(run_id: Option<&str>) -> Result<i64, ApiError> {
     let text = run_id.ok_or_else(|| invalid("give run_id"))?;
-    let id: i64 = text
-        .parse()
-        .map_err(|_| missing(format!("run {text:?} does not exist")))?;
+    text.parse()
+        .map_err(|_| missing(format!("run {text:?} does not exist")))
+}
+
+fn run_of(c: &ApiConfig, run_id: Option<&str>) -> Result<Arc<MlflowRun>, ApiError> {
+    let id = id_of(run_id)?;
     let row = c
         .store
         .run(id)?
@@ -899,13 +912,24 @@ pub async fn metric_history(
     let limit = max_results(q.max_results, HISTORY_MAX_RESULTS)?;
     let offset = offset_of(q.page_token.as_deref())?;
     s.db(move |c| {
-        let run = run_of(c, q.run_id.as_deref().or(q.run_uuid.as_deref()))?;
-        let start = run.start();
+        let run_id = q.run_id.as_deref().or(q.run_uuid.as_deref());
+        let id = id_of(run_id)?;
         // A stored key has no '/': what follows the first is the labels.
         let stored_key = key.split('/').next().unwrap_or_default();
-        let mut points: Vec<Value> = c
+        let no_run = || missing(format!("run {id} does not exist"));
+        // The labels' text as the runner writes it, so the database picks the rows; where the
+        // name holds labels written otherwise (not text), every label set is read and matched.
+        let labels = labels_text(&key);
+        let mut history = c
             .store
-            .metric_points(run.row.id, stored_key)?
+            .metric_history(id, stored_key, labels.as_deref())?
+            .ok_or_else(no_run)?;
+        if history.points.is_empty() && labels.is_some() {
+            history = c.store.metric_history(id, stored_key, None)?.ok_or_else(no_run)?;
+        }
+        let start = millis(&history.created_at).unwrap_or(0);
+        let mut points: Vec<Value> = history
+            .points
             .iter()
             .filter(|m| metric_key(stored_key, &m.labels) == key)
             .map(|m| {
@@ -914,6 +938,8 @@ pub async fn metric_history(
             })
             .collect();
         if points.is_empty() {
+            // The run's summary values (`position_rmse_deg`, ...) are in its view only.
+            let run = run_of(c, run_id)?;
             if let Some((v, step)) = run.metrics.get(&key) {
                 points.push(json!({"key": key, "value": v, "timestamp": start, "step": step}));
             }
@@ -940,6 +966,12 @@ mod tests {
             "st_rmse/fold=all/joint=1"
         );
         assert_eq!(metric_key("loss", "{}"), "loss");
+        for name in ["st_rmse/fold=all/joint=1", "loss"] {
+            let stored = name.split('/').next().unwrap();
+            assert_eq!(metric_key(stored, &labels_text(name).unwrap()), name);
+        }
+        assert_eq!(labels_text("loss").as_deref(), Some("{}"));
+        assert_eq!(labels_text("x/fold"), None);
         assert_eq!(millis("1970-01-01T00:00:01.500Z"), Some(1500));
         assert_eq!(millis("2026-12-14T02:38:29.631Z"), Some(1_797_215_909_631));
         assert_eq!(millis("garbage"), None);

@@ -83,6 +83,15 @@ impl Dialect {
                 "CAST(COALESCE(json_agg(json_build_array(m.key, CAST(m.value AS TEXT), m.step, m.labels) \
                  ORDER BY m.id), '[]') AS TEXT)"
             }
+            // A metric's points `m` as one JSON text `[[labels, value, step, recorded_at], ...]`
+            // in recording order, the values as in `metric_rows_json`.
+            ("metric_points_json", Sqlite) => {
+                "json_group_array(json_array(m.labels, printf('%!.17g', m.value), m.step, m.recorded_at) ORDER BY m.id)"
+            }
+            ("metric_points_json", Postgres) => {
+                "CAST(COALESCE(json_agg(json_build_array(m.labels, CAST(m.value AS TEXT), m.step, m.recorded_at) \
+                 ORDER BY m.id), '[]') AS TEXT)"
+            }
             // Row locks where SQLite has none: its write transactions lock the whole database,
             // so a read-then-write there is already serialised.
             ("lock", Sqlite) => "",

@@ -100,8 +100,15 @@ pub struct MetricRow {
     pub labels: String,
 }
 
+/// A run's start and one metric's points ([`Store::metric_history`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct MetricHistory {
+    pub created_at: String,
+    pub points: Vec<MetricPoint>,
+}
+
 /// One recorded value of a metric, with its labels and when it was recorded.
-#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct MetricPoint {
     pub labels: String,
     pub value: f64,
@@ -766,15 +773,46 @@ impl Store {
             .collect()
     }
 
-    /// The points of run `run`'s metric `key` (every label set), in recording order, each with
-    /// the time it was recorded (`None` for rows from before times were kept).
-    pub fn metric_points(&self, run: i64, key: &str) -> Result<Vec<MetricPoint>, StoreError> {
-        on_pool!(self, |pool| sqlx::query_as::<_, MetricPoint>(
-            "SELECT labels, value, step, recorded_at FROM metrics WHERE run_id = $1 AND key = $2 ORDER BY id",
-        )
-        .bind(run)
-        .bind(key)
-        .fetch_all(pool))
+    /// Run `run`'s start and the points of its metric `key`, of the label set whose JSON text is
+    /// `labels` (every label set when `None`), in recording order; `None` when there is no such
+    /// run. One query, the rows aggregated into one JSON text by the database (see
+    /// [`Store::run_metrics_with_keys`]); `(run_id, key)` is indexed.
+    pub fn metric_history(
+        &self,
+        run: i64,
+        key: &str,
+        labels: Option<&str>,
+    ) -> Result<Option<MetricHistory>, StoreError> {
+        let sql = self.sql(
+            "SELECT r.created_at, (SELECT {metric_points_json} FROM metrics m \
+             WHERE m.run_id = r.id AND m.key = $2 AND ($3 IS NULL OR m.labels = $3)) FROM runs r WHERE r.id = $1",
+        );
+        let found: Option<(String, String)> = on_pool!(self, |pool| sqlx::query_as(&sql)
+            .bind(run)
+            .bind(key)
+            .bind(labels)
+            .fetch_optional(pool))?;
+        let Some((created_at, json)) = found else {
+            return Ok(None);
+        };
+        type Point = (String, String, Option<i64>, Option<String>);
+        let rows: Vec<Point> =
+            serde_json::from_str(&json).map_err(|e| self.fail(format!("metric {key} of run {run}: {e}")))?;
+        let points = rows
+            .into_iter()
+            .map(|(labels, value, step, recorded_at)| {
+                let value = value
+                    .parse::<f64>()
+                    .map_err(|e| self.fail(format!("metric {key} of run {run}: value {value:?}: {e}")))?;
+                Ok(MetricPoint {
+                    labels,
+                    value,
+                    step,
+                    recorded_at,
+                })
+            })
+            .collect::<Result<Vec<_>, StoreError>>()?;
+        Ok(Some(MetricHistory { created_at, points }))
     }
 
     pub fn metrics(&self, run: i64) -> Result<Vec<MetricRow>, StoreError> {
