@@ -20,6 +20,7 @@ mod mlflow_artifacts;
 mod mlflow_filter;
 mod mlflow_latest;
 mod mlflow_registry;
+mod mlflow_write;
 mod models;
 mod openapi;
 mod runs;
@@ -154,6 +155,10 @@ pub fn router(state: AppState) -> Router {
             get(mlflow::search_runs).post(mlflow::search_runs),
         )
         .route("/api/2.0/mlflow/runs/get", get(mlflow::get_run))
+        .route("/api/2.0/mlflow/runs/set-tag", post(mlflow_write::set_tag))
+        .route("/api/2.0/mlflow/runs/delete-tag", post(mlflow_write::delete_tag))
+        .route("/api/2.0/mlflow/runs/delete", post(mlflow_write::delete_run))
+        .route("/api/2.0/mlflow/runs/restore", post(mlflow_write::restore_run))
         .route("/api/2.0/mlflow/metrics/get-history", get(mlflow::metric_history))
         .route(
             "/api/2.0/mlflow/registered-models/get",

@@ -25,7 +25,8 @@ use axum::http::{header, Method};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use dyad_store::search::{
-    LatestSide, RunSearch, RunViewData, SearchClause, SearchField, SearchOp, SearchRow, SearchValue,
+    LatestSide, Lifecycle, RunSearch, RunViewData, SearchClause, SearchField, SearchOp, SearchRow,
+    SearchValue,
 };
 use dyad_store::ExperimentName;
 use serde::Deserialize;
@@ -190,7 +191,10 @@ fn view(row: SearchRow, experiment_id: String, data: RunViewData) -> MlflowRun {
         .and_then(|p| serde_json::from_str(&p).ok())
         .unwrap_or(Value::Null);
     let user = provenance["submitted_by"].as_str().unwrap_or("").to_string();
-    let tags = BTreeMap::from([
+    // The tags a lab member set, then the ones every run has (those keys are refused on
+    // set-tag, so none is shadowed).
+    let mut tags: BTreeMap<String, String> = data.tags.into_iter().collect();
+    tags.extend([
         (
             "mlflow.runName".to_string(),
             format!("{}-{}", row.experiment, row.id),
@@ -292,7 +296,7 @@ impl MlflowRun {
             "status": status(&self.row.state),
             "start_time": self.start(),
             "artifact_uri": crate::mlflow_artifacts::artifact_uri(self.row.id),
-            "lifecycle_stage": "active",
+            "lifecycle_stage": if self.row.deleted_at.is_some() { "deleted" } else { "active" },
         });
         if let Some(end) = self.end() {
             info["end_time"] = json!(end);
@@ -526,7 +530,16 @@ fn order_key(r: &MlflowRun, field: &str) -> SortKey {
     }
 }
 
-/// The SQL field of a tag (the five every run has); any other tag is missing on every run.
+/// The tags every run has, made from its row: `runs/set-tag` refuses these keys.
+pub(crate) const BUILT_IN_TAGS: [&str; 5] = [
+    "mlflow.runName",
+    "mlflow.user",
+    "mlflow.source.git.commit",
+    "dyad.experiment",
+    "dyad.state",
+];
+
+/// The SQL field of a tag: one of the five every run has, else one a lab member set.
 fn tag_field(key: &str) -> SearchField {
     match key {
         "mlflow.runName" => SearchField::RunName,
@@ -534,7 +547,7 @@ fn tag_field(key: &str) -> SearchField {
         "mlflow.source.git.commit" => SearchField::GitCommit,
         "dyad.experiment" => SearchField::Experiment,
         "dyad.state" => SearchField::State,
-        _ => SearchField::Missing,
+        _ => SearchField::Tag(key.to_string()),
     }
 }
 
@@ -613,7 +626,7 @@ pub(crate) struct Search {
     pub(crate) order: Vec<(String, bool)>,
     pub(crate) limit: usize,
     pub(crate) offset: usize,
-    deleted_only: bool,
+    lifecycle: Lifecycle,
 }
 
 /// The page of runs and the next page's token. `in_memory` makes it read every run of the
@@ -633,7 +646,7 @@ pub(crate) fn search(
             }
         }
     }
-    if q.deleted_only || experiments.is_empty() {
+    if experiments.is_empty() {
         return Ok((vec![], None));
     }
     let ids: BTreeMap<String, String> = names
@@ -657,6 +670,7 @@ pub(crate) fn search(
         order: vec![],
         page: None,
         latest: LatestSide::All,
+        lifecycle: q.lifecycle,
     };
     let on_metric = |f: &SearchField| matches!(f, SearchField::Metric(_));
     let metric = search.clauses.iter().any(|c| on_metric(&c.field))
@@ -726,6 +740,18 @@ pub(crate) fn sorted(runs: Vec<Arc<MlflowRun>>, order: &[(String, bool)]) -> Vec
     keyed.into_iter().map(|(_, _, r)| r).collect()
 }
 
+/// MLflow's `run_view_type`: which runs a search sees by their deletion.
+fn lifecycle_of(view_type: Option<&str>) -> Result<Lifecycle, ApiError> {
+    match view_type {
+        None | Some("ACTIVE_ONLY") => Ok(Lifecycle::Active),
+        Some("DELETED_ONLY") => Ok(Lifecycle::Deleted),
+        Some("ALL") => Ok(Lifecycle::All),
+        Some(other) => Err(invalid(format!(
+            "run_view_type = {other:?}: use ACTIVE_ONLY (the default), DELETED_ONLY or ALL"
+        ))),
+    }
+}
+
 /// A runs/search request as MLflow's client sends it (JSON body for POST, else the query).
 pub(crate) fn parse_search(method: &Method, query: &str, body: &Bytes) -> Result<Search, ApiError> {
     let q: SearchRuns = request(method, query, body)?;
@@ -750,7 +776,7 @@ pub(crate) fn parse_search(method: &Method, query: &str, body: &Bytes) -> Result
         order,
         limit,
         offset,
-        deleted_only: q.run_view_type.as_deref() == Some("DELETED_ONLY"),
+        lifecycle: lifecycle_of(q.run_view_type.as_deref())?,
     })
 }
 

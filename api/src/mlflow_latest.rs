@@ -26,7 +26,7 @@ pub(crate) fn search(
     search: RunSearch,
     experiment_ids: &BTreeMap<String, String>,
 ) -> Result<(Vec<Arc<MlflowRun>>, Option<String>), ApiError> {
-    let rest = rest_made_first(c, &search.experiments, experiment_ids)?;
+    let rest = rest_made_first(c, &search, experiment_ids)?;
     let rest: Vec<Arc<MlflowRun>> = rest.into_iter().filter(|r| r.matches(&q.clauses)).collect();
     let sql_page = |limit: usize, offset: usize| -> Result<Vec<SearchRow>, ApiError> {
         let (Ok(limit), Ok(offset)) = (i64::try_from(limit), i64::try_from(offset)) else {
@@ -57,16 +57,17 @@ pub(crate) fn search(
     Ok((page, more.then(|| end.to_string())))
 }
 
-/// The runs of `experiments` whose latest values are not made, after making those of the
+/// The runs of the search's experiments (and lifecycle) whose latest values are not made, after making those of the
 /// finished ones: their views, for the caller to check in memory.
 fn rest_made_first(
     c: &ApiConfig,
-    experiments: &[String],
+    search: &RunSearch,
     experiment_ids: &BTreeMap<String, String>,
 ) -> Result<Vec<Arc<MlflowRun>>, ApiError> {
     let rows = c.store.search_runs(&RunSearch {
-        experiments: experiments.to_vec(),
+        experiments: search.experiments.clone(),
         latest: LatestSide::NotMade,
+        lifecycle: search.lifecycle,
         ..RunSearch::default()
     })?;
     let (finished, running): (Vec<SearchRow>, Vec<SearchRow>) =

@@ -105,6 +105,10 @@ pub const ROUTES: &[Route] = &[
         body: None,
     },
     Route { method: "get", path: "/api/2.0/mlflow/runs/get", summary: "MLflow: one run with its latest metrics, params and tags; its artifact_uri is mlflow-artifacts:/runs/<id>", query: &[("run_id", "string", "")], body: None },
+    Route { method: "post", path: "/api/2.0/mlflow/runs/set-tag", summary: "MLflow: set a tag on a run ({\"run_id\", \"key\", \"value\"}; mlflow.note.content is its note); the five tags made from the run are refused", query: &[], body: Some("mlflow_tag") },
+    Route { method: "post", path: "/api/2.0/mlflow/runs/delete-tag", summary: "MLflow: remove a tag from a run ({\"run_id\", \"key\"})", query: &[], body: Some("mlflow_tag") },
+    Route { method: "post", path: "/api/2.0/mlflow/runs/delete", summary: "MLflow: delete a finished run, softly ({\"run_id\"}): it leaves the default listings and searches (run_view_type DELETED_ONLY or ALL shows it) and stays readable by id", query: &[], body: Some("mlflow_run") },
+    Route { method: "post", path: "/api/2.0/mlflow/runs/restore", summary: "MLflow: restore a deleted run ({\"run_id\"})", query: &[], body: Some("mlflow_run") },
     Route {
         method: "get",
         path: "/api/2.0/mlflow/metrics/get-history",
@@ -139,6 +143,16 @@ fn body_schema(kind: &str) -> Value {
         }),
         "register" => json!({"required": true, "content": {"application/json": {"schema": {"type": "object",
             "required": ["name", "run"], "properties": {"name": {"type": "string"}, "run": {"type": "integer"}}}}}}),
+        "mlflow_tag" => {
+            json!({"required": true, "content": {"application/json": {"schema": {"type": "object",
+            "required": ["run_id", "key"], "additionalProperties": false, "properties": {
+                "run_id": {"type": "string"}, "key": {"type": "string", "maxLength": 250},
+                "value": {"type": "string", "maxLength": 8000}}}}}})
+        }
+        "mlflow_run" => {
+            json!({"required": true, "content": {"application/json": {"schema": {"type": "object",
+            "required": ["run_id"], "additionalProperties": false, "properties": {"run_id": {"type": "string"}}}}}})
+        }
         _ => json!({"required": true, "content": {"application/json": {"schema": {"type": "object",
             "required": ["version"], "properties": {"version": {"type": "integer"}}}}}}),
     }
@@ -164,7 +178,7 @@ pub fn document() -> Value {
                 "4XX": {"description": "Bad input, unknown id, or refused", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}},
             },
         });
-        if r.method != "get" && !r.path.starts_with("/api/2.0/mlflow/") {
+        if r.method != "get" && !r.path.ends_with("/search") {
             op["security"] = json!([{"bearer": []}]);
         }
         if let Some(kind) = r.body {

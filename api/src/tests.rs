@@ -1575,6 +1575,7 @@ use campaign::mutated_json_bodies_never_get_a_500_and_refusals_say_where;
 mod parity;
 use parity::{
     mlflow_clients_read_params_times_artifacts_and_the_registry, mlflow_details_clients_rely_on,
+    runs_are_tagged_noted_deleted_and_restored_with_the_token,
     runs_say_where_they_came_from_and_artifacts_name_their_jobs,
 };
 
@@ -1617,4 +1618,5 @@ on_every_backend!(
     mlflow_clients_read_params_times_artifacts_and_the_registry,
     mlflow_details_clients_rely_on,
     runs_say_where_they_came_from_and_artifacts_name_their_jobs,
+    runs_are_tagged_noted_deleted_and_restored_with_the_token,
 );

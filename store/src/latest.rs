@@ -145,6 +145,7 @@ mod tests {
                 order: vec![(SearchField::Metric("rmse".into()), false)],
                 page: Some(Page { limit: 10, offset: 0 }),
                 latest,
+                ..RunSearch::default()
             };
             let ids =
                 |q: &RunSearch| -> Vec<i64> { s.search_runs(q).unwrap().iter().map(|r| r.id).collect() };

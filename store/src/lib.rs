@@ -15,6 +15,7 @@ mod migrations_in_step;
 mod pages;
 mod registry;
 pub mod search;
+mod tags;
 #[cfg(any(test, feature = "testing"))]
 pub mod testing;
 
@@ -24,6 +25,7 @@ pub use lease::{LEASE_INTERVAL, LEASE_INTERVALS_TO_EXPIRY, LEASE_INTERVAL_MS_VAR
 pub use location::DbLocation;
 pub use pages::{ExperimentName, MetricFilter, MetricPage, MetricPageRow, Page, RunFilter};
 pub use registry::{DeploymentRow, GoldenCheck, ModelRow, ModelVersionRow, NewVersion};
+pub use tags::LifecycleChange;
 
 use backend::{on_pool, Pool};
 use std::borrow::Cow;
@@ -70,6 +72,10 @@ pub struct RunRow {
     pub finished_at: Option<String>,
     pub git_commit: String,
     pub resumes: i64,
+    /// How many times its tags or deletion changed (migration 0006).
+    pub revision: i64,
+    /// When it was (soft) deleted; `None` while it is not.
+    pub deleted_at: Option<String>,
     /// Wall seconds from creation to the end (queued time included), while unfinished `None`.
     pub seconds: Option<f64>,
     pub jobs_executed: i64,
@@ -161,7 +167,7 @@ pub struct JobArtifact {
 /// The columns of a [`RunRow`] and the tables they come from (`r`: runs, `e`: experiments).
 const RUN_COLUMNS: &str =
     "r.id, e.name AS experiment, r.state, r.created_at, r.finished_at, r.git_commit, r.resumes, \
-     {run_seconds} AS seconds, \
+     r.revision, r.deleted_at, {run_seconds} AS seconds, \
      (SELECT COUNT(*) FROM jobs j WHERE j.run_id = r.id AND j.state = 'succeeded') AS jobs_executed, \
      (SELECT COUNT(*) FROM jobs j WHERE j.run_id = r.id AND j.state = 'cached') AS jobs_cached, \
      (SELECT COUNT(*) FROM jobs j WHERE j.run_id = r.id AND j.state IN ('failed', 'skipped')) AS jobs_failed \

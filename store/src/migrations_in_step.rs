@@ -111,6 +111,7 @@ fn applied_sqlite_migrations_are_unchanged() {
         "ff354a4ac2bae6e790d478fe357457f2f75bd5c9ac57a03b823bae2ea94660998c0cdb1b129d980877b2f4fed1c7860f",
         "ebe6ad31ae01c257403b4af43ec4dd73624574d8198cc4ac2b440bbca30bcd1885f036b51370d1c54f8b01018824ca74",
         "fbd85770c64cb2014e9f8f1c1651e20847c5442126c21bac54fc85792a921b87173efd734a272dfd1511849ed68f54e1",
+        "6ef7b1ce085646980a0a175a54b92374770cec6c1587176aa65d83f5ebe6ff0605adab1e712cfa2ef497178f1ab56116",
     ];
     assert_eq!(
         SQLITE_MIGRATIONS.iter().count(),

@@ -81,7 +81,9 @@ impl Store {
 
     /// Runs matching `filter`, newest first, and how many match in all.
     pub fn runs_page(&self, filter: &RunFilter, page: Page) -> Result<(Vec<RunRow>, i64), StoreError> {
-        let cond = "WHERE ($1 IS NULL OR e.name = $1) AND ($2 IS NULL OR r.state = $2)";
+        // A deleted run leaves the listing (it is still readable by its id).
+        let cond =
+            "WHERE ($1 IS NULL OR e.name = $1) AND ($2 IS NULL OR r.state = $2) AND r.deleted_at IS NULL";
         let rows_sql = self
             .sql(&format!(
                 "SELECT {RUN_COLUMNS} {cond} ORDER BY r.id DESC LIMIT $3 OFFSET $4"

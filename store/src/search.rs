@@ -23,6 +23,9 @@ pub struct SearchRow {
     pub finished_at: Option<String>,
     pub git_commit: String,
     pub resumes: i64,
+    /// Changes of its tags or deletion: a view made from an older revision is stale.
+    pub revision: i64,
+    pub deleted_at: Option<String>,
 }
 
 impl From<RunRow> for SearchRow {
@@ -35,8 +38,22 @@ impl From<RunRow> for SearchRow {
             finished_at: r.finished_at,
             git_commit: r.git_commit,
             resumes: r.resumes,
+            revision: r.revision,
+            deleted_at: r.deleted_at,
         }
     }
+}
+
+/// Which runs a search sees by their deletion (MLflow's `run_view_type`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Lifecycle {
+    /// Runs not deleted (`ACTIVE_ONLY`, the default).
+    #[default]
+    Active,
+    /// Deleted runs only (`DELETED_ONLY`).
+    Deleted,
+    /// Both (`ALL`).
+    All,
 }
 
 /// What a clause or a sort key reads of a run, as MLflow names it.
@@ -67,7 +84,9 @@ pub enum SearchField {
     /// A job parameter `<job>.<key>`, as MLflow shows it: a JSON string's text, any other value
     /// as its JSON. Missing when the run has no such parameter.
     Param(String),
-    /// Missing on every run (a tag no run has): matches no clause, sorts as missing.
+    /// A tag set on the run (`run_tags`); missing when it has none of that key.
+    Tag(String),
+    /// Missing on every run: matches no clause, sorts as missing.
     Missing,
     /// The latest value of a metric, by its MLflow name; only in a [`LatestSide::Made`] search.
     Metric(String),
@@ -128,6 +147,7 @@ pub struct RunSearch {
     /// `None`: every matching run, unordered.
     pub page: Option<Page>,
     pub latest: LatestSide,
+    pub lifecycle: Lifecycle,
 }
 
 /// A value bound to a placeholder.
@@ -196,6 +216,8 @@ pub struct RunViewData {
     pub metrics: Vec<MetricRow>,
     /// `(job, key, value)` in job and key order; values are JSON.
     pub params: Vec<(String, String, String)>,
+    /// The tags set on the run (`runs/set-tag`), in key order.
+    pub tags: Vec<(String, String)>,
 }
 
 impl Store {
@@ -251,6 +273,10 @@ impl Store {
                      (CASE WHEN p.job_name = '' THEN p.key ELSE p.job_name || '.' || p.key END) = {key} \
                      ORDER BY p.job_name = '' DESC, p.job_name DESC, p.key DESC LIMIT 1)"
                 )
+            }
+            SearchField::Tag(key) => {
+                let key = binds.push(Bind::Text(key.clone()));
+                format!("(SELECT t.value FROM run_tags t WHERE t.run_id = r.id AND t.key = {key})")
             }
             SearchField::Missing => "NULL".into(),
         }
@@ -343,6 +369,11 @@ impl Store {
             )));
         }
         let mut conditions = vec![format!("e.name IN ({})", names.join(", "))];
+        match search.lifecycle {
+            Lifecycle::Active => conditions.push("r.deleted_at IS NULL".into()),
+            Lifecycle::Deleted => conditions.push("r.deleted_at IS NOT NULL".into()),
+            Lifecycle::All => {}
+        }
         match search.latest {
             LatestSide::All => {}
             LatestSide::Made => conditions.push(format!("NOT {}", crate::latest::LATEST_PENDING)),
@@ -376,22 +407,32 @@ impl Store {
             let aggregate = match d {
                 Dialect::Sqlite => {
                     "json_group_array(json_array(r.id, e.name, r.state, r.created_at, r.finished_at, \
-                     r.git_commit, r.resumes))"
+                     r.git_commit, r.resumes, r.revision, r.deleted_at))"
                 }
                 Dialect::Postgres => {
                     "CAST(COALESCE(json_agg(json_build_array(r.id, e.name, r.state, r.created_at, \
-                     r.finished_at, r.git_commit, r.resumes)), '[]') AS TEXT)"
+                     r.finished_at, r.git_commit, r.resumes, r.revision, r.deleted_at)), '[]') AS TEXT)"
                 }
             };
             let sql = format!("SELECT {aggregate} {from}");
             let text: String = on_pool!(self, |pool| binds.bound(sqlx::query_scalar(&sql)).fetch_one(pool))?;
-            type Row = (i64, String, String, String, Option<String>, String, i64);
+            type Row = (
+                i64,
+                String,
+                String,
+                String,
+                Option<String>,
+                String,
+                i64,
+                i64,
+                Option<String>,
+            );
             let rows: Vec<Row> =
                 serde_json::from_str(&text).map_err(|e| self.fail(format!("the run search's rows: {e}")))?;
             return Ok(rows
                 .into_iter()
                 .map(
-                    |(id, experiment, state, created_at, finished_at, git_commit, resumes)| SearchRow {
+                    |(
                         id,
                         experiment,
                         state,
@@ -399,6 +440,20 @@ impl Store {
                         finished_at,
                         git_commit,
                         resumes,
+                        revision,
+                        deleted_at,
+                    )| {
+                        SearchRow {
+                            id,
+                            experiment,
+                            state,
+                            created_at,
+                            finished_at,
+                            git_commit,
+                            resumes,
+                            revision,
+                            deleted_at,
+                        }
                     },
                 )
                 .collect());
@@ -444,8 +499,8 @@ impl Store {
         }
         let list: Vec<String> = (1..=ids.len()).map(|i| format!("${i}")).collect();
         let sql = format!(
-            "SELECT r.id, e.name AS experiment, r.state, r.created_at, r.finished_at, r.git_commit, r.resumes \
-             FROM runs r JOIN experiments e ON e.id = r.experiment_id WHERE r.id IN ({})",
+            "SELECT r.id, e.name AS experiment, r.state, r.created_at, r.finished_at, r.git_commit, r.resumes, \
+             r.revision, r.deleted_at FROM runs r JOIN experiments e ON e.id = r.experiment_id WHERE r.id IN ({})",
             list.join(", ")
         );
         let rows: Vec<SearchRow> = on_pool!(self, |pool| {
@@ -481,6 +536,12 @@ impl Store {
                  ORDER BY p.job_name, p.key), '[]') AS TEXT)"
             }
         };
+        let tags = match self.pool.dialect() {
+            Dialect::Sqlite => "json_group_array(json_array(t.key, t.value) ORDER BY t.key)",
+            Dialect::Postgres => {
+                "CAST(COALESCE(json_agg(json_build_array(t.key, t.value) ORDER BY t.key), '[]') AS TEXT)"
+            }
+        };
         let mut out = Vec::with_capacity(runs.len());
         for chunk in runs.chunks(50) {
             let list: Vec<String> = (1..=chunk.len()).map(|i| format!("${i}")).collect();
@@ -488,27 +549,31 @@ impl Store {
                 .sql(&format!(
                     "SELECT r.id, r.provenance, \
                      (SELECT {{metric_rows_json}} FROM metrics m WHERE m.run_id = r.id), \
-                     (SELECT {params} FROM params p WHERE p.run_id = r.id) \
+                     (SELECT {params} FROM params p WHERE p.run_id = r.id), \
+                     (SELECT {tags} FROM run_tags t WHERE t.run_id = r.id) \
                      FROM runs r WHERE r.id IN ({}) ORDER BY r.id",
                     list.join(", ")
                 ))
                 .into_owned();
-            let rows: Vec<(i64, Option<String>, String, String)> = on_pool!(self, |pool| {
+            let rows: Vec<(i64, Option<String>, String, String, String)> = on_pool!(self, |pool| {
                 let mut q = sqlx::query_as(&sql);
                 for id in chunk {
                     q = q.bind(*id);
                 }
                 q.fetch_all(pool)
             })?;
-            for (id, provenance, metrics, params) in rows {
+            for (id, provenance, metrics, params, tags) in rows {
                 let metrics = self.metric_rows_from_json(id, &metrics)?;
                 let params: Vec<(String, String, String)> = serde_json::from_str(&params)
                     .map_err(|e| self.fail(format!("parameters of run {id}: {e}")))?;
+                let tags: Vec<(String, String)> =
+                    serde_json::from_str(&tags).map_err(|e| self.fail(format!("tags of run {id}: {e}")))?;
                 out.push(RunViewData {
                     id,
                     provenance,
                     metrics,
                     params,
+                    tags,
                 });
             }
         }

@@ -3,7 +3,7 @@ params as the experiment names them, metric histories with the times their value
 recorded, artifacts through MLflow's artifact routes, and the model registry's read side.
 Prints "ok ..." on success.
 
-usage: mlflow_parity.py BASE_URL RUN_ID OTHER_RUN_ID EXPECTED_GOLDEN_JSON
+usage: mlflow_parity.py BASE_URL RUN_ID OTHER_RUN_ID EXPECTED_GOLDEN_JSON TOKEN
 """
 import json
 import os
@@ -12,9 +12,12 @@ import tempfile
 import urllib.error
 import urllib.request
 
+from mlflow.entities import ViewType
 from mlflow.tracking import MlflowClient
 
-url, run_id, other_id, golden_file = sys.argv[1:5]
+url, run_id, other_id, golden_file, token = sys.argv[1:6]
+# The client sends it as `Authorization: Bearer`; only the writes below need it.
+os.environ["MLFLOW_TRACKING_TOKEN"] = token
 client = MlflowClient(tracking_uri=url, registry_uri=url)
 
 # 5: the experiment's own keys are params, as the lab writes them.
@@ -75,4 +78,22 @@ def error_of(path, body=None):
 assert error_of("/api/2.0/mlflow/runs/nope") == (404, "ENDPOINT_NOT_FOUND")
 assert error_of("/api/2.0/mlflow/runs/search", {"experiment_ids": [exp.experiment_id], "filter_str": "x"}) == (
     400, "INVALID_PARAMETER_VALUE")
+# 10: a run the lab can tidy: a note, a tag, a soft deletion and a restore.
+client.set_tag(run_id, "mlflow.note.content", "the good one")
+client.set_tag(run_id, "reviewed", "yes")
+tags = client.get_run(run_id).data.tags
+assert (tags["mlflow.note.content"], tags["reviewed"], tags["dyad.experiment"]) == ("the good one", "yes", "st"), tags
+noted = client.search_runs([exp.experiment_id], filter_string="tags.reviewed = 'yes'")
+assert [r.info.run_id for r in noted] == [run_id], noted
+client.delete_tag(run_id, "reviewed")
+assert "reviewed" not in client.get_run(run_id).data.tags
+client.delete_run(other_id)
+assert client.get_run(other_id).info.lifecycle_stage == "deleted"
+active = [r.info.run_id for r in client.search_runs([exp.experiment_id])]
+deleted = [r.info.run_id for r in client.search_runs([exp.experiment_id], run_view_type=ViewType.DELETED_ONLY)]
+assert other_id not in active and run_id in active and deleted == [other_id], (active, deleted)
+client.restore_run(other_id)
+assert client.get_run(other_id).info.lifecycle_stage == "active"
+both = client.search_runs([exp.experiment_id], run_view_type=ViewType.ALL)
+assert {run_id, other_id} <= {r.info.run_id for r in both}
 print(f"ok: params, {len(times)} timed points, {len(package)} package files, robot = version {robot.version}")

@@ -4,6 +4,7 @@
 //! artifacts and table as the API gives them.
 
 use super::*;
+use std::collections::BTreeMap;
 
 /// Serves the fixture's router on a loopback port until the test's runtime ends; its URL.
 async fn serve(app: &Router) -> String {
@@ -78,6 +79,7 @@ pub(super) fn mlflow_clients_read_params_times_artifacts_and_the_registry(b: &Ba
                 f.run_a.to_string(),
                 f.run_b.to_string(),
                 golden.display().to_string(),
+                TOKEN.to_string(),
             ],
         )
         .await;
@@ -241,5 +243,133 @@ pub(super) fn runs_say_where_they_came_from_and_artifacts_name_their_jobs(b: &Ba
             csv.lines().all(|l| l.split(',').count() == header_columns),
             "{csv}"
         );
+    });
+}
+
+pub(super) fn runs_are_tagged_noted_deleted_and_restored_with_the_token(b: &Backend) {
+    let f = fixture(b);
+    block(async {
+        let post = |uri: &'static str, token: Option<&'static str>, body: Value| {
+            let app = f.app.clone();
+            async move { call(&app, "POST", uri, token, json_body(body)).await }
+        };
+        let a = f.run_a.to_string();
+        let note = json!({"run_id": a, "key": "mlflow.note.content", "value": "first"});
+        assert_eq!(
+            post("/api/2.0/mlflow/runs/set-tag", None, note.clone())
+                .await
+                .status,
+            StatusCode::UNAUTHORIZED
+        );
+        // The view of a finished run is kept; a tag makes it anew.
+        let tags_of = |id: String| {
+            let app = f.app.clone();
+            async move {
+                get(&app, &format!("/api/2.0/mlflow/runs/get?run_id={id}"))
+                    .await
+                    .json()["run"]["data"]["tags"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|t| {
+                        (
+                            t["key"].as_str().unwrap().to_string(),
+                            t["value"].as_str().unwrap().to_string(),
+                        )
+                    })
+                    .collect::<BTreeMap<String, String>>()
+            }
+        };
+        assert!(!tags_of(a.clone()).await.contains_key("mlflow.note.content"));
+        let set = post("/api/2.0/mlflow/runs/set-tag", Some(TOKEN), note).await;
+        assert_eq!(set.status, StatusCode::OK, "{}", set.text());
+        assert_eq!(tags_of(a.clone()).await["mlflow.note.content"], "first");
+        let reserved = post(
+            "/api/2.0/mlflow/runs/set-tag",
+            Some(TOKEN),
+            json!({"run_id": a, "key": "dyad.state", "value": "succeeded"}),
+        )
+        .await;
+        assert_eq!(reserved.error(StatusCode::BAD_REQUEST), "INVALID_PARAMETER_VALUE");
+        assert!(reserved.text().contains("dyad.state"), "{}", reserved.text());
+        let long = post(
+            "/api/2.0/mlflow/runs/set-tag",
+            Some(TOKEN),
+            json!({"run_id": a, "key": "x", "value": "v".repeat(8001)}),
+        )
+        .await;
+        assert_eq!(long.error(StatusCode::BAD_REQUEST), "INVALID_PARAMETER_VALUE");
+        let missing = post(
+            "/api/2.0/mlflow/runs/delete-tag",
+            Some(TOKEN),
+            json!({"run_id": a, "key": "never-set"}),
+        )
+        .await;
+        assert_eq!(missing.error(StatusCode::NOT_FOUND), "RESOURCE_DOES_NOT_EXIST");
+        // A queued run is not deleted; a finished one leaves the listings and comes back.
+        let queued = queue_tiny(&f.app).await.to_string();
+        let busy = post(
+            "/api/2.0/mlflow/runs/delete",
+            Some(TOKEN),
+            json!({"run_id": queued}),
+        )
+        .await;
+        assert_eq!(busy.error(StatusCode::BAD_REQUEST), "INVALID_STATE");
+        let listed = |app: Router| async move {
+            get(&app, "/api/v1/runs").await.json()["runs"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|r| r["id"].as_i64().unwrap())
+                .collect::<Vec<i64>>()
+        };
+        let deleted = post("/api/2.0/mlflow/runs/delete", Some(TOKEN), json!({"run_id": a})).await;
+        assert_eq!(deleted.status, StatusCode::OK, "{}", deleted.text());
+        assert!(!listed(f.app.clone()).await.contains(&f.run_a));
+        let run = get(&f.app, &format!("/api/2.0/mlflow/runs/get?run_id={a}"))
+            .await
+            .json();
+        assert_eq!(run["run"]["info"]["lifecycle_stage"], "deleted");
+        let search = |view: &'static str| {
+            let app = f.app.clone();
+            async move {
+                let r = call(
+                    &app,
+                    "POST",
+                    "/api/2.0/mlflow/runs/search",
+                    None,
+                    json_body(json!({"experiment_ids": ["1"], "run_view_type": view})),
+                )
+                .await;
+                r.json()["runs"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|r| r["info"]["run_id"].as_str().unwrap().to_string())
+                    .collect::<Vec<String>>()
+            }
+        };
+        assert_eq!(search("DELETED_ONLY").await, std::slice::from_ref(&a));
+        assert!(!search("ACTIVE_ONLY").await.contains(&a));
+        assert!(search("ALL").await.contains(&a));
+        let bad = call(
+            &f.app,
+            "POST",
+            "/api/2.0/mlflow/runs/search",
+            None,
+            json_body(json!({"experiment_ids": ["1"], "run_view_type": "SOME"})),
+        )
+        .await;
+        assert_eq!(bad.error(StatusCode::BAD_REQUEST), "INVALID_PARAMETER_VALUE");
+        let restored = post("/api/2.0/mlflow/runs/restore", Some(TOKEN), json!({"run_id": a})).await;
+        assert_eq!(restored.status, StatusCode::OK, "{}", restored.text());
+        assert!(listed(f.app.clone()).await.contains(&f.run_a));
+        let gone = post(
+            "/api/2.0/mlflow/runs/delete",
+            Some(TOKEN),
+            json!({"run_id": "999"}),
+        )
+        .await;
+        assert_eq!(gone.error(StatusCode::NOT_FOUND), "RESOURCE_DOES_NOT_EXIST");
     });
 }
