@@ -154,6 +154,15 @@ pub fn lstm_stage(lstm: &LstmJob, io: &Folders, sink: &mut dyn Sink) -> Result<F
     let epochs = params.get().epochs;
     let label = |m: Metric| m.label("fold", &job.name);
     let started = std::time::Instant::now();
+    let epoch_metrics = |sink: &mut dyn Sink, e: &crate::EpochReport| {
+        for (key, v) in [
+            ("st_train_loss", e.train_loss),
+            ("st_validation_loss", e.validation_loss),
+            ("st_learning_rate", e.learning_rate),
+        ] {
+            sink.metric(label(Metric::new(key, v)).at_step(e.epoch as i64));
+        }
+    };
     let model = train(
         &set,
         &split.train,
@@ -162,22 +171,23 @@ pub fn lstm_stage(lstm: &LstmJob, io: &Folders, sink: &mut dyn Sink) -> Result<F
         io.scratch.as_deref(),
         &mut |progress| {
             if let Progress::Epoch(e) = progress {
-                for (key, v) in [
-                    ("st_train_loss", e.train_loss),
-                    ("st_validation_loss", e.validation_loss),
-                    ("st_learning_rate", e.learning_rate),
-                ] {
-                    sink.metric(label(Metric::new(key, v)).at_step(e.epoch as i64));
-                }
+                epoch_metrics(&mut *sink, e);
                 sink.progress(e.epoch, epochs, "epochs");
             }
         },
     )?;
     let meta = &model.meta;
-    let trained_epochs = meta.epochs_run - meta.resumed_after;
-    if trained_epochs > 0 {
-        let seconds: f64 = meta.history[meta.resumed_after..].iter().map(|e| e.seconds).sum();
-        let windows_per_s = (split.train.len() * trained_epochs) as f64 / seconds.max(1e-9);
+    // The epochs of an attempt that was killed, from the checkpoint: their rows may never have
+    // reached the runner (killed between the job printing them and the runner reading them);
+    // the store keeps the first of equal rows, so the ones it has are not doubled.
+    for e in &meta.history[..meta.resumed_after] {
+        epoch_metrics(&mut *sink, e);
+    }
+    // Over every epoch the fold trained, whichever attempt trained it, so a fold resumed after
+    // its last epoch still reports it.
+    let seconds: f64 = meta.history.iter().map(|e| e.seconds).sum();
+    if !meta.history.is_empty() {
+        let windows_per_s = (split.train.len() * meta.history.len()) as f64 / seconds.max(1e-9);
         sink.metric(label(Metric::new("st_train_windows_per_s", windows_per_s)));
     }
     sink.metric(label(Metric::new("st_epochs", meta.epochs_run as f64)));
