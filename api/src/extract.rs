@@ -60,7 +60,7 @@ pub fn run_id(text: &str) -> Result<i64, ApiError> {
 }
 
 /// `limit` (1..=max, `default` when absent) and `offset` (0 or more).
-pub fn page(limit: Option<i64>, offset: Option<i64>, default: i64, max: i64) -> Result<Page, ApiError> {
+pub fn page(limit: Option<i64>, offset: Option<i64>, (default, max): (i64, i64)) -> Result<Page, ApiError> {
     let limit = limit.unwrap_or(default);
     if !(1..=max).contains(&limit) {
         return Err(ApiError::bad(

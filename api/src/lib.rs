@@ -23,6 +23,7 @@ mod mlflow_registry;
 mod mlflow_write;
 mod models;
 mod openapi;
+mod openapi_schemas;
 mod runs;
 mod state;
 mod submit;

@@ -22,13 +22,16 @@ pub struct MetricQuery {
     offset: Option<i64>,
 }
 
+/// A page of metric rows: (default, most) rows.
+pub const PAGE_SIZE: (i64, i64) = (1000, 10_000);
+
 pub async fn list(
     State(s): State<AppState>,
     Path(id): Path<String>,
     Query(q): Query<MetricQuery>,
 ) -> Result<Json<Value>, ApiError> {
     let id = run_id(&id)?;
-    let p = page(q.limit, q.offset, 1000, 10_000)?;
+    let p = page(q.limit, q.offset, PAGE_SIZE)?;
     let filter = MetricFilter {
         key: q.key,
         fold: q.fold,

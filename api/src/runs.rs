@@ -16,6 +16,9 @@ use dyad_store::{CancelOutcome, RunFilter, RunRow};
 use serde::Deserialize;
 use serde_json::{json, Value};
 
+/// A page of runs: (default, most) rows.
+pub const PAGE_SIZE: (i64, i64) = (50, 500);
+
 const STATES: [&str; 5] = ["queued", "running", "succeeded", "failed", "cancelled"];
 
 pub fn run_summary(r: &RunRow) -> Value {
@@ -142,7 +145,7 @@ pub async fn list(State(s): State<AppState>, Query(q): Query<ListQuery>) -> Resu
             format!("state = {state:?}: use one of {}", STATES.join(", ")),
         ));
     }
-    let p = page(q.limit, q.offset, 50, 500)?;
+    let p = page(q.limit, q.offset, PAGE_SIZE)?;
     let filter = RunFilter {
         experiment: q.experiment,
         state: q.state,

@@ -563,21 +563,6 @@ mod tests {
         assert_eq!(missing.code(), "invalid_experiment", "{missing}");
     }
 
-    /// Every leaf key of `table` as a dotted key, with its value.
-    fn leaves(prefix: &str, table: &toml::Table, out: &mut Vec<(String, toml::Value)>) {
-        for (k, v) in table {
-            let key = if prefix.is_empty() {
-                k.clone()
-            } else {
-                format!("{prefix}.{k}")
-            };
-            match v {
-                toml::Value::Table(t) => leaves(&key, t, out),
-                other => out.push((key, other.clone())),
-            }
-        }
-    }
-
     /// Issue 26.1–2: every key of the demo's experiment, sent a wrong type and a value out of
     /// its range as an override, is refused with a message that names the override and says
     /// what to send, in words (no Rust type names, no line of a file the user never wrote).
@@ -585,8 +570,7 @@ mod tests {
     fn every_override_of_the_quick_experiment_is_blamed_on_itself() {
         let experiments = Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments");
         let text = std::fs::read_to_string(experiments.join("quick.toml")).unwrap();
-        let mut keys = Vec::new();
-        leaves("", &toml::from_str(&text).unwrap(), &mut keys);
+        let keys = dyad_runner::dotted_keys(&toml::from_str(&text).unwrap());
         assert!(keys.len() > 40, "{} keys", keys.len());
         let mut wrong = Vec::new();
         for (key, value) in &keys {

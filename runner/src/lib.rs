@@ -29,7 +29,7 @@ pub use executor::{Executor, ExecutorConfig, ExecutorKind, Resources, SlurmConfi
 pub use experiment::{Dataset, Experiment, ExperimentError};
 pub use lease::{keep_lease_while, watch_cancel, Watched};
 pub use plan::{hash_folder, plan, ContentHash, PlannedJob, Stage};
-pub use provenance::{experiment_params, provenance, BuildInfo};
+pub use provenance::{dotted_keys, experiment_params, provenance, BuildInfo};
 pub use record::Recorder;
 pub use run_table::{missing_table, rendered_table, run_closed_loop, run_table, RunTable};
 pub use slurm::cluster_is_up as slurm_cluster_is_up;

@@ -48,7 +48,21 @@ pub fn provenance(
 /// `dataset.simulate.dyads`), with its value as JSON; tables are walked, arrays are values.
 /// Keys in the order of their paths; a text that does not parse has none (it never runs).
 pub fn experiment_params(content: &str) -> Vec<(String, String)> {
-    fn walk(prefix: &str, table: &toml::Table, out: &mut Vec<(String, String)>) {
+    let Ok(table) = content.parse::<toml::Table>() else {
+        return vec![];
+    };
+    let mut out: Vec<(String, String)> = dotted_keys(&table)
+        .into_iter()
+        .map(|(k, v)| (k, json_of(&v).to_string()))
+        .collect();
+    out.sort();
+    out
+}
+
+/// Every leaf of `table` by its dotted path, with its value (tables are walked, arrays are
+/// values), in the table's order.
+pub fn dotted_keys(table: &toml::Table) -> Vec<(String, toml::Value)> {
+    fn walk(prefix: &str, table: &toml::Table, out: &mut Vec<(String, toml::Value)>) {
         for (key, value) in table {
             let path = if prefix.is_empty() {
                 key.clone()
@@ -57,15 +71,12 @@ pub fn experiment_params(content: &str) -> Vec<(String, String)> {
             };
             match value {
                 toml::Value::Table(t) => walk(&path, t, out),
-                v => out.push((path, json_of(v).to_string())),
+                v => out.push((path, v.clone())),
             }
         }
     }
     let mut out = Vec::new();
-    if let Ok(table) = content.parse::<toml::Table>() {
-        walk("", &table, &mut out);
-    }
-    out.sort();
+    walk("", table, &mut out);
     out
 }
 

@@ -14,7 +14,7 @@ use crate::dialect::Dialect;
 use crate::{MetricRow, Page, RunRow, Store, StoreError};
 
 /// A run as the search returns it: the columns MLflow's run view is made of.
-#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow, serde::Deserialize)]
 pub struct SearchRow {
     pub id: i64,
     pub experiment: String,
@@ -416,47 +416,8 @@ impl Store {
             };
             let sql = format!("SELECT {aggregate} {from}");
             let text: String = on_pool!(self, |pool| binds.bound(sqlx::query_scalar(&sql)).fetch_one(pool))?;
-            type Row = (
-                i64,
-                String,
-                String,
-                String,
-                Option<String>,
-                String,
-                i64,
-                i64,
-                Option<String>,
-            );
-            let rows: Vec<Row> =
-                serde_json::from_str(&text).map_err(|e| self.fail(format!("the run search's rows: {e}")))?;
-            return Ok(rows
-                .into_iter()
-                .map(
-                    |(
-                        id,
-                        experiment,
-                        state,
-                        created_at,
-                        finished_at,
-                        git_commit,
-                        resumes,
-                        revision,
-                        deleted_at,
-                    )| {
-                        SearchRow {
-                            id,
-                            experiment,
-                            state,
-                            created_at,
-                            finished_at,
-                            git_commit,
-                            resumes,
-                            revision,
-                            deleted_at,
-                        }
-                    },
-                )
-                .collect());
+            // Each row an array in the struct's field order.
+            return serde_json::from_str(&text).map_err(|e| self.fail(format!("the run search's rows: {e}")));
         };
         // Byte order for text on both (PostgreSQL's default collation follows the locale).
         let collate = match d {
