@@ -303,6 +303,30 @@ async fn queue_tiny(app: &Router) -> i64 {
     queued.json()["id"].as_i64().unwrap()
 }
 
+/// Registers run `run`'s bundle as model `st` and points its `robot` alias at that version,
+/// with the token.
+async fn register_robot(app: &Router, run: i64) {
+    let v = call(
+        app,
+        "POST",
+        "/api/v1/models",
+        Some(TOKEN),
+        json_body(json!({"name": "st", "run": run})),
+    )
+    .await;
+    assert_eq!(v.status, StatusCode::CREATED, "{}", v.text());
+    let version = v.json()["version"].clone();
+    let robot = call(
+        app,
+        "PUT",
+        "/api/v1/models/st/aliases/robot",
+        Some(TOKEN),
+        json_body(json!({"version": version})),
+    )
+    .await;
+    assert_eq!(robot.status, StatusCode::OK, "{}", robot.text());
+}
+
 fn json_body(v: Value) -> Option<(&'static str, Vec<u8>)> {
     Some(("application/json", v.to_string().into_bytes()))
 }

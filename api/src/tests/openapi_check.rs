@@ -111,24 +111,7 @@ pub(super) fn every_answer_has_its_documented_shape_and_bounds_are_the_handlers(
         let doc = get(&f.app, "/api/v1/openapi.json").await.json();
         let (a, b_) = (f.run_a, f.run_b);
         // A model with a robot alias, so the registry's reads answer wherever they come.
-        let registered = call(
-            &f.app,
-            "POST",
-            "/api/v1/models",
-            Some(TOKEN),
-            json_body(json!({"name": "st", "run": a})),
-        )
-        .await;
-        assert_eq!(registered.status, StatusCode::CREATED, "{}", registered.text());
-        let aliased = call(
-            &f.app,
-            "PUT",
-            "/api/v1/models/st/aliases/robot",
-            Some(TOKEN),
-            json_body(json!({"version": 1})),
-        )
-        .await;
-        assert_eq!(aliased.status, StatusCode::OK, "{}", aliased.text());
+        register_robot(&f.app, a).await;
         let mut queued = 0;
         let mut checked = BTreeSet::new();
         for r in openapi::ROUTES {

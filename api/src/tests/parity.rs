@@ -47,24 +47,7 @@ async fn python(script: &str, args: Vec<String>) -> String {
 pub(super) fn mlflow_clients_read_params_times_artifacts_and_the_registry(b: &Backend) {
     let f = fixture(b);
     block(async {
-        let v1 = call(
-            &f.app,
-            "POST",
-            "/api/v1/models",
-            Some(TOKEN),
-            json_body(json!({"name": "st", "run": f.run_a})),
-        )
-        .await;
-        assert_eq!(v1.status, StatusCode::CREATED, "{}", v1.text());
-        let robot = call(
-            &f.app,
-            "PUT",
-            "/api/v1/models/st/aliases/robot",
-            Some(TOKEN),
-            json_body(json!({"version": 1})),
-        )
-        .await;
-        assert_eq!(robot.status, StatusCode::OK, "{}", robot.text());
+        register_robot(&f.app, f.run_a).await;
         let url = serve(&f.app).await;
         let golden = f
             .dir
