@@ -35,11 +35,13 @@ use std::collections::BTreeMap;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-fn invalid(message: impl Into<String>) -> ApiError {
+/// MLflow's code for a request whose values are wrong.
+pub(crate) fn invalid(message: impl Into<String>) -> ApiError {
     ApiError::bad("INVALID_PARAMETER_VALUE", message)
 }
 
-fn missing(message: impl Into<String>) -> ApiError {
+/// MLflow's code for what does not exist.
+pub(crate) fn missing(message: impl Into<String>) -> ApiError {
     ApiError::not_found("RESOURCE_DOES_NOT_EXIST", message)
 }
 

@@ -6,6 +6,7 @@
 
 use crate::artifacts::{folder, serve_file};
 use crate::error::ApiError;
+use crate::mlflow::missing;
 use crate::state::{ApiConfig, AppState};
 use crate::tarball;
 use axum::extract::{Path, Request, State};
@@ -18,10 +19,6 @@ use std::collections::BTreeMap;
 /// The artifact root of run `id` as its MLflow view names it.
 pub fn artifact_uri(id: i64) -> String {
     format!("mlflow-artifacts:/runs/{id}")
-}
-
-fn missing(message: String) -> ApiError {
-    ApiError::not_found("RESOURCE_DOES_NOT_EXIST", message)
 }
 
 /// `runs/<id>[/<job>[/<rest>]]`: the run, the job and the path inside its artifact.

@@ -7,7 +7,7 @@
 //! `/api/v1/models` (they check manifests and golden vectors and log deployments).
 
 use crate::error::ApiError;
-use crate::mlflow::{millis, request};
+use crate::mlflow::{invalid, millis, missing, request};
 use crate::mlflow_filter::{self, RunView, MODEL_VERSIONS};
 use crate::state::{ApiConfig, AppState};
 use axum::body::Bytes;
@@ -18,14 +18,6 @@ use dyad_store::ModelVersionRow;
 use serde::Deserialize;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
-
-fn invalid(message: impl Into<String>) -> ApiError {
-    ApiError::bad("INVALID_PARAMETER_VALUE", message)
-}
-
-fn missing(message: impl Into<String>) -> ApiError {
-    ApiError::not_found("RESOURCE_DOES_NOT_EXIST", message)
-}
 
 /// (default, most) of model-versions/search's `max_results`, MLflow's own.
 pub(crate) const VERSIONS_MAX_RESULTS: (i64, i64) = (10_000, 200_000);

@@ -4,7 +4,7 @@
 //! `/api/v1/runs`, and stays readable by id). Runs, metrics and params are the runner's to write.
 
 use crate::error::ApiError;
-use crate::mlflow::{request, BUILT_IN_TAGS};
+use crate::mlflow::{invalid, missing, request, BUILT_IN_TAGS};
 use crate::state::AppState;
 use axum::body::Bytes;
 use axum::extract::State;
@@ -18,12 +18,8 @@ use serde_json::{json, Value};
 const MAX_KEY_CHARS: usize = 250;
 const MAX_VALUE_CHARS: usize = 8000;
 
-fn invalid(message: impl Into<String>) -> ApiError {
-    ApiError::bad("INVALID_PARAMETER_VALUE", message)
-}
-
 fn no_run(id: i64) -> ApiError {
-    ApiError::not_found("RESOURCE_DOES_NOT_EXIST", format!("run {id} does not exist"))
+    missing(format!("run {id} does not exist"))
 }
 
 fn id_of(run_id: Option<&str>, run_uuid: Option<&str>) -> Result<i64, ApiError> {
@@ -100,10 +96,7 @@ pub async fn delete_tag(
     check_key(&q.key)?;
     s.db(move |c| match c.store.delete_run_tag(id, &q.key)? {
         Some(true) => Ok(Json(json!({}))),
-        Some(false) => Err(ApiError::not_found(
-            "RESOURCE_DOES_NOT_EXIST",
-            format!("run {id} has no tag {:?}", q.key),
-        )),
+        Some(false) => Err(missing(format!("run {id} has no tag {:?}", q.key))),
         None => Err(no_run(id)),
     })
     .await

@@ -760,15 +760,19 @@ impl Store {
         Ok(Some((state, self.metric_rows_from_json(run, &rows)?)))
     }
 
+    /// A metric value as the aggregations carry it: text that round-trips the f64 exactly.
+    fn metric_value(&self, run: i64, key: &str, text: &str) -> Result<f64, StoreError> {
+        text.parse::<f64>()
+            .map_err(|e| self.fail(format!("metric {key} of run {run}: value {text:?}: {e}")))
+    }
+
     /// The metric rows of run `run` from their `{metric_rows_json}` text (see [`dialect`]).
     pub(crate) fn metric_rows_from_json(&self, run: i64, json: &str) -> Result<Vec<MetricRow>, StoreError> {
         let rows: Vec<(String, String, Option<i64>, String)> =
             serde_json::from_str(json).map_err(|e| self.fail(format!("metric rows of run {run}: {e}")))?;
         rows.into_iter()
             .map(|(key, value, step, labels)| {
-                let value = value
-                    .parse::<f64>()
-                    .map_err(|e| self.fail(format!("metric {key} of run {run}: value {value:?}: {e}")))?;
+                let value = self.metric_value(run, &key, &value)?;
                 Ok(MetricRow {
                     key,
                     value,
@@ -807,9 +811,7 @@ impl Store {
         let points = rows
             .into_iter()
             .map(|(labels, value, step, recorded_at)| {
-                let value = value
-                    .parse::<f64>()
-                    .map_err(|e| self.fail(format!("metric {key} of run {run}: value {value:?}: {e}")))?;
+                let value = self.metric_value(run, key, &value)?;
                 Ok(MetricPoint {
                     labels,
                     value,

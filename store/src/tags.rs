@@ -61,15 +61,6 @@ impl Store {
         })
     }
 
-    /// The tags of run `run`, in key order.
-    pub fn run_tags(&self, run: i64) -> Result<Vec<(String, String)>, StoreError> {
-        on_pool!(self, |pool| sqlx::query_as(
-            "SELECT key, value FROM run_tags WHERE run_id = $1 ORDER BY key"
-        )
-        .bind(run)
-        .fetch_all(pool))
-    }
-
     /// Deletes (soft: `deleted_at` set, restorable) or restores a finished run.
     pub fn set_run_deleted(&self, run: i64, deleted: bool) -> Result<LifecycleChange, StoreError> {
         let sql = self.sql(
@@ -111,7 +102,7 @@ mod tests {
             assert!(s.set_run_tag(run, "mlflow.note.content", "good").unwrap());
             assert!(s.set_run_tag(run, "reviewed", "yes").unwrap());
             assert_eq!(
-                s.run_tags(run).unwrap(),
+                s.run_view_data(&[run]).unwrap()[0].tags,
                 [
                     ("mlflow.note.content".to_string(), "good".to_string()),
                     ("reviewed".to_string(), "yes".to_string())

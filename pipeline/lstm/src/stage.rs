@@ -185,8 +185,8 @@ pub fn lstm_stage(lstm: &LstmJob, io: &Folders, sink: &mut dyn Sink) -> Result<F
     }
     // Over every epoch the fold trained, whichever attempt trained it, so a fold resumed after
     // its last epoch still reports it.
-    let seconds: f64 = meta.history.iter().map(|e| e.seconds).sum();
     if !meta.history.is_empty() {
+        let seconds: f64 = meta.history.iter().map(|e| e.seconds).sum();
         let windows_per_s = (split.train.len() * meta.history.len()) as f64 / seconds.max(1e-9);
         sink.metric(label(Metric::new("st_train_windows_per_s", windows_per_s)));
     }
