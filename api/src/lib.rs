@@ -20,6 +20,7 @@ mod mlflow_artifacts;
 mod mlflow_filter;
 mod mlflow_latest;
 mod mlflow_registry;
+mod mlflow_views;
 mod mlflow_write;
 mod models;
 mod openapi;
@@ -35,7 +36,7 @@ mod wilcoxon;
 
 pub use child_tools::DyadBinary;
 pub use error::ApiError;
-pub use mlflow::RunViews;
+pub use mlflow_views::RunViews;
 pub use openapi::document as openapi_document;
 pub use state::{ApiConfig, AppState, BundleTools, Caller, Tokens};
 pub use submit::data_root;
@@ -47,7 +48,6 @@ use axum::extract::{DefaultBodyLimit, State};
 use axum::routing::{get, post};
 use axum::{middleware, Json, Router};
 use std::net::SocketAddr;
-use std::sync::Arc;
 
 async fn health(State(s): State<AppState>) -> Result<Json<serde_json::Value>, ApiError> {
     let build = s.build.clone();
@@ -205,7 +205,7 @@ pub fn serve(config: ApiConfig, addr: SocketAddr, on_bound: impl FnOnce(SocketAd
         .build()
         .map_err(|source| ApiError::Listen { addr, source })?;
     // The store owns a runtime, which may not be dropped inside this one: the state outlives it.
-    let state = AppState(Arc::new(config));
+    let state = AppState::new(config);
     let app = router(state.clone());
     let served = rt.block_on(async move {
         let listener = tokio::net::TcpListener::bind(addr)

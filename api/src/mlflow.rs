@@ -12,7 +12,7 @@
 //!
 //! runs/search is SQL ([`dyad_store::search`]) for the experiments, the clauses on attributes,
 //! tags and parameters, the order and the page; clauses and orders on metrics are decided on the
-//! runs' views ([`RunViews`] keeps those of finished runs), and the answers are those of the
+//! runs' views ([`RunViews`](crate::RunViews) keeps those of finished runs), and the answers are those of the
 //! in-memory search it replaced (`tests::mlflow_search_in_sql_answers_as_the_search_in_memory`).
 
 use crate::error::ApiError;
@@ -32,8 +32,7 @@ use dyad_store::ExperimentName;
 use serde::Deserialize;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
-use std::collections::HashMap;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 /// MLflow's code for a request whose values are wrong.
 pub(crate) fn invalid(message: impl Into<String>) -> ApiError {
@@ -127,7 +126,7 @@ fn experiment_matches(e: &ExperimentName, clauses: &[mlflow_filter::Clause]) -> 
 }
 
 /// One run as MLflow sees it, with what a filter is checked against, and its JSON (written
-/// once: a finished run's view is kept in [`RunViews`]).
+/// once: a finished run's view is kept in [`RunViews`](crate::RunViews)).
 pub(crate) struct MlflowRun {
     pub(crate) row: SearchRow,
     experiment_id: String,
@@ -141,7 +140,8 @@ pub(crate) struct MlflowRun {
     /// candidate's).
     text: BTreeMap<&'static str, String>,
     numbers: BTreeMap<&'static str, f64>,
-    json: String,
+    /// Kept as shared bytes: a search's reply sends each page's texts without copying them.
+    json: Bytes,
 }
 
 /// The view of `row` from its stored metric rows, parameters and provenance.
@@ -217,7 +217,7 @@ fn view(row: SearchRow, experiment_id: String, data: RunViewData) -> MlflowRun {
         tags,
         text: BTreeMap::new(),
         numbers: BTreeMap::new(),
-        json: String::new(),
+        json: Bytes::new(),
     };
     run.text = BTreeMap::from([
         ("status", status(&run.row.state).to_string()),
@@ -229,7 +229,7 @@ fn view(row: SearchRow, experiment_id: String, data: RunViewData) -> MlflowRun {
     if let Some(end) = run.end() {
         run.numbers.insert("end_time", end as f64);
     }
-    run.json = run.json_value().to_string();
+    run.json = Bytes::from(run.json_value().to_string());
     run
 }
 
@@ -276,7 +276,10 @@ impl MlflowRun {
     /// The run's id and its MLflow JSON (for the tests).
     #[cfg(test)]
     pub(crate) fn id_and_json(&self) -> (i64, &str) {
-        (self.row.id, &self.json)
+        (
+            self.row.id,
+            std::str::from_utf8(&self.json).expect("JSON is text"),
+        )
     }
 
     fn start(&self) -> i64 {
@@ -639,7 +642,7 @@ pub(crate) fn search(
     q: &Search,
     in_memory: bool,
 ) -> Result<(Vec<Arc<MlflowRun>>, Option<String>), ApiError> {
-    let names = c.store.experiment_ids()?;
+    let names = c.run_views.experiment_ids(&c.store, &q.experiment_ids)?;
     let mut experiments: Vec<String> = Vec::new();
     for id in &q.experiment_ids {
         if let Some((_, name)) = names.iter().find(|(e, _)| e.to_string() == *id) {
@@ -652,8 +655,8 @@ pub(crate) fn search(
         return Ok((vec![], None));
     }
     let ids: BTreeMap<String, String> = names
-        .into_iter()
-        .map(|(id, name)| (name, id.to_string()))
+        .iter()
+        .map(|(id, name)| (name.clone(), id.to_string()))
         .collect();
     let pushed: Vec<Option<SearchClause>> = if in_memory {
         vec![]
@@ -795,80 +798,35 @@ pub async fn search_runs(
 ) -> Result<Response, ApiError> {
     let q = parse_search(&method, uri.query().unwrap_or(""), &body)?;
     let (page, token) = s.db(move |c| search(c, &q, false)).await?;
-    // The runs' JSON was written when their views were made; the reply only joins them (keys
-    // in the order serde_json writes them).
-    let mut out = String::with_capacity(page.iter().map(|r| r.json.len() + 1).sum::<usize>() + 64);
-    out.push('{');
+    // The runs' JSON was written when their views were made; the reply sends those texts
+    // between its own few bytes, without joining them into one (keys in the order serde_json
+    // writes them).
+    let mut head = String::from("{");
     if let Some(t) = token {
-        out.push_str(&format!("\"next_page_token\":{},", json!(t)));
+        head.push_str(&format!("\"next_page_token\":{},", json!(t)));
     }
-    out.push_str("\"runs\":[");
+    head.push_str("\"runs\":[");
+    let mut parts = Vec::with_capacity(2 * page.len() + 2);
+    parts.push(Bytes::from(head));
     for (i, r) in page.iter().enumerate() {
         if i > 0 {
-            out.push(',');
+            parts.push(Bytes::from_static(b","));
         }
-        out.push_str(&r.json);
+        parts.push(r.json.clone());
     }
-    out.push_str("]}");
-    Ok(([(header::CONTENT_TYPE, "application/json")], out).into_response())
-}
-
-/// MLflow views of finished runs, kept in memory: a run that has ended never gets another
-/// metric row or parameter, so its view never changes (an entry counts only while the run's row,
-/// state and resumes included, is the one it was made from). Bounded; the oldest entry goes
-/// first.
-pub struct RunViews {
-    capacity: usize,
-    entries: Mutex<ViewEntries>,
-}
-
-#[derive(Default)]
-struct ViewEntries {
-    views: HashMap<i64, Arc<MlflowRun>>,
-    order: std::collections::VecDeque<i64>,
-}
-
-impl RunViews {
-    /// Holds up to `capacity` views (0 turns the cache off).
-    pub fn new(capacity: usize) -> RunViews {
-        RunViews {
-            capacity,
-            entries: Mutex::new(ViewEntries::default()),
-        }
-    }
-
-    /// The kept view of each row, where it was made from that row.
-    fn get_all(&self, rows: &[SearchRow]) -> Vec<Option<Arc<MlflowRun>>> {
-        let e = self.entries.lock().unwrap_or_else(|p| p.into_inner());
-        rows.iter()
-            .map(|row| e.views.get(&row.id).filter(|v| v.row == *row).cloned())
-            .collect()
-    }
-
-    fn put(&self, view: Arc<MlflowRun>) {
-        if self.capacity == 0 {
-            return;
-        }
-        let mut e = self.entries.lock().unwrap_or_else(|p| p.into_inner());
-        let id = view.row.id;
-        if e.views.insert(id, view).is_none() {
-            e.order.push_back(id);
-        }
-        while e.order.len() > self.capacity {
-            if let Some(old) = e.order.pop_front() {
-                e.views.remove(&old);
-            }
-        }
-    }
-
-    /// How many views are kept.
-    pub fn len(&self) -> usize {
-        self.entries.lock().unwrap_or_else(|p| p.into_inner()).views.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
+    parts.push(Bytes::from_static(b"]}"));
+    let length: usize = parts.iter().map(Bytes::len).sum();
+    let body = axum::body::Body::from_stream(futures_util::stream::iter(
+        parts.into_iter().map(Ok::<_, std::convert::Infallible>),
+    ));
+    Ok((
+        [
+            (header::CONTENT_TYPE, "application/json".to_string()),
+            (header::CONTENT_LENGTH, length.to_string()),
+        ],
+        body,
+    )
+        .into_response())
 }
 
 #[derive(Deserialize)]
@@ -912,8 +870,8 @@ pub async fn get_run(
     let q: RunQuery = request(&method, uri.query().unwrap_or(""), &body)?;
     s.db(move |c| {
         let run = run_of(c, q.run_id.as_deref().or(q.run_uuid.as_deref()))?;
-        let run: Value =
-            serde_json::from_str(&run.json).map_err(|e| ApiError::Internal(format!("a run's view: {e}")))?;
+        let run: Value = serde_json::from_slice(&run.json)
+            .map_err(|e| ApiError::Internal(format!("a run's view: {e}")))?;
         Ok(Json(json!({"run": run})))
     })
     .await

@@ -98,7 +98,7 @@ pub async fn register(
 ) -> Result<Response, ApiError> {
     check_name("name", &body.name)?;
     let (json, v) = s
-        .db(move |c| {
+        .work(move |c| {
             existing(c, body.run)?;
             let bundle = c.store.run_bundle(body.run)?.ok_or_else(|| {
                 ApiError::conflict(
@@ -144,7 +144,7 @@ pub async fn set_alias(
 ) -> Result<axum::Json<Value>, ApiError> {
     check_name("model", &name)?;
     check_name("alias", &alias)?;
-    s.db(move |c| {
+    s.work(move |c| {
         c.store.model(&name)?.ok_or_else(|| unknown_model(&name))?;
         let v = c.store.model_version(&name, body.version)?.ok_or_else(|| {
             ApiError::not_found(

@@ -103,12 +103,26 @@ pub struct ApiConfig {
 }
 
 #[derive(Clone)]
-pub struct AppState(pub Arc<ApiConfig>);
+pub struct AppState {
+    config: Arc<ApiConfig>,
+    /// One permit per store connection (see [`AppState::db`]).
+    db_calls: Arc<tokio::sync::Semaphore>,
+}
+
+impl AppState {
+    pub fn new(config: ApiConfig) -> AppState {
+        let db_calls = Arc::new(tokio::sync::Semaphore::new(config.store.connections()));
+        AppState {
+            config: Arc::new(config),
+            db_calls,
+        }
+    }
+}
 
 impl std::ops::Deref for AppState {
     type Target = ApiConfig;
     fn deref(&self) -> &ApiConfig {
-        &self.0
+        &self.config
     }
 }
 
@@ -120,7 +134,27 @@ impl AppState {
         T: Send + 'static,
         F: FnOnce(&ApiConfig) -> Result<T, ApiError> + Send + 'static,
     {
-        let state = self.0.clone();
+        // As many store calls at once as it has connections: the rest wait here as tasks, not
+        // as blocking threads queued on the pool (measured: 50 clients' blocking threads waking
+        // each other cost a third of a trivial request's time).
+        let _permit = self
+            .db_calls
+            .acquire()
+            .await
+            .map_err(|e| ApiError::Internal(format!("the store's gate: {e}")))?;
+        self.work(f).await
+    }
+
+    /// Runs `f` on a blocking thread without waiting for a store connection first: for calls
+    /// that spend their time outside the store (a bundle's golden check, a robot package's
+    /// build, an experiment's data read when it is queued), which must not hold back the
+    /// reads of [`AppState::db`].
+    pub async fn work<T, F>(&self, f: F) -> Result<T, ApiError>
+    where
+        T: Send + 'static,
+        F: FnOnce(&ApiConfig) -> Result<T, ApiError> + Send + 'static,
+    {
+        let state = self.config.clone();
         tokio::task::spawn_blocking(move || f(&state))
             .await
             .map_err(|e| ApiError::Internal(format!("a database task failed: {e}")))?

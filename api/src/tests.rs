@@ -11,6 +11,7 @@ use dyad_store::{ArtifactRow, GoldenCheck, MetricRow, Provenance, Store};
 use serde_json::{json, Value};
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
 use tower::ServiceExt;
 
 const TOKEN: &str = "test-token-0123456789abcdef";
@@ -202,7 +203,7 @@ fn fixture_with(b: &Backend, tokens: Tokens, reads_need_token: bool) -> Fixture 
         table_cache: TableCache::new(16),
         run_views: RunViews::new(16),
     };
-    let state = AppState(Arc::new(config));
+    let state = AppState::new(config);
     Fixture {
         app: router(state.clone()),
         state,

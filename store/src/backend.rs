@@ -10,6 +10,9 @@ use std::path::Path;
 use std::str::FromStr;
 use std::time::Duration;
 
+/// Connections a store's pool holds (either backend): more callers at once than this wait.
+pub const CONNECTIONS: u32 = 4;
+
 pub(crate) enum Pool {
     Sqlite(SqlitePool),
     Postgres(PgPool),
@@ -69,8 +72,11 @@ async fn open_sqlite(path: &Path) -> Result<SqlitePool, StoreError> {
         .journal_mode(SqliteJournalMode::Wal)
         .busy_timeout(Duration::from_secs(10))
         .foreign_keys(true);
+    // A SQLite connection is a file this process has open: nothing to test before lending it,
+    // and the test is a round trip to the connection's thread on every query.
     let pool = SqlitePoolOptions::new()
-        .max_connections(4)
+        .max_connections(CONNECTIONS)
+        .test_before_acquire(false)
         .connect_with(options)
         .await
         .map_err(|e| error(path, &e))?;
@@ -102,7 +108,7 @@ async fn open_postgres(location: &DbLocation, url: &url::Url) -> Result<PgPool, 
         .map_err(|e| err(format!("migrations/postgres: {e}")))?;
     conn.close().await.map_err(|e| err(e.to_string()))?;
     PgPoolOptions::new()
-        .max_connections(4)
+        .max_connections(CONNECTIONS)
         .connect_with(options)
         .await
         .map_err(|e| err(e.to_string()))

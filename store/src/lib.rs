@@ -266,6 +266,13 @@ impl Store {
         &self.location
     }
 
+    /// How many calls the store serves at once (its pool's connections): a caller with many
+    /// requests lets this many in and keeps the others waiting on its side, where a wait costs
+    /// no thread.
+    pub fn connections(&self) -> usize {
+        backend::CONNECTIONS as usize
+    }
+
     fn err(&self, e: sqlx::Error) -> StoreError {
         self.fail(e.to_string())
     }
@@ -786,22 +793,34 @@ impl Store {
     /// Run `run`'s start and the points of its metric `key`, of the label set whose JSON text is
     /// `labels` (every label set when `None`), in recording order; `None` when there is no such
     /// run. One query, the rows aggregated into one JSON text by the database (see
-    /// [`Store::run_metrics_with_keys`]); `(run_id, key)` is indexed.
+    /// [`Store::run_metrics_with_keys`]); `(run_id, key, labels)` is indexed, and a label set
+    /// given is a condition of its own so the database seeks it (an `IS NULL OR` would keep it
+    /// to the key's rows).
     pub fn metric_history(
         &self,
         run: i64,
         key: &str,
         labels: Option<&str>,
     ) -> Result<Option<MetricHistory>, StoreError> {
-        let sql = self.sql(
-            "SELECT r.created_at, (SELECT {metric_points_json} FROM metrics m \
-             WHERE m.run_id = r.id AND m.key = $2 AND ($3 IS NULL OR m.labels = $3)) FROM runs r WHERE r.id = $1",
-        );
-        let found: Option<(String, String)> = on_pool!(self, |pool| sqlx::query_as(&sql)
-            .bind(run)
-            .bind(key)
-            .bind(labels)
-            .fetch_optional(pool))?;
+        let of_labels = if labels.is_some() {
+            " AND m.labels = $3"
+        } else {
+            ""
+        };
+        let sql = self
+            .sql(&format!(
+                "SELECT r.created_at, (SELECT {{metric_points_json}} FROM metrics m \
+             WHERE m.run_id = r.id AND m.key = $2{of_labels}) FROM runs r WHERE r.id = $1",
+            ))
+            .into_owned();
+        let found: Option<(String, String)> = on_pool!(self, |pool| {
+            let q = sqlx::query_as(&sql).bind(run).bind(key);
+            match labels {
+                Some(l) => q.bind(l),
+                None => q,
+            }
+            .fetch_optional(pool)
+        })?;
         let Some((created_at, json)) = found else {
             return Ok(None);
         };

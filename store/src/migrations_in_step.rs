@@ -112,6 +112,7 @@ fn applied_sqlite_migrations_are_unchanged() {
         "ebe6ad31ae01c257403b4af43ec4dd73624574d8198cc4ac2b440bbca30bcd1885f036b51370d1c54f8b01018824ca74",
         "fbd85770c64cb2014e9f8f1c1651e20847c5442126c21bac54fc85792a921b87173efd734a272dfd1511849ed68f54e1",
         "6ef7b1ce085646980a0a175a54b92374770cec6c1587176aa65d83f5ebe6ff0605adab1e712cfa2ef497178f1ab56116",
+        "83491f00accc5a1fdc76088da538b6c7a2da701455888ec615c3a40d18cf02cbae67561d0905c62479495c6becbe2403",
     ];
     assert_eq!(
         SQLITE_MIGRATIONS.iter().count(),

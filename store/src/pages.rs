@@ -1,6 +1,6 @@
 //! Filtered, paginated reads for the HTTP API: runs by experiment and state, one run, and a
 //! run's metric rows by key, fold, step and job. Every filter is a bound parameter; a filter
-//! left out is `NULL` and matches everything.
+//! left out matches everything.
 
 use crate::backend::on_pool;
 use crate::{ArtifactRow, RunRow, Store, StoreError, RUN_COLUMNS};
@@ -57,9 +57,51 @@ pub struct MetricPage {
     pub total: i64,
 }
 
-const METRIC_WHERE: &str = "FROM metrics m JOIN jobs j ON j.id = m.job_id WHERE m.run_id = $1 \
-     AND ($2 IS NULL OR m.key = $2) AND ($3 IS NULL OR {fold} = $3) \
-     AND ($4 IS NULL OR m.step = $4) AND ($5 IS NULL OR j.name = $5)";
+/// `FROM ... WHERE` of a run's metric rows matching `filter`: a condition for each filter given
+/// only, so the database seeks the `(run_id, key, labels)` index when a key is given (an
+/// `$n IS NULL OR` term would keep it to the run's rows). Placeholders from `$2`, in the order
+/// [`bind_filter!`] binds them; `jobs` joins the job names (the rows need them, a count
+/// needs them only to filter on one).
+fn metric_where(filter: &MetricFilter, jobs: bool) -> (String, usize) {
+    let mut sql = String::from("FROM metrics m");
+    if jobs || filter.job.is_some() {
+        sql.push_str(" JOIN jobs j ON j.id = m.job_id");
+    }
+    sql.push_str(" WHERE m.run_id = $1");
+    let mut n = 1;
+    let given = [
+        ("m.key", filter.key.is_some()),
+        ("{fold}", filter.fold.is_some()),
+        ("m.step", filter.step.is_some()),
+        ("j.name", filter.job.is_some()),
+    ];
+    for (column, _) in given.iter().filter(|(_, given)| *given) {
+        n += 1;
+        sql.push_str(&format!(" AND {column} = ${n}"));
+    }
+    (sql, n)
+}
+
+/// Binds the filters [`metric_where`] wrote conditions for, in its order.
+macro_rules! bind_filter {
+    ($q:expr, $filter:expr) => {{
+        let f: &MetricFilter = $filter;
+        let mut q = $q;
+        if let Some(key) = &f.key {
+            q = q.bind(key);
+        }
+        if let Some(fold) = &f.fold {
+            q = q.bind(fold);
+        }
+        if let Some(step) = f.step {
+            q = q.bind(step);
+        }
+        if let Some(job) = &f.job {
+            q = q.bind(job);
+        }
+        q
+    }};
+}
 
 impl Store {
     pub fn artifact_row(&self, hash: &str) -> Result<Option<ArtifactRow>, StoreError> {
@@ -135,30 +177,24 @@ impl Store {
         filter: &MetricFilter,
         page: Page,
     ) -> Result<MetricPage, StoreError> {
+        let (rows_where, n) = metric_where(filter, true);
         let rows_sql = self
             .sql(&format!(
-                "SELECT m.id, j.name AS job, m.key, m.value, m.step, m.labels {METRIC_WHERE} \
-                 ORDER BY m.id LIMIT $6 OFFSET $7"
+                "SELECT m.id, j.name AS job, m.key, m.value, m.step, m.labels {rows_where} \
+                 ORDER BY m.id LIMIT ${} OFFSET ${}",
+                n + 1,
+                n + 2
             ))
             .into_owned();
-        let total_sql = self.sql(&format!("SELECT COUNT(*) {METRIC_WHERE}")).into_owned();
+        let (count_where, _) = metric_where(filter, false);
+        let total_sql = self.sql(&format!("SELECT COUNT(*) {count_where}")).into_owned();
         on_pool!(self, |pool| async {
-            let rows = sqlx::query_as::<_, MetricPageRow>(&rows_sql)
-                .bind(run)
-                .bind(&filter.key)
-                .bind(&filter.fold)
-                .bind(filter.step)
-                .bind(&filter.job)
+            let rows = bind_filter!(sqlx::query_as::<_, MetricPageRow>(&rows_sql).bind(run), filter)
                 .bind(page.limit)
                 .bind(page.offset)
                 .fetch_all(pool)
                 .await?;
-            let total: i64 = sqlx::query_scalar(&total_sql)
-                .bind(run)
-                .bind(&filter.key)
-                .bind(&filter.fold)
-                .bind(filter.step)
-                .bind(&filter.job)
+            let total: i64 = bind_filter!(sqlx::query_scalar(&total_sql).bind(run), filter)
                 .fetch_one(pool)
                 .await?;
             Ok(MetricPage { rows, total })

@@ -13,6 +13,13 @@ use crate::backend::on_pool;
 use crate::dialect::Dialect;
 use crate::{MetricRow, Page, RunRow, Store, StoreError};
 
+/// The values of a [`SearchRow`] in its fields' order (`r`: runs, `e`: experiments).
+const SEARCH_VALUES: &str =
+    "r.id, e.name, r.state, r.created_at, r.finished_at, r.git_commit, r.resumes, r.revision, r.deleted_at";
+/// The same as named columns.
+const SEARCH_COLUMNS: &str = "r.id, e.name AS experiment, r.state, r.created_at, r.finished_at, \
+     r.git_commit, r.resumes, r.revision, r.deleted_at";
+
 /// A run as the search returns it: the columns MLflow's run view is made of.
 #[derive(Clone, Debug, PartialEq, sqlx::FromRow, serde::Deserialize)]
 pub struct SearchRow {
@@ -166,19 +173,14 @@ impl Binds {
         self.0.push(b);
         format!("${}", self.0.len())
     }
+}
 
-    /// `q` with every value bound, in order.
-    fn bound<'q, DB, O>(
-        &'q self,
-        mut q: sqlx::query::QueryScalar<'q, DB, O, <DB as sqlx::Database>::Arguments<'q>>,
-    ) -> sqlx::query::QueryScalar<'q, DB, O, <DB as sqlx::Database>::Arguments<'q>>
-    where
-        DB: sqlx::Database,
-        String: sqlx::Encode<'q, DB> + sqlx::Type<DB>,
-        f64: sqlx::Encode<'q, DB> + sqlx::Type<DB>,
-        i64: sqlx::Encode<'q, DB> + sqlx::Type<DB>,
-    {
-        for b in &self.0 {
+/// `$q` (a query of either backend, rows or scalar) with every value of `$binds` bound, in
+/// order.
+macro_rules! bound {
+    ($binds:expr, $q:expr) => {{
+        let mut q = $q;
+        for b in &$binds.0 {
             q = match b {
                 Bind::Text(t) => q.bind(t.clone()),
                 Bind::Real(f) => q.bind(*f),
@@ -186,7 +188,7 @@ impl Binds {
             };
         }
         q
-    }
+    }};
 }
 
 /// An SQL LIKE pattern as a GLOB pattern (SQLite's LIKE ignores ASCII case; GLOB does not).
@@ -405,17 +407,14 @@ impl Store {
             // Every match as one row of JSON text: sqlx hands SQLite's rows over one at a
             // time, which for a thousand runs costs more than the query.
             let aggregate = match d {
-                Dialect::Sqlite => {
-                    "json_group_array(json_array(r.id, e.name, r.state, r.created_at, r.finished_at, \
-                     r.git_commit, r.resumes, r.revision, r.deleted_at))"
-                }
+                Dialect::Sqlite => format!("json_group_array(json_array({SEARCH_VALUES}))"),
                 Dialect::Postgres => {
-                    "CAST(COALESCE(json_agg(json_build_array(r.id, e.name, r.state, r.created_at, \
-                     r.finished_at, r.git_commit, r.resumes, r.revision, r.deleted_at)), '[]') AS TEXT)"
+                    format!("CAST(COALESCE(json_agg(json_build_array({SEARCH_VALUES})), '[]') AS TEXT)")
                 }
             };
             let sql = format!("SELECT {aggregate} {from}");
-            let text: String = on_pool!(self, |pool| binds.bound(sqlx::query_scalar(&sql)).fetch_one(pool))?;
+            let text: String = on_pool!(self, |pool| bound!(binds, sqlx::query_scalar(&sql))
+                .fetch_one(pool))?;
             // Each row an array in the struct's field order.
             return serde_json::from_str(&text).map_err(|e| self.fail(format!("the run search's rows: {e}")));
         };
@@ -424,56 +423,49 @@ impl Store {
             Dialect::Sqlite => "",
             Dialect::Postgres => " COLLATE \"C\"",
         };
+        // One query: the page's ids and sort keys (the sort carries nothing wider), then their
+        // rows, in the same order (the keys are the inner query's columns `k0`, `k1`, ...).
+        let mut keys = String::new();
         let mut order = Vec::new();
+        let mut outer = Vec::new();
         let mut terms: &[(SearchField, bool)] = &search.order;
         // Newest first is the order every search ends with anyway.
         while let [rest @ .., (SearchField::StartText, true) | (SearchField::Missing, _)] = terms {
             terms = rest;
         }
-        for (field, desc) in terms {
+        for (i, (field, desc)) in terms.iter().enumerate() {
             if *field == SearchField::Missing {
                 // The same on every run: it orders nothing.
                 continue;
             }
             let x = self.search_field(field, &mut binds, &metrics);
+            let k = format!("k{i}");
+            keys.push_str(&format!(", {x} AS {k}"));
             let dir = if *desc { "DESC" } else { "ASC" };
             let present = matches!(field, SearchField::Metric(m) if clause_metrics.contains(&m));
             if !present {
                 // As MLflow: runs without the key last, whichever the direction.
                 order.push(format!("({x} IS NULL) ASC"));
+                outer.push(format!("(p.{k} IS NULL) ASC"));
             }
             let c = if Self::is_text(field) { collate } else { "" };
             order.push(format!("{x}{c} {dir}"));
+            outer.push(format!("p.{k}{c} {dir}"));
         }
-        order.push(format!("r.created_at{collate} DESC"));
-        order.push("r.id DESC".into());
-        // The page's ids first, sorting nothing but the keys and the id; then their rows.
+        for o in [&mut order, &mut outer] {
+            o.push(format!("r.created_at{collate} DESC"));
+            o.push("r.id DESC".into());
+        }
         let sql = format!(
-            "SELECT r.id {from} ORDER BY {} LIMIT {} OFFSET {}",
+            "SELECT {SEARCH_COLUMNS} FROM (SELECT r.id{keys} {from} ORDER BY {} LIMIT {} OFFSET {}) p \
+             JOIN runs r ON r.id = p.id JOIN experiments e ON e.id = r.experiment_id ORDER BY {}",
             order.join(", "),
             binds.push(Bind::Int(page.limit)),
-            binds.push(Bind::Int(page.offset))
+            binds.push(Bind::Int(page.offset)),
+            outer.join(", "),
         );
-        let ids: Vec<i64> = on_pool!(self, |pool| binds.bound(sqlx::query_scalar(&sql)).fetch_all(pool))?;
-        if ids.is_empty() {
-            return Ok(vec![]);
-        }
-        let list: Vec<String> = (1..=ids.len()).map(|i| format!("${i}")).collect();
-        let sql = format!(
-            "SELECT r.id, e.name AS experiment, r.state, r.created_at, r.finished_at, r.git_commit, r.resumes, \
-             r.revision, r.deleted_at FROM runs r JOIN experiments e ON e.id = r.experiment_id WHERE r.id IN ({})",
-            list.join(", ")
-        );
-        let rows: Vec<SearchRow> = on_pool!(self, |pool| {
-            let mut q = sqlx::query_as::<_, SearchRow>(&sql);
-            for id in &ids {
-                q = q.bind(*id);
-            }
-            q.fetch_all(pool)
-        })?;
-        let mut by_id: std::collections::HashMap<i64, SearchRow> =
-            rows.into_iter().map(|r| (r.id, r)).collect();
-        Ok(ids.iter().filter_map(|id| by_id.remove(id)).collect())
+        on_pool!(self, |pool| bound!(binds, sqlx::query_as::<_, SearchRow>(&sql))
+            .fetch_all(pool))
     }
 
     /// Each experiment name with the first id of its versions (MLflow's experiment id).
