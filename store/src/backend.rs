@@ -37,6 +37,33 @@ macro_rules! on_pool {
 }
 pub(crate) use on_pool;
 
+impl crate::Store {
+    /// The first row of a read of one statement whose `columns` columns are all text or NULL,
+    /// its `$N` placeholders bound to `binds`: on SQLite on the caller's thread by one of the
+    /// store's readers ([`crate::readers`]) where one is free, else through the pool.
+    pub(crate) fn read_row(
+        &self,
+        sql: &str,
+        binds: &[crate::readers::Bind],
+        columns: usize,
+    ) -> Result<Option<crate::readers::TextRow>, StoreError> {
+        if let Some(read) = self.readers.first_row(sql, binds, columns) {
+            return read.map_err(|e| self.fail(e));
+        }
+        on_pool!(self, |pool| async move {
+            let row = crate::readers::bound!(binds, sqlx::query(sql))
+                .fetch_optional(pool)
+                .await?;
+            row.map(|r| {
+                (0..columns)
+                    .map(|i| sqlx::Row::try_get::<Option<String>, _>(&r, i))
+                    .collect::<Result<Vec<_>, _>>()
+            })
+            .transpose()
+        })
+    }
+}
+
 impl Pool {
     pub(crate) fn dialect(&self) -> Dialect {
         match self {

@@ -13,6 +13,7 @@ mod location;
 #[cfg(test)]
 mod migrations_in_step;
 mod pages;
+mod readers;
 mod registry;
 pub mod search;
 mod tags;
@@ -28,6 +29,7 @@ pub use registry::{DeploymentRow, GoldenCheck, ModelRow, ModelVersionRow, NewVer
 pub use tags::LifecycleChange;
 
 use backend::{on_pool, Pool};
+use readers::Bind;
 use std::borrow::Cow;
 use std::path::Path;
 
@@ -56,6 +58,8 @@ pub enum StoreError {
 pub struct Store {
     rt: tokio::runtime::Runtime,
     pool: Pool,
+    /// SQLite's connections for single-statement reads ([`Store::read_row`]).
+    readers: readers::Readers,
     location: DbLocation,
     /// This store's runner identity: the runs it claims are leased to this token.
     token: String,
@@ -255,6 +259,10 @@ impl Store {
         Ok(Store {
             rt,
             pool,
+            readers: readers::Readers::new(
+                location.sqlite_path().map(Path::to_path_buf),
+                backend::CONNECTIONS as usize,
+            ),
             location: location.clone(),
             token: lease::new_token(),
             lease_interval,
@@ -813,17 +821,15 @@ impl Store {
              WHERE m.run_id = r.id AND m.key = $2{of_labels}) FROM runs r WHERE r.id = $1",
             ))
             .into_owned();
-        let found: Option<(String, String)> = on_pool!(self, |pool| {
-            let q = sqlx::query_as(&sql).bind(run).bind(key);
-            match labels {
-                Some(l) => q.bind(l),
-                None => q,
-            }
-            .fetch_optional(pool)
-        })?;
-        let Some((created_at, json)) = found else {
+        let mut binds = vec![Bind::Int(run), Bind::Text(key.into())];
+        binds.extend(labels.map(|l| Bind::Text(l.into())));
+        let Some(row) = self.read_row(&sql, &binds, 2)? else {
             return Ok(None);
         };
+        let [Some(created_at), json] = <[Option<String>; 2]>::try_from(row).unwrap_or_default() else {
+            return Err(self.fail(format!("metric {key} of run {run}: the run has no start time")));
+        };
+        let json = json.unwrap_or_else(|| "[]".into());
         type Point = (String, String, Option<i64>, Option<String>);
         let rows: Vec<Point> =
             serde_json::from_str(&json).map_err(|e| self.fail(format!("metric {key} of run {run}: {e}")))?;

@@ -11,15 +11,12 @@
 
 use crate::backend::on_pool;
 use crate::dialect::Dialect;
+use crate::readers::Bind;
 use crate::{MetricRow, Page, RunRow, Store, StoreError};
 
 /// The values of a [`SearchRow`] in its fields' order (`r`: runs, `e`: experiments).
 const SEARCH_VALUES: &str =
     "r.id, e.name, r.state, r.created_at, r.finished_at, r.git_commit, r.resumes, r.revision, r.deleted_at";
-/// The same as named columns.
-const SEARCH_COLUMNS: &str = "r.id, e.name AS experiment, r.state, r.created_at, r.finished_at, \
-     r.git_commit, r.resumes, r.revision, r.deleted_at";
-
 /// A run as the search returns it: the columns MLflow's run view is made of.
 #[derive(Clone, Debug, PartialEq, sqlx::FromRow, serde::Deserialize)]
 pub struct SearchRow {
@@ -157,13 +154,6 @@ pub struct RunSearch {
     pub lifecycle: Lifecycle,
 }
 
-/// A value bound to a placeholder.
-enum Bind {
-    Text(String),
-    Real(f64),
-    Int(i64),
-}
-
 /// The `$N` placeholders of one query and their values, in order.
 #[derive(Default)]
 struct Binds(Vec<Bind>);
@@ -173,22 +163,6 @@ impl Binds {
         self.0.push(b);
         format!("${}", self.0.len())
     }
-}
-
-/// `$q` (a query of either backend, rows or scalar) with every value of `$binds` bound, in
-/// order.
-macro_rules! bound {
-    ($binds:expr, $q:expr) => {{
-        let mut q = $q;
-        for b in &$binds.0 {
-            q = match b {
-                Bind::Text(t) => q.bind(t.clone()),
-                Bind::Real(f) => q.bind(*f),
-                Bind::Int(i) => q.bind(*i),
-            };
-        }
-        q
-    }};
 }
 
 /// An SQL LIKE pattern as a GLOB pattern (SQLite's LIKE ignores ASCII case; GLOB does not).
@@ -406,17 +380,8 @@ impl Store {
         let Some(page) = search.page else {
             // Every match as one row of JSON text: sqlx hands SQLite's rows over one at a
             // time, which for a thousand runs costs more than the query.
-            let aggregate = match d {
-                Dialect::Sqlite => format!("json_group_array(json_array({SEARCH_VALUES}))"),
-                Dialect::Postgres => {
-                    format!("CAST(COALESCE(json_agg(json_build_array({SEARCH_VALUES})), '[]') AS TEXT)")
-                }
-            };
-            let sql = format!("SELECT {aggregate} {from}");
-            let text: String = on_pool!(self, |pool| bound!(binds, sqlx::query_scalar(&sql))
-                .fetch_one(pool))?;
-            // Each row an array in the struct's field order.
-            return serde_json::from_str(&text).map_err(|e| self.fail(format!("the run search's rows: {e}")));
+            let sql = format!("SELECT {} {from}", Self::rows_json(d, None));
+            return self.search_rows(&sql, &binds);
         };
         // Byte order for text on both (PostgreSQL's default collation follows the locale).
         let collate = match d {
@@ -457,15 +422,36 @@ impl Store {
             o.push("r.id DESC".into());
         }
         let sql = format!(
-            "SELECT {SEARCH_COLUMNS} FROM (SELECT r.id{keys} {from} ORDER BY {} LIMIT {} OFFSET {}) p \
-             JOIN runs r ON r.id = p.id JOIN experiments e ON e.id = r.experiment_id ORDER BY {}",
+            "SELECT {} FROM (SELECT r.id{keys} {from} ORDER BY {} LIMIT {} OFFSET {}) p \
+             JOIN runs r ON r.id = p.id JOIN experiments e ON e.id = r.experiment_id",
+            Self::rows_json(d, Some(&outer.join(", "))),
             order.join(", "),
             binds.push(Bind::Int(page.limit)),
             binds.push(Bind::Int(page.offset)),
-            outer.join(", "),
         );
-        on_pool!(self, |pool| bound!(binds, sqlx::query_as::<_, SearchRow>(&sql))
-            .fetch_all(pool))
+        self.search_rows(&sql, &binds)
+    }
+
+    /// The aggregate of a search's rows as one JSON text: an array of [`SearchRow`]s, each an
+    /// array in the struct's field order, in `order` where given.
+    fn rows_json(d: Dialect, order: Option<&str>) -> String {
+        let order = order.map(|o| format!(" ORDER BY {o}")).unwrap_or_default();
+        match d {
+            Dialect::Sqlite => format!("json_group_array(json_array({SEARCH_VALUES}){order})"),
+            Dialect::Postgres => {
+                format!("CAST(COALESCE(json_agg(json_build_array({SEARCH_VALUES}){order}), '[]') AS TEXT)")
+            }
+        }
+    }
+
+    /// The rows of a search whose SQL is [`Store::rows_json`]'s aggregate (one statement, by
+    /// a reader on SQLite).
+    fn search_rows(&self, sql: &str, binds: &Binds) -> Result<Vec<SearchRow>, StoreError> {
+        let row = self.read_row(sql, &binds.0, 1)?;
+        let text = row
+            .and_then(|r| r.into_iter().next().flatten())
+            .unwrap_or_else(|| "[]".into());
+        serde_json::from_str(&text).map_err(|e| self.fail(format!("the run search's rows: {e}")))
     }
 
     /// Each experiment name with the first id of its versions (MLflow's experiment id).
