@@ -83,6 +83,17 @@ impl Dialect {
                 "CAST(COALESCE(json_agg(json_build_array(m.key, CAST(m.value AS TEXT), m.step, m.labels) \
                  ORDER BY m.id), '[]') AS TEXT)"
             }
+            // A page of metric rows `m` (with their job's name, `job`) as one JSON text
+            // `[[id, job, key, value, step, labels], ...]` in recording order, the values as in
+            // `metric_rows_json`.
+            ("metric_page_json", Sqlite) => {
+                "json_group_array(json_array(m.id, m.job, m.key, printf('%!.17g', m.value), m.step, m.labels) \
+                 ORDER BY m.id)"
+            }
+            ("metric_page_json", Postgres) => {
+                "CAST(COALESCE(json_agg(json_build_array(m.id, m.job, m.key, CAST(m.value AS TEXT), m.step, \
+                 m.labels) ORDER BY m.id), '[]') AS TEXT)"
+            }
             // A metric's points `m` as one JSON text `[[labels, value, step, recorded_at], ...]`
             // in recording order, the values as in `metric_rows_json`.
             ("metric_points_json", Sqlite) => {

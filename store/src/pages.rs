@@ -3,6 +3,7 @@
 //! left out matches everything.
 
 use crate::backend::on_pool;
+use crate::readers::Bind;
 use crate::{ArtifactRow, RunRow, Store, StoreError, RUN_COLUMNS};
 
 /// `limit` rows from `offset` (both already range-checked by the caller).
@@ -57,50 +58,30 @@ pub struct MetricPage {
     pub total: i64,
 }
 
-/// `FROM ... WHERE` of a run's metric rows matching `filter`: a condition for each filter given
-/// only, so the database seeks the `(run_id, key, labels)` index when a key is given (an
-/// `$n IS NULL OR` term would keep it to the run's rows). Placeholders from `$2`, in the order
-/// [`bind_filter!`] binds them; `jobs` joins the job names (the rows need them, a count
-/// needs them only to filter on one).
-fn metric_where(filter: &MetricFilter, jobs: bool) -> (String, usize) {
+/// `FROM ... WHERE` of run `run`'s metric rows matching `filter`, and its values for `$1`,
+/// `$2`, ...: a condition for each filter given only, so the database seeks the `(run_id, key,
+/// labels)` index when a key is given (an `$n IS NULL OR` term would keep it to the run's
+/// rows); `jobs` joins the job names (the rows need them, a count only to filter on one).
+fn metric_where(run: i64, filter: &MetricFilter, jobs: bool) -> (String, Vec<Bind>) {
     let mut sql = String::from("FROM metrics m");
     if jobs || filter.job.is_some() {
         sql.push_str(" JOIN jobs j ON j.id = m.job_id");
     }
     sql.push_str(" WHERE m.run_id = $1");
-    let mut n = 1;
+    let mut binds = vec![Bind::Int(run)];
     let given = [
-        ("m.key", filter.key.is_some()),
-        ("{fold}", filter.fold.is_some()),
-        ("m.step", filter.step.is_some()),
-        ("j.name", filter.job.is_some()),
+        ("m.key", filter.key.clone().map(Bind::Text)),
+        ("{fold}", filter.fold.clone().map(Bind::Text)),
+        ("m.step", filter.step.map(Bind::Int)),
+        ("j.name", filter.job.clone().map(Bind::Text)),
     ];
-    for (column, _) in given.iter().filter(|(_, given)| *given) {
-        n += 1;
-        sql.push_str(&format!(" AND {column} = ${n}"));
+    for (column, value) in given {
+        if let Some(v) = value {
+            binds.push(v);
+            sql.push_str(&format!(" AND {column} = ${}", binds.len()));
+        }
     }
-    (sql, n)
-}
-
-/// Binds the filters [`metric_where`] wrote conditions for, in its order.
-macro_rules! bind_filter {
-    ($q:expr, $filter:expr) => {{
-        let f: &MetricFilter = $filter;
-        let mut q = $q;
-        if let Some(key) = &f.key {
-            q = q.bind(key);
-        }
-        if let Some(fold) = &f.fold {
-            q = q.bind(fold);
-        }
-        if let Some(step) = f.step {
-            q = q.bind(step);
-        }
-        if let Some(job) = &f.job {
-            q = q.bind(job);
-        }
-        q
-    }};
+    (sql, binds)
 }
 
 impl Store {
@@ -177,28 +158,42 @@ impl Store {
         filter: &MetricFilter,
         page: Page,
     ) -> Result<MetricPage, StoreError> {
-        let (rows_where, n) = metric_where(filter, true);
-        let rows_sql = self
+        // One statement (by a reader on SQLite): the count, and the page as one JSON text.
+        let (rows_where, mut binds) = metric_where(run, filter, true);
+        let (count_where, _) = metric_where(run, filter, false);
+        binds.push(Bind::Int(page.limit));
+        binds.push(Bind::Int(page.offset));
+        let sql = self
             .sql(&format!(
-                "SELECT m.id, j.name AS job, m.key, m.value, m.step, m.labels {rows_where} \
-                 ORDER BY m.id LIMIT ${} OFFSET ${}",
-                n + 1,
-                n + 2
+                "SELECT CAST((SELECT COUNT(*) {count_where}) AS TEXT), (SELECT {{metric_page_json}} FROM \
+                 (SELECT m.id, j.name AS job, m.key, m.value, m.step, m.labels {rows_where} \
+                 ORDER BY m.id LIMIT ${} OFFSET ${}) m)",
+                binds.len() - 1,
+                binds.len()
             ))
             .into_owned();
-        let (count_where, _) = metric_where(filter, false);
-        let total_sql = self.sql(&format!("SELECT COUNT(*) {count_where}")).into_owned();
-        on_pool!(self, |pool| async {
-            let rows = bind_filter!(sqlx::query_as::<_, MetricPageRow>(&rows_sql).bind(run), filter)
-                .bind(page.limit)
-                .bind(page.offset)
-                .fetch_all(pool)
-                .await?;
-            let total: i64 = bind_filter!(sqlx::query_scalar(&total_sql).bind(run), filter)
-                .fetch_one(pool)
-                .await?;
-            Ok(MetricPage { rows, total })
-        })
+        let row = self.read_row(&sql, &binds, 2)?.unwrap_or_default();
+        let text = |i: usize| row.get(i).cloned().flatten().unwrap_or_default();
+        let total = text(0)
+            .parse()
+            .map_err(|e| self.fail(format!("metric rows of run {run}: count {:?}: {e}", text(0))))?;
+        let rows: Vec<(i64, String, String, String, Option<i64>, String)> = serde_json::from_str(&text(1))
+            .map_err(|e| self.fail(format!("metric rows of run {run}: {e}")))?;
+        let rows = rows
+            .into_iter()
+            .map(|(id, job, key, value, step, labels)| {
+                let value = self.metric_value(run, &key, &value)?;
+                Ok(MetricPageRow {
+                    id,
+                    job,
+                    key,
+                    value,
+                    step,
+                    labels,
+                })
+            })
+            .collect::<Result<Vec<_>, StoreError>>()?;
+        Ok(MetricPage { rows, total })
     }
 }
 
