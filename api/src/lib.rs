@@ -11,6 +11,7 @@ mod artifacts;
 mod auth;
 mod child_tools;
 mod compare;
+mod dashboard;
 mod error;
 mod extract;
 mod manifest;
@@ -119,6 +120,7 @@ fn panicked(_: Box<dyn std::any::Any + Send>) -> axum::response::Response {
 pub fn router(state: AppState) -> Router {
     let limit = state.max_body_bytes;
     Router::new()
+        .merge(dashboard::routes())
         .route("/healthz", get(health))
         .route("/api/v1/openapi.json", get(openapi::get))
         .route("/api/v1/runs", get(runs::list).post(runs::create))

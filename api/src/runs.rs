@@ -12,14 +12,15 @@ use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::{Extension, Json};
 use dyad_runner::ContentHash;
-use dyad_store::{CancelOutcome, RunFilter, RunRow};
+use dyad_store::{CancelOutcome, Page, RunFilter, RunRow};
 use serde::Deserialize;
 use serde_json::{json, Value};
 
 /// A page of runs: (default, most) rows.
 pub const PAGE_SIZE: (i64, i64) = (50, 500);
 
-const STATES: [&str; 5] = ["queued", "running", "succeeded", "failed", "cancelled"];
+/// Every state a run can be in, in the order a run goes through them.
+pub(crate) const STATES: [&str; 5] = ["queued", "running", "succeeded", "failed", "cancelled"];
 
 pub fn run_summary(r: &RunRow) -> Value {
     json!({
@@ -138,32 +139,40 @@ pub struct ListQuery {
     offset: Option<i64>,
 }
 
-pub async fn list(State(s): State<AppState>, Query(q): Query<ListQuery>) -> Result<Json<Value>, ApiError> {
-    if let Some(state) = q.state.as_deref().filter(|st| !STATES.contains(st)) {
+/// A page of the runs matching `filter`, newest first, and how many match in all; a state that
+/// is not one, or an experiment no run has, is refused naming the known values (the listing's
+/// and the dashboard's one check).
+pub(crate) fn listing(c: &ApiConfig, filter: &RunFilter, p: Page) -> Result<(Vec<RunRow>, i64), ApiError> {
+    if let Some(state) = filter.state.as_deref().filter(|st| !STATES.contains(st)) {
         return Err(ApiError::bad(
             "invalid_query",
             format!("state = {state:?}: use one of {}", STATES.join(", ")),
         ));
     }
+    let (rows, total) = c.store.runs_page(filter, p)?;
+    if let Some(name) = filter.experiment.as_deref().filter(|_| total == 0) {
+        let known: Vec<String> = c.store.experiment_names()?.into_iter().map(|e| e.name).collect();
+        if !known.iter().any(|k| k == name) {
+            return Err(ApiError::bad(
+                "invalid_query",
+                format!(
+                    "experiment = {name:?}: no experiment of that name; known: {}",
+                    list_or_none(&known)
+                ),
+            ));
+        }
+    }
+    Ok((rows, total))
+}
+
+pub async fn list(State(s): State<AppState>, Query(q): Query<ListQuery>) -> Result<Json<Value>, ApiError> {
     let p = page(q.limit, q.offset, PAGE_SIZE)?;
     let filter = RunFilter {
         experiment: q.experiment,
         state: q.state,
     };
     s.db(move |c| {
-        let (rows, total) = c.store.runs_page(&filter, p)?;
-        if let Some(name) = filter.experiment.as_deref().filter(|_| total == 0) {
-            let known: Vec<String> = c.store.experiment_names()?.into_iter().map(|e| e.name).collect();
-            if !known.iter().any(|k| k == name) {
-                return Err(ApiError::bad(
-                    "invalid_query",
-                    format!(
-                        "experiment = {name:?}: no experiment of that name; known: {}",
-                        list_or_none(&known)
-                    ),
-                ));
-            }
-        }
+        let (rows, total) = listing(c, &filter, p)?;
         Ok(Json(json!({
             "runs": rows.iter().map(run_summary).collect::<Vec<_>>(),
             "total": total,

@@ -4,6 +4,7 @@
 pub mod campaign;
 pub mod http;
 pub mod server;
+pub mod webdriver;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
