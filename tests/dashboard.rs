@@ -21,17 +21,30 @@ fn seeded(dir: &Path) -> Server {
     let server = serve(dir, Some(TOKEN), &["--workers", "0"]);
     let db = dir.join("db.sqlite");
     let seed = Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/api_seed.py");
-    let out = Command::new(venv_python()).arg(&seed).arg(&db).arg("3").output().unwrap();
+    let out = Command::new(venv_python())
+        .arg(&seed)
+        .arg(&db)
+        .arg("3")
+        .output()
+        .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     sql(&db, "UPDATE runs SET state = 'failed' WHERE id = 2");
-    sql(&db, "UPDATE runs SET state = 'running', finished_at = NULL WHERE id = 3");
+    sql(
+        &db,
+        "UPDATE runs SET state = 'running', finished_at = NULL WHERE id = 3",
+    );
     server
 }
 
 /// Runs one statement on the store as another process would (the runner, say).
 fn sql(db: &Path, statement: &str) {
     let script = "import sqlite3, sys\nc = sqlite3.connect(sys.argv[1])\nc.execute(sys.argv[2])\nc.commit()";
-    let out = Command::new(venv_python()).args(["-c", script]).arg(db).arg(statement).output().unwrap();
+    let out = Command::new(venv_python())
+        .args(["-c", script])
+        .arg(db)
+        .arg(statement)
+        .output()
+        .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
@@ -45,13 +58,22 @@ const ROWS: &str = "return Array.from(document.querySelectorAll('tbody tr')).map
 
 /// A mean ± std as the page (and `dyad table`) writes it.
 fn pm(v: &Value) -> String {
-    format!("{:.2} ± {:.2}", v["mean"].as_f64().unwrap(), v["std"].as_f64().unwrap())
+    format!(
+        "{:.2} ± {:.2}",
+        v["mean"].as_f64().unwrap(),
+        v["std"].as_f64().unwrap()
+    )
 }
 
 /// The four rMSE cells the API's table of `run` gives.
 fn api_cells(server: &Server, run: i64) -> Vec<String> {
     let t = server.get(&format!("/api/v1/runs/{run}/table")).json();
-    let all = t["rows"].as_array().unwrap().iter().find(|r| r["fold"] == "all").unwrap();
+    let all = t["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["fold"] == "all")
+        .unwrap();
     let row = |m: &str, s: &str| json!({"mean": all[m], "std": all[s]});
     vec![
         pm(&row("position_mean", "position_std")),
@@ -72,28 +94,58 @@ fn the_runs_page_lists_runs_with_the_apis_numbers_and_keeps_running_ones_live() 
     let b = Browser::start(1280, 800);
     b.open(&format!("{url}/"));
     let rows = b.eval(ROWS, json!([]));
-    let ids: Vec<i64> = rows.as_array().unwrap().iter().map(|r| r["id"].as_i64().unwrap()).collect();
+    let ids: Vec<i64> = rows
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["id"].as_i64().unwrap())
+        .collect();
     assert_eq!(ids, [3, 2, 1], "newest first: {rows}");
-    let states: Vec<&str> = rows.as_array().unwrap().iter().map(|r| r["state"].as_str().unwrap()).collect();
+    let states: Vec<&str> = rows
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["state"].as_str().unwrap())
+        .collect();
     assert_eq!(states, ["running", "failed", "succeeded"]);
     for r in rows.as_array().unwrap().iter().skip(1) {
-        let cells: Vec<String> = r["cells"].as_array().unwrap().iter().map(|c| c.as_str().unwrap().to_string()).collect();
-        assert_eq!(cells[7..], api_cells(&server, r["id"].as_i64().unwrap())[..], "{r}");
+        let cells: Vec<String> = r["cells"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_str().unwrap().to_string())
+            .collect();
+        assert_eq!(
+            cells[7..],
+            api_cells(&server, r["id"].as_i64().unwrap())[..],
+            "{r}"
+        );
         assert_eq!(cells[2], "bench");
     }
     b.screenshot(&shots().join("runs.png"));
 
     // The running run finishes in another process: its row follows without a reload.
     b.eval("window.notReloaded = true; return true", json!([]));
-    sql(&tmp.path().join("db.sqlite"), "UPDATE runs SET state = 'succeeded', finished_at = created_at WHERE id = 3");
+    sql(
+        &tmp.path().join("db.sqlite"),
+        "UPDATE runs SET state = 'succeeded', finished_at = created_at WHERE id = 3",
+    );
     b.wait_until(
         "const r = document.getElementById('run-3'); return r.dataset.state === 'succeeded' && \
          r.querySelector('td.rmse').textContent.trim() !== '–'",
         Duration::from_secs(20),
     );
-    assert_eq!(b.eval("return window.notReloaded === true", json!([])), json!(true));
+    assert_eq!(
+        b.eval("return window.notReloaded === true", json!([])),
+        json!(true)
+    );
     let run3 = b.eval(ROWS, json!([]))[0]["cells"].clone();
-    let cells: Vec<String> = run3.as_array().unwrap().iter().map(|c| c.as_str().unwrap().to_string()).collect();
+    let cells: Vec<String> = run3
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_str().unwrap().to_string())
+        .collect();
     assert_eq!(cells[7..], api_cells(&server, 3)[..]);
 }
 
@@ -118,21 +170,36 @@ fn filters_work_from_the_keyboard_and_a_bad_one_says_why() {
     assert_eq!(b.eval("return document.querySelectorAll('[tabindex]:not([tabindex=\"0\"]):not([tabindex=\"-1\"])').length", json!([])), json!(0));
     // The first Tab reaches the skip link; then the state filter is set and sent by keys alone.
     b.keys("\u{E004}");
-    assert_eq!(b.eval("return document.activeElement.className", json!([])), json!("skip"));
+    assert_eq!(
+        b.eval("return document.activeElement.className", json!([])),
+        json!("skip")
+    );
     b.eval("document.getElementById('state').focus(); return true", json!([]));
     b.keys("failed");
     b.keys("\u{E004}\u{E007}");
-    b.wait_until("return location.search.includes('state=failed')", Duration::from_secs(10));
+    b.wait_until(
+        "return location.search.includes('state=failed')",
+        Duration::from_secs(10),
+    );
     let rows = b.eval(ROWS, json!([]));
     assert_eq!(rows.as_array().unwrap().len(), 1, "{rows}");
     assert_eq!(rows[0]["id"], 2);
-    assert_eq!(b.eval("return document.getElementById('state').value", json!([])), json!("failed"));
+    assert_eq!(
+        b.eval("return document.getElementById('state').value", json!([])),
+        json!("failed")
+    );
 
     // A state that is not one: the page says so where it is seen, with the fix.
     b.open(&format!("{url}/?state=finished"));
-    let error = b.eval("const e = document.querySelector('.error'); return e ? e.textContent : null", json!([]));
+    let error = b.eval(
+        "const e = document.querySelector('.error'); return e ? e.textContent : null",
+        json!([]),
+    );
     let error = error.as_str().unwrap_or_default();
-    assert!(error.contains("state = \"finished\"") && error.contains("use one of queued"), "{error}");
+    assert!(
+        error.contains("state = \"finished\"") && error.contains("use one of queued"),
+        "{error}"
+    );
     let api = server.get("/?state=finished");
     assert_eq!(api.status, 400);
     b.screenshot(&shots().join("runs-bad-filter.png"));
@@ -149,9 +216,19 @@ fn the_runs_page_reads_at_200_percent_zoom() {
     let b = Browser::start(640, 400);
     b.open(&format!("http://{}/", server.addr));
     // The page itself never scrolls sideways; the wide table scrolls in its own region.
-    let fits = b.eval("return document.documentElement.scrollWidth <= window.innerWidth", json!([]));
+    let fits = b.eval(
+        "return document.documentElement.scrollWidth <= window.innerWidth",
+        json!([]),
+    );
     assert_eq!(fits, json!(true));
-    let region = b.eval("const r = document.querySelector('.scroll'); return r.scrollWidth > r.clientWidth", json!([]));
-    assert_eq!(region, json!(true), "the table scrolls in its region at this width");
+    let region = b.eval(
+        "const r = document.querySelector('.scroll'); return r.scrollWidth > r.clientWidth",
+        json!([]),
+    );
+    assert_eq!(
+        region,
+        json!(true),
+        "the table scrolls in its region at this width"
+    );
     b.screenshot(&shots().join("runs-200-percent.png"));
 }

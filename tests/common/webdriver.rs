@@ -38,7 +38,11 @@ pub struct Browser {
 }
 
 fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 impl Browser {
@@ -56,8 +60,15 @@ impl Browser {
         let out = driver.stdout.take().unwrap();
         let mut lines = BufReader::new(out).lines();
         let started = Instant::now();
-        while !lines.next().and_then(Result::ok).is_some_and(|l| l.contains("started successfully")) {
-            assert!(started.elapsed() < Duration::from_secs(30), "chromedriver did not start");
+        while !lines
+            .next()
+            .and_then(Result::ok)
+            .is_some_and(|l| l.contains("started successfully"))
+        {
+            assert!(
+                started.elapsed() < Duration::from_secs(30),
+                "chromedriver did not start"
+            );
         }
         std::thread::spawn(move || lines.for_each(drop));
         let addr = format!("127.0.0.1:{port}");
@@ -80,7 +91,10 @@ impl Browser {
             "goog:chromeOptions": {"binary": CHROMIUM, "args": args},
         }}});
         let reply = call(&addr, "POST", "/session", Some(&caps));
-        let session = reply["sessionId"].as_str().unwrap_or_else(|| panic!("no session: {reply}")).to_string();
+        let session = reply["sessionId"]
+            .as_str()
+            .unwrap_or_else(|| panic!("no session: {reply}"))
+            .to_string();
         Browser {
             driver,
             addr,
@@ -90,7 +104,12 @@ impl Browser {
     }
 
     fn send(&self, method: &str, path: &str, body: Option<&Value>) -> Value {
-        call(&self.addr, method, &format!("/session/{}{path}", self.session), body)
+        call(
+            &self.addr,
+            method,
+            &format!("/session/{}{path}", self.session),
+            body,
+        )
     }
 
     /// Opens `url` and waits for it to load.
@@ -100,7 +119,11 @@ impl Browser {
 
     /// The value of `script` (a function body; `arguments` are `args`) run in the page.
     pub fn eval(&self, script: &str, args: Value) -> Value {
-        self.send("POST", "/execute/sync", Some(&json!({"script": script, "args": args})))
+        self.send(
+            "POST",
+            "/execute/sync",
+            Some(&json!({"script": script, "args": args})),
+        )
     }
 
     /// Polls `script` until it returns true, for at most `limit`.
@@ -116,7 +139,12 @@ impl Browser {
     pub fn keys(&self, text: &str) {
         let actions: Vec<Value> = text
             .chars()
-            .flat_map(|c| [json!({"type": "keyDown", "value": c}), json!({"type": "keyUp", "value": c})])
+            .flat_map(|c| {
+                [
+                    json!({"type": "keyDown", "value": c}),
+                    json!({"type": "keyUp", "value": c}),
+                ]
+            })
             .collect();
         self.send(
             "POST",
@@ -148,8 +176,15 @@ impl Drop for Browser {
 /// One WebDriver command: its `value`, or a panic with the driver's error.
 fn call(addr: &str, method: &str, path: &str, body: Option<&Value>) -> Value {
     let body = body.map(Value::to_string).unwrap_or_default();
-    let reply = request(addr, method, path, &[("Content-Type", "application/json")], body.as_bytes());
-    let v: Value = serde_json::from_slice(&reply.body).unwrap_or_else(|e| panic!("{method} {path}: {e}: {}", reply.text()));
+    let reply = request(
+        addr,
+        method,
+        path,
+        &[("Content-Type", "application/json")],
+        body.as_bytes(),
+    );
+    let v: Value = serde_json::from_slice(&reply.body)
+        .unwrap_or_else(|e| panic!("{method} {path}: {e}: {}", reply.text()));
     assert_eq!(reply.status, 200, "{method} {path}: {v}");
     v["value"].clone()
 }

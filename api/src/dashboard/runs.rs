@@ -92,8 +92,12 @@ fn filters(filter: &RunFilter, experiments: &[ExperimentName]) -> Markup {
 type Column = (&'static str, fn(&StTable) -> Option<(f64, f64)>);
 
 const RMSE: [Column; 4] = [
-    ("All dyads, position (deg)", |t| all_dyads(t).map(|r| (r.position_mean, r.position_std))),
-    ("All dyads, velocity (deg/s)", |t| all_dyads(t).map(|r| (r.velocity_mean, r.velocity_std))),
+    ("All dyads, position (deg)", |t| {
+        all_dyads(t).map(|r| (r.position_mean, r.position_std))
+    }),
+    ("All dyads, velocity (deg/s)", |t| {
+        all_dyads(t).map(|r| (r.velocity_mean, r.velocity_std))
+    }),
     ("Across folds, position (deg)", |t| t.loo_position),
     ("Across folds, velocity (deg/s)", |t| t.loo_velocity),
 ];
@@ -118,7 +122,7 @@ fn runs_table(rows: &[RunRow], tables: &[Option<Arc<StTable>>], p: Page, total: 
                 }
                 thead {
                     tr {
-                        @for h in ["Run", "State", "Experiment", "Started", "Duration", "Jobs executed", "Jobs cached"] {
+                        @for h in ["Run", "State", "Experiment", "Started (UTC)", "Duration", "Jobs executed", "Jobs cached"] {
                             th scope="col" { (h) }
                         }
                         @for (h, _) in RMSE {
@@ -153,10 +157,10 @@ fn run_row(r: &RunRow, table: Option<&StTable>) -> Markup {
     }
 }
 
-/// `2026-12-24T11:02:03.456Z` as `2026-12-24 11:02:03 UTC`.
+/// `2026-12-24T11:02:03.456Z` as `2026-12-24 11:02:03` (the column says UTC).
 fn started(at: &str) -> String {
     match at.split_once('T') {
-        Some((day, time)) => format!("{day} {} UTC", time.get(..8).unwrap_or(time)),
+        Some((day, time)) => format!("{day} {}", time.get(..8).unwrap_or(time)),
         None => at.to_string(),
     }
 }
@@ -220,8 +224,8 @@ mod tests {
     }
 
     #[test]
-    fn start_times_drop_the_fraction_and_say_utc() {
-        assert_eq!(started("2026-12-24T11:02:03.456Z"), "2026-12-24 11:02:03 UTC");
+    fn start_times_drop_the_fraction() {
+        assert_eq!(started("2026-12-24T11:02:03.456Z"), "2026-12-24 11:02:03");
         assert_eq!(started("yesterday"), "yesterday");
     }
 
@@ -232,8 +236,23 @@ mod tests {
             experiment: Some("a&b".into()),
             state: Some("failed".into()),
         };
-        let html = pages(&f, Page { limit: 50, offset: 50 }, 50, 120).into_string();
-        assert!(html.contains("/?offset=0&amp;experiment=a%26b&amp;state=failed"), "{html}");
-        assert!(html.contains("/?offset=100&amp;experiment=a%26b&amp;state=failed"), "{html}");
+        let html = pages(
+            &f,
+            Page {
+                limit: 50,
+                offset: 50,
+            },
+            50,
+            120,
+        )
+        .into_string();
+        assert!(
+            html.contains("/?offset=0&amp;experiment=a%26b&amp;state=failed"),
+            "{html}"
+        );
+        assert!(
+            html.contains("/?offset=100&amp;experiment=a%26b&amp;state=failed"),
+            "{html}"
+        );
     }
 }
