@@ -83,16 +83,48 @@ fn api_cells(server: &Server, run: i64) -> Vec<String> {
     ]
 }
 
-#[test]
-fn the_runs_page_lists_runs_with_the_apis_numbers_and_keeps_running_ones_live() {
+/// The text of each cell of a row of [`ROWS`].
+fn cells(row: &Value) -> Vec<String> {
+    row["cells"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_str().unwrap().to_string())
+        .collect()
+}
+
+/// A browser of `width` × `height` CSS pixels on the runs page of a seeded server; `None`
+/// (skipped) without Chromium.
+struct Opened {
+    tmp: tempfile::TempDir,
+    server: Server,
+    url: String,
+    b: Browser,
+}
+
+fn opened(width: u32, height: u32) -> Option<Opened> {
     if !available() {
-        return;
+        return None;
     }
     let tmp = tempfile::tempdir().unwrap();
     let server = seeded(tmp.path());
     let url = format!("http://{}", server.addr);
-    let b = Browser::start(1280, 800);
+    let b = Browser::start(width, height);
     b.open(&format!("{url}/"));
+    Some(Opened { tmp, server, url, b })
+}
+
+#[test]
+fn the_runs_page_lists_runs_with_the_apis_numbers_and_keeps_running_ones_live() {
+    let Some(Opened {
+        tmp,
+        server,
+        b,
+        url: _,
+    }) = opened(1280, 800)
+    else {
+        return;
+    };
     let rows = b.eval(ROWS, json!([]));
     let ids: Vec<i64> = rows
         .as_array()
@@ -109,12 +141,7 @@ fn the_runs_page_lists_runs_with_the_apis_numbers_and_keeps_running_ones_live() 
         .collect();
     assert_eq!(states, ["running", "failed", "succeeded"]);
     for r in rows.as_array().unwrap().iter().skip(1) {
-        let cells: Vec<String> = r["cells"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|c| c.as_str().unwrap().to_string())
-            .collect();
+        let cells = cells(r);
         assert_eq!(
             cells[7..],
             api_cells(&server, r["id"].as_i64().unwrap())[..],
@@ -139,26 +166,22 @@ fn the_runs_page_lists_runs_with_the_apis_numbers_and_keeps_running_ones_live() 
         b.eval("return window.notReloaded === true", json!([])),
         json!(true)
     );
-    let run3 = b.eval(ROWS, json!([]))[0]["cells"].clone();
-    let cells: Vec<String> = run3
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|c| c.as_str().unwrap().to_string())
-        .collect();
-    assert_eq!(cells[7..], api_cells(&server, 3)[..]);
+    let run3 = cells(&b.eval(ROWS, json!([]))[0]);
+    assert_eq!(run3[7..], api_cells(&server, 3)[..]);
 }
 
 #[test]
 fn filters_work_from_the_keyboard_and_a_bad_one_says_why() {
-    if !available() {
+    // The folder (and the store in it) lives as long as `_tmp`.
+    let Some(Opened {
+        tmp: _tmp,
+        server,
+        url,
+        b,
+    }) = opened(1280, 800)
+    else {
         return;
-    }
-    let tmp = tempfile::tempdir().unwrap();
-    let server = seeded(tmp.path());
-    let url = format!("http://{}", server.addr);
-    let b = Browser::start(1280, 800);
-    b.open(&format!("{url}/"));
+    };
     // Every control has a name a screen reader says; none is taken out of the tab order.
     let unnamed = b.eval(
         "return Array.from(document.querySelectorAll('select, input, button, a, [tabindex]'))\
@@ -207,14 +230,16 @@ fn filters_work_from_the_keyboard_and_a_bad_one_says_why() {
 
 #[test]
 fn the_runs_page_reads_at_200_percent_zoom() {
-    if !available() {
-        return;
-    }
-    let tmp = tempfile::tempdir().unwrap();
-    let server = seeded(tmp.path());
     // 1280 × 800 at 200 %: 640 × 400 CSS pixels.
-    let b = Browser::start(640, 400);
-    b.open(&format!("http://{}/", server.addr));
+    let Some(Opened {
+        tmp: _tmp,
+        server: _server,
+        url: _,
+        b,
+    }) = opened(640, 400)
+    else {
+        return;
+    };
     // The page itself never scrolls sideways; the wide table scrolls in its own region.
     let fits = b.eval(
         "return document.documentElement.scrollWidth <= window.innerWidth",
