@@ -116,15 +116,10 @@ fn opened(width: u32, height: u32) -> Option<Opened> {
 
 #[test]
 fn the_runs_page_lists_runs_with_the_apis_numbers_and_keeps_running_ones_live() {
-    let Some(Opened {
-        tmp,
-        server,
-        b,
-        url: _,
-    }) = opened(1280, 800)
-    else {
+    let Some(o) = opened(1280, 800) else {
         return;
     };
+    let (server, b) = (&o.server, &o.b);
     let rows = b.eval(ROWS, json!([]));
     let ids: Vec<i64> = rows
         .as_array()
@@ -144,7 +139,7 @@ fn the_runs_page_lists_runs_with_the_apis_numbers_and_keeps_running_ones_live() 
         let cells = cells(r);
         assert_eq!(
             cells[7..],
-            api_cells(&server, r["id"].as_i64().unwrap())[..],
+            api_cells(server, r["id"].as_i64().unwrap())[..],
             "{r}"
         );
         assert_eq!(cells[2], "bench");
@@ -154,7 +149,7 @@ fn the_runs_page_lists_runs_with_the_apis_numbers_and_keeps_running_ones_live() 
     // The running run finishes in another process: its row follows without a reload.
     b.eval("window.notReloaded = true; return true", json!([]));
     sql(
-        &tmp.path().join("db.sqlite"),
+        &o.tmp.path().join("db.sqlite"),
         "UPDATE runs SET state = 'succeeded', finished_at = created_at WHERE id = 3",
     );
     b.wait_until(
@@ -167,21 +162,15 @@ fn the_runs_page_lists_runs_with_the_apis_numbers_and_keeps_running_ones_live() 
         json!(true)
     );
     let run3 = cells(&b.eval(ROWS, json!([]))[0]);
-    assert_eq!(run3[7..], api_cells(&server, 3)[..]);
+    assert_eq!(run3[7..], api_cells(server, 3)[..]);
 }
 
 #[test]
 fn filters_work_from_the_keyboard_and_a_bad_one_says_why() {
-    // The folder (and the store in it) lives as long as `_tmp`.
-    let Some(Opened {
-        tmp: _tmp,
-        server,
-        url,
-        b,
-    }) = opened(1280, 800)
-    else {
+    let Some(o) = opened(1280, 800) else {
         return;
     };
+    let (server, url, b) = (&o.server, &o.url, &o.b);
     // Every control has a name a screen reader says; none is taken out of the tab order.
     let unnamed = b.eval(
         "return Array.from(document.querySelectorAll('select, input, button, a, [tabindex]'))\
@@ -231,15 +220,10 @@ fn filters_work_from_the_keyboard_and_a_bad_one_says_why() {
 #[test]
 fn the_runs_page_reads_at_200_percent_zoom() {
     // 1280 × 800 at 200 %: 640 × 400 CSS pixels.
-    let Some(Opened {
-        tmp: _tmp,
-        server: _server,
-        url: _,
-        b,
-    }) = opened(640, 400)
-    else {
+    let Some(o) = opened(640, 400) else {
         return;
     };
+    let b = &o.b;
     // The page itself never scrolls sideways; the wide table scrolls in its own region.
     let fits = b.eval(
         "return document.documentElement.scrollWidth <= window.innerWidth",
@@ -256,4 +240,71 @@ fn the_runs_page_reads_at_200_percent_zoom() {
         "the table scrolls in its region at this width"
     );
     b.screenshot(&shots().join("runs-200-percent.png"));
+}
+
+#[test]
+fn a_run_page_shows_the_apis_table_i_jobs_and_provenance() {
+    let Some(o) = opened(1280, 800) else {
+        return;
+    };
+    let (server, url, b) = (&o.server, &o.url, &o.b);
+    // From the runs page to the run's page.
+    let href = b.eval(
+        "return document.querySelector('#run-1 a').getAttribute('href')",
+        json!([]),
+    );
+    assert_eq!(href, json!("/runs/1"));
+    b.open(&format!("{url}/runs/1"));
+    let rows = b.eval(
+        "return Array.from(document.querySelectorAll('.table-i tbody tr')).map(tr => ({\
+         fold: tr.dataset.fold, cells: Array.from(tr.cells).map(c => c.textContent.trim())}))",
+        json!([]),
+    );
+    let t = server.get("/api/v1/runs/1/table").json();
+    let fixed = |v: &Value| format!("{:.2}", v.as_f64().unwrap());
+    let ratio = |v: &Value| v.as_f64().map_or("–".to_string(), |r| format!("{r:.2}×"));
+    let api_rows = t["rows"].as_array().unwrap();
+    assert_eq!(
+        rows.as_array().unwrap().len(),
+        api_rows.len() + 1,
+        "every fold and the across row: {rows}"
+    );
+    for (page, api) in rows.as_array().unwrap().iter().zip(api_rows) {
+        assert_eq!(page["fold"], api["fold"]);
+        let mut want = vec![
+            String::new(),
+            pm(&json!({"mean": api["position_mean"], "std": api["position_std"]})),
+            pm(&json!({"mean": api["velocity_mean"], "std": api["velocity_std"]})),
+        ];
+        want.extend(api["position_deg"].as_array().unwrap().iter().map(fixed));
+        want.extend(api["velocity_deg_s"].as_array().unwrap().iter().map(fixed));
+        want.push(ratio(&api["position_floor_ratio"]));
+        want.push(ratio(&api["velocity_floor_ratio"]));
+        let got = cells(page);
+        assert_eq!(got[1..], want[1..], "fold {}", api["fold"]);
+    }
+    let across = cells(&rows[api_rows.len()]);
+    assert_eq!(across[1..3], [pm(&t["loo_position"]), pm(&t["loo_velocity"])]);
+    // Every job the API lists, and the provenance it records.
+    let run = server.get("/api/v1/runs/1").json();
+    let jobs = b.eval(
+        "return document.querySelectorAll('tr[data-job]').length",
+        json!([]),
+    );
+    assert_eq!(jobs, json!(run["job_list"].as_array().unwrap().len()));
+    let text = b.eval("return document.getElementById('main').textContent", json!([]));
+    let text = text.as_str().unwrap();
+    assert!(
+        text.contains(run["provenance"]["host"].as_str().unwrap()),
+        "{text}"
+    );
+    b.screenshot(&shots().join("run.png"));
+
+    // A run that does not exist: a 404 page that says how to find one.
+    b.open(&format!("{url}/runs/99"));
+    let error = b.eval("return document.querySelector('.error').textContent", json!([]));
+    assert!(
+        error.as_str().unwrap().contains("run 99 does not exist"),
+        "{error}"
+    );
 }

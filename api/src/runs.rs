@@ -49,7 +49,8 @@ pub fn existing(c: &ApiConfig, id: i64) -> Result<RunRow, ApiError> {
     c.store.run(id)?.ok_or_else(|| not_found(id))
 }
 
-fn detail(c: &ApiConfig, id: i64) -> Result<Value, ApiError> {
+/// Run `id` as `GET /api/v1/runs/{id}` answers it (the dashboard's run page shows the same).
+pub(crate) fn detail(c: &ApiConfig, id: i64) -> Result<Value, ApiError> {
     let r = existing(c, id)?;
     let provenance = match c.store.origin(id)? {
         Some(o) => {

@@ -143,7 +143,7 @@ fn runs_table(rows: &[RunRow], tables: &[Option<Arc<StTable>>], p: Page, total: 
 fn run_row(r: &RunRow, table: Option<&StTable>) -> Markup {
     html! {
         tr id=(format!("run-{}", r.id)) data-run=(r.id) data-state=(r.state) {
-            td { a href=(format!("/api/v1/runs/{}", r.id)) aria-label=(format!("Run {} (JSON)", r.id)) { (r.id) } }
+            td { a href=(format!("/runs/{}", r.id)) aria-label=(format!("Run {}", r.id)) { (r.id) } }
             td.state { span class=(format!("state {}", r.state)) { (r.state) } }
             td { (r.experiment) }
             td { time datetime=(r.created_at) { (started(&r.created_at)) } }
@@ -158,7 +158,7 @@ fn run_row(r: &RunRow, table: Option<&StTable>) -> Markup {
 }
 
 /// `2026-12-24T11:02:03.456Z` as `2026-12-24 11:02:03` (the column says UTC).
-fn started(at: &str) -> String {
+pub(crate) fn started(at: &str) -> String {
     match at.split_once('T') {
         Some((day, time)) => format!("{day} {}", time.get(..8).unwrap_or(time)),
         None => at.to_string(),
