@@ -21,7 +21,7 @@ pub fn available() -> bool {
     if !here {
         assert!(
             std::env::var(REQUIRE_VAR).as_deref() != Ok("1"),
-            "{REQUIRE_VAR}=1 but {CHROMIUM} or {CHROMEDRIVER} is missing: scripts/setup installs them \
+            "{REQUIRE_VAR}=1 but {CHROMIUM} or {CHROMEDRIVER} is missing: scripts/test installs them \
              (apt-get install chromium chromium-driver)"
         );
         eprintln!("skipped: no {CHROMIUM} / {CHROMEDRIVER} (apt-get install chromium chromium-driver)");
