@@ -4,7 +4,7 @@
 //! velocity mean ± std, each joint, the noise-floor ratios; across the folds), and its downloads.
 
 use super::layout::{page as layout, PageError};
-use super::runs::{duration, started};
+use super::runs::{duration, pm, started};
 use crate::error::ApiError;
 use crate::extract::run_id;
 use crate::runs::detail;
@@ -67,11 +67,6 @@ fn summary(run: &Value) -> Markup {
             dt { "Resumes" } dd { (text(&run["resumes"])) }
         }
     }
-}
-
-/// `m ± s` as `dyad table` writes it.
-fn pm(m: f64, s: f64) -> String {
-    format!("{m:.2} ± {s:.2}")
 }
 
 fn ratio(r: Option<f64>) -> String {

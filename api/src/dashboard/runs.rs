@@ -151,10 +151,15 @@ fn run_row(r: &RunRow, table: Option<&StTable>) -> Markup {
             td.jobs-executed { (r.jobs_executed) }
             td.jobs-cached { (r.jobs_cached) }
             @for (_, value) in RMSE {
-                td.rmse { (table.and_then(value).map_or("–".to_string(), |(m, s)| format!("{m:.2} ± {s:.2}"))) }
+                td.rmse { (table.and_then(value).map_or("–".to_string(), |(m, s)| pm(m, s))) }
             }
         }
     }
+}
+
+/// `m ± s` as `dyad table` writes a mean and its std.
+pub(crate) fn pm(m: f64, s: f64) -> String {
+    format!("{m:.2} ± {s:.2}")
 }
 
 /// `2026-12-24T11:02:03.456Z` as `2026-12-24 11:02:03` (the column says UTC).
