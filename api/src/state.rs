@@ -147,8 +147,8 @@ impl AppState {
 
     /// Runs `f` on a blocking thread without waiting for a store connection first: for calls
     /// that spend their time outside the store (a bundle's golden check, a robot package's
-    /// build, an experiment's data read when it is queued), which must not hold back the
-    /// reads of [`AppState::db`].
+    /// build: registering a model and setting an alias), which must not hold back the reads
+    /// of [`AppState::db`].
     pub async fn work<T, F>(&self, f: F) -> Result<T, ApiError>
     where
         T: Send + 'static,
