@@ -10,6 +10,7 @@ use axum::extract::{Path, Request, State};
 use axum::http::{header, HeaderValue};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
+use dyad_store::JobArtifact;
 use serde_json::{json, Value};
 use std::path::{Component, PathBuf};
 use tower::ServiceExt;
@@ -63,47 +64,77 @@ fn content_type(path: &std::path::Path) -> String {
         .to_string()
 }
 
+/// An artifact of a run with the files of its folder (path inside it, bytes); no files when
+/// its folder is gone.
+pub(crate) struct RunArtifact {
+    pub row: JobArtifact,
+    pub files: Vec<(String, u64)>,
+}
+
+impl RunArtifact {
+    /// The job's fold as a name: `PT3`, `all` (a fold recorded as a number names nothing).
+    pub fn fold(&self) -> Option<String> {
+        self.row
+            .fold
+            .as_deref()
+            .and_then(|f| serde_json::from_str::<Value>(f).ok())
+            .and_then(|f| f.as_str().map(str::to_string))
+    }
+
+    /// Where file `rel` of this artifact is served.
+    pub fn url(&self, rel: &str) -> String {
+        format!("/api/v1/artifacts/{}/{rel}", self.row.hash)
+    }
+}
+
+/// Every artifact of run `id` (which must exist), by job, with its files.
+pub(crate) fn run_artifacts(c: &ApiConfig, id: i64) -> Result<Vec<RunArtifact>, ApiError> {
+    existing(c, id)?;
+    let mut out = Vec::new();
+    for row in c.store.run_artifacts_by_job(id)? {
+        let files = match folder(c, &row.hash) {
+            Ok(dir) => tarball::files(&dir)
+                .map_err(|e| ApiError::Internal(format!("listing artifact {}: {e}", row.hash)))?
+                .into_iter()
+                .map(|(rel, bytes)| (rel.to_string_lossy().into_owned(), bytes))
+                .collect(),
+            Err(_) => vec![],
+        };
+        out.push(RunArtifact { row, files });
+    }
+    Ok(out)
+}
+
 pub async fn list(State(s): State<AppState>, Path(id): Path<String>) -> Result<Json<Value>, ApiError> {
     let id = run_id(&id)?;
-    s.db(move |c| {
-        existing(c, id)?;
-        let mut out = Vec::new();
-        for a in c.store.run_artifacts_by_job(id)? {
-            let files = match folder(c, &a.hash) {
-                Ok(dir) => tarball::files(&dir)
-                    .map_err(|e| ApiError::Internal(format!("listing artifact {}: {e}", a.hash)))?
-                    .into_iter()
-                    .map(|(rel, bytes)| {
-                        let rel = rel.to_string_lossy().into_owned();
-                        json!({
-                            "path": rel,
-                            "bytes": bytes,
-                            "content_type": content_type(std::path::Path::new(&rel)),
-                            "url": format!("/api/v1/artifacts/{}/{rel}", a.hash),
-                        })
+    let artifacts = s.db(move |c| run_artifacts(c, id)).await?;
+    let out: Vec<Value> = artifacts
+        .iter()
+        .map(|a| {
+            let files: Vec<Value> = a
+                .files
+                .iter()
+                .map(|(rel, bytes)| {
+                    json!({
+                        "path": rel,
+                        "bytes": bytes,
+                        "content_type": content_type(std::path::Path::new(rel)),
+                        "url": a.url(rel),
                     })
-                    .collect(),
-                Err(_) => vec![],
-            };
-            // The fold as a name: `PT3`, `all` (a fold recorded as a number names nothing).
-            let fold = a
-                .fold
-                .as_deref()
-                .and_then(|f| serde_json::from_str::<Value>(f).ok())
-                .and_then(|f| f.as_str().map(str::to_string));
-            out.push(json!({
-                "hash": a.hash,
-                "job": a.job,
-                "fold": fold,
-                "kind": a.kind,
-                "bytes": a.bytes,
-                "tar_url": format!("/api/v1/artifacts/{}", a.hash),
+                })
+                .collect();
+            json!({
+                "hash": a.row.hash,
+                "job": a.row.job,
+                "fold": a.fold(),
+                "kind": a.row.kind,
+                "bytes": a.row.bytes,
+                "tar_url": format!("/api/v1/artifacts/{}", a.row.hash),
                 "files": files,
-            }));
-        }
-        Ok(Json(json!({"run": id, "artifacts": out})))
-    })
-    .await
+            })
+        })
+        .collect();
+    Ok(Json(json!({"run": id, "artifacts": out})))
 }
 
 /// The whole folder as a tar (`<hash>/...`).

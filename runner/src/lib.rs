@@ -23,7 +23,10 @@ mod slurm_exec;
 mod spec;
 mod wording;
 
-pub use dyad_table::{st_table, BaselineTable, ClosedLoopTable, RowBand, StTable, TableRow};
+pub use dyad_table::{
+    baseline_label, fold_label, fold_order, st_table, BaselineTable, ClosedLoopTable, RowBand, StTable,
+    TableRow,
+};
 pub use exec::{run_plan, JobOutcome, JobState, RunError, RunEvent, RunOptions, RunSummary};
 pub use executor::{Executor, ExecutorConfig, ExecutorKind, Resources, SlurmConfig, SlurmResources};
 pub use experiment::{Dataset, Experiment, ExperimentError};

@@ -120,8 +120,8 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
     (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt())
 }
 
-/// all, identity, PT1, PT2, ...
-fn fold_order(f: &str) -> (u8, u32) {
+/// The tables' order of folds: all, identity, PT1, PT2, ... (PT10 after PT9).
+pub fn fold_order(f: &str) -> (u8, u32) {
     match f.strip_prefix("PT").and_then(|n| n.parse().ok()) {
         Some(n) => (1, n),
         None => (0, (f == "identity") as u32),
@@ -316,7 +316,8 @@ pub fn st_table<'a>(metrics: impl IntoIterator<Item = (&'a str, f64, &'a str)>) 
     })
 }
 
-fn baseline_label(b: &str) -> &str {
+/// A baseline's name as the tables write it.
+pub fn baseline_label(b: &str) -> &str {
     match b {
         "mirrored_copy" => "mirrored patient copy",
         "phase_mean" => "per-phase mean",
@@ -324,7 +325,8 @@ fn baseline_label(b: &str) -> &str {
     }
 }
 
-fn fold_label(f: &str) -> String {
+/// A fold's name as the tables write it (`all` is "all dyads").
+pub fn fold_label(f: &str) -> String {
     match f {
         "all" => "all dyads".into(),
         "identity" => "all dyads, with identity".into(),

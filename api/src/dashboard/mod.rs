@@ -5,6 +5,7 @@
 //! Pages so far: the runs list (`/`) and a run (`/runs/{id}`).
 
 mod assets;
+mod chart;
 mod layout;
 mod run;
 mod runs;

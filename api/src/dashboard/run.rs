@@ -1,10 +1,14 @@
 //! A run's page (`/runs/{id}`): what `GET /api/v1/runs/{id}` says of it (state, timing,
 //! provenance, every job with its attempts, time, cache hit and the stderr tail of a failure),
 //! its Table I as `dyad table` builds it (all dyads and each leave-one-out fold: position and
-//! velocity mean ± std, each joint, the noise-floor ratios; across the folds), and its downloads.
+//! velocity mean ± std, each joint, the noise-floor ratios; across the folds) with its baselines
+//! and the rMSE by output row, each fold's training and validation loss per epoch (SVG drawn
+//! here), the run's plots (force fields, latents, closed-loop trials) inline, and its downloads.
 
 use super::layout::{page as layout, PageError};
 use super::runs::{duration, pm, started};
+use super::chart::{loss_chart, Series};
+use crate::artifacts::{run_artifacts, RunArtifact};
 use crate::error::ApiError;
 use crate::extract::run_id;
 use crate::runs::detail;
@@ -12,7 +16,9 @@ use crate::state::AppState;
 use crate::table::table_of;
 use axum::extract::{Path, State};
 use axum::response::Html;
-use dyad_runner::{StTable, TableRow};
+use dyad_runner::{baseline_label, fold_label, fold_order, StTable, TableRow};
+use dyad_store::MetricRow;
+use std::collections::BTreeMap;
 use maud::{html, Markup};
 use serde_json::Value;
 
@@ -21,7 +27,14 @@ pub(crate) async fn page(
     Path(id): Path<String>,
 ) -> Result<Html<String>, PageError> {
     let id = run_id(&id)?;
-    let run = s.db(move |c| detail(c, id)).await?;
+    let (run, losses, plots) = s
+        .db(move |c| {
+            let run = detail(c, id)?;
+            let losses = c.store.run_metrics_with_keys(id, &[TRAIN, VALIDATION])?;
+            let plots = plots_of(&run_artifacts(c, id)?);
+            Ok((run, losses.map(|(_, rows)| rows).unwrap_or_default(), plots))
+        })
+        .await?;
     let table = match table_of(&s, id).await {
         Ok(t) => Ok(t),
         // Why there is none (not yet, cancelled, failed, no [lstm]) is the page's to say.
@@ -37,6 +50,12 @@ pub(crate) async fn page(
                 Err(why) => p.empty { (why) },
             }
         }
+        @if let Ok(t) = &table {
+            (baselines(t))
+            (row_bands(t))
+        }
+        (loss_curves(&losses))
+        (plots_section(&plots))
         (jobs(&run))
         (provenance(&run))
         (downloads(id, table.is_ok()))
@@ -114,10 +133,10 @@ fn table_i(t: &StTable) -> Markup {
 }
 
 fn table_row(r: &TableRow, joints: &dyn Fn(&[f64]) -> Vec<String>) -> Markup {
-    let label = if r.fold == "all" {
-        "all dyads".to_string()
-    } else {
+    let label = if r.fold.starts_with("PT") {
         format!("fold {}", r.fold)
+    } else {
+        fold_label(&r.fold)
     };
     html! {
         tr data-fold=(r.fold) {
@@ -218,6 +237,206 @@ fn downloads(id: i64, has_table: bool) -> Markup {
                 }
                 li { a href=(format!("/api/v1/runs/{id}/artifacts")) { "The run's artifacts (JSON list, each with its download link)" } }
                 li { a href=(format!("/api/v1/runs/{id}")) { "The run as JSON" } }
+            }
+        }
+    }
+}
+
+const TRAIN: &str = "st_train_loss";
+const VALIDATION: &str = "st_validation_loss";
+
+/// The baselines on the model's test windows, as `dyad table` lists them: each one's all-dyads
+/// row and its mean ± std across the leave-one-out folds.
+fn baselines(t: &StTable) -> Markup {
+    if t.baselines.is_empty() {
+        return html! {};
+    }
+    html! {
+        section aria-labelledby="baselines" {
+            h2 #baselines { "Baselines on the same test windows" }
+            div.scroll role="region" aria-label="Baselines" tabindex="0" {
+                table.baselines {
+                    thead {
+                        tr {
+                            @for h in ["Baseline", "Model", "Position (deg)", "Velocity (deg/s)", "Position / noise floor", "Velocity / noise floor"] {
+                                th scope="col" { (h) }
+                            }
+                        }
+                    }
+                    tbody {
+                        @for b in &t.baselines {
+                            @if let Some(r) = b.rows.iter().find(|r| r.fold == "all") {
+                                tr data-baseline=(b.baseline) data-fold="all" {
+                                    th scope="row" { (baseline_label(&b.baseline)) }
+                                    td { "all dyads" }
+                                    td { (pm(r.position_mean, r.position_std)) }
+                                    td { (pm(r.velocity_mean, r.velocity_std)) }
+                                    td { (ratio(r.position_floor_ratio)) }
+                                    td { (ratio(r.velocity_floor_ratio)) }
+                                }
+                            }
+                            @if let (Some(p), Some(v)) = (b.loo_position, b.loo_velocity) {
+                                tr data-baseline=(b.baseline) data-fold="across" {
+                                    th scope="row" { (baseline_label(&b.baseline)) }
+                                    td { "across leave-one-out folds" }
+                                    td { (pm(p.0, p.1)) }
+                                    td { (pm(v.0, v.1)) }
+                                    td { (ratio(t.noise_floor_position_deg.map(|f| p.0 / f))) }
+                                    td { (ratio(t.noise_floor_velocity_deg_s.map(|f| v.0 / f))) }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The rMSE by output row (row r has seen the first r + 1 inputs): a row per fold, a column
+/// per band of rows (in the table's order), position and velocity in each cell.
+fn row_bands(t: &StTable) -> Markup {
+    let mut bands: Vec<(&str, Option<i64>)> = Vec::new();
+    let mut folds: Vec<&str> = Vec::new();
+    for b in &t.row_bands {
+        if !bands.iter().any(|(r, _)| *r == b.rows) {
+            bands.push((&b.rows, b.horizon));
+        }
+        if !folds.contains(&b.fold.as_str()) {
+            folds.push(&b.fold);
+        }
+    }
+    if bands.is_empty() {
+        return html! {};
+    }
+    let cell = |fold: &str, rows: &str| {
+        t.row_bands
+            .iter()
+            .find(|b| b.fold == fold && b.rows == rows)
+            .map_or("–".to_string(), |b| format!("{:.2} / {:.2}", b.position_deg, b.velocity_deg_s))
+    };
+    html! {
+        section aria-labelledby="row-bands" {
+            h2 #row-bands { "rMSE by output row" }
+            div.scroll role="region" aria-label="rMSE by output row" tabindex="0" {
+                table.row-bands {
+                    caption {
+                        "Position (deg) / velocity (deg/s), joint averages, over each band of output rows: row r of a \
+                         prediction has seen the first r + 1 input samples; the horizon of a single row at or after the \
+                         newest input is the node's future_distance."
+                    }
+                    thead {
+                        tr {
+                            th scope="col" { "Model" }
+                            @for (rows, horizon) in &bands {
+                                th scope="col" data-rows=(rows) {
+                                    @if rows.contains('-') { "Rows " } @else { "Row " }
+                                    (rows)
+                                    @if let Some(h) = horizon { " (horizon " (h) ")" }
+                                }
+                            }
+                        }
+                    }
+                    tbody {
+                        @for fold in &folds {
+                            tr data-fold=(fold) {
+                                th scope="row" { (fold_label(fold)) }
+                                @for (rows, _) in &bands { td { (cell(fold, rows)) } }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Each fold's training and validation loss by epoch (a resumed fold's later value of an epoch
+/// wins), folds in the table's order.
+fn curves(rows: &[MetricRow]) -> Vec<(String, Series, Series)> {
+    let mut by_fold: BTreeMap<String, (Series, Series)> = BTreeMap::new();
+    for r in rows {
+        let (Some(step), Ok(labels)) = (r.step, serde_json::from_str::<Value>(&r.labels)) else {
+            continue;
+        };
+        let Some(fold) = labels["fold"].as_str() else {
+            continue;
+        };
+        let (train, validation) = by_fold.entry(fold.to_string()).or_default();
+        let series = if r.key == TRAIN { train } else { validation };
+        series.insert(step, r.value);
+    }
+    let mut out: Vec<(String, Series, Series)> = by_fold.into_iter().map(|(f, (t, v))| (f, t, v)).collect();
+    out.sort_by_key(|(f, _, _)| fold_order(f));
+    out
+}
+
+fn loss_curves(rows: &[MetricRow]) -> Markup {
+    let charts: Vec<Markup> = curves(rows)
+        .iter()
+        .filter_map(|(fold, t, v)| loss_chart(&fold_label(fold), t, v))
+        .collect();
+    html! {
+        section aria-labelledby="losses" {
+            h2 #losses { "Training and validation loss" }
+            @if charts.is_empty() {
+                p.empty { "No LSTM fold has recorded a loss." }
+            } @else {
+                div.charts { @for c in charts { (c) } }
+            }
+        }
+    }
+}
+
+/// A plot of the run: the job and file it comes from, where it is served.
+struct Plot {
+    job: String,
+    name: String,
+    url: String,
+}
+
+/// The run's plots, one image each: of a plot written as both PNG and SVG, the smaller file.
+fn plots_of(artifacts: &[RunArtifact]) -> Vec<Plot> {
+    let mut out = Vec::new();
+    for a in artifacts {
+        let mut best: BTreeMap<&str, (u64, &str)> = BTreeMap::new();
+        for (rel, bytes) in &a.files {
+            let Some(stem) = rel.strip_suffix(".png").or_else(|| rel.strip_suffix(".svg")) else {
+                continue;
+            };
+            let e = best.entry(stem).or_insert((*bytes, rel));
+            if *bytes < e.0 {
+                *e = (*bytes, rel);
+            }
+        }
+        for (stem, (_, rel)) in best {
+            out.push(Plot {
+                job: a.row.job.clone(),
+                name: stem.replace('_', " "),
+                url: a.url(rel),
+            });
+        }
+    }
+    out
+}
+
+fn plots_section(plots: &[Plot]) -> Markup {
+    html! {
+        section aria-labelledby="plots" {
+            h2 #plots { "Plots" }
+            @if plots.is_empty() {
+                p.empty { "This run has written no plots." }
+            } @else {
+                div.plots {
+                    @for p in plots {
+                        figure.plot data-job=(p.job) {
+                            a href=(p.url) {
+                                img src=(p.url) alt=(format!("{} ({})", p.name, p.job)) decoding="async";
+                            }
+                            figcaption { (p.name) " · " (p.job) }
+                        }
+                    }
+                }
             }
         }
     }
