@@ -9,15 +9,21 @@ mod common;
 
 use common::server::{serve, Server, TOKEN};
 use common::venv_python;
-use common::webdriver::{available, Browser};
+use common::webdriver::{available, shots, Browser};
 use serde_json::{json, Value};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
-/// `dyad serve` (no workers: nothing may claim the seeded "running" run) over three seeded
-/// runs: 1 succeeded, 2 failed, 3 running.
+/// `dyad serve` (no workers: nothing may claim the seeded "running" run, nor a queued one) over
+/// three seeded runs: 1 succeeded, 2 failed, 3 running; `quick` in its experiments folder.
 fn seeded(dir: &Path) -> Server {
+    std::fs::create_dir_all(dir.join("experiments")).unwrap();
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/quick.toml"),
+        dir.join("experiments/quick.toml"),
+    )
+    .unwrap();
     let server = serve(dir, Some(TOKEN), &["--workers", "0"]);
     let db = dir.join("db.sqlite");
     let seed = Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/api_seed.py");
@@ -46,10 +52,6 @@ fn sql(db: &Path, statement: &str) {
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-}
-
-fn shots() -> PathBuf {
-    Path::new(env!("CARGO_TARGET_TMPDIR")).join("dashboard")
 }
 
 const ROWS: &str = "return Array.from(document.querySelectorAll('tbody tr')).map(tr => ({\
@@ -298,6 +300,18 @@ fn a_run_page_shows_the_apis_table_i_jobs_and_provenance() {
         text.contains(run["provenance"]["host"].as_str().unwrap()),
         "{text}"
     );
+    // Every fold's training and validation loss, one point an epoch (the seed records 34).
+    let charts = b.eval(
+        "return Array.from(document.querySelectorAll('svg.chart')).map(s => [s.dataset.fold, \
+         s.querySelector('.train').dataset.points, s.querySelector('.validation').dataset.points, \
+         s.querySelector('.train').getAttribute('points').split(' ').length])",
+        json!([]),
+    );
+    let want: Vec<Value> = std::iter::once("all dyads".to_string())
+        .chain((1..=8).map(|k| format!("PT{k}")))
+        .map(|f| json!([f, "34", "34", 34]))
+        .collect();
+    assert_eq!(charts, json!(want));
     b.screenshot(&shots().join("run.png"));
 
     // A run that does not exist: a 404 page that says how to find one.
@@ -307,4 +321,178 @@ fn a_run_page_shows_the_apis_table_i_jobs_and_provenance() {
         error.as_str().unwrap().contains("run 99 does not exist"),
         "{error}"
     );
+}
+
+/// Sets run 2's experiment file to another text, as a run of an edited file would have.
+fn edit_experiment_of_run_2(db: &Path) {
+    sql(
+        db,
+        "INSERT INTO experiments (name, content_hash, content) VALUES ('bench', 'edited', \
+         'name = \"bench\"\n[lstm]\nepochs = 3\n')",
+    );
+    sql(
+        db,
+        "UPDATE runs SET experiment_id = (SELECT id FROM experiments WHERE content_hash = 'edited') WHERE id = 2",
+    );
+}
+
+#[test]
+fn compare_shows_the_apis_folds_wilcoxon_p_value_and_what_differs() {
+    let Some(o) = opened(1280, 800) else {
+        return;
+    };
+    let (server, url, b) = (&o.server, &o.url, &o.b);
+    edit_experiment_of_run_2(&o.tmp.path().join("db.sqlite"));
+    // Picked by keys in the form, as a user does.
+    b.open(&format!("{url}/compare"));
+    b.eval("document.getElementById('a').focus(); return true", json!([]));
+    b.keys("1\u{E004}2\u{E007}");
+    b.wait_until("return location.search === '?a=1&b=2'", Duration::from_secs(10));
+    let api = server.get("/api/v1/compare?a=1&b=2").json();
+    let page = b.eval(
+        "return Array.from(document.querySelectorAll('.compare tbody tr')).map(tr => [tr.dataset.fold, \
+         ...Array.from(tr.cells).slice(1).map(c => c.textContent.trim())])",
+        json!([]),
+    );
+    let fixed = |v: &Value| format!("{:.2}", v.as_f64().unwrap());
+    let signed = |v: &Value| format!("{:+.2}", v.as_f64().unwrap());
+    let want: Vec<Value> = api["folds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| {
+            let (p, v) = (&f["position_deg"], &f["velocity_deg_s"]);
+            json!([
+                f["fold"],
+                fixed(&p["a"]),
+                fixed(&p["b"]),
+                signed(&p["difference"]),
+                fixed(&v["a"]),
+                fixed(&v["b"]),
+                signed(&v["difference"])
+            ])
+        })
+        .collect();
+    assert_eq!(page, json!(want));
+    // The p-value is the API's, digit for digit.
+    for q in ["position_deg", "velocity_deg_s"] {
+        let p = b.eval(
+            "return document.querySelector(`tr[data-quantity='${arguments[0]}'] .p-value`).dataset.p",
+            json!([q]),
+        );
+        assert_eq!(p, json!(api["test"][q]["wilcoxon"]["p_value"].to_string()), "{q}");
+    }
+    let diff = b.eval(
+        "return Array.from(document.querySelectorAll('.params tbody tr')).map(tr => \
+         Array.from(tr.cells).map(c => c.textContent.trim()))",
+        json!([]),
+    );
+    assert_eq!(diff, json!([["lstm.epochs", "(not set)", "3"]]));
+    b.screenshot(&shots().join("compare.png"));
+
+    // A run that does not exist: the message beside its field, which is marked invalid.
+    b.open(&format!("{url}/compare?a=1&b=99"));
+    let beside = b.eval(
+        "const e = document.getElementById('b-error'); return e && [e.textContent, \
+         document.getElementById('b').getAttribute('aria-invalid'), document.getElementById('b').getAttribute('aria-describedby')]",
+        json!([]),
+    );
+    assert!(
+        beside[0].as_str().unwrap().contains("run 99 does not exist"),
+        "{beside}"
+    );
+    assert_eq!((&beside[1], &beside[2]), (&json!("true"), &json!("b-error")));
+    assert_eq!(server.get("/compare?a=1&b=99").status, 404);
+}
+
+/// Submits form `id` as its button would.
+fn submit(b: &Browser, id: &str) {
+    b.eval(
+        "document.getElementById(arguments[0]).requestSubmit(); return true",
+        json!([id]),
+    );
+}
+
+#[test]
+fn the_queue_form_refuses_without_the_token_says_why_beside_the_field_and_queues() {
+    let Some(o) = opened(1280, 800) else {
+        return;
+    };
+    let (server, url, b) = (&o.server, &o.url, &o.b);
+    b.open(&format!("{url}/queue"));
+    let overrides = |text: &str| {
+        b.eval(
+            "document.getElementById('queue-overrides').value = arguments[0]; return true",
+            json!([text]),
+        );
+    };
+    let error_of = |id: &str| {
+        b.eval(
+            "const e = document.getElementById(arguments[0]); return e ? e.textContent : null",
+            json!([id]),
+        )
+    };
+    // No token yet: the API's refusal, visible, with what to do.
+    overrides("lstm.epochs = 2");
+    submit(b, "queue");
+    b.wait_until(
+        "return document.querySelector('#queue .form-error').textContent !== ''",
+        Duration::from_secs(10),
+    );
+    let refused = b.eval(
+        "return document.querySelector('#queue .form-error').textContent",
+        json!([]),
+    );
+    let refused = refused.as_str().unwrap();
+    assert!(
+        refused.contains("Authorization: Bearer") && refused.contains("type the API token"),
+        "{refused}"
+    );
+    assert_eq!(server.get("/api/v1/runs").json()["total"], 3, "nothing queued");
+
+    // The token, typed once in the header's field, is kept for the browser session.
+    b.eval("document.getElementById('token').focus(); return true", json!([]));
+    b.keys(&format!("{TOKEN}\u{E007}"));
+    b.wait_until(
+        "return !document.getElementById('token-set').hidden",
+        Duration::from_secs(5),
+    );
+    b.open(&format!("{url}/queue"));
+    assert_eq!(
+        b.eval("return !document.getElementById('token-set').hidden", json!([])),
+        json!(true),
+        "the token survives a page load"
+    );
+
+    // A line that is no override, then a value the stage refuses: each said beside the field.
+    overrides("lstm.epochs");
+    submit(b, "queue");
+    let line = error_of("queue-overrides-error");
+    assert!(line.as_str().unwrap_or_default().contains("line 1"), "{line}");
+    overrides("lstm.epochs = -4");
+    submit(b, "queue");
+    b.wait_until(
+        "const e = document.getElementById('queue-overrides-error'); return !!e && e.textContent.includes('lstm.epochs')",
+        Duration::from_secs(10),
+    );
+    let api = server.write(
+        "POST",
+        "/api/v1/runs",
+        &json!({"experiment": "quick", "overrides": {"lstm.epochs": -4}}),
+    );
+    assert_eq!(error_of("queue-overrides-error"), json!(api.json()["message"]));
+    b.screenshot(&shots().join("queue-refused.png"));
+
+    // A good one is queued, and its page opens.
+    overrides("lstm.epochs = 2\n# a note\nwindows.shift = 20");
+    submit(b, "queue");
+    b.wait_until("return location.pathname === '/runs/4'", Duration::from_secs(10));
+    let run = server.get("/api/v1/runs/4").json();
+    assert_eq!(run["state"], "queued");
+    assert_eq!(
+        run["provenance"]["overrides"],
+        json!({"lstm.epochs": 2, "windows.shift": 20})
+    );
+    b.open(&format!("{url}/queue"));
+    b.screenshot(&shots().join("queue.png"));
 }

@@ -20,10 +20,10 @@ use serde_json::{json, Value};
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CompareQuery {
-    a: Option<String>,
-    b: Option<String>,
-    a_rows: Option<String>,
-    b_rows: Option<String>,
+    pub(crate) a: Option<String>,
+    pub(crate) b: Option<String>,
+    pub(crate) a_rows: Option<String>,
+    pub(crate) b_rows: Option<String>,
 }
 
 /// The rows of `t` that `pick` names (see the module docs); a name the table lacks is a 400
@@ -90,6 +90,12 @@ fn why_no_test(diffs: &[f64]) -> &'static str {
 }
 
 pub async fn get(State(s): State<AppState>, Query(q): Query<CompareQuery>) -> Result<Json<Value>, ApiError> {
+    comparison(&s, q).await.map(Json)
+}
+
+/// The comparison `q` asks for, as `GET /api/v1/compare` answers it (the dashboard's compare
+/// page shows this very value).
+pub(crate) async fn comparison(s: &AppState, q: CompareQuery) -> Result<Value, ApiError> {
     let missing = |p: &str| {
         ApiError::bad(
             "invalid_query",
@@ -98,7 +104,7 @@ pub async fn get(State(s): State<AppState>, Query(q): Query<CompareQuery>) -> Re
     };
     let a = run_id(&q.a.ok_or_else(|| missing("a"))?)?;
     let b = run_id(&q.b.ok_or_else(|| missing("b"))?)?;
-    let (ta, tb) = (table_of(&s, a).await?, table_of(&s, b).await?);
+    let (ta, tb) = (table_of(s, a).await?, table_of(s, b).await?);
     let (pick_a, pick_b) = (
         q.a_rows.as_deref().unwrap_or("folds"),
         q.b_rows.as_deref().unwrap_or("folds"),
@@ -124,7 +130,7 @@ pub async fn get(State(s): State<AppState>, Query(q): Query<CompareQuery>) -> Re
             .map(|r| r.fold.clone())
             .collect()
     };
-    Ok(Json(json!({
+    Ok(json!({
         "a": a,
         "b": b,
         "a_rows": pick_a,
@@ -137,5 +143,5 @@ pub async fn get(State(s): State<AppState>, Query(q): Query<CompareQuery>) -> Re
             "position_deg": quantity(&ra, &rb, |r| r.position_mean),
             "velocity_deg_s": quantity(&ra, &rb, |r| r.velocity_mean),
         },
-    })))
+    }))
 }

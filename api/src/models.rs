@@ -20,7 +20,7 @@ use dyad_store::{DeploymentRow, GoldenCheck, ModelVersionRow, NewVersion};
 use serde::Deserialize;
 use serde_json::{json, Value};
 
-fn check_name(what: &str, name: &str) -> Result<(), ApiError> {
+pub(crate) fn check_name(what: &str, name: &str) -> Result<(), ApiError> {
     let ok = (1..=64).contains(&name.len())
         && name
             .chars()
@@ -179,42 +179,51 @@ pub async fn set_alias(
 }
 
 pub async fn list(State(s): State<AppState>) -> Result<axum::Json<Value>, ApiError> {
-    s.db(|c| {
-        let models: Vec<Value> = c
-            .store
-            .models()?
-            .iter()
-            .map(|m| json!({"name": m.name, "created_at": m.created_at, "versions": m.versions, "latest_version": m.latest_version}))
-            .collect();
-        Ok(axum::Json(json!({"models": models})))
-    })
-    .await
+    s.db(|c| Ok(axum::Json(json!({"models": models_json(c)?})))).await
 }
 
 pub async fn get(State(s): State<AppState>, Path(name): Path<String>) -> Result<axum::Json<Value>, ApiError> {
     check_name("model", &name)?;
-    s.db(move |c| {
-        let m = c.store.model(&name)?.ok_or_else(|| unknown_model(&name))?;
-        let versions: Vec<Value> = c
-            .store
-            .model_versions(&name)?
-            .iter()
-            .map(|v| version_json(c, v))
-            .collect();
-        let aliases: serde_json::Map<String, Value> = c
-            .store
-            .aliases(&name)?
-            .into_iter()
-            .map(|(a, v)| (a, json!(v)))
-            .collect();
-        Ok(axum::Json(json!({
-            "name": m.name,
-            "created_at": m.created_at,
-            "versions": versions,
-            "aliases": aliases,
-        })))
-    })
-    .await
+    s.db(move |c| model_json(c, &name).map(axum::Json)).await
+}
+
+/// Model `name` as `GET /api/v1/models/{name}` answers it: its versions (each with its golden
+/// check and manifest) and its aliases.
+pub(crate) fn model_json(c: &ApiConfig, name: &str) -> Result<Value, ApiError> {
+    let m = c.store.model(name)?.ok_or_else(|| unknown_model(name))?;
+    let versions: Vec<Value> = c
+        .store
+        .model_versions(name)?
+        .iter()
+        .map(|v| version_json(c, v))
+        .collect();
+    let aliases: serde_json::Map<String, Value> = c
+        .store
+        .aliases(name)?
+        .into_iter()
+        .map(|(a, v)| (a, json!(v)))
+        .collect();
+    Ok(json!({
+        "name": m.name,
+        "created_at": m.created_at,
+        "versions": versions,
+        "aliases": aliases,
+    }))
+}
+
+/// Every alias change of model `name`, oldest first, as `GET .../deployments` lists them.
+pub(crate) fn deployments_json(c: &ApiConfig, name: &str) -> Result<Vec<Value>, ApiError> {
+    c.store.model(name)?.ok_or_else(|| unknown_model(name))?;
+    Ok(c.store.deployments(name)?.iter().map(deployment_json).collect())
+}
+
+/// Every model as `GET /api/v1/models` lists them.
+pub(crate) fn models_json(c: &ApiConfig) -> Result<Vec<Value>, ApiError> {
+    Ok(c.store
+        .models()?
+        .iter()
+        .map(|m| json!({"name": m.name, "created_at": m.created_at, "versions": m.versions, "latest_version": m.latest_version}))
+        .collect())
 }
 
 pub async fn deployments(
@@ -223,8 +232,7 @@ pub async fn deployments(
 ) -> Result<axum::Json<Value>, ApiError> {
     check_name("model", &name)?;
     s.db(move |c| {
-        c.store.model(&name)?.ok_or_else(|| unknown_model(&name))?;
-        let log: Vec<Value> = c.store.deployments(&name)?.iter().map(deployment_json).collect();
+        let log = deployments_json(c, &name)?;
         Ok(axum::Json(json!({"model": name, "deployments": log})))
     })
     .await

@@ -228,6 +228,18 @@ pub fn parse(
     })
 }
 
+/// The names `{"experiment": NAME}` may give: the `.toml` files of the experiments folder, sorted.
+pub(crate) fn known_experiments(experiments: &Path) -> Vec<String> {
+    let mut known: Vec<String> = std::fs::read_dir(experiments)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| e.file_name().to_str()?.strip_suffix(".toml").map(String::from))
+        .collect();
+    known.sort();
+    known
+}
+
 /// The text of `experiments/<name>.toml`; the name may only be a plain file stem.
 fn named(name: &str, experiments: &Path) -> Result<(String, PathBuf), ApiError> {
     let plain = !name.is_empty()
@@ -243,22 +255,13 @@ fn named(name: &str, experiments: &Path) -> Result<(String, PathBuf), ApiError> 
     let file = experiments.join(format!("{name}.toml"));
     match std::fs::read_to_string(&file) {
         Ok(text) => Ok((text, file)),
-        Err(_) => {
-            let mut known: Vec<String> = std::fs::read_dir(experiments)
-                .into_iter()
-                .flatten()
-                .flatten()
-                .filter_map(|e| e.file_name().to_str()?.strip_suffix(".toml").map(String::from))
-                .collect();
-            known.sort();
-            Err(ApiError::bad(
-                "unknown_experiment",
-                format!(
-                    "experiment = {name:?}: no such file in the experiments folder; known: {}",
-                    known.join(", ")
-                ),
-            ))
-        }
+        Err(_) => Err(ApiError::bad(
+            "unknown_experiment",
+            format!(
+                "experiment = {name:?}: no such file in the experiments folder; known: {}",
+                known_experiments(experiments).join(", ")
+            ),
+        )),
     }
 }
 

@@ -415,6 +415,31 @@ fn writes_need_the_token_and_no_token_means_no_writes(b: &Backend) {
         let ok = call(&remote.app, "GET", "/api/v1/runs", Some(TOKEN), None).await;
         assert_eq!(ok.status, StatusCode::OK);
         assert_eq!(get(&remote.app, "/healthz").await.status, StatusCode::OK);
+
+        // The dashboard's cookie opens reads (a page, the API) but never a write.
+        let with_cookie = |method: &str, uri: &str, cookie: &str, body: Option<(&str, Vec<u8>)>| {
+            let mut req = Request::builder()
+                .method(method)
+                .uri(uri)
+                .header("cookie", format!("theme=dark; dyad_token={cookie}"));
+            let body = match body {
+                Some((ct, bytes)) => {
+                    req = req.header("content-type", ct);
+                    Body::from(bytes)
+                }
+                None => Body::empty(),
+            };
+            remote.app.clone().oneshot(req.body(body).unwrap())
+        };
+        for uri in ["/api/v1/runs", "/"] {
+            let r = with_cookie("GET", uri, TOKEN, None).await.unwrap();
+            assert_eq!(r.status(), StatusCode::OK, "{uri}");
+        }
+        let wrong = with_cookie("GET", "/", "not-the-token", None).await.unwrap();
+        assert_eq!(wrong.status(), StatusCode::UNAUTHORIZED);
+        let write = with_cookie("POST", "/api/v1/runs", TOKEN, body()).await.unwrap();
+        assert_eq!(write.status(), StatusCode::UNAUTHORIZED);
+        assert_eq!(remote.queued.load(Ordering::SeqCst), 0);
     });
 }
 

@@ -16,6 +16,11 @@ pub const REQUIRE_VAR: &str = "DYAD_REQUIRE_CHROMIUM";
 
 /// Whether the browser is installed; `false` (and a line on stderr saying how to install it)
 /// lets a test skip, unless [`REQUIRE_VAR`] is 1.
+/// Where the dashboard's screenshots go (`target/tmp/dashboard/`, kept as CI artifacts).
+pub fn shots() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("dashboard")
+}
+
 pub fn available() -> bool {
     let here = Path::new(CHROMIUM).exists() && Path::new(CHROMEDRIVER).exists();
     if !here {

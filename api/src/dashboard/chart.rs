@@ -16,7 +16,9 @@ const PAD: (f64, f64, f64, f64) = (48.0, 12.0, 12.0, 34.0);
 fn range<'a>(lines: impl Iterator<Item = &'a f64>) -> Option<(f64, f64)> {
     let (lo, hi) = lines
         .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
     if lo > hi {
         return None;
     }
@@ -113,7 +115,10 @@ mod tests {
         for p in points.split(' ') {
             let (x, y) = p.split_once(',').unwrap();
             let (x, y): (f64, f64) = (x.parse().unwrap(), y.parse().unwrap());
-            assert!((PAD.0..=WIDTH - PAD.1).contains(&x) && (PAD.2..=HEIGHT - PAD.3).contains(&y), "{p}");
+            assert!(
+                (PAD.0..=WIDTH - PAD.1).contains(&x) && (PAD.2..=HEIGHT - PAD.3).contains(&y),
+                "{p}"
+            );
         }
         assert!(html.contains("<td>0.12500</td>"), "{html}");
     }

@@ -5,7 +5,12 @@ use axum::response::{Html, IntoResponse, Response};
 use maud::{html, Markup, DOCTYPE};
 
 /// The dashboard's sections, in the order of the navigation.
-const SECTIONS: [(&str, &str); 1] = [("Runs", "/")];
+const SECTIONS: [(&str, &str); 4] = [
+    ("Runs", "/"),
+    ("Compare", "/compare"),
+    ("Models", "/models"),
+    ("Queue", "/queue"),
+];
 
 /// A whole page: `title` in the tab and as its heading, `current` the section it belongs to.
 pub(crate) fn page(title: &str, current: &str, content: Markup) -> Markup {
@@ -23,6 +28,7 @@ pub(crate) fn page(title: &str, current: &str, content: Markup) -> Markup {
                 a.skip href="#main" { "Skip to the content" }
                 header {
                     span.brand { "dyad" }
+                    (token_form())
                     nav aria-label="Sections" {
                         @for (name, href) in SECTIONS {
                             @if name == current {
@@ -38,6 +44,50 @@ pub(crate) fn page(title: &str, current: &str, content: Markup) -> Markup {
                     (content)
                 }
             }
+        }
+    }
+}
+
+/// Where the API token is typed, once a browser session (kept in sessionStorage by the page's
+/// script, sent as the bearer header of every write); hidden until the script runs, since
+/// nothing else would use it.
+fn token_form() -> Markup {
+    html! {
+        form #token-form hidden aria-label="API token" {
+            span #token-set hidden { "Token in use for this browser session" }
+            span #token-unset {
+                label for="token" { "API token" }
+                input #token type="password" name="token" autocomplete="off" spellcheck="false" size="18";
+            }
+            button #token-use type="submit" { "Use" }
+            button #token-forget type="button" hidden { "Forget" }
+        }
+    }
+}
+
+/// A form whose submission is a call of the API (`method` on `path`, where `{name}` is filled
+/// from the input with `data-path="name"`; a JSON body of the inputs with `data-field`), made by
+/// the page's script with the session's token. The API's message, when it refuses, is shown
+/// beside the field it names (`data-errors` on a field lists the error codes that belong to
+/// it) or under the form.
+pub(crate) fn write_form(
+    id: &str,
+    title: &str,
+    method: &str,
+    path: &str,
+    fields: Markup,
+    button: &str,
+) -> Markup {
+    html! {
+        section aria-labelledby=(format!("{id}-title")) {
+            h2 id=(format!("{id}-title")) { (title) }
+            form.write #(id) data-api-method=(method) data-api-path=(path) novalidate {
+                (fields)
+                button type="submit" { (button) }
+                p.form-error role="alert" {}
+                p.form-status role="status" {}
+            }
+            noscript { p.empty { "This form sends the API's call from the page's script, with your token: turn JavaScript on to use it." } }
         }
     }
 }

@@ -1,12 +1,17 @@
 //! The lab's dashboard in the browser (issue 24), served by `dyad serve` itself at `/`, behind
 //! the same auth as the API: server-rendered HTML (maud, every value escaped) read from the same
 //! store and the same table code as the API, so a page shows the API's numbers and reads without
-//! JavaScript; a small script (`assets/dashboard.js`) keeps running runs live by polling the API.
-//! Pages so far: the runs list (`/`) and a run (`/runs/{id}`).
+//! JavaScript; a small script (`assets/dashboard.js`) keeps running runs live by polling the API
+//! and makes the writes (register, move an alias, queue) as the API's own calls with the token
+//! typed once a browser session. Pages: the runs (`/`), a run (`/runs/{id}`), compare two runs
+//! (`/compare`), the models (`/models`, `/models/{name}`) and the queue (`/queue`).
 
 mod assets;
 mod chart;
+mod compare;
 mod layout;
+mod models;
+mod queue;
 mod run;
 mod runs;
 
@@ -19,6 +24,10 @@ pub(crate) fn routes() -> Router<AppState> {
     Router::new()
         .route("/", get(runs::page))
         .route("/runs/{id}", get(run::page))
+        .route("/compare", get(compare::page))
+        .route("/models", get(models::list))
+        .route("/models/{name}", get(models::model))
+        .route("/queue", get(queue::page))
         .route("/dashboard.css", get(assets::css))
         .route("/dashboard.js", get(assets::js))
 }

@@ -5,9 +5,9 @@
 //! and the rMSE by output row, each fold's training and validation loss per epoch (SVG drawn
 //! here), the run's plots (force fields, latents, closed-loop trials) inline, and its downloads.
 
+use super::chart::{loss_chart, Series};
 use super::layout::{page as layout, PageError};
 use super::runs::{duration, pm, started};
-use super::chart::{loss_chart, Series};
 use crate::artifacts::{run_artifacts, RunArtifact};
 use crate::error::ApiError;
 use crate::extract::run_id;
@@ -18,9 +18,9 @@ use axum::extract::{Path, State};
 use axum::response::Html;
 use dyad_runner::{baseline_label, fold_label, fold_order, StTable, TableRow};
 use dyad_store::MetricRow;
-use std::collections::BTreeMap;
 use maud::{html, Markup};
 use serde_json::Value;
+use std::collections::BTreeMap;
 
 pub(crate) async fn page(
     State(s): State<AppState>,
@@ -43,6 +43,12 @@ pub(crate) async fn page(
     };
     let content = html! {
         (summary(&run))
+        form.filters method="get" action="/compare" aria-label="Compare with another run" {
+            input type="hidden" name="a" value=(id);
+            label for="compare-b" { "Compare with run" }
+            input #compare-b name="b" type="number" min="1" step="1" required;
+            button type="submit" { "Compare" }
+        }
         section aria-labelledby="table-i" {
             h2 #table-i { "Table I: the Synthetic Therapist's rMSE" }
             @match &table {
@@ -313,7 +319,9 @@ fn row_bands(t: &StTable) -> Markup {
         t.row_bands
             .iter()
             .find(|b| b.fold == fold && b.rows == rows)
-            .map_or("–".to_string(), |b| format!("{:.2} / {:.2}", b.position_deg, b.velocity_deg_s))
+            .map_or("–".to_string(), |b| {
+                format!("{:.2} / {:.2}", b.position_deg, b.velocity_deg_s)
+            })
     };
     html! {
         section aria-labelledby="row-bands" {
