@@ -174,12 +174,7 @@ fn filters_work_from_the_keyboard_and_a_bad_one_says_why() {
     };
     let (server, url, b) = (&o.server, &o.url, &o.b);
     // Every control has a name a screen reader says; none is taken out of the tab order.
-    let unnamed = b.eval(
-        "return Array.from(document.querySelectorAll('select, input, button, a, [tabindex]'))\
-         .filter(e => !(e.labels && e.labels.length) && !e.getAttribute('aria-label') && !e.textContent.trim())\
-         .map(e => e.outerHTML)",
-        json!([]),
-    );
+    let unnamed = b.eval(UNNAMED, json!([]));
     assert_eq!(unnamed, json!([]), "controls without a name");
     assert_eq!(b.eval("return document.querySelectorAll('[tabindex]:not([tabindex=\"0\"]):not([tabindex=\"-1\"])').length", json!([])), json!(0));
     // The first Tab reaches the skip link; then the state filter is set and sent by keys alone.
@@ -219,19 +214,19 @@ fn filters_work_from_the_keyboard_and_a_bad_one_says_why() {
     b.screenshot(&shots().join("runs-bad-filter.png"));
 }
 
+/// Controls a screen reader could not name (no label, no aria-label, no text).
+const UNNAMED: &str = "return Array.from(document.querySelectorAll('select, input:not([type=hidden]), textarea, button, a, [tabindex]'))\
+     .filter(e => !(e.labels && e.labels.length) && !e.getAttribute('aria-label') && !e.textContent.trim())\
+     .map(e => e.outerHTML)";
+
 #[test]
-fn the_runs_page_reads_at_200_percent_zoom() {
+fn every_page_reads_at_200_percent_zoom_and_names_its_controls() {
     // 1280 × 800 at 200 %: 640 × 400 CSS pixels.
     let Some(o) = opened(640, 400) else {
         return;
     };
-    let b = &o.b;
-    // The page itself never scrolls sideways; the wide table scrolls in its own region.
-    let fits = b.eval(
-        "return document.documentElement.scrollWidth <= window.innerWidth",
-        json!([]),
-    );
-    assert_eq!(fits, json!(true));
+    let (url, b) = (&o.url, &o.b);
+    // The runs page's wide table scrolls in its own region, never the page sideways.
     let region = b.eval(
         "const r = document.querySelector('.scroll'); return r.scrollWidth > r.clientWidth",
         json!([]),
@@ -242,6 +237,24 @@ fn the_runs_page_reads_at_200_percent_zoom() {
         "the table scrolls in its region at this width"
     );
     b.screenshot(&shots().join("runs-200-percent.png"));
+    for page in ["/", "/runs/1", "/compare?a=1&b=3", "/models", "/queue"] {
+        b.open(&format!("{url}{page}"));
+        let fits = b.eval(
+            "return document.documentElement.scrollWidth <= window.innerWidth",
+            json!([]),
+        );
+        assert_eq!(fits, json!(true), "{page} scrolls sideways at 200 %");
+        assert_eq!(
+            b.eval(UNNAMED, json!([])),
+            json!([]),
+            "controls without a name on {page}"
+        );
+        let positive = b.eval(
+            "return document.querySelectorAll('[tabindex]:not([tabindex=\"0\"]):not([tabindex=\"-1\"])').length",
+            json!([]),
+        );
+        assert_eq!(positive, json!(0), "{page}");
+    }
 }
 
 #[test]

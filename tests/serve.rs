@@ -6,7 +6,8 @@
 mod common;
 
 use common::http::request;
-use common::server::{serve, TOKEN};
+use common::server::{serve, Server, TOKEN};
+use common::webdriver::{available, shots, Browser};
 use common::*;
 use serde_json::{json, Value};
 use std::path::Path;
@@ -211,6 +212,7 @@ fn queue_run_table_register_promote_and_download_over_http() {
         .json();
     assert_eq!(v2["version"], 2);
     let path = bundle_dir.join("golden.json");
+    let original_golden = std::fs::read(&path).unwrap();
     let mut g: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
     let first = &mut g["models"]["model.pt"]["output"][0][0][0];
     *first = json!(first.as_f64().unwrap() + 1.0);
@@ -223,6 +225,123 @@ fn queue_run_table_register_promote_and_download_over_http() {
         refused.text()
     );
     assert_eq!(server.get("/api/v1/models/st/aliases/robot").json()["version"], 1);
+
+    // The golden file put back, version 2 may become `robot`: now from the dashboard.
+    std::fs::write(&path, original_golden).unwrap();
+    the_dashboard_shows_the_run_and_moves_the_alias(&server, run);
+}
+
+/// The dashboard (issue 24) in Debian's headless Chromium over this real run: its plots load
+/// with a size, its loss curves are drawn; on the model's page a move of `robot` without the
+/// token is refused with the API's message in sight, and with the token typed it moves the
+/// alias and the deployments log shows who moved it from which version. Skipped without
+/// Chromium (`DYAD_REQUIRE_CHROMIUM=1` makes that a failure).
+fn the_dashboard_shows_the_run_and_moves_the_alias(server: &Server, run: i64) {
+    if !available() {
+        return;
+    }
+    let url = format!("http://{}", server.addr);
+    let b = Browser::start(1280, 800);
+    b.open(&format!("{url}/runs/{run}"));
+    b.wait_until(
+        "return Array.from(document.images).every(i => i.complete)",
+        Duration::from_secs(30),
+    );
+    let plots = b.eval(
+        "return Array.from(document.querySelectorAll('figure.plot img')).map(i => \
+         [i.getAttribute('src').split('/').pop(), i.naturalWidth, i.naturalHeight])",
+        json!([]),
+    );
+    // Every plot on the page loaded with a size; the force fields and latents among them.
+    for p in plots.as_array().unwrap() {
+        assert!(
+            p[1].as_i64().unwrap() > 0 && p[2].as_i64().unwrap() > 0,
+            "{p} did not load"
+        );
+    }
+    for plot in ["force_fields", "latents_hip", "latents_knee"] {
+        assert!(
+            plots
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|p| p[0].as_str().unwrap().starts_with(&format!("{plot}."))),
+            "no {plot} in {plots}"
+        );
+    }
+    // A loss chart for each fold that recorded a training loss (all dyads, with identity, PT1..).
+    let losses = server
+        .get(&format!(
+            "/api/v1/runs/{run}/metrics?key=st_train_loss&limit=1000"
+        ))
+        .json();
+    let folds: std::collections::BTreeSet<&str> = losses["metrics"]
+        .as_array()
+        .unwrap_or_else(|| panic!("{losses}"))
+        .iter()
+        .map(|m| m["labels"]["fold"].as_str().unwrap())
+        .collect();
+    assert!(folds.len() >= 9, "{folds:?}");
+    let charts = b.eval("return document.querySelectorAll('svg.chart').length", json!([]));
+    assert_eq!(charts, json!(folds.len()), "a loss chart for each of {folds:?}");
+    b.eval(
+        "document.getElementById('plots').scrollIntoView(); return true",
+        json!([]),
+    );
+    b.screenshot(&shots().join("run-plots.png"));
+
+    b.open(&format!("{url}/models/st"));
+    let robot = || {
+        b.eval(
+            "const a = document.querySelector('li[data-alias=\"robot\"]'); return a && a.dataset.version",
+            json!([]),
+        )
+    };
+    assert_eq!(robot(), json!("1"));
+    let choose_v2 = "document.getElementById('promote-version').value = '2'; \
+                     document.getElementById('promote').requestSubmit(); return true";
+    b.eval(choose_v2, json!([]));
+    b.wait_until(
+        "return document.querySelector('#promote .form-error').textContent !== ''",
+        Duration::from_secs(10),
+    );
+    let refused = b.eval(
+        "return document.querySelector('#promote .form-error').textContent",
+        json!([]),
+    );
+    assert!(
+        refused.as_str().unwrap().contains("Authorization: Bearer"),
+        "{refused}"
+    );
+    assert_eq!(server.get("/api/v1/models/st/aliases/robot").json()["version"], 1);
+    b.screenshot(&shots().join("models-refused.png"));
+
+    b.eval("document.getElementById('token').focus(); return true", json!([]));
+    b.keys(&format!("{TOKEN}\u{E007}"));
+    b.eval(choose_v2, json!([]));
+    b.wait_until(
+        "const a = document.querySelector('li[data-alias=\"robot\"]'); return !!a && a.dataset.version === '2'",
+        Duration::from_secs(60),
+    );
+    let log = server.get("/api/v1/models/st/deployments").json();
+    let last = log["deployments"].as_array().unwrap().last().unwrap().clone();
+    assert_eq!(
+        (last["from_version"].as_i64(), last["to_version"].as_i64()),
+        (Some(1), Some(2)),
+        "{log}"
+    );
+    let shown = b.eval(
+        "const r = document.querySelector('.deployments tbody tr'); return [r.dataset.deployment, \
+         ...Array.from(r.cells).slice(1).map(c => c.textContent.trim())]",
+        json!([]),
+    );
+    assert_eq!(
+        shown,
+        json!([last["id"].to_string(), "robot", "1", "2", "DYAD_API_TOKEN"])
+    );
+    b.screenshot(&shots().join("models.png"));
+    b.open(&format!("{url}/models"));
+    b.screenshot(&shots().join("models-list.png"));
 }
 
 /// The downloaded tarball, untarred into an empty folder, checks itself with its own start

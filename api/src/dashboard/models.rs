@@ -100,8 +100,8 @@ pub(crate) async fn model(
             }
         }
         (versions(&name, &m, &aliases))
-        (set_alias_form(&name, &m))
         (deployments(&log))
+        (set_alias_form(&name, &m))
         (register_form(Some(&name)))
     };
     Ok(Html(
