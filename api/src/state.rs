@@ -107,14 +107,18 @@ pub struct AppState {
     config: Arc<ApiConfig>,
     /// One permit per store connection (see [`AppState::db`]).
     db_calls: Arc<tokio::sync::Semaphore>,
+    /// The dashboard's drawing of finished runs' loss curves (HTML), as many as the table cache.
+    pub(crate) loss_curves: Arc<crate::table_cache::FinalCache<String>>,
 }
 
 impl AppState {
     pub fn new(config: ApiConfig) -> AppState {
         let db_calls = Arc::new(tokio::sync::Semaphore::new(config.store.connections()));
+        let loss_curves = Arc::new(crate::table_cache::FinalCache::new(config.table_cache.capacity()));
         AppState {
             config: Arc::new(config),
             db_calls,
+            loss_curves,
         }
     }
 }

@@ -17,12 +17,44 @@ use std::sync::Arc;
 /// The table of a run (404 when the run does not exist or has no fold results); tables of
 /// finished runs come from the cache after their first read.
 pub async fn table_of(s: &AppState, id: i64) -> Result<Arc<StTable>, ApiError> {
-    if let Some(t) = s.table_cache.get(id) {
-        return Ok(t);
+    let mut one = tables_of(s, &[id]).await?;
+    one.pop().unwrap_or_else(|| Err(crate::runs::not_found(id)))
+}
+
+/// The tables of runs `ids`, in order, each as [`table_of`] answers it; the ones not in the
+/// cache read in one store call (a dashboard page of 50 runs is one hand-off, not 50).
+pub async fn tables_of(s: &AppState, ids: &[i64]) -> Result<Vec<Result<Arc<StTable>, ApiError>>, ApiError> {
+    let mut out: Vec<Option<Result<Arc<StTable>, ApiError>>> =
+        ids.iter().map(|&id| s.table_cache.get(id).map(Ok)).collect();
+    let missing: Vec<i64> = ids
+        .iter()
+        .zip(&out)
+        .filter(|(_, t)| t.is_none())
+        .map(|(&id, _)| id)
+        .collect();
+    if !missing.is_empty() {
+        let read = s
+            .db(move |c| {
+                missing
+                    .into_iter()
+                    .map(|id| Ok((id, dyad_runner::run_table(&c.store, id).map_err(ApiError::from)?)))
+                    .collect::<Result<Vec<_>, ApiError>>()
+            })
+            .await?;
+        let mut read = read.into_iter();
+        for slot in out.iter_mut().filter(|t| t.is_none()) {
+            let Some((id, t)) = read.next() else { break };
+            *slot = Some(settle(s, id, t));
+        }
     }
-    let t = s
-        .db(move |c| dyad_runner::run_table(&c.store, id).map_err(ApiError::from))
-        .await?;
+    Ok(out
+        .into_iter()
+        .map(|t| t.unwrap_or_else(|| Err(ApiError::Internal("a table was not read".into()))))
+        .collect())
+}
+
+/// A run's table as read (`None`: no such run), kept when the run is finished.
+fn settle(s: &AppState, id: i64, t: Option<dyad_runner::RunTable>) -> Result<Arc<StTable>, ApiError> {
     let Some(t) = t else {
         return Err(crate::runs::not_found(id));
     };

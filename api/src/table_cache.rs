@@ -1,39 +1,50 @@
-//! The rMSE tables of finished runs, kept in memory: a run that has ended (succeeded, failed or
-//! cancelled) never gets another metric row, so its table never changes and a repeated read
-//! needs no database at all. Bounded; the oldest entry goes first.
+//! What is made from the metrics of finished runs, kept in memory: a run that has ended
+//! (succeeded, failed or cancelled) never gets another metric row, so its rMSE table (and the
+//! dashboard's drawing of its loss curves) never changes and a repeated read needs no database
+//! at all. Bounded; the oldest entry goes first.
 
 use dyad_runner::StTable;
 use std::collections::{HashMap, VecDeque};
 use std::sync::{Arc, Mutex};
 
-pub struct TableCache {
+/// Values of finished runs by run id.
+pub struct FinalCache<T> {
     capacity: usize,
-    entries: Mutex<Entries>,
+    entries: Mutex<Entries<T>>,
 }
 
-#[derive(Default)]
-struct Entries {
-    tables: HashMap<i64, Arc<StTable>>,
-    /// Runs in the order their tables came in.
+/// The rMSE tables of finished runs.
+pub type TableCache = FinalCache<StTable>;
+
+struct Entries<T> {
+    tables: HashMap<i64, Arc<T>>,
+    /// Runs in the order their values came in.
     order: VecDeque<i64>,
 }
 
-impl TableCache {
-    /// Holds up to `capacity` tables (0 turns the cache off).
-    pub fn new(capacity: usize) -> TableCache {
-        TableCache {
+impl<T> FinalCache<T> {
+    /// Holds up to `capacity` values (0 turns the cache off).
+    pub fn new(capacity: usize) -> FinalCache<T> {
+        FinalCache {
             capacity,
-            entries: Mutex::new(Entries::default()),
+            entries: Mutex::new(Entries {
+                tables: HashMap::new(),
+                order: VecDeque::new(),
+            }),
         }
     }
 
-    pub fn get(&self, run: i64) -> Option<Arc<StTable>> {
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    pub fn get(&self, run: i64) -> Option<Arc<T>> {
         let e = self.entries.lock().unwrap_or_else(|p| p.into_inner());
         e.tables.get(&run).cloned()
     }
 
-    /// Keeps the table of a run whose state is final.
-    pub fn put(&self, run: i64, table: Arc<StTable>) {
+    /// Keeps the value of a run whose state is final.
+    pub fn put(&self, run: i64, table: Arc<T>) {
         if self.capacity == 0 {
             return;
         }

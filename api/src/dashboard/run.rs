@@ -14,27 +14,50 @@ use crate::extract::run_id;
 use crate::runs::detail;
 use crate::state::AppState;
 use crate::table::table_of;
+use crate::table_cache::is_final;
 use axum::extract::{Path, State};
 use axum::response::Html;
 use dyad_runner::{baseline_label, fold_label, fold_order, StTable, TableRow};
 use dyad_store::MetricRow;
-use maud::{html, Markup};
+use maud::{html, Markup, PreEscaped};
 use serde_json::Value;
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 pub(crate) async fn page(
     State(s): State<AppState>,
     Path(id): Path<String>,
 ) -> Result<Html<String>, PageError> {
     let id = run_id(&id)?;
+    let kept = s.loss_curves.get(id);
     let (run, losses, plots) = s
         .db(move |c| {
             let run = detail(c, id)?;
-            let losses = c.store.run_metrics_with_keys(id, &[TRAIN, VALIDATION])?;
+            let losses = match kept {
+                Some(html) => Losses::Drawn(html),
+                None => {
+                    let (state, rows) = c
+                        .store
+                        .run_metrics_with_keys(id, &[TRAIN, VALIDATION])?
+                        .ok_or_else(|| crate::runs::not_found(id))?;
+                    Losses::Read { state, rows }
+                }
+            };
             let plots = plots_of(&run_artifacts(c, id)?);
-            Ok((run, losses.map(|(_, rows)| rows).unwrap_or_default(), plots))
+            Ok((run, losses, plots))
         })
         .await?;
+    // A finished run's curves are drawn once (its metrics never change again).
+    let losses = match losses {
+        Losses::Drawn(html) => html,
+        Losses::Read { state, rows } => {
+            let html = Arc::new(loss_curves(&rows).into_string());
+            if is_final(&state) {
+                s.loss_curves.put(id, html.clone());
+            }
+            html
+        }
+    };
     let table = match table_of(&s, id).await {
         Ok(t) => Ok(t),
         // Why there is none (not yet, cancelled, failed, no [lstm]) is the page's to say.
@@ -60,7 +83,7 @@ pub(crate) async fn page(
             (baselines(t))
             (row_bands(t))
         }
-        (loss_curves(&losses))
+        (PreEscaped(losses.as_str()))
         (plots_section(&plots))
         (jobs(&run))
         (provenance(&run))
@@ -246,6 +269,13 @@ fn downloads(id: i64, has_table: bool) -> Markup {
             }
         }
     }
+}
+
+/// The loss curves of a run: drawn already (a finished run's, kept), or its rows as read, with
+/// the run's state when they were.
+enum Losses {
+    Drawn(Arc<String>),
+    Read { state: String, rows: Vec<MetricRow> },
 }
 
 const TRAIN: &str = "st_train_loss";

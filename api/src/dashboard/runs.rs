@@ -7,7 +7,7 @@ use crate::error::ApiError;
 use crate::extract::{page as page_of, Query};
 use crate::runs::{listing, PAGE_SIZE, STATES};
 use crate::state::AppState;
-use crate::table::table_of;
+use crate::table::tables_of;
 use axum::extract::State;
 use axum::response::Html;
 use dyad_runner::StTable;
@@ -46,9 +46,10 @@ pub(crate) async fn page(
             Ok((rows, total, c.store.experiment_names()?))
         })
         .await?;
+    let ids: Vec<i64> = rows.iter().map(|r| r.id).collect();
     let mut tables = Vec::with_capacity(rows.len());
-    for r in &rows {
-        tables.push(match table_of(&s, r.id).await {
+    for t in tables_of(&s, &ids).await? {
+        tables.push(match t {
             Ok(t) => Some(t),
             // No fold has finished (or the run has no LSTM): its cells say so.
             Err(ApiError::NotFound { .. }) => None,
