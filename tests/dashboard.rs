@@ -401,6 +401,10 @@ fn compare_shows_the_apis_folds_wilcoxon_p_value_and_what_differs() {
         json!([]),
     );
     assert_eq!(diff, json!([["lstm.epochs", "(not set)", "3"]]));
+    b.eval(
+        "document.getElementById('per-fold').scrollIntoView(); return true",
+        json!([]),
+    );
     b.screenshot(&shots().join("compare.png"));
 
     // A run that does not exist: the message beside its field, which is marked invalid.
