@@ -269,6 +269,29 @@ fn the_dashboard_shows_the_run_and_moves_the_alias(server: &Server, run: i64) {
             "no {plot} in {plots}"
         );
     }
+    // The per-patient calibration rows, as the API's table has them.
+    let t = server.get(&format!("/api/v1/runs/{run}/table")).json();
+    let shown = b.eval(
+        "return Array.from(document.querySelectorAll('.calibrated tbody tr[data-span]')).map(tr => \
+         [tr.dataset.span, tr.dataset.method, tr.cells[2].textContent.trim()])",
+        json!([]),
+    );
+    let want: Vec<Value> = t["calibrated"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| {
+            let p = &c["loo_position"];
+            let cell = format!(
+                "{:.2} ± {:.2}",
+                p["mean"].as_f64().unwrap(),
+                p["std"].as_f64().unwrap()
+            );
+            json!([c["seconds"], c["method"], cell])
+        })
+        .collect();
+    assert!(!want.is_empty(), "the quick experiment calibrates: {t}");
+    assert_eq!(shown, json!(want));
     // A loss chart for each fold that recorded a training loss (all dyads, with identity, PT1..).
     let losses = server
         .get(&format!(

@@ -2,7 +2,7 @@
 //! the Wilcoxon signed-rank test over their leave-one-out folds — the very JSON of
 //! `GET /api/v1/compare` — and what differs between their experiment files, key by key.
 
-use super::layout::{page as layout, PageError};
+use super::layout::{page as layout, scroll_table, PageError};
 use crate::compare::{comparison, CompareQuery};
 use crate::error::ApiError;
 use crate::extract::{run_id, Query};
@@ -129,30 +129,23 @@ fn result(v: &Value) -> Markup {
     html! {
         section aria-labelledby="per-fold" {
             h2 #per-fold { "Per fold: run " (a) " and run " (b) }
-            div.scroll role="region" aria-label="Per-fold rMSE" tabindex="0" {
-                table.compare {
-                    thead {
-                        tr {
-                            th scope="col" { "Model" }
-                            th scope="col" { "Position, run " (a) " (deg)" }
-                            th scope="col" { "Position, run " (b) " (deg)" }
-                            th scope="col" { "b − a (deg)" }
-                            th scope="col" { "Velocity, run " (a) " (deg/s)" }
-                            th scope="col" { "Velocity, run " (b) " (deg/s)" }
-                            th scope="col" { "b − a (deg/s)" }
-                        }
-                    }
-                    tbody {
-                        @for f in &folds {
-                            tr data-fold=(f["fold"].as_str().unwrap_or_default()) {
-                                th scope="row" { (fold_label(f["fold"].as_str().unwrap_or_default())) }
-                                td { (num(&f["position_deg"]["a"])) } td { (num(&f["position_deg"]["b"])) } td { (signed(&f["position_deg"]["difference"])) }
-                                td { (num(&f["velocity_deg_s"]["a"])) } td { (num(&f["velocity_deg_s"]["b"])) } td { (signed(&f["velocity_deg_s"]["difference"])) }
-                            }
-                        }
+            (scroll_table("Per-fold rMSE", "compare", &[
+                "Model".to_string(),
+                format!("Position, run {a} (deg)"),
+                format!("Position, run {b} (deg)"),
+                "b − a (deg)".into(),
+                format!("Velocity, run {a} (deg/s)"),
+                format!("Velocity, run {b} (deg/s)"),
+                "b − a (deg/s)".into(),
+            ], html! {
+                @for f in &folds {
+                    tr data-fold=(f["fold"].as_str().unwrap_or_default()) {
+                        th scope="row" { (fold_label(f["fold"].as_str().unwrap_or_default())) }
+                        td { (num(&f["position_deg"]["a"])) } td { (num(&f["position_deg"]["b"])) } td { (signed(&f["position_deg"]["difference"])) }
+                        td { (num(&f["velocity_deg_s"]["a"])) } td { (num(&f["velocity_deg_s"]["b"])) } td { (signed(&f["velocity_deg_s"]["difference"])) }
                     }
                 }
-            }
+            }))
             @for (side, list) in [("a", &v["only_in_a"]), ("b", &v["only_in_b"])] {
                 @if let Some(l) = list.as_array().filter(|l| !l.is_empty()) {
                     p.count { "Only in run " (v[side]) ": " (l.iter().filter_map(Value::as_str).collect::<Vec<_>>().join(", ")) }
@@ -162,22 +155,11 @@ fn result(v: &Value) -> Markup {
         section aria-labelledby="test" {
             h2 #test { "Wilcoxon signed-rank test" }
             p.count { (v["test"]["method"].as_str().unwrap_or_default()) }
-            div.scroll role="region" aria-label="The test" tabindex="0" {
-                table.test {
-                    thead {
-                        tr {
-                            @for h in ["Quantity", "Folds", "Mean, run A", "Mean, run B", "Mean b − a", "Statistic", "p-value"] {
-                                th scope="col" { (h) }
-                            }
-                        }
-                    }
-                    tbody {
-                        @for (key, name) in [("position_deg", "Position (deg)"), ("velocity_deg_s", "Velocity (deg/s)")] {
-                            (test_row(key, name, &v["test"][key]))
-                        }
-                    }
+            (scroll_table("The test", "test", &["Quantity", "Folds", "Mean, run A", "Mean, run B", "Mean b − a", "Statistic", "p-value"], html! {
+                @for (key, name) in [("position_deg", "Position (deg)"), ("velocity_deg_s", "Velocity (deg/s)")] {
+                    (test_row(key, name, &v["test"][key]))
                 }
-            }
+            }))
         }
     }
 }
@@ -273,26 +255,15 @@ fn params(v: &Value, diff: &[Difference]) -> Markup {
             @if diff.is_empty() {
                 p.empty { "The two runs' experiment files set every key alike." }
             } @else {
-                div.scroll role="region" aria-label="Parameter differences" tabindex="0" {
-                    table.params {
-                        thead {
-                            tr {
-                                th scope="col" { "Key" }
-                                th scope="col" { "Run " (v["a"]) }
-                                th scope="col" { "Run " (v["b"]) }
-                            }
-                        }
-                        tbody {
-                            @for d in diff {
-                                tr data-key=(d.key) {
-                                    th scope="row" { code { (d.key) } }
-                                    td { code { (shown(&d.a)) } }
-                                    td { code { (shown(&d.b)) } }
-                                }
-                            }
+                (scroll_table("Parameter differences", "params", &["Key".to_string(), format!("Run {}", v["a"]), format!("Run {}", v["b"])], html! {
+                    @for d in diff {
+                        tr data-key=(d.key) {
+                            th scope="row" { code { (d.key) } }
+                            td { code { (shown(&d.a)) } }
+                            td { code { (shown(&d.b)) } }
                         }
                     }
-                }
+                }))
             }
         }
     }

@@ -92,6 +92,20 @@ pub(crate) fn write_form(
     }
 }
 
+/// A table in a region of its own that scrolls sideways (so the page never does, at any zoom),
+/// named `label` for screen readers and keyboard users (it takes focus to scroll): a header row
+/// of `headings`, then `rows`.
+pub(crate) fn scroll_table<H: AsRef<str>>(label: &str, class: &str, headings: &[H], rows: Markup) -> Markup {
+    html! {
+        div.scroll role="region" aria-label=(label) tabindex="0" {
+            table class=(class) {
+                thead { tr { @for h in headings { th scope="col" { (h.as_ref()) } } } }
+                tbody { (rows) }
+            }
+        }
+    }
+}
+
 /// An error a page met, as a page with the API's status and message (which names the
 /// parameter and the fix).
 pub(crate) struct PageError(pub ApiError);

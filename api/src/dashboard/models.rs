@@ -5,7 +5,7 @@
 //! script with the token the user typed (`assets/dashboard.js`), so a write is refused or
 //! allowed exactly as over HTTP, and its message is shown beside the form.
 
-use super::layout::{page as layout, write_form, PageError};
+use super::layout::{page as layout, scroll_table, write_form, PageError};
 use super::runs::started;
 use crate::models::{check_name, deployments_json, model_json, models_json};
 use crate::state::AppState;
@@ -28,21 +28,16 @@ pub(crate) async fn list(State(s): State<AppState>) -> Result<Html<String>, Page
         @if models.is_empty() {
             p.empty { "No model is registered yet: register a finished run's robot bundle below." }
         } @else {
-            div.scroll role="region" aria-label="Models" tabindex="0" {
-                table.models {
-                    thead { tr { @for h in ["Model", "Versions", "Latest version", "Registered (UTC)"] { th scope="col" { (h) } } } }
-                    tbody {
-                        @for m in &models {
-                            tr data-model=(text(&m["name"])) {
-                                th scope="row" { a href=(format!("/models/{}", text(&m["name"]))) { (text(&m["name"])) } }
-                                td { (text(&m["versions"])) }
-                                td { (text(&m["latest_version"])) }
-                                td { (started(&text(&m["created_at"]))) }
-                            }
-                        }
+            (scroll_table("Models", "models", &["Model", "Versions", "Latest version", "Registered (UTC)"], html! {
+                @for m in &models {
+                    tr data-model=(text(&m["name"])) {
+                        th scope="row" { a href=(format!("/models/{}", text(&m["name"]))) { (text(&m["name"])) } }
+                        td { (text(&m["versions"])) }
+                        td { (text(&m["latest_version"])) }
+                        td { (started(&text(&m["created_at"]))) }
                     }
                 }
-            }
+            }))
         }
         (register_form(None))
     };
@@ -114,41 +109,30 @@ fn versions(name: &str, m: &Value, aliases: &serde_json::Map<String, Value>) -> 
     html! {
         section aria-labelledby="versions" {
             h2 #versions { "Versions" }
-            div.scroll role="region" aria-label="Versions" tabindex="0" {
-                table.versions {
-                    thead {
-                        tr {
-                            @for h in ["Version", "Run", "Golden check", "Largest difference", "Registered by", "Registered (UTC)", "Aliases"] {
-                                th scope="col" { (h) }
+            (scroll_table("Versions", "versions", &["Version", "Run", "Golden check", "Largest difference", "Registered by", "Registered (UTC)", "Aliases"], html! {
+                @for v in &list {
+                    @let version = text(&v["version"]);
+                    @let golden = &v["golden"];
+                    tr data-version=(version) {
+                        th scope="row" { (name) " v" (version) }
+                        td { a href=(format!("/runs/{}", text(&v["run"]))) { "run " (text(&v["run"])) } }
+                        td.golden {
+                            @match golden["passed"].as_bool() {
+                                Some(true) => span.state.succeeded { "passed" },
+                                Some(false) => span.state.failed title=(text(&golden["message"])) { "failed" },
+                                None => span.state { "not checked" },
                             }
+                            @if golden["passed"] == false { " — " (text(&golden["message"])) }
                         }
-                    }
-                    tbody {
-                        @for v in &list {
-                            @let version = text(&v["version"]);
-                            @let golden = &v["golden"];
-                            tr data-version=(version) {
-                                th scope="row" { (name) " v" (version) }
-                                td { a href=(format!("/runs/{}", text(&v["run"]))) { "run " (text(&v["run"])) } }
-                                td.golden {
-                                    @match golden["passed"].as_bool() {
-                                        Some(true) => span.state.succeeded { "passed" },
-                                        Some(false) => span.state.failed title=(text(&golden["message"])) { "failed" },
-                                        None => span.state { "not checked" },
-                                    }
-                                    @if golden["passed"] == false { " — " (text(&golden["message"])) }
-                                }
-                                td { (golden["max_abs_diff"].as_f64().map_or("–".into(), |d| format!("{d:.2e}"))) }
-                                td { (text(&v["registered_by"])) }
-                                td { (started(&text(&v["created_at"]))) }
-                                td.version-aliases {
-                                    (aliases.iter().filter(|(_, n)| **n == v["version"]).map(|(a, _)| a.as_str()).collect::<Vec<_>>().join(", "))
-                                }
-                            }
+                        td { (golden["max_abs_diff"].as_f64().map_or("–".into(), |d| format!("{d:.2e}"))) }
+                        td { (text(&v["registered_by"])) }
+                        td { (started(&text(&v["created_at"]))) }
+                        td.version-aliases {
+                            (aliases.iter().filter(|(_, n)| **n == v["version"]).map(|(a, _)| a.as_str()).collect::<Vec<_>>().join(", "))
                         }
                     }
                 }
-            }
+            }))
         }
     }
 }
@@ -187,22 +171,17 @@ fn deployments(log: &[Value]) -> Markup {
             @if log.is_empty() {
                 p.empty { "No alias has been set yet." }
             } @else {
-                div.scroll role="region" aria-label="Deployments log" tabindex="0" {
-                    table.deployments {
-                        thead { tr { @for h in ["When (UTC)", "Alias", "From version", "To version", "Who"] { th scope="col" { (h) } } } }
-                        tbody {
-                            @for d in log.iter().rev() {
-                                tr data-deployment=(text(&d["id"])) {
-                                    td { (started(&text(&d["at"]))) }
-                                    td { code { (text(&d["alias"])) } }
-                                    td { (text(&d["from_version"])) }
-                                    td { (text(&d["to_version"])) }
-                                    td { (text(&d["actor"])) }
-                                }
-                            }
+                (scroll_table("Deployments log", "deployments", &["When (UTC)", "Alias", "From version", "To version", "Who"], html! {
+                    @for d in log.iter().rev() {
+                        tr data-deployment=(text(&d["id"])) {
+                            td { (started(&text(&d["at"]))) }
+                            td { code { (text(&d["alias"])) } }
+                            td { (text(&d["from_version"])) }
+                            td { (text(&d["to_version"])) }
+                            td { (text(&d["actor"])) }
                         }
                     }
-                }
+                }))
             }
         }
     }

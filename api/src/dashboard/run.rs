@@ -6,7 +6,7 @@
 //! here), the run's plots (force fields, latents, closed-loop trials) inline, and its downloads.
 
 use super::chart::{loss_chart, Series};
-use super::layout::{page as layout, PageError};
+use super::layout::{page as layout, scroll_table, PageError};
 use super::runs::{duration, pm, started};
 use crate::artifacts::{run_artifacts, RunArtifact};
 use crate::error::ApiError;
@@ -82,12 +82,13 @@ pub(crate) async fn page(
         @if let Ok(t) = &table {
             (baselines(t))
             (row_bands(t))
+            (calibration(t))
         }
         (PreEscaped(losses.as_str()))
         (plots_section(&plots))
         (jobs(&run))
         (provenance(&run))
-        (downloads(id, table.is_ok()))
+        (downloads(id, table.is_ok(), has_job_of(&run, "closedloop")))
     };
     Ok(Html(layout(&format!("Run {id}"), "Runs", content).into_string()))
 }
@@ -98,6 +99,14 @@ fn text(v: &Value) -> String {
         Value::String(s) => s.clone(),
         other => other.to_string(),
     }
+}
+
+/// Whether the run has a job of `stage` that succeeded.
+fn has_job_of(run: &Value, stage: &str) -> bool {
+    run["job_list"].as_array().is_some_and(|jobs| {
+        jobs.iter()
+            .any(|j| j["stage"] == stage && matches!(j["state"].as_str(), Some("succeeded" | "cached")))
+    })
 }
 
 fn summary(run: &Value) -> Markup {
@@ -185,37 +194,28 @@ fn jobs(run: &Value) -> Markup {
     html! {
         section aria-labelledby="jobs" {
             h2 #jobs { "Jobs" }
-            div.scroll role="region" aria-label="Jobs" tabindex="0" {
-                table.jobs {
-                    thead {
-                        tr {
-                            @for h in ["Job", "Stage", "State", "Attempts", "Time", "Cache"] { th scope="col" { (h) } }
-                        }
+            (scroll_table("Jobs", "jobs", &["Job", "Stage", "State", "Attempts", "Time", "Cache"], html! {
+                @for j in &list {
+                    tr data-job=(text(&j["name"])) {
+                        th scope="row" { (text(&j["name"])) }
+                        td { (text(&j["stage"])) }
+                        td { span class=(format!("state {}", text(&j["state"]))) { (text(&j["state"])) } }
+                        td { (text(&j["attempts"])) }
+                        td { (duration(j["seconds"].as_f64())) }
+                        td { @if j["cache_hit"] == true { "hit" } @else { "–" } }
                     }
-                    tbody {
-                        @for j in &list {
-                            tr data-job=(text(&j["name"])) {
-                                th scope="row" { (text(&j["name"])) }
-                                td { (text(&j["stage"])) }
-                                td { span class=(format!("state {}", text(&j["state"]))) { (text(&j["state"])) } }
-                                td { (text(&j["attempts"])) }
-                                td { (duration(j["seconds"].as_f64())) }
-                                td { @if j["cache_hit"] == true { "hit" } @else { "–" } }
-                            }
-                            @if let Some(tail) = j["stderr_tail"].as_str().filter(|t| !t.is_empty() && j["state"] == "failed") {
-                                tr.stderr {
-                                    td colspan="6" {
-                                        details open {
-                                            summary { "stderr of " (text(&j["name"])) " (last lines)" }
-                                            pre { (tail) }
-                                        }
-                                    }
+                    @if let Some(tail) = j["stderr_tail"].as_str().filter(|t| !t.is_empty() && j["state"] == "failed") {
+                        tr.stderr {
+                            td colspan="6" {
+                                details open {
+                                    summary { "stderr of " (text(&j["name"])) " (last lines)" }
+                                    pre { (tail) }
                                 }
                             }
                         }
                     }
                 }
-            }
+            }))
         }
     }
 }
@@ -255,7 +255,7 @@ fn provenance(run: &Value) -> Markup {
     }
 }
 
-fn downloads(id: i64, has_table: bool) -> Markup {
+fn downloads(id: i64, has_table: bool, closed_loop: bool) -> Markup {
     html! {
         section aria-labelledby="downloads" {
             h2 #downloads { "Downloads" }
@@ -263,6 +263,10 @@ fn downloads(id: i64, has_table: bool) -> Markup {
                 @if has_table {
                     li { a href=(format!("/api/v1/runs/{id}/table?format=csv")) download { "Table I as CSV" } }
                     li { a href=(format!("/api/v1/runs/{id}/table?format=md")) { "Table I as Markdown" } }
+                }
+                @if closed_loop {
+                    li { a href=(format!("/api/v1/runs/{id}/closed-loop?format=csv")) download { "The closed-loop trials as CSV" } }
+                    li { a href=(format!("/api/v1/runs/{id}/closed-loop?format=md")) { "The closed-loop trials as Markdown" } }
                 }
                 li { a href=(format!("/api/v1/runs/{id}/artifacts")) { "The run's artifacts (JSON list, each with its download link)" } }
                 li { a href=(format!("/api/v1/runs/{id}")) { "The run as JSON" } }
@@ -290,41 +294,30 @@ fn baselines(t: &StTable) -> Markup {
     html! {
         section aria-labelledby="baselines" {
             h2 #baselines { "Baselines on the same test windows" }
-            div.scroll role="region" aria-label="Baselines" tabindex="0" {
-                table.baselines {
-                    thead {
-                        tr {
-                            @for h in ["Baseline", "Model", "Position (deg)", "Velocity (deg/s)", "Position / noise floor", "Velocity / noise floor"] {
-                                th scope="col" { (h) }
-                            }
+            (scroll_table("Baselines", "baselines", &["Baseline", "Model", "Position (deg)", "Velocity (deg/s)", "Position / noise floor", "Velocity / noise floor"], html! {
+                @for b in &t.baselines {
+                    @if let Some(r) = b.rows.iter().find(|r| r.fold == "all") {
+                        tr data-baseline=(b.baseline) data-fold="all" {
+                            th scope="row" { (baseline_label(&b.baseline)) }
+                            td { "all dyads" }
+                            td { (pm(r.position_mean, r.position_std)) }
+                            td { (pm(r.velocity_mean, r.velocity_std)) }
+                            td { (ratio(r.position_floor_ratio)) }
+                            td { (ratio(r.velocity_floor_ratio)) }
                         }
                     }
-                    tbody {
-                        @for b in &t.baselines {
-                            @if let Some(r) = b.rows.iter().find(|r| r.fold == "all") {
-                                tr data-baseline=(b.baseline) data-fold="all" {
-                                    th scope="row" { (baseline_label(&b.baseline)) }
-                                    td { "all dyads" }
-                                    td { (pm(r.position_mean, r.position_std)) }
-                                    td { (pm(r.velocity_mean, r.velocity_std)) }
-                                    td { (ratio(r.position_floor_ratio)) }
-                                    td { (ratio(r.velocity_floor_ratio)) }
-                                }
-                            }
-                            @if let (Some(p), Some(v)) = (b.loo_position, b.loo_velocity) {
-                                tr data-baseline=(b.baseline) data-fold="across" {
-                                    th scope="row" { (baseline_label(&b.baseline)) }
-                                    td { "across leave-one-out folds" }
-                                    td { (pm(p.0, p.1)) }
-                                    td { (pm(v.0, v.1)) }
-                                    td { (ratio(t.noise_floor_position_deg.map(|f| p.0 / f))) }
-                                    td { (ratio(t.noise_floor_velocity_deg_s.map(|f| v.0 / f))) }
-                                }
-                            }
+                    @if let (Some(p), Some(v)) = (b.loo_position, b.loo_velocity) {
+                        tr data-baseline=(b.baseline) data-fold="across" {
+                            th scope="row" { (baseline_label(&b.baseline)) }
+                            td { "across leave-one-out folds" }
+                            td { (pm(p.0, p.1)) }
+                            td { (pm(v.0, v.1)) }
+                            td { (ratio(t.noise_floor_position_deg.map(|f| p.0 / f))) }
+                            td { (ratio(t.noise_floor_velocity_deg_s.map(|f| v.0 / f))) }
                         }
                     }
                 }
-            }
+            }))
         }
     }
 }
@@ -385,6 +378,92 @@ fn row_bands(t: &StTable) -> Markup {
                     }
                 }
             }
+        }
+    }
+}
+
+/// The per-patient rows of `dyad table`: the held-out patients calibrated on their first seconds
+/// (each span and method, and the baselines on the same test windows: mean ± std across the
+/// folds and each fold's position), then the known patients (the all-dyads model with each
+/// correction).
+fn calibration(t: &StTable) -> Markup {
+    let Some(first) = t.calibrated.first() else {
+        return known_patients(t);
+    };
+    let folds: Vec<&str> = first.rows.iter().map(|r| r.fold.as_str()).collect();
+    let mut headings: Vec<String> = [
+        "Span",
+        "Method",
+        "Position (deg)",
+        "Velocity (deg/s)",
+        "Position / noise floor",
+    ]
+    .map(String::from)
+    .into();
+    headings.extend(folds.iter().map(|f| format!("{f}, position")));
+    let pmo = |m: Option<(f64, f64)>| m.map_or("–".to_string(), |(m, s)| pm(m, s));
+    let per_fold = |rows: &[TableRow]| -> Vec<String> {
+        folds
+            .iter()
+            .map(|f| {
+                rows.iter()
+                    .find(|r| r.fold == *f)
+                    .map_or("–".into(), |r| format!("{:.2}", r.position_mean))
+            })
+            .collect()
+    };
+    let floor = |p: Option<(f64, f64)>| ratio(p.zip(t.noise_floor_position_deg).map(|(p, f)| p.0 / f));
+    html! {
+        section aria-labelledby="calibrated" {
+            h2 #calibrated { "Calibrated to the held-out patient" }
+            p { "Each fold's model calibrated on the held-out patient's first seconds with the therapist, scored on the windows after the longest span (the same for every span; 0 s is the fold's model as trained)." }
+            (scroll_table("Calibrated to the held-out patient", "calibrated", &headings, html! {
+                @for c in &t.calibrated {
+                    tr data-span=(c.seconds) data-method=(c.method) {
+                        th scope="row" { (c.seconds) " s" }
+                        td { (c.method) }
+                        td { (pmo(c.loo_position)) }
+                        td { (pmo(c.loo_velocity)) }
+                        td { (floor(c.loo_position)) }
+                        @for x in per_fold(&c.rows) { td { (x) } }
+                    }
+                }
+                @for b in &t.calibrated_baselines {
+                    tr data-baseline=(b.baseline) {
+                        th scope="row" { "–" }
+                        td { "baseline: " (baseline_label(&b.baseline)) }
+                        td { (pmo(b.loo_position)) }
+                        td { (pmo(b.loo_velocity)) }
+                        td { (floor(b.loo_position)) }
+                        @for x in per_fold(&b.rows) { td { (x) } }
+                    }
+                }
+            }))
+        }
+        (known_patients(t))
+    }
+}
+
+fn known_patients(t: &StTable) -> Markup {
+    if t.identity.is_empty() {
+        return html! {};
+    }
+    html! {
+        section aria-labelledby="known" {
+            h2 #known { "Known patients" }
+            p { "The all-dyads model (with identity, when trained) and a calibration per patient fitted on that patient's training windows (none: without)." }
+            (scroll_table("Known patients", "known", &["Model", "Calibration", "Position (deg)", "Velocity (deg/s)", "Position / noise floor", "Velocity / noise floor"], html! {
+                @for r in &t.identity {
+                    tr data-fold=(r.row.fold) data-method=(r.method) {
+                        th scope="row" { (fold_label(&r.row.fold)) }
+                        td { (r.method) }
+                        td { (pm(r.row.position_mean, r.row.position_std)) }
+                        td { (pm(r.row.velocity_mean, r.row.velocity_std)) }
+                        td { (ratio(t.noise_floor_position_deg.map(|f| r.row.position_mean / f))) }
+                        td { (ratio(t.noise_floor_velocity_deg_s.map(|f| r.row.velocity_mean / f))) }
+                    }
+                }
+            }))
         }
     }
 }
