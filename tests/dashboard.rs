@@ -452,15 +452,7 @@ fn the_queue_form_refuses_without_the_token_says_why_beside_the_field_and_queues
     // No token yet: the API's refusal, visible, with what to do.
     overrides("lstm.epochs = 2");
     submit(b, "queue");
-    b.wait_until(
-        "return document.querySelector('#queue .form-error').textContent !== ''",
-        Duration::from_secs(10),
-    );
-    let refused = b.eval(
-        "return document.querySelector('#queue .form-error').textContent",
-        json!([]),
-    );
-    let refused = refused.as_str().unwrap();
+    let refused = b.form_error("queue");
     assert!(
         refused.contains("Authorization: Bearer") && refused.contains("type the API token"),
         "{refused}"
@@ -468,12 +460,7 @@ fn the_queue_form_refuses_without_the_token_says_why_beside_the_field_and_queues
     assert_eq!(server.get("/api/v1/runs").json()["total"], 3, "nothing queued");
 
     // The token, typed once in the header's field, is kept for the browser session.
-    b.eval("document.getElementById('token').focus(); return true", json!([]));
-    b.keys(&format!("{TOKEN}\u{E007}"));
-    b.wait_until(
-        "return !document.getElementById('token-set').hidden",
-        Duration::from_secs(5),
-    );
+    b.use_token(TOKEN);
     b.open(&format!("{url}/queue"));
     assert_eq!(
         b.eval("return !document.getElementById('token-set').hidden", json!([])),

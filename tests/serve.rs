@@ -324,23 +324,12 @@ fn the_dashboard_shows_the_run_and_moves_the_alias(server: &Server, run: i64) {
     let choose_v2 = "document.getElementById('promote-version').value = '2'; \
                      document.getElementById('promote').requestSubmit(); return true";
     b.eval(choose_v2, json!([]));
-    b.wait_until(
-        "return document.querySelector('#promote .form-error').textContent !== ''",
-        Duration::from_secs(10),
-    );
-    let refused = b.eval(
-        "return document.querySelector('#promote .form-error').textContent",
-        json!([]),
-    );
-    assert!(
-        refused.as_str().unwrap().contains("Authorization: Bearer"),
-        "{refused}"
-    );
+    let refused = b.form_error("promote");
+    assert!(refused.contains("Authorization: Bearer"), "{refused}");
     assert_eq!(server.get("/api/v1/models/st/aliases/robot").json()["version"], 1);
     b.screenshot(&shots().join("models-refused.png"));
 
-    b.eval("document.getElementById('token').focus(); return true", json!([]));
-    b.keys(&format!("{TOKEN}\u{E007}"));
+    b.use_token(TOKEN);
     b.eval(choose_v2, json!([]));
     b.wait_until(
         "const a = document.querySelector('li[data-alias=\"robot\"]'); return !!a && a.dataset.version === '2'",

@@ -140,6 +140,28 @@ impl Browser {
         }
     }
 
+    /// The message the dashboard's write form `form` shows under it, once it shows one (the
+    /// API's refusal), waiting up to 10 s.
+    pub fn form_error(&self, form: &str) -> String {
+        let script = format!("return document.querySelector('#{form} .form-error').textContent");
+        self.wait_until(&format!("{script} !== ''"), Duration::from_secs(10));
+        self.eval(&script, json!([]))
+            .as_str()
+            .unwrap_or_default()
+            .to_string()
+    }
+
+    /// Types `token` into the dashboard's token field and presses Enter, as a user does once a
+    /// browser session; waits until the page says it is in use.
+    pub fn use_token(&self, token: &str) {
+        self.eval("document.getElementById('token').focus(); return true", json!([]));
+        self.keys(&format!("{token}\u{E007}"));
+        self.wait_until(
+            "return !document.getElementById('token-set').hidden",
+            Duration::from_secs(5),
+        );
+    }
+
     /// Presses keys in the focused element (`\u{E004}` is Tab, `\u{E007}` Enter).
     pub fn keys(&self, text: &str) {
         let actions: Vec<Value> = text
