@@ -9,7 +9,7 @@
 //! holder cannot make the server read, or even probe for, folders outside them.
 
 use crate::error::ApiError;
-use dyad_runner::Experiment;
+use dyad_runner::{Experiment, OverrideError};
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -343,56 +343,27 @@ fn override_message(
                 .unwrap_or(r)
         }
     };
-    let had = file_value(text, key).map_or(String::new(), |v| format!(" (the file has {v})"));
+    let had = dyad_runner::file_value(text, key).map_or(String::new(), |v| format!(" (the file has {v})"));
     format!("overrides.\"{key}\" = {shown}: {why}{had}")
 }
 
-/// The file's own value at dotted `key`, if it has one.
-fn file_value(text: &str, key: &str) -> Option<String> {
-    let doc: toml::Table = toml::from_str(text).ok()?;
-    let mut parts = key.split('.');
-    let mut v = doc.get(parts.next()?)?;
-    for p in parts {
-        v = v.as_table()?.get(p)?;
-    }
-    Some(v.to_string())
-}
-
-/// Sets each dotted key (`sync.rate_hz`) in the file's tables, creating missing tables.
+/// Sets each dotted key (`sync.rate_hz`) in the file's tables, creating missing tables
+/// (`dyad_runner::set_keys`, which a sweep's runs use too).
 fn apply_overrides(
     text: &str,
     file: &Path,
     overrides: &BTreeMap<String, serde_json::Value>,
 ) -> Result<String, ApiError> {
-    let mut doc: toml::Table = toml::from_str(text)
-        .map_err(|e| ApiError::bad("invalid_experiment", format!("{}: {e}", file.display())))?;
-    for (key, value) in overrides {
-        let parts: Vec<&str> = key.split('.').collect();
-        if parts.iter().any(|p| p.is_empty()) {
-            return Err(ApiError::bad(
-                "invalid_override",
-                format!("overrides.{key:?}: use dotted keys of the experiment file, e.g. \"lstm.epochs\""),
-            ));
+    let values = overrides
+        .iter()
+        .map(|(key, value)| Ok((key.clone(), to_toml(key, value)?)))
+        .collect::<Result<BTreeMap<String, toml::Value>, ApiError>>()?;
+    dyad_runner::set_keys(text, &values).map_err(|e| match e {
+        OverrideError::NotToml(why) => {
+            ApiError::bad("invalid_experiment", format!("{}: {why}", file.display()))
         }
-        let (last, tables) = parts.split_last().expect("split yields one part at least");
-        let mut table = &mut doc;
-        for (i, part) in tables.iter().enumerate() {
-            let entry = table
-                .entry(part.to_string())
-                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-            table = entry.as_table_mut().ok_or_else(|| {
-                ApiError::bad(
-                    "invalid_override",
-                    format!(
-                        "overrides.{key:?}: `{}` is a value, not a table",
-                        parts[..=i].join(".")
-                    ),
-                )
-            })?;
-        }
-        table.insert(last.to_string(), to_toml(key, value)?);
-    }
-    toml::to_string(&doc).map_err(|e| ApiError::Internal(format!("writing the overridden experiment: {e}")))
+        other => ApiError::bad("invalid_override", format!("overrides.{other}")),
+    })
 }
 
 #[cfg(test)]

@@ -13,6 +13,7 @@ mod job_lock;
 mod job_slot;
 mod lease;
 mod local;
+mod overrides;
 mod plan;
 mod provenance;
 mod record;
@@ -21,6 +22,7 @@ mod run_table;
 mod slurm;
 mod slurm_exec;
 mod spec;
+mod sweep;
 mod wording;
 
 pub use dyad_table::{
@@ -31,10 +33,14 @@ pub use exec::{run_plan, JobOutcome, JobState, RunError, RunEvent, RunOptions, R
 pub use executor::{Executor, ExecutorConfig, ExecutorKind, Resources, SlurmConfig, SlurmResources};
 pub use experiment::{Dataset, Experiment, ExperimentError};
 pub use lease::{keep_lease_while, watch_cancel, Watched};
+pub use overrides::{file_value, set_keys, OverrideError};
 pub use plan::{hash_folder, plan, ContentHash, PlannedJob, Stage};
 pub use provenance::{dotted_keys, experiment_params, provenance, BuildInfo};
 pub use record::Recorder;
 pub use run_table::{missing_table, rendered_table, run_closed_loop, run_table, RunTable};
 pub use slurm::cluster_is_up as slurm_cluster_is_up;
 pub use spec::{JobSpec, Metric, Progress};
+pub use sweep::{
+    combination_text, sweep_of, Sweep, SweepError, SweepMode, SweepRun, SWEEP_MAX_RUNS, SWEEP_SEED_KEY,
+};
 pub use wording::plain as plain_wording;
