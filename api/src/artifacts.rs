@@ -87,9 +87,9 @@ impl RunArtifact {
     }
 }
 
-/// Every artifact of run `id` (which must exist), by job, with its files.
+/// Every artifact of run `id`, by job, with its files (none for a run that does not exist: the
+/// caller has checked that it does).
 pub(crate) fn run_artifacts(c: &ApiConfig, id: i64) -> Result<Vec<RunArtifact>, ApiError> {
-    existing(c, id)?;
     let mut out = Vec::new();
     for row in c.store.run_artifacts_by_job(id)? {
         let files = match folder(c, &row.hash) {
@@ -107,7 +107,12 @@ pub(crate) fn run_artifacts(c: &ApiConfig, id: i64) -> Result<Vec<RunArtifact>, 
 
 pub async fn list(State(s): State<AppState>, Path(id): Path<String>) -> Result<Json<Value>, ApiError> {
     let id = run_id(&id)?;
-    let artifacts = s.db(move |c| run_artifacts(c, id)).await?;
+    let artifacts = s
+        .db(move |c| {
+            existing(c, id)?;
+            run_artifacts(c, id)
+        })
+        .await?;
     let out: Vec<Value> = artifacts
         .iter()
         .map(|a| {

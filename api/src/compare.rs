@@ -13,17 +13,17 @@ use crate::table::table_of;
 use crate::wilcoxon::signed_rank;
 use axum::extract::State;
 use axum::Json;
-use dyad_runner::TableRow;
+use dyad_runner::{StTable, TableRow};
 use serde::Deserialize;
 use serde_json::{json, Value};
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CompareQuery {
-    pub(crate) a: Option<String>,
-    pub(crate) b: Option<String>,
-    pub(crate) a_rows: Option<String>,
-    pub(crate) b_rows: Option<String>,
+    a: Option<String>,
+    b: Option<String>,
+    a_rows: Option<String>,
+    b_rows: Option<String>,
 }
 
 /// The rows of `t` that `pick` names (see the module docs); a name the table lacks is a 400
@@ -90,12 +90,6 @@ fn why_no_test(diffs: &[f64]) -> &'static str {
 }
 
 pub async fn get(State(s): State<AppState>, Query(q): Query<CompareQuery>) -> Result<Json<Value>, ApiError> {
-    comparison(&s, q).await.map(Json)
-}
-
-/// The comparison `q` asks for, as `GET /api/v1/compare` answers it (the dashboard's compare
-/// page shows this very value).
-pub(crate) async fn comparison(s: &AppState, q: CompareQuery) -> Result<Value, ApiError> {
     let missing = |p: &str| {
         ApiError::bad(
             "invalid_query",
@@ -104,12 +98,21 @@ pub(crate) async fn comparison(s: &AppState, q: CompareQuery) -> Result<Value, A
     };
     let a = run_id(&q.a.ok_or_else(|| missing("a"))?)?;
     let b = run_id(&q.b.ok_or_else(|| missing("b"))?)?;
-    let (ta, tb) = (table_of(s, a).await?, table_of(s, b).await?);
+    let (ta, tb) = (table_of(&s, a).await?, table_of(&s, b).await?);
     let (pick_a, pick_b) = (
         q.a_rows.as_deref().unwrap_or("folds"),
         q.b_rows.as_deref().unwrap_or("folds"),
     );
-    let (rows_a, rows_b) = (rows(&ta, pick_a, "a_rows")?, rows(&tb, pick_b, "b_rows")?);
+    comparison((a, &ta, pick_a), (b, &tb, pick_b)).map(Json)
+}
+
+/// Run `a`'s rows `pick_a` of its table against run `b`'s, as `GET /api/v1/compare` answers it
+/// (the dashboard's compare page shows this very value).
+pub(crate) fn comparison(
+    (a, ta, pick_a): (i64, &StTable, &str),
+    (b, tb, pick_b): (i64, &StTable, &str),
+) -> Result<Value, ApiError> {
+    let (rows_a, rows_b) = (rows(ta, pick_a, "a_rows")?, rows(tb, pick_b, "b_rows")?);
     let (mut ra, mut rb) = (Vec::new(), Vec::new());
     let mut folds = Vec::new();
     for x in rows_a {

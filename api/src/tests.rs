@@ -776,6 +776,12 @@ fn artifacts_are_listed_served_with_their_types_and_never_escape(b: &Backend) {
             .iter()
             .find(|a| a["kind"] == "forcefield")
             .unwrap();
+        assert_eq!(
+            get(&f.app, "/api/v1/runs/99/artifacts")
+                .await
+                .error(StatusCode::NOT_FOUND),
+            "run_not_found"
+        );
         let files: Vec<&str> = plots["files"]
             .as_array()
             .unwrap()

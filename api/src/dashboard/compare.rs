@@ -3,10 +3,9 @@
 //! `GET /api/v1/compare` — and what differs between their experiment files, key by key.
 
 use super::layout::{page as layout, scroll_table, PageError};
-use crate::compare::{comparison, CompareQuery};
+use crate::compare::comparison;
 use crate::error::ApiError;
 use crate::extract::{run_id, Query};
-use crate::runs::existing;
 use crate::state::AppState;
 use crate::table::table_of;
 use axum::extract::State;
@@ -65,19 +64,13 @@ async fn compared(s: &AppState, a: &str, b: &str) -> Result<(Value, Vec<Differen
     let on = |field: &'static str| move |error: ApiError| FieldError { field, error };
     let ia = run_id(a).map_err(on("a"))?;
     let ib = run_id(b).map_err(on("b"))?;
-    table_of(s, ia).await.map_err(on("a"))?;
-    table_of(s, ib).await.map_err(on("b"))?;
-    let q = CompareQuery {
-        a: Some(a.to_string()),
-        b: Some(b.to_string()),
-        a_rows: None,
-        b_rows: None,
-    };
-    let v = comparison(s, q).await.map_err(on("a"))?;
+    let ta = table_of(s, ia).await.map_err(on("a"))?;
+    let tb = table_of(s, ib).await.map_err(on("b"))?;
+    let v = comparison((ia, &ta, "folds"), (ib, &tb, "folds")).map_err(on("a"))?;
+    // Both runs exist (each has a table): their files, as run.
     let texts = s
         .db(move |c| {
             let text = |id: i64| -> Result<String, ApiError> {
-                existing(c, id)?;
                 Ok(c.store
                     .origin(id)?
                     .map(|o| o.experiment_content)

@@ -6,21 +6,13 @@
 //! allowed exactly as over HTTP, and its message is shown beside the form.
 
 use super::layout::{page as layout, scroll_table, write_form, PageError};
-use super::runs::started;
+use super::runs::{started, text};
 use crate::models::{check_name, deployments_json, model_json, models_json};
 use crate::state::AppState;
 use axum::extract::{Path, State};
 use axum::response::Html;
 use maud::{html, Markup};
 use serde_json::Value;
-
-fn text(v: &Value) -> String {
-    match v {
-        Value::Null => "–".into(),
-        Value::String(s) => s.clone(),
-        other => other.to_string(),
-    }
-}
 
 pub(crate) async fn list(State(s): State<AppState>) -> Result<Html<String>, PageError> {
     let models = s.db(models_json).await?;

@@ -17,7 +17,8 @@ const EXPERIMENT_ERRORS: &str = "unknown_experiment invalid_experiment";
 const OVERRIDE_ERRORS: &str = "invalid_override invalid_json";
 
 pub(crate) async fn page(State(s): State<AppState>) -> Result<Html<String>, PageError> {
-    let names = s.db(|c| Ok(known_experiments(&c.experiments))).await?;
+    // A folder read, not a store call: it does not wait for a store connection.
+    let names = s.work(|c| Ok(known_experiments(&c.experiments))).await?;
     let fields = html! {
         div.field {
             label for="queue-experiment" { "Experiment file" }

@@ -7,7 +7,7 @@
 
 use super::chart::{loss_chart, Series};
 use super::layout::{page as layout, scroll_table, PageError};
-use super::runs::{duration, pm, started};
+use super::runs::{duration, pm, started, text};
 use crate::artifacts::{run_artifacts, RunArtifact};
 use crate::error::ApiError;
 use crate::extract::run_id;
@@ -32,6 +32,7 @@ pub(crate) async fn page(
     let kept = s.loss_curves.get(id);
     let (run, losses, plots) = s
         .db(move |c| {
+            // `detail` answers 404 for a run that does not exist; the reads after it need not.
             let run = detail(c, id)?;
             let losses = match kept {
                 Some(html) => Losses::Drawn(html),
@@ -93,14 +94,6 @@ pub(crate) async fn page(
     Ok(Html(layout(&format!("Run {id}"), "Runs", content).into_string()))
 }
 
-fn text(v: &Value) -> String {
-    match v {
-        Value::Null => "–".into(),
-        Value::String(s) => s.clone(),
-        other => other.to_string(),
-    }
-}
-
 /// Whether the run has a job of `stage` that succeeded.
 fn has_job_of(run: &Value, stage: &str) -> bool {
     run["job_list"].as_array().is_some_and(|jobs| {
@@ -128,6 +121,11 @@ fn summary(run: &Value) -> Markup {
 
 fn ratio(r: Option<f64>) -> String {
     r.map_or("–".into(), |r| format!("{r:.2}×"))
+}
+
+/// `value` over the simulator's noise floor (`None` on real data) as a ratio cell.
+fn over_floor(value: f64, floor: Option<f64>) -> String {
+    ratio(floor.map(|f| value / f))
 }
 
 fn table_i(t: &StTable) -> Markup {
@@ -312,8 +310,8 @@ fn baselines(t: &StTable) -> Markup {
                             td { "across leave-one-out folds" }
                             td { (pm(p.0, p.1)) }
                             td { (pm(v.0, v.1)) }
-                            td { (ratio(t.noise_floor_position_deg.map(|f| p.0 / f))) }
-                            td { (ratio(t.noise_floor_velocity_deg_s.map(|f| v.0 / f))) }
+                            td { (over_floor(p.0, t.noise_floor_position_deg)) }
+                            td { (over_floor(v.0, t.noise_floor_velocity_deg_s)) }
                         }
                     }
                 }
@@ -412,7 +410,8 @@ fn calibration(t: &StTable) -> Markup {
             })
             .collect()
     };
-    let floor = |p: Option<(f64, f64)>| ratio(p.zip(t.noise_floor_position_deg).map(|(p, f)| p.0 / f));
+    let floor =
+        |p: Option<(f64, f64)>| p.map_or("–".to_string(), |p| over_floor(p.0, t.noise_floor_position_deg));
     html! {
         section aria-labelledby="calibrated" {
             h2 #calibrated { "Calibrated to the held-out patient" }
@@ -459,8 +458,8 @@ fn known_patients(t: &StTable) -> Markup {
                         td { (r.method) }
                         td { (pm(r.row.position_mean, r.row.position_std)) }
                         td { (pm(r.row.velocity_mean, r.row.velocity_std)) }
-                        td { (ratio(t.noise_floor_position_deg.map(|f| r.row.position_mean / f))) }
-                        td { (ratio(t.noise_floor_velocity_deg_s.map(|f| r.row.velocity_mean / f))) }
+                        td { (over_floor(r.row.position_mean, t.noise_floor_position_deg)) }
+                        td { (over_floor(r.row.velocity_mean, t.noise_floor_velocity_deg_s)) }
                     }
                 }
             }))

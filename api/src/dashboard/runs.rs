@@ -158,6 +158,15 @@ fn run_row(r: &RunRow, table: Option<&StTable>) -> Markup {
     }
 }
 
+/// A JSON value of the API as a cell says it: `–` for null, a string without its quotes.
+pub(crate) fn text(v: &serde_json::Value) -> String {
+    match v {
+        serde_json::Value::Null => "–".into(),
+        serde_json::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
+}
+
 /// `m ± s` as `dyad table` writes a mean and its std.
 pub(crate) fn pm(m: f64, s: f64) -> String {
     format!("{m:.2} ± {s:.2}")
