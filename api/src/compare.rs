@@ -10,7 +10,7 @@ use crate::error::ApiError;
 use crate::extract::{run_id, Query};
 use crate::state::AppState;
 use crate::table::table_of;
-use crate::wilcoxon::signed_rank;
+use dyad_runner::signed_rank;
 use axum::extract::State;
 use axum::Json;
 use dyad_runner::{StTable, TableRow};

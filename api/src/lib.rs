@@ -29,12 +29,10 @@ mod openapi_schemas;
 mod runs;
 mod state;
 mod submit;
-mod sweep_rank;
 mod table;
 mod table_cache;
 mod tarball;
 mod tokens_config;
-mod wilcoxon;
 
 pub use child_tools::DyadBinary;
 pub use error::ApiError;
@@ -42,10 +40,8 @@ pub use mlflow_views::RunViews;
 pub use openapi::document as openapi_document;
 pub use state::{ApiConfig, AppState, BundleTools, Caller, Tokens};
 pub use submit::data_root;
-pub use sweep_rank::{holm, rank as rank_sweep, Candidate as SweepCandidate, Ranked as SweepRanked};
 pub use table_cache::TableCache;
 pub use tokens_config::tokens_from;
-pub use wilcoxon::{signed_rank, Method as WilcoxonMethod, SignedRank};
 
 use axum::extract::{DefaultBodyLimit, State};
 use axum::routing::{get, post};

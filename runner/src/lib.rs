@@ -26,8 +26,8 @@ mod sweep;
 mod wording;
 
 pub use dyad_table::{
-    baseline_label, fold_label, fold_order, st_table, BaselineTable, ClosedLoopTable, RowBand, StTable,
-    TableRow,
+    baseline_label, fold_label, fold_order, signed_rank, st_table, BaselineTable, ClosedLoopTable, RowBand,
+    SignedRank, StTable, SweepHead, SweepMetric, SweepRunInput, SweepStage, SweepTable, TableRow,
 };
 pub use exec::{run_plan, JobOutcome, JobState, RunError, RunEvent, RunOptions, RunSummary};
 pub use executor::{Executor, ExecutorConfig, ExecutorKind, Resources, SlurmConfig, SlurmResources};

@@ -85,6 +85,8 @@ pub struct RunRow {
     pub jobs_executed: i64,
     pub jobs_cached: i64,
     pub jobs_failed: i64,
+    /// The sweep it is one combination of (migration 0008).
+    pub sweep_id: Option<i64>,
 }
 
 #[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
@@ -174,8 +176,8 @@ const RUN_COLUMNS: &str =
      r.revision, r.deleted_at, {run_seconds} AS seconds, \
      (SELECT COUNT(*) FROM jobs j WHERE j.run_id = r.id AND j.state = 'succeeded') AS jobs_executed, \
      (SELECT COUNT(*) FROM jobs j WHERE j.run_id = r.id AND j.state = 'cached') AS jobs_cached, \
-     (SELECT COUNT(*) FROM jobs j WHERE j.run_id = r.id AND j.state IN ('failed', 'skipped')) AS jobs_failed \
-     FROM runs r JOIN experiments e ON e.id = r.experiment_id";
+     (SELECT COUNT(*) FROM jobs j WHERE j.run_id = r.id AND j.state IN ('failed', 'skipped')) AS jobs_failed, \
+     r.sweep_id FROM runs r JOIN experiments e ON e.id = r.experiment_id";
 
 /// The run ($1) is leased to this store's token ($2) (it may have ended since: its runner still
 /// records what it knows), or queued (no runner has it yet, so there is nobody to fence off);
@@ -210,6 +212,10 @@ macro_rules! insert_run_params {
         }
     };
 }
+
+// After the macros above, which it uses.
+mod sweeps;
+pub use sweeps::{NewSweep, SweepRow};
 
 /// A metric already recorded (same run, job, key, step and labels) is left as it is, with the
 /// time it was first recorded.

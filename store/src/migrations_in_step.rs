@@ -113,6 +113,7 @@ fn applied_sqlite_migrations_are_unchanged() {
         "fbd85770c64cb2014e9f8f1c1651e20847c5442126c21bac54fc85792a921b87173efd734a272dfd1511849ed68f54e1",
         "6ef7b1ce085646980a0a175a54b92374770cec6c1587176aa65d83f5ebe6ff0605adab1e712cfa2ef497178f1ab56116",
         "83491f00accc5a1fdc76088da538b6c7a2da701455888ec615c3a40d18cf02cbae67561d0905c62479495c6becbe2403",
+        "3d8c7d78eac13fcbec9d76dfa62c27d058c993dc064129266a2907db6ef5f579bcd9203ef64640847a3fbccb6bac1d86",
     ];
     assert_eq!(
         SQLITE_MIGRATIONS.iter().count(),

@@ -8,7 +8,13 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 
 mod closed_loop;
+mod sweep;
+mod sweep_rank;
+mod wilcoxon;
 pub use closed_loop::{closed_loop_table, ClosedLoopRow, ClosedLoopTable, CLOSED_LOOP_KEYS};
+pub use sweep::{SweepHead, SweepMetric, SweepRow, SweepRunInput, SweepStage, SweepTable};
+pub use sweep_rank::{holm, rank as rank_sweep, Candidate as SweepCandidate, Ranked as SweepRanked};
+pub use wilcoxon::{signed_rank, Method as WilcoxonMethod, SignedRank};
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TableRow {
