@@ -12,6 +12,7 @@ mod run;
 mod serve;
 mod simulate;
 mod status;
+mod sweep;
 mod sync;
 mod table;
 
@@ -49,6 +50,8 @@ enum Command {
     Status(status::Args),
     /// Print the Synthetic Therapist's rMSE table (Table I shape) of a run.
     Table(table::Args),
+    /// A sweep's combinations ranked, the best tested against each other.
+    Sweep(sweep::Args),
     /// Run one job from a spec file (started by `dyad run`).
     #[command(hide = true)]
     Job { spec: std::path::PathBuf },
@@ -85,6 +88,7 @@ fn main() -> ExitCode {
         Command::Status(args) => status::run(args),
         Command::Queue(args) => queue::queue(args),
         Command::Table(args) => table::run(args),
+        Command::Sweep(args) => sweep::show(args),
         Command::Worker(args) => queue::worker(args),
         Command::Serve(args) => serve::run(args),
         Command::Job { spec } => job::run(&spec),

@@ -3,10 +3,9 @@
 
 use crate::run::{execute, provenance, ExecArgs, StoreArgs};
 use anyhow::Context;
-use dyad_runner::{ContentHash, Experiment, Recorder};
+use dyad_runner::{work_loop, Claim, ContentHash, Doorbell, Experiment, Polling, Recorder, RunEnd, Tally};
 use dyad_store::{QueuedRun, Store, StoreError};
 use std::path::PathBuf;
-use std::sync::{Condvar, Mutex};
 use std::time::Duration;
 
 #[derive(clap::Args)]
@@ -15,6 +14,9 @@ pub struct QueueArgs {
     experiment: PathBuf,
     #[command(flatten)]
     store: StoreArgs,
+    /// Most runs the file's `[sweep]` may make; a larger sweep is refused with its count.
+    #[arg(long, default_value_t = dyad_runner::SWEEP_MAX_RUNS)]
+    max_sweep_runs: usize,
 }
 
 #[derive(clap::Args)]
@@ -32,6 +34,13 @@ pub struct WorkerArgs {
 }
 
 pub fn queue(args: QueueArgs) -> anyhow::Result<()> {
+    if let Some((content, sweep)) = dyad_runner::sweep_in(&args.experiment, args.max_sweep_runs)? {
+        let store = Store::open_at(&args.store.db)?;
+        let (id, runs) = crate::sweep::queue(&store, &args.experiment, &content, &sweep)?;
+        let db = args.store.db.display();
+        println!("queued sweep {id} of {}: {runs}; `dyad worker --db {db}` runs them, `dyad sweep {id} --db {db}` ranks them", sweep.name);
+        return Ok(());
+    }
     let experiment = Experiment::load(&args.experiment)?;
     let content = std::fs::read_to_string(&args.experiment)
         .with_context(|| format!("reading {}", args.experiment.display()))?;
@@ -47,31 +56,14 @@ pub fn queue(args: QueueArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The experiment of a claimed run, parsed again from its stored content (relative raw paths
-/// resolve against the file it was queued from).
-fn experiment_of(q: &QueuedRun) -> anyhow::Result<Experiment> {
-    let p: serde_json::Value = serde_json::from_str(&q.provenance).context("run provenance is not JSON")?;
-    let file = PathBuf::from(p["experiment_file"].as_str().unwrap_or("queued.toml"));
-    Ok(Experiment::parse(&file, &q.content)?)
-}
-
-/// How a claimed run ended.
-enum End {
-    Succeeded,
-    Failed,
-    Cancelled,
-    /// Another runner took it over (this worker's lease on it expired): it is theirs now.
-    TakenOver,
-}
-
 /// Whether `e` says this worker lost its lease on the run (the store refused a write).
 fn lease_lost(e: &anyhow::Error) -> bool {
     e.chain()
         .any(|c| matches!(c.downcast_ref::<StoreError>(), Some(StoreError::LeaseLost { .. })))
 }
 
-fn work_on(store: &Store, q: &QueuedRun, resumed: bool, opts: &WorkerOptions) -> anyhow::Result<End> {
-    let experiment = match experiment_of(q) {
+fn work_on(store: &Store, q: &QueuedRun, resumed: bool, opts: &WorkerOptions) -> anyhow::Result<RunEnd> {
+    let experiment = match dyad_runner::queued_experiment(q) {
         Ok(e) => e,
         Err(e) => {
             store.finish_run(q.id, "failed")?;
@@ -79,7 +71,7 @@ fn work_on(store: &Store, q: &QueuedRun, resumed: bool, opts: &WorkerOptions) ->
                 "run {}: its experiment no longer validates, marked failed: {e:#}",
                 q.id
             );
-            return Ok(End::Failed);
+            return Ok(RunEnd::Failed);
         }
     };
     // Planning hashes the raw data, which can take longer than the lease: keep it meanwhile.
@@ -88,16 +80,20 @@ fn work_on(store: &Store, q: &QueuedRun, resumed: bool, opts: &WorkerOptions) ->
         let recorder = Recorder::attach(store, q.id, resumed, &plan)?;
         Ok((plan, recorder))
     }) else {
-        return Ok(End::TakenOver);
+        eprintln!(
+            "run {}: another runner took it over while it was being planned",
+            q.id
+        );
+        return Ok(RunEnd::TakenOver);
     };
     let (plan, recorder) = planned?;
     let summary = execute(store, &recorder, &experiment, &plan, &opts.exec, &opts.store)?;
     Ok(if summary.cancelled {
-        End::Cancelled
+        RunEnd::Cancelled
     } else if summary.succeeded() {
-        End::Succeeded
+        RunEnd::Succeeded
     } else {
-        End::Failed
+        RunEnd::Failed
     })
 }
 
@@ -111,75 +107,43 @@ pub struct WorkerOptions {
     pub exit_when_empty: bool,
 }
 
-/// Rung when a run is queued in this process (by the HTTP API), so idle workers take it at
-/// once instead of at their next poll. The generation count means a ring between a worker's
-/// look at the queue and its wait is not lost.
-#[derive(Default)]
-pub struct Doorbell {
-    generation: Mutex<u64>,
-    rung: Condvar,
-}
-
-impl Doorbell {
-    pub fn ring(&self) {
-        *self.generation.lock().unwrap_or_else(|e| e.into_inner()) += 1;
-        self.rung.notify_all();
-    }
-
-    fn generation(&self) -> u64 {
-        *self.generation.lock().unwrap_or_else(|e| e.into_inner())
-    }
-
-    fn wait(&self, since: u64, timeout: Duration) {
-        let g = self.generation.lock().unwrap_or_else(|e| e.into_inner());
-        let _ = self.rung.wait_timeout_while(g, timeout, |g| *g == since);
-    }
-}
-
-#[derive(Default)]
-pub struct Tally {
-    pub succeeded: usize,
-    pub failed: usize,
-    pub cancelled: usize,
-    /// Runs this worker lost to another runner (it was stopped or cut off past the lease).
-    pub taken_over: usize,
-}
-
 /// Takes runs (orphaned ones first, then the queue in order) and runs them; returns when the
 /// queue is empty if `exit_when_empty`, else never, unless the store fails. A run whose lease
 /// this worker lost is left to the runner that took it over, and the worker goes on. A run
 /// whose execution errors keeps its lease no longer: after [`dyad_store::LEASE_INTERVALS_TO_EXPIRY`]
 /// intervals any worker (of this process too, as the one that restarts) takes it over.
 pub fn work(store: &Store, opts: &WorkerOptions, bell: &Doorbell) -> anyhow::Result<Tally> {
-    let mut tally = Tally::default();
-    loop {
-        let since = bell.generation();
-        let next = match store.claim_orphaned_run()? {
+    work_from(store, opts, bell, &|| {
+        Ok(match store.claim_orphaned_run()? {
             Some(q) => Some((q, true)),
             None => store.claim_queued_run()?.map(|q| (q, false)),
-        };
-        match next {
-            Some((q, resumed)) => match work_on(store, &q, resumed, opts) {
-                Ok(End::Succeeded) => tally.succeeded += 1,
-                Ok(End::Failed) => tally.failed += 1,
-                Ok(End::Cancelled) => tally.cancelled += 1,
-                Ok(End::TakenOver) => {
-                    eprintln!(
-                        "run {}: another runner took it over while it was being planned",
-                        q.id
-                    );
-                    tally.taken_over += 1
-                }
-                Err(e) if lease_lost(&e) => {
-                    eprintln!("{e:#}");
-                    tally.taken_over += 1
-                }
-                Err(e) => return Err(e),
-            },
-            None if opts.exit_when_empty => return Ok(tally),
-            None => bell.wait(since, opts.poll),
-        }
-    }
+        })
+    })
+}
+
+/// Runs the sweep's queued runs in order, as [`work`] runs the queue, until none is left.
+pub fn work_sweep(store: &Store, sweep: i64, opts: &WorkerOptions) -> anyhow::Result<Tally> {
+    let next = || Ok(store.claim_queued_run_of_sweep(sweep)?.map(|q| (q, false)));
+    work_from(store, opts, &Doorbell::default(), &next)
+}
+
+fn work_from(store: &Store, opts: &WorkerOptions, bell: &Doorbell, claim: &Claim) -> anyhow::Result<Tally> {
+    let polling = Polling {
+        bell,
+        poll: opts.poll,
+        exit_when_empty: opts.exit_when_empty,
+    };
+    work_loop(
+        &polling,
+        claim,
+        &mut |q, resumed| match work_on(store, q, resumed, opts) {
+            Err(e) if lease_lost(&e) => {
+                eprintln!("{e:#}");
+                Ok(RunEnd::TakenOver)
+            }
+            end => end,
+        },
+    )
 }
 
 pub fn poll_duration(poll_s: f64) -> anyhow::Result<Duration> {
@@ -200,20 +164,7 @@ pub fn worker(args: WorkerArgs) -> anyhow::Result<()> {
     let store = Store::open_at(&opts.store.db)?;
     eprintln!("worker {} on {}", std::process::id(), opts.store.db.display());
     let t = work(&store, &opts, &Doorbell::default())?;
-    let also = |n: usize, what: &str| {
-        if n > 0 {
-            format!(", {n} {what}")
-        } else {
-            String::new()
-        }
-    };
-    println!(
-        "queue empty: {} runs succeeded, {} failed{}{}",
-        t.succeeded,
-        t.failed,
-        also(t.cancelled, "cancelled"),
-        also(t.taken_over, "taken over by another runner")
-    );
+    println!("queue empty: {t}");
     anyhow::ensure!(
         t.failed == 0,
         "{} queued runs failed (dyad status shows their jobs)",

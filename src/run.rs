@@ -8,8 +8,6 @@ use dyad_runner::{
 };
 use dyad_store::{DbLocation, Provenance, Store};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 /// Where runs are recorded and artifacts kept, shared by `run`, `queue` and `worker`.
 #[derive(clap::Args, Clone)]
@@ -48,20 +46,10 @@ pub struct ExecArgs {
 impl ExecArgs {
     /// The experiment's executor with this command line's overrides.
     pub fn executor(&self, experiment: &Experiment) -> anyhow::Result<Executor> {
-        let mut config = experiment.executor.clone();
-        if let Some(kind) = self.executor {
-            config.kind = kind;
-        }
-        if let Some(p) = &self.partition {
-            config.slurm.partition = Some(p.clone());
-        }
-        if let Some(t) = self.array_throttle {
-            config.slurm.array_throttle = Some(t);
-        }
-        if let Some((key, value, fix)) = config.slurm.invalid() {
-            anyhow::bail!("{key} = {value}: {fix}");
-        }
-        Ok(config.executor())
+        let e = experiment
+            .executor
+            .overridden(self.executor, self.partition.as_deref(), self.array_throttle);
+        e.map_err(anyhow::Error::msg)
     }
 }
 
@@ -73,6 +61,9 @@ pub struct Args {
     exec: ExecArgs,
     #[command(flatten)]
     store: StoreArgs,
+    /// Most runs the file's `[sweep]` may make; a larger sweep is refused with its count.
+    #[arg(long, default_value_t = dyad_runner::SWEEP_MAX_RUNS)]
+    max_sweep_runs: usize,
 }
 
 pub fn build_info() -> BuildInfo {
@@ -108,18 +99,14 @@ pub fn execute(
         Executor::Slurm(_) => ", on Slurm".to_string(),
     };
     let experiment = experiment.name.as_str();
-    let cancel = Arc::new(AtomicBool::new(false));
     let opts = RunOptions {
         executor,
-        cancel: Some(cancel.clone()),
+        cancel: None,
         jobs: exec.jobs,
         artifacts: store_args.artifacts.clone(),
         exe: std::env::current_exe().context("locating the dyad binary for job processes")?,
         memory_limit_mb: exec.job_memory_mb,
-        threads_per_job: std::thread::available_parallelism()
-            .map_or(1, |n| n.get())
-            .div_ceil(exec.jobs)
-            .max(1),
+        threads_per_job: RunOptions::threads_for(exec.jobs),
     };
     println!(
         "run {} of {}: {} jobs{where_}{}, artifacts in {}, database {}",
@@ -142,14 +129,7 @@ pub fn execute(
         }
         view.event(&e);
     };
-    let done = AtomicBool::new(false);
-    let planned = std::thread::scope(|scope| {
-        scope.spawn(|| dyad_runner::watch_cancel(store, recorder.run, &cancel, &done));
-        let summary = dyad_runner::run_plan(plan, &opts, &mut on_event);
-        done.store(true, Ordering::SeqCst);
-        summary
-    });
-    let summary = planned?;
+    let summary = dyad_runner::run_plan_watched(store, recorder.run, plan, opts, &mut on_event)?;
     view.finish();
     if let Some(err) = record_error {
         return Err(err).context("recording the run");
@@ -214,7 +194,7 @@ fn print_summary(store: &Store, run: i64, summary: &RunSummary) -> anyhow::Resul
     if let Some(plots) = artifact("forcefield") {
         println!("force-field plots: {}", plots.display());
     }
-    if let Some(table) = crate::table::table_of(store, run)? {
+    if let Some(table) = dyad_runner::run_table(store, run)?.and_then(|t| t.table) {
         println!("\nSynthetic Therapist rMSE (test windows; `dyad table {run}`)\n");
         print!("{}", table.markdown());
     }
@@ -227,6 +207,9 @@ fn print_summary(store: &Store, run: i64, summary: &RunSummary) -> anyhow::Resul
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if let Some((content, sweep)) = dyad_runner::sweep_in(&args.experiment, args.max_sweep_runs)? {
+        return crate::sweep::run(&args.experiment, &content, &sweep, &args.exec, &args.store);
+    }
     let experiment = Experiment::load(&args.experiment)?;
     let content = std::fs::read_to_string(&args.experiment)
         .with_context(|| format!("reading {}", args.experiment.display()))?;

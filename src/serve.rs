@@ -1,10 +1,11 @@
 //! `dyad serve`: the HTTP API (dyad-api) on one address and the queue workers beside it, so a
 //! run queued over HTTP runs without another process.
 
-use crate::queue::{poll_duration, work, Doorbell, WorkerOptions};
+use crate::queue::{poll_duration, work, WorkerOptions};
 use crate::run::{build_info, ExecArgs, StoreArgs};
 use anyhow::Context;
 use dyad_api::{ApiConfig, RunViews, TableCache};
+use dyad_runner::Doorbell;
 use dyad_store::Store;
 use std::io::Write;
 use std::net::SocketAddr;

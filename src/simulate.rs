@@ -22,8 +22,8 @@ pub struct Args {
     #[arg(long, default_value_t = 7)]
     seed: u64,
     /// csv (one CORC CSV per exoskeleton per session), mcap (one ROS 2 MCAP per session) or both.
-    #[arg(long, value_enum, default_value_t = Format::Csv)]
-    format: Format,
+    #[arg(long, default_value = "csv")]
+    format: OutputFormat,
     /// shared (one therapist for every dyad, as in the paper: the same reaction delays, motor
     /// noise and joint impedance) or per-dyad (each dyad its own therapist).
     #[arg(long, default_value = "shared")]
@@ -36,25 +36,13 @@ pub struct Args {
     quiet: bool,
 }
 
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum Format {
-    Csv,
-    Mcap,
-    Both,
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let format = match args.format {
-        Format::Csv => OutputFormat::Csv,
-        Format::Mcap => OutputFormat::Mcap,
-        Format::Both => OutputFormat::Both,
-    };
     let params = SimParams {
         dyads: args.dyads,
         sessions: args.sessions,
         minutes: args.minutes,
         seed: args.seed,
-        format,
+        format: args.format,
         therapist: args.therapist,
     }
     .validate()?;

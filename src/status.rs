@@ -17,12 +17,7 @@ fn secs(s: Option<f64>) -> String {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        !args.db.is_missing_file(),
-        "no database at {}: run an experiment first (dyad run FILE.toml)",
-        args.db.display()
-    );
-    let store = Store::open_at(&args.db)?;
+    let store = Store::open_existing(&args.db)?;
     let runs = store.runs()?;
     match args.run {
         None => {

@@ -9,6 +9,17 @@ pub enum Format {
     Json,
 }
 
+impl Format {
+    /// The one of `[markdown, csv, json]` asked for, on stdout.
+    pub fn print(self, [md, csv, json]: [String; 3]) {
+        match self {
+            Format::Md => print!("{md}"),
+            Format::Csv => print!("{csv}"),
+            Format::Json => println!("{json}"),
+        }
+    }
+}
+
 #[derive(clap::Args)]
 pub struct Args {
     /// A run id, or `latest` (the newest run that has the table).
@@ -24,29 +35,16 @@ pub struct Args {
     db: DbLocation,
 }
 
-pub fn table_of(store: &Store, run: i64) -> anyhow::Result<Option<dyad_runner::StTable>> {
-    Ok(dyad_runner::run_table(store, run)?.and_then(|t| t.table))
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        !args.db.is_missing_file(),
-        "no database at {}: run an experiment first (dyad run experiments/quick.toml)",
-        args.db.display()
-    );
-    let store = Store::open_at(&args.db)?;
+    let store = Store::open_existing(&args.db)?;
     let runs = store.runs()?;
     let [what, fix, missing] = dyad_runner::missing_table(args.closed_loop);
     let rendered = |id: i64| dyad_runner::rendered_table(&store, id, args.closed_loop);
     let [md, csv, json] = if args.run == "latest" {
-        let mut found = None;
-        for r in runs.iter().rev() {
-            found = rendered(r.id)?;
-            if found.is_some() {
-                break;
-            }
-        }
-        found.ok_or_else(|| anyhow::anyhow!("no run in {} has {what}: {fix}", args.db.display()))?
+        let newest = runs.iter().rev().find_map(|r| rendered(r.id).transpose());
+        newest
+            .transpose()?
+            .ok_or_else(|| anyhow::anyhow!("no run in {} has {what}: {fix}", args.db.display()))?
     } else {
         let id: i64 = args
             .run
@@ -59,10 +57,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
         rendered(id)?.ok_or_else(|| anyhow::anyhow!("run {id} {missing}"))?
     };
-    match args.format {
-        Format::Md => print!("{md}"),
-        Format::Csv => print!("{csv}"),
-        Format::Json => println!("{json}"),
-    }
+    args.format.print([md, csv, json]);
     Ok(())
 }

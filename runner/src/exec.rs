@@ -65,6 +65,16 @@ pub struct RunOptions {
     pub executor: Executor,
 }
 
+impl RunOptions {
+    /// Threads for each of `jobs` jobs running at once: this machine's cores shared out.
+    pub fn threads_for(jobs: usize) -> usize {
+        std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .div_ceil(jobs.max(1))
+            .max(1)
+    }
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub enum JobState {
     Cached,

@@ -34,6 +34,28 @@ pub enum Executor {
 }
 
 impl ExecutorConfig {
+    /// This configuration with a command line's overrides (`--executor`, `--partition`,
+    /// `--array-throttle`), checked: `Err` names the key, its value and the fix.
+    pub fn overridden(
+        &self,
+        kind: Option<ExecutorKind>,
+        partition: Option<&str>,
+        array_throttle: Option<u32>,
+    ) -> Result<Executor, String> {
+        let mut config = self.clone();
+        config.kind = kind.unwrap_or(config.kind);
+        if let Some(p) = partition {
+            config.slurm.partition = Some(p.to_string());
+        }
+        if let Some(t) = array_throttle {
+            config.slurm.array_throttle = Some(t);
+        }
+        match config.slurm.invalid() {
+            Some((key, value, fix)) => Err(format!("{key} = {value}: {fix}")),
+            None => Ok(config.executor()),
+        }
+    }
+
     pub fn executor(&self) -> Executor {
         match self.kind {
             ExecutorKind::Local => Executor::Local,

@@ -21,6 +21,14 @@ use dyad_params::ParamError;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
+/// The experiment of a claimed run, parsed again from its stored content; relative raw paths
+/// resolve against the file it was queued from (its provenance's `experiment_file`).
+pub fn queued_experiment(q: &dyad_store::QueuedRun) -> Result<Experiment, ExperimentError> {
+    let p: serde_json::Value = serde_json::from_str(&q.provenance).unwrap_or_default();
+    let file = PathBuf::from(p["experiment_file"].as_str().unwrap_or("queued.toml"));
+    Experiment::parse(&file, &q.content)
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum ExperimentError {
     #[error("cannot read experiment file {path}: {source}")]

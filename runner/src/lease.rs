@@ -57,6 +57,26 @@ pub fn watch_cancel(store: &Store, run: i64, cancel: &AtomicBool, done: &AtomicB
     Watched::Done
 }
 
+/// Runs `plan` as run `run` of `store` with `opts`, keeping the run's lease and passing a cancel
+/// request on to its jobs meanwhile ([`watch_cancel`]); `opts.cancel` is set here.
+pub fn run_plan_watched(
+    store: &Store,
+    run: i64,
+    plan: &[crate::PlannedJob],
+    mut opts: crate::RunOptions,
+    on_event: &mut dyn FnMut(crate::RunEvent),
+) -> Result<crate::RunSummary, crate::RunError> {
+    let cancel = std::sync::Arc::new(AtomicBool::new(false));
+    opts.cancel = Some(cancel.clone());
+    let done = AtomicBool::new(false);
+    std::thread::scope(|scope| {
+        scope.spawn(|| watch_cancel(store, run, &cancel, &done));
+        let summary = crate::run_plan(plan, &opts, on_event);
+        done.store(true, Ordering::SeqCst);
+        summary
+    })
+}
+
 /// Runs `work` while keeping `run`'s lease (a worker plans the run it claimed before the
 /// watcher of its execution starts: planning hashes the raw data, which can outlast a lease).
 /// `None` when the lease was lost meanwhile: the caller must drop the run.

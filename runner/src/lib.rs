@@ -6,6 +6,7 @@ mod artifacts;
 mod backend;
 mod child;
 mod completion;
+mod doorbell;
 mod exec;
 mod executor;
 mod experiment;
@@ -23,16 +24,20 @@ mod slurm;
 mod slurm_exec;
 mod spec;
 mod sweep;
+mod sweep_queue;
+mod sweep_table;
 mod wording;
+mod worker;
 
+pub use doorbell::Doorbell;
 pub use dyad_table::{
     baseline_label, fold_label, fold_order, signed_rank, st_table, BaselineTable, ClosedLoopTable, RowBand,
     SignedRank, StTable, SweepHead, SweepMetric, SweepRunInput, SweepStage, SweepTable, TableRow,
 };
 pub use exec::{run_plan, JobOutcome, JobState, RunError, RunEvent, RunOptions, RunSummary};
 pub use executor::{Executor, ExecutorConfig, ExecutorKind, Resources, SlurmConfig, SlurmResources};
-pub use experiment::{Dataset, Experiment, ExperimentError};
-pub use lease::{keep_lease_while, watch_cancel, Watched};
+pub use experiment::{queued_experiment, Dataset, Experiment, ExperimentError};
+pub use lease::{keep_lease_while, run_plan_watched, watch_cancel, Watched};
 pub use overrides::{file_value, set_keys, OverrideError};
 pub use plan::{hash_folder, plan, ContentHash, PlannedJob, Stage};
 pub use provenance::{dotted_keys, experiment_params, provenance, BuildInfo};
@@ -41,6 +46,10 @@ pub use run_table::{missing_table, rendered_table, run_closed_loop, run_table, R
 pub use slurm::cluster_is_up as slurm_cluster_is_up;
 pub use spec::{JobSpec, Metric, Progress};
 pub use sweep::{
-    combination_text, sweep_of, Sweep, SweepError, SweepMode, SweepRun, SWEEP_MAX_RUNS, SWEEP_SEED_KEY,
+    combination_text, sweep_in, sweep_of, Sweep, SweepError, SweepMode, SweepRun, SWEEP_MAX_RUNS,
+    SWEEP_SEED_KEY,
 };
+pub use sweep_queue::queue_sweep;
+pub use sweep_table::sweep_table;
 pub use wording::plain as plain_wording;
+pub use worker::{work_loop, Claim, Polling, RunEnd, Tally};

@@ -62,6 +62,16 @@ pub enum SweepMode {
     Zip,
 }
 
+impl SweepMode {
+    /// `grid` or `zip`, as the file writes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            SweepMode::Grid => "grid",
+            SweepMode::Zip => "zip",
+        }
+    }
+}
+
 /// One run of a sweep: its swept values (key → value, as TOML writes it), the file it runs
 /// (without `[sweep]`) and that file validated.
 #[derive(Clone, Debug)]
@@ -75,10 +85,24 @@ pub struct SweepRun {
 /// a file without `[sweep]`.
 #[derive(Clone, Debug)]
 pub struct Sweep {
+    /// The experiment's name (every run has it).
+    pub name: String,
     pub mode: SweepMode,
     /// The swept keys and their values, `lstm.seed` last when the sweep repeats.
     pub keys: Vec<(String, Vec<toml::Value>)>,
     pub runs: Vec<SweepRun>,
+}
+
+/// The experiment file at `path` and its sweep, if it has `[sweep]`; `None` as well for a file
+/// that cannot be read or is not TOML, whose error [`Experiment::load`] then says best.
+pub fn sweep_in(path: &Path, max_runs: usize) -> Result<Option<(String, Sweep)>, SweepError> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(None);
+    };
+    if text.parse::<toml::Table>().is_err() {
+        return Ok(None);
+    }
+    Ok(sweep_of(path, &text, max_runs)?.map(|s| (text, s)))
 }
 
 /// The sweep of the experiment file `text` (read from `path`), at most `max_runs` runs.
@@ -160,7 +184,13 @@ pub fn sweep_of(path: &Path, text: &str, max_runs: usize) -> Result<Option<Sweep
             })
         })
         .collect::<Result<Vec<_>, SweepError>>()?;
-    Ok(Some(Sweep { mode, keys, runs }))
+    let name = runs[0].experiment.name.clone();
+    Ok(Some(Sweep {
+        name,
+        mode,
+        keys,
+        runs,
+    }))
 }
 
 fn mode_of(

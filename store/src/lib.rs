@@ -53,6 +53,9 @@ pub enum StoreError {
          stopped or cut off from the database); it stops and writes nothing more to the run"
     )]
     LeaseLost { location: DbLocation, run: i64 },
+    /// A command that only reads found no SQLite file where it was told to look.
+    #[error("no database at {location}: run an experiment first (dyad run experiments/quick.toml), or point --db at one")]
+    Missing { location: DbLocation },
 }
 
 pub struct Store {
@@ -276,6 +279,17 @@ impl Store {
     }
 
     /// Where this store lives.
+    /// Like [`Store::open_at`], for commands that only read: a SQLite file that is not there is
+    /// [`StoreError::Missing`] rather than a new empty database.
+    pub fn open_existing(location: &DbLocation) -> Result<Store, StoreError> {
+        if location.is_missing_file() {
+            return Err(StoreError::Missing {
+                location: location.clone(),
+            });
+        }
+        Store::open_at(location)
+    }
+
     pub fn location(&self) -> &DbLocation {
         &self.location
     }

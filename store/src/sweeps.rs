@@ -105,7 +105,9 @@ impl Store {
     /// The sweep's runs in the order they were queued.
     pub fn sweep_runs(&self, sweep: i64) -> Result<Vec<RunRow>, StoreError> {
         let sql = self
-            .sql(&format!("SELECT {RUN_COLUMNS} WHERE r.sweep_id = $1 ORDER BY r.id"))
+            .sql(&format!(
+                "SELECT {RUN_COLUMNS} WHERE r.sweep_id = $1 ORDER BY r.id"
+            ))
             .into_owned();
         on_pool!(self, |pool| sqlx::query_as::<_, RunRow>(&sql)
             .bind(sweep)
@@ -160,8 +162,12 @@ mod tests {
     #[test]
     fn a_sweep_queues_its_runs_together_and_cancels_them_together() {
         each_backend(|s| {
-            let a = s.experiment("quick", "name = \"quick\"\n[lstm]\nepochs = 1", "a").unwrap();
-            let b = s.experiment("quick", "name = \"quick\"\n[lstm]\nepochs = 2", "b").unwrap();
+            let a = s
+                .experiment("quick", "name = \"quick\"\n[lstm]\nepochs = 1", "a")
+                .unwrap();
+            let b = s
+                .experiment("quick", "name = \"quick\"\n[lstm]\nepochs = 2", "b")
+                .unwrap();
             let keys = vec!["lstm.epochs".to_string()];
             let new = NewSweep {
                 name: "quick",
@@ -198,8 +204,15 @@ mod tests {
                     (runs[2], CancelOutcome::Cancelled)
                 ]
             );
-            assert!(s.claim_queued_run_of_sweep(id).unwrap().is_none(), "nothing left queued");
-            assert_eq!(s.claim_queued_run().unwrap().unwrap().id, other, "other runs are not the sweep's");
+            assert!(
+                s.claim_queued_run_of_sweep(id).unwrap().is_none(),
+                "nothing left queued"
+            );
+            assert_eq!(
+                s.claim_queued_run().unwrap().unwrap().id,
+                other,
+                "other runs are not the sweep's"
+            );
             assert_eq!(s.cancel_sweep(id + 1).unwrap(), None);
             assert!(s.sweep(id + 1).unwrap().is_none());
         });

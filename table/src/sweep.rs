@@ -20,16 +20,20 @@ pub enum SweepMetric {
     Velocity,
 }
 
-impl SweepMetric {
+impl std::str::FromStr for SweepMetric {
+    type Err = String;
+
     /// `position` or `velocity`, as a query or a command line names it.
-    pub fn parse(s: &str) -> Option<SweepMetric> {
+    fn from_str(s: &str) -> Result<SweepMetric, String> {
         match s {
-            "position" => Some(SweepMetric::Position),
-            "velocity" => Some(SweepMetric::Velocity),
-            _ => None,
+            "position" => Ok(SweepMetric::Position),
+            "velocity" => Ok(SweepMetric::Velocity),
+            other => Err(format!("{other:?}: use position or velocity")),
         }
     }
+}
 
+impl SweepMetric {
     pub fn name(self) -> &'static str {
         match self {
             SweepMetric::Position => "position",
@@ -52,8 +56,9 @@ pub struct SweepRunInput {
     pub state: String,
     /// Swept key → its value in this run, as TOML writes it.
     pub values: BTreeMap<String, String>,
-    /// Wall seconds from queueing to the end; `None` while unfinished.
-    pub seconds: Option<f64>,
+    /// Seconds its executed jobs ran, added up (a cache hit costs none): what this combination
+    /// cost beyond what the sweep's other runs had computed.
+    pub job_seconds: f64,
     /// `None` while the run has no table.
     pub table: Option<StTable>,
 }
@@ -72,7 +77,7 @@ pub struct SweepRow {
     /// Mean and standard deviation over the leave-one-out folds.
     pub loo_position_deg: Option<(f64, f64)>,
     pub loo_velocity_deg_s: Option<(f64, f64)>,
-    pub seconds: Option<f64>,
+    pub job_seconds: f64,
     /// The metric on each leave-one-out fold (`PT1` → rMSE), which the test pairs.
     pub folds: Vec<(String, f64)>,
     /// This combination against the best (its folds − the best's); `None` for the best and
@@ -113,7 +118,12 @@ pub struct SweepHead {
 }
 
 impl SweepTable {
-    pub fn new(head: SweepHead, metric: SweepMetric, runs: Vec<SweepRunInput>, stages: Vec<SweepStage>) -> Self {
+    pub fn new(
+        head: SweepHead,
+        metric: SweepMetric,
+        runs: Vec<SweepRunInput>,
+        stages: Vec<SweepStage>,
+    ) -> Self {
         let candidates: Vec<Candidate> = runs
             .iter()
             .map(|r| Candidate {
@@ -141,7 +151,7 @@ impl SweepTable {
                     all_velocity_deg_s: all.map(|a| a.velocity_mean),
                     loo_position_deg: run.table.as_ref().and_then(|t| t.loo_position),
                     loo_velocity_deg_s: run.table.as_ref().and_then(|t| t.loo_velocity),
-                    seconds: run.seconds,
+                    job_seconds: run.job_seconds,
                     folds: candidates[r.index].folds.clone(),
                     wilcoxon: r.test,
                     p_holm: r.p_holm,
@@ -177,8 +187,8 @@ impl SweepTable {
         for k in &self.keys {
             s += &format!(" {k} |");
         }
-        s += " state | all position (deg) | all velocity (deg/s) | LOO position (deg) | LOO velocity (deg/s) | time (s) | W | p | p (Holm) |\n|---|---|";
-        s += &"---|".repeat(self.keys.len() + 10);
+        s += " state | all position (deg) | all velocity (deg/s) | LOO position (deg) | LOO velocity (deg/s) | job time (s) | W | p | p (Holm) |\n|---|---|";
+        s += &"---|".repeat(self.keys.len() + 9);
         s += "\n";
         for r in &self.rows {
             let rank = if r.best {
@@ -197,8 +207,10 @@ impl SweepTable {
                 opt(r.all_velocity_deg_s),
                 pm(r.loo_position_deg),
                 pm(r.loo_velocity_deg_s),
-                r.seconds.map_or("–".to_string(), |t| format!("{t:.0}")),
-                r.wilcoxon.as_ref().map_or("–".to_string(), |w| format!("{}", w.statistic)),
+                format!("{:.0}", r.job_seconds),
+                r.wilcoxon
+                    .as_ref()
+                    .map_or("–".to_string(), |w| format!("{}", w.statistic)),
                 p(r.wilcoxon.as_ref().map(|w| w.p_value)),
                 p(r.p_holm),
             );
@@ -210,10 +222,14 @@ impl SweepTable {
             self.metric.unit(),
             self.comparisons,
         );
+        s += "Job time: the seconds a run's own jobs ran, added up (a cache hit costs none).\n";
         if !self.stages.is_empty() {
             s += "\n| stage | executed | cache hits | not run |\n|---|---|---|---|\n";
             for st in &self.stages {
-                s += &format!("| {} | {} | {} | {} |\n", st.stage, st.executed, st.cached, st.other);
+                s += &format!(
+                    "| {} | {} | {} | {} |\n",
+                    st.stage, st.executed, st.cached, st.other
+                );
             }
         }
         s
@@ -226,7 +242,7 @@ impl SweepTable {
             s += &format!(",{}", csv_field(k));
         }
         s += ",all_position_deg,all_velocity_deg_s,loo_position_mean_deg,loo_position_std_deg,\
-              loo_velocity_mean_deg_s,loo_velocity_std_deg_s,seconds,wilcoxon_n,wilcoxon_statistic,p_value,p_holm\n";
+              loo_velocity_mean_deg_s,loo_velocity_std_deg_s,job_seconds,wilcoxon_n,wilcoxon_statistic,p_value,p_holm\n";
         for r in &self.rows {
             s += &format!("{},{},{},{}", r.rank, r.best, r.run, r.state);
             for k in &self.keys {
@@ -240,7 +256,7 @@ impl SweepTable {
                 opt(r.loo_position_deg.map(|v| v.1)),
                 opt(r.loo_velocity_deg_s.map(|v| v.0)),
                 opt(r.loo_velocity_deg_s.map(|v| v.1)),
-                opt(r.seconds),
+                r.job_seconds.to_string(),
                 w.map_or(String::new(), |w| w.n.to_string()),
                 opt(w.map(|w| w.statistic)),
                 opt(w.map(|w| w.p_value)),
@@ -301,13 +317,18 @@ mod tests {
 
     fn run(id: i64, lr: &str, positions: &[f64]) -> SweepRunInput {
         let mut rows = vec![row("all", 1.0)];
-        rows.extend(positions.iter().enumerate().map(|(k, p)| row(&format!("PT{}", k + 1), *p)));
+        rows.extend(
+            positions
+                .iter()
+                .enumerate()
+                .map(|(k, p)| row(&format!("PT{}", k + 1), *p)),
+        );
         let mean = positions.iter().sum::<f64>() / positions.len() as f64;
         SweepRunInput {
             run: id,
             state: "succeeded".into(),
             values: BTreeMap::from([("lstm.learning_rate".to_string(), lr.to_string())]),
-            seconds: Some(60.0),
+            job_seconds: 60.0,
             table: Some(StTable {
                 rows,
                 loo_position: Some((mean, 0.1)),
@@ -344,12 +365,20 @@ mod tests {
             run(8, "0.003", &[2.0, 2.1, 2.5, 2.2, 2.4, 2.3]),
         ]);
         let order: Vec<i64> = t.rows.iter().map(|r| r.run).collect();
-        assert_eq!(order, [8, 7, 9], "the lowest mean first; a run without a table last");
+        assert_eq!(
+            order,
+            [8, 7, 9],
+            "the lowest mean first; a run without a table last"
+        );
         assert!(t.rows[0].best && t.rows[0].wilcoxon.is_none());
         let w = t.rows[1].wilcoxon.as_ref().unwrap();
         assert_eq!((w.n, w.statistic), (6, 0.0), "7 is worse on every fold");
         assert_eq!(t.comparisons, 1);
-        assert_eq!(t.rows[1].p_holm, Some(w.p_value), "one comparison: Holm changes nothing");
+        assert_eq!(
+            t.rows[1].p_holm,
+            Some(w.p_value),
+            "one comparison: Holm changes nothing"
+        );
         assert!(t.rows[2].wilcoxon.is_none() && t.rows[2].p_holm.is_none());
         let md = t.markdown();
         assert!(md.contains("| 1 best | 8 | 0.003 | succeeded |"), "{md}");
@@ -357,7 +386,10 @@ mod tests {
         let csv = t.csv();
         let lines: Vec<&str> = csv.lines().collect();
         assert_eq!(lines.len(), 4, "{csv}");
-        assert!(lines[0].starts_with("rank,best,run,state,lstm.learning_rate,all_position_deg"), "{csv}");
+        assert!(
+            lines[0].starts_with("rank,best,run,state,lstm.learning_rate,all_position_deg"),
+            "{csv}"
+        );
         assert!(lines[1].starts_with("1,true,8,succeeded,0.003,1,"), "{csv}");
         let json: serde_json::Value = serde_json::from_str(&t.json()).unwrap();
         assert_eq!(json["rows"][1]["folds"][0], serde_json::json!(["PT1", 3.0]));

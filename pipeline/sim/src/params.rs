@@ -16,6 +16,20 @@ pub enum OutputFormat {
     Both,
 }
 
+impl std::str::FromStr for OutputFormat {
+    type Err = String;
+
+    /// `csv`, `mcap` or `both`, as the command line spells them.
+    fn from_str(s: &str) -> Result<OutputFormat, String> {
+        match s {
+            "csv" => Ok(OutputFormat::Csv),
+            "mcap" => Ok(OutputFormat::Mcap),
+            "both" => Ok(OutputFormat::Both),
+            other => Err(format!("{other:?}: use csv, mcap or both")),
+        }
+    }
+}
+
 impl OutputFormat {
     pub fn csv(self) -> bool {
         matches!(self, OutputFormat::Csv | OutputFormat::Both)
