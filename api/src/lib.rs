@@ -29,6 +29,7 @@ mod openapi_schemas;
 mod runs;
 mod state;
 mod submit;
+mod sweeps;
 mod table;
 mod table_cache;
 mod tarball;
@@ -129,6 +130,9 @@ pub fn router(state: AppState) -> Router {
         .route("/api/v1/runs/{id}/closed-loop", get(table::closed_loop))
         .route("/api/v1/runs/{id}/artifacts", get(artifacts::list))
         .route("/api/v1/compare", get(compare::get))
+        .route("/api/v1/sweeps", get(sweeps::list))
+        .route("/api/v1/sweeps/{id}", get(sweeps::get))
+        .route("/api/v1/sweeps/{id}/cancel", post(sweeps::cancel))
         .route("/api/v1/artifacts/{hash}", get(artifacts::tar))
         .route("/api/v1/artifacts/{hash}/{*path}", get(artifacts::file))
         .route("/api/v1/models", get(models::list).post(models::register))

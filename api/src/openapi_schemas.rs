@@ -240,6 +240,71 @@ fn api_v1() -> Vec<(&'static str, Value)> {
                 &[],
             ),
         ),
+        ("SweepList", object(&[("sweeps", array(r("Sweep")))], &[])),
+        (
+            "Sweep",
+            object(
+                &[
+                    ("id", t("integer")),
+                    ("name", t("string")),
+                    ("mode", t("string")),
+                    ("keys", array(t("string"))),
+                    ("created_at", t("string")),
+                    ("runs", array(t("integer"))),
+                    ("states", t("object")),
+                    ("links", t("object")),
+                ],
+                &[],
+            ),
+        ),
+        (
+            "SweepTable",
+            object(
+                &[
+                    ("sweep", t("integer")),
+                    ("name", t("string")),
+                    ("mode", t("string")),
+                    ("keys", array(t("string"))),
+                    ("metric", t("string")),
+                    (
+                        "rows",
+                        array(object(
+                            &[
+                                ("rank", t("integer")),
+                                ("best", t("boolean")),
+                                ("run", t("integer")),
+                                ("state", t("string")),
+                                ("values", t("object")),
+                                ("all_position_deg", or_null("number")),
+                                ("all_velocity_deg_s", or_null("number")),
+                                ("job_seconds", t("number")),
+                                ("folds", t("array")),
+                                ("p_holm", or_null("number")),
+                            ],
+                            &[],
+                        )),
+                    ),
+                    ("comparisons", t("integer")),
+                    (
+                        "stages",
+                        array(object(
+                            &[
+                                ("stage", t("string")),
+                                ("executed", t("integer")),
+                                ("cached", t("integer")),
+                                ("other", t("integer")),
+                            ],
+                            &[],
+                        )),
+                    ),
+                ],
+                &[],
+            ),
+        ),
+        (
+            "SweepCancelled",
+            object(&[("id", t("integer")), ("runs", array(r("Cancelled")))], &[]),
+        ),
         (
             "Cancelled",
             object(

@@ -109,25 +109,26 @@ pub async fn create(
     let run = s
         .db(move |c| {
             let sub = submit::parse(&content_type, &body, &c.experiments, &submit::DataRoots::of(c))?;
+            let extra = [
+                ("submitted_by", json!(caller.0)),
+                ("submitted_via", json!("http")),
+                ("overrides", json!(sub.overrides)),
+            ];
+            if let Some(sweep) = &sub.sweep {
+                let (id, _) =
+                    dyad_runner::queue_sweep(&c.store, &sub.file, &sub.content, sweep, &c.build, &extra)?;
+                return Ok((format!("/api/v1/sweeps/{id}"), crate::sweeps::queued(c, id)?));
+            }
             let hash = ContentHash::of(sub.content.as_bytes());
             let experiment = c.store.experiment(&sub.experiment.name, &sub.content, &hash.0)?;
-            let provenance = dyad_runner::provenance(
-                &sub.file,
-                &sub.experiment,
-                &sub.content,
-                &c.build,
-                &[
-                    ("submitted_by", json!(caller.0)),
-                    ("submitted_via", json!("http")),
-                    ("overrides", json!(sub.overrides)),
-                ],
-            );
+            let provenance =
+                dyad_runner::provenance(&sub.file, &sub.experiment, &sub.content, &c.build, &extra);
             let id = c.store.queue_run(experiment, &provenance)?;
-            detail(c, id)
+            Ok((format!("/api/v1/runs/{id}"), detail(c, id)?))
         })
         .await?;
     (s.on_queued)();
-    let location = format!("/api/v1/runs/{}", run["id"]);
+    let (location, run) = run;
     Ok((StatusCode::CREATED, [(header::LOCATION, location)], Json(run)).into_response())
 }
 

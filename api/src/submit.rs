@@ -30,6 +30,8 @@ pub struct Submitted {
     /// The file it came from (named experiments), or `request body`.
     pub file: PathBuf,
     pub overrides: BTreeMap<String, serde_json::Value>,
+    /// The runs of the file's `[sweep]` (issue 25), each checked as `experiment` is.
+    pub sweep: Option<dyad_runner::Sweep>,
 }
 
 /// Where a body's experiment says it is, in error messages and relative `dataset.raw` paths
@@ -213,6 +215,20 @@ pub fn parse(
     if let Some(raw) = raw_of(&content) {
         roots.check(&file, &raw)?;
     }
+    if let Some(sweep) = sweep_of(&file, &content)? {
+        for run in &sweep.runs {
+            if let Some(raw) = raw_of(&run.text) {
+                roots.check(&file, &raw)?;
+            }
+        }
+        return Ok(Submitted {
+            experiment: sweep.runs[0].experiment.clone(),
+            content,
+            file,
+            overrides,
+            sweep: Some(sweep),
+        });
+    }
     let experiment = Experiment::parse(&file, &content).map_err(|e| {
         if overrides.is_empty() {
             ApiError::bad("invalid_experiment", e.to_string())
@@ -225,7 +241,22 @@ pub fn parse(
         content,
         file,
         overrides,
+        sweep: None,
     })
+}
+
+/// The file's sweep, refused whole (`invalid_sweep`, naming the key and the fix) when bad or
+/// over [`dyad_runner::SWEEP_MAX_RUNS`] runs; `None` without `[sweep]` (or when the text is not
+/// TOML, which the experiment's own check then says).
+fn sweep_of(file: &Path, content: &str) -> Result<Option<dyad_runner::Sweep>, ApiError> {
+    let has_sweep = content
+        .parse::<toml::Table>()
+        .is_ok_and(|t| t.contains_key("sweep"));
+    if !has_sweep {
+        return Ok(None);
+    }
+    dyad_runner::sweep_of(file, content, dyad_runner::SWEEP_MAX_RUNS)
+        .map_err(|e| ApiError::bad("invalid_sweep", e.to_string()))
 }
 
 /// The names `{"experiment": NAME}` may give: the `.toml` files of the experiments folder, sorted.

@@ -91,11 +91,11 @@ fn no_table(id: i64, state: &str) -> String {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TableQuery {
-    format: Option<String>,
+    pub format: Option<String>,
 }
 
 /// `json` (default), `csv` or `md`: the format and its content type.
-fn format_of(q: TableQuery) -> Result<(String, &'static str), ApiError> {
+pub(crate) fn format_of(q: TableQuery) -> Result<(String, &'static str), ApiError> {
     let format = q.format.unwrap_or_else(|| "json".into());
     let content_type = match format.as_str() {
         "json" => "application/json",
@@ -123,7 +123,7 @@ pub async fn get(
 }
 
 /// A table the API serves in three formats.
-trait Rendered {
+pub(crate) trait Rendered {
     fn json(&self) -> String;
     fn csv(&self) -> String;
     fn markdown(&self) -> String;
@@ -141,6 +141,18 @@ impl Rendered for StTable {
     }
 }
 
+impl Rendered for dyad_runner::SweepTable {
+    fn json(&self) -> String {
+        dyad_runner::SweepTable::json(self)
+    }
+    fn csv(&self) -> String {
+        dyad_runner::SweepTable::csv(self)
+    }
+    fn markdown(&self) -> String {
+        dyad_runner::SweepTable::markdown(self)
+    }
+}
+
 impl Rendered for dyad_runner::ClosedLoopTable {
     fn json(&self) -> String {
         dyad_runner::ClosedLoopTable::json(self)
@@ -153,7 +165,7 @@ impl Rendered for dyad_runner::ClosedLoopTable {
     }
 }
 
-fn respond(t: &dyn Rendered, format: &str, content_type: &'static str) -> Response {
+pub(crate) fn respond(t: &dyn Rendered, format: &str, content_type: &'static str) -> Response {
     let body = match format {
         "json" => t.json(),
         "csv" => t.csv(),

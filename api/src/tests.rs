@@ -1630,6 +1630,8 @@ mod campaign;
 use campaign::mutated_json_bodies_never_get_a_500_and_refusals_say_where;
 mod openapi_check;
 use openapi_check::every_answer_has_its_documented_shape_and_bounds_are_the_handlers;
+mod sweeps;
+use sweeps::a_sweep_is_queued_ranked_and_cancelled_whole;
 mod parity;
 use parity::{
     mlflow_clients_read_params_times_artifacts_and_the_registry, mlflow_details_clients_rely_on,
@@ -1678,4 +1680,5 @@ on_every_backend!(
     runs_say_where_they_came_from_and_artifacts_name_their_jobs,
     runs_are_tagged_noted_deleted_and_restored_with_the_token,
     every_answer_has_its_documented_shape_and_bounds_are_the_handlers,
+    a_sweep_is_queued_ranked_and_cancelled_whole,
 );

@@ -104,9 +104,29 @@ fn closed_loop_run(store: &Store) -> i64 {
     run
 }
 
+/// A sweep of two queued runs of the fixture's experiment.
+fn queued_sweep(store: &dyad_store::Store) -> i64 {
+    let e = store.experiment("tiny", "name = \"tiny\"", "sweep-tiny").unwrap();
+    let p = || dyad_store::Provenance {
+        git_commit: "abc".into(),
+        host: "test".into(),
+        details: "{}".into(),
+        params: vec![],
+    };
+    let keys = ["lstm.epochs".to_string()];
+    let sweep = dyad_store::NewSweep {
+        name: "tiny",
+        content: "name = \"tiny\"",
+        mode: "grid",
+        keys: &keys,
+    };
+    store.queue_sweep(&sweep, &[(e, p()), (e, p())]).unwrap().0
+}
+
 pub(super) fn every_answer_has_its_documented_shape_and_bounds_are_the_handlers(b: &Backend) {
     let f = fixture(b);
     let cl = closed_loop_run(&f.state.store);
+    let sw = queued_sweep(&f.state.store);
     block(async {
         let doc = get(&f.app, "/api/v1/openapi.json").await.json();
         let (a, b_) = (f.run_a, f.run_b);
@@ -123,6 +143,8 @@ pub(super) fn every_answer_has_its_documented_shape_and_bounds_are_the_handlers(
                 ("post", "/api/v1/runs/{id}/cancel") => (format!("/api/v1/runs/{queued}/cancel"), None),
                 ("get", "/api/v1/runs/{id}/closed-loop") => (format!("/api/v1/runs/{cl}/closed-loop"), None),
                 ("get", "/api/v1/compare") => (format!("/api/v1/compare?a={a}&b={b_}"), None),
+                ("get", "/api/v1/sweeps/{id}") => (format!("/api/v1/sweeps/{sw}"), None),
+                ("post", "/api/v1/sweeps/{id}/cancel") => (format!("/api/v1/sweeps/{sw}/cancel"), None),
                 ("post", "/api/v1/models") => (r.path.into(), body(json!({"name": "st", "run": a}))),
                 ("put", _) => (
                     r.path.replace("{name}", "st").replace("{alias}", "robot"),
