@@ -206,6 +206,9 @@ fn view(row: SearchRow, experiment_id: String, data: RunViewData) -> MlflowRun {
         ("dyad.experiment".to_string(), row.experiment.clone()),
         ("dyad.state".to_string(), row.state.clone()),
     ]);
+    if let Some(sweep) = row.sweep_id {
+        tags.insert("dyad.sweep".to_string(), sweep.to_string());
+    }
     let latest = metrics.iter().map(|(k, (v, _))| (k.clone(), *v)).collect();
     let mut run = MlflowRun {
         row,
@@ -536,15 +539,16 @@ fn order_key(r: &MlflowRun, field: &str) -> SortKey {
 }
 
 /// The tags every run has, made from its row: `runs/set-tag` refuses these keys.
-pub(crate) const BUILT_IN_TAGS: [&str; 5] = [
+pub(crate) const BUILT_IN_TAGS: [&str; 6] = [
     "mlflow.runName",
     "mlflow.user",
     "mlflow.source.git.commit",
     "dyad.experiment",
     "dyad.state",
+    "dyad.sweep",
 ];
 
-/// The SQL field of a tag: one of the five every run has, else one a lab member set.
+/// The SQL field of a tag: one of those made from the run's row, else one a lab member set.
 fn tag_field(key: &str) -> SearchField {
     match key {
         "mlflow.runName" => SearchField::RunName,
@@ -552,6 +556,7 @@ fn tag_field(key: &str) -> SearchField {
         "mlflow.source.git.commit" => SearchField::GitCommit,
         "dyad.experiment" => SearchField::Experiment,
         "dyad.state" => SearchField::State,
+        "dyad.sweep" => SearchField::Sweep,
         _ => SearchField::Tag(key.to_string()),
     }
 }

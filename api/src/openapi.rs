@@ -159,7 +159,7 @@ pub const ROUTES: &[Route] = &[
         body: None, response: Some("MlflowRuns"),
     },
     Route { method: "get", path: "/api/2.0/mlflow/runs/get", summary: "MLflow: one run with its latest metrics, params and tags; its artifact_uri is mlflow-artifacts:/runs/<id>", query: &[q("run_id", "string", "")], body: None, response: Some("MlflowRun") },
-    Route { method: "post", path: "/api/2.0/mlflow/runs/set-tag", summary: "MLflow: set a tag on a run ({\"run_id\", \"key\", \"value\"}; mlflow.note.content is its note); the five tags made from the run are refused", query: &[], body: Some("mlflow_tag"), response: Some("MlflowEmpty") },
+    Route { method: "post", path: "/api/2.0/mlflow/runs/set-tag", summary: "MLflow: set a tag on a run ({\"run_id\", \"key\", \"value\"}; mlflow.note.content is its note); the tags made from the run (mlflow.runName, mlflow.user, mlflow.source.git.commit, dyad.experiment, dyad.state, dyad.sweep) are refused", query: &[], body: Some("mlflow_tag"), response: Some("MlflowEmpty") },
     Route { method: "post", path: "/api/2.0/mlflow/runs/delete-tag", summary: "MLflow: remove a tag from a run ({\"run_id\", \"key\"})", query: &[], body: Some("mlflow_tag"), response: Some("MlflowEmpty") },
     Route { method: "post", path: "/api/2.0/mlflow/runs/delete", summary: "MLflow: delete a finished run, softly ({\"run_id\"}): it leaves the default listings and searches (run_view_type DELETED_ONLY or ALL shows it) and stays readable by id", query: &[], body: Some("mlflow_run"), response: Some("MlflowEmpty") },
     Route { method: "post", path: "/api/2.0/mlflow/runs/restore", summary: "MLflow: restore a deleted run ({\"run_id\"})", query: &[], body: Some("mlflow_run"), response: Some("MlflowEmpty") },

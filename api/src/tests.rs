@@ -1292,6 +1292,16 @@ fn mlflow_search_in_sql_answers_as_the_search_in_memory(b: &Backend) {
             store.finish_run(run, state).unwrap();
         }
     }
+    let keys = ["lstm.epochs".to_string()];
+    let sweep = dyad_store::NewSweep {
+        name: "st",
+        content: "name = \"st\"",
+        mode: "grid",
+        keys: &keys,
+    };
+    store
+        .queue_sweep(&sweep, &[(e, by("erin")), (e, by("erin"))])
+        .unwrap();
     let elsewhere = store.create_run(other, &by("bob")).unwrap();
     store.finish_run(elsewhere, "succeeded").unwrap();
     let id = store.experiment_names().unwrap()[0].id.to_string();
@@ -1324,6 +1334,9 @@ fn mlflow_search_in_sql_answers_as_the_search_in_memory(b: &Backend) {
         "tags.`mlflow.source.git.commit` = 'def'",
         "tags.nope = 'x'",
         "tags.nope != 'x'",
+        "tags.`dyad.sweep` = '1'",
+        "tags.`dyad.sweep` != '1'",
+        "tags.`dyad.sweep` LIKE '%'",
         "params.`lstm_PT1.epochs` = '5'",
         "params.`lstm_PT1.epochs` != '5'",
         "params.`lstm_PT1.epochs` LIKE '%0'",

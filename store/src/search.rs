@@ -16,7 +16,8 @@ use crate::{MetricRow, Page, RunRow, Store, StoreError};
 
 /// The values of a [`SearchRow`] in its fields' order (`r`: runs, `e`: experiments).
 const SEARCH_VALUES: &str =
-    "r.id, e.name, r.state, r.created_at, r.finished_at, r.git_commit, r.resumes, r.revision, r.deleted_at";
+    "r.id, e.name, r.state, r.created_at, r.finished_at, r.git_commit, r.resumes, r.revision, r.deleted_at, \
+     r.sweep_id";
 /// A run as the search returns it: the columns MLflow's run view is made of.
 #[derive(Clone, Debug, PartialEq, sqlx::FromRow, serde::Deserialize)]
 pub struct SearchRow {
@@ -30,6 +31,8 @@ pub struct SearchRow {
     /// Changes of its tags or deletion: a view made from an older revision is stale.
     pub revision: i64,
     pub deleted_at: Option<String>,
+    /// The sweep it is one combination of (migration 0008).
+    pub sweep_id: Option<i64>,
 }
 
 impl From<RunRow> for SearchRow {
@@ -44,6 +47,7 @@ impl From<RunRow> for SearchRow {
             resumes: r.resumes,
             revision: r.revision,
             deleted_at: r.deleted_at,
+            sweep_id: r.sweep_id,
         }
     }
 }
@@ -76,6 +80,8 @@ pub enum SearchField {
     Experiment,
     /// The run's own state (`queued`, ...).
     State,
+    /// The id of the sweep it belongs to, as text; missing for a run of no sweep.
+    Sweep,
     /// Milliseconds since the epoch of `created_at`.
     StartMs,
     /// Milliseconds since the epoch of `finished_at`; missing while the run is unfinished.
@@ -226,6 +232,7 @@ impl Store {
             SearchField::GitCommit => "r.git_commit".into(),
             SearchField::Experiment => "e.name".into(),
             SearchField::State => "r.state".into(),
+            SearchField::Sweep => "CAST(r.sweep_id AS TEXT)".into(),
             SearchField::StartMs => millis(d, "r.created_at"),
             SearchField::EndMs => millis(d, "r.finished_at"),
             SearchField::StartText => "r.created_at".into(),

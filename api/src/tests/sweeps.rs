@@ -34,10 +34,7 @@ pub(super) fn a_sweep_is_queued_ranked_and_cancelled_whole(b: &Backend) {
         ] {
             let r = post_toml(&f.app, &format!("{TINY}[windows]\n[lstm]\n[sweep]\n{spec}\n")).await;
             assert_eq!(r.error(StatusCode::BAD_REQUEST), "invalid_sweep", "{spec}");
-            let message = r.json()["message"]
-                .as_str()
-                .unwrap_or_default()
-                .to_string();
+            let message = r.json()["message"].as_str().unwrap_or_default().to_string();
             assert!(message.contains(says), "{spec}: {message}");
         }
         let total = get(&f.app, "/api/v1/runs").await.json()["total"].clone();
@@ -59,9 +56,16 @@ pub(super) fn a_sweep_is_queued_ranked_and_cancelled_whole(b: &Backend) {
         assert_eq!(f.queued.load(Ordering::SeqCst), 1, "the workers are woken once");
         let detail = get(&f.app, &format!("/api/v1/runs/{}", runs[3])).await.json();
         let p = &detail["provenance"];
-        assert_eq!(p["sweep_values"], json!({"lstm.epochs": "2", "lstm.seed": "4"}), "{detail}");
+        assert_eq!(
+            p["sweep_values"],
+            json!({"lstm.epochs": "2", "lstm.seed": "4"}),
+            "{detail}"
+        );
         let content = p["experiment_content"].as_str().unwrap();
-        assert!(content.contains("epochs = 2\nseed = 4") && !content.contains("[sweep]"), "{content}");
+        assert!(
+            content.contains("epochs = 2\nseed = 4") && !content.contains("[sweep]"),
+            "{content}"
+        );
 
         let listed = get(&f.app, "/api/v1/sweeps").await.json();
         assert_eq!(listed["sweeps"][0]["id"], json!(id));
