@@ -237,7 +237,16 @@ fn every_page_reads_at_200_percent_zoom_and_names_its_controls() {
         "the table scrolls in its region at this width"
     );
     b.screenshot(&shots().join("runs-200-percent.png"));
-    for page in ["/", "/runs/1", "/compare?a=1&b=3", "/models", "/queue"] {
+    sweep_of_the_seeded_runs(&o.tmp.path().join("db.sqlite"));
+    for page in [
+        "/",
+        "/runs/1",
+        "/compare?a=1&b=3",
+        "/models",
+        "/queue",
+        "/sweeps",
+        "/sweeps/1",
+    ] {
         b.open(&format!("{url}{page}"));
         let fits = b.eval(
             "return document.documentElement.scrollWidth <= window.innerWidth",
@@ -499,4 +508,119 @@ fn the_queue_form_refuses_without_the_token_says_why_beside_the_field_and_queues
     );
     b.open(&format!("{url}/queue"));
     b.screenshot(&shots().join("queue.png"));
+}
+
+/// The three seeded runs (2 failed, 3 running, set back to succeeded) as sweep 1, over
+/// `lstm.epochs` (1, 2, 3: the experiment rows each is given).
+fn sweep_of_the_seeded_runs(db: &Path) {
+    let db = db.to_path_buf();
+    sql(&db, "UPDATE runs SET state = 'succeeded' WHERE id IN (2, 3)");
+    sql(
+        &db,
+        "INSERT INTO sweeps (name, content, mode, keys) VALUES ('bench', 'name = \"bench\"', 'grid', '[\"lstm.epochs\"]')",
+    );
+    for run in 1..=3 {
+        sql(
+            &db,
+            &format!(
+                "INSERT INTO experiments (name, content_hash, content) VALUES ('bench', 'sweep{run}', \
+                 'name = \"bench\"\n[lstm]\nepochs = {run}\n')"
+            ),
+        );
+        sql(
+            &db,
+            &format!(
+                "UPDATE runs SET sweep_id = 1, experiment_id = (SELECT id FROM experiments \
+                 WHERE content_hash = 'sweep{run}') WHERE id = {run}"
+            ),
+        );
+    }
+}
+
+/// Issue 25: a sweep as one page. The seeded runs as a sweep ([`sweep_of_the_seeded_runs`]), listed on
+/// the sweeps page and shown ranked with the API's numbers (`GET /api/v1/sweeps/1`), each run
+/// linked; cancelling with the token answers for every run.
+#[test]
+fn a_sweep_is_one_page_ranked_with_the_apis_numbers() {
+    let Some(o) = opened(1280, 800) else {
+        return;
+    };
+    let (server, url, b) = (&o.server, &o.url, &o.b);
+    sweep_of_the_seeded_runs(&o.tmp.path().join("db.sqlite"));
+    b.open(&format!("{url}/sweeps"));
+    let listed = b.eval(
+        "return Array.from(document.querySelectorAll('.sweeps tbody tr')).map(tr => \
+         Array.from(tr.cells).slice(0, 6).map(c => c.textContent.trim()))",
+        json!([]),
+    );
+    assert_eq!(
+        listed,
+        json!([["1", "bench", "lstm.epochs", "grid", "3", "3 succeeded"]])
+    );
+    b.eval(
+        "document.querySelector('a[aria-label=\"Sweep 1\"]').click(); return true",
+        json!([]),
+    );
+    b.wait_until(
+        "return location.pathname === '/sweeps/1'",
+        Duration::from_secs(10),
+    );
+    let api = server.get("/api/v1/sweeps/1").json();
+    let page = b.eval(
+        "return Array.from(document.querySelectorAll('.sweep tbody tr')).map(tr => \
+         Array.from(tr.cells).map(c => c.textContent.trim()))",
+        json!([]),
+    );
+    let p = |v: &Value| v.as_f64().map_or("–".to_string(), |v| format!("{v:.4}"));
+    let want: Vec<Value> = api["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            let rank = if r["best"] == true {
+                format!("{} best", r["rank"])
+            } else {
+                r["rank"].to_string()
+            };
+            let w = &r["wilcoxon"];
+            json!([
+                rank,
+                r["run"].to_string(),
+                r["values"]["lstm.epochs"],
+                "succeeded",
+                format!("{:.2}", r["all_position_deg"].as_f64().unwrap()),
+                format!("{:.2}", r["all_velocity_deg_s"].as_f64().unwrap()),
+                pm(&json!({"mean": r["loo_position_deg"][0], "std": r["loo_position_deg"][1]})),
+                pm(&json!({"mean": r["loo_velocity_deg_s"][0], "std": r["loo_velocity_deg_s"][1]})),
+                format!("{:.0}", r["job_seconds"].as_f64().unwrap()),
+                // As Rust writes the number (16, not JSON's 16.0), the page and `dyad sweep` alike.
+                w["statistic"].as_f64().map_or("–".to_string(), |s| s.to_string()),
+                p(&w["p_value"]),
+                p(&r["p_holm"]),
+            ])
+        })
+        .collect();
+    assert_eq!(page, json!(want), "{api}");
+    assert_eq!(api["rows"].as_array().unwrap().len(), 3);
+    b.screenshot(&shots().join("sweep.png"));
+
+    b.use_token(TOKEN);
+    // The script reloads the page once the API said yes: a mark on this document goes with it.
+    b.eval(
+        "window.beforeCancel = true; document.querySelector('#cancel-sweep button').click(); return true",
+        json!([]),
+    );
+    b.wait_until(
+        "return window.beforeCancel === undefined && document.readyState === 'complete'",
+        Duration::from_secs(10),
+    );
+    let states = b.eval(
+        "return Array.from(document.querySelectorAll('.sweep tbody td.state')).map(c => c.textContent.trim())",
+        json!([]),
+    );
+    assert_eq!(
+        states,
+        json!(["succeeded", "succeeded", "succeeded"]),
+        "finished runs stay as they ended"
+    );
 }

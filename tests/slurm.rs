@@ -183,3 +183,49 @@ fn quick_on_slurm_equals_local_and_survives_a_runner_restart() {
     }
     assert_eq!(a, b, "local and Slurm tables differ");
 }
+
+/// Issue 25: a sweep on Slurm is its runs on Slurm, each as it would run alone: the shared
+/// stages go out once (the later run finds them in the cache) and each run's LSTM folds go out
+/// as one array.
+#[test]
+fn a_sweep_on_slurm_sends_each_runs_folds_as_one_array() {
+    if !cluster_is_up() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let sweep = "name = \"slurm_sweep\"\n[dataset.simulate]\ndyads = 3\nsessions = 1\nminutes = 1.0\n\
+                 [ingest]\n[sync]\n[windows]\nshift = 40\n[lstm]\nepochs = 1\n\
+                 [sweep]\n\"lstm.learning_rate\" = [1e-3, 1e-2]\n";
+    let exp = Experiment::write(tmp.path(), "slurm_sweep", sweep);
+    let mut args = exp.run_args(&exp.db);
+    args.extend(["--executor", "slurm"].map(String::from));
+    let o = dyad(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(o.status.success(), "{}{}", stdout(&o), stderr(&o));
+    assert!(
+        stdout(&o).contains("sweep 1 of slurm_sweep: 2 runs"),
+        "{}",
+        stdout(&o)
+    );
+    let log = std::fs::read_to_string(exp.artifacts.join("slurm/submissions.log")).unwrap();
+    let stages: Vec<(&str, usize)> = log
+        .lines()
+        .map(|l| {
+            let mut w = l.split_whitespace().skip(1);
+            (w.next().unwrap(), w.next().unwrap().parse().unwrap())
+        })
+        .collect();
+    let lstm: Vec<usize> = stages
+        .iter()
+        .filter(|(s, _)| *s == "lstm")
+        .map(|(_, n)| *n)
+        .collect();
+    assert_eq!(
+        lstm,
+        [DYADS + 1, DYADS + 1],
+        "one array per run: all dyads and each fold:\n{log}"
+    );
+    for shared in ["simulate", "ingest", "sync", "windows"] {
+        let sent = stages.iter().filter(|(s, _)| *s == shared).count();
+        assert_eq!(sent, 1, "{shared} went out once for both runs:\n{log}");
+    }
+}

@@ -207,7 +207,7 @@ impl SweepTable {
                 opt(r.all_velocity_deg_s),
                 pm(r.loo_position_deg),
                 pm(r.loo_velocity_deg_s),
-                format!("{:.0}", r.job_seconds),
+                r.job_seconds.round(),
                 r.wilcoxon
                     .as_ref()
                     .map_or("–".to_string(), |w| format!("{}", w.statistic)),

@@ -5,11 +5,12 @@ use axum::response::{Html, IntoResponse, Response};
 use maud::{html, Markup, DOCTYPE};
 
 /// The dashboard's sections, in the order of the navigation.
-const SECTIONS: [(&str, &str); 4] = [
+const SECTIONS: [(&str, &str); 5] = [
     ("Runs", "/"),
     ("Compare", "/compare"),
     ("Models", "/models"),
     ("Queue", "/queue"),
+    ("Sweeps", "/sweeps"),
 ];
 
 /// A whole page: `title` in the tab and as its heading, `current` the section it belongs to.

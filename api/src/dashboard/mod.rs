@@ -4,7 +4,8 @@
 //! JavaScript; a small script (`assets/dashboard.js`) keeps running runs live by polling the API
 //! and makes the writes (register, move an alias, queue) as the API's own calls with the token
 //! typed once a browser session. Pages: the runs (`/`), a run (`/runs/{id}`), compare two runs
-//! (`/compare`), the models (`/models`, `/models/{name}`) and the queue (`/queue`).
+//! (`/compare`), the models (`/models`, `/models/{name}`), the queue (`/queue`) and the sweeps
+//! (`/sweeps`, `/sweeps/{id}`).
 
 mod assets;
 mod chart;
@@ -14,6 +15,7 @@ mod models;
 mod queue;
 mod run;
 mod runs;
+mod sweeps;
 
 use crate::state::AppState;
 use axum::routing::get;
@@ -28,6 +30,8 @@ pub(crate) fn routes() -> Router<AppState> {
         .route("/models", get(models::list))
         .route("/models/{name}", get(models::model))
         .route("/queue", get(queue::page))
+        .route("/sweeps", get(sweeps::list))
+        .route("/sweeps/{id}", get(sweeps::sweep))
         .route("/dashboard.css", get(assets::css))
         .route("/dashboard.js", get(assets::js))
 }

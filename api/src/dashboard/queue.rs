@@ -12,7 +12,7 @@ use maud::html;
 
 /// The API's error codes that are about the experiment chosen (the rest of a refusal is shown
 /// under the form).
-const EXPERIMENT_ERRORS: &str = "unknown_experiment invalid_experiment";
+const EXPERIMENT_ERRORS: &str = "unknown_experiment invalid_experiment invalid_sweep";
 /// ... and those about an override (its message names the key and the fix).
 const OVERRIDE_ERRORS: &str = "invalid_override invalid_json";
 

@@ -190,7 +190,8 @@ async function send(form) {
   }
   form.querySelector(".form-status").textContent = "Done.";
   // A queued run opens its page; anything else shows the page as it is now.
-  if (form.id === "queue" && answer.id) window.location.assign(`/runs/${answer.id}`);
+  if (form.id === "queue" && answer.sweep) window.location.assign(`/sweeps/${answer.sweep.id}`);
+  else if (form.id === "queue" && answer.id) window.location.assign(`/runs/${answer.id}`);
   else window.location.reload();
 }
 
