@@ -215,6 +215,13 @@ pub fn parse(
     if let Some(raw) = raw_of(&content) {
         roots.check(&file, &raw)?;
     }
+    if !overrides.is_empty() {
+        // A sweep's file with the overrides but no [sweep] must hold on its own, so a bad
+        // override is blamed on itself rather than on the first swept key checked after it.
+        if let (Some(text), Some(content)) = (without_sweep(&text), without_sweep(&content)) {
+            Experiment::parse(&file, &content).map_err(|e| blame(&text, &file, &overrides, e))?;
+        }
+    }
     if let Some(sweep) = sweep_of(&file, &content)? {
         for run in &sweep.runs {
             if let Some(raw) = raw_of(&run.text) {
@@ -243,6 +250,13 @@ pub fn parse(
         overrides,
         sweep: None,
     })
+}
+
+/// The file's text without its `[sweep]` table; `None` for a file without one (or not TOML).
+fn without_sweep(text: &str) -> Option<String> {
+    let mut doc: toml::Table = text.parse().ok()?;
+    doc.remove("sweep")?;
+    Some(toml::to_string(&doc).expect("a TOML table always writes as TOML"))
 }
 
 /// The file's sweep, refused whole (`invalid_sweep`, naming the key and the fix) when bad or

@@ -37,6 +37,16 @@ pub(super) fn a_sweep_is_queued_ranked_and_cancelled_whole(b: &Backend) {
             let message = r.json()["message"].as_str().unwrap_or_default().to_string();
             assert!(message.contains(says), "{spec}: {message}");
         }
+        // An override that breaks the file is the override's fault, not the sweep's.
+        let toml = format!("{TINY}[windows]\n[lstm]\n[sweep]\n\"lstm.epochs\" = [1, 2]\n");
+        let body = json!({"toml": toml, "overrides": {"lstm.learning_rate": 5}});
+        let r = call(&f.app, "POST", "/api/v1/runs", Some(TOKEN), json_body(body)).await;
+        assert_eq!(r.error(StatusCode::BAD_REQUEST), "invalid_override");
+        let message = r.json()["message"].as_str().unwrap_or_default().to_string();
+        assert!(
+            message.starts_with("overrides.\"lstm.learning_rate\" = 5:"),
+            "{message}"
+        );
         let total = get(&f.app, "/api/v1/runs").await.json()["total"].clone();
         assert_eq!(total, runs_before, "a refused sweep queues nothing");
         assert_eq!(f.queued.load(Ordering::SeqCst), 0);
