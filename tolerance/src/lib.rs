@@ -92,3 +92,13 @@ mod tests {
         assert!(intel < f64::from(LSTM_OUTPUT) / 5.0);
     }
 }
+
+/// The eight LSTMs' gradients from `dyad-bptt` (our forward and backward pass through time)
+/// against libtorch's autograd on the same weights and batch, per parameter tensor, relative:
+/// ‖ours − libtorch's‖ / ‖libtorch's‖. Both are f32; a gradient is a sum over the batch's
+/// windows and steps of products carried back through the recurrence, each rounded to about
+/// 2⁻²⁴ relative, so the two orders of summation (GEMM blocking, time order) differ by roughly
+/// √(B·T) · 6e-8 ≈ 1e-6 for a batch of 64 windows of 50 steps. 1e-4 is issue 23's bound:
+/// a hundred times that, and far below what a wrong term does (a gate's derivative off, a
+/// step shifted: 1e-2 and more).
+pub const BPTT_GRADIENT_RELATIVE: f64 = 1e-4;

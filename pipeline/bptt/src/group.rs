@@ -1,0 +1,180 @@
+//! One group (one LSTM and its head) on a batch: the forward pass keeping what the backward
+//! pass needs, then the backward pass through time. Buffers are laid out step first,
+//! (T, B, ·), so each step's rows are contiguous for the GEMMs.
+
+use crate::gemm::{gemm, View};
+use crate::{Dims, GroupGrads, GroupParams};
+
+/// A thread's buffers, reused across its groups.
+pub(crate) struct Workspace {
+    /// (T, B, 4H): the gates' pre-activations, then their activations (i, f, g, o).
+    gates: Vec<f32>,
+    /// (T + 1, B, H): the hidden states, step 0 the zero initial state.
+    h: Vec<f32>,
+    /// (T + 1, B, H): the cell states, likewise.
+    c: Vec<f32>,
+    /// (T, B, H): tanh of the cell states.
+    tanh_c: Vec<f32>,
+    /// (T, B, 4H): the gradient of the pre-activations.
+    dz: Vec<f32>,
+    /// (B, H): the gradients of h and c flowing back from the next step.
+    dh: Vec<f32>,
+    dc: Vec<f32>,
+}
+
+impl Workspace {
+    pub fn new(d: Dims, b: usize, t: usize) -> Workspace {
+        let (h, h4) = (d.hidden, d.gates());
+        Workspace {
+            gates: vec![0.0; t * b * h4],
+            h: vec![0.0; (t + 1) * b * h],
+            c: vec![0.0; (t + 1) * b * h],
+            tanh_c: vec![0.0; t * b * h],
+            dz: vec![0.0; t * b * h4],
+            dh: vec![0.0; b * h],
+            dc: vec![0.0; b * h],
+        }
+    }
+}
+
+/// (B, T, W) → (T, B, W).
+pub(crate) fn steps_first(x: &[f32], b: usize, t: usize, w: usize) -> Vec<f32> {
+    let mut out = vec![0.0; x.len()];
+    for bi in 0..b {
+        for ti in 0..t {
+            out[(ti * b + bi) * w..(ti * b + bi + 1) * w].copy_from_slice(&x[(bi * t + ti) * w..(bi * t + ti + 1) * w]);
+        }
+    }
+    out
+}
+
+fn sigmoid(v: f32) -> f32 {
+    1.0 / (1.0 + (-v).exp())
+}
+
+/// Group `g`'s forward and backward pass: its gradients written into `grad` (scaled so they
+/// are those of the mean over `scale` = 2 / (B·T·G)), and its sum of squared errors returned.
+/// `x` is (T, B, I) ([`steps_first`]), `y` (B, T, G).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn run(
+    d: Dims,
+    p: &GroupParams,
+    g: usize,
+    x: &[f32],
+    y: &[f32],
+    (b, t): (usize, usize),
+    scale: f32,
+    grad: GroupGrads,
+    ws: &mut Workspace,
+) -> f64 {
+    let (h, h4, i) = (d.hidden, d.gates(), d.inputs);
+    forward(d, p, x, (b, t), ws);
+    // The head at every step, the error and its gradient; dh starts as the head's share.
+    let mut sse = 0.0f64;
+    grad.head_w.fill(0.0);
+    *grad.head_b = 0.0;
+    ws.dh.fill(0.0);
+    ws.dc.fill(0.0);
+    for ti in (0..t).rev() {
+        for bi in 0..b {
+            let hs = &ws.h[((ti + 1) * b + bi) * h..((ti + 1) * b + bi + 1) * h];
+            let out = p.head_b + dot(p.head_w, hs);
+            let e = out - y[(bi * t + ti) * d.groups + g];
+            sse += (e as f64) * (e as f64);
+            let dy = scale * e;
+            *grad.head_b += dy;
+            for (gw, hv) in grad.head_w.iter_mut().zip(hs) {
+                *gw += dy * hv;
+            }
+            for (dh, w) in ws.dh[bi * h..(bi + 1) * h].iter_mut().zip(p.head_w) {
+                *dh += dy * w;
+            }
+        }
+        step_back(d, ws, ti, b);
+        // dh for step ti - 1: the recurrent weights carry dz back (dh = dz · W_hh).
+        let dz_t = &ws.dz[ti * b * h4..(ti + 1) * b * h4];
+        gemm(1.0, (dz_t, View::rows(b, h4)), (p.w_hh, View::rows(h4, h)), 1.0, (&mut ws.dh, View::rows(b, h)));
+    }
+    // The weights' gradients over every step at once: dW = dzᵀ · (inputs of that step).
+    let rows = t * b;
+    gemm(1.0, (&ws.dz, View::transposed(rows, h4)), (x, View::rows(rows, i)), 0.0, (grad.w_ih, View::rows(h4, i)));
+    gemm(1.0, (&ws.dz, View::transposed(rows, h4)), (&ws.h[..rows * h], View::rows(rows, h)), 0.0, (grad.w_hh, View::rows(h4, h)));
+    grad.b_ih.fill(0.0);
+    for row in ws.dz.chunks_exact(h4) {
+        for (gb, dz) in grad.b_ih.iter_mut().zip(row) {
+            *gb += dz;
+        }
+    }
+    grad.b_hh.copy_from_slice(grad.b_ih);
+    sse
+}
+
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+fn forward(d: Dims, p: &GroupParams, x: &[f32], (b, t): (usize, usize), ws: &mut Workspace) {
+    let (h, h4, i) = (d.hidden, d.gates(), d.inputs);
+    // Every step's input part at once, with both biases: gates = x · W_ihᵀ + b.
+    for row in ws.gates.chunks_exact_mut(h4) {
+        for ((v, bi), bh) in row.iter_mut().zip(p.b_ih).zip(p.b_hh) {
+            *v = bi + bh;
+        }
+    }
+    gemm(1.0, (x, View::rows(t * b, i)), (p.w_ih, View::transposed(h4, i)), 1.0, (&mut ws.gates, View::rows(t * b, h4)));
+    ws.h[..b * h].fill(0.0);
+    ws.c[..b * h].fill(0.0);
+    for ti in 0..t {
+        let (done, rest) = ws.h.split_at_mut((ti + 1) * b * h);
+        let h_prev = &done[ti * b * h..];
+        let gates = &mut ws.gates[ti * b * h4..(ti + 1) * b * h4];
+        gemm(1.0, (h_prev, View::rows(b, h)), (p.w_hh, View::transposed(h4, h)), 1.0, (gates, View::rows(b, h4)));
+        let (c_done, c_rest) = ws.c.split_at_mut((ti + 1) * b * h);
+        let c_prev = &c_done[ti * b * h..];
+        let (h_next, c_next) = (&mut rest[..b * h], &mut c_rest[..b * h]);
+        let tanh_c = &mut ws.tanh_c[ti * b * h..(ti + 1) * b * h];
+        for bi in 0..b {
+            let z = &mut gates[bi * h4..(bi + 1) * h4];
+            for k in 0..h {
+                let (ig, fg, gg, og) = (sigmoid(z[k]), sigmoid(z[h + k]), z[2 * h + k].tanh(), sigmoid(z[3 * h + k]));
+                z[k] = ig;
+                z[h + k] = fg;
+                z[2 * h + k] = gg;
+                z[3 * h + k] = og;
+                let c = fg * c_prev[bi * h + k] + ig * gg;
+                c_next[bi * h + k] = c;
+                let tc = c.tanh();
+                tanh_c[bi * h + k] = tc;
+                h_next[bi * h + k] = og * tc;
+            }
+        }
+    }
+}
+
+/// From dh (the head's and the next step's) and dc (the next step's) at step `ti`: the
+/// pre-activations' gradient dz, and dc for the step before; dh is then cleared for the
+/// recurrent product to fill.
+fn step_back(d: Dims, ws: &mut Workspace, ti: usize, b: usize) {
+    let (h, h4) = (d.hidden, d.gates());
+    let gates = &ws.gates[ti * b * h4..(ti + 1) * b * h4];
+    let c_prev = &ws.c[ti * b * h..(ti + 1) * b * h];
+    let tanh_c = &ws.tanh_c[ti * b * h..(ti + 1) * b * h];
+    let dz = &mut ws.dz[ti * b * h4..(ti + 1) * b * h4];
+    for bi in 0..b {
+        let a = &gates[bi * h4..(bi + 1) * h4];
+        let dzb = &mut dz[bi * h4..(bi + 1) * h4];
+        for k in 0..h {
+            let (ig, fg, gg, og) = (a[k], a[h + k], a[2 * h + k], a[3 * h + k]);
+            let j = bi * h + k;
+            let tc = tanh_c[j];
+            let dh = ws.dh[j];
+            let dc = ws.dc[j] + dh * og * (1.0 - tc * tc);
+            dzb[k] = dc * gg * ig * (1.0 - ig);
+            dzb[h + k] = dc * c_prev[j] * fg * (1.0 - fg);
+            dzb[2 * h + k] = dc * ig * (1.0 - gg * gg);
+            dzb[3 * h + k] = dh * tc * og * (1.0 - og);
+            ws.dc[j] = dc * fg;
+            ws.dh[j] = 0.0;
+        }
+    }
+}

@@ -1,0 +1,221 @@
+//! The Synthetic Therapist's LSTMs trained on the CPU without libtorch (issue 23): `groups`
+//! single-layer LSTMs (`inputs` → `hidden`, zero initial state, PyTorch's gate order input,
+//! forget, cell, output) reading the same windows, each with a linear head at every step, and
+//! the mean squared error of all their outputs. [`loss_and_grad`] runs the forward pass and the
+//! backward pass through time for a batch and returns the loss and every parameter's gradient,
+//! laid out as `dyad_lstm::GroupedLstm`'s tensors (PyTorch's per-model `weight_ih_l0` etc.
+//! stacked on a group axis), so weights move between the two unchanged; [`Adam`] is libtorch's
+//! update. f32 throughout, as libtorch trains; the products are matrixmultiply's GEMM (AVX2 and
+//! FMA where the CPU has them, found at run time), the groups shared out over threads.
+
+mod adam;
+mod gemm;
+mod group;
+
+pub use adam::Adam;
+
+/// The model's sizes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Dims {
+    pub groups: usize,
+    pub inputs: usize,
+    pub hidden: usize,
+}
+
+impl Dims {
+    /// The Synthetic Therapist's: eight LSTMs, 8 → 50.
+    pub const ST: Dims = Dims {
+        groups: 8,
+        inputs: 8,
+        hidden: 50,
+    };
+
+    fn gates(self) -> usize {
+        4 * self.hidden
+    }
+}
+
+/// Every parameter (or gradient, or Adam moment) of the model, each group's after the one
+/// before: `w_ih` (G, 4H, I), `w_hh` (G, 4H, H), `b_ih` and `b_hh` (G, 4H), `head_w` (G, H),
+/// `head_b` (G).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Params {
+    pub w_ih: Vec<f32>,
+    pub w_hh: Vec<f32>,
+    pub b_ih: Vec<f32>,
+    pub b_hh: Vec<f32>,
+    pub head_w: Vec<f32>,
+    pub head_b: Vec<f32>,
+}
+
+impl Params {
+    pub fn zeros(d: Dims) -> Params {
+        let (g, h4) = (d.groups, d.gates());
+        Params {
+            w_ih: vec![0.0; g * h4 * d.inputs],
+            w_hh: vec![0.0; g * h4 * d.hidden],
+            b_ih: vec![0.0; g * h4],
+            b_hh: vec![0.0; g * h4],
+            head_w: vec![0.0; g * d.hidden],
+            head_b: vec![0.0; g],
+        }
+    }
+
+    /// The six tensors in the order above.
+    pub fn tensors(&self) -> [&[f32]; 6] {
+        [&self.w_ih, &self.w_hh, &self.b_ih, &self.b_hh, &self.head_w, &self.head_b]
+    }
+
+    pub fn tensors_mut(&mut self) -> [&mut Vec<f32>; 6] {
+        [
+            &mut self.w_ih,
+            &mut self.w_hh,
+            &mut self.b_ih,
+            &mut self.b_hh,
+            &mut self.head_w,
+            &mut self.head_b,
+        ]
+    }
+
+    fn check(&self, d: Dims, what: &'static str) -> Result<(), BpttError> {
+        let want = Params::zeros(d);
+        let names = ["w_ih", "w_hh", "b_ih", "b_hh", "head_w", "head_b"];
+        for ((got, want), name) in self.tensors().iter().zip(want.tensors()).zip(names) {
+            if got.len() != want.len() {
+                return Err(BpttError::Shape {
+                    what,
+                    name,
+                    got: got.len(),
+                    want: want.len(),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Group `g`'s slices.
+    fn group(&self, d: Dims, g: usize) -> GroupParams<'_> {
+        let (h4, h, i) = (d.gates(), d.hidden, d.inputs);
+        GroupParams {
+            w_ih: &self.w_ih[g * h4 * i..(g + 1) * h4 * i],
+            w_hh: &self.w_hh[g * h4 * h..(g + 1) * h4 * h],
+            b_ih: &self.b_ih[g * h4..(g + 1) * h4],
+            b_hh: &self.b_hh[g * h4..(g + 1) * h4],
+            head_w: &self.head_w[g * h..(g + 1) * h],
+            head_b: self.head_b[g],
+        }
+    }
+}
+
+struct GroupParams<'a> {
+    w_ih: &'a [f32],
+    w_hh: &'a [f32],
+    b_ih: &'a [f32],
+    b_hh: &'a [f32],
+    head_w: &'a [f32],
+    head_b: f32,
+}
+
+/// One group's gradients, written by one thread.
+struct GroupGrads<'a> {
+    w_ih: &'a mut [f32],
+    w_hh: &'a mut [f32],
+    b_ih: &'a mut [f32],
+    b_hh: &'a mut [f32],
+    head_w: &'a mut [f32],
+    head_b: &'a mut f32,
+}
+
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum BpttError {
+    #[error("{what}.{name} has {got} values, the model's shape needs {want}")]
+    Shape {
+        what: &'static str,
+        name: &'static str,
+        got: usize,
+        want: usize,
+    },
+    #[error("{what} has {got} values, a batch of {batch} windows of {steps} steps needs {want}")]
+    Batch {
+        what: &'static str,
+        got: usize,
+        batch: usize,
+        steps: usize,
+        want: usize,
+    },
+}
+
+/// A batch: `x` (B, T, I) inputs and `y` (B, T, G) targets, both as training sees them
+/// (normalised).
+pub struct Batch<'a> {
+    pub x: &'a [f32],
+    pub y: &'a [f32],
+    pub windows: usize,
+    pub steps: usize,
+}
+
+/// The mean squared error of the model's outputs on the batch (over windows, steps and groups,
+/// as `mse_loss(.., Mean)`) and its gradient in `grads` (overwritten), the groups computed on
+/// up to `threads` threads.
+pub fn loss_and_grad(d: Dims, p: &Params, batch: &Batch, grads: &mut Params, threads: usize) -> Result<f64, BpttError> {
+    p.check(d, "params")?;
+    grads.check(d, "grads")?;
+    let (b, t) = (batch.windows, batch.steps);
+    for (what, got, width) in [("x", batch.x.len(), d.inputs), ("y", batch.y.len(), d.groups)] {
+        if got != b * t * width {
+            return Err(BpttError::Batch {
+                what,
+                got,
+                batch: b,
+                steps: t,
+                want: b * t * width,
+            });
+        }
+    }
+    let x_steps = group::steps_first(batch.x, b, t, d.inputs);
+    let scale = 2.0 / (b * t * d.groups) as f32;
+    let groups = split_grads(d, grads);
+    let threads = threads.clamp(1, d.groups.max(1));
+    let per_thread = d.groups.div_ceil(threads);
+    let mut sums = vec![0.0f64; d.groups];
+    std::thread::scope(|scope| {
+        let mut work = groups.into_iter().zip(sums.iter_mut()).enumerate().collect::<Vec<_>>();
+        let mut handles = Vec::new();
+        while !work.is_empty() {
+            let take = per_thread.min(work.len());
+            let chunk: Vec<_> = work.drain(..take).collect();
+            let x_steps = &x_steps;
+            handles.push(scope.spawn(move || {
+                let mut ws = group::Workspace::new(d, b, t);
+                for (g, (grad, sum)) in chunk {
+                    *sum = group::run(d, &p.group(d, g), g, x_steps, batch.y, (b, t), scale, grad, &mut ws);
+                }
+            }));
+        }
+        for h in handles {
+            h.join().expect("a group's thread panicked");
+        }
+    });
+    Ok(sums.iter().sum::<f64>() / (b * t * d.groups) as f64)
+}
+
+/// The gradients cut into each group's slices.
+fn split_grads(d: Dims, grads: &mut Params) -> Vec<GroupGrads<'_>> {
+    let (h4, h, i) = (d.gates(), d.hidden, d.inputs);
+    let mut w_ih = grads.w_ih.chunks_mut(h4 * i);
+    let mut w_hh = grads.w_hh.chunks_mut(h4 * h);
+    let mut b_ih = grads.b_ih.chunks_mut(h4);
+    let mut b_hh = grads.b_hh.chunks_mut(h4);
+    let mut head_w = grads.head_w.chunks_mut(h);
+    let mut head_b = grads.head_b.iter_mut();
+    (0..d.groups)
+        .map(|_| GroupGrads {
+            w_ih: w_ih.next().expect("checked length"),
+            w_hh: w_hh.next().expect("checked length"),
+            b_ih: b_ih.next().expect("checked length"),
+            b_hh: b_hh.next().expect("checked length"),
+            head_w: head_w.next().expect("checked length"),
+            head_b: head_b.next().expect("checked length"),
+        })
+        .collect()
+}

@@ -1,0 +1,96 @@
+//! Issue 23: the eight LSTMs' gradients from `dyad-bptt` (our own forward and backward pass
+//! through time, no libtorch) against libtorch's autograd on the same weights and batch, every
+//! parameter tensor to `dyad_tolerance::BPTT_GRADIENT_RELATIVE`; and the weights move between
+//! the two unchanged (`GroupedLstm`'s tensors are `dyad_bptt::Params`' layout).
+
+use dyad_bptt::{loss_and_grad, Batch, Dims, Params};
+use dyad_lstm::GroupedLstm;
+use dyad_tolerance::BPTT_GRADIENT_RELATIVE;
+use tch::{nn, Device, Kind, Tensor};
+
+fn values(t: &Tensor) -> Vec<f32> {
+    Vec::<f32>::try_from(t.detach().flatten(0, -1)).unwrap()
+}
+
+fn params_of(l: &GroupedLstm) -> Params {
+    Params {
+        w_ih: values(&l.w_ih),
+        w_hh: values(&l.w_hh),
+        b_ih: values(&l.b_ih),
+        b_hh: values(&l.b_hh),
+        head_w: values(&l.head_w),
+        head_b: values(&l.head_b),
+    }
+}
+
+/// ‖a − b‖ / ‖b‖ in f64.
+fn relative(a: &[f32], b: &[f32]) -> f64 {
+    let diff: f64 = a.iter().zip(b).map(|(x, y)| ((x - y) as f64).powi(2)).sum();
+    let norm: f64 = b.iter().map(|y| (*y as f64).powi(2)).sum();
+    (diff / norm).sqrt()
+}
+
+#[test]
+fn gradients_match_libtorchs_autograd_on_every_parameter() {
+    tch::set_num_threads(1);
+    tch::manual_seed(3);
+    let vs = nn::VarStore::new(Device::Cpu);
+    let lstm = GroupedLstm::new(&vs.root(), 0);
+    let (b, t) = (64usize, 50usize);
+    // Inputs and targets of a normalised batch's size; weights scaled up so the gates leave
+    // their linear range (saturated sigmoids and tanh are where a wrong derivative shows).
+    tch::no_grad(|| {
+        for w in [&lstm.w_ih, &lstm.w_hh] {
+            let _ = w.shallow_clone().g_mul_scalar_(4.0);
+        }
+    });
+    let x = Tensor::randn([b as i64, t as i64, 8], (Kind::Float, Device::Cpu));
+    let y = Tensor::randn([b as i64, t as i64, 8], (Kind::Float, Device::Cpu));
+    let loss = lstm.forward(&x, None).mse_loss(&y, tch::Reduction::Mean);
+    loss.backward();
+    let theirs = [&lstm.w_ih, &lstm.w_hh, &lstm.b_ih, &lstm.b_hh, &lstm.head_w, &lstm.head_b].map(|p| values(&p.grad()));
+
+    let d = Dims::ST;
+    let p = params_of(&lstm);
+    let (xs, ys) = (values(&x), values(&y));
+    let batch = Batch {
+        x: &xs,
+        y: &ys,
+        windows: b,
+        steps: t,
+    };
+    for threads in [1, 3] {
+        let mut grads = Params::zeros(d);
+        let ours = loss_and_grad(d, &p, &batch, &mut grads, threads).unwrap();
+        let want = loss.double_value(&[]);
+        assert!(
+            ((ours - want) / want).abs() < BPTT_GRADIENT_RELATIVE,
+            "loss {ours} against libtorch's {want}"
+        );
+        let names = ["w_ih", "w_hh", "b_ih", "b_hh", "head_w", "head_b"];
+        for ((name, ours), theirs) in names.iter().zip(grads.tensors()).zip(&theirs) {
+            let r = relative(ours, theirs);
+            eprintln!("{threads} threads: {name} relative error {r:.2e}");
+            assert!(r <= BPTT_GRADIENT_RELATIVE, "{name}: relative error {r:.2e} at {threads} threads");
+        }
+    }
+}
+
+#[test]
+fn a_batch_or_model_of_the_wrong_size_is_refused_naming_it() {
+    let d = Dims::ST;
+    let p = Params::zeros(d);
+    let (x, y) = (vec![0.0; 2 * 50 * 8], vec![0.0; 2 * 50 * 7]);
+    let batch = Batch {
+        x: &x,
+        y: &y,
+        windows: 2,
+        steps: 50,
+    };
+    let err = loss_and_grad(d, &p, &batch, &mut Params::zeros(d), 2).unwrap_err();
+    assert_eq!(err.to_string(), "y has 700 values, a batch of 2 windows of 50 steps needs 800");
+    let mut short = Params::zeros(d);
+    short.head_b.pop();
+    let err = loss_and_grad(d, &short, &batch, &mut Params::zeros(d), 2).unwrap_err();
+    assert_eq!(err.to_string(), "params.head_b has 7 values, the model's shape needs 8");
+}
