@@ -11,7 +11,7 @@
 //! (the robot node) accept it only after it reproduces that module's golden outputs.
 
 mod error;
-mod exp;
+use dyad_activations as exp;
 mod kernel;
 mod pack;
 mod scalar;

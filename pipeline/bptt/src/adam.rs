@@ -33,7 +33,11 @@ impl Adam {
         let bias2_sqrt = bias2.sqrt() as f32;
         let (b1, b2, eps) = (BETA1 as f32, BETA2 as f32, EPS as f32);
         let tensors = params.tensors_mut().into_iter().zip(grads.tensors());
-        let moments = self.exp_avg.tensors_mut().into_iter().zip(self.exp_avg_sq.tensors_mut());
+        let moments = self
+            .exp_avg
+            .tensors_mut()
+            .into_iter()
+            .zip(self.exp_avg_sq.tensors_mut());
         for ((p, g), (m, v)) in tensors.zip(moments) {
             for (((p, g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
                 *m += (1.0 - b1) * (g - *m);

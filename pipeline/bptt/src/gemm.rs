@@ -79,10 +79,22 @@ mod tests {
         let a = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]; // 2 × 3
         let b = [1.0, 0.0, 2.0, 1.0, 0.0, 3.0]; // 3 × 2
         let mut c = [1.0; 4];
-        gemm(1.0, (&a, View::rows(2, 3)), (&b, View::rows(3, 2)), 1.0, (&mut c, View::rows(2, 2)));
+        gemm(
+            1.0,
+            (&a, View::rows(2, 3)),
+            (&b, View::rows(3, 2)),
+            1.0,
+            (&mut c, View::rows(2, 2)),
+        );
         assert_eq!(c, [6.0, 12.0, 15.0, 24.0]);
         let mut t = [0.0; 9];
-        gemm(1.0, (&a, View::transposed(2, 3)), (&a, View::rows(2, 3)), 0.0, (&mut t, View::rows(3, 3)));
+        gemm(
+            1.0,
+            (&a, View::transposed(2, 3)),
+            (&a, View::rows(2, 3)),
+            0.0,
+            (&mut t, View::rows(3, 3)),
+        );
         assert_eq!(t, [17.0, 22.0, 27.0, 22.0, 29.0, 36.0, 27.0, 36.0, 45.0]);
     }
 }

@@ -23,6 +23,11 @@ pub(crate) struct Workspace {
 }
 
 impl Workspace {
+    /// Whether it holds a batch of `b` windows of `t` steps of this model.
+    pub fn fits(&self, d: Dims, b: usize, t: usize) -> bool {
+        self.gates.len() == t * b * d.gates() && self.dh.len() == b * d.hidden
+    }
+
     pub fn new(d: Dims, b: usize, t: usize) -> Workspace {
         let (h, h4) = (d.hidden, d.gates());
         Workspace {
@@ -42,14 +47,11 @@ pub(crate) fn steps_first(x: &[f32], b: usize, t: usize, w: usize) -> Vec<f32> {
     let mut out = vec![0.0; x.len()];
     for bi in 0..b {
         for ti in 0..t {
-            out[(ti * b + bi) * w..(ti * b + bi + 1) * w].copy_from_slice(&x[(bi * t + ti) * w..(bi * t + ti + 1) * w]);
+            out[(ti * b + bi) * w..(ti * b + bi + 1) * w]
+                .copy_from_slice(&x[(bi * t + ti) * w..(bi * t + ti + 1) * w]);
         }
     }
     out
-}
-
-fn sigmoid(v: f32) -> f32 {
-    1.0 / (1.0 + (-v).exp())
 }
 
 /// Group `g`'s forward and backward pass: its gradients written into `grad` (scaled so they
@@ -93,12 +95,30 @@ pub(crate) fn run(
         step_back(d, ws, ti, b);
         // dh for step ti - 1: the recurrent weights carry dz back (dh = dz · W_hh).
         let dz_t = &ws.dz[ti * b * h4..(ti + 1) * b * h4];
-        gemm(1.0, (dz_t, View::rows(b, h4)), (p.w_hh, View::rows(h4, h)), 1.0, (&mut ws.dh, View::rows(b, h)));
+        gemm(
+            1.0,
+            (dz_t, View::rows(b, h4)),
+            (p.w_hh, View::rows(h4, h)),
+            1.0,
+            (&mut ws.dh, View::rows(b, h)),
+        );
     }
     // The weights' gradients over every step at once: dW = dzᵀ · (inputs of that step).
     let rows = t * b;
-    gemm(1.0, (&ws.dz, View::transposed(rows, h4)), (x, View::rows(rows, i)), 0.0, (grad.w_ih, View::rows(h4, i)));
-    gemm(1.0, (&ws.dz, View::transposed(rows, h4)), (&ws.h[..rows * h], View::rows(rows, h)), 0.0, (grad.w_hh, View::rows(h4, h)));
+    gemm(
+        1.0,
+        (&ws.dz, View::transposed(rows, h4)),
+        (x, View::rows(rows, i)),
+        0.0,
+        (grad.w_ih, View::rows(h4, i)),
+    );
+    gemm(
+        1.0,
+        (&ws.dz, View::transposed(rows, h4)),
+        (&ws.h[..rows * h], View::rows(rows, h)),
+        0.0,
+        (grad.w_hh, View::rows(h4, h)),
+    );
     grad.b_ih.fill(0.0);
     for row in ws.dz.chunks_exact(h4) {
         for (gb, dz) in grad.b_ih.iter_mut().zip(row) {
@@ -121,33 +141,86 @@ fn forward(d: Dims, p: &GroupParams, x: &[f32], (b, t): (usize, usize), ws: &mut
             *v = bi + bh;
         }
     }
-    gemm(1.0, (x, View::rows(t * b, i)), (p.w_ih, View::transposed(h4, i)), 1.0, (&mut ws.gates, View::rows(t * b, h4)));
+    gemm(
+        1.0,
+        (x, View::rows(t * b, i)),
+        (p.w_ih, View::transposed(h4, i)),
+        1.0,
+        (&mut ws.gates, View::rows(t * b, h4)),
+    );
     ws.h[..b * h].fill(0.0);
     ws.c[..b * h].fill(0.0);
     for ti in 0..t {
         let (done, rest) = ws.h.split_at_mut((ti + 1) * b * h);
         let h_prev = &done[ti * b * h..];
         let gates = &mut ws.gates[ti * b * h4..(ti + 1) * b * h4];
-        gemm(1.0, (h_prev, View::rows(b, h)), (p.w_hh, View::transposed(h4, h)), 1.0, (gates, View::rows(b, h4)));
+        gemm(
+            1.0,
+            (h_prev, View::rows(b, h)),
+            (p.w_hh, View::transposed(h4, h)),
+            1.0,
+            (gates, View::rows(b, h4)),
+        );
         let (c_done, c_rest) = ws.c.split_at_mut((ti + 1) * b * h);
         let c_prev = &c_done[ti * b * h..];
         let (h_next, c_next) = (&mut rest[..b * h], &mut c_rest[..b * h]);
         let tanh_c = &mut ws.tanh_c[ti * b * h..(ti + 1) * b * h];
         for bi in 0..b {
-            let z = &mut gates[bi * h4..(bi + 1) * h4];
-            for k in 0..h {
-                let (ig, fg, gg, og) = (sigmoid(z[k]), sigmoid(z[h + k]), z[2 * h + k].tanh(), sigmoid(z[3 * h + k]));
-                z[k] = ig;
-                z[h + k] = fg;
-                z[2 * h + k] = gg;
-                z[3 * h + k] = og;
-                let c = fg * c_prev[bi * h + k] + ig * gg;
-                c_next[bi * h + k] = c;
-                let tc = c.tanh();
-                tanh_c[bi * h + k] = tc;
-                h_next[bi * h + k] = og * tc;
-            }
+            let j = bi * h..(bi + 1) * h;
+            let cells = Cells {
+                c_prev: &c_prev[j.clone()],
+                c: &mut c_next[j.clone()],
+                tanh_c: &mut tanh_c[j.clone()],
+                h: &mut h_next[j],
+            };
+            activate(&mut gates[bi * h4..(bi + 1) * h4], cells);
         }
+    }
+}
+
+/// One window's cells at one step, written by [`activate`].
+struct Cells<'a> {
+    c_prev: &'a [f32],
+    c: &'a mut [f32],
+    tanh_c: &'a mut [f32],
+    h: &'a mut [f32],
+}
+
+/// The gates' activations in place (σ, σ, tanh, σ: `dyad_activations`, the robot kernel's own)
+/// and the cell and hidden state from them: on AVX2 + FMA where the CPU has them (the same
+/// operations, only wider; no multiply-add is fused, as Rust never contracts), else as written.
+fn activate(z: &mut [f32], cells: Cells) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has the features the function is compiled for.
+        return unsafe { activate_avx2(z, cells) };
+    }
+    activate_portable(z, cells)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn activate_avx2(z: &mut [f32], cells: Cells) {
+    activate_portable(z, cells)
+}
+
+#[inline(always)]
+fn activate_portable(z: &mut [f32], cells: Cells) {
+    use dyad_activations::{sigmoid, tanh};
+    let h = cells.c.len();
+    let (i, rest) = z.split_at_mut(h);
+    let (f, rest) = rest.split_at_mut(h);
+    let (g, o) = rest.split_at_mut(h);
+    for k in 0..h {
+        i[k] = sigmoid(i[k]);
+        f[k] = sigmoid(f[k]);
+        g[k] = tanh(g[k]);
+        o[k] = sigmoid(o[k]);
+        let c = f[k] * cells.c_prev[k] + i[k] * g[k];
+        cells.c[k] = c;
+        let tc = tanh(c);
+        cells.tanh_c[k] = tc;
+        cells.h[k] = o[k] * tc;
     }
 }
 

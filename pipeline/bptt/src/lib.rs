@@ -63,7 +63,14 @@ impl Params {
 
     /// The six tensors in the order above.
     pub fn tensors(&self) -> [&[f32]; 6] {
-        [&self.w_ih, &self.w_hh, &self.b_ih, &self.b_hh, &self.head_w, &self.head_b]
+        [
+            &self.w_ih,
+            &self.w_hh,
+            &self.b_ih,
+            &self.b_hh,
+            &self.head_w,
+            &self.head_b,
+        ]
     }
 
     pub fn tensors_mut(&mut self) -> [&mut Vec<f32>; 6] {
@@ -154,10 +161,24 @@ pub struct Batch<'a> {
     pub steps: usize,
 }
 
+/// The buffers of [`loss_and_grad`], kept between batches so a training loop allocates (and
+/// the kernel zeroes pages) once rather than at every step.
+#[derive(Default)]
+pub struct Scratch {
+    workspaces: Vec<group::Workspace>,
+}
+
 /// The mean squared error of the model's outputs on the batch (over windows, steps and groups,
 /// as `mse_loss(.., Mean)`) and its gradient in `grads` (overwritten), the groups computed on
 /// up to `threads` threads.
-pub fn loss_and_grad(d: Dims, p: &Params, batch: &Batch, grads: &mut Params, threads: usize) -> Result<f64, BpttError> {
+pub fn loss_and_grad(
+    d: Dims,
+    p: &Params,
+    batch: &Batch,
+    grads: &mut Params,
+    scratch: &mut Scratch,
+    threads: usize,
+) -> Result<f64, BpttError> {
     p.check(d, "params")?;
     grads.check(d, "grads")?;
     let (b, t) = (batch.windows, batch.steps);
@@ -177,18 +198,26 @@ pub fn loss_and_grad(d: Dims, p: &Params, batch: &Batch, grads: &mut Params, thr
     let groups = split_grads(d, grads);
     let threads = threads.clamp(1, d.groups.max(1));
     let per_thread = d.groups.div_ceil(threads);
+    let used = d.groups.div_ceil(per_thread);
+    scratch.workspaces.retain(|w| w.fits(d, b, t));
+    while scratch.workspaces.len() < used {
+        scratch.workspaces.push(group::Workspace::new(d, b, t));
+    }
     let mut sums = vec![0.0f64; d.groups];
     std::thread::scope(|scope| {
-        let mut work = groups.into_iter().zip(sums.iter_mut()).enumerate().collect::<Vec<_>>();
+        let mut work = groups
+            .into_iter()
+            .zip(sums.iter_mut())
+            .enumerate()
+            .collect::<Vec<_>>();
         let mut handles = Vec::new();
-        while !work.is_empty() {
+        for ws in scratch.workspaces.iter_mut().take(used) {
             let take = per_thread.min(work.len());
             let chunk: Vec<_> = work.drain(..take).collect();
             let x_steps = &x_steps;
             handles.push(scope.spawn(move || {
-                let mut ws = group::Workspace::new(d, b, t);
                 for (g, (grad, sum)) in chunk {
-                    *sum = group::run(d, &p.group(d, g), g, x_steps, batch.y, (b, t), scale, grad, &mut ws);
+                    *sum = group::run(d, &p.group(d, g), g, x_steps, batch.y, (b, t), scale, grad, ws);
                 }
             }));
         }

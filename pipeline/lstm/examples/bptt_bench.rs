@@ -1,11 +1,11 @@
-//! Issue 23: one training step (batch 256 windows of 50 steps, forward + backward through time
-//! + Adam) of the eight LSTMs, libtorch (`GroupedLstm` through tch, autograd, our Adam) against
-//! `dyad-bptt` (our own forward and backward pass on matrixmultiply's GEMM, its Adam), on the
-//! same weights and batches, at the given thread count; both in one process, each side's
+//! Issue 23: one training step of the eight LSTMs (batch 256 windows of 50 steps: forward,
+//! backward through time and Adam), libtorch (`GroupedLstm` through tch, autograd, our Adam)
+//! against `dyad-bptt` (our own forward and backward pass on matrixmultiply's GEMM, its Adam),
+//! on the same weights and batch at the given thread count; both in one process, each side's
 //! median of `steps` steps after a warm-up one. Prints windows per second and the ratio.
 //! `cargo run --release -p dyad-lstm --example bptt_bench [threads] [steps]`
 
-use dyad_bptt::{loss_and_grad, Batch, Dims, Params};
+use dyad_bptt::{loss_and_grad, Batch, Dims, Params, Scratch};
 use dyad_lstm::{Adam, GroupedLstm};
 use std::time::Instant;
 use tch::{nn, Device, Kind, Tensor};
@@ -64,14 +64,21 @@ fn main() {
         steps: STEPS,
     };
     let mut grads = Params::zeros(d);
+    let mut scratch = Scratch::default();
     let mut ours = dyad_bptt::Adam::new(d);
     let native_ms = median_ms(steps, || {
-        loss_and_grad(d, &p, &batch, &mut grads, threads).unwrap();
+        loss_and_grad(d, &p, &batch, &mut grads, &mut scratch, threads).unwrap();
         ours.step(&mut p, &grads, 1e-3);
     });
     let rate = |ms: f64| WINDOWS as f64 / ms * 1000.0;
     println!("threads {threads}, batch {WINDOWS} x {STEPS} steps, median of {steps} steps");
-    println!("libtorch (GroupedLstm, autograd): {torch_ms:.1} ms per step, {:.0} windows/s", rate(torch_ms));
-    println!("dyad-bptt (native):               {native_ms:.1} ms per step, {:.0} windows/s", rate(native_ms));
+    println!(
+        "libtorch (GroupedLstm, autograd): {torch_ms:.1} ms per step, {:.0} windows/s",
+        rate(torch_ms)
+    );
+    println!(
+        "dyad-bptt (native):               {native_ms:.1} ms per step, {:.0} windows/s",
+        rate(native_ms)
+    );
     println!("ratio native / libtorch: {:.2}x", torch_ms / native_ms);
 }

@@ -3,7 +3,7 @@
 //! parameter tensor to `dyad_tolerance::BPTT_GRADIENT_RELATIVE`; and the weights move between
 //! the two unchanged (`GroupedLstm`'s tensors are `dyad_bptt::Params`' layout).
 
-use dyad_bptt::{loss_and_grad, Batch, Dims, Params};
+use dyad_bptt::{loss_and_grad, Batch, Dims, Params, Scratch};
 use dyad_lstm::GroupedLstm;
 use dyad_tolerance::BPTT_GRADIENT_RELATIVE;
 use tch::{nn, Device, Kind, Tensor};
@@ -48,7 +48,15 @@ fn gradients_match_libtorchs_autograd_on_every_parameter() {
     let y = Tensor::randn([b as i64, t as i64, 8], (Kind::Float, Device::Cpu));
     let loss = lstm.forward(&x, None).mse_loss(&y, tch::Reduction::Mean);
     loss.backward();
-    let theirs = [&lstm.w_ih, &lstm.w_hh, &lstm.b_ih, &lstm.b_hh, &lstm.head_w, &lstm.head_b].map(|p| values(&p.grad()));
+    let theirs = [
+        &lstm.w_ih,
+        &lstm.w_hh,
+        &lstm.b_ih,
+        &lstm.b_hh,
+        &lstm.head_w,
+        &lstm.head_b,
+    ]
+    .map(|p| values(&p.grad()));
 
     let d = Dims::ST;
     let p = params_of(&lstm);
@@ -61,7 +69,8 @@ fn gradients_match_libtorchs_autograd_on_every_parameter() {
     };
     for threads in [1, 3] {
         let mut grads = Params::zeros(d);
-        let ours = loss_and_grad(d, &p, &batch, &mut grads, threads).unwrap();
+        let mut scratch = Scratch::default();
+        let ours = loss_and_grad(d, &p, &batch, &mut grads, &mut scratch, threads).unwrap();
         let want = loss.double_value(&[]);
         assert!(
             ((ours - want) / want).abs() < BPTT_GRADIENT_RELATIVE,
@@ -71,7 +80,10 @@ fn gradients_match_libtorchs_autograd_on_every_parameter() {
         for ((name, ours), theirs) in names.iter().zip(grads.tensors()).zip(&theirs) {
             let r = relative(ours, theirs);
             eprintln!("{threads} threads: {name} relative error {r:.2e}");
-            assert!(r <= BPTT_GRADIENT_RELATIVE, "{name}: relative error {r:.2e} at {threads} threads");
+            assert!(
+                r <= BPTT_GRADIENT_RELATIVE,
+                "{name}: relative error {r:.2e} at {threads} threads"
+            );
         }
     }
 }
@@ -87,10 +99,24 @@ fn a_batch_or_model_of_the_wrong_size_is_refused_naming_it() {
         windows: 2,
         steps: 50,
     };
-    let err = loss_and_grad(d, &p, &batch, &mut Params::zeros(d), 2).unwrap_err();
-    assert_eq!(err.to_string(), "y has 700 values, a batch of 2 windows of 50 steps needs 800");
+    let err = loss_and_grad(d, &p, &batch, &mut Params::zeros(d), &mut Scratch::default(), 2).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "y has 700 values, a batch of 2 windows of 50 steps needs 800"
+    );
     let mut short = Params::zeros(d);
     short.head_b.pop();
-    let err = loss_and_grad(d, &short, &batch, &mut Params::zeros(d), 2).unwrap_err();
-    assert_eq!(err.to_string(), "params.head_b has 7 values, the model's shape needs 8");
+    let err = loss_and_grad(
+        d,
+        &short,
+        &batch,
+        &mut Params::zeros(d),
+        &mut Scratch::default(),
+        2,
+    )
+    .unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "params.head_b has 7 values, the model's shape needs 8"
+    );
 }

@@ -1,6 +1,9 @@
 //! exp(x) for f32 by range reduction and a degree-5 polynomial (Cephes' expf coefficients,
-//! ~2 ulp), written so the scalar and the AVX2 path compute the very same operations: the two
-//! paths then differ only by fused versus separate multiply-adds.
+//! ~2 ulp), and the LSTM's activations from it, written so the robot kernel's scalar and AVX2
+//! paths (`dyad-kernel`) compute the very same operations: the two paths then differ only by
+//! fused versus separate multiply-adds. Branch-free, so a loop of them vectorizes; the CPU
+//! trainer (`dyad-bptt`) computes its gates with them too. A top-level leaf: the pipeline and
+//! the robot side both depend on it, neither on the other.
 
 /// Inputs are clamped to where 2^n stays a normal f32, so the result is finite and never 0;
 /// the activations need no more (σ(±88) is 1 or 0 to well below a float's resolution).
@@ -19,6 +22,7 @@ pub const P: [f32; 6] = [
     0.5,
 ];
 
+#[inline]
 pub fn exp(x: f32) -> f32 {
     let x = x.clamp(MIN, MAX);
     let n = (x * LOG2E).round_ties_even();
@@ -33,11 +37,13 @@ pub fn exp(x: f32) -> f32 {
     y * f32::from_bits(bits)
 }
 
+#[inline]
 pub fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + exp(-x))
 }
 
 /// tanh(x) = 2σ(2x) − 1: one exp, and an absolute error ~1e-7, which is what the outputs need.
+#[inline]
 pub fn tanh(x: f32) -> f32 {
     2.0 / (1.0 + exp(-2.0 * x)) - 1.0
 }
