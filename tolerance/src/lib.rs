@@ -80,6 +80,13 @@ const _: () = assert!(KERNEL_ISAS < LSTM_OUTPUT);
 /// weights ×4, ours with `dyad-activations`' polynomial exp: 2.9e-7 (`w_ih`) to 1.25e-6 (biases).
 pub const BPTT_GRADIENT_RELATIVE: f64 = 1e-4;
 
+/// Two implementations' training of the eight LSTMs from the same weights on the same batches
+/// (`dyad-bptt` against libtorch through tch): each step's loss, and the weights at the end,
+/// relative. Issue 23's bound for a training curve (2 %): the per-step differences start at
+/// the gradients' ~1e-6 and Adam's normalised steps carry them on. Seen over 40 steps at a
+/// cosine learning rate from 3e-3 (AMD EPYC, Zen 3): losses 2.5e-5, weights 1.5e-6–2.6e-6.
+pub const TRAINING_CURVE_RELATIVE: f64 = 0.02;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -103,4 +110,3 @@ mod tests {
         assert!(intel < f64::from(LSTM_OUTPUT) / 5.0);
     }
 }
-

@@ -5,7 +5,7 @@
 
 use dyad_bptt::{loss_and_grad, Batch, Dims, Params, Scratch};
 use dyad_lstm::GroupedLstm;
-use dyad_tolerance::BPTT_GRADIENT_RELATIVE;
+use dyad_tolerance::{BPTT_GRADIENT_RELATIVE, TRAINING_CURVE_RELATIVE};
 use tch::{nn, Device, Kind, Tensor};
 
 fn values(t: &Tensor) -> Vec<f32> {
@@ -119,4 +119,59 @@ fn a_batch_or_model_of_the_wrong_size_is_refused_naming_it() {
         err.to_string(),
         "params.head_b has 7 values, the model's shape needs 8"
     );
+}
+
+/// Training on it follows libtorch's: forty Adam steps on the same batches from the same
+/// weights (learning rate on a cosine, as the folds train), each step's loss within
+/// `TRAINING_CURVE_RELATIVE` of libtorch's, and the weights still that close at the end.
+#[test]
+fn forty_adam_steps_follow_libtorchs_loss_curve() {
+    tch::set_num_threads(1);
+    tch::manual_seed(9);
+    let vs = nn::VarStore::new(Device::Cpu);
+    let lstm = GroupedLstm::new(&vs.root(), 0);
+    let mut names: Vec<String> = vs.variables().keys().cloned().collect();
+    names.sort();
+    let vars = vs.variables();
+    let mut torch = dyad_lstm::Adam::new(names.iter().map(|n| vars[n].shallow_clone()).collect(), 3e-3);
+    let d = Dims::ST;
+    let mut p = params_of(&lstm);
+    let mut ours = dyad_bptt::Adam::new(d);
+    let (mut grads, mut scratch) = (Params::zeros(d), Scratch::default());
+    let (b, t) = (32usize, 50usize);
+    // A learnable target (a smoothed copy of the inputs), so the losses fall as training goes.
+    let mut worst = 0.0f64;
+    for step in 0..40 {
+        let x = Tensor::randn([b as i64, t as i64, 8], (Kind::Float, Device::Cpu));
+        let y = x.cumsum(1, Kind::Float) / (t as f64).sqrt();
+        let lr = 3e-3 * 0.5 * (1.0 + (std::f64::consts::PI * step as f64 / 40.0).cos());
+        torch.set_lr(lr);
+        let loss = lstm.forward(&x, None).mse_loss(&y, tch::Reduction::Mean);
+        let theirs = loss.double_value(&[]);
+        torch.backward_step(&loss);
+        let (xs, ys) = (values(&x), values(&y));
+        let batch = Batch {
+            x: &xs,
+            y: &ys,
+            windows: b,
+            steps: t,
+        };
+        let mine = loss_and_grad(d, &p, &batch, &mut grads, &mut scratch, 2).unwrap();
+        ours.step(&mut p, &grads, lr);
+        worst = worst.max(((mine - theirs) / theirs).abs());
+    }
+    eprintln!("worst relative difference of a step's loss: {worst:.2e}");
+    assert!(
+        worst <= TRAINING_CURVE_RELATIVE,
+        "the losses parted by {worst:.2e}"
+    );
+    let end = params_of(&lstm);
+    for (name, (a, b)) in ["w_ih", "w_hh", "b_ih", "b_hh", "head_w", "head_b"]
+        .iter()
+        .zip(p.tensors().into_iter().zip(end.tensors()))
+    {
+        let r = relative(a, b);
+        eprintln!("after 40 steps: {name} relative difference {r:.2e}");
+        assert!(r <= TRAINING_CURVE_RELATIVE, "{name}: {r:.2e}");
+    }
 }
