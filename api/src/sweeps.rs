@@ -11,7 +11,7 @@ use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use dyad_runner::SweepMetric;
-use dyad_store::{CancelOutcome, SweepRow};
+use dyad_store::{CancelOutcome, RunRow, SweepRow};
 use serde::Deserialize;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
@@ -34,13 +34,26 @@ fn not_found(id: i64) -> ApiError {
     )
 }
 
+/// How many of `runs` are in each state.
+pub(crate) fn state_counts(runs: &[RunRow]) -> BTreeMap<&str, usize> {
+    let mut states = BTreeMap::new();
+    for r in runs {
+        *states.entry(r.state.as_str()).or_default() += 1;
+    }
+    states
+}
+
+/// The `by` query parameter: `position` (the default) or `velocity`.
+pub(crate) fn metric_of(by: Option<&str>) -> Result<SweepMetric, ApiError> {
+    by.unwrap_or("position")
+        .parse()
+        .map_err(|e: String| ApiError::bad("invalid_query", format!("by = {e}")))
+}
+
 /// A sweep with its runs' ids and how many are in each state.
 fn summary(c: &ApiConfig, s: &SweepRow) -> Result<Value, ApiError> {
     let runs = c.store.sweep_runs(s.id)?;
-    let mut states: BTreeMap<&str, usize> = BTreeMap::new();
-    for r in &runs {
-        *states.entry(r.state.as_str()).or_default() += 1;
-    }
+    let states = state_counts(&runs);
     Ok(json!({
         "id": s.id,
         "name": s.name,
@@ -89,11 +102,7 @@ pub async fn get(
 ) -> Result<Response, ApiError> {
     let id = sweep_id(&id)?;
     let (format, content_type) = format_of(TableQuery { format: q.format })?;
-    let metric: SweepMetric =
-        q.by.as_deref()
-            .unwrap_or("position")
-            .parse()
-            .map_err(|e: String| ApiError::bad("invalid_query", format!("by = {e}")))?;
+    let metric = metric_of(q.by.as_deref())?;
     let table = s
         .db(move |c| dyad_runner::sweep_table(&c.store, id, metric)?.ok_or_else(|| not_found(id)))
         .await?;

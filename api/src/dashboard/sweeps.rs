@@ -8,7 +8,7 @@ use super::runs::{pm, started};
 use crate::error::ApiError;
 use crate::extract::Query;
 use crate::state::AppState;
-use crate::sweeps::sweep_id;
+use crate::sweeps::{metric_of, state_counts, sweep_id};
 use axum::extract::{Path, State};
 use axum::response::Html;
 use dyad_runner::{SweepMetric, SweepTable};
@@ -49,11 +49,10 @@ pub(crate) async fn list(State(s): State<AppState>) -> Result<Html<String>, Page
 }
 
 fn sweep_row(sw: &SweepRow, runs: &[RunRow]) -> Markup {
-    let mut states = std::collections::BTreeMap::<&str, usize>::new();
-    for r in runs {
-        *states.entry(r.state.as_str()).or_default() += 1;
-    }
-    let states: Vec<String> = states.iter().map(|(s, n)| format!("{n} {s}")).collect();
+    let states: Vec<String> = state_counts(runs)
+        .iter()
+        .map(|(s, n)| format!("{n} {s}"))
+        .collect();
     html! {
         tr {
             td { a href=(format!("/sweeps/{}", sw.id)) aria-label=(format!("Sweep {}", sw.id)) { (sw.id) } }
@@ -80,10 +79,7 @@ pub(crate) async fn sweep(
 ) -> Result<Html<String>, PageError> {
     let Query(q) = q?;
     let id = sweep_id(&id)?;
-    let by = q.by.unwrap_or_else(|| "position".into());
-    let metric: SweepMetric = by
-        .parse()
-        .map_err(|e: String| ApiError::bad("invalid_query", format!("by = {e}")))?;
+    let metric = metric_of(q.by.as_deref())?;
     let table = s
         .db(move |c| {
             dyad_runner::sweep_table(&c.store, id, metric)?.ok_or_else(|| {
