@@ -80,6 +80,7 @@ fn stage_accepts(section: &str, line: &str) -> bool {
                 patience: t.patience,
                 schedule: t.schedule,
                 normalise: t.normalise,
+                engine: t.engine(),
                 device: t.device,
                 identity: t.identity,
             }
@@ -149,6 +150,12 @@ const CASES: &[(&str, &str, &[&str], &[&str])] = &[
     // "cuda" is left out on purpose: the runner cannot know whether the host that runs the
     // job (a Slurm node) has a GPU; the trainer checks that when the job starts.
     ("lstm", "device", &["\"cpu\""], &["\"gpu\""]),
+    (
+        "lstm",
+        "engine",
+        &["\"native\"", "\"libtorch\"", "\"libtorch\"\ndevice = \"cpu\""],
+        &["\"torch\"", "\"Native\""],
+    ),
     (
         "package",
         "fold",

@@ -15,6 +15,27 @@ pub enum Schedule {
 /// The devices a fold may train on.
 pub const DEVICES: [&str; 2] = ["cpu", "cuda"];
 
+/// What computes a fold's training steps: `native` (`dyad-bptt`: our own forward and backward
+/// pass through time on the CPU, the faster here) or `libtorch` (tch's autograd, the only one
+/// on CUDA). Left out of `[lstm]`, it is [`Engine::default_for`] the device.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Engine {
+    Native,
+    Libtorch,
+}
+
+impl Engine {
+    /// The faster engine that can train on `device`.
+    pub fn default_for(device: &str) -> Engine {
+        if device == "cuda" {
+            Engine::Libtorch
+        } else {
+            Engine::Native
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LstmStage {
@@ -35,6 +56,10 @@ pub struct LstmStage {
     pub normalise: bool,
     #[serde(default = "default_device")]
     pub device: String,
+    /// Left out: the device's default ([`LstmStage::engine`]); the planner writes the one in use
+    /// into each fold's parameters.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub engine: Option<Engine>,
     /// Train the leave-one-dyad-out folds as well as the all-dyads model.
     #[serde(default = "default_true")]
     pub leave_one_out: bool,
@@ -67,7 +92,18 @@ fn default_true() -> bool {
 
 impl LstmStage {
     pub fn check(&self) -> Result<(), ParamError> {
-        check_training(self.epochs, self.batch_size, self.learning_rate, &self.device)
+        check_training(
+            self.epochs,
+            self.batch_size,
+            self.learning_rate,
+            &self.device,
+            self.engine(),
+        )
+    }
+
+    /// The engine the folds train with: the one given, else the device's default.
+    pub fn engine(&self) -> Engine {
+        self.engine.unwrap_or_else(|| Engine::default_for(&self.device))
     }
 }
 
@@ -78,6 +114,7 @@ pub fn check_training(
     batch_size: usize,
     learning_rate: f64,
     device: &str,
+    engine: Engine,
 ) -> Result<(), ParamError> {
     at_least_one("epochs", epochs as u64, "use 1 or more (the paper: 150)")?;
     at_least_one("batch_size", batch_size as u64, "use 1 or more (the paper: 256)")?;
@@ -92,6 +129,13 @@ pub fn check_training(
             "device",
             format!("{device:?}"),
             "use \"cpu\" or \"cuda\"",
+        ));
+    }
+    if engine == Engine::Native && device != "cpu" {
+        return Err(ParamError::new(
+            "engine",
+            "\"native\"",
+            format!("the native engine trains on the CPU: use device = \"cpu\", or engine = \"libtorch\" for device = {device:?}"),
         ));
     }
     Ok(())

@@ -303,6 +303,11 @@ pub fn plan(e: &Experiment) -> std::io::Result<Vec<PlannedJob>> {
             let mut params = serde_json::to_value(l).expect("lstm params serialise");
             let o = params.as_object_mut().expect("an object");
             o.remove("leave_one_out");
+            // The engine in use, so a fold trained by one is never a cache hit for the other.
+            o.insert(
+                "engine".into(),
+                serde_json::to_value(l.engine()).expect("engine serialises"),
+            );
             if name != "identity" {
                 o.remove("identity");
             }

@@ -5,8 +5,12 @@
 use crate::gemm::{gemm, View};
 use crate::{Dims, GroupGrads, GroupParams};
 
-/// A thread's buffers, reused across its groups.
+/// A thread's buffers, reused across its groups; sized for the largest batch it has had, a
+/// smaller one using the front of each.
 pub(crate) struct Workspace {
+    d: Dims,
+    steps: usize,
+    windows: usize,
     /// (T, B, 4H): the gates' pre-activations, then their activations (i, f, g, o).
     gates: Vec<f32>,
     /// (T + 1, B, H): the hidden states, step 0 the zero initial state.
@@ -25,12 +29,15 @@ pub(crate) struct Workspace {
 impl Workspace {
     /// Whether it holds a batch of `b` windows of `t` steps of this model.
     pub fn fits(&self, d: Dims, b: usize, t: usize) -> bool {
-        self.gates.len() == t * b * d.gates() && self.dh.len() == b * d.hidden
+        self.d == d && self.steps == t && self.windows >= b
     }
 
     pub fn new(d: Dims, b: usize, t: usize) -> Workspace {
         let (h, h4) = (d.hidden, d.gates());
         Workspace {
+            d,
+            steps: t,
+            windows: b,
             gates: vec![0.0; t * b * h4],
             h: vec![0.0; (t + 1) * b * h],
             c: vec![0.0; (t + 1) * b * h],
@@ -54,9 +61,17 @@ pub(crate) fn steps_first(x: &[f32], b: usize, t: usize, w: usize) -> Vec<f32> {
     out
 }
 
-/// Group `g`'s forward and backward pass: its gradients written into `grad` (scaled so they
-/// are those of the mean over `scale` = 2 / (B·T·G)), and its sum of squared errors returned.
-/// `x` is (T, B, I) ([`steps_first`]), `y` (B, T, G).
+/// The head's output for window `bi` at step `ti` from its hidden state `hs`: `head_w · h +
+/// head_x · (the last inputs) + head_b`; `x` is (T, B, I).
+fn head_out(d: Dims, p: &GroupParams, x: &[f32], (ti, bi, b): (usize, usize, usize), hs: &[f32]) -> f32 {
+    let row = (ti * b + bi) * d.inputs;
+    let direct = &x[row + d.inputs - d.direct..row + d.inputs];
+    p.head_b + dot(p.head_w, hs) + dot(p.head_x, direct)
+}
+
+/// Group `g`'s forward pass and its sum of squared errors; with `grad`, the backward pass too,
+/// its gradients written into `grad` (scaled so they are those of the mean: `scale` = 2 /
+/// (B·T·G)). `x` is (T, B, I) ([`steps_first`]), `y` (B, T, G).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn run(
     d: Dims,
@@ -65,28 +80,59 @@ pub(crate) fn run(
     x: &[f32],
     y: &[f32],
     (b, t): (usize, usize),
+    (scale, grad): (f32, Option<GroupGrads>),
+    ws: &mut Workspace,
+) -> f64 {
+    let h = d.hidden;
+    forward(d, p, x, (b, t), ws);
+    let Some(grad) = grad else {
+        // In the backward pass's order, so both give the same sum.
+        let mut sse = 0.0f64;
+        for ti in (0..t).rev() {
+            for bi in 0..b {
+                let hs = &ws.h[((ti + 1) * b + bi) * h..((ti + 1) * b + bi + 1) * h];
+                let e = head_out(d, p, x, (ti, bi, b), hs) - y[(bi * t + ti) * d.groups + g];
+                sse += (e as f64) * (e as f64);
+            }
+        }
+        return sse;
+    };
+    backward(d, p, g, (x, y), (b, t), scale, grad, ws)
+}
+
+/// The backward pass through time after [`forward`]; the sum of squared errors.
+#[allow(clippy::too_many_arguments)]
+fn backward(
+    d: Dims,
+    p: &GroupParams,
+    g: usize,
+    (x, y): (&[f32], &[f32]),
+    (b, t): (usize, usize),
     scale: f32,
     grad: GroupGrads,
     ws: &mut Workspace,
 ) -> f64 {
     let (h, h4, i) = (d.hidden, d.gates(), d.inputs);
-    forward(d, p, x, (b, t), ws);
     // The head at every step, the error and its gradient; dh starts as the head's share.
     let mut sse = 0.0f64;
     grad.head_w.fill(0.0);
+    grad.head_x.fill(0.0);
     *grad.head_b = 0.0;
-    ws.dh.fill(0.0);
-    ws.dc.fill(0.0);
+    ws.dh[..b * h].fill(0.0);
+    ws.dc[..b * h].fill(0.0);
     for ti in (0..t).rev() {
         for bi in 0..b {
             let hs = &ws.h[((ti + 1) * b + bi) * h..((ti + 1) * b + bi + 1) * h];
-            let out = p.head_b + dot(p.head_w, hs);
-            let e = out - y[(bi * t + ti) * d.groups + g];
+            let e = head_out(d, p, x, (ti, bi, b), hs) - y[(bi * t + ti) * d.groups + g];
             sse += (e as f64) * (e as f64);
             let dy = scale * e;
             *grad.head_b += dy;
             for (gw, hv) in grad.head_w.iter_mut().zip(hs) {
                 *gw += dy * hv;
+            }
+            let row = (ti * b + bi) * i;
+            for (gx, xv) in grad.head_x.iter_mut().zip(&x[row + i - d.direct..row + i]) {
+                *gx += dy * xv;
             }
             for (dh, w) in ws.dh[bi * h..(bi + 1) * h].iter_mut().zip(p.head_w) {
                 *dh += dy * w;
@@ -100,27 +146,28 @@ pub(crate) fn run(
             (dz_t, View::rows(b, h4)),
             (p.w_hh, View::rows(h4, h)),
             1.0,
-            (&mut ws.dh, View::rows(b, h)),
+            (&mut ws.dh[..b * h], View::rows(b, h)),
         );
     }
     // The weights' gradients over every step at once: dW = dzᵀ · (inputs of that step).
     let rows = t * b;
+    let dz = &ws.dz[..rows * h4];
     gemm(
         1.0,
-        (&ws.dz, View::transposed(rows, h4)),
+        (dz, View::transposed(rows, h4)),
         (x, View::rows(rows, i)),
         0.0,
         (grad.w_ih, View::rows(h4, i)),
     );
     gemm(
         1.0,
-        (&ws.dz, View::transposed(rows, h4)),
+        (dz, View::transposed(rows, h4)),
         (&ws.h[..rows * h], View::rows(rows, h)),
         0.0,
         (grad.w_hh, View::rows(h4, h)),
     );
     grad.b_ih.fill(0.0);
-    for row in ws.dz.chunks_exact(h4) {
+    for row in dz.chunks_exact(h4) {
         for (gb, dz) in grad.b_ih.iter_mut().zip(row) {
             *gb += dz;
         }
@@ -136,7 +183,7 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 fn forward(d: Dims, p: &GroupParams, x: &[f32], (b, t): (usize, usize), ws: &mut Workspace) {
     let (h, h4, i) = (d.hidden, d.gates(), d.inputs);
     // Every step's input part at once, with both biases: gates = x · W_ihᵀ + b.
-    for row in ws.gates.chunks_exact_mut(h4) {
+    for row in ws.gates[..t * b * h4].chunks_exact_mut(h4) {
         for ((v, bi), bh) in row.iter_mut().zip(p.b_ih).zip(p.b_hh) {
             *v = bi + bh;
         }

@@ -1,7 +1,8 @@
 //! The Synthetic Therapist's LSTMs trained on the CPU without libtorch (issue 23): `groups`
 //! single-layer LSTMs (`inputs` → `hidden`, zero initial state, PyTorch's gate order input,
-//! forget, cell, output) reading the same windows, each with a linear head at every step, and
-//! the mean squared error of all their outputs. [`loss_and_grad`] runs the forward pass and the
+//! forget, cell, output) reading the same windows, each with a linear head at every step (on
+//! the hidden state and, for the patient's identity, on the last `direct` inputs), and the mean
+//! squared error of all their outputs. [`loss_and_grad`] runs the forward pass and the
 //! backward pass through time for a batch and returns the loss and every parameter's gradient,
 //! laid out as `dyad_lstm::GroupedLstm`'s tensors (PyTorch's per-model `weight_ih_l0` etc.
 //! stacked on a group axis), so weights move between the two unchanged; [`Adam`] is libtorch's
@@ -20,6 +21,9 @@ pub struct Dims {
     pub groups: usize,
     pub inputs: usize,
     pub hidden: usize,
+    /// The last `direct` inputs also go straight to each head (the identity's one-hot: a learnt
+    /// bias per patient on every output); 0 for the paper's model.
+    pub direct: usize,
 }
 
 impl Dims {
@@ -28,7 +32,18 @@ impl Dims {
         groups: 8,
         inputs: 8,
         hidden: 50,
+        direct: 0,
     };
+
+    /// The ST model with the patient's identity among `patients` known ones: their one-hot as
+    /// more inputs of every gate and of every head.
+    pub fn with_identity(patients: usize) -> Dims {
+        Dims {
+            inputs: Dims::ST.inputs + patients,
+            direct: patients,
+            ..Dims::ST
+        }
+    }
 
     fn gates(self) -> usize {
         4 * self.hidden
@@ -37,7 +52,8 @@ impl Dims {
 
 /// Every parameter (or gradient, or Adam moment) of the model, each group's after the one
 /// before: `w_ih` (G, 4H, I), `w_hh` (G, 4H, H), `b_ih` and `b_hh` (G, 4H), `head_w` (G, H),
-/// `head_b` (G).
+/// `head_b` (G), `head_x` (G, direct). The first six are `dyad_lstm_weights::LstmWeights`'
+/// trainable fields at the robot's sizes; these are any sizes, and the identity's.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Params {
     pub w_ih: Vec<f32>,
@@ -46,7 +62,11 @@ pub struct Params {
     pub b_hh: Vec<f32>,
     pub head_w: Vec<f32>,
     pub head_b: Vec<f32>,
+    pub head_x: Vec<f32>,
 }
+
+/// The tensors' names, in [`Params::tensors`]' order.
+pub const NAMES: [&str; 7] = ["w_ih", "w_hh", "b_ih", "b_hh", "head_w", "head_b", "head_x"];
 
 impl Params {
     pub fn zeros(d: Dims) -> Params {
@@ -58,11 +78,12 @@ impl Params {
             b_hh: vec![0.0; g * h4],
             head_w: vec![0.0; g * d.hidden],
             head_b: vec![0.0; g],
+            head_x: vec![0.0; g * d.direct],
         }
     }
 
     /// The six tensors in the order above.
-    pub fn tensors(&self) -> [&[f32]; 6] {
+    pub fn tensors(&self) -> [&[f32]; 7] {
         [
             &self.w_ih,
             &self.w_hh,
@@ -70,10 +91,11 @@ impl Params {
             &self.b_hh,
             &self.head_w,
             &self.head_b,
+            &self.head_x,
         ]
     }
 
-    pub fn tensors_mut(&mut self) -> [&mut Vec<f32>; 6] {
+    pub fn tensors_mut(&mut self) -> [&mut Vec<f32>; 7] {
         [
             &mut self.w_ih,
             &mut self.w_hh,
@@ -81,13 +103,13 @@ impl Params {
             &mut self.b_hh,
             &mut self.head_w,
             &mut self.head_b,
+            &mut self.head_x,
         ]
     }
 
     fn check(&self, d: Dims, what: &'static str) -> Result<(), BpttError> {
         let want = Params::zeros(d);
-        let names = ["w_ih", "w_hh", "b_ih", "b_hh", "head_w", "head_b"];
-        for ((got, want), name) in self.tensors().iter().zip(want.tensors()).zip(names) {
+        for ((got, want), name) in self.tensors().iter().zip(want.tensors()).zip(NAMES) {
             if got.len() != want.len() {
                 return Err(BpttError::Shape {
                     what,
@@ -110,6 +132,7 @@ impl Params {
             b_hh: &self.b_hh[g * h4..(g + 1) * h4],
             head_w: &self.head_w[g * h..(g + 1) * h],
             head_b: self.head_b[g],
+            head_x: &self.head_x[g * d.direct..(g + 1) * d.direct],
         }
     }
 }
@@ -121,6 +144,7 @@ struct GroupParams<'a> {
     b_hh: &'a [f32],
     head_w: &'a [f32],
     head_b: f32,
+    head_x: &'a [f32],
 }
 
 /// One group's gradients, written by one thread.
@@ -131,6 +155,7 @@ struct GroupGrads<'a> {
     b_hh: &'a mut [f32],
     head_w: &'a mut [f32],
     head_b: &'a mut f32,
+    head_x: &'a mut [f32],
 }
 
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
@@ -142,6 +167,8 @@ pub enum BpttError {
         got: usize,
         want: usize,
     },
+    #[error("the head reads the last {direct} of {inputs} inputs directly: it can read at most all of them")]
+    Direct { direct: usize, inputs: usize },
     #[error("{what} has {got} values, a batch of {batch} windows of {steps} steps needs {want}")]
     Batch {
         what: &'static str,
@@ -161,8 +188,9 @@ pub struct Batch<'a> {
     pub steps: usize,
 }
 
-/// The buffers of [`loss_and_grad`], kept between batches so a training loop allocates (and
-/// the kernel zeroes pages) once rather than at every step.
+/// The buffers of [`loss_and_grad`] and [`loss`], kept between batches so a training loop
+/// allocates (and the kernel zeroes pages) once rather than at every step; a batch smaller than
+/// the largest seen so far uses the front of them.
 #[derive(Default)]
 pub struct Scratch {
     workspaces: Vec<group::Workspace>,
@@ -179,8 +207,53 @@ pub fn loss_and_grad(
     scratch: &mut Scratch,
     threads: usize,
 ) -> Result<f64, BpttError> {
-    p.check(d, "params")?;
     grads.check(d, "grads")?;
+    let x_steps = checked(d, p, batch)?;
+    let (b, t) = (batch.windows, batch.steps);
+    let scale = 2.0 / (b * t * d.groups) as f32;
+    let items = split_grads(d, grads).into_iter().map(Some).collect();
+    let sums = over_groups(d, (b, t), items, scratch, threads, &|g, grad, ws| {
+        let grad = grad.expect("every group has its gradients");
+        group::run(
+            d,
+            &p.group(d, g),
+            g,
+            &x_steps,
+            batch.y,
+            (b, t),
+            (scale, Some(grad)),
+            ws,
+        )
+    });
+    Ok(sums.iter().sum::<f64>() / (b * t * d.groups) as f64)
+}
+
+/// The mean squared error of the model's outputs on the batch, without gradients (validation).
+pub fn loss(
+    d: Dims,
+    p: &Params,
+    batch: &Batch,
+    scratch: &mut Scratch,
+    threads: usize,
+) -> Result<f64, BpttError> {
+    let x_steps = checked(d, p, batch)?;
+    let (b, t) = (batch.windows, batch.steps);
+    let items: Vec<Option<GroupGrads>> = (0..d.groups).map(|_| None).collect();
+    let sums = over_groups(d, (b, t), items, scratch, threads, &|g, _, ws| {
+        group::run(d, &p.group(d, g), g, &x_steps, batch.y, (b, t), (0.0, None), ws)
+    });
+    Ok(sums.iter().sum::<f64>() / (b * t * d.groups) as f64)
+}
+
+/// The shapes checked; the inputs step first.
+fn checked(d: Dims, p: &Params, batch: &Batch) -> Result<Vec<f32>, BpttError> {
+    if d.direct > d.inputs {
+        return Err(BpttError::Direct {
+            direct: d.direct,
+            inputs: d.inputs,
+        });
+    }
+    p.check(d, "params")?;
     let (b, t) = (batch.windows, batch.steps);
     for (what, got, width) in [("x", batch.x.len(), d.inputs), ("y", batch.y.len(), d.groups)] {
         if got != b * t * width {
@@ -193,11 +266,24 @@ pub fn loss_and_grad(
             });
         }
     }
-    let x_steps = group::steps_first(batch.x, b, t, d.inputs);
-    let scale = 2.0 / (b * t * d.groups) as f32;
-    let groups = split_grads(d, grads);
+    Ok(group::steps_first(batch.x, b, t, d.inputs))
+}
+
+type GroupFn<'f, T> = dyn Fn(usize, T, &mut group::Workspace) -> f64 + Sync + 'f;
+
+/// `f(g, items[g], workspace)` for every group, the groups shared out in order over up to
+/// `threads` threads (each group on one thread, so the result does not depend on how many);
+/// each group's returned sum, in group order.
+fn over_groups<T: Send>(
+    d: Dims,
+    (b, t): (usize, usize),
+    items: Vec<T>,
+    scratch: &mut Scratch,
+    threads: usize,
+    f: &GroupFn<'_, T>,
+) -> Vec<f64> {
     let threads = threads.clamp(1, d.groups.max(1));
-    let per_thread = d.groups.div_ceil(threads);
+    let per_thread = d.groups.div_ceil(threads).max(1);
     let used = d.groups.div_ceil(per_thread);
     scratch.workspaces.retain(|w| w.fits(d, b, t));
     while scratch.workspaces.len() < used {
@@ -205,7 +291,7 @@ pub fn loss_and_grad(
     }
     let mut sums = vec![0.0f64; d.groups];
     std::thread::scope(|scope| {
-        let mut work = groups
+        let mut work = items
             .into_iter()
             .zip(sums.iter_mut())
             .enumerate()
@@ -214,10 +300,9 @@ pub fn loss_and_grad(
         for ws in scratch.workspaces.iter_mut().take(used) {
             let take = per_thread.min(work.len());
             let chunk: Vec<_> = work.drain(..take).collect();
-            let x_steps = &x_steps;
             handles.push(scope.spawn(move || {
-                for (g, (grad, sum)) in chunk {
-                    *sum = group::run(d, &p.group(d, g), g, x_steps, batch.y, (b, t), scale, grad, ws);
+                for (g, (item, sum)) in chunk {
+                    *sum = f(g, item, ws);
                 }
             }));
         }
@@ -225,7 +310,7 @@ pub fn loss_and_grad(
             h.join().expect("a group's thread panicked");
         }
     });
-    Ok(sums.iter().sum::<f64>() / (b * t * d.groups) as f64)
+    sums
 }
 
 /// The gradients cut into each group's slices.
@@ -237,6 +322,8 @@ fn split_grads(d: Dims, grads: &mut Params) -> Vec<GroupGrads<'_>> {
     let mut b_hh = grads.b_hh.chunks_mut(h4);
     let mut head_w = grads.head_w.chunks_mut(h);
     let mut head_b = grads.head_b.iter_mut();
+    // One chunk per group even when the head reads no input directly.
+    let mut head_x = grads.head_x.chunks_mut(d.direct.max(1));
     (0..d.groups)
         .map(|_| GroupGrads {
             w_ih: w_ih.next().expect("checked length"),
@@ -245,6 +332,7 @@ fn split_grads(d: Dims, grads: &mut Params) -> Vec<GroupGrads<'_>> {
             b_hh: b_hh.next().expect("checked length"),
             head_w: head_w.next().expect("checked length"),
             head_b: head_b.next().expect("checked length"),
+            head_x: head_x.next().unwrap_or_default(),
         })
         .collect()
 }

@@ -54,6 +54,7 @@ fn fold(set: &WindowSet, fold: Fold, dir: &Path) -> TrainedLstm {
         schedule: Schedule::Cosine,
         normalise: true,
         device: "cpu".into(),
+        engine: dyad_lstm::Engine::Native,
         identity: fold == Fold::Identity,
     }
     .validate()

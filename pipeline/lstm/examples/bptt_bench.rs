@@ -48,6 +48,7 @@ fn main() {
         b_hh: values(&lstm.b_hh),
         head_w: values(&lstm.head_w),
         head_b: values(&lstm.head_b),
+        head_x: vec![],
     };
     let mut names: Vec<String> = vs.variables().keys().cloned().collect();
     names.sort();

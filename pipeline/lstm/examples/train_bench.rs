@@ -1,15 +1,23 @@
 //! Training throughput (windows/s, all eight models, train + validation pass per epoch) of
 //! `dyad_lstm::train` on a window set, for `bench/train_vs_pytorch.py`, which runs the same
 //! epochs with a PyTorch DataLoader loop on the same windows and threads.
-//! `train_bench WINDOWS_DIR EPOCHS THREADS` prints one JSON line.
+//! `train_bench WINDOWS_DIR EPOCHS THREADS [native|libtorch]` prints one JSON line.
 
-use dyad_lstm::{LstmParams, Schedule};
+use dyad_lstm::{Engine, LstmParams, Schedule};
 use dyad_windows::{fold_split, read_windows, Fold};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    if args.len() != 4 {
-        eprintln!("usage: train_bench WINDOWS_DIR EPOCHS THREADS");
+    let engine = match args.get(4).map(String::as_str) {
+        None | Some("native") => Engine::Native,
+        Some("libtorch") => Engine::Libtorch,
+        Some(other) => {
+            eprintln!("engine {other:?}: use native or libtorch");
+            std::process::exit(2);
+        }
+    };
+    if !(4..=5).contains(&args.len()) {
+        eprintln!("usage: train_bench WINDOWS_DIR EPOCHS THREADS [native|libtorch]");
         std::process::exit(2);
     }
     let set = read_windows(std::path::Path::new(&args[1])).unwrap_or_else(|e| {
@@ -29,6 +37,7 @@ fn main() {
         schedule: Schedule::Constant,
         normalise: true,
         device: "cpu".into(),
+        engine,
         identity: false,
     }
     .validate()
@@ -39,7 +48,10 @@ fn main() {
     println!(
         "{}",
         serde_json::json!({
-            "implementation": "dyad (tch)",
+            "implementation": match engine {
+                Engine::Native => "dyad (native)",
+                Engine::Libtorch => "dyad (libtorch)",
+            },
             "threads": threads,
             "epochs": epochs,
             "train_windows": split.train.len(),

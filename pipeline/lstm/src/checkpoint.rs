@@ -9,7 +9,7 @@
 //! the data), the batch order (from the seed and the epoch) and the learning rate (from the
 //! schedule and the epoch). Nothing after initialisation draws from torch's random generator.
 
-use crate::adam::{Adam, Moments};
+use crate::adam::Moments;
 use crate::params::LstmError;
 use crate::train::EpochReport;
 use serde::{Deserialize, Serialize};
@@ -63,13 +63,14 @@ pub struct Saved {
 }
 
 /// Writes `dir/checkpoint.safetensors`, replacing the previous one in one rename.
-/// `vars` are the model's variables by name, `best` the best epoch's copies in that order.
+/// `vars` are the model's variables by name, `moments` Adam's for each and `best` the best
+/// epoch's copies, in that order.
 pub fn write(
     dir: &Path,
     params: &str,
     state: &State,
     vars: &[(String, Tensor)],
-    adam: &Adam,
+    (moments, adam_steps): (&[Moments], i64),
     best: &[Tensor],
 ) -> Result<(), LstmError> {
     let header = Header {
@@ -77,7 +78,7 @@ pub fn write(
         params: params.into(),
         epoch: state.epoch,
         best_epoch: state.best_epoch,
-        adam_steps: adam.steps,
+        adam_steps,
     };
     let json = serde_json::to_vec(&header).expect("checkpoint header serialises");
     let mut tensors: Vec<(String, Tensor)> = vec![
@@ -88,7 +89,7 @@ pub fn write(
             Tensor::from_slice(&[state.best_validation_loss]),
         ),
     ];
-    for (((name, w), m), b) in vars.iter().zip(&adam.moments).zip(best) {
+    for (((name, w), m), b) in vars.iter().zip(moments).zip(best) {
         tensors.push((format!("weights/{name}"), w.detach()));
         tensors.push((format!("exp_avg/{name}"), m.exp_avg.shallow_clone()));
         tensors.push((format!("exp_avg_sq/{name}"), m.exp_avg_sq.shallow_clone()));
@@ -213,6 +214,7 @@ pub fn old_files(dir: &Path) -> [PathBuf; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::adam::Adam;
     use tch::Device;
 
     fn vars() -> Vec<(String, Tensor)> {
@@ -265,7 +267,7 @@ mod tests {
         let (v, s) = (vars(), state());
         let a = adam(&v);
         let best: Vec<Tensor> = v.iter().map(|(_, t)| t * 2.0).collect();
-        write(dir.path(), "{\"p\":1}", &s, &v, &a, &best).unwrap();
+        write(dir.path(), "{\"p\":1}", &s, &v, (&a.moments, a.steps), &best).unwrap();
         let r = read(dir.path(), "{\"p\":1}", &v).ok().unwrap().unwrap();
         assert_eq!((r.state.epoch, r.state.best_epoch, r.adam_steps), (2, 1, 17));
         assert_eq!(
@@ -305,7 +307,7 @@ mod tests {
         );
         let a = adam(&v);
         let best: Vec<Tensor> = v.iter().map(|(_, t)| t.copy()).collect();
-        write(dir.path(), "{\"p\":1}", &s, &v, &a, &best).unwrap();
+        write(dir.path(), "{\"p\":1}", &s, &v, (&a.moments, a.steps), &best).unwrap();
         let why = |params: &str, vars: &[(String, Tensor)]| match read(dir.path(), params, vars) {
             Err(Ignored(w)) => w,
             Ok(_) => panic!("read"),

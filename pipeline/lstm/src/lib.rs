@@ -6,6 +6,7 @@ mod adam;
 mod checkpoint;
 mod grouped;
 mod inference;
+mod native;
 mod params;
 mod stage;
 mod train;
@@ -13,9 +14,9 @@ mod trained;
 
 pub use adam::Adam;
 pub use checkpoint::FILE as CHECKPOINT_FILE;
-pub use grouped::{GroupedLstm, GROUPS, HIDDEN, INPUTS};
+pub use grouped::{one_hot, GroupedLstm, GROUPS, HIDDEN, INPUTS};
 pub use inference::{from_native_weights, native_weights, trace, Output, UnrolledLstm};
-pub use params::{LstmError, LstmParams, Schedule, ValidLstmParams};
+pub use params::{Engine, LstmError, LstmParams, Schedule, ValidLstmParams};
 pub use stage::{
     feature_metrics, lstm_stage, FoldEvaluation, FoldJob, LstmJob, EVALUATION_FILE, FEATURE_UNITS,
 };

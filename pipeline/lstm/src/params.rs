@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-pub use dyad_params::lstm::Schedule;
+pub use dyad_params::lstm::{Engine, Schedule};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -19,6 +19,8 @@ pub struct LstmParams {
     pub normalise: bool,
     /// "cpu" or "cuda".
     pub device: String,
+    /// What computes the training steps (the planner always says; see [`Engine`]).
+    pub engine: Engine,
     /// The patient's identity as an input (fold `identity`): a learnt bias per patient on every
     /// gate of every model and on every output. Absent from the job's parameters when off, so
     /// the other folds' cache keys do not change.
@@ -38,6 +40,7 @@ impl Default for LstmParams {
             schedule: table::default_schedule(),
             normalise: false,
             device: table::default_device(),
+            engine: Engine::default_for(&table::default_device()),
             identity: false,
         }
     }
@@ -70,6 +73,8 @@ pub enum LstmError {
     },
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),
+    #[error("native engine: {0}")]
+    Bptt(#[from] dyad_bptt::BpttError),
     #[error(transparent)]
     Windows(#[from] dyad_windows::WindowError),
     #[error(transparent)]
@@ -90,7 +95,7 @@ impl LstmParams {
     /// experiment is checked against too; whether CUDA is present is checked here.
     pub fn validate(self) -> Result<ValidLstmParams, LstmError> {
         let p = &self;
-        dyad_params::lstm::check_training(p.epochs, p.batch_size, p.learning_rate, &p.device)?;
+        dyad_params::lstm::check_training(p.epochs, p.batch_size, p.learning_rate, &p.device, p.engine)?;
         if self.device == "cuda" && !tch::Cuda::is_available() {
             return Err(dyad_params::ParamError::new(
                 "device",

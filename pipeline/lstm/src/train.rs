@@ -1,14 +1,17 @@
-//! Training one fold: batches gathered from the window set, Adam (ours, `adam.rs`), optional
-//! cosine schedule and early stopping, the best epoch's weights kept, and a checkpoint after
-//! every epoch (`checkpoint.rs`) so a killed job resumes from its last finished epoch and ends
-//! bit for bit where an uninterrupted one ends: the checkpoint holds the weights, Adam's
-//! moments and step count, the best weights and the history, and the batch order of epoch e
-//! depends only on the seed and e.
+//! Training one fold: batches gathered from the window set, Adam (ours, `adam.rs`, or
+//! `dyad-bptt`'s, the same update), optional cosine schedule and early stopping, the best
+//! epoch's weights kept, and a checkpoint after every epoch (`checkpoint.rs`) so a killed job
+//! resumes from its last finished epoch and ends bit for bit where an uninterrupted one ends:
+//! the checkpoint holds the weights, Adam's moments and step count, the best weights and the
+//! history, and the batch order of epoch e depends only on the seed and e. The steps are
+//! libtorch's autograd or the native engine's (`native.rs`), as the parameters say.
 
 use crate::adam::Adam;
+use crate::adam::Moments;
 use crate::checkpoint::{self, State};
 use crate::grouped::{one_hot, GroupedLstm};
-use crate::params::{LstmError, LstmParams, Schedule, ValidLstmParams};
+use crate::native::Native;
+use crate::params::{Engine, LstmError, LstmParams, Schedule, ValidLstmParams};
 use dyad_windows::WindowSet;
 use rand_chacha::ChaCha8Rng;
 use rand_core::{RngCore, SeedableRng};
@@ -187,6 +190,78 @@ fn loss_on(
     sum / n.max(1) as f64
 }
 
+/// What takes the steps: libtorch's autograd with our Adam on the variables themselves, or the
+/// native engine on its own copy of them, written back after every epoch.
+enum Stepper<'a> {
+    Libtorch {
+        lstm: &'a GroupedLstm,
+        adam: Adam,
+        scales: Scales,
+        device: Device,
+    },
+    Native(Box<Native>),
+}
+
+impl Stepper<'_> {
+    /// One step on windows `idx`; the batch's loss.
+    fn step(&mut self, set: &WindowSet, idx: &[usize], known: &[u32], lr: f64) -> Result<f64, LstmError> {
+        match self {
+            Stepper::Libtorch {
+                lstm,
+                adam,
+                scales,
+                device,
+            } => {
+                adam.set_lr(lr);
+                let (x, y) = raw_batch(set, idx);
+                let (x, y) = (x.to_device(*device), y.to_device(*device));
+                let who = patients_of(set, idx, known);
+                let pred = lstm.forward(&((x - &scales.in_mean) / &scales.in_std), who.as_ref());
+                let loss = pred.mse_loss(&((y - &scales.out_mean) / &scales.out_std), tch::Reduction::Mean);
+                adam.backward_step(&loss);
+                Ok(loss.double_value(&[]))
+            }
+            Stepper::Native(n) => n.step(set, idx, lr),
+        }
+    }
+
+    /// The validation loss, the variables then holding the epoch's weights.
+    fn end_epoch(
+        &mut self,
+        set: &WindowSet,
+        validation: &[usize],
+        (known, batch_size): (&[u32], usize),
+        vars: &[(String, Tensor)],
+    ) -> Result<f64, LstmError> {
+        match self {
+            Stepper::Libtorch {
+                lstm, scales, device, ..
+            } => Ok(loss_on(lstm, set, validation, (scales, known), *device)),
+            Stepper::Native(n) => {
+                n.store(vars);
+                n.loss(set, validation, batch_size)
+            }
+        }
+    }
+
+    /// Adam's moments (in the variables' order) and step count, for the checkpoint.
+    fn adam_state(&self, vars: &[(String, Tensor)]) -> (Vec<Moments>, i64) {
+        match self {
+            Stepper::Libtorch { adam, .. } => (
+                adam.moments
+                    .iter()
+                    .map(|m| Moments {
+                        exp_avg: m.exp_avg.shallow_clone(),
+                        exp_avg_sq: m.exp_avg_sq.shallow_clone(),
+                    })
+                    .collect(),
+                adam.steps,
+            ),
+            Stepper::Native(n) => n.moments(vars),
+        }
+    }
+}
+
 /// What [`train`] reports as it goes.
 #[derive(Debug)]
 pub enum Progress<'a> {
@@ -295,6 +370,20 @@ pub fn train(
         }
     }
     let resumed_after = state.epoch;
+    let mut stepper = match p.engine {
+        Engine::Libtorch => Stepper::Libtorch {
+            lstm: &lstm,
+            adam,
+            scales,
+            device,
+        },
+        Engine::Native => Stepper::Native(Box::new(Native::new(
+            &vars,
+            (&adam.moments, adam.steps),
+            &known,
+            &norm,
+        ))),
+    };
     on_progress(Progress::Started {
         resumed_after,
         ignored,
@@ -310,26 +399,19 @@ pub fn train(
                     * (1.0 + (std::f64::consts::PI * (epoch - 1) as f64 / p.epochs as f64).cos())
             }
         };
-        adam.set_lr(lr);
         let ord = order(train.len(), p.seed, epoch);
         let batches = ord.len().div_ceil(p.batch_size);
         let mut sum = 0.0;
         for (b, chunk) in ord.chunks(p.batch_size).enumerate() {
             let idx: Vec<usize> = chunk.iter().map(|&k| train[k]).collect();
-            let (x, y) = raw_batch(set, &idx);
-            let (x, y) = (x.to_device(device), y.to_device(device));
-            let who = patients_of(set, &idx, &known);
-            let pred = lstm.forward(&((x - &scales.in_mean) / &scales.in_std), who.as_ref());
-            let loss = pred.mse_loss(&((y - &scales.out_mean) / &scales.out_std), tch::Reduction::Mean);
-            adam.backward_step(&loss);
-            sum += loss.double_value(&[]);
+            sum += stepper.step(set, &idx, &known, lr)?;
             on_progress(Progress::Batch {
                 epoch,
                 batch: b + 1,
                 batches,
             });
         }
-        let validation_loss = loss_on(&lstm, set, validation, (&scales, &known), device);
+        let validation_loss = stepper.end_epoch(set, validation, (&known, p.batch_size), &vars)?;
         if !validation_loss.is_finite() {
             return Err(LstmError::Data(format!(
                 "validation loss is {validation_loss} at epoch {epoch}: lower learning_rate"
@@ -351,7 +433,8 @@ pub fn train(
             best = vars.iter().map(|(_, v)| v.detach().copy()).collect();
         }
         if let Some(dir) = checkpoints {
-            checkpoint::write(dir, &params_json, &state, &vars, &adam, &best)?;
+            let (moments, steps) = stepper.adam_state(&vars);
+            checkpoint::write(dir, &params_json, &state, &vars, (&moments, steps), &best)?;
             on_progress(Progress::Checkpointed { epoch });
         }
     }

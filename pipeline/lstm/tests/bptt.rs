@@ -20,6 +20,7 @@ fn params_of(l: &GroupedLstm) -> Params {
         b_hh: values(&l.b_hh),
         head_w: values(&l.head_w),
         head_b: values(&l.head_b),
+        head_x: vec![],
     }
 }
 
@@ -86,6 +87,76 @@ fn gradients_match_libtorchs_autograd_on_every_parameter() {
             );
         }
     }
+}
+
+/// With the patient's identity (its one-hot as three more inputs of every gate and every head,
+/// `Dims::with_identity`), against `GroupedLstm`'s identity weights; and the validation pass
+/// (`dyad_bptt::loss`) gives the training pass's loss.
+#[test]
+fn the_identitys_gradients_match_and_the_validation_pass_gives_the_same_loss() {
+    tch::set_num_threads(1);
+    tch::manual_seed(4);
+    let (b, t, patients) = (48usize, 50usize, 3usize);
+    let vs = nn::VarStore::new(Device::Cpu);
+    let lstm = GroupedLstm::new(&vs.root(), patients);
+    let id = lstm.identity.as_ref().unwrap();
+    tch::no_grad(|| {
+        // The output biases start at zero; give them values so their path is exercised.
+        let _ = id
+            .outputs
+            .shallow_clone()
+            .copy_(&Tensor::randn([8, 3], (Kind::Float, Device::Cpu)));
+    });
+    let who: Vec<Option<usize>> = (0..b).map(|i| Some(i % patients)).collect();
+    let onehot = dyad_lstm::one_hot(&who, patients);
+    let x = Tensor::randn([b as i64, t as i64, 8], (Kind::Float, Device::Cpu));
+    let y = Tensor::randn([b as i64, t as i64, 8], (Kind::Float, Device::Cpu));
+    let loss = lstm.forward(&x, Some(&onehot)).mse_loss(&y, tch::Reduction::Mean);
+    loss.backward();
+    let d = Dims::with_identity(patients);
+    // w_ih's rows with the identity's gate biases after the joints, as the native engine
+    // lays them (and libtorch's LSTM sees them: more inputs).
+    let interleave = |w: &Tensor, i: &Tensor| values(&Tensor::cat(&[w.detach(), i.detach()], 2));
+    let mut p = params_of(&lstm);
+    p.w_ih = interleave(&lstm.w_ih, &id.gates);
+    p.head_x = values(&id.outputs);
+    let xs: Vec<f32> = values(&Tensor::cat(
+        &[
+            x.shallow_clone(),
+            onehot.unsqueeze(1).expand([b as i64, t as i64, 3], false),
+        ],
+        2,
+    ));
+    let ys = values(&y);
+    let batch = Batch {
+        x: &xs,
+        y: &ys,
+        windows: b,
+        steps: t,
+    };
+    let mut grads = Params::zeros(d);
+    let mut scratch = Scratch::default();
+    let ours = loss_and_grad(d, &p, &batch, &mut grads, &mut scratch, 2).unwrap();
+    let want = loss.double_value(&[]);
+    assert!(
+        ((ours - want) / want).abs() < BPTT_GRADIENT_RELATIVE,
+        "loss {ours} against {want}"
+    );
+    let theirs = [
+        interleave(&lstm.w_ih.grad(), &id.gates.grad()),
+        values(&lstm.w_hh.grad()),
+        values(&lstm.b_ih.grad()),
+        values(&lstm.b_hh.grad()),
+        values(&lstm.head_w.grad()),
+        values(&lstm.head_b.grad()),
+        values(&id.outputs.grad()),
+    ];
+    for ((name, ours), theirs) in dyad_bptt::NAMES.iter().zip(grads.tensors()).zip(&theirs) {
+        let r = relative(ours, theirs);
+        assert!(r <= BPTT_GRADIENT_RELATIVE, "{name}: relative error {r:.2e}");
+    }
+    let validation = dyad_bptt::loss(d, &p, &batch, &mut scratch, 2).unwrap();
+    assert_eq!(validation.to_bits(), ours.to_bits(), "one forward pass, one loss");
 }
 
 #[test]

@@ -1,7 +1,7 @@
 //! The patient's identity as an input: two dyads with the same patient, whose "therapists"
 //! differ by an offset, which no model of the patient's kinematics alone can tell apart.
 
-use dyad_lstm::{train, LstmParams, Schedule, TrainedLstm};
+use dyad_lstm::{train, Engine, LstmParams, Schedule, TrainedLstm};
 use dyad_windows::{fold_split, Fold, WindowParams, WindowSet};
 
 const ROWS: usize = 1500;
@@ -31,7 +31,7 @@ fn windows() -> WindowSet {
     WindowSet::of_dyads(params, 333.0, dyads)
 }
 
-fn trained(set: &WindowSet, fold: Fold) -> TrainedLstm {
+fn trained(set: &WindowSet, fold: Fold, engine: Engine) -> TrainedLstm {
     let split = fold_split(set, fold);
     let params = LstmParams {
         epochs: 6,
@@ -42,6 +42,7 @@ fn trained(set: &WindowSet, fold: Fold) -> TrainedLstm {
         schedule: Schedule::Cosine,
         normalise: true,
         device: "cpu".into(),
+        engine,
         identity: fold == Fold::Identity,
     }
     .validate()
@@ -56,10 +57,16 @@ fn position_rmse(m: &TrainedLstm, set: &WindowSet, idx: &[usize]) -> f64 {
 #[test]
 fn the_identity_tells_apart_what_the_kinematics_cannot_and_folds_into_a_plain_model() {
     tch::set_num_threads(1);
+    for engine in [Engine::Native, Engine::Libtorch] {
+        tells_apart_and_folds(engine);
+    }
+}
+
+fn tells_apart_and_folds(engine: Engine) {
     let set = windows();
     let test = fold_split(&set, Fold::Identity).test;
-    let without = trained(&set, Fold::AllDyads);
-    let with = trained(&set, Fold::Identity);
+    let without = trained(&set, Fold::AllDyads, engine);
+    let with = trained(&set, Fold::Identity, engine);
     assert_eq!(with.meta.patients, [1, 2]);
     assert!(without.meta.patients.is_empty());
     // Without identity the best is the mean of the two offsets: 0.5 rad off for both dyads.
@@ -67,8 +74,11 @@ fn the_identity_tells_apart_what_the_kinematics_cannot_and_folds_into_a_plain_mo
         position_rmse(&with, &set, &test),
         position_rmse(&without, &set, &test),
     );
-    assert!(wo > 0.4, "without identity {wo} rad");
-    assert!(w < 0.4 * wo, "with identity {w} rad, without {wo} rad");
+    assert!(wo > 0.4, "{engine:?}: without identity {wo} rad");
+    assert!(
+        w < 0.4 * wo,
+        "{engine:?}: with identity {w} rad, without {wo} rad"
+    );
 
     // Per patient the learnt biases fold into b_ih and head_b: a plain model, saved and loaded
     // as any other, that predicts what the identity model predicts for that patient.

@@ -1,12 +1,13 @@
 //! A fold killed with SIGKILL anywhere — after some batches of an epoch, after an epoch's
 //! validation but before its checkpoint, right after a checkpoint, after the last one, and at
 //! seeded random moments — and started again each time ends with the weights, history and
-//! best epoch of an uninterrupted run, bit for bit (issue 19.2).
+//! best epoch of an uninterrupted run, bit for bit (issue 19.2), with either engine (the
+//! native one's weights and Adam state go through the same checkpoint).
 //!
 //! Every training runs in a child process (this test binary again, with `CHILD` set): a real
 //! kill, and torch's global random generator is never shared with another test's thread.
 
-use dyad_lstm::{train, LstmParams, Progress, Schedule, TrainedLstm, CHECKPOINT_FILE};
+use dyad_lstm::{train, Engine, LstmParams, Progress, Schedule, TrainedLstm, CHECKPOINT_FILE};
 use dyad_windows::{WindowParams, WindowSet};
 use rand_chacha::ChaCha8Rng;
 use rand_core::{RngCore, SeedableRng};
@@ -17,7 +18,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 const TEST: &str = "a_fold_killed_anywhere_ends_bit_for_bit_where_an_uninterrupted_one_ends";
-/// `<folder>|<kill point>`: run as the child that trains into `<folder>`.
+/// `<folder>|<kill point>|<engine>`: run as the child that trains into `<folder>`.
 const CHILD: &str = "DYAD_LSTM_KILL_CHILD";
 const EPOCHS: usize = 3;
 
@@ -67,7 +68,7 @@ fn windows() -> WindowSet {
     WindowSet::single_segment(params, 333.0, series)
 }
 
-fn params() -> dyad_lstm::ValidLstmParams {
+fn params(engine: Engine) -> dyad_lstm::ValidLstmParams {
     LstmParams {
         epochs: EPOCHS,
         batch_size: 32,
@@ -77,14 +78,22 @@ fn params() -> dyad_lstm::ValidLstmParams {
         schedule: Schedule::Cosine,
         normalise: true,
         device: "cpu".into(),
+        engine,
         identity: false,
     }
     .validate()
     .unwrap()
 }
 
+fn engine_name(engine: Engine) -> &'static str {
+    match engine {
+        Engine::Native => "native",
+        Engine::Libtorch => "libtorch",
+    }
+}
+
 /// The child: trains into `dir/scratch`, logs where each attempt started, and dies at `kill`.
-fn child(dir: &Path, kill: Kill) {
+fn child(dir: &Path, kill: Kill, engine: Engine) {
     tch::set_num_threads(1);
     let set = windows();
     let (tr, va): (Vec<usize>, Vec<usize>) = (0..set.len()).partition(|i| i % 4 != 0);
@@ -102,7 +111,7 @@ fn child(dir: &Path, kill: Kill) {
         &set,
         &tr,
         &va,
-        &params(),
+        &params(engine),
         Some(&dir.join("scratch")),
         &mut |p| match p {
             Progress::Started {
@@ -122,17 +131,18 @@ fn child(dir: &Path, kill: Kill) {
     m.save(&dir.join("out")).unwrap();
 }
 
-fn spawn(dir: &Path, kill: Kill) -> Command {
+fn spawn(dir: &Path, kill: Kill, engine: Engine) -> Command {
     let mut c = Command::new(std::env::current_exe().unwrap());
+    let spec = format!("{}|{}|{}", dir.display(), kill.encode(), engine_name(engine));
     c.args(["--exact", TEST, "--nocapture", "--test-threads=1"])
-        .env(CHILD, format!("{}|{}", dir.display(), kill.encode()))
+        .env(CHILD, spec)
         .stdout(Stdio::null());
     c
 }
 
 /// Runs a child to its end (`Kill::None`) or to its kill.
-fn run(dir: &Path, kill: Kill) {
-    let out = spawn(dir, kill).stderr(Stdio::piped()).output().unwrap();
+fn run(dir: &Path, kill: Kill, engine: Engine) {
+    let out = spawn(dir, kill, engine).stderr(Stdio::piped()).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     match kill {
         Kill::None => assert!(out.status.success(), "{kill:?}: {:?}\n{err}", out.status),
@@ -212,14 +222,25 @@ fn assert_same_model(reference: &Path, other: &Path, what: &str) {
 #[test]
 fn a_fold_killed_anywhere_ends_bit_for_bit_where_an_uninterrupted_one_ends() {
     if let Ok(spec) = std::env::var(CHILD) {
-        let (dir, kill) = spec.split_once('|').unwrap();
-        return child(Path::new(dir), Kill::decode(kill));
+        let parts: Vec<&str> = spec.split('|').collect();
+        let engine = if parts[2] == "native" {
+            Engine::Native
+        } else {
+            Engine::Libtorch
+        };
+        return child(Path::new(parts[0]), Kill::decode(parts[1]), engine);
     }
+    for engine in [Engine::Native, Engine::Libtorch] {
+        killed_anywhere(engine);
+    }
+}
+
+fn killed_anywhere(engine: Engine) {
     let root = tempfile::tempdir().unwrap();
     let reference = root.path().join("reference");
     std::fs::create_dir_all(&reference).unwrap();
     let t0 = Instant::now();
-    run(&reference, Kill::None);
+    run(&reference, Kill::None, engine);
     let uninterrupted = t0.elapsed();
     assert_eq!(started(&reference), ["0 false"]);
     let batches = {
@@ -250,9 +271,9 @@ fn a_fold_killed_anywhere_ends_bit_for_bit_where_an_uninterrupted_one_ends() {
         Kill::Checkpointed(3),
     ];
     for k in kills {
-        run(&killed, k);
+        run(&killed, k, engine);
     }
-    run(&killed, Kill::None);
+    run(&killed, Kill::None, engine);
     let resumed: Vec<String> = started(&killed);
     assert_eq!(
         resumed,
@@ -262,19 +283,24 @@ fn a_fold_killed_anywhere_ends_bit_for_bit_where_an_uninterrupted_one_ends() {
     assert!(
         !killed.join("scratch/checkpoint.json").exists() && !killed.join("scratch/last.safetensors").exists()
     );
-    assert_same_model(&reference, &killed, "killed at every kind of moment");
+    let what = format!("{engine:?}: killed at every kind of moment");
+    assert_same_model(&reference, &killed, &what);
 
     // A checkpoint cut short (a disk that lost its tail) is not half-loaded: the fold starts
     // over, and still ends where the reference does.
     let cut = root.path().join("cut");
     std::fs::create_dir_all(&cut).unwrap();
-    run(&cut, Kill::Checkpointed(1));
+    run(&cut, Kill::Checkpointed(1), engine);
     let file = cut.join("scratch").join(CHECKPOINT_FILE);
     let bytes = std::fs::read(&file).unwrap();
     std::fs::write(&file, &bytes[..bytes.len() / 2]).unwrap();
-    run(&cut, Kill::None);
+    run(&cut, Kill::None, engine);
     assert_eq!(started(&cut), ["0 false", "0 true"]);
-    assert_same_model(&reference, &cut, "resumed from a cut checkpoint");
+    assert_same_model(
+        &reference,
+        &cut,
+        &format!("{engine:?}: resumed from a cut checkpoint"),
+    );
 
     // SIGKILL from outside at seeded moments within an uninterrupted run's time (some land
     // while a checkpoint is written), then a run to the end.
@@ -282,7 +308,10 @@ fn a_fold_killed_anywhere_ends_bit_for_bit_where_an_uninterrupted_one_ends() {
     std::fs::create_dir_all(&random).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(19);
     for _ in 0..4 {
-        let mut c = spawn(&random, Kill::None).stderr(Stdio::null()).spawn().unwrap();
+        let mut c = spawn(&random, Kill::None, engine)
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
         let at = Duration::from_micros(rng.next_u64() % uninterrupted.as_micros() as u64);
         std::thread::sleep(at);
         // It may have finished already; a kill that lands while it saves the model is
@@ -290,6 +319,10 @@ fn a_fold_killed_anywhere_ends_bit_for_bit_where_an_uninterrupted_one_ends() {
         let _ = c.kill();
         c.wait().unwrap();
     }
-    run(&random, Kill::None);
-    assert_same_model(&reference, &random, "killed at seeded moments");
+    run(&random, Kill::None, engine);
+    assert_same_model(
+        &reference,
+        &random,
+        &format!("{engine:?}: killed at seeded moments"),
+    );
 }

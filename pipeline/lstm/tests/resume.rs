@@ -1,7 +1,7 @@
 //! A fold killed mid-training resumes from its last finished epoch, and learning works on a
-//! known mapping (the target is a delayed copy of the input).
+//! known mapping (the target is a delayed copy of the input), with either engine.
 
-use dyad_lstm::{train, LstmParams, Progress, Schedule};
+use dyad_lstm::{train, Engine, LstmParams, Progress, Schedule};
 use dyad_windows::{WindowParams, WindowSet};
 
 /// One segment where the "therapist" repeats the "patient" 5 samples later, plus noise-free
@@ -25,7 +25,7 @@ fn windows() -> WindowSet {
     WindowSet::single_segment(params, 333.0, series)
 }
 
-fn params(epochs: usize) -> dyad_lstm::ValidLstmParams {
+fn params(epochs: usize, engine: Engine) -> dyad_lstm::ValidLstmParams {
     LstmParams {
         epochs,
         batch_size: 64,
@@ -35,6 +35,7 @@ fn params(epochs: usize) -> dyad_lstm::ValidLstmParams {
         schedule: Schedule::Cosine,
         normalise: true,
         device: "cpu".into(),
+        engine,
         identity: false,
     }
     .validate()
@@ -47,13 +48,19 @@ fn a_killed_fold_resumes_from_its_last_epoch_learns_and_scores_by_row() {
     // test 20x slower than alone (4 copies at once: 235 s each at 2 threads, 21 s at 1) and
     // pushed it past CI's 10-minute limit.
     tch::set_num_threads(1);
+    for engine in [Engine::Native, Engine::Libtorch] {
+        resumes_and_learns(engine);
+    }
+}
+
+fn resumes_and_learns(engine: Engine) {
     let set = windows();
     let n = set.len();
     let (tr, va): (Vec<usize>, Vec<usize>) = (0..n).partition(|i| i % 5 != 0);
     let dir = tempfile::tempdir().unwrap();
     // "Kill" the job after its second epoch: the callback panics, the checkpoint stays.
     let killed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        let _ = train(&set, &tr, &va, &params(4), Some(dir.path()), &mut |p| {
+        let _ = train(&set, &tr, &va, &params(4, engine), Some(dir.path()), &mut |p| {
             if let Progress::Epoch(e) = p {
                 if e.epoch == 2 {
                     panic!("killed");
@@ -64,7 +71,7 @@ fn a_killed_fold_resumes_from_its_last_epoch_learns_and_scores_by_row() {
     assert!(killed.is_err());
     // The checkpoint is written after the callback, so epoch 1 is the last finished one.
     let mut seen = vec![];
-    let m = train(&set, &tr, &va, &params(4), Some(dir.path()), &mut |p| {
+    let m = train(&set, &tr, &va, &params(4, engine), Some(dir.path()), &mut |p| {
         if let Progress::Epoch(e) = p {
             seen.push(e.epoch)
         }
@@ -77,7 +84,7 @@ fn a_killed_fold_resumes_from_its_last_epoch_learns_and_scores_by_row() {
     // Learning: validation loss falls well below the variance of the normalised targets.
     let first = m.meta.history[0].validation_loss;
     let last = m.meta.history[3].validation_loss;
-    assert!(last < 0.5 * first, "{first} -> {last}");
+    assert!(last < 0.5 * first, "{engine:?}: {first} -> {last}");
     // By output row: the rows pool to the whole-window rMSE, and row 0, which has seen one
     // input sample (a sinusoid's value, not whether it rises or falls), is the worst.
     let whole = m.rmse(&set, &va);
@@ -97,6 +104,6 @@ fn a_killed_fold_resumes_from_its_last_epoch_learns_and_scores_by_row() {
         );
     }
     // A fresh run with other parameters ignores the checkpoint.
-    let other = train(&set, &tr, &va, &params(1), Some(dir.path()), &mut |_| {}).unwrap();
+    let other = train(&set, &tr, &va, &params(1, engine), Some(dir.path()), &mut |_| {}).unwrap();
     assert_eq!(other.meta.resumed_after, 0);
 }
