@@ -1,5 +1,6 @@
-"""Training throughput of dyad's LSTM training (Rust, tch) against a PyTorch-in-Python loop of
-the same architecture and hyper-parameters, the way the authors trained: a Dataset of windows,
+"""Training throughput of dyad's LSTM training (Rust: the native engine, dyad-bptt, and the
+libtorch engine, tch) against a PyTorch-in-Python loop of the same architecture and
+hyper-parameters, the way the authors trained: a Dataset of windows,
 a shuffled DataLoader with batch 256, eight nn.LSTM(8, 50) + nn.Linear(50, 1) models, Adam,
 MSE on normalised targets, then a validation pass each epoch. Same windows (a `windows` artifact),
 same split (the all-dyads 70/20 per dyad, chronological), same thread count, one process each,
@@ -92,14 +93,20 @@ def main():
     windows_dir, rust, epochs = sys.argv[1], sys.argv[2], int(sys.argv[3])
     meta, series = load(windows_dir)
     for threads in [int(t) for t in sys.argv[4:]]:
-        ours = json.loads(subprocess.run([rust, windows_dir, str(epochs), str(threads)], check=True,
-                                         capture_output=True, text=True).stdout)
+        ours = {
+            engine: json.loads(subprocess.run([rust, windows_dir, str(epochs), str(threads), engine],
+                                              check=True, capture_output=True, text=True).stdout)
+            for engine in ("native", "libtorch")
+        }
         theirs = python_side(meta, series, epochs, threads)
-        for r in (ours, theirs):
+        for r in (*ours.values(), theirs):
             print(f"threads {threads}: {r['implementation']:>24}: {r['windows_per_s']:7.0f} windows/s "
                   f"({r['train_windows']} windows x {epochs} epochs in {r['seconds']:.1f} s, "
                   f"final validation MSE {r['final_validation_loss']:.4f})")
-        print(f"threads {threads}: dyad / PyTorch throughput = {ours['windows_per_s'] / theirs['windows_per_s']:.2f}x")
+        for engine, r in ours.items():
+            mse = r["final_validation_loss"] / theirs["final_validation_loss"] - 1
+            print(f"threads {threads}: dyad {engine} / PyTorch throughput = "
+                  f"{r['windows_per_s'] / theirs['windows_per_s']:.2f}x, final validation MSE {mse:+.1%}")
 
 
 if __name__ == "__main__":

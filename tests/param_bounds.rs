@@ -154,7 +154,8 @@ const CASES: &[(&str, &str, &[&str], &[&str])] = &[
         "lstm",
         "engine",
         &["\"native\"", "\"libtorch\"", "\"libtorch\"\ndevice = \"cpu\""],
-        &["\"torch\"", "\"Native\""],
+        // An engine name that is not one fails to parse, in both; the bound is the device.
+        &["\"native\"\ndevice = \"cuda\""],
     ),
     (
         "package",

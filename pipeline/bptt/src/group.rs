@@ -24,6 +24,8 @@ pub(crate) struct Workspace {
     /// (B, H): the gradients of h and c flowing back from the next step.
     dh: Vec<f32>,
     dc: Vec<f32>,
+    /// (4H): 1 on the σ gates, 2 on the cell gate ([`activate`]).
+    gate_scale: Vec<f32>,
 }
 
 impl Workspace {
@@ -45,20 +47,20 @@ impl Workspace {
             dz: vec![0.0; t * b * h4],
             dh: vec![0.0; b * h],
             dc: vec![0.0; b * h],
+            gate_scale: (0..h4).map(|k| if k / h == 2 { 2.0 } else { 1.0 }).collect(),
         }
     }
 }
 
-/// (B, T, W) → (T, B, W).
-pub(crate) fn steps_first(x: &[f32], b: usize, t: usize, w: usize) -> Vec<f32> {
-    let mut out = vec![0.0; x.len()];
+/// (B, T, W) → (T, B, W) into `out`.
+pub(crate) fn steps_first(x: &[f32], (b, t, w): (usize, usize, usize), out: &mut Vec<f32>) {
+    out.resize(x.len(), 0.0);
     for bi in 0..b {
         for ti in 0..t {
             out[(ti * b + bi) * w..(ti * b + bi + 1) * w]
                 .copy_from_slice(&x[(bi * t + ti) * w..(bi * t + ti + 1) * w]);
         }
     }
-    out
 }
 
 /// The head's output for window `bi` at step `ti` from its hidden state `hs`: `head_w · h +
@@ -212,20 +214,17 @@ fn forward(d: Dims, p: &GroupParams, x: &[f32], (b, t): (usize, usize), ws: &mut
         let c_prev = &c_done[ti * b * h..];
         let (h_next, c_next) = (&mut rest[..b * h], &mut c_rest[..b * h]);
         let tanh_c = &mut ws.tanh_c[ti * b * h..(ti + 1) * b * h];
-        for bi in 0..b {
-            let j = bi * h..(bi + 1) * h;
-            let cells = Cells {
-                c_prev: &c_prev[j.clone()],
-                c: &mut c_next[j.clone()],
-                tanh_c: &mut tanh_c[j.clone()],
-                h: &mut h_next[j],
-            };
-            activate(&mut gates[bi * h4..(bi + 1) * h4], cells);
-        }
+        let cells = Cells {
+            c_prev,
+            c: c_next,
+            tanh_c,
+            h: h_next,
+        };
+        activate(gates, cells, &ws.gate_scale);
     }
 }
 
-/// One window's cells at one step, written by [`activate`].
+/// One step's cells, every window's after the one before, written by [`activate`].
 struct Cells<'a> {
     c_prev: &'a [f32],
     c: &'a mut [f32],
@@ -234,40 +233,61 @@ struct Cells<'a> {
 }
 
 /// The gates' activations in place (σ, σ, tanh, σ: `dyad_activations`, the robot kernel's own)
-/// and the cell and hidden state from them: on AVX2 + FMA where the CPU has them (the same
-/// operations, only wider; no multiply-add is fused, as Rust never contracts), else as written.
-fn activate(z: &mut [f32], cells: Cells) {
+/// and the cell and hidden state from them, for every window of a step: on AVX2 + FMA where the
+/// CPU has them (the same operations, only wider; no multiply-add is fused, as Rust never
+/// contracts), else as written.
+fn activate(z: &mut [f32], cells: Cells, scale: &[f32]) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU has the features the function is compiled for.
-        return unsafe { activate_avx2(z, cells) };
+        return unsafe { activate_avx2(z, cells, scale) };
     }
-    activate_portable(z, cells)
+    activate_portable(z, cells, scale)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn activate_avx2(z: &mut [f32], cells: Cells) {
-    activate_portable(z, cells)
+unsafe fn activate_avx2(z: &mut [f32], cells: Cells, scale: &[f32]) {
+    activate_portable(z, cells, scale)
 }
 
+/// `scale` is 1 on the σ gates and 2 on the cell gate: σ(s·x) over a window's 4H gates in one
+/// loop (a multiple of the vector width), then tanh(x) = 2σ(2x) − 1 on the cell gate, which is
+/// `dyad_activations::tanh`'s arithmetic exactly (doubling is exact); tanh of the new cell
+/// states over the whole step at once.
 #[inline(always)]
-fn activate_portable(z: &mut [f32], cells: Cells) {
-    use dyad_activations::{sigmoid, tanh};
-    let h = cells.c.len();
-    let (i, rest) = z.split_at_mut(h);
-    let (f, rest) = rest.split_at_mut(h);
-    let (g, o) = rest.split_at_mut(h);
-    for k in 0..h {
-        i[k] = sigmoid(i[k]);
-        f[k] = sigmoid(f[k]);
-        g[k] = tanh(g[k]);
-        o[k] = sigmoid(o[k]);
-        let c = f[k] * cells.c_prev[k] + i[k] * g[k];
-        cells.c[k] = c;
-        let tc = tanh(c);
-        cells.tanh_c[k] = tc;
-        cells.h[k] = o[k] * tc;
+fn activate_portable(z: &mut [f32], cells: Cells, scale: &[f32]) {
+    use dyad_activations::{exp, tanh};
+    let h4 = scale.len();
+    let h = h4 / 4;
+    for (zw, (c_prev, c_out)) in z
+        .chunks_exact_mut(h4)
+        .zip(cells.c_prev.chunks_exact(h).zip(cells.c.chunks_exact_mut(h)))
+    {
+        let zw = &mut zw[..h4];
+        for (v, s) in zw.iter_mut().zip(scale) {
+            *v = 1.0 / (1.0 + exp(-(s * *v)));
+        }
+        let (i, rest) = zw.split_at_mut(h);
+        let (f, rest) = rest.split_at_mut(h);
+        let (g, _) = rest.split_at_mut(h);
+        let (c_prev, c_out) = (&c_prev[..h], &mut c_out[..h]);
+        for k in 0..h {
+            g[k] = 2.0 * g[k] - 1.0;
+            c_out[k] = f[k] * c_prev[k] + i[k] * g[k];
+        }
+    }
+    for (tc, c) in cells.tanh_c.iter_mut().zip(cells.c.iter()) {
+        *tc = tanh(*c);
+    }
+    for (zw, (hs, tc)) in z
+        .chunks_exact(h4)
+        .zip(cells.h.chunks_exact_mut(h).zip(cells.tanh_c.chunks_exact(h)))
+    {
+        let o = &zw[3 * h..4 * h];
+        for ((hv, o), tc) in hs.iter_mut().zip(o).zip(tc) {
+            *hv = o * tc;
+        }
     }
 }
 
@@ -281,20 +301,125 @@ fn step_back(d: Dims, ws: &mut Workspace, ti: usize, b: usize) {
     let tanh_c = &ws.tanh_c[ti * b * h..(ti + 1) * b * h];
     let dz = &mut ws.dz[ti * b * h4..(ti + 1) * b * h4];
     for bi in 0..b {
-        let a = &gates[bi * h4..(bi + 1) * h4];
-        let dzb = &mut dz[bi * h4..(bi + 1) * h4];
-        for k in 0..h {
-            let (ig, fg, gg, og) = (a[k], a[h + k], a[2 * h + k], a[3 * h + k]);
-            let j = bi * h + k;
-            let tc = tanh_c[j];
-            let dh = ws.dh[j];
-            let dc = ws.dc[j] + dh * og * (1.0 - tc * tc);
-            dzb[k] = dc * gg * ig * (1.0 - ig);
-            dzb[h + k] = dc * c_prev[j] * fg * (1.0 - fg);
-            dzb[2 * h + k] = dc * ig * (1.0 - gg * gg);
-            dzb[3 * h + k] = dh * tc * og * (1.0 - og);
-            ws.dc[j] = dc * fg;
-            ws.dh[j] = 0.0;
+        let j = bi * h..(bi + 1) * h;
+        let cells = Back {
+            a: &gates[bi * h4..(bi + 1) * h4],
+            c_prev: &c_prev[j.clone()],
+            tanh_c: &tanh_c[j.clone()],
+            dh: &mut ws.dh[j.clone()],
+            dc: &mut ws.dc[j],
+            dz: &mut dz[bi * h4..(bi + 1) * h4],
+        };
+        back(cells);
+    }
+}
+
+/// One window's cells at one step, for [`back`].
+struct Back<'a> {
+    a: &'a [f32],
+    c_prev: &'a [f32],
+    tanh_c: &'a [f32],
+    dh: &'a mut [f32],
+    dc: &'a mut [f32],
+    dz: &'a mut [f32],
+}
+
+/// [`back_portable`] on AVX2 + FMA where the CPU has them (only wider: no multiply-add is
+/// fused), else as written.
+fn back(cells: Back) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has the features the function is compiled for.
+        return unsafe { back_avx2(cells) };
+    }
+    back_portable(cells)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn back_avx2(cells: Back) {
+    back_portable(cells)
+}
+
+/// Sliced to the hidden size first, so the loop has no bounds checks and vectorizes.
+#[inline(always)]
+fn back_portable(cells: Back) {
+    let h = cells.dh.len();
+    let (ig, rest) = cells.a.split_at(h);
+    let (fg, rest) = rest.split_at(h);
+    let (gg, og) = rest.split_at(h);
+    let og = &og[..h];
+    let (dzi, rest) = cells.dz.split_at_mut(h);
+    let (dzf, rest) = rest.split_at_mut(h);
+    let (dzg, dzo) = rest.split_at_mut(h);
+    let dzo = &mut dzo[..h];
+    let (c_prev, tanh_c, dc) = (&cells.c_prev[..h], &cells.tanh_c[..h], &mut cells.dc[..h]);
+    let dh = cells.dh;
+    for k in 0..h {
+        let (i, f, g, o) = (ig[k], fg[k], gg[k], og[k]);
+        let tc = tanh_c[k];
+        let dhk = dh[k];
+        let dck = dc[k] + dhk * o * (1.0 - tc * tc);
+        dzi[k] = dck * g * i * (1.0 - i);
+        dzf[k] = dck * c_prev[k] * f * (1.0 - f);
+        dzg[k] = dck * i * (1.0 - g * g);
+        dzo[k] = dhk * tc * o * (1.0 - o);
+        dc[k] = dck * f;
+        dh[k] = 0.0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dyad_activations::{sigmoid, tanh};
+
+    /// The one-pass gates are `dyad_activations`' σ and tanh bit for bit (tanh as 2σ(2x) − 1
+    /// with the doubling exact), on both paths the CPU has.
+    #[test]
+    fn the_gates_in_one_pass_are_the_activations_bit_for_bit() {
+        let (b, h) = (3usize, 50usize);
+        let h4 = 4 * h;
+        let z0: Vec<f32> = (0..b * h4)
+            .map(|k| ((k * 7919) % 2001) as f32 / 100.0 - 10.0)
+            .collect();
+        let c_prev: Vec<f32> = (0..b * h)
+            .map(|k| ((k * 104_729) % 401) as f32 / 100.0 - 2.0)
+            .collect();
+        let scale: Vec<f32> = (0..h4).map(|k| if k / h == 2 { 2.0 } else { 1.0 }).collect();
+        let run = |portable: bool| {
+            let mut z = z0.clone();
+            let (mut c, mut tc, mut hs) = (vec![0.0; b * h], vec![0.0; b * h], vec![0.0; b * h]);
+            let cells = Cells {
+                c_prev: &c_prev,
+                c: &mut c,
+                tanh_c: &mut tc,
+                h: &mut hs,
+            };
+            if portable {
+                activate_portable(&mut z, cells, &scale);
+            } else {
+                activate(&mut z, cells, &scale);
+            }
+            (z, c, tc, hs)
+        };
+        for (z, c, tc, hs) in [run(true), run(false)] {
+            for w in 0..b {
+                for k in 0..h {
+                    let at = |gate: usize| z0[w * h4 + gate * h + k];
+                    let (i, f, g, o) = (sigmoid(at(0)), sigmoid(at(1)), tanh(at(2)), sigmoid(at(3)));
+                    let cell = f * c_prev[w * h + k] + i * g;
+                    let want = [i, f, g, o, cell, tanh(cell), o * tanh(cell)];
+                    let r = w * h4 + k;
+                    let j = w * h + k;
+                    let got = [z[r], z[r + h], z[r + 2 * h], z[r + 3 * h], c[j], tc[j], hs[j]];
+                    assert_eq!(
+                        got.map(f32::to_bits),
+                        want.map(f32::to_bits),
+                        "window {w}, unit {k}"
+                    );
+                }
+            }
         }
     }
 }

@@ -194,6 +194,8 @@ pub struct Batch<'a> {
 #[derive(Default)]
 pub struct Scratch {
     workspaces: Vec<group::Workspace>,
+    /// The batch's inputs step first.
+    x_steps: Vec<f32>,
 }
 
 /// The mean squared error of the model's outputs on the batch (over windows, steps and groups,
@@ -208,23 +210,31 @@ pub fn loss_and_grad(
     threads: usize,
 ) -> Result<f64, BpttError> {
     grads.check(d, "grads")?;
-    let x_steps = checked(d, p, batch)?;
+    checked(d, p, batch, &mut scratch.x_steps)?;
+    let x_steps = &scratch.x_steps;
     let (b, t) = (batch.windows, batch.steps);
     let scale = 2.0 / (b * t * d.groups) as f32;
     let items = split_grads(d, grads).into_iter().map(Some).collect();
-    let sums = over_groups(d, (b, t), items, scratch, threads, &|g, grad, ws| {
-        let grad = grad.expect("every group has its gradients");
-        group::run(
-            d,
-            &p.group(d, g),
-            g,
-            &x_steps,
-            batch.y,
-            (b, t),
-            (scale, Some(grad)),
-            ws,
-        )
-    });
+    let sums = over_groups(
+        d,
+        (b, t),
+        items,
+        &mut scratch.workspaces,
+        threads,
+        &|g, grad, ws| {
+            let grad = grad.expect("every group has its gradients");
+            group::run(
+                d,
+                &p.group(d, g),
+                g,
+                x_steps,
+                batch.y,
+                (b, t),
+                (scale, Some(grad)),
+                ws,
+            )
+        },
+    );
     Ok(sums.iter().sum::<f64>() / (b * t * d.groups) as f64)
 }
 
@@ -236,17 +246,18 @@ pub fn loss(
     scratch: &mut Scratch,
     threads: usize,
 ) -> Result<f64, BpttError> {
-    let x_steps = checked(d, p, batch)?;
+    checked(d, p, batch, &mut scratch.x_steps)?;
+    let x_steps = &scratch.x_steps;
     let (b, t) = (batch.windows, batch.steps);
     let items: Vec<Option<GroupGrads>> = (0..d.groups).map(|_| None).collect();
-    let sums = over_groups(d, (b, t), items, scratch, threads, &|g, _, ws| {
-        group::run(d, &p.group(d, g), g, &x_steps, batch.y, (b, t), (0.0, None), ws)
+    let sums = over_groups(d, (b, t), items, &mut scratch.workspaces, threads, &|g, _, ws| {
+        group::run(d, &p.group(d, g), g, x_steps, batch.y, (b, t), (0.0, None), ws)
     });
     Ok(sums.iter().sum::<f64>() / (b * t * d.groups) as f64)
 }
 
-/// The shapes checked; the inputs step first.
-fn checked(d: Dims, p: &Params, batch: &Batch) -> Result<Vec<f32>, BpttError> {
+/// The shapes checked; the inputs step first into `x_steps`.
+fn checked(d: Dims, p: &Params, batch: &Batch, x_steps: &mut Vec<f32>) -> Result<(), BpttError> {
     if d.direct > d.inputs {
         return Err(BpttError::Direct {
             direct: d.direct,
@@ -266,7 +277,8 @@ fn checked(d: Dims, p: &Params, batch: &Batch) -> Result<Vec<f32>, BpttError> {
             });
         }
     }
-    Ok(group::steps_first(batch.x, b, t, d.inputs))
+    group::steps_first(batch.x, (b, t, d.inputs), x_steps);
+    Ok(())
 }
 
 type GroupFn<'f, T> = dyn Fn(usize, T, &mut group::Workspace) -> f64 + Sync + 'f;
@@ -278,16 +290,16 @@ fn over_groups<T: Send>(
     d: Dims,
     (b, t): (usize, usize),
     items: Vec<T>,
-    scratch: &mut Scratch,
+    workspaces: &mut Vec<group::Workspace>,
     threads: usize,
     f: &GroupFn<'_, T>,
 ) -> Vec<f64> {
     let threads = threads.clamp(1, d.groups.max(1));
     let per_thread = d.groups.div_ceil(threads).max(1);
     let used = d.groups.div_ceil(per_thread);
-    scratch.workspaces.retain(|w| w.fits(d, b, t));
-    while scratch.workspaces.len() < used {
-        scratch.workspaces.push(group::Workspace::new(d, b, t));
+    workspaces.retain(|w| w.fits(d, b, t));
+    while workspaces.len() < used {
+        workspaces.push(group::Workspace::new(d, b, t));
     }
     let mut sums = vec![0.0f64; d.groups];
     std::thread::scope(|scope| {
@@ -297,7 +309,7 @@ fn over_groups<T: Send>(
             .enumerate()
             .collect::<Vec<_>>();
         let mut handles = Vec::new();
-        for ws in scratch.workspaces.iter_mut().take(used) {
+        for ws in workspaces.iter_mut().take(used) {
             let take = per_thread.min(work.len());
             let chunk: Vec<_> = work.drain(..take).collect();
             handles.push(scope.spawn(move || {

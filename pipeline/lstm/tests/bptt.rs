@@ -102,8 +102,7 @@ fn the_identitys_gradients_match_and_the_validation_pass_gives_the_same_loss() {
     let id = lstm.identity.as_ref().unwrap();
     tch::no_grad(|| {
         // The output biases start at zero; give them values so their path is exercised.
-        let _ = id
-            .outputs
+        id.outputs
             .shallow_clone()
             .copy_(&Tensor::randn([8, 3], (Kind::Float, Device::Cpu)));
     });
