@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{dyad, stdout, Experiment};
+use common::{dyad, stdout, sweep_stage, Experiment};
 use dyad_tolerance::TRAINING_CURVE_RELATIVE;
 use serde_json::Value;
 use std::path::Path;
@@ -62,15 +62,7 @@ fn the_native_engine_follows_libtorchs_validation_curve_on_the_quick_set() {
         exp.db.to_str().unwrap(),
     ]));
     let table: Value = serde_json::from_str(&json).unwrap();
-    let stage = |name: &str| {
-        let s = table["stages"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|s| s["stage"] == name);
-        let s = s.unwrap_or_else(|| panic!("no stage {name}: {json}"));
-        (s["executed"].as_i64().unwrap(), s["cached"].as_i64().unwrap())
-    };
+    let stage = |name: &str| sweep_stage(&table, name);
     for shared in ["simulate", "ingest", "sync", "windows"] {
         assert_eq!(stage(shared), (1, 1), "{shared} is shared: {json}");
     }

@@ -7,7 +7,7 @@ mod common;
 
 use common::campaign::orphans_after;
 use common::server::{serve, TOKEN};
-use common::{dyad, python_check, stderr, stdout, Experiment};
+use common::{dyad, python_check, stderr, stdout, sweep_stage, Experiment};
 use serde_json::{json, Value};
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -43,15 +43,7 @@ fn three_learning_rates_by_two_shifts_share_their_stages_and_rank_as_scipy_says(
     assert!(rows
         .iter()
         .all(|r| r["state"] == "succeeded" && r["folds"].as_array().unwrap().len() == 8));
-    let stage = |name: &str| -> (i64, i64) {
-        let s = table["stages"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|s| s["stage"] == name);
-        let s = s.unwrap_or_else(|| panic!("no stage {name}: {json}"));
-        (s["executed"].as_i64().unwrap(), s["cached"].as_i64().unwrap())
-    };
+    let stage = |name: &str| sweep_stage(&table, name);
     for shared in [
         "simulate",
         "ingest",

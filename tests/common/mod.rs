@@ -150,3 +150,14 @@ pub fn artifact_of(art: &Path, run_stdout: &str, job: &str) -> PathBuf {
         .find(|p| p.file_name().unwrap().to_string_lossy().starts_with(short))
         .unwrap()
 }
+
+/// From a sweep's table (`dyad sweep ID --format json`): stage `name`'s (executed, cached) jobs.
+pub fn sweep_stage(table: &serde_json::Value, name: &str) -> (i64, i64) {
+    let s = table["stages"]
+        .as_array()
+        .expect("the table lists its stages")
+        .iter()
+        .find(|s| s["stage"] == name)
+        .unwrap_or_else(|| panic!("no stage {name}: {table}"));
+    (s["executed"].as_i64().unwrap(), s["cached"].as_i64().unwrap())
+}

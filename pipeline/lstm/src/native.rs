@@ -94,6 +94,16 @@ fn by_name<'a>(vars: &'a [(String, Tensor)], tensors: &'a [Tensor]) -> impl Fn(&
     }
 }
 
+/// `windows` windows of `set`'s length as [`Native::batch`] made them.
+fn batch_of<'a>(x: &'a [f32], y: &'a [f32], windows: usize, set: &WindowSet) -> Batch<'a> {
+    Batch {
+        x,
+        y,
+        windows,
+        steps: set.params.window,
+    }
+}
+
 fn tensor_like(v: &[f32], like: &Tensor) -> Tensor {
     Tensor::from_slice(v)
         .view(like.size().as_slice())
@@ -170,12 +180,7 @@ impl Native {
         learning_rate: f64,
     ) -> Result<f64, LstmError> {
         let (x, y) = self.batch(set, idx);
-        let batch = Batch {
-            x: &x,
-            y: &y,
-            windows: idx.len(),
-            steps: set.params.window,
-        };
+        let batch = batch_of(&x, &y, idx.len(), set);
         let loss = dyad_bptt::loss_and_grad(
             self.d,
             &self.params,
@@ -193,12 +198,7 @@ impl Native {
         let (mut sum, mut n) = (0.0, 0usize);
         for part in idx.chunks(chunk.max(1)) {
             let (x, y) = self.batch(set, part);
-            let batch = Batch {
-                x: &x,
-                y: &y,
-                windows: part.len(),
-                steps: set.params.window,
-            };
+            let batch = batch_of(&x, &y, part.len(), set);
             let mse = dyad_bptt::loss(self.d, &self.params, &batch, &mut self.scratch, self.threads)?;
             let values = part.len() * set.params.window * self.d.groups;
             sum += mse * values as f64;
