@@ -16,8 +16,8 @@ pub enum Schedule {
 pub const DEVICES: [&str; 2] = ["cpu", "cuda"];
 
 /// What computes a fold's training steps: `native` (`dyad-bptt`: our own forward and backward
-/// pass through time on the CPU, the faster here) or `libtorch` (tch's autograd, the only one
-/// on CUDA). Left out of `[lstm]`, it is [`Engine::default_for`] the device.
+/// pass through time on the CPU) or `libtorch` (tch's autograd, the only one on CUDA). Left out
+/// of `[lstm]`, it is [`Engine::default_for`] the device.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Engine {
@@ -26,13 +26,13 @@ pub enum Engine {
 }
 
 impl Engine {
-    /// The faster engine that can train on `device`.
+    /// The engine a fold on `device` trains with when `[lstm]` does not say: libtorch for now on
+    /// either device. The native engine is faster in `train_bench` (BENCHMARKS, session 21) but
+    /// a fold as a runner's job, the path the lab takes, trained faster with libtorch there
+    /// (1,286 against 784 windows/s a fold, `--jobs 2`), so it is opt-in until that is explained.
     pub fn default_for(device: &str) -> Engine {
-        if device == "cuda" {
-            Engine::Libtorch
-        } else {
-            Engine::Native
-        }
+        let _ = device;
+        Engine::Libtorch
     }
 }
 
