@@ -6,10 +6,16 @@ MSE on normalised targets, then a validation pass each epoch. Same windows (a `w
 same split (the all-dyads 70/20 per dyad, chronological), same thread count, one process each,
 run back to back in this script.
 
+The PyTorch loop runs twice, each time in a fresh interpreter: with glibc's allocator as it
+comes, and with the mmap and trim thresholds that `dyad job` and `train_bench` set
+(`dyad_lstm::keep_freed_memory`; without them libtorch and PyTorch train at about half speed on
+the CPUs measured, BENCHMARKS.md "Session 22"), so the ratios are against both.
+
 usage: train_vs_pytorch.py WINDOWS_DIR RUST_TRAIN_BENCH EPOCHS THREADS...
 """
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -89,24 +95,44 @@ def python_side(meta, series, epochs, threads):
     }
 
 
+def pytorch_in_own_process(windows_dir, epochs, threads, threshold):
+    """The PyTorch loop in a fresh interpreter: with glibc's allocator as it comes (threshold
+    None), or with its mmap and trim thresholds at `threshold` bytes, as `dyad job` runs."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    if threshold is not None:
+        env["MALLOC_MMAP_THRESHOLD_"] = env["MALLOC_TRIM_THRESHOLD_"] = str(threshold)
+    out = subprocess.run([sys.executable, __file__, "--pytorch", windows_dir, str(epochs), str(threads)],
+                         check=True, capture_output=True, text=True, env=env).stdout
+    r = json.loads(out)
+    r["implementation"] += " (glibc default)" if threshold is None else " (dyad's allocator)"
+    return r
+
+
 def main():
+    if sys.argv[1] == "--pytorch":
+        windows_dir, epochs, threads = sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+        meta, series = load(windows_dir)
+        print(json.dumps(python_side(meta, series, epochs, threads)))
+        return
     windows_dir, rust, epochs = sys.argv[1], sys.argv[2], int(sys.argv[3])
-    meta, series = load(windows_dir)
     for threads in [int(t) for t in sys.argv[4:]]:
         ours = {
             engine: json.loads(subprocess.run([rust, windows_dir, str(epochs), str(threads), engine],
                                               check=True, capture_output=True, text=True).stdout)
             for engine in ("native", "libtorch")
         }
-        theirs = python_side(meta, series, epochs, threads)
-        for r in (*ours.values(), theirs):
-            print(f"threads {threads}: {r['implementation']:>24}: {r['windows_per_s']:7.0f} windows/s "
+        # The threshold dyad's side ran with, from the one place that defines it.
+        threshold = ours["native"]["allocator_threshold_bytes"]
+        theirs = [pytorch_in_own_process(windows_dir, epochs, threads, t) for t in (None, threshold)]
+        for r in (*ours.values(), *theirs):
+            print(f"threads {threads}: {r['implementation']:>42}: {r['windows_per_s']:7.0f} windows/s "
                   f"({r['train_windows']} windows x {epochs} epochs in {r['seconds']:.1f} s, "
                   f"final validation MSE {r['final_validation_loss']:.4f})")
         for engine, r in ours.items():
-            mse = r["final_validation_loss"] / theirs["final_validation_loss"] - 1
-            print(f"threads {threads}: dyad {engine} / PyTorch throughput = "
-                  f"{r['windows_per_s'] / theirs['windows_per_s']:.2f}x, final validation MSE {mse:+.1%}")
+            for t in theirs:
+                mse = r["final_validation_loss"] / t["final_validation_loss"] - 1
+                print(f"threads {threads}: dyad {engine} / {t['implementation']} throughput = "
+                      f"{r['windows_per_s'] / t['windows_per_s']:.2f}x, final validation MSE {mse:+.1%}")
 
 
 if __name__ == "__main__":

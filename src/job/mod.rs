@@ -38,13 +38,8 @@ where
 }
 
 pub fn run(spec_path: &Path) -> anyhow::Result<()> {
-    // libtorch allocates and frees megabyte tensors every step; glibc would hand each one back
-    // to the kernel (mmap/munmap, page faults): a third of an LSTM job's time went there.
-    // SAFETY: mallopt only tunes the allocator, before any other thread exists.
-    unsafe {
-        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
-        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
-    }
+    // Before any other thread exists; why: dyad_lstm::keep_freed_memory.
+    dyad_lstm::keep_freed_memory();
     let text =
         std::fs::read(spec_path).with_context(|| format!("reading job spec {}", spec_path.display()))?;
     let spec: JobSpec =

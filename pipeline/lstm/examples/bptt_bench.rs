@@ -2,7 +2,7 @@
 //! backward through time and Adam), libtorch (`GroupedLstm` through tch, autograd, our Adam)
 //! against `dyad-bptt` (our own forward and backward pass on matrixmultiply's GEMM, its Adam),
 //! on the same weights and batch at the given thread count; both in one process, each side's
-//! median of `steps` steps after a warm-up one. Prints windows per second and the ratio.
+//! median of `steps` steps after a warm-up one, with glibc's allocator set as `dyad job` sets it. Prints windows per second and the ratio.
 //! `cargo run --release -p dyad-lstm --example bptt_bench [threads] [steps]`
 
 use dyad_bptt::{loss_and_grad, Batch, Dims, Params, Scratch};
@@ -31,6 +31,8 @@ fn median_ms(steps: usize, mut f: impl FnMut()) -> f64 {
 }
 
 fn main() {
+    // As `dyad job` runs libtorch (dyad_lstm::keep_freed_memory says why).
+    dyad_lstm::keep_freed_memory();
     let mut args = std::env::args().skip(1);
     let threads: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(1);
     let steps: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(9);

@@ -18,6 +18,8 @@ fn time(label: &str, steps: usize, mut f: impl FnMut()) {
 }
 
 fn main() {
+    // As `dyad job` runs libtorch (dyad_lstm::keep_freed_memory says why).
+    dyad_lstm::keep_freed_memory();
     let threads: i32 = std::env::args().nth(1).and_then(|a| a.parse().ok()).unwrap_or(1);
     tch::set_num_threads(threads);
     println!("threads {threads}");

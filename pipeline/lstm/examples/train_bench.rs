@@ -1,12 +1,16 @@
 //! Training throughput (windows/s, all eight models, train + validation pass per epoch) of
 //! `dyad_lstm::train` on a window set, for `bench/train_vs_pytorch.py`, which runs the same
-//! epochs with a PyTorch DataLoader loop on the same windows and threads.
+//! epochs with a PyTorch DataLoader loop on the same windows and threads. glibc's allocator is
+//! set as `dyad job` sets it (`dyad_lstm::keep_freed_memory`).
 //! `train_bench WINDOWS_DIR EPOCHS THREADS [native|libtorch]` prints one JSON line.
 
 use dyad_lstm::{Engine, LstmParams, Schedule};
 use dyad_windows::{fold_split, read_windows, Fold};
 
 fn main() {
+    // As `dyad job` runs every stage (dyad_lstm::keep_freed_memory says why); the threshold
+    // goes out with the result, for the PyTorch side to run with the same.
+    let kept = dyad_lstm::keep_freed_memory();
     let args: Vec<String> = std::env::args().collect();
     let engine = match args.get(4).map(String::as_str) {
         None | Some("native") => Engine::Native,
@@ -59,6 +63,7 @@ fn main() {
             "seconds": seconds,
             "windows_per_s": (split.train.len() * epochs) as f64 / seconds,
             "final_validation_loss": model.meta.history.last().map(|e| e.validation_loss),
+            "allocator_threshold_bytes": kept.then_some(dyad_lstm::ALLOCATOR_THRESHOLD_BYTES),
         })
     );
 }

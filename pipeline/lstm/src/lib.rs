@@ -3,6 +3,7 @@
 //! to one TorchScript module in raw units.
 
 mod adam;
+mod allocator;
 mod checkpoint;
 mod grouped;
 mod inference;
@@ -13,6 +14,7 @@ mod train;
 mod trained;
 
 pub use adam::Adam;
+pub use allocator::{keep_freed_memory, THRESHOLD_BYTES as ALLOCATOR_THRESHOLD_BYTES};
 pub use checkpoint::FILE as CHECKPOINT_FILE;
 pub use grouped::{one_hot, GroupedLstm, GROUPS, HIDDEN, INPUTS};
 pub use inference::{from_native_weights, native_weights, trace, Output, UnrolledLstm};
