@@ -32,9 +32,25 @@ pub fn exp(x: f32) -> f32 {
         y = y * r + p;
     }
     let y = y * r * r + r + 1.0;
-    // 2^n by building the exponent bits; −126 ≤ n ≤ 127 after the clamp.
-    let bits = ((n as i32 + 127) as u32) << 23;
-    y * f32::from_bits(bits)
+    y * f32::from_bits(exponent_bits(n))
+}
+
+/// 1.5 · 2²³: a float of this size has no fraction bits, so adding a whole number |n| < 2²²
+/// to it puts n, in two's complement, in its low mantissa bits, exactly.
+const SHIFTER: f32 = 12_582_912.0;
+
+/// The bits of 2^n for a whole number −126 ≤ n ≤ 127 (as after the clamp): `(n as i32 + 127)
+/// << 23`, read through [`SHIFTER`] rather than by the saturating `as` conversion, whose
+/// per-element NaN and range checks kept a loop of [`exp`] from vectorizing (the CPU trainer
+/// spent a quarter of its time there, BENCHMARKS.md "Session 22"). NaN in, NaN out still: the
+/// polynomial is NaN then.
+#[inline]
+fn exponent_bits(n: f32) -> u32 {
+    (n + SHIFTER)
+        .to_bits()
+        .wrapping_sub(SHIFTER.to_bits())
+        .wrapping_add(127)
+        << 23
 }
 
 #[inline]
@@ -51,6 +67,44 @@ pub fn tanh(x: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The exponent through the shifter is the saturating conversion's, bit for bit, for every
+    /// n the clamp lets through, and so is `exp` for every input tried.
+    #[test]
+    fn the_shifter_is_the_conversion_bit_for_bit() {
+        for n in -126..=127 {
+            let want = ((n + 127) as u32) << 23;
+            assert_eq!(exponent_bits(n as f32), want, "n = {n}");
+        }
+        let by_cast = |x: f32| {
+            let x = x.clamp(MIN, MAX);
+            let n = (x * LOG2E).round_ties_even();
+            let r = x - n * LN2_HI - n * LN2_LO;
+            let mut y = P[0];
+            for p in &P[1..] {
+                y = y * r + p;
+            }
+            let y = y * r * r + r + 1.0;
+            y * f32::from_bits(((n as i32 + 127) as u32) << 23)
+        };
+        let mut x = -100.0f32;
+        while x < 100.0 {
+            assert_eq!(exp(x).to_bits(), by_cast(x).to_bits(), "x = {x}");
+            x += 0.000_37;
+        }
+        for x in [
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::MAX,
+            f32::MIN,
+            0.0,
+            -0.0,
+            1e-30,
+        ] {
+            assert_eq!(exp(x).to_bits(), by_cast(x).to_bits(), "x = {x}");
+        }
+        assert!(exp(f32::NAN).is_nan());
+    }
 
     #[test]
     fn exp_is_within_a_few_ulp_of_the_library() {
