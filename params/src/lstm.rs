@@ -17,7 +17,7 @@ pub const DEVICES: [&str; 2] = ["cpu", "cuda"];
 
 /// What computes a fold's training steps: `native` (`dyad-bptt`: our own forward and backward
 /// pass through time on the CPU) or `libtorch` (tch's autograd, the only one on CUDA). Left out
-/// of `[lstm]`, it is [`Engine::default_for`] the device.
+/// of `[lstm]`, it is [`Engine::DEFAULT`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Engine {
@@ -26,14 +26,11 @@ pub enum Engine {
 }
 
 impl Engine {
-    /// The engine a fold on `device` trains with when `[lstm]` does not say: libtorch for now on
-    /// either device. The native engine is faster in `train_bench` (BENCHMARKS, session 21) but
-    /// a fold as a runner's job, the path the lab takes, trained faster with libtorch there
-    /// (1,286 against 784 windows/s a fold, `--jobs 2`), so it is opt-in until that is explained.
-    pub fn default_for(device: &str) -> Engine {
-        let _ = device;
-        Engine::Libtorch
-    }
+    /// The engine a fold trains with when `[lstm]` does not say, on either device: libtorch,
+    /// the faster on every CPU measured once it runs with `dyad job`'s allocator settings
+    /// (BENCHMARKS.md, "Session 22": a fold as a job of the release binary, `--jobs 2`, 1,837
+    /// against the native engine's 1,391 windows/s on AMD Zen 5).
+    pub const DEFAULT: Engine = Engine::Libtorch;
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -56,7 +53,7 @@ pub struct LstmStage {
     pub normalise: bool,
     #[serde(default = "default_device")]
     pub device: String,
-    /// Left out: the device's default ([`LstmStage::engine`]); the planner writes the one in use
+    /// Left out: [`Engine::DEFAULT`] ([`LstmStage::engine`]); the planner writes the one in use
     /// into each fold's parameters.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub engine: Option<Engine>,
@@ -101,9 +98,9 @@ impl LstmStage {
         )
     }
 
-    /// The engine the folds train with: the one given, else the device's default.
+    /// The engine the folds train with: the one given, else [`Engine::DEFAULT`].
     pub fn engine(&self) -> Engine {
-        self.engine.unwrap_or_else(|| Engine::default_for(&self.device))
+        self.engine.unwrap_or(Engine::DEFAULT)
     }
 }
 

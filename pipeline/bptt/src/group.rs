@@ -53,8 +53,7 @@ impl Workspace {
 }
 
 /// (B, T, W) → (T, B, W) into `out`.
-pub(crate) fn steps_first(x: &[f32], (b, t, w): (usize, usize, usize), out: &mut Vec<f32>) {
-    out.resize(x.len(), 0.0);
+pub(crate) fn steps_first(x: &[f32], (b, t, w): (usize, usize, usize), out: &mut [f32]) {
     for bi in 0..b {
         for ti in 0..t {
             out[(ti * b + bi) * w..(ti * b + bi + 1) * w]
@@ -82,12 +81,12 @@ pub(crate) fn run(
     x: &[f32],
     y: &[f32],
     (b, t): (usize, usize),
-    (scale, grad): (f32, Option<GroupGrads>),
+    (scale, grad): (f32, Option<(&mut GroupGrads, bool)>),
     ws: &mut Workspace,
 ) -> f64 {
     let h = d.hidden;
     forward(d, p, x, (b, t), ws);
-    let Some(grad) = grad else {
+    let Some((grad, add)) = grad else {
         // In the backward pass's order, so both give the same sum.
         let mut sse = 0.0f64;
         for ti in (0..t).rev() {
@@ -99,10 +98,11 @@ pub(crate) fn run(
         }
         return sse;
     };
-    backward(d, p, g, (x, y), (b, t), scale, grad, ws)
+    backward(d, p, g, (x, y), (b, t), (scale, add), grad, ws)
 }
 
-/// The backward pass through time after [`forward`]; the sum of squared errors.
+/// The backward pass through time after [`forward`]; the sum of squared errors. With `add`
+/// the gradients are added to `grad` (a later chunk of the batch), else written.
 #[allow(clippy::too_many_arguments)]
 fn backward(
     d: Dims,
@@ -110,16 +110,20 @@ fn backward(
     g: usize,
     (x, y): (&[f32], &[f32]),
     (b, t): (usize, usize),
-    scale: f32,
-    grad: GroupGrads,
+    (scale, add): (f32, bool),
+    grad: &mut GroupGrads,
     ws: &mut Workspace,
 ) -> f64 {
     let (h, h4, i) = (d.hidden, d.gates(), d.inputs);
     // The head at every step, the error and its gradient; dh starts as the head's share.
     let mut sse = 0.0f64;
-    grad.head_w.fill(0.0);
-    grad.head_x.fill(0.0);
-    *grad.head_b = 0.0;
+    if !add {
+        grad.head_w.fill(0.0);
+        grad.head_x.fill(0.0);
+        *grad.head_b = 0.0;
+        grad.b_ih.fill(0.0);
+    }
+    let beta = if add { 1.0 } else { 0.0 };
     ws.dh[..b * h].fill(0.0);
     ws.dc[..b * h].fill(0.0);
     for ti in (0..t).rev() {
@@ -158,17 +162,16 @@ fn backward(
         1.0,
         (dz, View::transposed(rows, h4)),
         (x, View::rows(rows, i)),
-        0.0,
-        (grad.w_ih, View::rows(h4, i)),
+        beta,
+        (&mut *grad.w_ih, View::rows(h4, i)),
     );
     gemm(
         1.0,
         (dz, View::transposed(rows, h4)),
         (&ws.h[..rows * h], View::rows(rows, h)),
-        0.0,
-        (grad.w_hh, View::rows(h4, h)),
+        beta,
+        (&mut *grad.w_hh, View::rows(h4, h)),
     );
-    grad.b_ih.fill(0.0);
     for row in dz.chunks_exact(h4) {
         for (gb, dz) in grad.b_ih.iter_mut().zip(row) {
             *gb += dz;

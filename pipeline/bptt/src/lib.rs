@@ -7,7 +7,8 @@
 //! laid out as `dyad_lstm::GroupedLstm`'s tensors (PyTorch's per-model `weight_ih_l0` etc.
 //! stacked on a group axis), so weights move between the two unchanged; [`Adam`] is libtorch's
 //! update. f32 throughout, as libtorch trains; the products are matrixmultiply's GEMM (AVX2 and
-//! FMA where the CPU has them, found at run time), the groups shared out over threads.
+//! FMA where the CPU has them, found at run time), the groups shared out over threads, each
+//! group's batch computed [`CHUNK_WINDOWS`] windows at a time so that its pass stays in cache.
 
 mod adam;
 mod gemm;
@@ -198,6 +199,20 @@ pub struct Scratch {
     x_steps: Vec<f32>,
 }
 
+/// The windows of a batch a group computes at a time. The windows of a batch are independent
+/// until their gradients are summed, so a group runs its forward and backward pass on a chunk
+/// of them after another, adding up the gradients: what a pass keeps for the backward pass (the
+/// gates, their gradient and the states of every step: 7 MB for 64 windows of 50 steps of the
+/// ST model, 28 MB for a batch of 256) then stays in the cache rather than streaming from
+/// memory. 64 was the fastest of 16–256 (BENCHMARKS.md, "Session 22").
+pub const CHUNK_WINDOWS: usize = 64;
+
+/// The batch's chunks: (first window, windows).
+fn chunks(b: usize) -> Vec<(usize, usize)> {
+    let c = CHUNK_WINDOWS.min(b.max(1));
+    (0..b.div_ceil(c)).map(|k| (k * c, c.min(b - k * c))).collect()
+}
+
 /// The mean squared error of the model's outputs on the batch (over windows, steps and groups,
 /// as `mse_loss(.., Mean)`) and its gradient in `grads` (overwritten), the groups computed on
 /// up to `threads` threads.
@@ -210,32 +225,53 @@ pub fn loss_and_grad(
     threads: usize,
 ) -> Result<f64, BpttError> {
     grads.check(d, "grads")?;
-    checked(d, p, batch, &mut scratch.x_steps)?;
+    let parts = chunks(batch.windows);
+    checked(d, p, batch, &parts, &mut scratch.x_steps)?;
     let x_steps = &scratch.x_steps;
     let (b, t) = (batch.windows, batch.steps);
     let scale = 2.0 / (b * t * d.groups) as f32;
     let items = split_grads(d, grads).into_iter().map(Some).collect();
+    let widest = parts.iter().map(|c| c.1).max().unwrap_or(0);
     let sums = over_groups(
         d,
-        (b, t),
+        (widest, t),
         items,
         &mut scratch.workspaces,
         threads,
         &|g, grad, ws| {
-            let grad = grad.expect("every group has its gradients");
-            group::run(
-                d,
-                &p.group(d, g),
-                g,
-                x_steps,
-                batch.y,
-                (b, t),
-                (scale, Some(grad)),
-                ws,
-            )
+            let mut grad = grad.expect("every group has its gradients");
+            let mut sse = 0.0;
+            for (k, &(first, n)) in parts.iter().enumerate() {
+                let (x, y) = chunk_of(d, batch, first, n, x_steps);
+                sse += group::run(
+                    d,
+                    &p.group(d, g),
+                    g,
+                    x,
+                    y,
+                    (n, t),
+                    (scale, Some((&mut grad, k > 0))),
+                    ws,
+                );
+            }
+            sse
         },
     );
     Ok(sums.iter().sum::<f64>() / (b * t * d.groups) as f64)
+}
+
+/// The chunk's inputs (step first) and targets.
+fn chunk_of<'a>(
+    d: Dims,
+    batch: &'a Batch,
+    first: usize,
+    n: usize,
+    x_steps: &'a [f32],
+) -> (&'a [f32], &'a [f32]) {
+    let t = batch.steps;
+    let x = &x_steps[first * t * d.inputs..(first + n) * t * d.inputs];
+    let y = &batch.y[first * t * d.groups..(first + n) * t * d.groups];
+    (x, y)
 }
 
 /// The mean squared error of the model's outputs on the batch, without gradients (validation).
@@ -246,18 +282,38 @@ pub fn loss(
     scratch: &mut Scratch,
     threads: usize,
 ) -> Result<f64, BpttError> {
-    checked(d, p, batch, &mut scratch.x_steps)?;
+    let parts = chunks(batch.windows);
+    checked(d, p, batch, &parts, &mut scratch.x_steps)?;
     let x_steps = &scratch.x_steps;
     let (b, t) = (batch.windows, batch.steps);
+    let widest = parts.iter().map(|c| c.1).max().unwrap_or(0);
     let items: Vec<Option<GroupGrads>> = (0..d.groups).map(|_| None).collect();
-    let sums = over_groups(d, (b, t), items, &mut scratch.workspaces, threads, &|g, _, ws| {
-        group::run(d, &p.group(d, g), g, x_steps, batch.y, (b, t), (0.0, None), ws)
-    });
+    let sums = over_groups(
+        d,
+        (widest, t),
+        items,
+        &mut scratch.workspaces,
+        threads,
+        &|g, _, ws| {
+            let mut sse = 0.0;
+            for &(first, n) in &parts {
+                let (x, y) = chunk_of(d, batch, first, n, x_steps);
+                sse += group::run(d, &p.group(d, g), g, x, y, (n, t), (0.0, None), ws);
+            }
+            sse
+        },
+    );
     Ok(sums.iter().sum::<f64>() / (b * t * d.groups) as f64)
 }
 
-/// The shapes checked; the inputs step first into `x_steps`.
-fn checked(d: Dims, p: &Params, batch: &Batch, x_steps: &mut Vec<f32>) -> Result<(), BpttError> {
+/// The shapes checked; each chunk's inputs step first into `x_steps`, one chunk after another.
+fn checked(
+    d: Dims,
+    p: &Params,
+    batch: &Batch,
+    parts: &[(usize, usize)],
+    x_steps: &mut Vec<f32>,
+) -> Result<(), BpttError> {
     if d.direct > d.inputs {
         return Err(BpttError::Direct {
             direct: d.direct,
@@ -277,7 +333,12 @@ fn checked(d: Dims, p: &Params, batch: &Batch, x_steps: &mut Vec<f32>) -> Result
             });
         }
     }
-    group::steps_first(batch.x, (b, t, d.inputs), x_steps);
+    x_steps.resize(batch.x.len(), 0.0);
+    let i = d.inputs;
+    for &(first, n) in parts {
+        let (from, to) = (first * t * i, (first + n) * t * i);
+        group::steps_first(&batch.x[from..to], (n, t, i), &mut x_steps[from..to]);
+    }
     Ok(())
 }
 

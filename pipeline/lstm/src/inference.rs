@@ -145,7 +145,7 @@ impl UnrolledLstm {
 }
 
 fn vector(v: &[f64]) -> Tensor {
-    Tensor::from_slice(&v.iter().map(|x| *x as f32).collect::<Vec<_>>())
+    Tensor::from_slice(&crate::native::f32s(v))
 }
 
 /// `lstm` and `n` for the native kernel: f32, PyTorch's layout stacked per model.

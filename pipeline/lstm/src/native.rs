@@ -31,7 +31,8 @@ fn values(t: &Tensor) -> Vec<f32> {
         .expect("the model's variables are f32")
 }
 
-fn f32s(v: &[f64]) -> Vec<f32> {
+/// The f32 copy of f64 statistics, as every engine computes with them.
+pub(crate) fn f32s(v: &[f64]) -> Vec<f32> {
     v.iter().map(|x| *x as f32).collect()
 }
 

@@ -40,7 +40,7 @@ impl Default for LstmParams {
             schedule: table::default_schedule(),
             normalise: false,
             device: table::default_device(),
-            engine: Engine::default_for(&table::default_device()),
+            engine: Engine::DEFAULT,
             identity: false,
         }
     }

@@ -134,7 +134,7 @@ pub(crate) fn patients_of(set: &WindowSet, idx: &[usize], known: &[u32]) -> Opti
 }
 
 fn vector(v: &[f64], device: Device) -> Tensor {
-    Tensor::from_slice(&v.iter().map(|x| *x as f32).collect::<Vec<_>>()).to_device(device)
+    Tensor::from_slice(&crate::native::f32s(v)).to_device(device)
 }
 
 pub(crate) struct Scales {

@@ -37,7 +37,10 @@ fn gradients_match_libtorchs_autograd_on_every_parameter() {
     tch::manual_seed(3);
     let vs = nn::VarStore::new(Device::Cpu);
     let lstm = GroupedLstm::new(&vs.root(), 0);
-    let (b, t) = (64usize, 50usize);
+    // More windows than `dyad_bptt::CHUNK_WINDOWS`, not a multiple of it: the gradients of
+    // chunks of the batch added up, the last chunk shorter.
+    let (b, t) = (150usize, 50usize);
+    assert!(b > 2 * dyad_bptt::CHUNK_WINDOWS && b % dyad_bptt::CHUNK_WINDOWS != 0);
     // Inputs and targets of a normalised batch's size; weights scaled up so the gates leave
     // their linear range (saturated sigmoids and tanh are where a wrong derivative shows).
     tch::no_grad(|| {
@@ -96,7 +99,9 @@ fn gradients_match_libtorchs_autograd_on_every_parameter() {
 fn the_identitys_gradients_match_and_the_validation_pass_gives_the_same_loss() {
     tch::set_num_threads(1);
     tch::manual_seed(4);
-    let (b, t, patients) = (48usize, 50usize, 3usize);
+    // Two chunks of the batch (`dyad_bptt::CHUNK_WINDOWS`), the second shorter.
+    let (b, t, patients) = (100usize, 50usize, 3usize);
+    assert!(b > dyad_bptt::CHUNK_WINDOWS && b < 2 * dyad_bptt::CHUNK_WINDOWS);
     let vs = nn::VarStore::new(Device::Cpu);
     let lstm = GroupedLstm::new(&vs.root(), patients);
     let id = lstm.identity.as_ref().unwrap();
