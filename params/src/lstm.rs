@@ -26,10 +26,11 @@ pub enum Engine {
 }
 
 impl Engine {
-    /// The engine a fold trains with when `[lstm]` does not say, on either device: libtorch,
-    /// the faster on every CPU measured once it runs with `dyad job`'s allocator settings
-    /// (BENCHMARKS.md, "Session 22": a fold as a job of the release binary, `--jobs 2`, 1,837
-    /// against the native engine's 1,391 windows/s on AMD Zen 5).
+    /// The engine a fold trains with when `[lstm]` does not say, on either device: libtorch.
+    /// With `dyad job`'s allocator settings it was the faster until session 22, and since then
+    /// the two are level as a fold of the release binary (BENCHMARKS.md, "Session 22": 1,772
+    /// against the native engine's 1,829 windows/s a fold, `--jobs 2`, AMD Zen 5, within one
+    /// run's spread), so the default stays what it was.
     pub const DEFAULT: Engine = Engine::Libtorch;
 }
 
