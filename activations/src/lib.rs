@@ -24,6 +24,12 @@ pub const P: [f32; 6] = [
 
 #[inline]
 pub fn exp(x: f32) -> f32 {
+    exp_by(x, exponent_bits)
+}
+
+/// [`exp`] with 2^n's bits from `bits`, for the test against the plain conversion.
+#[inline(always)]
+fn exp_by(x: f32, bits: impl Fn(f32) -> u32) -> f32 {
     let x = x.clamp(MIN, MAX);
     let n = (x * LOG2E).round_ties_even();
     let r = x - n * LN2_HI - n * LN2_LO;
@@ -32,7 +38,7 @@ pub fn exp(x: f32) -> f32 {
         y = y * r + p;
     }
     let y = y * r * r + r + 1.0;
-    y * f32::from_bits(exponent_bits(n))
+    y * f32::from_bits(bits(n))
 }
 
 /// 1.5 · 2²³: a float of this size has no fraction bits, so adding a whole number |n| < 2²²
@@ -76,17 +82,7 @@ mod tests {
             let want = ((n + 127) as u32) << 23;
             assert_eq!(exponent_bits(n as f32), want, "n = {n}");
         }
-        let by_cast = |x: f32| {
-            let x = x.clamp(MIN, MAX);
-            let n = (x * LOG2E).round_ties_even();
-            let r = x - n * LN2_HI - n * LN2_LO;
-            let mut y = P[0];
-            for p in &P[1..] {
-                y = y * r + p;
-            }
-            let y = y * r * r + r + 1.0;
-            y * f32::from_bits(((n as i32 + 127) as u32) << 23)
-        };
+        let by_cast = |x: f32| exp_by(x, |n| ((n as i32 + 127) as u32) << 23);
         let mut x = -100.0f32;
         while x < 100.0 {
             assert_eq!(exp(x).to_bits(), by_cast(x).to_bits(), "x = {x}");
