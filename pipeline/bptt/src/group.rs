@@ -3,6 +3,7 @@
 //! (T, B, ·), so each step's rows are contiguous for the GEMMs.
 
 use crate::gemm::{gemm, View};
+use crate::packed::Packed;
 use crate::{Dims, GroupGrads, GroupParams};
 
 /// A thread's buffers, reused across its groups; sized for the largest batch it has had, a
@@ -26,6 +27,9 @@ pub(crate) struct Workspace {
     dc: Vec<f32>,
     /// (4H): 1 on the σ gates, 2 on the cell gate ([`activate`]).
     gate_scale: Vec<f32>,
+    /// `W_hh` packed once a pass for the forward (its transpose) and the backward products,
+    /// where the CPU runs [`Packed`]'s products; else both go through [`gemm`].
+    packed: Option<(Packed, Packed)>,
 }
 
 impl Workspace {
@@ -48,6 +52,7 @@ impl Workspace {
             dh: vec![0.0; b * h],
             dc: vec![0.0; b * h],
             gate_scale: (0..h4).map(|k| if k / h == 2 { 2.0 } else { 1.0 }).collect(),
+            packed: Packed::available().then(|| (Packed::new(), Packed::new())),
         }
     }
 }
@@ -147,13 +152,16 @@ fn backward(
         step_back(d, ws, ti, b);
         // dh for step ti - 1: the recurrent weights carry dz back (dh = dz · W_hh).
         let dz_t = &ws.dz[ti * b * h4..(ti + 1) * b * h4];
-        gemm(
-            1.0,
-            (dz_t, View::rows(b, h4)),
-            (p.w_hh, View::rows(h4, h)),
-            1.0,
-            (&mut ws.dh[..b * h], View::rows(b, h)),
-        );
+        match &ws.packed {
+            Some((_, back)) => back.product(dz_t, b, &mut ws.dh[..b * h]),
+            None => gemm(
+                1.0,
+                (dz_t, View::rows(b, h4)),
+                (p.w_hh, View::rows(h4, h)),
+                1.0,
+                (&mut ws.dh[..b * h], View::rows(b, h)),
+            ),
+        }
     }
     // The weights' gradients over every step at once: dW = dzᵀ · (inputs of that step).
     let rows = t * b;
@@ -202,17 +210,24 @@ fn forward(d: Dims, p: &GroupParams, x: &[f32], (b, t): (usize, usize), ws: &mut
     );
     ws.h[..b * h].fill(0.0);
     ws.c[..b * h].fill(0.0);
+    if let Some((fwd, back)) = &mut ws.packed {
+        fwd.transposed(p.w_hh, h, h4);
+        back.rows(p.w_hh, h4, h);
+    }
     for ti in 0..t {
         let (done, rest) = ws.h.split_at_mut((ti + 1) * b * h);
         let h_prev = &done[ti * b * h..];
         let gates = &mut ws.gates[ti * b * h4..(ti + 1) * b * h4];
-        gemm(
-            1.0,
-            (h_prev, View::rows(b, h)),
-            (p.w_hh, View::transposed(h4, h)),
-            1.0,
-            (gates, View::rows(b, h4)),
-        );
+        match &ws.packed {
+            Some((fwd, _)) => fwd.product(h_prev, b, gates),
+            None => gemm(
+                1.0,
+                (h_prev, View::rows(b, h)),
+                (p.w_hh, View::transposed(h4, h)),
+                1.0,
+                (gates, View::rows(b, h4)),
+            ),
+        }
         let (c_done, c_rest) = ws.c.split_at_mut((ti + 1) * b * h);
         let c_prev = &c_done[ti * b * h..];
         let (h_next, c_next) = (&mut rest[..b * h], &mut c_rest[..b * h]);

@@ -13,6 +13,7 @@
 mod adam;
 mod gemm;
 mod group;
+mod packed;
 
 pub use adam::Adam;
 
