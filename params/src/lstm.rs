@@ -27,10 +27,10 @@ pub enum Engine {
 
 impl Engine {
     /// The engine a fold trains with when `[lstm]` does not say, on either device: libtorch.
-    /// With `dyad job`'s allocator settings it was the faster until session 22, and since then
-    /// the two are level as a fold of the release binary (BENCHMARKS.md, "Session 22": 1,772
-    /// against the native engine's 1,829 windows/s a fold, `--jobs 2`, AMD Zen 5, within one
-    /// run's spread), so the default stays what it was.
+    /// With `dyad job`'s allocator settings it was the faster until session 22; since then the
+    /// native engine is 1.2–1.4× libtorch as a fold of the release binary on AMD Zen 5
+    /// (BENCHMARKS.md, "Session 22"), but it has not been measured on an AVX2-only CPU, where
+    /// its packed products do not run, nor at paper scale, so the default has not moved yet.
     pub const DEFAULT: Engine = Engine::Libtorch;
 }
 
