@@ -22,6 +22,15 @@ pub(crate) struct Workspace {
     tanh_c: Vec<f32>,
     /// (T, B, 4H): the gradient of the pre-activations.
     dz: Vec<f32>,
+    /// (T, B, I + H): each step's inputs beside the hidden state before it, for the weights'
+    /// gradients ([`weight_grads`]).
+    xh: Vec<f32>,
+    /// (I + H, 4H): [`weight_grads`]' product, the transpose of [`W_ih` `W_hh`]'s gradient.
+    dw: Vec<f32>,
+    /// (4H): the two biases added.
+    bias: Vec<f32>,
+    /// (B): one step's head outputs.
+    out: Vec<f32>,
     /// (B, H): the gradients of h and c flowing back from the next step.
     dh: Vec<f32>,
     dc: Vec<f32>,
@@ -49,6 +58,10 @@ impl Workspace {
             c: vec![0.0; (t + 1) * b * h],
             tanh_c: vec![0.0; t * b * h],
             dz: vec![0.0; t * b * h4],
+            xh: vec![0.0; t * b * (d.inputs + h)],
+            dw: vec![0.0; (d.inputs + h) * h4],
+            bias: vec![0.0; h4],
+            out: vec![0.0; b],
             dh: vec![0.0; b * h],
             dc: vec![0.0; b * h],
             gate_scale: (0..h4).map(|k| if k / h == 2 { 2.0 } else { 1.0 }).collect(),
@@ -67,12 +80,32 @@ pub(crate) fn steps_first(x: &[f32], (b, t, w): (usize, usize, usize), out: &mut
     }
 }
 
-/// The head's output for window `bi` at step `ti` from its hidden state `hs`: `head_w · h +
-/// head_x · (the last inputs) + head_b`; `x` is (T, B, I).
-fn head_out(d: Dims, p: &GroupParams, x: &[f32], (ti, bi, b): (usize, usize, usize), hs: &[f32]) -> f32 {
-    let row = (ti * b + bi) * d.inputs;
-    let direct = &x[row + d.inputs - d.direct..row + d.inputs];
-    p.head_b + dot(p.head_w, hs) + dot(p.head_x, direct)
+/// The head's output at step `ti` for every window of the batch, into `out` (B): `head_w · h
+/// + head_x · (the last inputs) + head_b`, each dot product summed in order from −0.0 as
+/// `Iterator::sum` does; `x` is (T, B, I), `hs` the step's hidden states (B, H). Eight windows'
+/// sums at once: one window's 50 dependent additions waited on each other, 10 % of the native
+/// engine's time (BENCHMARKS.md, "Session 23").
+fn heads(d: Dims, p: &GroupParams, x: &[f32], (ti, b): (usize, usize), hs: &[f32], out: &mut [f32]) {
+    const LANES: usize = 8;
+    let (h, i) = (d.hidden, d.inputs);
+    for (lane0, out) in (0..b).step_by(LANES).zip(out[..b].chunks_mut(LANES)) {
+        let n = out.len();
+        let mut acc = [-0.0f32; LANES];
+        for (k, w) in p.head_w.iter().enumerate() {
+            for (j, a) in acc[..n].iter_mut().enumerate() {
+                *a += w * hs[(lane0 + j) * h + k];
+            }
+        }
+        let mut direct = [-0.0f32; LANES];
+        for (k, w) in p.head_x.iter().enumerate() {
+            for (j, a) in direct[..n].iter_mut().enumerate() {
+                *a += w * x[(ti * b + lane0 + j) * i + i - d.direct + k];
+            }
+        }
+        for (j, o) in out.iter_mut().enumerate() {
+            *o = p.head_b + acc[j] + direct[j];
+        }
+    }
 }
 
 /// Group `g`'s forward pass and its sum of squared errors; with `grad`, the backward pass too,
@@ -95,9 +128,10 @@ pub(crate) fn run(
         // In the backward pass's order, so both give the same sum.
         let mut sse = 0.0f64;
         for ti in (0..t).rev() {
+            let hs = &ws.h[(ti + 1) * b * h..(ti + 2) * b * h];
+            heads(d, p, x, (ti, b), hs, &mut ws.out);
             for bi in 0..b {
-                let hs = &ws.h[((ti + 1) * b + bi) * h..((ti + 1) * b + bi + 1) * h];
-                let e = head_out(d, p, x, (ti, bi, b), hs) - y[(bi * t + ti) * d.groups + g];
+                let e = ws.out[bi] - y[(bi * t + ti) * d.groups + g];
                 sse += (e as f64) * (e as f64);
             }
         }
@@ -128,13 +162,20 @@ fn backward(
         *grad.head_b = 0.0;
         grad.b_ih.fill(0.0);
     }
-    let beta = if add { 1.0 } else { 0.0 };
     ws.dh[..b * h].fill(0.0);
     ws.dc[..b * h].fill(0.0);
     for ti in (0..t).rev() {
+        heads(
+            d,
+            p,
+            x,
+            (ti, b),
+            &ws.h[(ti + 1) * b * h..(ti + 2) * b * h],
+            &mut ws.out,
+        );
         for bi in 0..b {
             let hs = &ws.h[((ti + 1) * b + bi) * h..((ti + 1) * b + bi + 1) * h];
-            let e = head_out(d, p, x, (ti, bi, b), hs) - y[(bi * t + ti) * d.groups + g];
+            let e = ws.out[bi] - y[(bi * t + ti) * d.groups + g];
             sse += (e as f64) * (e as f64);
             let dy = scale * e;
             *grad.head_b += dy;
@@ -164,42 +205,20 @@ fn backward(
         }
     }
     // The weights' gradients over every step at once: dW = dzᵀ · (inputs of that step).
-    let rows = t * b;
-    let dz = &ws.dz[..rows * h4];
-    gemm(
-        1.0,
-        (dz, View::transposed(rows, h4)),
-        (x, View::rows(rows, i)),
-        beta,
-        (&mut *grad.w_ih, View::rows(h4, i)),
-    );
-    gemm(
-        1.0,
-        (dz, View::transposed(rows, h4)),
-        (&ws.h[..rows * h], View::rows(rows, h)),
-        beta,
-        (&mut *grad.w_hh, View::rows(h4, h)),
-    );
-    for row in dz.chunks_exact(h4) {
-        for (gb, dz) in grad.b_ih.iter_mut().zip(row) {
-            *gb += dz;
-        }
-    }
+    weight_grads(d, x, (b, t), add, grad, ws);
+    add_rows(grad.b_ih, &ws.dz[..t * b * h4]);
     grad.b_hh.copy_from_slice(grad.b_ih);
     sse
-}
-
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 fn forward(d: Dims, p: &GroupParams, x: &[f32], (b, t): (usize, usize), ws: &mut Workspace) {
     let (h, h4, i) = (d.hidden, d.gates(), d.inputs);
     // Every step's input part at once, with both biases: gates = x · W_ihᵀ + b.
+    for ((v, bi), bh) in ws.bias.iter_mut().zip(p.b_ih).zip(p.b_hh) {
+        *v = bi + bh;
+    }
     for row in ws.gates[..t * b * h4].chunks_exact_mut(h4) {
-        for ((v, bi), bh) in row.iter_mut().zip(p.b_ih).zip(p.b_hh) {
-            *v = bi + bh;
-        }
+        row.copy_from_slice(&ws.bias);
     }
     gemm(
         1.0,
@@ -242,6 +261,80 @@ fn forward(d: Dims, p: &GroupParams, x: &[f32], (b, t): (usize, usize), ws: &mut
     }
 }
 
+/// `W_ih`'s and `W_hh`'s gradients of a chunk, dzᵀ · [x h] over its T·B rows, as one product:
+/// [x h]ᵀ dz (I + H × 4H) in `ws.dw`, then into `grad` (added to it with `add`, which the product
+/// does itself, from `grad`'s values, so the sums are the two products' own). Two products were
+/// slower: matrixmultiply's kernel is 16 columns wide and `W_ih`'s gradient has 8 (BENCHMARKS.md,
+/// "Session 23").
+fn weight_grads(
+    d: Dims,
+    x: &[f32],
+    (b, t): (usize, usize),
+    add: bool,
+    grad: &mut GroupGrads,
+    ws: &mut Workspace,
+) {
+    let (h, h4, i) = (d.hidden, d.gates(), d.inputs);
+    let (rows, k) = (t * b, i + h);
+    let xh = &mut ws.xh[..rows * k];
+    for (r, row) in xh.chunks_exact_mut(k).enumerate() {
+        row[..i].copy_from_slice(&x[r * i..(r + 1) * i]);
+        row[i..].copy_from_slice(&ws.h[r * h..(r + 1) * h]);
+    }
+    let dw = &mut ws.dw[..k * h4];
+    let (dw_ih, dw_hh) = dw.split_at_mut(i * h4);
+    if add {
+        transpose_into((&*grad.w_ih, h4, i), dw_ih);
+        transpose_into((&*grad.w_hh, h4, h), dw_hh);
+    }
+    gemm(
+        1.0,
+        (xh, View::transposed(rows, k)),
+        (&ws.dz[..rows * h4], View::rows(rows, h4)),
+        if add { 1.0 } else { 0.0 },
+        (&mut *dw, View::rows(k, h4)),
+    );
+    let (dw_ih, dw_hh) = dw.split_at(i * h4);
+    transpose_into((dw_ih, i, h4), grad.w_ih);
+    transpose_into((dw_hh, h, h4), grad.w_hh);
+}
+
+/// Adds every row of `rows` (each `sum.len()` wide) to `sum`, one after another: 16 columns at
+/// a time on AVX-512 where the CPU has it (the same additions in the same order), else as
+/// written, which the compiler makes 4 wide.
+fn add_rows(sum: &mut [f32], rows: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has the features the function is compiled for.
+        return unsafe { add_rows_avx512(sum, rows) };
+    }
+    add_rows_portable(sum, rows)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn add_rows_avx512(sum: &mut [f32], rows: &[f32]) {
+    add_rows_portable(sum, rows)
+}
+
+#[inline(always)]
+fn add_rows_portable(sum: &mut [f32], rows: &[f32]) {
+    for row in rows.chunks_exact(sum.len()) {
+        for (s, v) in sum.iter_mut().zip(row) {
+            *s += v;
+        }
+    }
+}
+
+/// The transpose of a row-major `rows` × `cols` matrix into `out` (`cols` × `rows`).
+fn transpose_into((m, rows, cols): (&[f32], usize, usize), out: &mut [f32]) {
+    for (r, row) in m.chunks_exact(cols).take(rows).enumerate() {
+        for (c, v) in row.iter().enumerate() {
+            out[c * rows + r] = *v;
+        }
+    }
+}
+
 /// One step's cells, every window's after the one before, written by [`activate`].
 struct Cells<'a> {
     c_prev: &'a [f32],
@@ -256,10 +349,21 @@ struct Cells<'a> {
 /// contracts), else as written.
 fn activate(z: &mut [f32], cells: Cells, scale: &[f32]) {
     #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has the features the function is compiled for.
+        return unsafe { activate_avx512(z, cells, scale) };
+    }
+    #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU has the features the function is compiled for.
         return unsafe { activate_avx2(z, cells, scale) };
     }
+    activate_portable(z, cells, scale)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn activate_avx512(z: &mut [f32], cells: Cells, scale: &[f32]) {
     activate_portable(z, cells, scale)
 }
 
@@ -314,25 +418,19 @@ fn activate_portable(z: &mut [f32], cells: Cells, scale: &[f32]) {
 /// recurrent product to fill.
 fn step_back(d: Dims, ws: &mut Workspace, ti: usize, b: usize) {
     let (h, h4) = (d.hidden, d.gates());
-    let gates = &ws.gates[ti * b * h4..(ti + 1) * b * h4];
-    let c_prev = &ws.c[ti * b * h..(ti + 1) * b * h];
-    let tanh_c = &ws.tanh_c[ti * b * h..(ti + 1) * b * h];
-    let dz = &mut ws.dz[ti * b * h4..(ti + 1) * b * h4];
-    for bi in 0..b {
-        let j = bi * h..(bi + 1) * h;
-        let cells = Back {
-            a: &gates[bi * h4..(bi + 1) * h4],
-            c_prev: &c_prev[j.clone()],
-            tanh_c: &tanh_c[j.clone()],
-            dh: &mut ws.dh[j.clone()],
-            dc: &mut ws.dc[j],
-            dz: &mut dz[bi * h4..(bi + 1) * h4],
-        };
-        back(cells);
-    }
+    let cells = Back {
+        a: &ws.gates[ti * b * h4..(ti + 1) * b * h4],
+        c_prev: &ws.c[ti * b * h..(ti + 1) * b * h],
+        tanh_c: &ws.tanh_c[ti * b * h..(ti + 1) * b * h],
+        dh: &mut ws.dh[..b * h],
+        dc: &mut ws.dc[..b * h],
+        dz: &mut ws.dz[ti * b * h4..(ti + 1) * b * h4],
+    };
+    back(h, cells);
 }
 
-/// One window's cells at one step, for [`back`].
+/// One step's cells, every window's after the one before (`a` and `dz` 4H a window, the rest
+/// H), for [`back`].
 struct Back<'a> {
     a: &'a [f32],
     c_prev: &'a [f32],
@@ -344,35 +442,74 @@ struct Back<'a> {
 
 /// [`back_portable`] on AVX2 + FMA where the CPU has them (only wider: no multiply-add is
 /// fused), else as written.
-fn back(cells: Back) {
+fn back(h: usize, c: Back) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU has the features the function is compiled for.
-        return unsafe { back_avx2(cells) };
+        return unsafe { back_avx2(h, c.a, c.c_prev, c.tanh_c, c.dh, c.dc, c.dz) };
     }
-    back_portable(cells)
+    back_portable(h, c.a, c.c_prev, c.tanh_c, c.dh, c.dc, c.dz)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn back_avx2(cells: Back) {
-    back_portable(cells)
+#[allow(clippy::too_many_arguments)]
+unsafe fn back_avx2(
+    h: usize,
+    a: &[f32],
+    c_prev: &[f32],
+    tanh_c: &[f32],
+    dh: &mut [f32],
+    dc: &mut [f32],
+    dz: &mut [f32],
+) {
+    back_portable(h, a, c_prev, tanh_c, dh, dc, dz)
 }
 
-/// Sliced to the hidden size first, so the loop has no bounds checks and vectorizes.
+/// The slices are parameters, not a struct's fields, so the compiler knows they do not
+/// overlap (`&mut` arguments are `noalias`): with them as fields the loop stayed scalar, 15 % of
+/// the native engine's time (BENCHMARKS.md, "Session 23"). Each window is sliced to the hidden
+/// size first, so the loop has no bounds checks.
 #[inline(always)]
-fn back_portable(cells: Back) {
-    let h = cells.dh.len();
-    let (ig, rest) = cells.a.split_at(h);
+#[allow(clippy::too_many_arguments)]
+fn back_portable(
+    h: usize,
+    a: &[f32],
+    c_prev: &[f32],
+    tanh_c: &[f32],
+    dh: &mut [f32],
+    dc: &mut [f32],
+    dz: &mut [f32],
+) {
+    for w in 0..dh.len() / h {
+        let j = w * h..(w + 1) * h;
+        let g4 = w * 4 * h..(w + 1) * 4 * h;
+        back_window(
+            &a[g4.clone()],
+            (&c_prev[j.clone()], &tanh_c[j.clone()]),
+            (&mut dh[j.clone()], &mut dc[j]),
+            &mut dz[g4],
+        );
+    }
+}
+
+#[inline(always)]
+fn back_window(
+    a: &[f32],
+    (c_prev, tanh_c): (&[f32], &[f32]),
+    (dh, dc): (&mut [f32], &mut [f32]),
+    dz: &mut [f32],
+) {
+    let h = dh.len();
+    let (ig, rest) = a.split_at(h);
     let (fg, rest) = rest.split_at(h);
     let (gg, og) = rest.split_at(h);
     let og = &og[..h];
-    let (dzi, rest) = cells.dz.split_at_mut(h);
+    let (dzi, rest) = dz.split_at_mut(h);
     let (dzf, rest) = rest.split_at_mut(h);
     let (dzg, dzo) = rest.split_at_mut(h);
     let dzo = &mut dzo[..h];
-    let (c_prev, tanh_c, dc) = (&cells.c_prev[..h], &cells.tanh_c[..h], &mut cells.dc[..h]);
-    let dh = cells.dh;
+    let (c_prev, tanh_c, dc) = (&c_prev[..h], &tanh_c[..h], &mut dc[..h]);
     for k in 0..h {
         let (i, f, g, o) = (ig[k], fg[k], gg[k], og[k]);
         let tc = tanh_c[k];
@@ -391,6 +528,39 @@ fn back_portable(cells: Back) {
 mod tests {
     use super::*;
     use dyad_activations::{sigmoid, tanh};
+
+    /// Eight windows' head sums at once are each window's own in-order dot products bit for
+    /// bit, on a batch that is not a multiple of eight, with the identity's direct inputs.
+    #[test]
+    fn the_heads_are_each_windows_dot_products_bit_for_bit() {
+        let d = Dims::with_identity(3);
+        let (b, t, ti) = (13usize, 2usize, 1usize);
+        let wave = |n: usize, m: usize| -> Vec<f32> {
+            (0..n).map(|k| ((k * m) % 1009) as f32 / 317.0 - 1.5).collect()
+        };
+        let (head_w, head_x) = (wave(d.hidden, 7919), wave(d.direct, 104_729));
+        let p = GroupParams {
+            w_ih: &[],
+            w_hh: &[],
+            b_ih: &[],
+            b_hh: &[],
+            head_w: &head_w,
+            head_b: 0.25,
+            head_x: &head_x,
+        };
+        let x = wave(t * b * d.inputs, 31);
+        let hs = wave(b * d.hidden, 613);
+        let mut out = vec![f32::NAN; b];
+        heads(d, &p, &x, (ti, b), &hs, &mut out);
+        let dot = |a: &[f32], c: &[f32]| -> f32 { a.iter().zip(c).map(|(u, v)| u * v).sum() };
+        for (bi, got) in out.iter().enumerate() {
+            let row = (ti * b + bi) * d.inputs;
+            let direct = &x[row + d.inputs - d.direct..row + d.inputs];
+            let h_bi = &hs[bi * d.hidden..(bi + 1) * d.hidden];
+            let want = p.head_b + dot(&head_w, h_bi) + dot(&head_x, direct);
+            assert_eq!(got.to_bits(), want.to_bits(), "window {bi}");
+        }
+    }
 
     /// The one-pass gates are `dyad_activations`' σ and tanh bit for bit (tanh as 2σ(2x) − 1
     /// with the doubling exact), on both paths the CPU has.
