@@ -17,7 +17,7 @@ pub const DEVICES: [&str; 2] = ["cpu", "cuda"];
 
 /// What computes a fold's training steps: `native` (`dyad-bptt`: our own forward and backward
 /// pass through time on the CPU) or `libtorch` (tch's autograd, the only one on CUDA). Left out
-/// of `[lstm]`, it is [`Engine::DEFAULT`].
+/// of `[lstm]`, it is [`Engine::default_for`] the device.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Engine {
@@ -26,12 +26,29 @@ pub enum Engine {
 }
 
 impl Engine {
-    /// The engine a fold trains with when `[lstm]` does not say, on either device: libtorch.
-    /// With `dyad job`'s allocator settings it was the faster until session 22; since then the
-    /// native engine is 1.2–1.4× libtorch as a fold of the release binary on AMD Zen 5
-    /// (BENCHMARKS.md, "Session 22"), but it has not been measured on an AVX2-only CPU, where
-    /// its packed products do not run, nor at paper scale, so the default has not moved yet.
-    pub const DEFAULT: Engine = Engine::Libtorch;
+    /// The engine a fold trains with when `[lstm]` does not say: libtorch on CUDA, the only
+    /// one there; on the CPU, the faster one here. That is the native engine where the CPU has
+    /// AVX-512F, which its packed recurrent products need (`dyad-bptt`): there it trains a
+    /// fold 1.6–1.8× faster than libtorch (BENCHMARKS.md, "Session 23", AMD Zen 5). Elsewhere
+    /// it is libtorch, because the native engine has not been measured to beat it on an
+    /// AVX2-only CPU. The planner writes the engine it chose into each fold's parameters, so
+    /// a plan made here trains with the same engine on whichever node runs it.
+    pub fn default_for(device: &str) -> Engine {
+        if device == "cpu" && cpu_has_avx512f() {
+            Engine::Native
+        } else {
+            Engine::Libtorch
+        }
+    }
+}
+
+fn cpu_has_avx512f() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -54,7 +71,7 @@ pub struct LstmStage {
     pub normalise: bool,
     #[serde(default = "default_device")]
     pub device: String,
-    /// Left out: [`Engine::DEFAULT`] ([`LstmStage::engine`]); the planner writes the one in use
+    /// Left out: [`Engine::default_for`] the device ([`LstmStage::engine`]); the planner writes the one in use
     /// into each fold's parameters.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub engine: Option<Engine>,
@@ -99,9 +116,9 @@ impl LstmStage {
         )
     }
 
-    /// The engine the folds train with: the one given, else [`Engine::DEFAULT`].
+    /// The engine the folds train with: the one given, else [`Engine::default_for`] the device.
     pub fn engine(&self) -> Engine {
-        self.engine.unwrap_or(Engine::DEFAULT)
+        self.engine.unwrap_or_else(|| Engine::default_for(&self.device))
     }
 }
 

@@ -56,6 +56,11 @@ pub(crate) struct Prepared {
     pub key: String,
     pub staging: PathBuf,
     pub spec: PathBuf,
+    /// [`crate::plan::PlannedJob::same_on_any_threads`].
+    pub any_threads: bool,
+    /// The jobs that will run side by side as this one starts, itself included: the running
+    /// ones and the ready ones the executor has room for.
+    pub sharing: usize,
 }
 
 /// What an executor reports to the loop.

@@ -22,6 +22,8 @@ pub(crate) struct LocalJobs {
     exe: PathBuf,
     memory_limit_mb: Option<u64>,
     threads_per_job: usize,
+    /// This machine's cores, for a job that may have more than its share ([`LocalJobs::threads`]).
+    cores: usize,
     jobs: usize,
     events: mpsc::Sender<Msg>,
     /// Pids of the attempts under way, to kill them when the run is cancelled.
@@ -39,11 +41,27 @@ impl LocalJobs {
             exe: opts.exe.clone(),
             memory_limit_mb: opts.memory_limit_mb,
             threads_per_job: opts.threads_per_job,
+            cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
             jobs: opts.jobs,
             events,
             pids: BTreeMap::new(),
             locks: BTreeMap::new(),
             runner: NEXT_RUNNER.fetch_add(1, Ordering::Relaxed),
+        }
+    }
+}
+
+impl LocalJobs {
+    /// A job's threads: its share of the cores (`--jobs` at once), or, for one whose output is
+    /// the same on any thread count, the cores shared among the jobs that run beside it as it
+    /// starts: the simulator alone at the start of a run, the calibrate stage alone at its end,
+    /// get them all. Another job may start later beside one that took them all: the cores are
+    /// then busier than `--jobs` says until it ends, which costs time, not results.
+    fn threads(&self, job: &Prepared) -> usize {
+        if job.any_threads {
+            self.cores.div_ceil(job.sharing.max(1)).max(self.threads_per_job)
+        } else {
+            self.threads_per_job
         }
     }
 }
@@ -96,11 +114,12 @@ impl Backend for LocalJobs {
 
     fn start(&mut self, job: Prepared, started: &mut dyn FnMut(usize)) -> Result<(), RunError> {
         let index = job.index;
+        let threads = self.threads(&job);
         let started_at = Instant::now();
         let lines = self.events.clone();
         let limits = child::Limits {
             memory_limit_mb: self.memory_limit_mb,
-            threads: self.threads_per_job,
+            threads,
             inherit_fd: self.locks.get(&index).map(JobLock::fd),
         };
         let (pid, wait) = child::spawn(&self.exe, &job.spec, &limits, move |line| {
@@ -175,7 +194,29 @@ mod tests {
             key: "k".into(),
             staging: dir.join("staging"),
             spec: dir.join("job.json"),
+            any_threads: false,
+            sharing: 1,
         }
+    }
+
+    /// A job whose output is the same on any thread count gets the cores of the jobs that do
+    /// not run beside it; any other, its share of `--jobs`.
+    #[test]
+    fn a_job_alone_that_may_use_every_core_gets_them() {
+        let (mut l, _) = local(2, "dyad");
+        l.cores = 4;
+        l.threads_per_job = 2;
+        let dir = tempfile::tempdir().unwrap();
+        let job = |any_threads, sharing| Prepared {
+            any_threads,
+            sharing,
+            ..prepared(dir.path())
+        };
+        assert_eq!(l.threads(&job(true, 1)), 4);
+        assert_eq!(l.threads(&job(true, 2)), 2);
+        assert_eq!(l.threads(&job(false, 1)), 2);
+        l.cores = 3;
+        assert_eq!(l.threads(&job(true, 2)), 2, "never less than its share");
     }
 
     #[test]

@@ -117,6 +117,23 @@ pub struct PlannedJob {
     pub key: ContentHash,
 }
 
+impl PlannedJob {
+    /// Whether the job's output is the same whatever number of threads it runs on, so that the
+    /// local executor may give it the cores no other job can use (`local.rs`): the stages whose
+    /// threads share out independent pieces and put the results together in order (the
+    /// simulator's sessions, the calibrate stage's folds, the native engine's LSTMs), as
+    /// `tests/threads.rs` checks. Not libtorch's training or tracing, whose sums may be split
+    /// differently across more threads; not ingest, whose Parquet files came out encoded
+    /// differently on two threads (in the test build); nor a stage not checked for it.
+    pub fn same_on_any_threads(&self) -> bool {
+        match self.stage {
+            Stage::Simulate | Stage::Sync | Stage::Windows | Stage::Calibrate => true,
+            Stage::Lstm => self.params.get("engine").and_then(|e| e.as_str()) == Some("native"),
+            _ => false,
+        }
+    }
+}
+
 /// Content hash of a folder of raw logs: names, sizes and bytes of its files, sorted by name.
 pub fn hash_folder(dir: &Path) -> std::io::Result<ContentHash> {
     let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)?
@@ -461,6 +478,28 @@ mod tests {
         for stage in [Stage::Calibrate, Stage::Evaluate] {
             let job = with.iter().find(|j| j.stage == stage).unwrap();
             assert!(job.deps.iter().any(|(n, _)| n == "fold_identity"), "{stage:?}");
+        }
+    }
+
+    /// The folds may take every free core with the native engine only: libtorch's training
+    /// may sum differently on more threads.
+    #[test]
+    fn only_stages_that_compute_the_same_on_any_threads_say_so() {
+        let any = |jobs: &[PlannedJob], stage: Stage| -> Vec<bool> {
+            jobs.iter()
+                .filter(|j| j.stage == stage)
+                .map(PlannedJob::same_on_any_threads)
+                .collect()
+        };
+        let native = planned("engine = \"native\"");
+        let libtorch = planned("engine = \"libtorch\"");
+        assert_eq!(any(&native, Stage::Lstm), [true; 3]);
+        assert_eq!(any(&libtorch, Stage::Lstm), [false; 3]);
+        for stage in [Stage::Simulate, Stage::Sync, Stage::Windows, Stage::Calibrate] {
+            assert_eq!(any(&libtorch, stage), [true], "{stage:?}");
+        }
+        for stage in [Stage::Ingest, Stage::Evaluate] {
+            assert_eq!(any(&libtorch, stage), [false], "{stage:?}");
         }
     }
 }

@@ -112,7 +112,8 @@ impl<'a> Run<'a> {
     fn launch(&mut self, backend: &mut dyn Backend) -> Result<bool, RunError> {
         self.blocked = false;
         let mut cached = false;
-        for i in job_slot::ready(self.plan, &self.slots) {
+        let ready = job_slot::ready(self.plan, &self.slots);
+        for (n, &i) in ready.iter().enumerate() {
             if self.cancelled() || self.running >= backend.max_running() {
                 break;
             }
@@ -143,6 +144,8 @@ impl<'a> Run<'a> {
                 key: job.key.0.clone(),
                 staging,
                 spec,
+                any_threads: job.same_on_any_threads(),
+                sharing: (self.running + ready.len() - n).min(backend.max_running()),
             };
             backend.start(prepared, &mut |i| self.begin(i))?;
         }
@@ -258,6 +261,8 @@ mod tests {
         held: Vec<Done>,
         running: usize,
         peak: usize,
+        /// Each started job's `Prepared::sharing`, by index.
+        sharing: BTreeMap<usize, usize>,
         cancels: usize,
         cancel_flag: Option<std::sync::Arc<AtomicBool>>,
     }
@@ -277,6 +282,7 @@ mod tests {
                 held: vec![],
                 running: 0,
                 peak: 0,
+                sharing: BTreeMap::new(),
                 cancels: 0,
                 cancel_flag: None,
             }
@@ -335,6 +341,7 @@ mod tests {
         }
         fn start(&mut self, job: Prepared, started: &mut dyn FnMut(usize)) -> Result<(), RunError> {
             assert!(job.spec.is_file(), "the spec is written before the start");
+            self.sharing.insert(job.index, job.sharing);
             started(job.index);
             self.end(job.index, job.staging);
             Ok(())
@@ -454,6 +461,18 @@ mod tests {
         assert_eq!((again.cached(), fake.peak), (5, 0));
         assert!(events.iter().all(|e| e.ends_with("Cached")), "{events:?}");
         assert_eq!(again.outcomes[0].metrics, vec![Metric::new("attempt", 1.0)]);
+    }
+
+    /// The executor hears how many jobs run beside one as it starts: the ready ones it has
+    /// room for and those running, never more than its room; a job after all the others, alone.
+    #[test]
+    fn a_started_job_knows_how_many_share_the_machine() {
+        let dir = tempfile::tempdir().unwrap();
+        let plan = vec![job("a", &[]), job("b", &[]), job("c", &[]), job("d", &[0, 1, 2])];
+        let (summary, _, fake) = run_on(&plan, dir.path(), None, |f| f.max = 2);
+        assert!(summary.succeeded());
+        assert_eq!((fake.sharing[&0], fake.sharing[&1], fake.sharing[&3]), (2, 2, 1));
+        assert!((1..=2).contains(&fake.sharing[&2]), "{:?}", fake.sharing);
     }
 
     #[test]

@@ -80,11 +80,11 @@ pub(crate) fn steps_first(x: &[f32], (b, t, w): (usize, usize, usize), out: &mut
     }
 }
 
-/// The head's output at step `ti` for every window of the batch, into `out` (B): `head_w · h
-/// + head_x · (the last inputs) + head_b`, each dot product summed in order from −0.0 as
-/// `Iterator::sum` does; `x` is (T, B, I), `hs` the step's hidden states (B, H). Eight windows'
-/// sums at once: one window's 50 dependent additions waited on each other, 10 % of the native
-/// engine's time (BENCHMARKS.md, "Session 23").
+/// The head's output at step `ti` for every window of the batch, into `out` (B): `head_w · h`
+/// plus `head_x · (the last inputs)` plus `head_b`, each dot product summed in order from −0.0
+/// as `Iterator::sum` does; `x` is (T, B, I), `hs` the step's hidden states (B, H). Eight
+/// windows' sums at once: one window's 50 dependent additions waited on each other, 10 % of
+/// the native engine's time (BENCHMARKS.md, "Session 23").
 fn heads(d: Dims, p: &GroupParams, x: &[f32], (ti, b): (usize, usize), hs: &[f32], out: &mut [f32]) {
     const LANES: usize = 8;
     let (h, i) = (d.hidden, d.inputs);

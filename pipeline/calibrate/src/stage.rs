@@ -5,11 +5,13 @@ use crate::score::{each_window, SquaredErrors};
 use crate::{CalibrateError, CalibrateJob};
 use dyad_calibration::{Correction, Fit as CalibrationFit, Heads, Method};
 use dyad_lstm::{feature_metrics, TrainedLstm};
-use dyad_stage::{Folders, Metric, Sink};
+use dyad_stage::{Folders, Metric, Shared, Sink};
 use dyad_windows::{Fold, WindowSet};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Every correction the stage fitted, in the stage's output folder.
 pub const CALIBRATIONS_FILE: &str = "calibrations.json";
@@ -65,7 +67,9 @@ fn seconds_label(s: f64) -> String {
     }
 }
 
-/// Inputs: `fold_<name>` per fold (the lstm jobs' outputs) and `windows`.
+/// Inputs: `fold_<name>` per fold (the lstm jobs' outputs) and `windows`. The folds are
+/// independent: they run side by side on the job's threads, and their results are put
+/// together in fold order, so the output is the same for any thread count.
 pub fn calibrate_stage(
     job: &CalibrateJob,
     io: &Folders,
@@ -74,39 +78,65 @@ pub fn calibrate_stage(
     let set = dyad_windows::read_windows(io.input("windows")?)?;
     let folds = folds(job, io)?;
     let bins = dyad_windows::phase_bins(&set);
+    sink.progress(0, folds.len(), "folds");
+    // The job's threads (rayon's and libtorch's pools, as the runner sized them) go to the
+    // folds, and each fold's forward passes run on one: a fold computes the same for any
+    // thread count, and the folds' results are put together in fold order.
+    let threads = tch::get_num_threads();
+    tch::set_num_threads(1);
+    let (done, shared) = (AtomicUsize::new(0), Shared::new(&mut *sink));
+    let results: Vec<_> = folds
+        .par_iter()
+        .map(|(name, fold, dir)| {
+            let r = calibrate_fold(job, (&set, &bins), (name, *fold, dir));
+            shared.progress(done.fetch_add(1, Ordering::SeqCst) + 1, folds.len(), "folds");
+            r
+        })
+        .collect();
+    tch::set_num_threads(threads);
     let mut out = Calibrations::default();
-    for (k, (name, fold, dir)) in folds.iter().enumerate() {
-        sink.progress(k, folds.len(), "folds");
-        let model = TrainedLstm::load(dir)?;
-        let mut metrics = Vec::new();
-        let mut emit = |m: Metric| metrics.push(m.label("fold", name));
-        match *fold {
-            Fold::LeaveOut(dyad) => {
-                let test = novel(job, &set, &model, name, dyad, &mut emit, &mut out)?;
-                let train = dyad_windows::fold_split(&set, *fold).train;
-                let phase = dyad_windows::PhaseMean::fit(&set, &bins, &train);
-                for (baseline, rmse) in [
-                    ("mirrored_copy", dyad_windows::mirrored_copy_rmse(&set, &test)),
-                    ("phase_mean", phase.rmse(&set, &bins, &test)),
-                ] {
-                    for m in feature_metrics(CALIBRATED_BASELINE_KEY, rmse) {
-                        emit(m.label("baseline", baseline));
-                    }
-                }
-            }
-            Fold::AllDyads | Fold::Identity => known(job, (&set, &model, name), &mut emit, &mut out)?,
-        }
+    for result in results {
+        let (metrics, entries) = result?;
         for m in metrics {
             sink.metric(m.clone());
             out.metrics.push(m);
         }
+        out.entries.extend(entries);
     }
-    sink.progress(folds.len(), folds.len(), "folds");
     std::fs::create_dir_all(&io.output).map_err(|e| CalibrateError::io(&io.output, e))?;
     let path = io.output.join(CALIBRATIONS_FILE);
     let bytes = serde_json::to_vec_pretty(&out).map_err(|e| CalibrateError::io(&path, e))?;
     dyad_files::write(&path, &bytes).map_err(|e| CalibrateError::io(&path, e))?;
     Ok(out)
+}
+
+/// One fold's scores (labelled with the fold) and corrections.
+fn calibrate_fold(
+    job: &CalibrateJob,
+    (set, bins): (&WindowSet, &[usize]),
+    (name, fold, dir): (&str, Fold, &Path),
+) -> Result<(Vec<Metric>, Vec<Entry>), CalibrateError> {
+    let model = TrainedLstm::load(dir)?;
+    let mut metrics = Vec::new();
+    let mut out = Calibrations::default();
+    let mut emit = |m: Metric| metrics.push(m.label("fold", name));
+    match fold {
+        Fold::LeaveOut(dyad) => {
+            let test = novel(job, set, &model, name, dyad, &mut emit, &mut out)?;
+            let train = dyad_windows::fold_split(set, fold).train;
+            let phase = dyad_windows::PhaseMean::fit(set, bins, &train);
+            for (baseline, rmse) in [
+                ("mirrored_copy", dyad_windows::mirrored_copy_rmse(set, &test)),
+                ("phase_mean", phase.rmse(set, bins, &test)),
+            ] {
+                for m in feature_metrics(CALIBRATED_BASELINE_KEY, rmse) {
+                    emit(m.label("baseline", baseline));
+                }
+            }
+        }
+        Fold::AllDyads | Fold::Identity => known(job, (set, &model, name), &mut emit, &mut out)?,
+    }
+    Ok((metrics, out.entries))
 }
 
 /// The folds among the inputs, in fold order (all, PT1, PT2, ...).

@@ -31,6 +31,7 @@ pub struct LstmParams {
 impl Default for LstmParams {
     fn default() -> Self {
         use dyad_params::lstm as table;
+        let device = table::default_device();
         LstmParams {
             epochs: table::default_epochs(),
             batch_size: table::default_batch(),
@@ -39,8 +40,8 @@ impl Default for LstmParams {
             patience: 0,
             schedule: table::default_schedule(),
             normalise: false,
-            device: table::default_device(),
-            engine: Engine::DEFAULT,
+            engine: Engine::default_for(&device),
+            device,
             identity: false,
         }
     }
