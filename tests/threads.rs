@@ -89,6 +89,7 @@ fn the_stages_that_may_take_every_core_compute_the_same_on_one_thread_and_two() 
         "lstm_PT2",
         "lstm_PT3",
         "calibrate",
+        "evaluate",
     ];
     for job in jobs {
         let a = common::artifact_of(&one.path().join("artifacts"), &out1, job);

@@ -121,13 +121,13 @@ impl PlannedJob {
     /// Whether the job's output is the same whatever number of threads it runs on, so that the
     /// local executor may give it the cores no other job can use (`local.rs`): the stages whose
     /// threads share out independent pieces and put the results together in order (the
-    /// simulator's sessions, the calibrate stage's folds, the native engine's LSTMs), as
+    /// simulator's sessions, the calibrate and evaluate stages' folds, the native engine's LSTMs), as
     /// `tests/threads.rs` checks. Not libtorch's training or tracing, whose sums may be split
     /// differently across more threads; not ingest, whose Parquet files came out encoded
     /// differently on two threads (in the test build); nor a stage not checked for it.
     pub fn same_on_any_threads(&self) -> bool {
         match self.stage {
-            Stage::Simulate | Stage::Sync | Stage::Windows | Stage::Calibrate => true,
+            Stage::Simulate | Stage::Sync | Stage::Windows | Stage::Calibrate | Stage::Evaluate => true,
             Stage::Lstm => self.params.get("engine").and_then(|e| e.as_str()) == Some("native"),
             _ => false,
         }
@@ -495,11 +495,15 @@ mod tests {
         let libtorch = planned("engine = \"libtorch\"");
         assert_eq!(any(&native, Stage::Lstm), [true; 3]);
         assert_eq!(any(&libtorch, Stage::Lstm), [false; 3]);
-        for stage in [Stage::Simulate, Stage::Sync, Stage::Windows, Stage::Calibrate] {
+        for stage in [
+            Stage::Simulate,
+            Stage::Sync,
+            Stage::Windows,
+            Stage::Calibrate,
+            Stage::Evaluate,
+        ] {
             assert_eq!(any(&libtorch, stage), [true], "{stage:?}");
         }
-        for stage in [Stage::Ingest, Stage::Evaluate] {
-            assert_eq!(any(&libtorch, stage), [false], "{stage:?}");
-        }
+        assert_eq!(any(&libtorch, Stage::Ingest), [false]);
     }
 }

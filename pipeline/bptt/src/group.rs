@@ -36,9 +36,11 @@ pub(crate) struct Workspace {
     dc: Vec<f32>,
     /// (4H): 1 on the σ gates, 2 on the cell gate ([`activate`]).
     gate_scale: Vec<f32>,
-    /// `W_hh` packed once a pass for the forward (its transpose) and the backward products,
+    /// `W_hh` packed once a batch ([`pack`]) for the forward (its transpose) and the backward products,
     /// where the CPU runs [`Packed`]'s products; else both go through [`gemm`].
     packed: Option<(Packed, Packed)>,
+    /// Whether [`pack`] packed the backward product's panels too.
+    backward_packed: bool,
 }
 
 impl Workspace {
@@ -66,6 +68,7 @@ impl Workspace {
             dc: vec![0.0; b * h],
             gate_scale: (0..h4).map(|k| if k / h == 2 { 2.0 } else { 1.0 }).collect(),
             packed: Packed::available().then(|| (Packed::new(), Packed::new())),
+            backward_packed: false,
         }
     }
 }
@@ -108,7 +111,21 @@ fn heads(d: Dims, p: &GroupParams, x: &[f32], (ti, b): (usize, usize), hs: &[f32
     }
 }
 
-/// Group `g`'s forward pass and its sum of squared errors; with `grad`, the backward pass too,
+/// Packs the group's `W_hh` for the recurrent products where the CPU runs [`Packed`]'s, once
+/// for every chunk of a batch: the forward product's panels, and with `backward` the backward
+/// product's (validation runs none).
+pub(crate) fn pack(d: Dims, p: &GroupParams, ws: &mut Workspace, backward: bool) {
+    if let Some((fwd, back)) = &mut ws.packed {
+        fwd.transposed(p.w_hh, d.hidden, d.gates());
+        if backward {
+            back.rows(p.w_hh, d.gates(), d.hidden);
+        }
+    }
+    ws.backward_packed = backward;
+}
+
+/// Group `g`'s forward pass and its sum of squared errors, after [`pack`] of the same weights
+/// (with `backward` when `grad` is given); with `grad`, the backward pass too,
 /// its gradients written into `grad` (scaled so they are those of the mean: `scale` = 2 /
 /// (B·T·G)). `x` is (T, B, I) ([`steps_first`]), `y` (B, T, G).
 #[allow(clippy::too_many_arguments)]
@@ -123,6 +140,10 @@ pub(crate) fn run(
     ws: &mut Workspace,
 ) -> f64 {
     let h = d.hidden;
+    debug_assert!(
+        grad.is_none() || ws.backward_packed,
+        "pack(backward) before a backward pass"
+    );
     forward(d, p, x, (b, t), ws);
     let Some((grad, add)) = grad else {
         // In the backward pass's order, so both give the same sum.
@@ -229,10 +250,6 @@ fn forward(d: Dims, p: &GroupParams, x: &[f32], (b, t): (usize, usize), ws: &mut
     );
     ws.h[..b * h].fill(0.0);
     ws.c[..b * h].fill(0.0);
-    if let Some((fwd, back)) = &mut ws.packed {
-        fwd.transposed(p.w_hh, h, h4);
-        back.rows(p.w_hh, h4, h);
-    }
     for ti in 0..t {
         let (done, rest) = ws.h.split_at_mut((ti + 1) * b * h);
         let h_prev = &done[ti * b * h..];

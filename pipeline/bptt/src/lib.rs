@@ -242,6 +242,7 @@ pub fn loss_and_grad(
         &|g, grad, ws| {
             let mut grad = grad.expect("every group has its gradients");
             let mut sse = 0.0;
+            group::pack(d, &p.group(d, g), ws, true);
             for (k, &(first, n)) in parts.iter().enumerate() {
                 let (x, y) = chunk_of(d, batch, first, n, x_steps);
                 sse += group::run(
@@ -297,6 +298,7 @@ pub fn loss(
         threads,
         &|g, _, ws| {
             let mut sse = 0.0;
+            group::pack(d, &p.group(d, g), ws, false);
             for &(first, n) in &parts {
                 let (x, y) = chunk_of(d, batch, first, n, x_steps);
                 sse += group::run(d, &p.group(d, g), g, x, y, (n, t), (0.0, None), ws);

@@ -7,6 +7,7 @@ use dyad_lstm::{feature_metrics, FoldEvaluation, TrainedLstm};
 use dyad_stage::{Folders, Metric, Sink};
 use dyad_table::StTable;
 use dyad_windows::Fold;
+use rayon::prelude::*;
 use serde::Deserialize;
 use std::path::Path;
 
@@ -122,10 +123,22 @@ fn window_rows(
         }
     }
     let bands = by_row::bands(set.params.window, set.params.target_offset);
+    // The folds side by side on the job's threads (rayon's pool, as the runner sized it), each
+    // one's forward passes on one libtorch thread, the results in fold order: the same output
+    // for any thread count.
+    let threads = tch::get_num_threads();
+    tch::set_num_threads(1);
+    let by_rows: Vec<Result<_, EvaluateError>> = folds
+        .par_iter()
+        .map(|(name, fold)| {
+            let model = TrainedLstm::load(io.input(&format!("fold_{name}"))?)?;
+            Ok(model.rmse_by_row(&set, &dyad_windows::fold_split(&set, *fold).test))
+        })
+        .collect();
+    tch::set_num_threads(threads);
     let mut profiles = Vec::new();
-    for (name, fold) in &folds {
-        let model = TrainedLstm::load(io.input(&format!("fold_{name}"))?)?;
-        let by_row = model.rmse_by_row(&set, &dyad_windows::fold_split(&set, *fold).test);
+    for ((name, _), by_row) in folds.iter().zip(by_rows) {
+        let by_row = by_row?;
         for m in by_row::metrics(name, &by_row, &bands) {
             rows.push(row(&m));
             sink.metric(m);
