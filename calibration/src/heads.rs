@@ -44,16 +44,45 @@ impl Normal {
         }
     }
 
+    /// One row: its products added to the sums' lower triangle, each sum's terms in row order.
+    /// A row of the triangle at a time, so the additions vectorize (AVX2 where the CPU has it,
+    /// the same additions only wider): the calibrate stage spent a third of its time here
+    /// (BENCHMARKS.md, "Session 23").
     fn add(&mut self, h: &[f32], y: f64) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has the feature the function is compiled for.
+            return unsafe { self.add_avx2(h, y) };
+        }
+        self.add_portable(h, y)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn add_avx2(&mut self, h: &[f32], y: f64) {
+        self.add_portable(h, y)
+    }
+
+    /// x = [h, 1]: the hidden units' rows, then the intercept's (x_i = 1, so its products are
+    /// the other entries themselves, exactly).
+    #[inline(always)]
+    fn add_portable(&mut self, h: &[f32], y: f64) {
         let d = self.xty.len();
-        let x = |i: usize| if i + 1 == d { 1.0 } else { f64::from(h[i]) };
-        for i in 0..d {
-            let xi = x(i);
+        let units = &h[..d - 1];
+        for (i, &hi) in units.iter().enumerate() {
+            let xi = f64::from(hi);
             self.xty[i] += xi * y;
-            for j in 0..=i {
-                self.xtx[i * d + j] += xi * x(j);
+            let row = &mut self.xtx[i * d..i * d + i + 1];
+            for (s, &hj) in row.iter_mut().zip(&units[..=i]) {
+                *s += xi * f64::from(hj);
             }
         }
+        self.xty[d - 1] += y;
+        let last = &mut self.xtx[(d - 1) * d..d * d];
+        for (s, &hj) in last.iter_mut().zip(units) {
+            *s += f64::from(hj);
+        }
+        last[d - 1] += 1.0;
         self.yty += y * y;
         self.n += 1.0;
     }
@@ -233,6 +262,43 @@ impl Heads {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The sums a triangle row at a time are the plain double loop's over x = [h, 1], bit for
+    /// bit, on both paths the CPU has.
+    #[test]
+    fn the_sums_by_rows_are_the_double_loops_bit_for_bit() {
+        let units = 50;
+        let rows: Vec<(Vec<f32>, f64)> = (0..40)
+            .map(|r| {
+                let h = (0..units)
+                    .map(|k| (((r * 131 + k * 71) % 997) as f32 / 498.5 - 1.0) * 0.9)
+                    .collect();
+                (h, (r as f64 * 0.37).sin())
+            })
+            .collect();
+        let d = units + 1;
+        let mut want = Normal::new(d);
+        for (h, y) in &rows {
+            let x = |i: usize| if i + 1 == d { 1.0 } else { f64::from(h[i]) };
+            for i in 0..d {
+                want.xty[i] += x(i) * y;
+                for j in 0..=i {
+                    want.xtx[i * d + j] += x(i) * x(j);
+                }
+            }
+            want.yty += y * y;
+            want.n += 1.0;
+        }
+        let (mut fast, mut portable) = (Normal::new(d), Normal::new(d));
+        for (h, y) in &rows {
+            fast.add(h, *y);
+            portable.add_portable(h, *y);
+        }
+        let bits = |n: &Normal| -> Vec<u64> { n.xtx.iter().chain(&n.xty).map(|v| v.to_bits()).collect() };
+        assert_eq!(bits(&fast), bits(&want));
+        assert_eq!(bits(&portable), bits(&want));
+        assert_eq!((fast.yty, fast.n), (want.yty, want.n));
+    }
 
     fn state(r: usize, f: usize, hidden: usize) -> Vec<f32> {
         (0..hidden)
