@@ -28,8 +28,9 @@ pub enum Engine {
 impl Engine {
     /// The engine a fold trains with when `[lstm]` does not say: libtorch on CUDA, the only
     /// one there; on the CPU, the faster one here. That is the native engine where the CPU has
-    /// AVX-512F, which its packed recurrent products need (`dyad-bptt`): there it trains a
-    /// fold 1.6–1.8× faster than libtorch (BENCHMARKS.md, "Session 23", AMD Zen 5). Elsewhere
+    /// AVX-512F, which its packed recurrent products need (`dyad-bptt`): there its folds train
+    /// 1.65× as fast as libtorch's (the quick set, both in one sweep; BENCHMARKS.md, "Session
+    /// 23", AMD Zen 5). Elsewhere
     /// it is libtorch, because the native engine has not been measured to beat it on an
     /// AVX2-only CPU. The planner writes the engine it chose into each fold's parameters, so
     /// a plan made here trains with the same engine on whichever node runs it.
