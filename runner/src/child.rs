@@ -10,7 +10,7 @@ use std::io::{BufRead, BufReader};
 use std::os::fd::RawFd;
 use std::os::unix::process::CommandExt;
 use std::path::Path;
-use std::process::{Command, ExitStatus, Stdio};
+use std::process::{ChildStdin, Command, ExitStatus, Stdio};
 
 /// Lines of a failed job's stderr kept for the store and the summary.
 pub const STDERR_TAIL_LINES: usize = 20;
@@ -26,37 +26,57 @@ pub struct Ended {
     pub stderr_tail: String,
 }
 
+/// The thread pools' sizes a job inherits: the runner sets those the environment leaves unset.
+const THREAD_VARS: [&str; 3] = ["OMP_NUM_THREADS", "MKL_NUM_THREADS", "RAYON_NUM_THREADS"];
+
+/// The runner sizes its jobs' threads: the user set none of [`THREAD_VARS`] (a user or a test
+/// that did keeps every job on that count, grants included).
+pub fn runner_sizes_threads() -> bool {
+    THREAD_VARS.iter().all(|v| std::env::var_os(v).is_none())
+}
+
 /// How a job process is started, besides its spec.
 pub struct Limits {
     pub memory_limit_mb: Option<u64>,
     pub threads: usize,
+    /// The runner will grant the job other thread counts as it runs, a line each on its stdin
+    /// ([`dyad_stage::GRANTS_ON_STDIN`]); otherwise its stdin is empty.
+    pub grants: bool,
     /// An open file the job inherits (its lock): held until the job and all it started are
     /// gone, whatever happens to the runner.
     pub inherit_fd: Option<RawFd>,
 }
 
 /// Starts `exe job SPEC` and returns its pid (= its process group, to stop it when the run is
-/// cancelled) and a handle that blocks until it ends; `on_line` sees each metric and progress
-/// line as it is printed. The job is killed when the thread that called this dies, so call it
+/// cancelled), its stdin where [`Limits::grants`] asks for one, and a handle that blocks until
+/// it ends; `on_line` sees each metric and progress line as it is printed. The job is killed when the thread that called this dies, so call it
 /// from a thread that outlives the job (the run loop's).
 pub fn spawn(
     exe: &Path,
     spec: &Path,
     limits: &Limits,
     on_line: impl Fn(Line) + Send + 'static,
-) -> std::io::Result<(u32, impl FnOnce() -> Ended + Send)> {
+) -> std::io::Result<(u32, Option<ChildStdin>, impl FnOnce() -> Ended + Send)> {
     let threads = limits.threads;
     let mut cmd = Command::new(exe);
     // Jobs run side by side: each gets its share of the cores, or OpenMP/MKL pools of every
     // job spin on all of them (two LSTM folds ran 7x slower than one).
-    for var in ["OMP_NUM_THREADS", "MKL_NUM_THREADS", "RAYON_NUM_THREADS"] {
+    for var in THREAD_VARS {
         if std::env::var_os(var).is_none() {
             cmd.env(var, threads.max(1).to_string());
         }
     }
+    if limits.grants {
+        cmd.env(dyad_stage::GRANTS_ON_STDIN, "1");
+    }
+    let stdin = if limits.grants {
+        Stdio::piped()
+    } else {
+        Stdio::null()
+    };
     cmd.arg("job")
         .arg(spec)
-        .stdin(Stdio::null())
+        .stdin(stdin)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         // Its own group: a cancel or a failure kills all it started, not only itself.
@@ -69,6 +89,7 @@ pub fn spawn(
     let pid = child.id();
     let stdout = child.stdout.take().expect("stdout is piped");
     let stderr = child.stderr.take().expect("stderr is piped");
+    let grants = child.stdin.take();
     let err_thread = std::thread::spawn(move || {
         let mut tail = VecDeque::with_capacity(STDERR_TAIL_LINES + 1);
         for line in BufReader::new(stderr).lines() {
@@ -80,7 +101,7 @@ pub fn spawn(
         }
         Vec::from(tail).join("\n")
     });
-    Ok((pid, move || {
+    Ok((pid, grants, move || {
         let mut metrics = Vec::new();
         for line in BufReader::new(stdout).lines() {
             let Ok(line) = line else { break };

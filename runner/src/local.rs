@@ -8,7 +8,9 @@ use crate::exec::{RunError, RunOptions};
 use crate::job_lock::JobLock;
 use crate::plan::{ContentHash, Stage};
 use std::collections::BTreeMap;
+use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::process::ChildStdin;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc;
 use std::time::Instant;
@@ -30,6 +32,11 @@ pub(crate) struct LocalJobs {
     pids: BTreeMap<usize, u32>,
     /// The keys' locks, from `claim` until the attempt's output is committed or discarded.
     locks: BTreeMap<usize, JobLock>,
+    /// The attempts under way whose output is the same on any thread count: their stdin, and
+    /// the threads last granted ([`LocalJobs::regrant`]).
+    grants: BTreeMap<usize, Grant>,
+    /// Whether jobs are granted threads as they run ([`child::runner_sizes_threads`]).
+    grant_threads: bool,
     /// This runner among those of its process.
     runner: u64,
 }
@@ -46,22 +53,49 @@ impl LocalJobs {
             events,
             pids: BTreeMap::new(),
             locks: BTreeMap::new(),
+            grants: BTreeMap::new(),
+            grant_threads: child::runner_sizes_threads(),
             runner: NEXT_RUNNER.fetch_add(1, Ordering::Relaxed),
         }
     }
 }
 
+/// A running job's stdin, where the runner grants it threads, and the count last granted.
+struct Grant {
+    stdin: ChildStdin,
+    threads: usize,
+}
+
 impl LocalJobs {
-    /// A job's threads: its share of the cores (`--jobs` at once), or, for one whose output is
-    /// the same on any thread count, the cores shared among the jobs that run beside it as it
-    /// starts: the simulator alone at the start of a run, the calibrate stage alone at its end,
-    /// get them all. Another job may start later beside one that took them all: the cores are
-    /// then busier than `--jobs` says until it ends, which costs time, not results.
+    /// A job's threads as it starts: its share of the cores (`--jobs` at once), or, for one
+    /// whose output is the same on any thread count, the cores shared among the jobs that run
+    /// beside it as it starts: the simulator alone at the start of a run, the calibrate stage
+    /// alone at its end, get them all.
     fn threads(&self, job: &Prepared) -> usize {
         if job.any_threads {
-            self.cores.div_ceil(job.sharing.max(1)).max(self.threads_per_job)
+            self.share(job.sharing)
         } else {
             self.threads_per_job
+        }
+    }
+
+    /// The cores shared among `running` jobs, and never less than a job's share of `--jobs`.
+    fn share(&self, running: usize) -> usize {
+        self.cores.div_ceil(running.max(1)).max(self.threads_per_job)
+    }
+
+    /// Grants each running job whose output is the same on any thread count its share among
+    /// the jobs running now: the last fold of a leave-one-out run takes the core the one before
+    /// it freed, and gives it back when another job starts beside it. A job that follows grants
+    /// (the native engine's training) takes its next step on the new count; one that does not
+    /// keeps the count it started with, and the cores are busier than `--jobs` says until it
+    /// ends, which costs time, not results.
+    fn regrant(&mut self) {
+        let share = self.share(self.pids.len());
+        for grant in self.grants.values_mut().filter(|g| g.threads != share) {
+            // A job that has just exited reads no more: its end is already on the way.
+            let _ = writeln!(grant.stdin, "{share}").and_then(|()| grant.stdin.flush());
+            grant.threads = share;
         }
     }
 }
@@ -120,9 +154,10 @@ impl Backend for LocalJobs {
         let limits = child::Limits {
             memory_limit_mb: self.memory_limit_mb,
             threads,
+            grants: job.any_threads && self.grant_threads,
             inherit_fd: self.locks.get(&index).map(JobLock::fd),
         };
-        let (pid, wait) = child::spawn(&self.exe, &job.spec, &limits, move |line| {
+        let (pid, stdin, wait) = child::spawn(&self.exe, &job.spec, &limits, move |line| {
             let _ = lines.send(Msg::Line(index, line));
         })
         .map_err(|source| RunError::Spawn {
@@ -132,6 +167,9 @@ impl Backend for LocalJobs {
         })?;
         started(index);
         self.pids.insert(index, pid);
+        if let Some(stdin) = stdin {
+            self.grants.insert(index, Grant { stdin, threads });
+        }
         let done = self.events.clone();
         let staging = job.staging;
         // Reading the child's stdout to its end blocks: one thread per child.
@@ -147,14 +185,18 @@ impl Backend for LocalJobs {
         Ok(())
     }
 
-    /// Every child started at once in `start`.
+    /// Every child started at once in `start`; the loop calls this after each round of starts,
+    /// so the jobs now running are the ones to share the cores.
     fn flush(&mut self, _started: &mut dyn FnMut(usize)) -> Result<(), RunError> {
+        self.regrant();
         Ok(())
     }
 
     fn ended(&mut self, job: usize) {
         self.pids.remove(&job);
         self.locks.remove(&job);
+        // Closing its stdin ends the job's reader of grants.
+        self.grants.remove(&job);
     }
 
     fn cancel(&mut self) -> Result<(), RunError> {
@@ -269,6 +311,70 @@ mod tests {
         assert_eq!(done.ended.result, Err("exit code 1".into()));
         l.ended(3);
         assert!(l.pids.is_empty());
+    }
+
+    /// Waits for `path` to hold `want`, the lines a fake job wrote as it read its grants.
+    fn wait_for(path: &Path, want: &str) {
+        let deadline = Instant::now() + std::time::Duration::from_secs(30);
+        let read = || std::fs::read_to_string(path).unwrap_or_default();
+        while read() != want && Instant::now() < deadline {
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        assert_eq!(read(), want, "{}", path.display());
+    }
+
+    #[test]
+    fn a_running_job_that_may_use_any_threads_gets_the_core_another_frees_and_gives_it_back() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        // A job that writes down whether it was told to follow grants, then each grant it reads.
+        let exe = dir.path().join("job.sh");
+        let script = "#!/bin/sh\necho \"env $DYAD_THREAD_GRANTS_ON_STDIN\" >> \"$2.grants\"\nwhile read n; do echo \"$n\" >> \"$2.grants\"; done\n";
+        std::fs::write(&exe, script).unwrap();
+        std::fs::set_permissions(&exe, std::fs::Permissions::from_mode(0o755)).unwrap();
+        let (mut l, rx) = local(2, exe.to_str().unwrap());
+        (l.cores, l.grant_threads) = (2, true);
+        let job = |index: usize, name: &str| Prepared {
+            index,
+            any_threads: true,
+            sharing: 2,
+            spec: dir.path().join(name),
+            ..prepared(dir.path())
+        };
+        let grants = |name: &str| dir.path().join(format!("{name}.grants"));
+        l.start(job(0, "a"), &mut |_| {}).unwrap();
+        l.start(job(1, "b"), &mut |_| {}).unwrap();
+        l.flush(&mut |_| {}).unwrap();
+        wait_for(&grants("a"), "env 1\n");
+        wait_for(&grants("b"), "env 1\n");
+        // b ends and nothing takes its place: a is granted both cores.
+        child::kill(l.pids[&1]);
+        let Ok(Msg::Done(done)) = rx.recv_timeout(std::time::Duration::from_secs(30)) else {
+            panic!("no end reported");
+        };
+        assert_eq!(done.index, 1);
+        l.ended(1);
+        l.flush(&mut |_| {}).unwrap();
+        wait_for(&grants("a"), "env 1\n2\n");
+        // c starts beside it: a gives the core back; c keeps the one it started with.
+        l.start(job(2, "c"), &mut |_| {}).unwrap();
+        l.flush(&mut |_| {}).unwrap();
+        wait_for(&grants("a"), "env 1\n2\n1\n");
+        wait_for(&grants("c"), "env 1\n");
+        l.cancel().unwrap();
+        for _ in 0..2 {
+            rx.recv_timeout(std::time::Duration::from_secs(30)).unwrap();
+        }
+    }
+
+    #[test]
+    fn a_job_whose_output_depends_on_its_threads_is_granted_none() {
+        let dir = tempfile::tempdir().unwrap();
+        let (mut l, rx) = local(2, "false");
+        l.grant_threads = true;
+        l.start(prepared(dir.path()), &mut |_| {}).unwrap();
+        assert!(l.grants.is_empty());
+        rx.recv_timeout(std::time::Duration::from_secs(30)).unwrap();
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! Where a stage's metrics and progress go. Libraries never print: the binary's sink writes
 //! JSON lines for the runner, a test's sink keeps them.
 
-use crate::{Metric, Progress};
+use crate::{Metric, Progress, Threads};
 use std::io::Write;
 use std::sync::Mutex;
 
@@ -10,6 +10,12 @@ pub trait Sink: Send {
     fn metric(&mut self, m: Metric);
     /// `done` of `total` `unit`s (sessions, epochs, mixtures) are finished.
     fn progress(&mut self, done: usize, total: usize, unit: &str);
+    /// The threads the runner grants the job as it runs, where it grants any (a local run's
+    /// job whose output is the same on any thread count): a stage that can change its thread
+    /// count as it goes reads [`Threads::now`] between its steps.
+    fn granted_threads(&self) -> Option<Threads> {
+        None
+    }
 }
 
 /// A sink the threads of one stage share for progress: a library's progress callback is

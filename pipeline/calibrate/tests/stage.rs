@@ -59,7 +59,16 @@ fn fold(set: &WindowSet, fold: Fold, dir: &Path) -> TrainedLstm {
     }
     .validate()
     .unwrap();
-    let m = train(set, &split.train, &split.validation, &params, None, &mut |_| {}).unwrap();
+    let m = train(
+        set,
+        &split.train,
+        &split.validation,
+        &params,
+        None,
+        None,
+        &mut |_| {},
+    )
+    .unwrap();
     std::fs::create_dir_all(dir).unwrap();
     m.save(dir).unwrap();
     m

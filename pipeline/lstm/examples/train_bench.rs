@@ -46,8 +46,16 @@ fn main() {
     }
     .validate()
     .expect("valid parameters");
-    let model = dyad_lstm::train(&set, &split.train, &split.validation, &params, None, &mut |_| {})
-        .expect("training runs");
+    let model = dyad_lstm::train(
+        &set,
+        &split.train,
+        &split.validation,
+        &params,
+        None,
+        None,
+        &mut |_| {},
+    )
+    .expect("training runs");
     let seconds: f64 = model.meta.history.iter().map(|e| e.seconds).sum();
     println!(
         "{}",

@@ -10,6 +10,7 @@ use crate::adam::Moments;
 use crate::params::LstmError;
 use crate::train::Normalisation;
 use dyad_bptt::{Adam, Batch, Dims, Params, Scratch};
+use dyad_stage::Threads;
 use dyad_windows::WindowSet;
 use tch::Tensor;
 
@@ -19,7 +20,9 @@ pub(crate) struct Native {
     grads: Params,
     adam: Adam,
     scratch: Scratch,
-    threads: usize,
+    /// The threads a step takes: the latest grant, else libtorch's count as the job started.
+    granted: Option<Threads>,
+    threads_at_start: usize,
     /// The dyads of the identity's one-hot, in order (empty without identity).
     known: Vec<u32>,
     /// Input mean and std, target mean and std, as the libtorch engine's f32 `Scales`.
@@ -95,6 +98,11 @@ fn by_name<'a>(vars: &'a [(String, Tensor)], tensors: &'a [Tensor]) -> impl Fn(&
     }
 }
 
+/// The latest grant, else the count the job started with.
+fn threads_now(granted: Option<&Threads>, at_start: usize) -> usize {
+    granted.and_then(Threads::now).unwrap_or(at_start)
+}
+
 /// `windows` windows of `set`'s length as [`Native::batch`] made them.
 fn batch_of<'a>(x: &'a [f32], y: &'a [f32], windows: usize, set: &WindowSet) -> Batch<'a> {
     Batch {
@@ -118,6 +126,7 @@ impl Native {
         (moments, steps): (&[Moments], i64),
         known: &[u32],
         norm: &Normalisation,
+        granted: Option<Threads>,
     ) -> Native {
         let d = if known.is_empty() {
             Dims::ST
@@ -138,7 +147,8 @@ impl Native {
             grads: Params::zeros(d),
             adam,
             scratch: Scratch::default(),
-            threads: tch::get_num_threads().max(1) as usize,
+            granted,
+            threads_at_start: tch::get_num_threads().max(1) as usize,
             known: known.to_vec(),
             scales: [
                 f32s(&norm.input_mean),
@@ -147,6 +157,10 @@ impl Native {
                 f32s(&norm.target_std),
             ],
         }
+    }
+
+    fn threads(&self) -> usize {
+        threads_now(self.granted.as_ref(), self.threads_at_start)
     }
 
     /// Normalised (B, T, I) inputs, the identity's one-hot after the joints, and (B, T, G)
@@ -182,13 +196,14 @@ impl Native {
     ) -> Result<f64, LstmError> {
         let (x, y) = self.batch(set, idx);
         let batch = batch_of(&x, &y, idx.len(), set);
+        let threads = self.threads();
         let loss = dyad_bptt::loss_and_grad(
             self.d,
             &self.params,
             &batch,
             &mut self.grads,
             &mut self.scratch,
-            self.threads,
+            threads,
         )?;
         self.adam.step(&mut self.params, &self.grads, learning_rate);
         Ok(loss)
@@ -200,7 +215,8 @@ impl Native {
         for part in idx.chunks(chunk.max(1)) {
             let (x, y) = self.batch(set, part);
             let batch = batch_of(&x, &y, part.len(), set);
-            let mse = dyad_bptt::loss(self.d, &self.params, &batch, &mut self.scratch, self.threads)?;
+            let threads = self.threads();
+            let mse = dyad_bptt::loss(self.d, &self.params, &batch, &mut self.scratch, threads)?;
             let values = part.len() * set.params.window * self.d.groups;
             sum += mse * values as f64;
             n += values;
@@ -279,5 +295,16 @@ mod tests {
         for name in names {
             assert_eq!(from_params(d, &p, name), get(name), "{name}");
         }
+    }
+
+    #[test]
+    fn a_step_takes_the_latest_grant_else_the_threads_it_started_with() {
+        let granted = Threads::default();
+        assert_eq!(threads_now(None, 2), 2);
+        assert_eq!(threads_now(Some(&granted), 2), 2, "nothing granted yet");
+        granted.grant(1);
+        assert_eq!(threads_now(Some(&granted), 2), 1);
+        granted.grant(4);
+        assert_eq!(threads_now(Some(&granted), 2), 4);
     }
 }

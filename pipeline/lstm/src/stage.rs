@@ -154,6 +154,7 @@ pub fn lstm_stage(lstm: &LstmJob, io: &Folders, sink: &mut dyn Sink) -> Result<F
     let epochs = params.get().epochs;
     let label = |m: Metric| m.label("fold", &job.name);
     let started = std::time::Instant::now();
+    let granted = sink.granted_threads();
     let epoch_metrics = |sink: &mut dyn Sink, e: &crate::EpochReport| {
         for (key, v) in [
             ("st_train_loss", e.train_loss),
@@ -169,6 +170,7 @@ pub fn lstm_stage(lstm: &LstmJob, io: &Folders, sink: &mut dyn Sink) -> Result<F
         &split.validation,
         params,
         io.scratch.as_deref(),
+        granted.as_ref(),
         &mut |progress| {
             if let Progress::Epoch(e) = progress {
                 epoch_metrics(&mut *sink, e);

@@ -12,6 +12,7 @@ use crate::checkpoint::{self, State};
 use crate::grouped::{one_hot, GroupedLstm};
 use crate::native::Native;
 use crate::params::{Engine, LstmError, LstmParams, Schedule, ValidLstmParams};
+use dyad_stage::Threads;
 use dyad_windows::WindowSet;
 use rand_chacha::ChaCha8Rng;
 use rand_core::{RngCore, SeedableRng};
@@ -297,13 +298,17 @@ fn stopped_early(p: &LstmParams, state: &State) -> bool {
 }
 
 /// Trains the eight models of one fold on windows `train`, validating on `validation`.
-/// `checkpoints`, when given, is a folder kept across attempts of the same job.
+/// `checkpoints`, when given, is a folder kept across attempts of the same job. `threads`, when
+/// given, is what the runner grants as the job runs: the native engine takes each batch on the
+/// latest grant (its results are the same on any count); without one, and with libtorch, the
+/// fold keeps libtorch's thread count.
 pub fn train(
     set: &WindowSet,
     train: &[usize],
     validation: &[usize],
     params: &ValidLstmParams,
     checkpoints: Option<&Path>,
+    threads: Option<&Threads>,
     on_progress: &mut dyn FnMut(Progress<'_>),
 ) -> Result<TrainedLstm, LstmError> {
     let p = params.get();
@@ -382,6 +387,7 @@ pub fn train(
             (&adam.moments, adam.steps),
             &known,
             &norm,
+            threads.cloned(),
         ))),
     };
     on_progress(Progress::Started {

@@ -47,7 +47,16 @@ fn trained(set: &WindowSet, fold: Fold, engine: Engine) -> TrainedLstm {
     }
     .validate()
     .unwrap();
-    train(set, &split.train, &split.validation, &params, None, &mut |_| {}).unwrap()
+    train(
+        set,
+        &split.train,
+        &split.validation,
+        &params,
+        None,
+        None,
+        &mut |_| {},
+    )
+    .unwrap()
 }
 
 fn position_rmse(m: &TrainedLstm, set: &WindowSet, idx: &[usize]) -> f64 {

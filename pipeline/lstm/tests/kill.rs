@@ -113,6 +113,7 @@ fn child(dir: &Path, kill: Kill, engine: Engine) {
         &va,
         &params(engine),
         Some(&dir.join("scratch")),
+        None,
         &mut |p| match p {
             Progress::Started {
                 resumed_after,

@@ -1,7 +1,9 @@
 //! A fold killed mid-training resumes from its last finished epoch, and learning works on a
-//! known mapping (the target is a delayed copy of the input), with either engine.
+//! known mapping (the target is a delayed copy of the input), with either engine; the native
+//! engine's fold is the same whatever threads the runner grants it as it goes.
 
 use dyad_lstm::{train, Engine, LstmParams, Progress, Schedule};
+use dyad_stage::Threads;
 use dyad_windows::{WindowParams, WindowSet};
 
 /// One segment where the "therapist" repeats the "patient" 5 samples later, plus noise-free
@@ -60,22 +62,38 @@ fn resumes_and_learns(engine: Engine) {
     let dir = tempfile::tempdir().unwrap();
     // "Kill" the job after its second epoch: the callback panics, the checkpoint stays.
     let killed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        let _ = train(&set, &tr, &va, &params(4, engine), Some(dir.path()), &mut |p| {
-            if let Progress::Epoch(e) = p {
-                if e.epoch == 2 {
-                    panic!("killed");
+        let _ = train(
+            &set,
+            &tr,
+            &va,
+            &params(4, engine),
+            Some(dir.path()),
+            None,
+            &mut |p| {
+                if let Progress::Epoch(e) = p {
+                    if e.epoch == 2 {
+                        panic!("killed");
+                    }
                 }
-            }
-        });
+            },
+        );
     }));
     assert!(killed.is_err());
     // The checkpoint is written after the callback, so epoch 1 is the last finished one.
     let mut seen = vec![];
-    let m = train(&set, &tr, &va, &params(4, engine), Some(dir.path()), &mut |p| {
-        if let Progress::Epoch(e) = p {
-            seen.push(e.epoch)
-        }
-    })
+    let m = train(
+        &set,
+        &tr,
+        &va,
+        &params(4, engine),
+        Some(dir.path()),
+        None,
+        &mut |p| {
+            if let Progress::Epoch(e) = p {
+                seen.push(e.epoch)
+            }
+        },
+    )
     .unwrap();
     assert_eq!(m.meta.resumed_after, 1);
     assert_eq!(seen, vec![2, 3, 4]);
@@ -104,6 +122,63 @@ fn resumes_and_learns(engine: Engine) {
         );
     }
     // A fresh run with other parameters ignores the checkpoint.
-    let other = train(&set, &tr, &va, &params(1, engine), Some(dir.path()), &mut |_| {}).unwrap();
+    let other = train(
+        &set,
+        &tr,
+        &va,
+        &params(1, engine),
+        Some(dir.path()),
+        None,
+        &mut |_| {},
+    )
+    .unwrap();
     assert_eq!(other.meta.resumed_after, 0);
+}
+
+#[test]
+fn a_native_fold_granted_other_thread_counts_as_it_trains_is_the_fold_on_one_thread() {
+    tch::set_num_threads(1);
+    let set = windows();
+    let (tr, va): (Vec<usize>, Vec<usize>) = (0..set.len()).partition(|i| i % 5 != 0);
+    let fixed = train(
+        &set,
+        &tr,
+        &va,
+        &params(2, Engine::Native),
+        None,
+        None,
+        &mut |_| {},
+    )
+    .unwrap();
+    let threads = Threads::default();
+    let mut granted = vec![];
+    let moving = train(
+        &set,
+        &tr,
+        &va,
+        &params(2, Engine::Native),
+        None,
+        Some(&threads),
+        &mut |p| {
+            if let Progress::Batch { batch, .. } = p {
+                // As the runner does when jobs beside this one end and start.
+                threads.grant(1 + batch % 3);
+                granted.push(threads.now().unwrap());
+            }
+        },
+    )
+    .unwrap();
+    assert!(granted.contains(&3) && granted.contains(&1), "{granted:?}");
+    let losses = |m: &dyad_lstm::TrainedLstm| -> Vec<u64> {
+        m.meta
+            .history
+            .iter()
+            .map(|e| e.validation_loss.to_bits())
+            .collect()
+    };
+    assert_eq!(losses(&moving), losses(&fixed));
+    assert!(
+        moving.native_weights().unwrap() == fixed.native_weights().unwrap(),
+        "the weights differ to the bit"
+    );
 }
