@@ -36,9 +36,9 @@ pub(crate) struct Workspace {
     dc: Vec<f32>,
     /// (4H): 1 on the σ gates, 2 on the cell gate ([`activate`]).
     gate_scale: Vec<f32>,
-    /// `W_hh` packed once a batch ([`pack`]) for the forward (its transpose) and the backward products,
-    /// where the CPU runs [`Packed`]'s products; else both go through [`gemm`].
-    packed: Option<(Packed, Packed)>,
+    /// The weights packed once a batch ([`pack`]) where the CPU runs [`Packed`]'s products;
+    /// else all three go through [`gemm`].
+    packed: Option<Panels>,
     /// Whether [`pack`] packed the backward product's panels too.
     backward_packed: bool,
 }
@@ -67,10 +67,24 @@ impl Workspace {
             dh: vec![0.0; b * h],
             dc: vec![0.0; b * h],
             gate_scale: (0..h4).map(|k| if k / h == 2 { 2.0 } else { 1.0 }).collect(),
-            packed: Packed::available().then(|| (Packed::new(), Packed::new())),
+            packed: Packed::available().then(|| Panels {
+                input: Packed::new(),
+                forward: Packed::new(),
+                backward: Packed::new(),
+            }),
             backward_packed: false,
         }
     }
+}
+
+/// A group's weights as [`Packed`] panels for its products.
+pub(crate) struct Panels {
+    /// `W_ih`ᵀ: every step's input part at once.
+    input: Packed,
+    /// `W_hh`ᵀ: a step's recurrent part.
+    forward: Packed,
+    /// `W_hh`: dh from a step's dz.
+    backward: Packed,
 }
 
 /// (B, T, W) → (T, B, W) into `out`.
@@ -111,14 +125,15 @@ fn heads(d: Dims, p: &GroupParams, x: &[f32], (ti, b): (usize, usize), hs: &[f32
     }
 }
 
-/// Packs the group's `W_hh` for the recurrent products where the CPU runs [`Packed`]'s, once
-/// for every chunk of a batch: the forward product's panels, and with `backward` the backward
+/// Packs the group's weights where the CPU runs [`Packed`]'s products, once for every chunk of
+/// a batch: the input and forward products' panels, and with `backward` the backward
 /// product's (validation runs none).
 pub(crate) fn pack(d: Dims, p: &GroupParams, ws: &mut Workspace, backward: bool) {
-    if let Some((fwd, back)) = &mut ws.packed {
-        fwd.transposed(p.w_hh, d.hidden, d.gates());
+    if let Some(panels) = &mut ws.packed {
+        panels.input.transposed(p.w_ih, d.inputs, d.gates());
+        panels.forward.transposed(p.w_hh, d.hidden, d.gates());
         if backward {
-            back.rows(p.w_hh, d.gates(), d.hidden);
+            panels.backward.rows(p.w_hh, d.gates(), d.hidden);
         }
     }
     ws.backward_packed = backward;
@@ -215,7 +230,7 @@ fn backward(
         // dh for step ti - 1: the recurrent weights carry dz back (dh = dz · W_hh).
         let dz_t = &ws.dz[ti * b * h4..(ti + 1) * b * h4];
         match &ws.packed {
-            Some((_, back)) => back.product(dz_t, b, &mut ws.dh[..b * h]),
+            Some(panels) => panels.backward.product(dz_t, b, &mut ws.dh[..b * h]),
             None => gemm(
                 1.0,
                 (dz_t, View::rows(b, h4)),
@@ -241,13 +256,16 @@ fn forward(d: Dims, p: &GroupParams, x: &[f32], (b, t): (usize, usize), ws: &mut
     for row in ws.gates[..t * b * h4].chunks_exact_mut(h4) {
         row.copy_from_slice(&ws.bias);
     }
-    gemm(
-        1.0,
-        (x, View::rows(t * b, i)),
-        (p.w_ih, View::transposed(h4, i)),
-        1.0,
-        (&mut ws.gates, View::rows(t * b, h4)),
-    );
+    match &ws.packed {
+        Some(panels) => panels.input.product(x, t * b, &mut ws.gates),
+        None => gemm(
+            1.0,
+            (x, View::rows(t * b, i)),
+            (p.w_ih, View::transposed(h4, i)),
+            1.0,
+            (&mut ws.gates, View::rows(t * b, h4)),
+        ),
+    }
     ws.h[..b * h].fill(0.0);
     ws.c[..b * h].fill(0.0);
     for ti in 0..t {
@@ -255,7 +273,7 @@ fn forward(d: Dims, p: &GroupParams, x: &[f32], (b, t): (usize, usize), ws: &mut
         let h_prev = &done[ti * b * h..];
         let gates = &mut ws.gates[ti * b * h4..(ti + 1) * b * h4];
         match &ws.packed {
-            Some((fwd, _)) => fwd.product(h_prev, b, gates),
+            Some(panels) => panels.forward.product(h_prev, b, gates),
             None => gemm(
                 1.0,
                 (h_prev, View::rows(b, h)),
@@ -317,14 +335,25 @@ fn weight_grads(
 }
 
 /// Adds every row of `rows` (each `sum.len()` wide) to `sum`, one after another: 16 columns at
-/// a time on AVX-512 where the CPU has it (the same additions in the same order), else as
-/// written, which the compiler makes 4 wide.
+/// a time on AVX-512 where the CPU has it, 8 on AVX2 (the same additions in the same order),
+/// else as written, which the compiler makes 4 wide.
 fn add_rows(sum: &mut [f32], rows: &[f32]) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU has the features the function is compiled for.
         return unsafe { add_rows_avx512(sum, rows) };
     }
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has the features the function is compiled for.
+        return unsafe { add_rows_avx2(sum, rows) };
+    }
+    add_rows_portable(sum, rows)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn add_rows_avx2(sum: &mut [f32], rows: &[f32]) {
     add_rows_portable(sum, rows)
 }
 
