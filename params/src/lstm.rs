@@ -28,14 +28,14 @@ pub enum Engine {
 impl Engine {
     /// The engine a fold trains with when `[lstm]` does not say: libtorch on CUDA, the only
     /// one there; on the CPU, the faster one here. That is the native engine where the CPU has
-    /// AVX-512F, which its packed recurrent products need (`dyad-bptt`): there its folds train
-    /// 1.65× as fast as libtorch's (the quick set, both in one sweep; BENCHMARKS.md, "Session
-    /// 23", AMD Zen 5). Elsewhere
-    /// it is libtorch, because the native engine has not been measured to beat it on an
-    /// AVX2-only CPU. The planner writes the engine it chose into each fold's parameters, so
-    /// a plan made here trains with the same engine on whichever node runs it.
+    /// AVX2 and FMA, which its packed products need (`dyad-bptt`, 8 lanes on AVX2, 16 on
+    /// AVX-512F): its folds train 1.65× as fast as libtorch's on AMD Zen 5 (the quick set,
+    /// both in one sweep; BENCHMARKS.md, "Session 23") and its training 1.6–1.9× on AMD Zen 3
+    /// (AVX2 only; `scripts/bench-train`, "Session 25"). Elsewhere it is libtorch. The planner
+    /// writes the engine it chose into each fold's parameters, so a plan made here trains with
+    /// the same engine on whichever node runs it.
     pub fn default_for(device: &str) -> Engine {
-        if device == "cpu" && cpu_has_avx512f() {
+        if device == "cpu" && cpu_has_avx2_fma() {
             Engine::Native
         } else {
             Engine::Libtorch
@@ -43,10 +43,10 @@ impl Engine {
     }
 }
 
-fn cpu_has_avx512f() -> bool {
+fn cpu_has_avx2_fma() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::is_x86_feature_detected!("avx512f")
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
     }
     #[cfg(not(target_arch = "x86_64"))]
     false

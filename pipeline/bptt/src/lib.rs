@@ -7,8 +7,10 @@
 //! laid out as `dyad_lstm::GroupedLstm`'s tensors (PyTorch's per-model `weight_ih_l0` etc.
 //! stacked on a group axis), so weights move between the two unchanged; [`Adam`] is libtorch's
 //! update. f32 throughout, as libtorch trains; the products are matrixmultiply's GEMM (AVX2 and
-//! FMA where the CPU has them, found at run time), the groups shared out over threads, each
-//! group's batch computed [`CHUNK_WINDOWS`] windows at a time so that its pass stays in cache.
+//! FMA where the CPU has them, found at run time), those on the weights with the weights packed
+//! once a batch where it has AVX2 + FMA or AVX-512F (the same bits), the groups shared out over
+//! threads, each group's batch computed [`CHUNK_WINDOWS`] windows at a time so that its pass
+//! stays in cache.
 
 mod adam;
 mod gemm;
