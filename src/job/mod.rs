@@ -5,7 +5,7 @@
 
 use anyhow::Context;
 use dyad_runner::{JobSpec, Stage};
-use dyad_stage::{Folders, JsonLines, Metric, Sink, Threads};
+use dyad_stage::{Folders, Sink, Threads, ToRunner};
 use serde::de::DeserializeOwned;
 use std::path::Path;
 
@@ -32,43 +32,14 @@ where
     };
     let table: T = serde_json::from_value(spec.params.clone()).with_context(what)?;
     let params = validate(table).with_context(what)?;
-    stage(&params, &io, &mut ToRunner::new())?;
+    // The runner reads stdout line by line and, where it says so, sends grants on stdin.
+    let threads = std::env::var_os(dyad_stage::GRANTS_ON_STDIN).map(|_| {
+        let threads = Threads::default();
+        threads.follow_in_background(std::io::BufReader::new(std::io::stdin()));
+        threads
+    });
+    stage(&params, &io, &mut ToRunner::new(std::io::stdout(), threads))?;
     Ok(())
-}
-
-/// The job's link to its runner: metrics and progress out as JSON lines on stdout (the runner
-/// reads them line by line), and thread grants in on stdin where the runner says it sends them.
-struct ToRunner {
-    lines: JsonLines<std::io::Stdout>,
-    threads: Option<Threads>,
-}
-
-impl ToRunner {
-    fn new() -> ToRunner {
-        let threads = std::env::var_os(dyad_stage::GRANTS_ON_STDIN).map(|_| {
-            let threads = Threads::default();
-            threads.follow_in_background(std::io::BufReader::new(std::io::stdin()));
-            threads
-        });
-        ToRunner {
-            lines: JsonLines(std::io::stdout()),
-            threads,
-        }
-    }
-}
-
-impl Sink for ToRunner {
-    fn metric(&mut self, m: Metric) {
-        self.lines.metric(m);
-    }
-
-    fn progress(&mut self, done: usize, total: usize, unit: &str) {
-        self.lines.progress(done, total, unit);
-    }
-
-    fn granted_threads(&self) -> Option<Threads> {
-        self.threads.clone()
-    }
 }
 
 pub fn run(spec_path: &Path) -> anyhow::Result<()> {

@@ -11,5 +11,5 @@ mod threads;
 
 pub use folders::{Folders, MissingInput};
 pub use line::{Metric, Progress};
-pub use sink::{Collected, JsonLines, Shared, Sink};
+pub use sink::{Collected, JsonLines, Shared, Sink, ToRunner};
 pub use threads::{Threads, GRANTS_ON_STDIN};

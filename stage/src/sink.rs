@@ -85,9 +85,53 @@ impl<W: Write + Send> Sink for JsonLines<W> {
     }
 }
 
+/// A job process's sink toward its runner: metrics and progress as [`JsonLines`] on `out` (the
+/// job's stdout, which the runner reads), and the [`Threads`] the runner grants where it sends
+/// grants (the caller follows them on the job's stdin).
+pub struct ToRunner<W: Write + Send> {
+    lines: JsonLines<W>,
+    threads: Option<Threads>,
+}
+
+impl<W: Write + Send> ToRunner<W> {
+    pub fn new(out: W, threads: Option<Threads>) -> ToRunner<W> {
+        ToRunner {
+            lines: JsonLines(out),
+            threads,
+        }
+    }
+}
+
+impl<W: Write + Send> Sink for ToRunner<W> {
+    fn metric(&mut self, m: Metric) {
+        self.lines.metric(m);
+    }
+
+    fn progress(&mut self, done: usize, total: usize, unit: &str) {
+        self.lines.progress(done, total, unit);
+    }
+
+    fn granted_threads(&self) -> Option<Threads> {
+        self.threads.clone()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_runners_sink_writes_json_lines_and_hands_out_the_grants_it_follows() {
+        let threads = Threads::default();
+        let mut sink = ToRunner::new(Vec::new(), Some(threads.clone()));
+        sink.progress(1, 2, "epochs");
+        threads.grant(2);
+        assert_eq!(sink.granted_threads().and_then(|t| t.now()), Some(2));
+        let out = String::from_utf8(sink.lines.0).unwrap();
+        let p = Progress::parse(out.trim_end()).expect("one progress line");
+        assert_eq!((p.done, p.total, p.unit.as_str()), (1, 2, "epochs"));
+        assert!(ToRunner::new(Vec::new(), None).granted_threads().is_none());
+    }
 
     #[test]
     fn threads_report_progress_through_one_shared_sink() {
