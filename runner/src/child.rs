@@ -49,8 +49,9 @@ pub struct Limits {
 
 /// Starts `exe job SPEC` and returns its pid (= its process group, to stop it when the run is
 /// cancelled), its stdin where [`Limits::grants`] asks for one, and a handle that blocks until
-/// it ends; `on_line` sees each metric and progress line as it is printed. The job is killed when the thread that called this dies, so call it
-/// from a thread that outlives the job (the run loop's).
+/// it ends; `on_line` sees each metric and progress line as it is printed. The job is killed
+/// when the thread that called this dies, so call it from a thread that outlives the job (the
+/// run loop's).
 pub fn spawn(
     exe: &Path,
     spec: &Path,
@@ -66,10 +67,8 @@ pub fn spawn(
             cmd.env(var, threads.max(1).to_string());
         }
     }
-    if limits.grants {
-        cmd.env(dyad_stage::GRANTS_ON_STDIN, "1");
-    }
     let stdin = if limits.grants {
+        cmd.env(dyad_stage::GRANTS_ON_STDIN, "1");
         Stdio::piped()
     } else {
         Stdio::null()

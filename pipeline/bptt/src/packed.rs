@@ -17,6 +17,11 @@ pub(crate) struct Packed {
     panels: Vec<f32>,
 }
 
+/// matrixmultiply's block of k (`S_KC`, the same for all its f32 kernels): both widths sum k
+/// in blocks of it, each from zero and then added to c.
+#[cfg(target_arch = "x86_64")]
+const KC: usize = 256;
+
 /// The panel width this CPU's packed products run at: 16 with AVX-512F, 8 with AVX2 + FMA.
 fn lanes_here() -> Option<usize> {
     #[cfg(target_arch = "x86_64")]
@@ -103,13 +108,10 @@ impl Packed {
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::Packed;
+    use super::{Packed, KC};
     use std::arch::x86_64::*;
 
     const LANES: usize = 16;
-
-    /// matrixmultiply's block of k (`S_KC`, the same for all its f32 kernels).
-    const KC: usize = 256;
 
     /// Rows of a tile; a tile is up to [`ROWS`] rows by two panels (32 columns), its 16 sums in
     /// registers.
@@ -185,13 +187,10 @@ mod x86 {
 /// The same products eight lanes wide, for CPUs with AVX2 and FMA but not AVX-512F.
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::Packed;
+    use super::{Packed, KC};
     use std::arch::x86_64::*;
 
     const LANES: usize = 8;
-
-    /// matrixmultiply's block of k (`S_KC`, the same for all its f32 kernels).
-    const KC: usize = 256;
 
     /// Tiles are up to 6 rows by two panels (16 columns) or, for the last panel when their
     /// count is odd, up to 12 rows by one: 12 sums, the panels' rows and the broadcast fill 15
