@@ -1,6 +1,7 @@
 //! The rate (GFLOP/s) of matrixmultiply's sgemm on this CPU, on a big product and on the
-//! shapes of the recurrent steps, at one thread: the ceiling the native engine's products work
-//! against (BENCHMARKS.md, "Session 22").
+//! shapes of the recurrent steps, at one thread, after the rate of the FMA units alone (fused
+//! multiply-adds with no loads, the widest vectors the CPU has): the ceilings the native
+//! engine's products work against (BENCHMARKS.md, "Session 22" and "Session 26").
 //! `cargo run --release -p dyad-bptt --example gemm_rate`
 
 use std::time::Instant;
@@ -63,8 +64,67 @@ fn rate((m, k, n): (usize, usize, usize), (la, lb): (Layout, Layout), reps: usiz
     2.0 * (m * k * n) as f64 / best / 1e9
 }
 
+/// Independent chains of fused multiply-adds, enough to cover the units' latency: the CPU's
+/// peak f32 rate at one thread, on AVX-512F where it has it, else AVX2 + FMA.
+#[cfg(target_arch = "x86_64")]
+fn fma_peak() -> Option<(f64, &'static str)> {
+    use std::arch::x86_64::*;
+    const CHAINS: usize = 12;
+    const ROUNDS: usize = 20_000_000;
+
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn avx2() -> f32 {
+        let mut acc = [_mm256_set1_ps(1.0); CHAINS];
+        let (a, b) = (_mm256_set1_ps(0.999_999), _mm256_set1_ps(1e-7));
+        for _ in 0..ROUNDS {
+            for v in acc.iter_mut() {
+                *v = _mm256_fmadd_ps(*v, a, b);
+            }
+        }
+        let sum = acc.iter().fold(_mm256_setzero_ps(), |s, v| _mm256_add_ps(s, *v));
+        _mm_cvtss_f32(_mm256_castps256_ps128(sum))
+    }
+
+    #[target_feature(enable = "avx512f")]
+    unsafe fn avx512() -> f32 {
+        let mut acc = [_mm512_set1_ps(1.0); CHAINS];
+        let (a, b) = (_mm512_set1_ps(0.999_999), _mm512_set1_ps(1e-7));
+        for _ in 0..ROUNDS {
+            for v in acc.iter_mut() {
+                *v = _mm512_fmadd_ps(*v, a, b);
+            }
+        }
+        _mm512_reduce_add_ps(acc.iter().fold(_mm512_setzero_ps(), |s, v| _mm512_add_ps(s, *v)))
+    }
+
+    let (lanes, what, run): (usize, _, unsafe fn() -> f32) = if is_x86_feature_detected!("avx512f") {
+        (16, "AVX-512F", avx512)
+    } else if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+        (8, "AVX2 + FMA", avx2)
+    } else {
+        return None;
+    };
+    let mut best = f64::MAX;
+    for _ in 0..3 {
+        let started = Instant::now();
+        // SAFETY: the CPU has the features the function is compiled for (checked above).
+        std::hint::black_box(unsafe { run() });
+        best = best.min(started.elapsed().as_secs_f64());
+    }
+    Some(((2 * lanes * CHAINS * ROUNDS) as f64 / best / 1e9, what))
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn fma_peak() -> Option<(f64, &'static str)> {
+    None
+}
+
 fn main() {
     use Layout::{Rows, Transposed};
+    match fma_peak() {
+        Some((gflops, what)) => println!("the FMA units alone ({what}, no loads): {gflops:.1} GFLOP/s"),
+        None => println!("the FMA units alone: no AVX2 + FMA or AVX-512F here"),
+    }
     let rows = (Rows, Rows);
     // A chunk's products once a pass: 64 windows × 50 steps = 3 200 rows.
     for (what, shape, layout, reps) in [

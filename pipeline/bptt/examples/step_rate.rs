@@ -24,6 +24,13 @@ fn filled(n: usize, seed: u64, scale: f32) -> Vec<f32> {
         .collect()
 }
 
+/// The floating-point operations of one window in the products alone: a step's forward
+/// x·W_ihᵀ + h·W_hhᵀ, and backward dz·W_hh and the weights' gradients dzᵀ[x h], in each LSTM.
+fn products_flop(d: Dims, steps: usize) -> f64 {
+    let (i, h, g4) = (d.inputs, d.hidden, 4 * d.hidden);
+    (2 * g4 * ((i + h) + h + (i + h)) * steps * d.groups) as f64
+}
+
 fn main() {
     let mut args = std::env::args().skip(1);
     let threads: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(1);
@@ -61,8 +68,9 @@ fn main() {
         .collect();
     ms.sort_by(f64::total_cmp);
     let median = ms[ms.len() / 2];
+    let rate = WINDOWS as f64 / median * 1000.0;
     println!(
-        "threads {threads}: {median:.1} ms a step (median of {steps}), {:.0} windows/s",
-        WINDOWS as f64 / median * 1000.0
+        "threads {threads}: {median:.1} ms a step (median of {steps}), {rate:.0} windows/s, {:.1} GFLOP/s in the products",
+        rate * products_flop(d, STEPS) / 1e9
     );
 }
