@@ -81,8 +81,12 @@ fn fma_peak() -> Option<(f64, &'static str)> {
                 *v = _mm256_fmadd_ps(*v, a, b);
             }
         }
+        // Every lane summed, as the AVX-512 side does: with lane 0 alone read, the compiler
+        // could run the chains one lane wide.
         let sum = acc.iter().fold(_mm256_setzero_ps(), |s, v| _mm256_add_ps(s, *v));
-        _mm_cvtss_f32(_mm256_castps256_ps128(sum))
+        let mut lanes = [0.0f32; 8];
+        _mm256_storeu_ps(lanes.as_mut_ptr(), sum);
+        lanes.iter().sum()
     }
 
     #[target_feature(enable = "avx512f")]
